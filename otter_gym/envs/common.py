@@ -1,0 +1,72 @@
+"""What the single and the vector env share: construction, episode drawing, info assembly."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..disturbances import TURBULENCE_LEVELS, dryden_filter
+from ..dynamics import ActuatorParams, TwinOtterParams
+from ..scenarios import EpisodeSpec, LossOfControlLimits, Scenario, apply_options, get_scenario
+from . import kernel as K
+
+DEG = math.pi / 180.0
+V_REF_MPS = 75.0
+"""Airspeed at which the Dryden filter is discretised (see otter_gym.disturbances)."""
+
+DEFAULT_REWARD_WEIGHTS = (1.0, 0.1)
+"""(violation penalty, chatter penalty) of the reward; see the env docstring."""
+
+
+class PlantConfig:
+    """Validated construction arguments common to both envs."""
+
+    def __init__(self, scenario, dt, substeps, params, actuator, limits, reward_weights, max_duration_s):
+        self.scenario: Scenario = get_scenario(scenario)
+        if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (0.0 < dt <= 0.1):
+            raise ValueError(f"dt must be a control step in (0, 0.1] s, got {dt!r}")
+        if isinstance(substeps, bool) or not isinstance(substeps, int) or not 1 <= substeps <= 100:
+            raise ValueError(f"substeps must be an integer in [1, 100], got {substeps!r}")
+        self.dt = float(dt)
+        self.substeps = substeps
+        self.params = params if params is not None else TwinOtterParams()
+        self.actuator = actuator if actuator is not None else ActuatorParams()
+        self.limits = limits if limits is not None else LossOfControlLimits()
+        if not isinstance(self.params, TwinOtterParams):
+            raise ValueError(f"params must be a TwinOtterParams, got {type(self.params).__name__}")
+        if not isinstance(self.actuator, ActuatorParams):
+            raise ValueError(f"actuator must be an ActuatorParams, got {type(self.actuator).__name__}")
+        w = tuple(float(x) for x in reward_weights)
+        if len(w) != 2 or not all(math.isfinite(x) and x >= 0 for x in w):
+            raise ValueError(f"reward_weights must be two finite numbers >= 0, got {reward_weights!r}")
+        self.reward_weights = w
+        if not (math.isfinite(max_duration_s) and max_duration_s > 0):
+            raise ValueError(f"max_duration_s must be > 0, got {max_duration_s!r}")
+        self.max_duration_s = float(max_duration_s)
+        if self.scenario.duration_s > self.max_duration_s:
+            raise ValueError(
+                f"scenario duration {self.scenario.duration_s} s exceeds max_duration_s {self.max_duration_s}"
+            )
+
+    def make_batch(self, n: int) -> K.PlantBatch:
+        return K.PlantBatch(n, self.params, self.actuator, self.dt, self.substeps, self.limits, self.reward_weights)
+
+    def draw_episode(self, rng: np.random.Generator, options: dict | None) -> EpisodeSpec:
+        """Sample the scenario with ``rng``, then apply ``reset`` options (API.md)."""
+        ep = self.scenario.sample(rng, self.params, self.actuator)
+        return apply_options(ep, options, rng, self.params, self.actuator, self.limits, self.max_duration_s)
+
+    def load(self, batch: K.PlantBatch, i: int, ep: EpisodeSpec, rng: np.random.Generator) -> None:
+        sigma = TURBULENCE_LEVELS[ep.turbulence]
+        dryden = dryden_filter(sigma, self.dt, V_REF_MPS) if sigma > 0 else None
+        batch.load_episode(i, ep, rng, dryden)
+
+
+def active_faults(ep: EpisodeSpec, t: float) -> list[dict]:
+    """The faults of ``ep`` whose onset has passed at time ``t`` (the dict form of API.md)."""
+    return [f.to_dict() for f in sorted(ep.faults, key=lambda f: f.onset_s) if f.onset_s <= t]
+
+
+def loss_reason(code: float) -> str | None:
+    return K.LOSS_REASONS[int(code)]

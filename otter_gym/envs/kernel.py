@@ -1,0 +1,390 @@
+"""The batched transition shared by the single env and the native vector env.
+
+:class:`PlantBatch` holds the state of N aircraft as struct-of-arrays and advances the
+active ones by one control step with one compiled call (:func:`_step_kernel`).  The single
+environment is a batch of one, so the single and the vector env run literally the same
+code, which is what makes "vector env == N single envs" hold bit for bit.
+
+Per control step and aircraft (all inside the kernel):
+
+1. the normalised action is mapped onto the travel (0 ↦ neutral, ±1 ↦ the stops);
+2. the Dryden gust filter advances once (zero-order hold over the step);
+3. for each of ``substeps`` integration steps: servo lag (exact exponential) and rate limit,
+   travel limit, faults (:func:`otter_gym.faults.apply_faults_jit`), icing drift of the
+   coefficients, then one RK4 step of :func:`otter_gym.dynamics._xdot`;
+4. loss-of-control check on the true state (a non-finite state is never returned);
+5. reference, scored envelope (widened at fault onsets), measurement noise, reward, cost.
+
+Random numbers are drawn by numpy from each aircraft's own generator into a per-aircraft
+buffer (:attr:`PlantBatch.noise`), refilled in chunks; the kernel only reads them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numba import prange
+
+from ..dynamics import COEFFICIENT_NAMES, ActuatorParams, TwinOtterParams, rk4_jit
+from ..faults import F_KIND, F_ONSET, F_SEEN, FAULT_ROW, apply_faults_jit, pack_faults
+from ..performance import closed_form_jit, envelope_rates
+from ..references import REFERENCE_ROW, reference_jit
+
+DEG = math.pi / 180.0
+
+# --- float state columns --------------------------------------------------------------------
+S_V, S_ALPHA, S_THETA, S_Q = 0, 1, 2, 3
+S_POS1, S_POS2 = 4, 5  # actuator (surface before faults) positions [rad]
+S_PREV1, S_PREV2 = 6, 7  # last normalised action
+S_GUST1, S_GUST2 = 8, 9  # Dryden filter state
+S_TIME = 10
+S_ETA_UP, S_ETA_LO, S_T_ANCHOR, S_LAM_A, S_LAM_B = 11, 12, 13, 14, 15
+N_STATE = 16
+
+# --- per-episode configuration columns --------------------------------------------------------
+C_WIDTH, C_FAULT_ETA, C_FAULT_LAM_A, C_FAULT_LAM_B = 0, 1, 2, 3
+C_ICE_SEV, C_ICE_RAMP = 4, 5
+C_NOISE = 6  # 6..9 sensor noise std V, alpha, theta, q
+C_AD = 10  # 10..13 Dryden Ad (row major)
+C_LD = 14  # 14..17 Dryden Ld
+C_CW = 18  # 18..19 Dryden output row
+C_TURB = 20  # 1.0 if turbulence is on
+C_COEF0 = 21  # 21..34 coefficients at t = 0
+N_CONFIG = C_COEF0 + len(COEFFICIENT_NAMES)
+
+# --- integer state columns --------------------------------------------------------------------
+I_STEP, I_MAX_STEPS, I_NOISE_IDX, I_LOSS, I_USES_NOISE = 0, 1, 2, 3, 4
+N_INT = 5
+
+# --- info columns -----------------------------------------------------------------------------
+O_V, O_ALPHA, O_THETA, O_Q, O_TIME, O_REF, O_ERROR, O_LOWER, O_UPPER, O_COST = range(10)
+O_ELEV1, O_ELEV2, O_LOSS, O_FAULT_EVENT = 10, 11, 12, 13
+N_INFO = 14
+
+NOISE_CHANNELS = 6  # 2 gust + 4 sensors
+NOISE_CHUNK = 256
+
+_ICING_IDX = np.array([COEFFICIENT_NAMES.index(n) for n in ("Cz1", "Cm1", "Cm4")])
+
+LOSS_REASONS = (
+    None,
+    "airspeed below the credible range",
+    "airspeed above the credible range",
+    "angle of attack below the credible range",
+    "angle of attack above the credible range",
+    "pitch angle beyond the credible range",
+    "non-finite state",
+)
+
+OBSERVATION_NAMES = (
+    "airspeed_mps",
+    "alpha_rad",
+    "theta_rad",
+    "pitch_rate_rad_s",
+    "theta_ref_rad",
+    "theta_ref_rate_rad_s",
+    "theta_ref_accel_rad_s2",
+    "tracking_error_rad",
+    "bound_lower_rad",
+    "bound_upper_rad",
+    "time_s",
+    "last_action_segment1",
+    "last_action_segment2",
+)
+OBS_LOW = np.array([0, -math.pi / 2, -math.pi, -20, -math.pi / 2, -10, -100, -2 * math.pi, -math.pi, 0, 0, -1, -1],
+                   dtype=np.float32)  # fmt: skip
+OBS_HIGH = np.array([200, math.pi / 2, math.pi, 20, math.pi / 2, 10, 100, 2 * math.pi, 0, math.pi, 1e4, 1, 1],
+                    dtype=np.float32)  # fmt: skip
+N_OBS = len(OBSERVATION_NAMES)
+
+
+@numba.njit(cache=True, inline="always")
+def _envelope(F, C, FA, i, t):
+    """Scored envelope at time t: widen at fault onsets ≤ t not yet seen, then evaluate."""
+    event = 0.0
+    for k in range(FA.shape[1]):
+        if FA[i, k, F_KIND] != 0.0 and FA[i, k, F_SEEN] == 0.0 and FA[i, k, F_ONSET] <= t:
+            tf = FA[i, k, F_ONSET]
+            dt_a = tf - F[i, S_T_ANCHOR]
+            eu = closed_form_jit(F[i, S_ETA_UP], dt_a, F[i, S_LAM_A], F[i, S_LAM_B])
+            el = closed_form_jit(F[i, S_ETA_LO], dt_a, F[i, S_LAM_A], F[i, S_LAM_B])
+            F[i, S_ETA_UP] = max(eu, C[i, C_FAULT_ETA])
+            F[i, S_ETA_LO] = max(el, C[i, C_FAULT_ETA])
+            F[i, S_T_ANCHOR] = tf
+            F[i, S_LAM_A] = C[i, C_FAULT_LAM_A]
+            F[i, S_LAM_B] = C[i, C_FAULT_LAM_B]
+            FA[i, k, F_SEEN] = 1.0
+            event = 1.0
+    dt_a = t - F[i, S_T_ANCHOR]
+    w = C[i, C_WIDTH]
+    upper = w + closed_form_jit(F[i, S_ETA_UP], dt_a, F[i, S_LAM_A], F[i, S_LAM_B])
+    lower = -(w + closed_form_jit(F[i, S_ETA_LO], dt_a, F[i, S_LAM_A], F[i, S_LAM_B]))
+    return lower, upper, event
+
+
+@numba.njit(cache=True, inline="always")
+def _observe(F, C, R, FA, I, NB, i, obs, info, obs_low, obs_high):
+    """Write observation and info for aircraft i at its current time (noise: next buffer row)."""
+    t = F[i, S_TIME]
+    r, rd, rdd = reference_jit(t, R[i])
+    lower, upper, event = _envelope(F, C, FA, i, t)
+    e = F[i, S_THETA] - r
+    mV = F[i, S_V]
+    ma = F[i, S_ALPHA]
+    mth = F[i, S_THETA]
+    mq = F[i, S_Q]
+    if I[i, I_USES_NOISE] != 0:
+        row = I[i, I_NOISE_IDX]
+        mV += C[i, C_NOISE + 0] * NB[i, row, 2]
+        ma += C[i, C_NOISE + 1] * NB[i, row, 3]
+        mth += C[i, C_NOISE + 2] * NB[i, row, 4]
+        mq += C[i, C_NOISE + 3] * NB[i, row, 5]
+        I[i, I_NOISE_IDX] = row + 1
+    vals = (mV, ma, mth, mq, r, rd, rdd, mth - r, lower, upper, t, F[i, S_PREV1], F[i, S_PREV2])
+    for j in range(len(vals)):
+        v = vals[j]
+        lo = obs_low[j]
+        hi = obs_high[j]
+        obs[i, j] = lo if v < lo else (hi if v > hi else v)
+    info[i, O_V] = F[i, S_V]
+    info[i, O_ALPHA] = F[i, S_ALPHA]
+    info[i, O_THETA] = F[i, S_THETA]
+    info[i, O_Q] = F[i, S_Q]
+    info[i, O_TIME] = t
+    info[i, O_REF] = r
+    info[i, O_ERROR] = e
+    info[i, O_LOWER] = lower
+    info[i, O_UPPER] = upper
+    info[i, O_COST] = 1.0 if (e >= upper or e <= lower) else 0.0
+    info[i, O_LOSS] = I[i, I_LOSS]
+    info[i, O_FAULT_EVENT] = event
+    return e, lower, upper
+
+
+def _make_step_kernel(parallel: bool):
+    loop = prange if parallel else range
+
+    def step_kernel(active, action, F, C, CN, R, FA, I, NB, phys, d, act, dt, substeps, limits,
+                    weights, obs_low, obs_high, obs, info, reward, terminated, truncated):  # fmt: skip
+        n = F.shape[0]
+        h = dt / substeps
+        dmin, dmax, rate, tau = act[0], act[1], act[2], act[3]
+        lag = 1.0 - math.exp(-h / tau) if tau > 0.0 else 1.0
+        max_move = rate * h
+        for i in loop(n):
+            if not active[i]:
+                continue
+            a1 = action[i, 0]
+            a2 = action[i, 1]
+            c1 = a1 * dmax if a1 >= 0.0 else -a1 * dmin
+            c2 = a2 * dmax if a2 >= 0.0 else -a2 * dmin
+            V = F[i, S_V]
+            al = F[i, S_ALPHA]
+            th = F[i, S_THETA]
+            q = F[i, S_Q]
+            p1 = F[i, S_POS1]
+            p2 = F[i, S_POS2]
+            t0 = F[i, S_TIME]
+            # Dryden gust, held over the control step
+            wg = 0.0
+            if I[i, I_USES_NOISE] != 0:
+                row = I[i, I_NOISE_IDX]
+                if C[i, C_TURB] != 0.0:
+                    s1 = F[i, S_GUST1]
+                    s2 = F[i, S_GUST2]
+                    x1 = NB[i, row, 0]
+                    x2 = NB[i, row, 1]
+                    n1 = C[i, C_AD + 0] * s1 + C[i, C_AD + 1] * s2 + C[i, C_LD + 0] * x1 + C[i, C_LD + 1] * x2
+                    n2 = C[i, C_AD + 2] * s1 + C[i, C_AD + 3] * s2 + C[i, C_LD + 2] * x1 + C[i, C_LD + 3] * x2
+                    F[i, S_GUST1] = n1
+                    F[i, S_GUST2] = n2
+                    wg = C[i, C_CW + 0] * n1 + C[i, C_CW + 1] * n2
+            u1 = 0.0
+            u2 = 0.0
+            coef = CN[i]
+            sev = C[i, C_ICE_SEV]
+            for s in range(substeps):
+                t = t0 + s * h
+                # servo: exact first-order lag over h, then rate and travel limits
+                m1 = (c1 - p1) * lag
+                m2 = (c2 - p2) * lag
+                m1 = max(-max_move, min(max_move, m1))
+                m2 = max(-max_move, min(max_move, m2))
+                # snap when within 1e-12 rad: an exponential approach never lands and would
+                # otherwise decay into subnormal numbers (slow arithmetic, odd-looking infos)
+                p1 = c1 if abs(c1 - p1 - m1) < 1e-12 else max(dmin, min(dmax, p1 + m1))
+                p2 = c2 if abs(c2 - p2 - m2) < 1e-12 else max(dmin, min(dmax, p2 + m2))
+                u1 = apply_faults_jit(t, p1, 0.0, FA[i])
+                u2 = apply_faults_jit(t, p2, 1.0, FA[i])
+                if sev != 0.0:
+                    f = 1.0 - sev * min(t / C[i, C_ICE_RAMP], 1.0)
+                    for k in _ICING_IDX:
+                        coef[k] = C[i, C_COEF0 + k] * f
+                V, al, th, q = rk4_jit(V, al, th, q, d[0] * u1 + d[1] * u2, wg / V, phys, coef, h)
+            # loss of control on the true state; never hand back a non-finite state
+            code = 0
+            if not (math.isfinite(V) and math.isfinite(al) and math.isfinite(th) and math.isfinite(q)):
+                code = 6
+                V = F[i, S_V]
+                al = F[i, S_ALPHA]
+                th = F[i, S_THETA]
+                q = F[i, S_Q]
+            elif V < limits[0]:
+                code = 1
+            elif V > limits[1]:
+                code = 2
+            elif al < limits[2]:
+                code = 3
+            elif al > limits[3]:
+                code = 4
+            elif abs(th) > limits[4]:
+                code = 5
+            F[i, S_V] = V
+            F[i, S_ALPHA] = al
+            F[i, S_THETA] = th
+            F[i, S_Q] = q
+            F[i, S_POS1] = p1
+            F[i, S_POS2] = p2
+            prev1 = F[i, S_PREV1]
+            prev2 = F[i, S_PREV2]
+            F[i, S_PREV1] = a1
+            F[i, S_PREV2] = a2
+            I[i, I_STEP] += 1
+            F[i, S_TIME] = I[i, I_STEP] * dt  # exact multiples of dt, no accumulated round-off
+            I[i, I_LOSS] = code
+            e, lower, upper = _observe(F, C, R, FA, I, NB, i, obs, info, obs_low, obs_high)
+            info[i, O_ELEV1] = u1
+            info[i, O_ELEV2] = u2
+            # reward (see the env docstring): in [-(1 + w_viol + w_chatter), 1]
+            half = upper if e >= 0.0 else -lower
+            margin = abs(e) / half
+            outside = info[i, O_COST]
+            chatter = ((a1 - prev1) * (a1 - prev1) + (a2 - prev2) * (a2 - prev2)) * 0.125
+            reward[i] = 1.0 - min(margin, 1.0) - weights[0] * outside - weights[1] * chatter
+            terminated[i] = code != 0
+            truncated[i] = code == 0 and I[i, I_STEP] >= I[i, I_MAX_STEPS]
+
+    return step_kernel
+
+
+_step_serial = numba.njit(cache=True)(_make_step_kernel(False))
+_step_parallel = numba.njit(cache=True, parallel=True)(_make_step_kernel(True))
+
+
+@numba.njit(cache=True)
+def _observe_kernel(mask, F, C, R, FA, I, NB, obs_low, obs_high, obs, info):
+    for i in range(F.shape[0]):
+        if mask[i]:
+            _observe(F, C, R, FA, I, NB, i, obs, info, obs_low, obs_high)
+            info[i, O_ELEV1] = F[i, S_POS1]
+            info[i, O_ELEV2] = F[i, S_POS2]
+
+
+class PlantBatch:
+    """State of N aircraft and the compiled transition that advances them.
+
+    Parameters
+    ----------
+    n : int
+        Number of aircraft.
+    params, actuator :
+        Nominal plant and actuator parameters (episodes scale the coefficients).
+    dt : float
+        Control step [s]; ``substeps`` RK4 steps of ``dt/substeps`` are taken per control step.
+    max_faults : int
+        Fault slots per aircraft.
+    """
+
+    PARALLEL_THRESHOLD = 256
+
+    def __init__(self, n, params: TwinOtterParams, actuator: ActuatorParams, dt: float, substeps: int,
+                 limits, reward_weights, max_faults: int = 4):  # fmt: skip
+        self.n = n
+        self.params = params
+        self.actuator = actuator
+        self.dt = float(dt)
+        self.substeps = int(substeps)
+        self.F = np.zeros((n, N_STATE))
+        self.C = np.zeros((n, N_CONFIG))
+        self.CN = np.zeros((n, len(COEFFICIENT_NAMES)))
+        self.R = np.zeros((n, REFERENCE_ROW))
+        self.FA = np.zeros((n, max_faults, FAULT_ROW))
+        self.I = np.zeros((n, N_INT), dtype=np.int64)
+        self.NB = np.zeros((n, NOISE_CHUNK, NOISE_CHANNELS), dtype=np.float32)
+        self.phys = params.physical_array()
+        self.d = np.array(params.d, dtype=np.float64)
+        self.act = np.array([actuator.min_deflection_rad, actuator.max_deflection_rad,
+                             actuator.rate_limit_rad_s, actuator.servo_time_constant_s])  # fmt: skip
+        self.limits = np.array([limits.min_airspeed_mps, limits.max_airspeed_mps, limits.min_alpha_deg * DEG,
+                                limits.max_alpha_deg * DEG, limits.max_abs_pitch_deg * DEG])  # fmt: skip
+        self.weights = np.array(reward_weights, dtype=np.float64)
+        self._step = _step_parallel if n >= self.PARALLEL_THRESHOLD else _step_serial
+        self._coef_nominal = params.coefficient_array()
+
+    # -- episode set-up (python, per aircraft) -------------------------------------------------
+    def load_episode(self, i: int, ep, rng: np.random.Generator, dryden) -> None:
+        """Write episode ``ep`` (an :class:`~otter_gym.scenarios.EpisodeSpec`) into row ``i``."""
+        from ..disturbances import SENSOR_NOISE_STD
+
+        F, C = self.F[i], self.C[i]
+        F[:] = 0.0
+        F[S_V:S_Q + 1] = ep.initial_state
+        F[S_POS1] = F[S_POS2] = ep.trim_deflection_rad
+        F[S_PREV1:S_PREV2 + 1] = self.actuator.to_action(ep.trim_deflection_rad)
+        env = ep.envelope
+        w = env.final_half_width_deg * DEG
+        e0 = ep.initial_error_rad
+        side = max(abs(e0) / env.initial_fraction, w)
+        other = max(env.initial_other_side_deg * DEG, w)
+        F[S_ETA_UP] = (side if e0 >= 0 else other) - w
+        F[S_ETA_LO] = (other if e0 >= 0 else side) - w
+        knee = env.knee_deg * DEG
+        F[S_LAM_A], F[S_LAM_B] = envelope_rates(env.settle_s, knee)
+        C[:] = 0.0
+        C[C_WIDTH] = w
+        C[C_FAULT_ETA] = max(env.fault_half_width_deg * DEG - w, 0.0)
+        C[C_FAULT_LAM_A], C[C_FAULT_LAM_B] = envelope_rates(env.fault_settle_s, knee)
+        C[C_ICE_SEV] = ep.icing.severity
+        C[C_ICE_RAMP] = ep.icing.ramp_s
+        if ep.sensor_noise:
+            C[C_NOISE:C_NOISE + 4] = SENSOR_NOISE_STD
+        coef0 = self._coef_nominal * np.asarray(ep.parameter_scale)
+        C[C_COEF0:C_COEF0 + coef0.size] = coef0
+        self.CN[i] = coef0
+        self.R[i] = ep.reference.pack(ep.theta_trim_rad)
+        self.FA[i] = pack_faults(ep.faults, self.FA.shape[1])
+        self.I[i] = 0
+        self.I[i, I_MAX_STEPS] = round(ep.duration_s / self.dt)
+        turbulent = dryden is not None
+        uses_noise = turbulent or ep.sensor_noise
+        self.I[i, I_USES_NOISE] = int(uses_noise)
+        if turbulent:
+            C[C_TURB] = 1.0
+            C[C_AD:C_AD + 4] = dryden.Ad.ravel()
+            C[C_LD:C_LD + 4] = dryden.Ld.ravel()
+            C[C_CW:C_CW + 2] = dryden.C
+            F[S_GUST1:S_GUST2 + 1] = np.linalg.cholesky(dryden.P0) @ rng.standard_normal(2)
+        if uses_noise:
+            self.refill(i, rng)
+
+    def refill(self, i: int, rng: np.random.Generator) -> None:
+        """Draw the next chunk of standard normals for aircraft ``i`` from its generator."""
+        rng.standard_normal(dtype=np.float32, out=self.NB[i])
+        self.I[i, I_NOISE_IDX] = 0
+
+    def needs_refill(self) -> np.ndarray:
+        """Indices of aircraft whose noise buffer is used up (checked before every step)."""
+        return np.flatnonzero(self.I[:, I_NOISE_IDX] >= NOISE_CHUNK)
+
+    # -- the transition ----------------------------------------------------------------------
+    def step(self, active, action, obs, info, reward, terminated, truncated) -> None:
+        """Advance the ``active`` aircraft by one control step with normalised ``action``."""
+        self._step(active, action, self.F, self.C, self.CN, self.R, self.FA, self.I, self.NB, self.phys,
+                   self.d, self.act, self.dt, self.substeps, self.limits, self.weights, OBS_LOW, OBS_HIGH,
+                   obs, info, reward, terminated, truncated)  # fmt: skip
+
+    def observe(self, mask, obs, info) -> None:
+        """Observation and info of the masked aircraft at their current time (after a reset)."""
+        _observe_kernel(mask, self.F, self.C, self.R, self.FA, self.I, self.NB, OBS_LOW, OBS_HIGH, obs, info)

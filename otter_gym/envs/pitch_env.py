@@ -1,0 +1,234 @@
+"""``otter_gym/TwinOtterPitch-v0``: the single-aircraft Gymnasium environment."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ..scenarios import EpisodeSpec, LossOfControlLimits, Scenario
+from . import kernel as K
+from .common import DEFAULT_REWARD_WEIGHTS, PlantConfig, active_faults, loss_reason
+
+DEG = math.pi / 180.0
+
+
+class TwinOtterPitchEnv(gym.Env):
+    r"""Pitch-attitude tracking for a Twin Otter with randomized elevator faults.
+
+    ## Description
+
+    The longitudinal dynamics of the DHC-6 Twin Otter at 5000 m (Bai et al., *Aerospace*
+    2025, 12(4), 311; ``shared/design/MODEL.md``) with two independently actuated elevator
+    segments.  The task is to make the pitch angle θ track a reference θr while the tracking
+    error e = θ − θr stays inside a prescribed envelope that starts wide enough for any
+    initial error, shrinks in fixed time to ±0.5°, and widens at each fault onset.  Episodes
+    are drawn from a scenario suite (``scenario=``): actuator faults (loss of effectiveness,
+    stuck or floating segments), coefficient errors and icing drift, Dryden turbulence,
+    sensor noise and random initial errors.  The controller never observes the faults.
+
+    ## Action Space
+
+    ``Box(-1, 1, (2,), float32)``: one command per elevator segment, mapped onto the travel
+    −26°…+14° (0 ↦ neutral, −1 ↦ −26° trailing edge up, +1 ↦ +14° trailing edge down).
+    The surfaces follow through a 20 ms servo lag and a 40°/s rate limit (assumptions, see
+    :class:`~otter_gym.dynamics.ActuatorParams`).  Out-of-range finite actions are clipped.
+
+    | Num | Action                      | Min | Max |
+    |-----|-----------------------------|-----|-----|
+    | 0   | segment 1 command (d1 = 0.6)| -1  | 1   |
+    | 1   | segment 2 command (d2 = 0.4)| -1  | 1   |
+
+    ## Observation Space
+
+    ``Box(float32, (13,))``; names in ``env.unwrapped.observation_names``.  Measured signals
+    carry sensor noise when the episode has it; nothing reveals the faults.
+
+    | Num | Observation              | Unit  | Min   | Max  |
+    |-----|--------------------------|-------|-------|------|
+    | 0   | airspeed V (measured)    | m/s   | 0     | 200  |
+    | 1   | angle of attack α (meas.)| rad   | -π/2  | π/2  |
+    | 2   | pitch angle θ (measured) | rad   | -π    | π    |
+    | 3   | pitch rate q (measured)  | rad/s | -20   | 20   |
+    | 4   | reference θr             | rad   | -π/2  | π/2  |
+    | 5   | reference rate θ̇r        | rad/s | -10   | 10   |
+    | 6   | reference accel. θ̈r      | rad/s²| -100  | 100  |
+    | 7   | tracking error θ − θr (measured) | rad | -2π | 2π |
+    | 8   | envelope lower bound     | rad   | -π    | 0    |
+    | 9   | envelope upper bound     | rad   | 0     | π    |
+    | 10  | time since reset         | s     | 0     | 1e4  |
+    | 11  | last action, segment 1   | -     | -1    | 1    |
+    | 12  | last action, segment 2   | -     | -1    | 1    |
+
+    ## Rewards
+
+    With the true error e, the envelope side h (upper for e ≥ 0, −lower otherwise), the
+    violation indicator c = ``info["cost"]`` and the action change Δa:
+
+    ``r = 1 − min(|e|/h, 1) − w_v·c − w_c·|Δa|²/8``, default ``(w_v, w_c) = (1.0, 0.1)``,
+
+    so r ∈ [−1 − w_v − w_c, 1]: 1 for perfect tracking, 0 at the envelope, and lower still
+    outside it or when the command chatters.  Loss of control ends the episode and so forfeits
+    the remaining (mostly positive) reward.
+
+    ## Starting State
+
+    Drawn from the scenario: a trim of the *true* (possibly mis-modelled) aircraft at the
+    operating pitch θ_trim, with θ(0) = θr(0) + e(0), V, α at trim, q = 0 and both
+    segments at the trim deflection.  ``reset(options=...)`` overrides any of
+    ``initial_state``, ``initial_error_deg``, ``faults``, ``reference``, ``turbulence``,
+    ``sensor_noise``, ``parameter_scale``, ``icing``, ``theta_trim_deg``, ``duration_s``
+    (see :func:`otter_gym.scenarios.apply_options`).
+
+    ## Episode End
+
+    * Termination — loss of control: V outside 50–95 m/s, α outside −10°…15°, |θ| > 45° or
+      a non-finite state; ``info["loss_of_control"]`` says which.
+    * Truncation — the scenario's duration (20 s by default) has elapsed.
+
+    ## Info
+
+    Every step: ``state`` (true [V, α, θ, q]), ``time``, ``reference``, ``error`` (true
+    θ − θr), ``bound_lower``, ``bound_upper``, ``cost`` (1.0 outside the envelope), ``elevator``
+    (applied segment deflections after faults, limits and lag), ``faults`` (active ones),
+    ``loss_of_control`` (None or the reason), and ``episode`` (the drawn episode, on reset).
+
+    ## Arguments
+
+    ``gym.make("otter_gym/TwinOtterPitch-v0", scenario="standard", render_mode=None,
+    dt=0.01, substeps=1, params=None, actuator=None, limits=None, reward_weights=(1.0, 0.1),
+    max_duration_s=120.0)``
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 25}
+
+    def __init__(
+        self,
+        scenario: str | Scenario = "standard",
+        render_mode: str | None = None,
+        dt: float = 0.01,
+        substeps: int = 1,
+        params=None,
+        actuator=None,
+        limits: LossOfControlLimits | None = None,
+        reward_weights: tuple[float, float] = DEFAULT_REWARD_WEIGHTS,
+        max_duration_s: float = 120.0,
+    ):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+        self.config = PlantConfig(scenario, dt, substeps, params, actuator, limits, reward_weights, max_duration_s)
+        self.render_mode = render_mode
+        self.observation_names = K.OBSERVATION_NAMES
+        self.observation_space = spaces.Box(K.OBS_LOW, K.OBS_HIGH, dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self._batch = self.config.make_batch(1)
+        self._active = np.ones(1, dtype=np.bool_)
+        self._obs = np.zeros((1, K.N_OBS), dtype=np.float32)
+        self._info = np.zeros((1, K.N_INFO))
+        self._reward = np.zeros(1)
+        self._term = np.zeros(1, dtype=np.bool_)
+        self._trunc = np.zeros(1, dtype=np.bool_)
+        self.episode: EpisodeSpec | None = None
+        self._faults: list[dict] = []
+        self._renderer = None
+        self._history: list[np.ndarray] = []
+
+    # -- what the controllers may read -----------------------------------------------------
+    @property
+    def dt(self) -> float:
+        """Control step [s]."""
+        return self.config.dt
+
+    @property
+    def params(self):
+        """The *nominal* plant parameters (what a model-based controller may know)."""
+        return self.config.params
+
+    @property
+    def actuator(self):
+        """Actuator travel, rate limit and lag (known to the designer)."""
+        return self.config.actuator
+
+    @property
+    def scenario(self) -> Scenario:
+        return self.config.scenario
+
+    # -- gymnasium API ------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        ep = self.config.draw_episode(self.np_random, options)
+        self.config.load(self._batch, 0, ep, self.np_random)
+        self.episode = ep
+        self._batch.observe(self._active, self._obs, self._info)
+        self._faults = active_faults(ep, 0.0)
+        self._history = []
+        info = self._make_info()
+        info["episode"] = ep.describe()
+        self._record()
+        if self.render_mode == "human":
+            self.render()
+        return self._obs[0].copy(), info
+
+    def step(self, action):
+        if self.episode is None:
+            raise RuntimeError("call reset() before step()")
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (2,):
+            raise ValueError(f"action must have shape (2,) (one command per elevator segment), got {a.shape}")
+        if not (math.isfinite(a[0]) and math.isfinite(a[1])):
+            raise ValueError(f"action must be finite, got {action!r}")
+        a = np.clip(a, -1.0, 1.0).reshape(1, 2)
+        if self._batch.I[0, K.I_NOISE_IDX] >= K.NOISE_CHUNK:
+            self._batch.refill(0, self.np_random)
+        self._batch.step(self._active, a, self._obs, self._info, self._reward, self._term, self._trunc)
+        if self._info[0, K.O_FAULT_EVENT]:
+            self._faults = active_faults(self.episode, self._info[0, K.O_TIME])
+        self._record()
+        if self.render_mode == "human":
+            self.render()
+        return self._obs[0].copy(), float(self._reward[0]), bool(self._term[0]), bool(self._trunc[0]), self._make_info()
+
+    def _make_info(self) -> dict[str, Any]:
+        row = self._info[0]
+        return {
+            "state": row[K.O_V:K.O_Q + 1].copy(),
+            "time": float(row[K.O_TIME]),
+            "reference": float(row[K.O_REF]),
+            "error": float(row[K.O_ERROR]),
+            "bound_lower": float(row[K.O_LOWER]),
+            "bound_upper": float(row[K.O_UPPER]),
+            "cost": float(row[K.O_COST]),
+            "elevator": row[K.O_ELEV1:K.O_ELEV2 + 1].copy(),
+            "faults": list(self._faults),
+            "loss_of_control": loss_reason(row[K.O_LOSS]),
+        }
+
+    # -- rendering ----------------------------------------------------------------------------
+    def _record(self) -> None:
+        if self.render_mode is not None:
+            self._history.append(self._info[0].copy())
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        if self.episode is None:
+            raise RuntimeError("call reset() before render()")
+        if self._renderer is None:
+            from .rendering import PitchRenderer
+
+            self._renderer = PitchRenderer(self.render_mode, self.actuator)
+        return self._renderer.draw(np.asarray(self._history), self.episode)
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_renderer"] = None  # matplotlib figures do not pickle; re-created on demand
+        return state

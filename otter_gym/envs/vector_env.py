@@ -1,0 +1,209 @@
+"""The native batched vector env (``gym.make_vec(..., vectorization_mode="vector_entry_point")``)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from ..scenarios import EpisodeSpec, LossOfControlLimits, Scenario
+from . import kernel as K
+from .common import DEFAULT_REWARD_WEIGHTS, PlantConfig, active_faults
+
+_INFO_SCALARS = {
+    "time": K.O_TIME,
+    "reference": K.O_REF,
+    "error": K.O_ERROR,
+    "bound_lower": K.O_LOWER,
+    "bound_upper": K.O_UPPER,
+    "cost": K.O_COST,
+}
+
+
+class TwinOtterPitchVectorEnv(VectorEnv):
+    """N Twin Otters advanced by one compiled call per step (numba, parallel over cores).
+
+    Each sub-environment ``i`` has its own generator, seeded ``seed + i`` by
+    ``reset(seed=seed)`` exactly as :class:`gymnasium.vector.SyncVectorEnv` seeds its copies,
+    and runs the same transition as :class:`~otter_gym.envs.TwinOtterPitchEnv`, so the batch
+    reproduces N single environments step for step and bit for bit (a test checks it).
+
+    Autoreset follows Gymnasium 1.x ``AutoresetMode.NEXT_STEP``: the step after an episode
+    ends resets that sub-environment, returning its first observation with reward 0 and
+    ``terminated = truncated = False``; that step's action is ignored.
+
+    ``info`` holds arrays over the batch with the keys of the single env (``state`` (N, 4),
+    ``time``, ``reference``, ``error``, ``bound_lower``, ``bound_upper``, ``cost``,
+    ``elevator`` (N, 2), ``faults`` and ``loss_of_control`` as object arrays), each with its
+    ``_key`` mask; ``episode`` appears, masked, for the sub-environments that were reset.
+
+    ``reset(options=...)`` applies the same options to every sub-environment, and accepts
+    Gymnasium's ``reset_mask`` to reset only some.
+    """
+
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        scenario: str | Scenario = "standard",
+        render_mode: str | None = None,
+        dt: float = 0.01,
+        substeps: int = 1,
+        params=None,
+        actuator=None,
+        limits: LossOfControlLimits | None = None,
+        reward_weights: tuple[float, float] = DEFAULT_REWARD_WEIGHTS,
+        max_duration_s: float = 120.0,
+    ):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if render_mode is not None:
+            raise ValueError(
+                f"the vector env does not render (got render_mode={render_mode!r}); render a single env instead"
+            )
+        self.num_envs = int(num_envs)
+        self.render_mode = render_mode
+        self.config = PlantConfig(scenario, dt, substeps, params, actuator, limits, reward_weights, max_duration_s)
+        self.observation_names = K.OBSERVATION_NAMES
+        self.single_observation_space = spaces.Box(K.OBS_LOW, K.OBS_HIGH, dtype=np.float32)
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        n = self.num_envs
+        self._batch = self.config.make_batch(n)
+        self._rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(n)]
+        self.episodes: list[EpisodeSpec | None] = [None] * n
+        self._faults = np.empty(n, dtype=object)
+        self._faults[:] = [[] for _ in range(n)]
+        self._autoreset = np.zeros(n, dtype=np.bool_)
+        self._started = False
+        self._true = np.ones(n, dtype=np.bool_)
+
+    # -- what the controllers may read (same as the single env) --------------------------------
+    @property
+    def dt(self) -> float:
+        return self.config.dt
+
+    @property
+    def params(self):
+        return self.config.params
+
+    @property
+    def actuator(self):
+        return self.config.actuator
+
+    @property
+    def scenario(self) -> Scenario:
+        return self.config.scenario
+
+    # -- gymnasium API ------------------------------------------------------------------------
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
+        n = self.num_envs
+        options = dict(options) if options else {}
+        mask = options.pop("reset_mask", None)
+        if mask is None:
+            mask = np.ones(n, dtype=np.bool_)
+        elif not (isinstance(mask, np.ndarray) and mask.dtype == np.bool_ and mask.shape == (n,)):
+            raise ValueError(f"options['reset_mask'] must be a bool numpy array of shape ({n},)")
+        elif not self._started and not mask.all():
+            raise ValueError("the first reset must reset every sub-environment (reset_mask all True)")
+        if seed is None:
+            seeds = [None] * n
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            seeds = [int(seed) + i for i in range(n)]
+        elif isinstance(seed, (list, tuple)) and len(seed) == n:
+            seeds = list(seed)
+        else:
+            raise ValueError(f"seed must be None, an int, or a list of {n} ints/None, got {seed!r}")
+        idx = np.flatnonzero(mask)
+        for i in idx:
+            if seeds[i] is not None:
+                self._rngs[i] = seeding.np_random(seeds[i])[0]
+        episodes = self._reset_envs(idx, options or None)
+        self._started = True
+        self._autoreset[idx] = False
+        obs = np.empty((n, K.N_OBS), dtype=np.float32)
+        info = np.empty((n, K.N_INFO))
+        self._batch.observe(mask, obs, info)
+        infos = self._make_info(info, mask)
+        self._add_episodes(infos, idx, episodes)
+        return obs, infos
+
+    def _reset_envs(self, idx, options) -> list[EpisodeSpec]:
+        eps = []
+        for i in idx:
+            rng = self._rngs[i]
+            ep = self.config.draw_episode(rng, options)
+            self.config.load(self._batch, int(i), ep, rng)
+            self.episodes[i] = ep
+            self._faults[i] = active_faults(ep, 0.0)
+            eps.append(ep)
+        return eps
+
+    def step(self, actions):
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        n = self.num_envs
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (n, 2):
+            raise ValueError(f"actions must have shape ({n}, 2) (num_envs x elevator segments), got {a.shape}")
+        if not np.isfinite(a).all():
+            bad = np.flatnonzero(~np.isfinite(a).all(axis=1))
+            raise ValueError(f"actions must be finite; non-finite rows: {bad[:10].tolist()}")
+        a = np.clip(a, -1.0, 1.0)
+        batch = self._batch
+        for i in batch.needs_refill():
+            batch.refill(int(i), self._rngs[i])
+        resetting = self._autoreset
+        any_reset = bool(resetting.any())
+        active = ~resetting if any_reset else self._true
+        obs = np.empty((n, K.N_OBS), dtype=np.float32)
+        info = np.empty((n, K.N_INFO))
+        reward = np.zeros(n)
+        term = np.zeros(n, dtype=np.bool_)
+        trunc = np.zeros(n, dtype=np.bool_)
+        batch.step(active, a, obs, info, reward, term, trunc)
+        events = np.flatnonzero(info[:, K.O_FAULT_EVENT] != 0.0)
+        for i in events:
+            if active[i]:
+                self._faults[i] = active_faults(self.episodes[i], info[i, K.O_TIME])
+        if any_reset:
+            idx = np.flatnonzero(resetting)
+            episodes = self._reset_envs(idx, None)
+            batch.observe(resetting, obs, info)
+        infos = self._make_info(info, self._true)
+        if any_reset:
+            self._add_episodes(infos, idx, episodes)
+        self._autoreset = term | trunc
+        return obs, reward, term, trunc, infos
+
+    def _make_info(self, info: np.ndarray, mask: np.ndarray) -> dict[str, Any]:
+        out: dict[str, Any] = {"state": info[:, K.O_V:K.O_Q + 1], "_state": mask}
+        for key, col in _INFO_SCALARS.items():
+            out[key] = info[:, col]
+            out["_" + key] = mask
+        out["elevator"] = info[:, K.O_ELEV1:K.O_ELEV2 + 1]
+        out["_elevator"] = mask
+        out["faults"] = self._faults.copy()
+        out["_faults"] = mask
+        loss = np.empty(self.num_envs, dtype=object)
+        codes = info[:, K.O_LOSS]
+        for i in np.flatnonzero(codes):
+            loss[i] = K.LOSS_REASONS[int(codes[i])]
+        out["loss_of_control"] = loss
+        out["_loss_of_control"] = mask
+        return out
+
+    def _add_episodes(self, infos: dict, idx, episodes) -> None:
+        ep_arr = np.empty(self.num_envs, dtype=object)
+        m = np.zeros(self.num_envs, dtype=np.bool_)
+        for i, ep in zip(idx, episodes, strict=True):
+            ep_arr[i] = ep.describe()
+            m[i] = True
+        infos["episode"] = ep_arr
+        infos["_episode"] = m

@@ -1,0 +1,207 @@
+"""Prescribed-performance mathematics shared by the scored envelope and the controllers.
+
+Everything here is elementwise numpy (works on floats and on batches) and follows
+``shared/design/CONTROLLER.md`` §1–2, i.e. Bai et al. (2025):
+
+* the fixed-time performance function ``p(t)`` (paper eq. 26);
+* the fixed-time boundary functions ``δ(t) = α + η(t)``, ``η̇ = −λa η^ιa − λb η^ιb``
+  (paper eq. 27) with Polyakov's settling-time bound and the least one;
+* the global initialisation of the boundary from the initial error (no limit on e(0));
+* the asymmetric error transformation ``z1 = T(e*) = e*/(δ² − e*²)`` (paper eqs. 5–8) and its
+  derivatives.
+
+The boundary ODE is integrated in the variable ``y = η^(1−ιb)``, in which it is Lipschitz
+(``ẏ = −(1−ιb)(λa y^r + λb)``, ``r = (ιa−ιb)/(1−ιb)``) and reaches 0 with a non-zero slope,
+so an explicit RK4 step neither overshoots below zero nor stalls near it.  For the exponents
+``(ιa, ιb) = (3/2, 1/2)`` it has the closed form used by the scored envelope::
+
+    √η(t) = √(λb/λa) · tan( max(0, arctan(√(η0 λa/λb)) − ½√(λa λb) t) ),
+
+whose settling time from any η0 is below ``π/√(λa λb)``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.special import gamma
+
+__all__ = [
+    "boundary_rate",
+    "envelope_rates",
+    "fixed_time_advance",
+    "fixed_time_decay_closed_form",
+    "global_initial_eta",
+    "inverse_transform",
+    "performance_function",
+    "settling_time_bound_least",
+    "settling_time_bound_polyakov",
+    "settling_time_from",
+    "transform",
+    "transform_partials",
+]
+
+
+# --- performance function p(t), paper eq. (26) ---------------------------------------------
+
+
+def performance_function(
+    t: ArrayLike, p0: float, p_inf: float, t_p: float, n: int = 1
+) -> tuple[NDArray, NDArray, NDArray]:
+    """Fixed-time performance function and its first two time derivatives.
+
+    ``p(t) = (p0 − p∞)((Tp − t)/Tp)^(n+2) + p∞`` for ``t < Tp``, ``p∞`` afterwards; it is
+    ``C^(n+1)`` at ``Tp``, so ``ṗ`` and ``p̈`` (needed by the exact ``α̇1``) are continuous.
+
+    Returns
+    -------
+    p, p_dot, p_ddot : ndarray
+    """
+    if not (p0 > 0 and p_inf > 0 and t_p > 0 and n >= 0):
+        raise ValueError(f"need p0 > 0, p_inf > 0, t_p > 0, n >= 0; got {p0}, {p_inf}, {t_p}, {n}")
+    t = np.asarray(t, dtype=np.float64)
+    s = np.clip((t_p - t) / t_p, 0.0, None)
+    k = n + 2
+    dp = p0 - p_inf
+    p = dp * s**k + p_inf
+    p_dot = -dp * k * s ** (k - 1) / t_p
+    p_ddot = dp * k * (k - 1) * s ** (k - 2) / t_p**2
+    return p, p_dot, p_ddot
+
+
+# --- fixed-time boundary functions, paper eq. (27) ------------------------------------------
+
+
+def boundary_rate(eta: ArrayLike, lam_a: float, lam_b: float, iota_a: float, iota_b: float) -> NDArray:
+    """``η̇ = −λa η^ιa − λb η^ιb`` for ``η ≥ 0`` (0 at η = 0)."""
+    eta = np.maximum(np.asarray(eta, dtype=np.float64), 0.0)
+    return -lam_a * eta**iota_a - lam_b * eta**iota_b
+
+
+def _check_exponents(lam_a: float, lam_b: float, iota_a: float, iota_b: float) -> None:
+    if not (lam_a > 0 and lam_b > 0):
+        raise ValueError(f"boundary rates must be > 0, got lam_a={lam_a}, lam_b={lam_b}")
+    if not (iota_a > 1 and 0 < iota_b < 1):
+        raise ValueError(f"need iota_a > 1 and 0 < iota_b < 1, got {iota_a}, {iota_b}")
+
+
+def settling_time_bound_polyakov(lam_a: float, lam_b: float, iota_a: float, iota_b: float) -> float:
+    """Polyakov (2012): ``T ≤ 1/(λa(ιa−1)) + 1/(λb(1−ιb))`` for every η(0)."""
+    _check_exponents(lam_a, lam_b, iota_a, iota_b)
+    return 1.0 / (lam_a * (iota_a - 1.0)) + 1.0 / (lam_b * (1.0 - iota_b))
+
+
+def settling_time_bound_least(lam_a: float, lam_b: float, iota_a: float, iota_b: float) -> float:
+    """The least uniform bound ``Γ(mp)Γ(mq)(λb/λa)^mp / (λb(ιa−ιb))`` (time from η = ∞)."""
+    _check_exponents(lam_a, lam_b, iota_a, iota_b)
+    mp = (1.0 - iota_b) / (iota_a - iota_b)
+    mq = (iota_a - 1.0) / (iota_a - iota_b)
+    return float(gamma(mp) * gamma(mq) * (lam_b / lam_a) ** mp / (lam_b * (iota_a - iota_b)))
+
+
+def settling_time_from(eta0: float, lam_a: float, lam_b: float, iota_a: float, iota_b: float) -> float:
+    """Exact settling time ``∫₀^η0 dη / (λa η^ιa + λb η^ιb)`` from a given η0 (by quadrature)."""
+    from scipy.integrate import quad
+
+    _check_exponents(lam_a, lam_b, iota_a, iota_b)
+    if eta0 <= 0:
+        return 0.0
+    # substitute y = η^(1-ιb) so the integrand is smooth at 0
+    k = 1.0 - iota_b
+    r = (iota_a - iota_b) / k
+    val, _ = quad(lambda y: 1.0 / (k * (lam_a * y**r + lam_b)), 0.0, eta0**k)
+    return float(val)
+
+
+def fixed_time_advance(
+    eta: ArrayLike, dt: float, lam_a: float, lam_b: float, iota_a: float, iota_b: float
+) -> NDArray:
+    """Advance ``η̇ = −λa η^ιa − λb η^ιb`` by ``dt`` (one RK4 step in ``y = η^(1−ιb)``).
+
+    ``η`` stays ≥ 0 and, once 0, stays 0: the fixed-time property is preserved exactly.
+    """
+    k = 1.0 - iota_b
+    r = (iota_a - iota_b) / k
+    y = np.maximum(np.asarray(eta, dtype=np.float64), 0.0) ** k
+
+    def f(y):
+        return -k * (lam_a * np.maximum(y, 0.0) ** r + lam_b)
+
+    k1 = f(y)
+    k2 = f(y + 0.5 * dt * k1)
+    k3 = f(y + 0.5 * dt * k2)
+    k4 = f(y + dt * k3)
+    y_new = y + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    # where y would cross 0 within the step, it is 0 (ẏ ≤ −k λb < 0 until then)
+    y_new = np.where(y > 0.0, np.maximum(y_new, 0.0), 0.0)
+    return y_new ** (1.0 / k)
+
+
+def _closed_form_core(eta0, t, lam_a, lam_b):
+    ratio = math.sqrt(lam_b / lam_a)
+    phase = np.arctan(np.sqrt(eta0) / ratio) - 0.5 * math.sqrt(lam_a * lam_b) * t
+    y = ratio * np.tan(np.maximum(phase, 0.0))
+    return y * y
+
+
+closed_form_jit = numba.njit(cache=True)(_closed_form_core)
+
+
+def fixed_time_decay_closed_form(eta0: ArrayLike, t: ArrayLike, lam_a: float, lam_b: float) -> NDArray:
+    """Exact solution of ``η̇ = −λa η^{3/2} − λb η^{1/2}`` from ``η0`` after time ``t ≥ 0``.
+
+    The scored envelope of the environments evaluates the numba twin of the same function.
+    """
+    eta0 = np.maximum(np.asarray(eta0, dtype=np.float64), 0.0)
+    return _closed_form_core(eta0, np.asarray(t, dtype=np.float64), lam_a, lam_b)
+
+
+def envelope_rates(settle_s: float, knee: float) -> tuple[float, float]:
+    """``(λa, λb)`` of the (3/2, 1/2) boundary whose uniform settling bound is ``settle_s``.
+
+    ``knee`` is the η at which both terms of η̇ are equal (λb/λa): above it the decay is
+    dominated by the fast ``η^{3/2}`` term, below it by the finite-time ``η^{1/2}`` term.
+    The least settling bound of this pair is ``π/√(λa λb)`` (Γ(½)² = π).
+    """
+    if not (settle_s > 0 and knee > 0):
+        raise ValueError(f"settle_s and knee must be > 0, got {settle_s}, {knee}")
+    lam_a = math.pi / (settle_s * math.sqrt(knee))
+    return lam_a, lam_a * knee
+
+
+# --- global initialisation and the transformation, CONTROLLER.md §1–2 -----------------------
+
+
+def global_initial_eta(e_scaled: ArrayLike, alpha_side: ArrayLike, kappa: float) -> NDArray:
+    """``η(0) = max(0, |e*(0)|/κ − α_side)``: puts e*(0) at the fraction κ of its boundary.
+
+    With this choice any initial error is admissible (the paper's "global" property).
+    """
+    if not 0 < kappa < 1:
+        raise ValueError(f"kappa must be in (0, 1), got {kappa}")
+    return np.maximum(0.0, np.abs(np.asarray(e_scaled, float)) / kappa - np.asarray(alpha_side, float))
+
+
+def transform(e_star: ArrayLike, delta: ArrayLike) -> NDArray:
+    """``z1 = T(e*) = e*/(δ² − e*²)``, mapping ``(−δ̲, δ̄)`` onto ℝ (δ chosen by the sign of e*)."""
+    e_star = np.asarray(e_star, dtype=np.float64)
+    delta = np.asarray(delta, dtype=np.float64)
+    return e_star / (delta * delta - e_star * e_star)
+
+
+def inverse_transform(z: ArrayLike, delta: ArrayLike) -> NDArray:
+    """Inverse of :func:`transform` on the branch |e*| < δ: ``e* = 2zδ²/(1 + √(1 + 4z²δ²))``."""
+    z = np.asarray(z, dtype=np.float64)
+    delta = np.asarray(delta, dtype=np.float64)
+    return 2.0 * z * delta * delta / (1.0 + np.sqrt(1.0 + 4.0 * z * z * delta * delta))
+
+
+def transform_partials(e_star: ArrayLike, delta: ArrayLike) -> tuple[NDArray, NDArray]:
+    """``(μ2, μ1) = (∂T/∂e*, ∂T/∂δ)`` so that ``ż1 = μ2 ė* + μ1 δ̇`` (paper eq. 8)."""
+    e_star = np.asarray(e_star, dtype=np.float64)
+    delta = np.asarray(delta, dtype=np.float64)
+    den = delta * delta - e_star * e_star
+    return (delta * delta + e_star * e_star) / (den * den), -2.0 * delta * e_star / (den * den)

@@ -1,0 +1,207 @@
+"""Pitch reference signals θr(t) with exact first and second derivatives.
+
+Every reference is a sum of an offset, up to :data:`MAX_SINES` sinusoids and up to
+:data:`MAX_STEPS` smoothed steps, relative to the operating point's trim pitch::
+
+    θr(t) = θ_trim + offset + Σ A_k sin(ω_k t + φ_k) + Σ Δ_j s((t − t_j)/τ)
+
+where ``s`` is the quintic smoothstep ``10τ³ − 15τ⁴ + 6τ⁵`` (C² at both ends), so θ̇r and
+θ̈r are exact and bounded — a backstepping controller needs θ̈r.  The four user-facing
+kinds (``constant``, ``sine``, ``steps``, ``random``) are all special cases, which is what
+lets one compiled kernel evaluate a batch of mixed references.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["MAX_SINES", "MAX_STEPS", "REFERENCE_KINDS", "ReferenceSpec", "reference_from_dict"]
+
+DEG = math.pi / 180.0
+MAX_SINES = 4
+MAX_STEPS = 8
+REFERENCE_KINDS = ("constant", "sine", "steps", "random")
+MAX_EXCURSION_DEG = 8.0
+"""Largest |θr − θ_trim| a reference may command (keeps V inside the credible 50–95 m/s)."""
+
+# packed row layout
+_BASE = 0
+_AMP = 1
+_FREQ = _AMP + MAX_SINES
+_PHASE = _FREQ + MAX_SINES
+_RISE = _PHASE + MAX_SINES
+_STEP_T = _RISE + 1
+_STEP_D = _STEP_T + MAX_STEPS
+REFERENCE_ROW = _STEP_D + MAX_STEPS
+
+
+def _reference_core(t, row):
+    """``(θr, θ̇r, θ̈r)`` at time ``t`` for one packed row (scalar code, numba-compiled too)."""
+    r = row[_BASE]
+    rd = 0.0
+    rdd = 0.0
+    for k in range(MAX_SINES):
+        a = row[_AMP + k]
+        if a != 0.0:
+            w = row[_FREQ + k]
+            arg = w * t + row[_PHASE + k]
+            s = math.sin(arg)
+            r += a * s
+            rd += a * w * math.cos(arg)
+            rdd -= a * w * w * s
+    tau = row[_RISE]
+    for j in range(MAX_STEPS):
+        d = row[_STEP_D + j]
+        if d != 0.0:
+            x = (t - row[_STEP_T + j]) / tau
+            if x >= 1.0:
+                r += d
+            elif x > 0.0:
+                x2 = x * x
+                r += d * x2 * x * (10.0 - 15.0 * x + 6.0 * x2)
+                rd += d * 30.0 * x2 * (1.0 - x) * (1.0 - x) / tau
+                rdd += d * 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x) / (tau * tau)
+    return r, rd, rdd
+
+
+reference_jit = numba.njit(cache=True)(_reference_core)
+
+
+@dataclass(frozen=True)
+class ReferenceSpec:
+    """A concrete reference (angles in rad, relative to the trim pitch unless ``base``)."""
+
+    kind: str = "sine"
+    offset_rad: float = 0.0
+    sines: tuple[tuple[float, float, float], ...] = ()
+    """(amplitude [rad], frequency [rad/s], phase [rad]) per component."""
+    steps: tuple[tuple[float, float], ...] = ()
+    """(time [s], increment [rad]) per smoothed step."""
+    rise_time_s: float = 1.0
+
+    def pack(self, theta_trim: float) -> NDArray[np.float64]:
+        """The kernel row for this reference around ``theta_trim`` [rad]."""
+        row = np.zeros(REFERENCE_ROW)
+        row[_BASE] = theta_trim + self.offset_rad
+        for k, (a, w, ph) in enumerate(self.sines):
+            row[_AMP + k], row[_FREQ + k], row[_PHASE + k] = a, w, ph
+        row[_RISE] = self.rise_time_s
+        for j, (tj, dj) in enumerate(self.steps):
+            row[_STEP_T + j], row[_STEP_D + j] = tj, dj
+        return row
+
+    def evaluate(self, t: ArrayLike, theta_trim: float = 0.0) -> tuple[NDArray, NDArray, NDArray]:
+        """``(θr, θ̇r, θ̈r)`` at the times ``t`` (any shape), around ``theta_trim``."""
+        row = self.pack(theta_trim)
+        ts = np.asarray(t, dtype=np.float64)
+        out = np.array([_reference_core(float(ti), row) for ti in ts.ravel()]).reshape(ts.shape + (3,))
+        return out[..., 0], out[..., 1], out[..., 2]
+
+    def max_excursion_rad(self) -> float:
+        """An upper bound of |θr − θ_trim| over all time."""
+        bound = abs(self.offset_rad) + sum(abs(a) for a, _, _ in self.sines)
+        level, worst = 0.0, 0.0
+        for _, d in sorted(self.steps):
+            level += d
+            worst = max(worst, abs(level))
+        return bound + worst
+
+
+_ALLOWED_KEYS = {
+    "constant": {"kind", "offset_deg"},
+    "sine": {"kind", "offset_deg", "amplitude_deg", "frequency_rad_s", "phase_rad"},
+    "steps": {"kind", "offset_deg", "amplitude_deg", "period_s", "rise_time_s", "times_s", "values_deg"},
+    "random": {"kind", "offset_deg", "amplitude_deg", "max_frequency_rad_s", "components"},
+}
+
+
+def _number(d: dict, key: str, default: float, lo: float, hi: float, what: str) -> float:
+    v = d.get(key, default)
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
+        raise ValueError(f"reference {key!r} must be a number, got {v!r}")
+    v = float(v)
+    if not (math.isfinite(v) and lo <= v <= hi):
+        raise ValueError(f"reference {key!r} must be {what} (in [{lo}, {hi}]), got {v!r}")
+    return v
+
+
+def reference_from_dict(d: dict, rng: np.random.Generator) -> ReferenceSpec:
+    """Build a :class:`ReferenceSpec` from the ``reference`` option of ``reset``.
+
+    Keys (angles in degrees, relative to the trim pitch):
+
+    * ``{"kind": "constant", "offset_deg": 0.0}``
+    * ``{"kind": "sine", "amplitude_deg": 1.2, "frequency_rad_s": 0.5, "phase_rad": 0.0, "offset_deg": 0.0}``
+    * ``{"kind": "steps", "amplitude_deg": 2.0, "period_s": 5.0, "rise_time_s": 1.0}`` (alternating
+      +A, −A, ... every period, starting after one period), or explicit ``"times_s"`` and
+      ``"values_deg"`` (levels reached after each step, at most 8);
+    * ``{"kind": "random", "amplitude_deg": 2.0, "max_frequency_rad_s": 1.0, "components": 3}``:
+      a smooth random signal, a sum of sinusoids drawn from ``rng``.
+
+    Raises ``ValueError`` naming the bad key and the allowed values.
+    """
+    if not isinstance(d, dict):
+        raise ValueError(f"reference must be a dict with a 'kind' key, got {d!r}")
+    kind = d.get("kind")
+    if kind not in REFERENCE_KINDS:
+        raise ValueError(f"reference kind must be one of {REFERENCE_KINDS}, got {kind!r}")
+    extra = set(d) - _ALLOWED_KEYS[kind]
+    if extra:
+        raise KeyError(
+            f"unknown key(s) {sorted(extra)} for a {kind!r} reference; allowed: {sorted(_ALLOWED_KEYS[kind])}"
+        )
+    lim = MAX_EXCURSION_DEG
+    offset = _number(d, "offset_deg", 0.0, -lim, lim, "an offset in degrees") * DEG
+    if kind == "constant":
+        spec = ReferenceSpec("constant", offset)
+    elif kind == "sine":
+        a = _number(d, "amplitude_deg", 1.2, 0.0, lim, "an amplitude in degrees") * DEG
+        w = _number(d, "frequency_rad_s", 0.5, 0.0, 5.0, "a frequency in rad/s")
+        ph = _number(d, "phase_rad", 0.0, -2 * math.pi, 2 * math.pi, "a phase in rad")
+        spec = ReferenceSpec("sine", offset, ((a, w, ph),))
+    elif kind == "steps":
+        rise = _number(d, "rise_time_s", 1.0, 0.05, 10.0, "a rise time in s")
+        if "times_s" in d or "values_deg" in d:
+            times = np.asarray(d.get("times_s", []), dtype=float)
+            values = np.asarray(d.get("values_deg", []), dtype=float)
+            if times.ndim != 1 or times.shape != values.shape or not 1 <= len(times) <= MAX_STEPS:
+                raise ValueError(
+                    f"steps reference needs 'times_s' and 'values_deg' of equal length 1..{MAX_STEPS}"
+                )
+            if not (np.all(np.isfinite(times)) and np.all(np.isfinite(values))):
+                raise ValueError("steps reference times_s and values_deg must be finite")
+            if np.any(times < 0) or np.any(np.diff(times) < rise):
+                raise ValueError("steps reference times_s must be >= 0 and at least rise_time_s apart")
+            if np.any(np.abs(values) > lim):
+                raise ValueError(f"steps reference values_deg must lie within ±{lim}°")
+            levels = np.concatenate([[0.0], values * DEG])
+            steps = tuple((float(t), float(dv)) for t, dv in zip(times, np.diff(levels), strict=True))
+        else:
+            a = _number(d, "amplitude_deg", 2.0, 0.0, lim, "an amplitude in degrees") * DEG
+            period = _number(d, "period_s", 5.0, 2 * rise, 1e3, "a period in s, at least 2 rise times")
+            steps = tuple(
+                (period * (j + 1), (a if j == 0 else 2 * a) * (1 if j % 2 == 0 else -1))
+                for j in range(MAX_STEPS)
+            )
+        spec = ReferenceSpec("steps", offset, (), steps, rise)
+    else:
+        a = _number(d, "amplitude_deg", 2.0, 0.0, lim, "an amplitude in degrees") * DEG
+        wmax = _number(d, "max_frequency_rad_s", 1.0, 0.01, 5.0, "a frequency in rad/s")
+        n = int(_number(d, "components", 3, 1, MAX_SINES, "a whole number of components"))
+        weights = rng.dirichlet(np.ones(n))
+        freqs = rng.uniform(0.1 * wmax, wmax, size=n)
+        phases = rng.uniform(0.0, 2 * math.pi, size=n)
+        # amplitudes split so that the peak never exceeds `a`; phases chosen so θr(0) is arbitrary
+        spec = ReferenceSpec(
+            "random", offset, tuple((a * float(wt), float(w), float(p)) for wt, w, p in zip(weights, freqs, phases, strict=True))
+        )
+    if spec.max_excursion_rad() > lim * DEG + 1e-12:
+        raise ValueError(
+            f"reference reaches {spec.max_excursion_rad() / DEG:.2f}° from trim; at most ±{lim}° is allowed"
+        )
+    return spec

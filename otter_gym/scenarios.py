@@ -1,0 +1,440 @@
+"""Scenarios: distributions over episodes, the named suites, and ``reset`` options.
+
+A :class:`Scenario` describes how episodes are drawn (operating point, initial tracking
+error, reference, faults, parameter uncertainty and drift, turbulence, sensor noise) and the
+scored envelope (:class:`EnvelopeSpec`, ``shared/design/SCORING.md``).  ``Scenario.sample``
+turns it into a concrete :class:`EpisodeSpec` using only the generator it is given (the env's
+``np_random``), and :func:`apply_options` overrides fields of that episode from the
+``reset(options=...)`` dict of ``API.md``.
+
+Suites (:data:`SUITES`):
+
+``paper``
+    Bai et al. (2025) Section 5.  The text says θr = 1.2 sin(0.0005 t) and x3(0) = {15, 7,
+    3, 2, 5, 8}: the extraction lost the minus signs and a decimal point.  We read it as the
+    reference ``θr = θ_trim + 1.2° sin(0.5 t)`` about the trim at α = 2° (θ_trim = −0.54°,
+    V = 77.5 m/s), initial pitch offsets e(0) ∈ {−15, −7, −3, 2, 5, 8}° (CONTROLLER.md §8),
+    and the fault "b1 = 0.7 for t > 3 s" as a 30 % loss of effectiveness of segment 1
+    (index 0).  No turbulence, noise or parameter error (the paper's "idealized conditions").
+``nominal``
+    Random operating point, reference and initial error (±10°), no faults, exact model.
+``loe``
+    As nominal plus one or two loss-of-effectiveness faults, health 0.3–0.9, onset 2–10 s.
+``stuck``
+    One segment stuck (at a trim-reachable angle or held at onset) or floating.
+``compound``
+    Faults of every kind, ±20 % coefficient errors, icing drift, moderate turbulence,
+    sensor noise and initial errors up to ±20°.
+``standard``
+    The training mix: each episode is drawn from nominal / loe / stuck / compound with
+    weights 0.25 / 0.25 / 0.2 / 0.3.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .disturbances import TURBULENCE_LEVELS, IcingSpec
+from .dynamics import COEFFICIENT_NAMES, ActuatorParams, TwinOtterParams, trim_scaled
+from .faults import FaultSpec, fault_from_dict
+from .references import MAX_EXCURSION_DEG, ReferenceSpec, reference_from_dict
+
+__all__ = [
+    "OPTION_KEYS",
+    "SUITES",
+    "EnvelopeSpec",
+    "EpisodeSpec",
+    "LossOfControlLimits",
+    "Scenario",
+    "apply_options",
+    "get_scenario",
+    "stuck_reachable_range",
+]
+
+DEG = math.pi / 180.0
+MAX_INITIAL_ERROR_DEG = 30.0
+MAX_FAULTS = 4
+
+
+@dataclass(frozen=True)
+class EnvelopeSpec:
+    """The scored error envelope (SCORING.md); the same for every policy.
+
+    ``upper(t) = w + η̄(t)``, ``lower(t) = −(w + η̲(t))`` with the fixed-time boundary of
+    CONTROLLER.md §1 (p ≡ 1, ᾱ = α̲ = w, exponents (3/2, 1/2), closed form in
+    :func:`otter_gym.performance.fixed_time_decay_closed_form`).
+    """
+
+    final_half_width_deg: float = 0.5
+    """w: final half-width of each side."""
+    initial_fraction: float = 0.8
+    """κ: e(0) starts at this fraction of its side, so the side's initial half-width is |e(0)|/κ."""
+    initial_other_side_deg: float = 2.0
+    """Initial half-width of the side opposite e(0) (at least w)."""
+    settle_s: float = 8.0
+    """Uniform settling-time bound of the initial boundary (from any e(0))."""
+    fault_half_width_deg: float = 2.0
+    """At each fault onset each side widens to at least this half-width ..."""
+    fault_settle_s: float = 6.0
+    """... and returns to w within this time (uniform bound)."""
+    knee_deg: float = 1.5
+    """η at which the fast and the finite-time terms of the decay are equal (shape)."""
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"EnvelopeSpec.{f.name} must be a finite number > 0, got {v!r}")
+        if not self.initial_fraction < 1:
+            raise ValueError(f"EnvelopeSpec.initial_fraction must be < 1, got {self.initial_fraction}")
+
+
+@dataclass(frozen=True)
+class LossOfControlLimits:
+    """The credible region of the model (MODEL.md); leaving it terminates the episode."""
+
+    min_airspeed_mps: float = 50.0
+    max_airspeed_mps: float = 95.0
+    min_alpha_deg: float = -10.0
+    max_alpha_deg: float = 15.0
+    max_abs_pitch_deg: float = 45.0
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """One concrete episode: everything the plant needs, drawn from a :class:`Scenario`."""
+
+    scenario: str
+    theta_trim_rad: float
+    initial_state: tuple[float, float, float, float]
+    trim_deflection_rad: float
+    reference: ReferenceSpec
+    faults: tuple[FaultSpec, ...]
+    parameter_scale: tuple[float, ...]
+    icing: IcingSpec
+    turbulence: str
+    sensor_noise: bool
+    duration_s: float
+    envelope: EnvelopeSpec
+
+    @property
+    def initial_error_rad(self) -> float:
+        """e(0) = θ(0) − θr(0)."""
+        return self.initial_state[2] - self.reference.evaluate(0.0, self.theta_trim_rad)[0].item()
+
+    def describe(self) -> dict:
+        """A JSON-friendly summary (degrees at the edge), as saved next to results."""
+        return {
+            "scenario": self.scenario,
+            "theta_trim_deg": self.theta_trim_rad / DEG,
+            "initial_state": list(self.initial_state),
+            "initial_error_deg": self.initial_error_rad / DEG,
+            "reference": dataclasses.asdict(self.reference),
+            "faults": [f.to_dict() for f in self.faults],
+            "parameter_scale": dict(zip(COEFFICIENT_NAMES, self.parameter_scale, strict=True)),
+            "icing": dataclasses.asdict(self.icing),
+            "turbulence": self.turbulence,
+            "sensor_noise": self.sensor_noise,
+            "duration_s": self.duration_s,
+        }
+
+
+def stuck_reachable_range(
+    segment: int, delta_trim: float, d: tuple[float, float], act: ActuatorParams, margin_rad: float
+) -> tuple[float, float]:
+    """Stuck angles of ``segment`` for which the other segment still reaches the trim
+    ``delta_trim`` (effective, rad) with ``margin_rad`` of travel to spare on both sides."""
+    dj, do = d[segment], d[1 - segment]
+    lo = (delta_trim * sum(d) - do * (act.max_deflection_rad - margin_rad)) / dj
+    hi = (delta_trim * sum(d) - do * (act.min_deflection_rad + margin_rad)) / dj
+    return max(lo, act.min_deflection_rad), min(hi, act.max_deflection_rad)
+
+
+Range = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A distribution over episodes.  Ranges are uniform ``(low, high)``; degrees where named."""
+
+    name: str
+    duration_s: float = 20.0
+    theta_trim_deg: Range = (-0.5, 2.0)
+    initial_error_deg: Range = (-10.0, 10.0)
+    initial_error_choices_deg: tuple[float, ...] = ()
+    """If given, e(0) is drawn from these values instead of the range."""
+    reference_kinds: tuple[str, ...] = ("constant", "sine", "steps", "random")
+    reference_amplitude_deg: Range = (0.5, 3.0)
+    reference_frequency_rad_s: Range = (0.2, 1.0)
+    fixed_reference: ReferenceSpec | None = None
+    fault_count: tuple[int, int] = (0, 0)
+    fault_kinds: tuple[str, ...] = ("loe",)
+    fault_onset_s: Range = (2.0, 10.0)
+    loe_health: Range = (0.3, 0.9)
+    stuck_hold_probability: float = 0.5
+    fixed_faults: tuple[FaultSpec, ...] = ()
+    parameter_spread: float = 0.0
+    """Each coefficient is scaled by a factor drawn from U(1 − spread, 1 + spread)."""
+    icing_severity: Range = (0.0, 0.0)
+    icing_ramp_s: float = 60.0
+    turbulence: tuple[str, ...] = ("none",)
+    sensor_noise: bool = False
+    envelope: EnvelopeSpec = field(default_factory=EnvelopeSpec)
+    mixture: tuple[tuple[str, float], ...] = ()
+    """If given, each episode is drawn from one of these named scenarios with these weights."""
+
+    def sample(
+        self, rng: np.random.Generator, params: TwinOtterParams, actuator: ActuatorParams
+    ) -> EpisodeSpec:
+        """Draw one episode with ``rng`` (the env's ``np_random``)."""
+        if self.mixture:
+            names = [n for n, _ in self.mixture]
+            w = np.array([w for _, w in self.mixture])
+            pick = names[int(rng.choice(len(names), p=w / w.sum()))]
+            return SUITES[pick].sample(rng, params, actuator)
+        theta_trim = rng.uniform(*self.theta_trim_deg) * DEG
+        if self.initial_error_choices_deg:
+            e0 = float(rng.choice(self.initial_error_choices_deg)) * DEG
+        else:
+            e0 = rng.uniform(*self.initial_error_deg) * DEG
+        reference = self.fixed_reference or self._sample_reference(rng)
+        scale = np.ones(len(COEFFICIENT_NAMES))
+        if self.parameter_spread > 0:
+            scale = rng.uniform(1 - self.parameter_spread, 1 + self.parameter_spread, size=scale.size)
+        icing = IcingSpec(float(rng.uniform(*self.icing_severity)), self.icing_ramp_s)
+        turbulence = str(self.turbulence[int(rng.integers(len(self.turbulence)))])
+        tr = trim_scaled(theta_trim, params, scale)
+        faults = self.fixed_faults or self._sample_faults(rng, params, actuator, tr.delta)
+        theta0 = reference.evaluate(0.0, theta_trim)[0].item() + e0
+        return EpisodeSpec(
+            scenario=self.name,
+            theta_trim_rad=float(theta_trim),
+            initial_state=(tr.V, tr.alpha, float(theta0), 0.0),
+            trim_deflection_rad=tr.delta,
+            reference=reference,
+            faults=tuple(faults),
+            parameter_scale=tuple(float(s) for s in scale),
+            icing=icing,
+            turbulence=turbulence,
+            sensor_noise=self.sensor_noise,
+            duration_s=self.duration_s,
+            envelope=self.envelope,
+        )
+
+    def _sample_reference(self, rng: np.random.Generator) -> ReferenceSpec:
+        kind = self.reference_kinds[int(rng.integers(len(self.reference_kinds)))]
+        amp = float(rng.uniform(*self.reference_amplitude_deg))
+        freq = float(rng.uniform(*self.reference_frequency_rad_s))
+        if kind == "constant":
+            d = {"kind": "constant", "offset_deg": float(rng.uniform(-amp, amp))}
+        elif kind == "sine":
+            d = {"kind": "sine", "amplitude_deg": amp, "frequency_rad_s": freq,
+                 "phase_rad": float(rng.uniform(0, 2 * math.pi))}  # fmt: skip
+        elif kind == "steps":
+            d = {"kind": "steps", "amplitude_deg": amp, "period_s": float(rng.uniform(4.0, 8.0)),
+                 "rise_time_s": float(rng.uniform(0.5, 1.5))}  # fmt: skip
+        else:
+            d = {"kind": "random", "amplitude_deg": amp, "max_frequency_rad_s": freq, "components": 3}
+        return reference_from_dict(d, rng)
+
+    def _sample_faults(self, rng, params, actuator, delta_trim) -> list[FaultSpec]:
+        n = int(rng.integers(self.fault_count[0], self.fault_count[1] + 1))
+        segments = rng.permutation(2)[: min(n, 2)]
+        faults: list[FaultSpec] = []
+        structural = False  # at most one stuck/float per episode: the other surface must remain usable
+        for seg in segments:
+            kinds = [k for k in self.fault_kinds if k == "loe" or not structural]
+            kind = kinds[int(rng.integers(len(kinds)))]
+            onset = float(rng.uniform(*self.fault_onset_s))
+            if kind == "loe":
+                faults.append(FaultSpec(int(seg), "loe", onset, float(rng.uniform(*self.loe_health))))
+            elif kind == "stuck":
+                structural = True
+                if rng.uniform() < self.stuck_hold_probability:
+                    faults.append(FaultSpec(int(seg), "stuck", onset, angle_rad=None))
+                else:
+                    lo, hi = stuck_reachable_range(int(seg), delta_trim, params.d, actuator, 4.0 * DEG)
+                    faults.append(FaultSpec(int(seg), "stuck", onset, angle_rad=float(rng.uniform(lo, hi))))
+            else:
+                structural = True
+                faults.append(FaultSpec(int(seg), "float", onset))
+        return faults
+
+
+_PAPER_TRIM_DEG = -0.54  # the trim at α = 2.0° (MODEL.md trim table)
+
+SUITES: dict[str, Scenario] = {
+    "paper": Scenario(
+        name="paper",
+        theta_trim_deg=(_PAPER_TRIM_DEG, _PAPER_TRIM_DEG),
+        initial_error_choices_deg=(-15.0, -7.0, -3.0, 2.0, 5.0, 8.0),
+        fixed_reference=ReferenceSpec("sine", 0.0, ((1.2 * DEG, 0.5, 0.0),)),
+        fixed_faults=(FaultSpec(0, "loe", 3.0, 0.7),),
+    ),
+    "nominal": Scenario(name="nominal"),
+    "loe": Scenario(name="loe", fault_count=(1, 2), fault_kinds=("loe",)),
+    "stuck": Scenario(name="stuck", fault_count=(1, 1), fault_kinds=("stuck", "stuck", "stuck", "float")),
+    "compound": Scenario(
+        name="compound",
+        initial_error_deg=(-20.0, 20.0),
+        fault_count=(1, 2),
+        fault_kinds=("loe", "stuck", "float"),
+        parameter_spread=0.2,
+        icing_severity=(0.0, 0.3),
+        turbulence=("moderate",),
+        sensor_noise=True,
+    ),
+    "standard": Scenario(
+        name="standard",
+        mixture=(("nominal", 0.25), ("loe", 0.25), ("stuck", 0.2), ("compound", 0.3)),
+    ),
+}
+
+
+def get_scenario(scenario: str | Scenario) -> Scenario:
+    """A suite by name (``KeyError`` listing the known ones) or a :class:`Scenario` as is."""
+    if isinstance(scenario, Scenario):
+        return scenario
+    if scenario not in SUITES:
+        raise KeyError(f"unknown scenario {scenario!r}; known: {sorted(SUITES)}")
+    return SUITES[scenario]
+
+
+OPTION_KEYS = (
+    "initial_state",
+    "initial_error_deg",
+    "faults",
+    "reference",
+    "turbulence",
+    "sensor_noise",
+    "parameter_scale",
+    "icing",
+    "theta_trim_deg",
+    "duration_s",
+)
+"""Keys accepted by ``reset(options=...)``."""
+
+
+def _finite_number(value, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ValueError(f"option {name!r} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ValueError(f"option {name!r} must be finite, got {value!r}")
+    return float(value)
+
+
+def apply_options(
+    episode: EpisodeSpec,
+    options: dict | None,
+    rng: np.random.Generator,
+    params: TwinOtterParams,
+    actuator: ActuatorParams,
+    limits: LossOfControlLimits,
+    max_duration_s: float,
+) -> EpisodeSpec:
+    """Override fields of a sampled episode with ``reset`` options (API.md), validating each."""
+    if not options:
+        return episode
+    if not isinstance(options, dict):
+        raise ValueError(f"reset options must be a dict, got {type(options).__name__}")
+    unknown = set(options) - set(OPTION_KEYS)
+    if unknown:
+        raise KeyError(f"unknown reset option(s) {sorted(unknown)}; allowed: {list(OPTION_KEYS)}")
+    if "initial_state" in options and "initial_error_deg" in options:
+        raise ValueError("give at most one of the options 'initial_state' and 'initial_error_deg'")
+    changes: dict = {}
+
+    if "duration_s" in options:
+        dur = _finite_number(options["duration_s"], "duration_s")
+        if not 0 < dur <= max_duration_s:
+            raise ValueError(f"option 'duration_s' must be in (0, {max_duration_s}] s, got {dur}")
+        changes["duration_s"] = dur
+    if "turbulence" in options:
+        level = options["turbulence"]
+        if level not in TURBULENCE_LEVELS:
+            raise ValueError(f"option 'turbulence' must be one of {list(TURBULENCE_LEVELS)}, got {level!r}")
+        changes["turbulence"] = level
+    if "sensor_noise" in options:
+        if not isinstance(options["sensor_noise"], (bool, np.bool_)):
+            raise ValueError(f"option 'sensor_noise' must be a bool, got {options['sensor_noise']!r}")
+        changes["sensor_noise"] = bool(options["sensor_noise"])
+    if "icing" in options:
+        ic = options["icing"]
+        if not isinstance(ic, dict) or set(ic) - {"severity", "ramp_s"}:
+            raise ValueError(f"option 'icing' must be a dict with keys 'severity', 'ramp_s', got {ic!r}")
+        changes["icing"] = IcingSpec(
+            _finite_number(ic.get("severity", 0.0), "icing.severity"),
+            _finite_number(ic.get("ramp_s", 60.0), "icing.ramp_s"),
+        )
+    if "parameter_scale" in options:
+        ps = options["parameter_scale"]
+        if not isinstance(ps, dict):
+            raise ValueError(f"option 'parameter_scale' must be a dict name -> factor, got {ps!r}")
+        bad = set(ps) - set(COEFFICIENT_NAMES)
+        if bad:
+            raise KeyError(f"unknown coefficient(s) {sorted(bad)} in 'parameter_scale'; known: {list(COEFFICIENT_NAMES)}")
+        scale = [1.0] * len(COEFFICIENT_NAMES)
+        for name, factor in ps.items():
+            f = _finite_number(factor, f"parameter_scale.{name}")
+            if not 0.0 < f <= 3.0:
+                raise ValueError(f"parameter_scale[{name!r}] must be in (0, 3], got {f}")
+            scale[COEFFICIENT_NAMES.index(name)] = f
+        changes["parameter_scale"] = tuple(scale)
+    theta_trim = episode.theta_trim_rad
+    if "theta_trim_deg" in options:
+        tt = _finite_number(options["theta_trim_deg"], "theta_trim_deg")
+        if not -3.0 <= tt <= 6.0:
+            raise ValueError(f"option 'theta_trim_deg' must be in [-3, 6] deg, got {tt}")
+        theta_trim = tt * DEG
+        changes["theta_trim_rad"] = theta_trim
+    if "reference" in options:
+        changes["reference"] = reference_from_dict(options["reference"], rng)
+    reference = changes.get("reference", episode.reference)
+    if reference.max_excursion_rad() > MAX_EXCURSION_DEG * DEG + 1e-12:
+        raise ValueError(f"reference exceeds ±{MAX_EXCURSION_DEG}° from trim")
+
+    # the aircraft starts trimmed (true coefficients) unless an explicit state is given
+    scale = changes.get("parameter_scale", episode.parameter_scale)
+    tr = trim_scaled(theta_trim, params, np.asarray(scale))
+    theta_r0 = reference.evaluate(0.0, theta_trim)[0].item()
+    e0 = episode.initial_error_rad
+    state = (tr.V, tr.alpha, theta_r0 + e0, 0.0)
+    if "initial_error_deg" in options:
+        e = _finite_number(options["initial_error_deg"], "initial_error_deg")
+        if abs(e) > MAX_INITIAL_ERROR_DEG:
+            raise ValueError(f"option 'initial_error_deg' must be within ±{MAX_INITIAL_ERROR_DEG}, got {e}")
+        state = (tr.V, tr.alpha, theta_r0 + e * DEG, 0.0)
+    if "initial_state" in options:
+        x = np.asarray(options["initial_state"], dtype=object)
+        if x.shape != (4,):
+            raise ValueError(f"option 'initial_state' must be [V, alpha, theta, q] (SI), got shape {x.shape}")
+        vals = [_finite_number(v, "initial_state") for v in x]
+        V, a, th, q = vals
+        if not (limits.min_airspeed_mps <= V <= limits.max_airspeed_mps):
+            raise ValueError(
+                f"initial_state V={V} m/s outside the credible [{limits.min_airspeed_mps}, {limits.max_airspeed_mps}] m/s"
+            )
+        if not (limits.min_alpha_deg * DEG <= a <= limits.max_alpha_deg * DEG):
+            raise ValueError(
+                f"initial_state alpha={a} rad outside [{limits.min_alpha_deg}, {limits.max_alpha_deg}] deg"
+            )
+        if abs(th - theta_r0) > MAX_INITIAL_ERROR_DEG * DEG:
+            raise ValueError(f"initial_state theta is more than {MAX_INITIAL_ERROR_DEG}° from the reference")
+        if abs(q) > 1.0:
+            raise ValueError(f"initial_state q={q} rad/s; |q| <= 1 rad/s is allowed")
+        state = (V, a, th, q)
+    changes["initial_state"] = tuple(float(s) for s in state)
+    changes["trim_deflection_rad"] = tr.delta
+    if "faults" in options:
+        fl = options["faults"]
+        if not isinstance(fl, (list, tuple)):
+            raise ValueError(f"option 'faults' must be a list of fault dicts, got {fl!r}")
+        if len(fl) > MAX_FAULTS:
+            raise ValueError(f"at most {MAX_FAULTS} faults per episode, got {len(fl)}")
+        travel = (actuator.min_deflection_rad, actuator.max_deflection_rad)
+        changes["faults"] = tuple(fault_from_dict(f, travel) for f in fl)
+    return dataclasses.replace(episode, **changes)
