@@ -30,6 +30,7 @@ from numba import prange
 from ..dynamics import COEFFICIENT_NAMES, ActuatorParams, TwinOtterParams, rk4_jit
 from ..faults import F_KIND, F_ONSET, F_SEEN, FAULT_ROW, apply_faults_jit, pack_faults
 from ..performance import closed_form_jit, envelope_rates
+from ..observation import N_OBS, OBS_HIGH, OBS_LOW, OBSERVATION_NAMES  # noqa: F401 (re-exported)
 from ..references import REFERENCE_ROW, reference_jit
 
 DEG = math.pi / 180.0
@@ -78,26 +79,6 @@ LOSS_REASONS = (
     "non-finite state",
 )
 
-OBSERVATION_NAMES = (
-    "airspeed_mps",
-    "alpha_rad",
-    "theta_rad",
-    "pitch_rate_rad_s",
-    "theta_ref_rad",
-    "theta_ref_rate_rad_s",
-    "theta_ref_accel_rad_s2",
-    "tracking_error_rad",
-    "bound_lower_rad",
-    "bound_upper_rad",
-    "time_s",
-    "last_action_segment1",
-    "last_action_segment2",
-)
-OBS_LOW = np.array([0, -math.pi / 2, -math.pi, -20, -math.pi / 2, -10, -100, -2 * math.pi, -math.pi, 0, 0, -1, -1],
-                   dtype=np.float32)  # fmt: skip
-OBS_HIGH = np.array([200, math.pi / 2, math.pi, 20, math.pi / 2, 10, 100, 2 * math.pi, 0, math.pi, 1e4, 1, 1],
-                    dtype=np.float32)  # fmt: skip
-N_OBS = len(OBSERVATION_NAMES)
 
 
 @numba.njit(cache=True, inline="always")

@@ -1,0 +1,146 @@
+"""Rollouts: one episode in a single env, or many batched through the native vector env.
+
+* :func:`rollout` — one episode through a single env, as an :class:`~otter_gym.scoring.EpisodeRecord`.
+* :func:`evaluate` — many episodes batched through the vector env, with fixed seeds (episode
+  ``k`` uses seed ``seed + k``, the same episode a single env gives for ``reset(seed=seed + k)``)
+  and a progress bar; returns one metrics dict (:func:`~otter_gym.scoring.score_episode`) per episode.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .envs.vector_env import TwinOtterPitchVectorEnv
+from .scoring import EpisodeRecord, score_episode
+
+__all__ = ["evaluate", "rollout"]
+
+DEG = math.pi / 180.0
+
+
+def _final_width(episode) -> float:
+    return episode.envelope.final_half_width_deg * DEG
+
+
+def rollout(policy, env, seed: int | None = None, options: dict | None = None) -> EpisodeRecord:
+    """Run one episode of ``policy`` (``predict`` interface) in a single ``env``."""
+    obs, info = env.reset(seed=seed, options=options)
+    base = env.unwrapped
+    episode = base.episode
+    actuator = base.actuator
+    times, errs, los, ups, acts = [info["time"]], [info["error"]], [info["bound_lower"]], [info["bound_upper"]], []
+    states, elev = [info["state"]], [info["elevator"]]
+    episode_start = True
+    loss = None
+    while True:
+        action, _ = policy.predict(obs, episode_start=np.array([episode_start]), deterministic=True)
+        episode_start = False
+        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        obs, _, terminated, truncated, info = env.step(a)
+        acts.append(a)
+        times.append(info["time"])
+        errs.append(info["error"])
+        los.append(info["bound_lower"])
+        ups.append(info["bound_upper"])
+        states.append(info["state"])
+        elev.append(info["elevator"])
+        if terminated or truncated:
+            loss = info["loss_of_control"]
+            break
+    act = np.asarray(acts)
+    return EpisodeRecord(
+        time=np.asarray(times),
+        error=np.asarray(errs),
+        bound_lower=np.asarray(los),
+        bound_upper=np.asarray(ups),
+        action=act,
+        deflection_cmd=actuator.to_deflection(act),
+        final_half_width=_final_width(episode),
+        fault_onsets=tuple(sorted(f.onset_s for f in episode.faults)),
+        duration_s=episode.duration_s,
+        loss_of_control=loss,
+        extras={"state": np.asarray(states), "elevator": np.asarray(elev), "episode": episode},
+    )
+
+
+def evaluate(
+    policy,
+    scenario="standard",
+    episodes: int = 100,
+    seed: int = 0,
+    num_envs: int = 512,
+    options: dict | None = None,
+    progress: bool = True,
+    keep_records: bool = False,
+    env_kwargs: dict | None = None,
+):
+    """Score ``policy`` on ``episodes`` episodes of ``scenario``, batched in the vector env.
+
+    ``policy`` is either a policy object (``predict`` over a batch) or a callable
+    ``make_policy(env) -> policy`` (called once per batch with the vector env).  Episode
+    ``k`` is the one ``reset(seed=seed + k)`` gives, so results do not depend on
+    ``num_envs``.  Returns a list of metric dicts (and the records if ``keep_records``).
+    """
+    from tqdm.auto import tqdm
+
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    results: list[dict] = []
+    records: list[EpisodeRecord] = []
+    bar = tqdm(total=episodes, desc=f"evaluate {scenario if isinstance(scenario, str) else scenario.name}",
+               disable=not progress, unit="ep")  # fmt: skip
+    start = 0
+    while start < episodes:
+        n = min(num_envs, episodes - start)
+        env = TwinOtterPitchVectorEnv(num_envs=n, scenario=scenario, **(env_kwargs or {}))
+        pol = policy(env) if isinstance(policy, type) or not hasattr(policy, "predict") else policy
+        obs, info = env.reset(seed=seed + start, options=options)
+        eps = list(env.episodes)
+        max_steps = max(round(ep.duration_s / env.dt) for ep in eps)
+        T = max_steps + 1
+        time = np.full((T, n), np.nan)
+        err, lo, up = np.full((T, n), np.nan), np.full((T, n), np.nan), np.full((T, n), np.nan)
+        act = np.full((T - 1, n, 2), np.nan)
+        time[0], err[0], lo[0], up[0] = info["time"], info["error"], info["bound_lower"], info["bound_upper"]
+        alive = np.ones(n, dtype=np.bool_)
+        length = np.zeros(n, dtype=np.int64)
+        loss: list[str | None] = [None] * n
+        episode_start = np.ones(n, dtype=np.bool_)
+        for k in range(1, T):
+            a, _ = pol.predict(obs, episode_start=episode_start, deterministic=True)
+            episode_start[:] = False
+            a = np.clip(np.asarray(a, dtype=np.float64), -1.0, 1.0)
+            obs, _, term, trunc, info = env.step(a)
+            idx = np.flatnonzero(alive)
+            act[k - 1, idx] = a[idx]
+            time[k, idx] = info["time"][idx]
+            err[k, idx] = info["error"][idx]
+            lo[k, idx] = info["bound_lower"][idx]
+            up[k, idx] = info["bound_upper"][idx]
+            length[idx] = k
+            done = alive & (term | trunc)
+            for i in np.flatnonzero(done & term):
+                loss[i] = info["loss_of_control"][i]
+            alive &= ~done
+            if not alive.any():
+                break
+        env.close()
+        for i in range(n):
+            L = length[i]
+            rec = EpisodeRecord(
+                time=time[: L + 1, i], error=err[: L + 1, i], bound_lower=lo[: L + 1, i],
+                bound_upper=up[: L + 1, i], action=act[:L, i], deflection_cmd=env.actuator.to_deflection(act[:L, i]),
+                final_half_width=_final_width(eps[i]), fault_onsets=tuple(sorted(f.onset_s for f in eps[i].faults)),
+                duration_s=eps[i].duration_s, loss_of_control=loss[i], extras={"episode": eps[i].describe()},
+            )  # fmt: skip
+            m = score_episode(rec)
+            m["seed"] = seed + start + i
+            results.append(m)
+            if keep_records:
+                records.append(rec)
+        bar.update(n)
+        start += n
+    bar.close()
+    return (results, records) if keep_records else results

@@ -1,0 +1,107 @@
+"""The one policy interface every controller implements (Stable-Baselines3's ``predict``).
+
+A policy is built from an env (single or vector, wrapped or not) and reads from it only
+what a control designer may know: the control step, the *nominal* plant parameters and the
+actuator limits.  It never reads the episode, the scenario or the faults.
+
+``predict(obs, state=None, episode_start=None, deterministic=True)`` takes one observation
+``(13,)`` or a batch ``(N, 13)`` and returns ``(action, None)`` with the action of the
+same leading shape, normalised to [−1, 1] like the env's action space.  Controllers with
+internal (adaptive) state keep it per batch entry and reset it where ``episode_start`` is
+true, where the observation's ``time_s`` is 0 (a fresh episode), on the first call, and
+whenever the batch size changes.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..dynamics import ActuatorParams, TwinOtterParams
+from ..observation import N_OBS, ObsIndex
+
+__all__ = ["Policy", "PlantKnowledge"]
+
+
+class PlantKnowledge:
+    """What a designer knows about the plant: dt, nominal parameters, actuator limits."""
+
+    def __init__(self, dt: float, params: TwinOtterParams, actuator: ActuatorParams):
+        self.dt = float(dt)
+        self.params = params
+        self.actuator = actuator
+
+    @classmethod
+    def from_env(cls, env: Any) -> PlantKnowledge:
+        """Read dt, nominal params and actuator from a (possibly wrapped, possibly vector) env."""
+        base = getattr(env, "unwrapped", env)
+        for name in ("dt", "params", "actuator"):
+            if not hasattr(base, name):
+                raise ValueError(
+                    f"{type(env).__name__} has no attribute {name!r}: build policies from an otter_gym env "
+                    "(gym.make('otter_gym/TwinOtterPitch-v0') or its vector env)"
+                )
+        return cls(base.dt, base.params, base.actuator)
+
+
+class Policy:
+    """Base class: batching, validation and per-episode state resets around :meth:`_act`."""
+
+    #: subclasses with adaptive state set this so resets are tracked per batch entry
+    stateful: bool = False
+
+    def __init__(self, env: Any):
+        self.plant = PlantKnowledge.from_env(env)
+        self._n: int | None = None
+
+    # -- to implement -------------------------------------------------------------------------
+    def _reset_state(self, n: int) -> None:
+        """Allocate internal state for a batch of ``n`` (called on first use / size change)."""
+
+    def _reset_entries(self, mask: NDArray[np.bool_], obs: NDArray[np.float64]) -> None:
+        """Re-initialise the entries in ``mask`` from their first observation."""
+
+    def _act(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Normalised actions ``(N, 2)`` for observations ``(N, 13)`` (float64)."""
+        raise NotImplementedError
+
+    # -- the SB3 interface ----------------------------------------------------------------------
+    def predict(
+        self,
+        observation: NDArray,
+        state: Any = None,
+        episode_start: NDArray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float32], None]:
+        """SB3-compatible: ``(action, None)`` for one observation or a batch."""
+        obs = np.asarray(observation, dtype=np.float64)
+        single = obs.ndim == 1
+        if obs.shape[-1:] != (N_OBS,) or obs.ndim not in (1, 2):
+            raise ValueError(f"observation must have shape ({N_OBS},) or (N, {N_OBS}), got {obs.shape}")
+        obs = obs.reshape(-1, N_OBS)
+        if not np.isfinite(obs).all():
+            raise ValueError("observation contains non-finite values")
+        n = obs.shape[0]
+        fresh = obs[:, ObsIndex.TIME] == 0.0
+        if self._n != n:
+            self._reset_state(n)
+            self._n = n
+            fresh = np.ones(n, dtype=np.bool_)
+        if episode_start is not None:
+            es = np.asarray(episode_start, dtype=np.bool_).reshape(-1)
+            if es.shape != (n,):
+                raise ValueError(f"episode_start must have {n} entries, got shape {np.shape(episode_start)}")
+            fresh = fresh | es
+        if self.stateful and fresh.any():
+            self._reset_entries(fresh, obs)
+        action = np.clip(self._act(obs), -1.0, 1.0).astype(np.float32)
+        return (action[0] if single else action), None
+
+    def reset(self) -> None:
+        """Forget all internal state (the next call starts fresh episodes)."""
+        self._n = None
+
+    def __call__(self, observation: NDArray) -> NDArray[np.float32]:
+        return self.predict(observation)[0]
