@@ -44,9 +44,9 @@ __all__ = [
     "COEFFICIENT_NAMES",
     "PHYSICAL_NAMES",
     "ActuatorParams",
-    "TwinOtterParams",
-    "Trim",
     "Linearization",
+    "Trim",
+    "TwinOtterParams",
     "control_design_terms",
     "derivatives",
     "integrate",
@@ -430,7 +430,7 @@ def trim(theta: ArrayLike, p: TwinOtterParams | None = None) -> Trim:
     if not np.all(np.isfinite(th)):
         raise ValueError(f"trim: theta must be finite, got {theta!r}")
     phys, coef, d_sum = _packed(p)
-    out = np.empty(th.shape + (3,))
+    out = np.empty((*th.shape, 3))
     for idx in np.ndindex(th.shape):
         V, alpha, delta, ok = _trim_core(float(th[idx]), phys, coef, d_sum)
         if not ok:

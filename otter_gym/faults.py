@@ -24,7 +24,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["FAULT_KINDS", "FaultSpec", "fault_from_dict", "pack_faults", "STUCK_TRIM_RANGE_DEG"]
+__all__ = ["FAULT_KINDS", "STUCK_TRIM_RANGE_DEG", "FaultSpec", "fault_from_dict", "pack_faults"]
 
 DEG = math.pi / 180.0
 FAULT_KINDS = ("loe", "stuck", "float")
@@ -103,7 +103,9 @@ def fault_from_dict(d: dict, travel_rad: tuple[float, float], duration_s: float 
         if a is not None:
             lo, hi = travel_rad[0] / DEG, travel_rad[1] / DEG
             if isinstance(a, bool) or not isinstance(a, (int, float)) or not (lo <= a <= hi):
-                raise ValueError(f"stuck fault angle_deg must be None or within the travel [{lo:g}, {hi:g}]°, got {a!r}")
+                raise ValueError(
+                    f"stuck fault angle_deg must be None or within the travel [{lo:g}, {hi:g}]°, got {a!r}"
+                )
             angle = float(a) * DEG
     return FaultSpec(int(seg), kind, float(onset), float(health), angle, float(ramp))
 

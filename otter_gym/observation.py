@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-__all__ = ["OBSERVATION_NAMES", "OBS_HIGH", "OBS_LOW", "N_OBS", "ObsIndex"]
+__all__ = ["N_OBS", "OBSERVATION_NAMES", "OBS_HIGH", "OBS_LOW", "ObsIndex"]
 
 OBSERVATION_NAMES: tuple[str, ...] = (
     "airspeed_mps",

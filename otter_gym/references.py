@@ -99,7 +99,7 @@ class ReferenceSpec:
         """``(θr, θ̇r, θ̈r)`` at the times ``t`` (any shape), around ``theta_trim``."""
         row = self.pack(theta_trim)
         ts = np.asarray(t, dtype=np.float64)
-        out = np.array([_reference_core(float(ti), row) for ti in ts.ravel()]).reshape(ts.shape + (3,))
+        out = np.array([_reference_core(float(ti), row) for ti in ts.ravel()]).reshape((*ts.shape, 3))
         return out[..., 0], out[..., 1], out[..., 2]
 
     def max_excursion_rad(self) -> float:
@@ -197,9 +197,8 @@ def reference_from_dict(d: dict, rng: np.random.Generator) -> ReferenceSpec:
         freqs = rng.uniform(0.1 * wmax, wmax, size=n)
         phases = rng.uniform(0.0, 2 * math.pi, size=n)
         # amplitudes split so that the peak never exceeds `a`; phases chosen so θr(0) is arbitrary
-        spec = ReferenceSpec(
-            "random", offset, tuple((a * float(wt), float(w), float(p)) for wt, w, p in zip(weights, freqs, phases, strict=True))
-        )
+        sines = tuple((a * float(wt), float(w), float(p)) for wt, w, p in zip(weights, freqs, phases, strict=True))
+        spec = ReferenceSpec("random", offset, sines)
     if spec.max_excursion_rad() > lim * DEG + 1e-12:
         raise ValueError(
             f"reference reaches {spec.max_excursion_rad() / DEG:.2f}° from trim; at most ±{lim}° is allowed"

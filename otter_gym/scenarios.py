@@ -376,7 +376,9 @@ def apply_options(
             raise ValueError(f"option 'parameter_scale' must be a dict name -> factor, got {ps!r}")
         bad = set(ps) - set(COEFFICIENT_NAMES)
         if bad:
-            raise KeyError(f"unknown coefficient(s) {sorted(bad)} in 'parameter_scale'; known: {list(COEFFICIENT_NAMES)}")
+            raise KeyError(
+                f"unknown coefficient(s) {sorted(bad)} in 'parameter_scale'; known: {list(COEFFICIENT_NAMES)}"
+            )
         scale = [1.0] * len(COEFFICIENT_NAMES)
         for name, factor in ps.items():
             f = _finite_number(factor, f"parameter_scale.{name}")
@@ -416,7 +418,8 @@ def apply_options(
         V, a, th, q = vals
         if not (limits.min_airspeed_mps <= V <= limits.max_airspeed_mps):
             raise ValueError(
-                f"initial_state V={V} m/s outside the credible [{limits.min_airspeed_mps}, {limits.max_airspeed_mps}] m/s"
+                f"initial_state V={V} m/s outside the credible "
+                f"[{limits.min_airspeed_mps}, {limits.max_airspeed_mps}] m/s"
             )
         if not (limits.min_alpha_deg * DEG <= a <= limits.max_alpha_deg * DEG):
             raise ValueError(

@@ -29,8 +29,8 @@ from numba import prange
 
 from ..dynamics import COEFFICIENT_NAMES, ActuatorParams, TwinOtterParams, rk4_jit
 from ..faults import F_KIND, F_ONSET, F_SEEN, FAULT_ROW, apply_faults_jit, pack_faults
-from ..performance import closed_form_jit, envelope_rates
 from ..observation import N_OBS, OBS_HIGH, OBS_LOW, OBSERVATION_NAMES  # noqa: F401 (re-exported)
+from ..performance import closed_form_jit, envelope_rates
 from ..references import REFERENCE_ROW, reference_jit
 
 DEG = math.pi / 180.0

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from ..dynamics import ActuatorParams, TwinOtterParams
 from ..observation import N_OBS, ObsIndex
 
-__all__ = ["Policy", "PlantKnowledge"]
+__all__ = ["PlantKnowledge", "Policy"]
 
 
 class PlantKnowledge:

@@ -1,0 +1,376 @@
+"""The Gymnasium environment: API conformance, determinism, vector == single, bad input."""
+
+from __future__ import annotations
+
+import math
+import pickle
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from numpy.testing import assert_array_equal
+
+import otter_gym
+from otter_gym.dynamics import ActuatorParams
+from otter_gym.envs import TwinOtterPitchEnv, TwinOtterPitchVectorEnv
+from otter_gym.scenarios import SUITES
+
+DEG = math.pi / 180
+ENV_ID = otter_gym.ENV_ID
+TRIM_HOLD = ActuatorParams().to_action(-1.37 * DEG)  # about the trim deflection of the paper case
+
+FAULTY = {
+    "faults": [
+        {"segment": 0, "kind": "loe", "onset_s": 0.5, "health": 0.4},
+        {"segment": 1, "kind": "stuck", "onset_s": 1.0, "angle_deg": None},
+    ],
+    "turbulence": "severe",
+    "sensor_noise": True,
+}
+
+
+def _record(env, actions, seed, options=None):
+    obs, info = env.reset(seed=seed, options=options)
+    out = [(obs, 0.0, False, False, info)]
+    for a in actions:
+        o, r, te, tr, inf = env.step(a)
+        out.append((o, r, te, tr, inf))
+        if te or tr:
+            o, inf = env.reset()
+            out.append((o, 0.0, False, False, inf))
+    return out
+
+
+def _assert_same_info(a, b):
+    for key in ("state", "time", "reference", "error", "bound_lower", "bound_upper", "cost", "elevator",
+                "faults", "loss_of_control"):  # fmt: skip
+        if isinstance(a[key], np.ndarray):
+            assert_array_equal(a[key], b[key], err_msg=key)
+        else:
+            assert a[key] == b[key], key
+
+
+# -- API conformance -----------------------------------------------------------------------------
+
+
+def test_gymnasium_check_env_is_silent():
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make(ENV_ID, scenario="compound", render_mode="rgb_array")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped, skip_render_check=False)
+    env.close()
+
+
+def test_sb3_check_env_is_silent():
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.env_checker import check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(TwinOtterPitchEnv(scenario="standard"), warn=True)
+
+
+def test_passive_checker_silent_through_make():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        env = gym.make(ENV_ID)
+        env.reset(seed=1)
+        for _ in range(20):
+            env.step(env.action_space.sample())
+        env.close()
+
+
+def test_render_frames_close_twice_and_pickle():
+    env = gym.make(ENV_ID, scenario="paper", render_mode="rgb_array")
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step(TRIM_HOLD * np.ones(2))
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert frame.std() > 0  # something was drawn
+    env.close()
+    env.close()
+
+    e1 = TwinOtterPitchEnv(scenario="compound")
+    e1.reset(seed=5, options=FAULTY)
+    for _ in range(30):
+        e1.step(np.array([0.1, -0.2]))
+    e2 = pickle.loads(pickle.dumps(e1))
+    for _ in range(200):
+        a = np.array([-0.1, 0.05])
+        r1, r2 = e1.step(a), e2.step(a)
+        assert_array_equal(r1[0], r2[0])
+        assert r1[1:4] == r2[1:4]
+        _assert_same_info(r1[4], r2[4])
+
+
+def test_spaces_and_observation_names():
+    env = gym.make(ENV_ID)
+    assert env.action_space == gym.spaces.Box(-1, 1, (2,), np.float32)
+    names = env.unwrapped.observation_names
+    assert len(names) == env.observation_space.shape[0]
+    assert not any("fault" in n or "health" in n for n in names)
+    _obs, info = env.reset(seed=0)
+    assert set(info) >= {"state", "time", "reference", "error", "bound_lower", "bound_upper", "cost", "elevator",
+                         "faults", "loss_of_control"}  # fmt: skip
+
+
+# -- determinism ------------------------------------------------------------------------------------
+
+
+def test_same_seed_same_episode_with_faults_and_turbulence():
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-0.3, 0.2, (500, 2))
+    a = _record(TwinOtterPitchEnv(scenario="compound"), actions, seed=42, options=FAULTY)
+    b = _record(TwinOtterPitchEnv(scenario="compound"), actions, seed=42, options=FAULTY)
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        assert_array_equal(x[0], y[0])
+        assert x[1:4] == y[1:4]
+        _assert_same_info(x[4], y[4])
+    c = _record(TwinOtterPitchEnv(scenario="compound"), actions, seed=43, options=FAULTY)
+    assert not np.array_equal(a[100][0], c[100][0])
+
+
+@pytest.mark.parametrize("scenario", ["standard", "compound"])
+def test_vector_env_equals_sync_vector_of_single_envs(scenario):
+    n, steps = 6, 160
+    opts = {"duration_s": 0.5}  # episodes end and autoreset several times within the run
+    native = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", scenario=scenario)
+    sync = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="sync", scenario=scenario)
+    o1, _i1 = native.reset(seed=7, options=opts)
+    o2, _i2 = sync.reset(seed=7, options=dict(opts))
+    assert_array_equal(o1, o2)
+    rng = np.random.default_rng(1)
+    resets = 0
+    for _ in range(steps):
+        a = rng.uniform(-1, 1, (n, 2)).astype(np.float32)
+        r1, r2 = native.step(a), sync.step(a)
+        assert_array_equal(r1[0], r2[0])
+        for k in (1, 2, 3):
+            assert_array_equal(r1[k], r2[k])
+        for key in ("state", "time", "reference", "error", "bound_lower", "bound_upper", "cost", "elevator"):
+            assert_array_equal(r1[4][key], r2[4][key], err_msg=key)
+        assert list(r1[4]["loss_of_control"]) == list(r2[4]["loss_of_control"])
+        resets += int(r1[2].sum() + r1[3].sum())
+    assert resets >= n  # autoreset was exercised
+    native.close()
+    sync.close()
+
+
+def test_vector_env_reset_mask_and_seed_list():
+    v = TwinOtterPitchVectorEnv(num_envs=3, scenario="nominal")
+    o, _ = v.reset(seed=[1, 2, 3])
+    single = TwinOtterPitchEnv(scenario="nominal")
+    assert_array_equal(o[1], single.reset(seed=2)[0])
+    v.step(np.zeros((3, 2)))
+    o2, info = v.reset(seed=[None, 9, None], options={"reset_mask": np.array([False, True, False])})
+    assert_array_equal(o2[1], single.reset(seed=9)[0])
+    assert info["_episode"].tolist() == [False, True, False]
+
+
+# -- the scored envelope ---------------------------------------------------------------------------
+
+
+def _bounds(env, actions, options):
+    env.reset(seed=0, options=options)
+    rows = []
+    for a in actions:
+        _, _, te, tr, info = env.step(a)
+        rows.append((info["time"], info["bound_lower"], info["bound_upper"]))
+        if te or tr:
+            break
+    return np.array(rows)
+
+
+def test_envelope_initial_widths_and_fixed_time_convergence():
+    env = TwinOtterPitchEnv(scenario="nominal")
+    for e0 in (-15.0, 2.0, 0.0):
+        _, info = env.reset(seed=0, options={"initial_error_deg": e0})
+        side, other = max(abs(e0) / 0.8, 0.5), 2.0
+        up, lo = (side, other) if e0 >= 0 else (other, side)
+        assert math.isclose(info["bound_upper"] / DEG, up, rel_tol=1e-9)
+        assert math.isclose(-info["bound_lower"] / DEG, lo, rel_tol=1e-9)
+    b = _bounds(env, np.tile(TRIM_HOLD, (1000, 2)), {"initial_error_deg": -25.0})
+    after = b[b[:, 0] >= 8.0]
+    np.testing.assert_allclose(after[:, 2], 0.5 * DEG, rtol=1e-12)
+    np.testing.assert_allclose(after[:, 1], -0.5 * DEG, rtol=1e-12)
+    assert np.all(np.diff(b[:, 2]) <= 1e-15) and np.all(np.diff(b[:, 1]) >= -1e-15)  # monotone without faults
+
+
+def test_envelope_widens_at_fault_and_is_policy_independent():
+    opts = {"initial_error_deg": 1.0, "faults": [{"segment": 0, "kind": "loe", "onset_s": 10.0, "health": 0.5}]}
+    env = TwinOtterPitchEnv(scenario="nominal")
+    b1 = _bounds(env, np.tile(TRIM_HOLD, (2000, 2)), opts)
+    rng = np.random.default_rng(0)
+    b2 = _bounds(env, TRIM_HOLD + rng.uniform(-0.02, 0.02, (2000, 2)), opts)
+    n = min(len(b1), len(b2))
+    assert_array_equal(b1[:n], b2[:n])  # the envelope depends on the scenario only
+    t = b1[:, 0]
+    at = b1[np.isclose(t, 10.0)][0]
+    assert at[2] >= 2.0 * DEG - 1e-12 and -at[1] >= 2.0 * DEG - 1e-12
+    settled = b1[t >= 16.0]
+    np.testing.assert_allclose(settled[:, 2], 0.5 * DEG, rtol=1e-12)
+
+
+# -- faults act as specified ----------------------------------------------------------------------
+
+
+def test_fault_kinds_on_applied_deflection():
+    env = TwinOtterPitchEnv(scenario="nominal")
+    opts = {"initial_error_deg": 0.0, "faults": [
+        {"segment": 0, "kind": "stuck", "onset_s": 0.5, "angle_deg": None},
+        {"segment": 1, "kind": "float", "onset_s": 1.0}]}  # fmt: skip
+    env.reset(seed=0, options=opts)
+    rows = []
+    for k in range(200):
+        a = TRIM_HOLD + 0.05 * math.sin(0.2 * k)
+        _, _, _, _, info = env.step(np.array([a, a]))
+        rows.append((info["time"], *info["elevator"], len(info["faults"])))
+    rows = np.array(rows)
+    stuck = rows[rows[:, 0] > 0.5 + 1e-9, 1]
+    assert np.ptp(stuck) == 0.0 and np.ptp(rows[rows[:, 0] <= 0.5, 1]) > 0
+    assert np.all(rows[rows[:, 0] > 1.0 + 1e-9, 2] == 0.0)
+    assert rows[-1, 3] == 2 and rows[0, 3] == 0
+
+    env.reset(seed=0, options={"initial_error_deg": 0.0, "faults": [
+        {"segment": 0, "kind": "loe", "onset_s": 0.0, "health": 0.3}]})  # fmt: skip
+    _, _, _, _, info = env.step(np.array([TRIM_HOLD, TRIM_HOLD]))
+    assert math.isclose(info["elevator"][0], 0.3 * info["elevator"][1], rel_tol=1e-12)
+
+
+def test_stuck_at_given_angle():
+    env = TwinOtterPitchEnv(scenario="nominal")
+    env.reset(seed=0, options={"faults": [{"segment": 1, "kind": "stuck", "onset_s": 0.0, "angle_deg": -5.0}]})
+    _, _, _, _, info = env.step(np.zeros(2))
+    assert math.isclose(info["elevator"][1], -5.0 * DEG, rel_tol=1e-12)
+
+
+# -- robustness ---------------------------------------------------------------------------------------
+
+
+def test_a_million_random_steps_under_extreme_conditions():
+    n, steps = 1000, 1000
+    v = TwinOtterPitchVectorEnv(num_envs=n, scenario="compound")
+    opts = {"turbulence": "severe", "sensor_noise": True, "faults": [
+        {"segment": 0, "kind": "float", "onset_s": 0.3},
+        {"segment": 1, "kind": "loe", "onset_s": 0.6, "health": 0.05, "ramp_s": 2.0}]}  # fmt: skip
+    obs, _ = v.reset(seed=123, options=opts)
+    rng = np.random.default_rng(0)
+    space = v.single_observation_space
+    low, high = space.low, space.high
+    ends = 0
+    for _ in range(steps):
+        obs, rew, term, _trunc, info = v.step(rng.uniform(-3, 3, (n, 2)))  # out of range: clipped
+        assert np.isfinite(obs).all() and np.isfinite(rew).all()
+        assert obs.dtype == np.float32 and np.all(obs >= low) and np.all(obs <= high)
+        assert np.isfinite(info["state"]).all()
+        ends += int(term.sum())
+    assert ends > 0  # random actions do lose control; the env says so instead of producing NaN
+    reasons = {r for r in info["loss_of_control"] if r}
+    assert all(isinstance(r, str) for r in reasons)
+
+
+def test_loss_of_control_terminates_with_reason():
+    env = TwinOtterPitchEnv(scenario="nominal")
+    env.reset(seed=0)
+    for _ in range(3000):
+        _, _, term, trunc, info = env.step(np.array([1.0, 1.0]))  # full nose-down
+        if term or trunc:
+            break
+    assert term and not trunc
+    assert isinstance(info["loss_of_control"], str) and "credible" in info["loss_of_control"]
+
+
+def test_truncation_at_duration():
+    env = TwinOtterPitchEnv(scenario="paper")
+    env.reset(seed=0, options={"initial_error_deg": 0.0, "duration_s": 0.3})
+    flags = [env.step(np.full(2, TRIM_HOLD))[3] for _ in range(30)]
+    assert flags == [False] * 29 + [True]
+
+
+# -- bad input: a clear error for every class ----------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "action, match",
+    [(np.zeros(3), "shape"), (np.zeros((1, 2)), "shape"), (np.array([np.nan, 0.0]), "finite"),
+     (np.array([0.0, np.inf]), "finite")],
+)  # fmt: skip
+def test_bad_actions(action, match):
+    env = TwinOtterPitchEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=match):
+        env.step(action)
+
+
+def test_bad_vector_actions():
+    v = TwinOtterPitchVectorEnv(num_envs=4)
+    v.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        v.step(np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="finite"):
+        v.step(np.array([[0, 0], [0, np.nan], [0, 0], [0, 0]]))
+
+
+@pytest.mark.parametrize(
+    "options, exc, match",
+    [
+        ({"initial_stat": [1, 2, 3, 4]}, KeyError, "allowed"),
+        ({"faults": [{"segment": 2, "kind": "loe", "onset_s": 1, "health": 0.5}]}, ValueError, "segment"),
+        ({"faults": [{"segment": 0, "kind": "loe", "onset_s": 1, "health": 1.5}]}, ValueError, "health"),
+        ({"faults": [{"segment": 0, "kind": "stuck", "onset_s": 1, "angle_deg": 40}]}, ValueError, "travel"),
+        ({"faults": [{"segment": 0, "kind": "jammed", "onset_s": 1}]}, ValueError, "kind"),
+        ({"faults": [{"segment": 0, "kind": "float", "onset_s": -1}]}, ValueError, "onset"),
+        ({"faults": [{"segment": 0, "kind": "float", "onset_s": 1, "health": 0.2}]}, KeyError, "allowed"),
+        ({"reference": {"kind": "square"}}, ValueError, "kind"),
+        ({"reference": {"kind": "sine", "amplitude_deg": 30}}, ValueError, "amplitude"),
+        ({"reference": {"kind": "sine", "period": 3}}, KeyError, "allowed"),
+        ({"turbulence": "hurricane"}, ValueError, "turbulence"),
+        ({"sensor_noise": "yes"}, ValueError, "bool"),
+        ({"parameter_scale": {"Cm9": 1.1}}, KeyError, "Cm9"),
+        ({"parameter_scale": {"Cm4": -1}}, ValueError, "Cm4"),
+        ({"parameter_scale": {"Cm4": float("nan")}}, ValueError, "finite"),
+        ({"initial_error_deg": 45.0}, ValueError, "initial_error_deg"),
+        ({"initial_error_deg": float("nan")}, ValueError, "finite"),
+        ({"initial_state": [75.0, 0.03, 0.0]}, ValueError, "initial_state"),
+        ({"initial_state": [20.0, 0.03, 0.0, 0.0]}, ValueError, "V="),
+        ({"initial_state": [75.0, 0.03, 0.0, 0.0], "initial_error_deg": 1.0}, ValueError, "at most one"),
+        ({"duration_s": 0.0}, ValueError, "duration_s"),
+        ({"icing": {"severity": 0.9}}, ValueError, "severity"),
+    ],
+)
+def test_bad_reset_options(options, exc, match):
+    env = TwinOtterPitchEnv()
+    with pytest.raises(exc, match=match):
+        env.reset(seed=0, options=options)
+
+
+def test_bad_construction_arguments():
+    with pytest.raises(KeyError, match="known"):
+        gym.make(ENV_ID, scenario="hurricane")
+    with pytest.raises(ValueError, match="dt"):
+        TwinOtterPitchEnv(dt=0.0)
+    with pytest.raises(ValueError, match="substeps"):
+        TwinOtterPitchEnv(substeps=0)
+    with pytest.raises(ValueError, match="render_mode"):
+        TwinOtterPitchEnv(render_mode="ascii")
+    with pytest.raises(ValueError, match="num_envs"):
+        TwinOtterPitchVectorEnv(num_envs=0)
+
+
+def test_step_before_reset_is_an_error():
+    with pytest.raises(RuntimeError, match="reset"):
+        TwinOtterPitchEnv().step(np.zeros(2))
+
+
+def test_every_suite_resets_and_steps():
+    for name in SUITES:
+        env = TwinOtterPitchEnv(scenario=name)
+        obs, info = env.reset(seed=3)
+        assert info["episode"]["scenario"] in SUITES
+        obs, *_ = env.step(np.full(2, TRIM_HOLD))
+        assert env.observation_space.contains(obs)

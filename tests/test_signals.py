@@ -1,0 +1,88 @@
+"""References, turbulence and the envelope's closed form: exact derivatives and statistics."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from otter_gym.disturbances import TURBULENCE_LEVELS, dryden_filter
+from otter_gym.performance import (
+    envelope_rates,
+    fixed_time_advance,
+    fixed_time_decay_closed_form,
+    settling_time_bound_least,
+    settling_time_from,
+)
+from otter_gym.references import reference_from_dict
+
+DEG = math.pi / 180
+
+
+@pytest.mark.parametrize(
+    "spec",
+    [
+        {"kind": "constant", "offset_deg": 1.5},
+        {"kind": "sine", "amplitude_deg": 1.2, "frequency_rad_s": 0.5, "phase_rad": 0.3},
+        {"kind": "steps", "amplitude_deg": 2.0, "period_s": 3.0, "rise_time_s": 1.0},
+        {"kind": "steps", "times_s": [1.0, 4.0], "values_deg": [3.0, -1.0], "rise_time_s": 0.5},
+        {"kind": "random", "amplitude_deg": 2.0, "max_frequency_rad_s": 1.0, "components": 4},
+    ],
+)
+def test_reference_derivatives_are_exact(spec):
+    ref = reference_from_dict(spec, np.random.default_rng(0))
+    t = np.linspace(0.0, 20.0, 4001)
+    r, rd, rdd = ref.evaluate(t, theta_trim=0.01)
+    h = 1e-5
+    rp, rdp, _ = ref.evaluate(t + h, 0.01)
+    rm, rdm, _ = ref.evaluate(t - h, 0.01)
+    # θ̈r is continuous but its derivative jumps at the start and end of each smoothed step,
+    # where a central difference is first-order only: leave those instants out of the check
+    knots = np.array([k for tj, _ in ref.steps for k in (tj, tj + ref.rise_time_s)])
+    smooth = np.all(np.abs(t[:, None] - knots[None, :]) > 2 * h, axis=1) if len(knots) else np.ones_like(t, bool)
+    assert_allclose(rd, (rp - rm) / (2 * h), atol=1e-8)
+    assert_allclose(rdd[smooth], ((rdp - rdm) / (2 * h))[smooth], atol=1e-6)
+    assert np.max(np.abs(r - 0.01)) <= ref.max_excursion_rad() + 1e-12
+
+
+def test_steps_reach_their_levels():
+    ref = reference_from_dict({"kind": "steps", "times_s": [1.0, 4.0], "values_deg": [3.0, -1.0],
+                               "rise_time_s": 0.5}, np.random.default_rng(0))  # fmt: skip
+    r, _, _ = ref.evaluate(np.array([0.9, 2.0, 5.0]))
+    assert_allclose(r / DEG, [0.0, 3.0, -1.0], atol=1e-12)
+
+
+@pytest.mark.parametrize("level", ["light", "moderate", "severe"])
+def test_dryden_stationary_std_is_sigma(level):
+    sigma = TURBULENCE_LEVELS[level]
+    f = dryden_filter(sigma, 0.01, 75.0)
+    assert math.isclose(f.stationary_std(), sigma, rel_tol=1e-9)
+    rng = np.random.default_rng(0)
+    s = np.linalg.cholesky(f.P0) @ rng.standard_normal((2, 400))  # 400 independent chains
+    w = []
+    for _ in range(3000):
+        s = f.Ad @ s + f.Ld @ rng.standard_normal((2, 400))
+        w.append(f.C @ s)
+    assert math.isclose(np.std(w), sigma, rel_tol=0.03)
+
+
+def test_envelope_closed_form_solves_its_ode_and_meets_the_bound():
+    lam_a, lam_b = envelope_rates(8.0, 1.5 * DEG)
+    assert math.isclose(settling_time_bound_least(lam_a, lam_b, 1.5, 0.5), 8.0, rel_tol=1e-12)
+    eta0 = 0.6
+    t = np.linspace(0, 9, 9001)
+    eta = fixed_time_decay_closed_form(eta0, t, lam_a, lam_b)
+    d = np.gradient(eta, t)
+    live = eta[1:-1] > 1e-4
+    rhs = -lam_a * eta**1.5 - lam_b * eta**0.5
+    assert_allclose(d[1:-1][live], rhs[1:-1][live], rtol=2e-3, atol=1e-6)
+    t_settle = t[np.argmax(eta == 0.0)]
+    assert t_settle <= 8.0
+    assert math.isclose(t_settle, settling_time_from(eta0, lam_a, lam_b, 1.5, 0.5), abs_tol=2e-3)
+    # the RK4 integrator in y = η^(1/2) agrees with the closed form
+    e = eta0
+    for _ in range(300):
+        e = fixed_time_advance(e, 0.01, lam_a, lam_b, 1.5, 0.5)
+    assert_allclose(e, fixed_time_decay_closed_form(eta0, 3.0, lam_a, lam_b), rtol=1e-6)
