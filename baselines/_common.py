@@ -1,0 +1,154 @@
+"""Shared pieces of the classical baselines: nominal trim feedforward, kwarg checks, linear design.
+
+Nothing here reads the episode: only the nominal parameters, the actuator and dt a designer
+knows (:class:`otter_gym.policies.PlantKnowledge`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import expm
+
+from otter_gym.dynamics import TwinOtterParams, linearize, trim
+
+DEG = math.pi / 180.0
+
+#: θ grid of the tabulated nominal trim [rad].  Above ≈ 9.1° the nominal model has no trim
+#: with positive dynamic pressure (MODEL.md: every trim is a shallow descent), so θr beyond the
+#: grid is clamped to its ends for the feedforward only.
+TRIM_GRID_RAD = np.arange(-20.0, 9.0 + 1e-9, 0.05) * DEG
+
+
+class TrimTable:
+    """Nominal trim ``(V, α, δ)`` as a function of pitch, tabulated once and interpolated.
+
+    ``trim(θ, p)`` (closed form) is evaluated on :data:`TRIM_GRID_RAD` with the *nominal*
+    parameters at construction; lookups are ``np.interp`` (piecewise linear, 0.05° grid,
+    interpolation error far below the sensor noise), so a batch of N references costs one
+    vectorised call per step instead of N Python-level trim solutions.
+    """
+
+    def __init__(self, params: TwinOtterParams, grid_rad: NDArray[np.float64] = TRIM_GRID_RAD):
+        tr = trim(grid_rad, params)
+        self.grid = np.asarray(grid_rad, dtype=np.float64)
+        self.V = np.asarray(tr.V)
+        self.alpha = np.asarray(tr.alpha)
+        self.delta = np.asarray(tr.delta)  # per segment == effective, both segments equal
+
+    def __call__(self, theta: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
+        th = np.asarray(theta, dtype=np.float64)
+        return (np.interp(th, self.grid, self.V), np.interp(th, self.grid, self.alpha),
+                np.interp(th, self.grid, self.delta))  # fmt: skip
+
+
+def check_number(name: str, value, low: float, high: float, *, low_open: bool = False,
+                 high_open: bool = False) -> float:  # fmt: skip
+    """``float(value)`` if finite and inside the range, else ``ValueError`` naming field and range."""
+    lo_b, hi_b = ("(" if low_open else "["), (")" if high_open else "]")
+    allowed = f"{lo_b}{low}, {high}{hi_b}"
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a real number in {allowed}, got {value!r}")
+    v = float(value)
+    ok = math.isfinite(v) and (v > low if low_open else v >= low) and (v < high if high_open else v <= high)
+    if not ok:
+        raise ValueError(f"{name} must be in {allowed}, got {value!r}")
+    return v
+
+
+def check_bool(name: str, value) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be a bool (True or False), got {value!r}")
+    return bool(value)
+
+
+def theta_at_alpha(alpha_rad: float, params: TwinOtterParams) -> float:
+    """Trim pitch whose trim angle of attack is ``alpha_rad`` (nominal model; bisection on the table)."""
+    table = TrimTable(params)
+    a = table.alpha
+    if not a.min() <= alpha_rad <= a.max():
+        raise ValueError(
+            f"design_alpha_deg must be within the nominal trim range [{a.min() / DEG:.2f}, {a.max() / DEG:.2f}] deg, "
+            f"got {alpha_rad / DEG}"
+        )
+    order = np.argsort(a)
+    th0 = float(np.interp(alpha_rad, a[order], table.grid[order]))
+    # refine with the closed-form trim (secant), so the design point is exact, not interpolated
+    lo, hi = th0 - 0.2 * DEG, th0 + 0.2 * DEG
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if trim(mid, params).alpha < alpha_rad:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def elevator_model(theta_design: float, params: TwinOtterParams) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """Linearised model with both segments commanded together: ``ẋ = A x + b δ``.
+
+    Returns ``(A (4,4), b (4,), x_trim, δ_trim)`` where ``δ`` is the common segment deflection
+    (``b = B @ [1, 1]``, the two segment columns summed).
+    """
+    lin = linearize(theta_design, params)
+    return lin.A, lin.B @ np.ones(2), lin.x_trim, lin.u_trim
+
+
+def zoh(A: NDArray, B: NDArray, dt: float) -> tuple[NDArray, NDArray]:
+    """Exact zero-order-hold discretisation (matrix exponential of the block matrix)."""
+    n, m = A.shape[0], B.shape[1]
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A
+    M[:n, n:] = B
+    E = expm(M * dt)
+    return E[:n, :n], E[:n, n:]
+
+
+def with_servo(A: NDArray, b: NDArray, tau: float) -> tuple[NDArray, NDArray]:
+    """Append the first-order servo ``δ̇ = (δc − δ)/τ`` as a fifth state (``τ = 0``: unchanged)."""
+    if tau <= 0.0:
+        return A, b.reshape(-1, 1)
+    n = A.shape[0]
+    As = np.zeros((n + 1, n + 1))
+    As[:n, :n] = A
+    As[:n, n] = b
+    As[n, n] = -1.0 / tau
+    bs = np.zeros((n + 1, 1))
+    bs[n, 0] = 1.0 / tau
+    return As, bs
+
+
+def discrete_margins(L: callable, dt: float, n: int = 20000) -> dict[str, float]:
+    """Gain (dB) and phase (deg) margins of a discrete loop ``L(z)`` (negative feedback, ``1 + L``).
+
+    Evaluated on a log grid of ``ω ∈ [1e-3, π/dt)`` rad/s with ``z = e^{jωdt}``; crossovers are
+    located by linear interpolation between grid points.  Gain margin: the smallest
+    ``1/|L|`` where the phase crosses −180° (mod 360°) downwards, in dB.
+    """
+    w = np.logspace(-3, math.log10(0.999 * math.pi / dt), n)
+    Lw = np.array([L(np.exp(1j * wi * dt)) for wi in w])
+    mag = np.abs(Lw)
+    ph = np.unwrap(np.angle(Lw))
+    out = {"gain_margin_db": math.inf, "phase_margin_deg": math.inf, "crossover_rad_s": math.nan,
+           "phase_crossover_rad_s": math.nan}  # fmt: skip
+    # gain crossover |L| = 1 (take the highest-frequency one: the loop's bandwidth)
+    idx = np.flatnonzero((mag[:-1] >= 1.0) & (mag[1:] < 1.0))
+    if idx.size:
+        i = idx[-1]
+        f = (mag[i] - 1.0) / (mag[i] - mag[i + 1])
+        phc = ph[i] + f * (ph[i + 1] - ph[i])
+        pm = (math.degrees(phc) + 180.0) % 360.0
+        out["phase_margin_deg"] = pm if pm <= 180.0 else pm - 360.0
+        out["crossover_rad_s"] = float(w[i] + f * (w[i + 1] - w[i]))
+    # phase crossovers: phase = −180° + k·360°
+    k = np.floor((ph + math.pi) / (2 * math.pi))
+    idx = np.flatnonzero(k[1:] != k[:-1])
+    gms = []
+    for i in idx:
+        gms.append((-20.0 * math.log10(max(0.5 * (mag[i] + mag[i + 1]), 1e-300)), w[i]))
+    if gms:
+        gm = min(gms, key=lambda t: abs(t[0]))
+        out["gain_margin_db"], out["phase_crossover_rad_s"] = float(gm[0]), float(gm[1])
+    return out

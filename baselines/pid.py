@@ -1,0 +1,211 @@
+"""Classical PID pitch-attitude hold with anti-windup and nominal trim feedforward.
+
+Control law (both elevator segments get the same command; SI, radians)::
+
+    e   = θ − θr,        ė = q − θ̇r                   (q is measured: no differentiated noise)
+    δc  = δ_trim(θr) + s(V)·( Kp e + Ki ξ + Kd ė )       (positive δ pitches the nose DOWN)
+    δ   = sat(δc) = clip(δc, δ_min, δ_max)               (segment travel −26° / +14°)
+    ξ_{k+1} = ξ_k + dt·( e_k + (δ_k − δc_k) / (Ki_eff·Tt) )   (back-calculation anti-windup)
+
+* Sign: Cm4 < 0, so a positive (nose-up) error needs a positive (trailing-edge-down)
+  deflection; with δ = +K e the loop gain is negative as the plant requires.
+* Derivative: on the error rate ``q − θ̇r`` with the *measured* pitch rate (the rate gyro),
+  i.e. PID "with the derivative from a sensor" (Stevens, Lewis & Johnson, *Aircraft Control
+  and Simulation*, 3rd ed., §4.4 pitch-attitude hold; Åström & Hägglund, *Advanced PID
+  Control*, 2006, §3.3).  No finite differences, so no amplified sensor noise.
+* Anti-windup: back-calculation against the *travel* (Åström & Hägglund 2006, §3.5): when the
+  command exceeds the travel, the integrator is bled at rate (δ − δc)/(Ki·Tt) with tracking
+  time ``Tt = sqrt(Ti·Td)`` (their rule of thumb, Ti = Kp/Ki, Td = Kd/Kp).  The rate limit
+  and the servo lag are not modelled in the anti-windup (they are transient, not a bound).
+  Integration is also *conditional* on ``|e| < integral_zone`` (default 3°): during a large
+  initial transient the integral is frozen and only the PD part acts, which avoids the
+  overshoot that a 15° initial error would otherwise wind into ξ even without saturation.
+* Feedforward: ``δ_trim(θr)``, the nominal-model trim deflection at the *current reference*
+  (:func:`otter_gym.dynamics.trim` with the nominal parameters, tabulated on a 0.05° grid);
+  optionally (``accel_feedforward``) the nominal pitch-acceleration inversion
+  ``θ̈r / (b V²)`` with b = ρScCm4/(2Iy) < 0.  The integrator absorbs the trim mismatch of
+  faults, coefficient errors and icing, which the policy never sees.
+* Scheduling (``schedule_airspeed``): the feedback term is multiplied by ``s(V) = (V0/V)²``
+  (clipped to [0.5, 2]) so the loop gain ``∝ q̄·Cm4`` stays at its design value when the
+  airspeed drifts (V0 = trim airspeed of the design point); measured V is used.
+
+Design (``PID.design_report()`` recomputes all of this):
+  design point: nominal trim at α = 2° (θ = −0.54°, V = 77.5 m/s, δ = −1.37°) — the paper's
+  operating point (MODEL.md trim table).  Plant: the 4-state linearisation
+  (:func:`otter_gym.dynamics.linearize`, short period ωn 3.44 rad/s ζ 0.75, phugoid
+  0.134 rad/s ζ 0.15) with both segment columns summed, plus the 20 ms first-order servo,
+  ZOH-discretised at dt = 0.01 s; the PID is the discrete law above (forward-Euler integral).
+  Gains were chosen by a small search on this model for fast, well-damped attitude response
+  (dominant closed-loop pole time constant ≲ 0.5 s, damping ≥ 0.7) with at least 6 dB / 45°
+  margins at the elevator (loop broken at the common segment command) and then checked on
+  the paper scenario for elevator saturation:
+
+      Kp = 4.0 rad/rad,  Ki = 2.0 rad/(rad·s),  Kd = 1.2 rad/(rad/s)
+
+  Resulting discrete closed-loop poles (z → s = ln z / dt) and margins are printed by
+  ``design_report()`` and listed in the README of this package's docs section; at the time of
+  writing: s ≈ −0.62, −1.6, −4.0 ± 4.2j (ζ 0.69) and the servo pole, gain margin ≈ 15 dB,
+  phase margin ≈ 62° at 9.8 rad/s crossover.  See ``tests/test_baselines_classical.py``.
+
+Assumptions: the observation's V, α, θ, q are the (possibly noisy) measurements; θr, θ̇r, θ̈r
+are exact; the policy knows only the nominal model and the actuator travel, never the fault or
+the episode's true trim.  The integrator state is kept per batch entry and reset to zero at
+each episode start (``episode_start`` or ``time_s == 0``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from otter_gym.observation import ObsIndex
+from otter_gym.policies.base import Policy
+
+from ._common import (
+    DEG,
+    TrimTable,
+    check_bool,
+    check_number,
+    discrete_margins,
+    elevator_model,
+    theta_at_alpha,
+    with_servo,
+    zoh,
+)
+
+__all__ = ["PID"]
+
+
+class PID(Policy):
+    """PID on pitch with rate-gyro derivative, back-calculation anti-windup, trim feedforward.
+
+    Parameters
+    ----------
+    env : otter_gym env (single or vector, possibly wrapped)
+        Read for dt, the nominal parameters and the actuator only.
+    kp : float, default 4.0, in (0, 50]
+        Proportional gain [rad of elevator per rad of pitch error].
+    ki : float, default 2.0, in [0, 50]
+        Integral gain [rad/(rad·s)]; 0 disables the integrator.
+    kd : float, default 1.2, in [0, 20]
+        Derivative gain on ``q − θ̇r`` [rad/(rad/s)].
+    tracking_time_s : float or None, default None (= sqrt(Ti·Td)), in (0, 100]
+        Back-calculation time constant Tt [s].
+    integral_zone_deg : float, default 3.0, in (0, 90]
+        Conditional integration: ξ integrates only while |e| is below this [deg].
+    accel_feedforward : bool, default True
+        Add the nominal inversion θ̈r/(bV²) of the reference's pitch acceleration.
+    schedule_airspeed : bool, default True
+        Scale the feedback by (V0/V)², clipped to [0.5, 2].
+    design_alpha_deg : float, default 2.0, in the nominal trim range
+        Trim angle of attack of the design point (sets V0 and the report's linear model).
+    """
+
+    stateful = True
+
+    def __init__(
+        self,
+        env: Any,
+        kp: float = 4.0,
+        ki: float = 2.0,
+        kd: float = 1.2,
+        tracking_time_s: float | None = None,
+        integral_zone_deg: float = 3.0,
+        accel_feedforward: bool = True,
+        schedule_airspeed: bool = True,
+        design_alpha_deg: float = 2.0,
+    ):
+        super().__init__(env)
+        self.kp = check_number("kp", kp, 0.0, 50.0, low_open=True)
+        self.ki = check_number("ki", ki, 0.0, 50.0)
+        self.kd = check_number("kd", kd, 0.0, 20.0)
+        if tracking_time_s is None:
+            ti = self.kp / self.ki if self.ki > 0 else math.inf
+            td = self.kd / self.kp
+            tt = math.sqrt(ti * td) if td > 0 and math.isfinite(ti) else (ti if math.isfinite(ti) else 1.0)
+            self.tracking_time_s = float(min(max(tt, 10 * self.plant.dt), 100.0))
+        else:
+            self.tracking_time_s = check_number("tracking_time_s", tracking_time_s, 0.0, 100.0, low_open=True)
+        self.integral_zone = check_number("integral_zone_deg", integral_zone_deg, 0.0, 90.0, low_open=True) * DEG
+        self.accel_feedforward = check_bool("accel_feedforward", accel_feedforward)
+        self.schedule_airspeed = check_bool("schedule_airspeed", schedule_airspeed)
+        p = self.plant.params
+        self.design_alpha = check_number("design_alpha_deg", design_alpha_deg, -10.0, 15.0) * DEG
+        self.design_theta = theta_at_alpha(self.design_alpha, p)
+        self._trim = TrimTable(p)
+        self.V0 = float(np.interp(self.design_theta, self._trim.grid, self._trim.V))
+        act = self.plant.actuator
+        self._dmin, self._dmax = act.min_deflection_rad, act.max_deflection_rad
+        self._b = p.b  # ρScCm4/(2Iy) < 0
+        self._xi = np.zeros(0)
+
+    # -- Policy hooks ------------------------------------------------------------------------
+    def _reset_state(self, n: int) -> None:
+        self._xi = np.zeros(n)
+
+    def _reset_entries(self, mask: NDArray[np.bool_], obs: NDArray[np.float64]) -> None:
+        self._xi[mask] = 0.0
+
+    def _act(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
+        V = obs[:, ObsIndex.V]
+        e = obs[:, ObsIndex.THETA] - obs[:, ObsIndex.THETA_REF]
+        edot = obs[:, ObsIndex.Q] - obs[:, ObsIndex.THETA_REF_DOT]
+        theta_r = obs[:, ObsIndex.THETA_REF]
+        ff = self._trim(theta_r)[2]
+        Vs = np.maximum(V, 1.0)
+        if self.accel_feedforward:
+            ff = ff + obs[:, ObsIndex.THETA_REF_DDOT] / (self._b * Vs * Vs)
+        s = np.clip((self.V0 / Vs) ** 2, 0.5, 2.0) if self.schedule_airspeed else 1.0
+        fb = self.kp * e + self.ki * self._xi + self.kd * edot
+        cmd = ff + s * fb
+        sat = np.clip(cmd, self._dmin, self._dmax)
+        if self.ki > 0.0:
+            # back-calculation (in the scaled loop the effective integral gain is s·Ki)
+            bleed = (sat - cmd) / (s * self.ki * self.tracking_time_s)
+            # conditional integration: outside the zone ξ is frozen (neither e nor the bleed act,
+            # otherwise the bleed alone would wind ξ against the proportional term and hold it)
+            inside = np.abs(e) < self.integral_zone
+            self._xi = np.where(inside, self._xi + self.plant.dt * (e + bleed), self._xi)
+        a = self.plant.actuator.to_action(sat)
+        return np.stack([a, a], axis=-1)
+
+    # -- design documentation ----------------------------------------------------------------
+    def design_report(self) -> dict:
+        """Linear analysis at the design point: closed-loop poles and loop margins.
+
+        Model: nominal linearisation at the design trim, segments commanded together, 20 ms
+        servo (the actuator's time constant), ZOH at dt; controller: this class's discrete
+        law without saturation, scheduling at s = 1.  Returns ``z_poles`` (discrete),
+        ``s_poles`` (= ln z / dt), ``gain_margin_db``, ``phase_margin_deg``,
+        ``crossover_rad_s`` (loop broken at the elevator command) and ``stable``.
+        """
+        dt = self.plant.dt
+        A, b, _, _ = elevator_model(self.design_theta, self.plant.params)
+        As, bs = with_servo(A, b, self.plant.actuator.servo_time_constant_s)
+        Ad, Bd = zoh(As, bs, dt)
+        n = Ad.shape[0]
+        # output rows θ (index 2) and q (index 3) of the (servo-)augmented state
+        K = np.zeros(n)
+        K[2], K[3] = self.kp, self.kd
+        # closed loop with integrator: x+ = Ad x + Bd u, ξ+ = ξ + dt θ, u = K x + Ki ξ
+        Acl = np.zeros((n + 1, n + 1))
+        Acl[:n, :n] = Ad + Bd @ K[None, :]
+        Acl[:n, n] = Bd[:, 0] * self.ki
+        Acl[n, :n] = dt * (np.arange(n) == 2)
+        Acl[n, n] = 1.0
+        z = np.linalg.eigvals(Acl)
+        I = np.eye(n)
+
+        def loop(zz: complex) -> complex:
+            G = np.linalg.solve(zz * I - Ad, Bd[:, 0])  # x(z)/u(z)
+            C = self.kp + self.ki * dt / (zz - 1.0)
+            return -(C * G[2] + self.kd * G[3])  # u = +K y, so the return ratio is −K G
+
+        m = discrete_margins(loop, dt)
+        with np.errstate(divide="ignore"):
+            s = np.log(z.astype(complex)) / dt
+        return {"design_theta_deg": self.design_theta / DEG, "V0": self.V0, "z_poles": z, "s_poles": s,
+                "stable": bool(np.all(np.abs(z) < 1.0)), **m}  # fmt: skip

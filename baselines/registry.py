@@ -1,0 +1,91 @@
+"""Name → policy registry: ``baselines.make("pid", env)`` (API.md, "Policies").
+
+Entries are lazy: a name maps to ``"module:attribute"`` and the module is imported only when
+the policy is made (or when :func:`available` probes it), so the registry works before every
+policy exists and importing :mod:`baselines` never pulls in heavy dependencies (torch, SB3).
+
+* :data:`KNOWN` — every name the benchmark serves, implemented or not;
+* :func:`available` — the names whose implementation imports now;
+* :func:`make` — build one; an unknown name raises ``KeyError`` listing :data:`KNOWN`; a
+  known name whose module is not written yet raises ``NotImplementedError`` saying so.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__all__ = ["KNOWN", "REGISTRY", "available", "make", "registry_entry", "resolve"]
+
+REGISTRY: dict[str, str] = {
+    "ppc-ftc": "otter_gym.policies:PPCFTC",
+    "ppc-classic": "baselines.ppc_classic:PPCClassic",
+    "ppc-fixed-bound": "baselines.ppc_fixed_bound:PPCFixedBound",
+    "abs-ftc": "baselines.abs_ftc:AdaptiveBacksteppingFTC",
+    "pid": "baselines.pid:PID",
+    "lqr": "baselines.lqr:LQR",
+    "ppo": "baselines.learned:PPOPolicy",
+    "ppo-residual": "baselines.learned:PPOResidualPolicy",
+}
+"""Name → ``"module:attribute"`` of the policy class (or factory ``f(env, **kwargs)``)."""
+
+KNOWN: tuple[str, ...] = tuple(REGISTRY)
+"""All names the benchmark serves (API.md), whether or not implemented yet."""
+
+
+def _check_name(name: Any) -> str:
+    if not isinstance(name, str) or name not in REGISTRY:
+        raise KeyError(f"unknown policy name {name!r}; known: {list(KNOWN)}")
+    return name
+
+
+def registry_entry(name: str) -> str:
+    """The ``"module:attribute"`` registered under ``name`` (``KeyError`` listing :data:`KNOWN`
+    if unknown); imports nothing, so a CLI can validate a name before doing any work."""
+    return REGISTRY[_check_name(name)]
+
+
+def resolve(name: str):
+    """The class (or factory) registered under ``name``.
+
+    Raises ``KeyError`` for an unknown name and ``NotImplementedError`` when the module or
+    the attribute does not exist yet (other import errors propagate unchanged, so a broken
+    implementation is not mistaken for a missing one).
+    """
+    _check_name(name)
+    module_name, attr = REGISTRY[name].split(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        # only "this module (or its package) is missing" means not implemented; a missing
+        # third-party dependency inside an existing module is a real error
+        if exc.name is not None and (module_name == exc.name or module_name.startswith(exc.name + ".")):
+            raise NotImplementedError(
+                f"policy {name!r} is not implemented yet (module {module_name!r} does not exist)"
+            ) from exc
+        raise
+    try:
+        return getattr(module, attr)
+    except AttributeError:
+        raise NotImplementedError(
+            f"policy {name!r} is not implemented yet ({module_name!r} has no attribute {attr!r})"
+        ) from None
+
+
+def make(name: str, env: Any, **kwargs: Any):
+    """Build the policy ``name`` for ``env`` (single or vector); ``kwargs`` go to its constructor."""
+    return resolve(name)(env, **kwargs)
+
+
+def available() -> list[str]:
+    """Names (in :data:`KNOWN` order) whose implementation imports now."""
+    out = []
+    for name in KNOWN:
+        try:
+            resolve(name)
+        except NotImplementedError:
+            continue
+        except ImportError:
+            continue  # e.g. an optional dependency of a learned policy is not installed
+        out.append(name)
+    return out

@@ -1,0 +1,223 @@
+"""Speed benchmark: every figure is a ratio against a reference measured in the same run.
+
+Run ``otter-gym bench-speed`` (or ``python -m experiments.bench_speed``).  It measures
+
+1. the full single-env step (faults, envelope, reward, info; through ``gym.make``, so with
+   Gymnasium's wrappers) against ``CartPole-v1``'s step through ``gym.make``;
+2. the native vector env's throughput over N against Gymnasium's native CartPole vector env
+   and ``SyncVectorEnv`` of our single env;
+3. the closed loop (vector env + the reference policy ``PPCFTC``) at N = 4096;
+4. optionally (``--ppo``) SB3 PPO training frames per second on this env against ``Pendulum-v1``.
+
+Machines are noisy: each timing is the best of ``--repeats`` runs.  Results go to
+``results/bench_speed.json`` beside the exact configuration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import otter_gym
+from otter_gym.dynamics import ActuatorParams
+
+DEG = np.pi / 180
+
+
+@dataclass
+class SpeedConfig:
+    """Configuration of the speed benchmark."""
+
+    scenario: str = "standard"
+    """Scenario suite used for this env's timings."""
+    single_steps: int = 20_000
+    """Steps timed for each single-env measurement."""
+    vector_sizes: tuple[int, ...] = (1, 64, 512, 4096)
+    """Batch sizes N of the vector-env sweep."""
+    vector_steps: int = 200
+    """Steps timed per vector-env measurement."""
+    repeats: int = 3
+    """Each timing is the best of this many runs."""
+    closed_loop: bool = True
+    """Also time the vector env with the reference policy in the loop (N = 4096)."""
+    ppo: bool = False
+    """Also time SB3 PPO training frames/s against Pendulum-v1 (slow: about a minute)."""
+    ppo_steps: int = 16_384
+    """PPO timesteps per PPO measurement."""
+    output: str = "results/bench_speed.json"
+    """Where to write the figures."""
+    results: dict = field(default_factory=dict)
+
+
+def _best(fn, repeats: int) -> float:
+    return min(fn() for _ in range(repeats))
+
+
+def _time_single(env, action_fn, steps: int) -> float:
+    env.reset(seed=0)
+    for _ in range(100):
+        _, _, term, trunc, _ = env.step(action_fn())
+        if term or trunc:
+            env.reset()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        _, _, term, trunc, _ = env.step(action_fn())
+        if term or trunc:
+            env.reset()
+    return (time.perf_counter() - t0) / steps
+
+
+def _time_vector(env, actions, steps: int) -> float:
+    env.reset(seed=0)
+    for _ in range(10):
+        env.step(actions)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        env.step(actions)
+    return (time.perf_counter() - t0) / steps
+
+
+def bench_single(cfg: SpeedConfig) -> dict:
+    hold = ActuatorParams().to_action(-1.5 * DEG) * np.ones(2, dtype=np.float32)
+    ours = gym.make(otter_gym.ENV_ID, scenario=cfg.scenario)
+    cart = gym.make("CartPole-v1")
+    t_ours = _best(lambda: _time_single(ours, lambda: hold, cfg.single_steps), cfg.repeats)
+    t_cart = _best(lambda: _time_single(cart, lambda: 1, cfg.single_steps), cfg.repeats)
+    return {"otter_step_us": t_ours * 1e6, "cartpole_step_us": t_cart * 1e6, "ratio_otter_over_cartpole": t_ours / t_cart}
+
+
+def bench_vector(cfg: SpeedConfig) -> dict:
+    from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
+
+    out = {}
+    hold = float(ActuatorParams().to_action(-1.5 * DEG))
+    for n in cfg.vector_sizes:
+        v = gym.make_vec(otter_gym.ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", scenario=cfg.scenario)
+        t = _best(lambda v=v, n=n: _time_vector(v, np.full((n, 2), hold), cfg.vector_steps), cfg.repeats)
+        rng = np.random.default_rng(0)
+        t_rand = _best(lambda v=v, n=n: _time_vector(v, rng.uniform(-1, 1, (n, 2)), cfg.vector_steps), cfg.repeats)
+        cp = CartPoleVectorEnv(num_envs=n)
+        t_cp = _best(lambda cp=cp, n=n: _time_vector(cp, np.ones(n, dtype=np.int64), cfg.vector_steps), cfg.repeats)
+        out[n] = {
+            "otter_msteps_per_s": n / t / 1e6,
+            "otter_random_actions_msteps_per_s": n / t_rand / 1e6,
+            "cartpole_native_msteps_per_s": n / t_cp / 1e6,
+            "ratio_otter_over_cartpole_native": t_cp / t,
+        }
+        v.close()
+    sync = gym.make_vec(otter_gym.ENV_ID, num_envs=64, vectorization_mode="sync", scenario=cfg.scenario)
+    t_sync = _best(lambda: _time_vector(sync, np.full((64, 2), hold, dtype=np.float32), 50), cfg.repeats)
+    out["sync_vector_64_msteps_per_s"] = 64 / t_sync / 1e6
+    return out
+
+
+def bench_closed_loop(cfg: SpeedConfig, n: int = 4096) -> dict:
+    try:
+        from otter_gym.policies import PPCFTC
+    except ImportError:
+        return {"skipped": "otter_gym.policies.PPCFTC not available"}
+    v = gym.make_vec(otter_gym.ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", scenario=cfg.scenario)
+    policy = PPCFTC(v)
+
+    def run() -> float:
+        obs, _ = v.reset(seed=0)
+        for _ in range(10):
+            obs, *_ = v.step(policy.predict(obs)[0])
+        t0 = time.perf_counter()
+        for _ in range(cfg.vector_steps):
+            obs, *_ = v.step(policy.predict(obs)[0])
+        return (time.perf_counter() - t0) / cfg.vector_steps
+
+    t = _best(run, cfg.repeats)
+    return {"num_envs": n, "closed_loop_msteps_per_s": n / t / 1e6}
+
+
+def bench_ppo(cfg: SpeedConfig) -> dict:
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+
+    def fps(env_id: str, **kw) -> float:
+        venv = make_vec_env(env_id, n_envs=8, seed=0, env_kwargs=kw or None)
+        model = PPO("MlpPolicy", venv, n_steps=256, batch_size=512, n_epochs=4, seed=0, device="cpu", verbose=0)
+        model.learn(2048)
+        t0 = time.perf_counter()
+        model.learn(cfg.ppo_steps, reset_num_timesteps=False)
+        return cfg.ppo_steps / (time.perf_counter() - t0)
+
+    ours = _best(lambda: fps(otter_gym.ENV_ID, scenario=cfg.scenario), 1)
+    pend = _best(lambda: fps("Pendulum-v1"), 1)
+    return {"otter_fps": ours, "pendulum_fps": pend, "ratio_otter_over_pendulum": ours / pend}
+
+
+def run(cfg: SpeedConfig) -> dict:
+    res = {"single": bench_single(cfg), "vector": bench_vector(cfg)}
+    if cfg.closed_loop:
+        res["closed_loop"] = bench_closed_loop(cfg)
+    if cfg.ppo:
+        res["ppo"] = bench_ppo(cfg)
+    res["machine"] = {"python": platform.python_version(), "processor": platform.processor(),
+                      "numpy": np.__version__, "gymnasium": gym.__version__}  # fmt: skip
+    cfg.results = res
+    return res
+
+
+def report(res: dict) -> str:
+    s = res["single"]
+    lines = [
+        "| measurement | this env | reference (same run) | ratio |",
+        "|---|---|---|---|",
+        f"| single-env step, µs (gym.make, scenario wrappers) | {s['otter_step_us']:.1f} | CartPole-v1 "
+        f"{s['cartpole_step_us']:.1f} | {s['ratio_otter_over_cartpole']:.2f}× CartPole's time |",
+    ]
+    for n, v in res["vector"].items():
+        if isinstance(v, dict):
+            lines.append(
+                f"| vector env N={n}, M steps/s (trim-hold / random actions) | {v['otter_msteps_per_s']:.2f} / "
+                f"{v['otter_random_actions_msteps_per_s']:.2f} | CartPole native {v['cartpole_native_msteps_per_s']:.2f}"
+                f" | {v['ratio_otter_over_cartpole_native']:.2f}× CartPole's rate |"
+            )
+    lines.append(f"| SyncVectorEnv of our env, N=64, M steps/s | {res['vector']['sync_vector_64_msteps_per_s']:.3f} | | |")
+    cl = res.get("closed_loop", {})
+    if "closed_loop_msteps_per_s" in cl:
+        lines.append(f"| closed loop vector env + PPCFTC, N={cl['num_envs']}, M steps/s | "
+                     f"{cl['closed_loop_msteps_per_s']:.2f} | | |")  # fmt: skip
+    if "ppo" in res:
+        p = res["ppo"]
+        lines.append(f"| SB3 PPO training, frames/s | {p['otter_fps']:.0f} | Pendulum-v1 {p['pendulum_fps']:.0f} | "
+                     f"{p['ratio_otter_over_pendulum']:.2f}× Pendulum's rate |")  # fmt: skip
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="otter-gym bench-speed", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scenario", default=SpeedConfig.scenario)
+    ap.add_argument("--repeats", type=int, default=SpeedConfig.repeats)
+    ap.add_argument("--quick", action="store_true", help="fewer steps and sizes (a smoke run)")
+    ap.add_argument("--ppo", action="store_true", help="also time SB3 PPO against Pendulum-v1")
+    ap.add_argument("--no-closed-loop", action="store_true")
+    ap.add_argument("--output", default=SpeedConfig.output)
+    args = ap.parse_args(argv)
+    cfg = SpeedConfig(scenario=args.scenario, repeats=args.repeats, ppo=args.ppo, closed_loop=not args.no_closed_loop,
+                      output=args.output)  # fmt: skip
+    if args.quick:
+        cfg.single_steps, cfg.vector_sizes, cfg.vector_steps, cfg.repeats = 2000, (1, 256), 20, 1
+    res = run(cfg)
+    print(report(res))
+    out = Path(cfg.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp")
+    tmp.write_text(json.dumps({"config": asdict(cfg) | {"results": None}, "results": res}, indent=2, default=str))
+    tmp.replace(out)
+    print(f"\nwritten {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,57 @@
+"""The ``otter-gym`` command line.
+
+    otter-gym demo                 the reference policy on the paper scenario: table + figures
+    otter-gym evaluate ...         score a policy on scenario suites
+    otter-gym bench-speed ...      speed benchmark (ratios against Gymnasium's envs)
+
+``otter-gym COMMAND --help`` lists each command's options.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+COMMANDS = {
+    "demo": ("experiments.demo", "the reference policy on the paper scenario: metrics table and figures"),
+    "evaluate": ("experiments.evaluate", "score a policy on scenario suites (batched, fixed seeds)"),
+    "bench-speed": ("experiments.bench_speed", "speed benchmark against Gymnasium's own envs"),
+}
+
+
+def _usage() -> str:
+    width = max(map(len, COMMANDS))
+    lines = ["usage: otter-gym COMMAND [options]", "", "commands:"]
+    lines += [f"  {name:<{width}}  {desc}" for name, (_, desc) in COMMANDS.items()]
+    lines += ["", "otter-gym COMMAND --help shows the options of a command."]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(_usage())
+        return 0
+    if argv[0] in ("-V", "--version"):
+        import otter_gym
+
+        print(f"otter-gym {otter_gym.__version__}")
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f"otter-gym: unknown command {name!r}; known: {', '.join(COMMANDS)}\n", file=sys.stderr)
+        print(_usage(), file=sys.stderr)
+        return 2
+    module = importlib.import_module(COMMANDS[name][0])
+    try:
+        return int(module.main(rest) or 0)
+    except (KeyError, ValueError) as exc:  # bad input from the command line: say what, not a traceback
+        print(f"otter-gym {name}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"\notter-gym {name}: interrupted; finished results were already written", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,90 @@
+"""``otter-gym evaluate``: score one policy on scenario suites, batched, with fixed seeds.
+
+Episode ``k`` of a suite uses seed ``seed + k`` (the same episode ``env.reset(seed=seed + k)``
+gives), so the numbers are reproducible and comparable across policies.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from otter_gym.evaluation import evaluate
+from otter_gym.scenarios import SUITES
+from otter_gym.scoring import summarize
+
+from .common import atomic_write_json, atomic_write_text, csv_text, markdown_table, provenance
+
+SUITE_GROUPS = {
+    "faults": ("loe", "stuck", "compound"),
+    "all": ("paper", "nominal", "loe", "stuck", "compound"),
+}
+"""Names that stand for several suites on the command line."""
+
+SUMMARY_METRICS = ("success", "violation_fraction", "worst_margin", "iae_deg_s", "steady_state_error_deg",
+                   "post_fault_peak_deg", "chatter_seg1_rad", "saturation_fraction", "loss_of_control")  # fmt: skip
+
+
+@dataclass
+class EvaluateConfig:
+    """What ``otter-gym evaluate`` runs."""
+
+    policy: str = "ppc-ftc"
+    """Registry name (``baselines.make``)."""
+    suite: str = "faults"
+    """A suite name, or a group: 'faults' (loe, stuck, compound) or 'all'."""
+    episodes: int = 200
+    """Episodes per suite."""
+    seed: int = 100_000
+    """Seed of the first episode; episode k uses seed + k."""
+    num_envs: int = 512
+    """Batch size of the vector env."""
+    out: str = "results/evaluate"
+    """Output folder (per-episode JSON, summary markdown and CSV)."""
+
+
+def resolve_suites(name: str) -> tuple[str, ...]:
+    if name in SUITE_GROUPS:
+        return SUITE_GROUPS[name]
+    if name not in SUITES:
+        raise KeyError(f"unknown suite {name!r}; known: {sorted(SUITES)} and groups {sorted(SUITE_GROUPS)}")
+    return (name,)
+
+
+def main(argv: list[str] | None = None) -> int:
+    import baselines
+
+    ap = argparse.ArgumentParser(prog="otter-gym evaluate", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--policy", default=EvaluateConfig.policy, help=f"one of {baselines.KNOWN}")
+    ap.add_argument("--suite", default=EvaluateConfig.suite)
+    ap.add_argument("--episodes", type=int, default=EvaluateConfig.episodes)
+    ap.add_argument("--seed", type=int, default=EvaluateConfig.seed)
+    ap.add_argument("--num-envs", type=int, default=EvaluateConfig.num_envs)
+    ap.add_argument("--out", default=EvaluateConfig.out)
+    args = ap.parse_args(argv)
+    cfg = EvaluateConfig(args.policy, args.suite, args.episodes, args.seed, args.num_envs, args.out)
+    if cfg.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {cfg.episodes}")
+    suites = resolve_suites(cfg.suite)
+    baselines.registry_entry(cfg.policy)  # unknown names fail here, before any work
+    rows, raw = [], {}
+    for suite in suites:
+        res = evaluate(lambda env: baselines.make(cfg.policy, env), suite, cfg.episodes, cfg.seed, cfg.num_envs)
+        raw[suite] = res
+        summ = summarize(res)
+        rows.append([suite] + [f"{summ[m][0]:.3g} [{summ[m][1]:.3g}, {summ[m][2]:.3g}]" for m in SUMMARY_METRICS])
+    header = ["suite"] + [f"{m} (mean [95% CI])" for m in SUMMARY_METRICS]
+    md = markdown_table(header, rows)
+    print(f"{cfg.policy}: {cfg.episodes} episodes per suite, seeds {cfg.seed}..{cfg.seed + cfg.episodes - 1}\n")
+    print(md)
+    out = Path(cfg.out) / cfg.policy
+    atomic_write_text(out / "summary.md", md + "\n")
+    atomic_write_text(out / "summary.csv", csv_text(header, rows))
+    atomic_write_json(out / "episodes.json", {"config": asdict(cfg), **provenance(), "results": raw})
+    print(f"\nwritten {out}/summary.md, summary.csv, episodes.json")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

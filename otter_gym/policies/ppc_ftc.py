@@ -1,0 +1,671 @@
+r"""The reference policy: adaptive fault-tolerant control with a global prescribed performance function.
+
+Bai et al., *Aerospace* 2025, 12(4), 311, Sections 3–4, written for the second-order pitch
+channel (``shared/design/CONTROLLER.md`` is the authoritative derivation; the extracted text
+of the paper garbles most formulas).  Control-design form (MODEL.md)::
+
+    θ̇ = q,    q̇ = φᵀϑ + b V² (ζ u + s),    φ = [V²α, V²α², V², V²q]
+
+with ζ ∈ (0, 1] the unknown elevator health and s an unknown offset (a stuck segment).
+Both segments receive the same command ``u`` (the effective elevator ``d1 u1 + d2 u2 = u``).
+
+Per control step and aircraft (every formula elementwise; one compiled call for the batch):
+
+1. **Performance function** ``p(s)`` (paper eq. 26) of a *performance clock* ``s`` that
+   advances with time except while the boundary decay waits (step 8).
+2. **Boundaries** ``δ̄ = ᾱ + η̄``, ``δ̲ = α̲ + η̲`` with the fixed-time decay
+   ``η̇ = −λa η^ιa − λb η^ιb`` (paper eq. 27), **globally initialised** from ``e(0)``
+   (CONTROLLER.md §1): ``η(0) = max(0, |e(0)|/(κ p0) − α_side)`` on the side of ``e(0)``.
+3. **Error transformation** ``e* = e/p``, ``z1 = e*/(δ² − e*²)`` (paper eqs. 5–8), with the
+   Remark-4 guard: ``|e*|`` is clamped to ``(1 − ε)δ`` and the clamp is counted as an
+   excursion (:attr:`PPCFTC.excursions_e`).
+4. **Virtual control** (paper eq. 11/34, CONTROLLER.md §3) ``α1 = θ̇r − (γ2 + μ1 δ̇ + k1 z1)/γ1``,
+   which simplifies (no division by a vanishing quantity) to::
+
+       α1 = θ̇r + ṗ e* + p · e*(2δδ̇ − k1(δ² − e*²)) / (δ² + e*²)
+
+   and its **exact** time derivative ``α̇1`` by the chain rule in ``(e*, δ, δ̇, p, ṗ)``
+   (:func:`virtual_control`; tests compare it with central finite differences).
+5. **Barrier on z2** ``z2 = q − α1`` (paper eq. 9): ``V_b = (δ2² − z2²)^(−1/2)``,
+   ``γ3 = (δ2² − z2²)^(−3/2)``, ``|z2|`` clamped to ``(1 − ε)δ2`` and counted
+   (:attr:`PPCFTC.excursions_z2`).
+6. **Desired pitch acceleration and fault compensation** (paper eqs. 38–40)::
+
+       v = −φᵀϑ̂ + α̇1 − k2 z2 − c·(γ1/γ3)·z1,        u = ϖ̂0 · v/(b V²) + ϖ̂1
+
+   ``c`` weights the first Lyapunov term, ``V1 = ½ c z1²`` (CONTROLLER.md §8: with ``c = 1``
+   the cross term chatters at 100 Hz; the weight keeps the proof intact).
+7. **Adaptation** (gradient laws of the Lyapunov function
+   ``V = ½ c z1² + V_b + ½ϑ̃ᵀΓϑ⁻¹ϑ̃ + ζ ϖ̃0²/(2Γϖ0) + ζ ϖ̃1²/(2Γϖ1)``)::
+
+       ϑ̂̇ = Γϑ φ γ3 z2,     ϖ̂̇0 = −Γϖ0 γ3 z2 v,     ϖ̂̇1 = −Γϖ1 γ3 z2 b V²
+
+   integrated by explicit Euler and **projected** onto known boxes (ϖ̂0 ∈ [1, ϖ0_max],
+   |ϖ̂1| ≤ ϖ1_max, ϑ̂ in a box around the nominal model).  **Anti-windup**: adaptation is
+   frozen at every step whose command is clipped by the elevator travel.
+8. **Saturation-aware boundary decay** (CONTROLLER.md §6, after Ji et al. 2021): while the
+   previous command was saturated and ``|e*|/δ`` exceeds ``sat_wait_ratio``, the performance
+   clock and the decay of the active-side ``η`` stop (``ṡ = 0``, ``η̇ = 0``; ``α̇1`` uses the
+   same rates, so it stays exact).
+9. **Monitoring function** (paper eqs. 21–29, Remarks 5–7, CONTROLLER.md §5): fault-free,
+   ``V`` is non-increasing, so the normalised position ``r = e*/δ`` of the error in its own
+   boundary cannot rise much above its running minimum.  A fault is declared (from measured
+   signals only) when ``|r|`` exceeds both ``detect_ratio`` and its running minimum plus
+   ``detect_margin``, or ``|z2|`` exceeds ``detect_z2_ratio·δ2``.  The controller then
+   relaxes its *own* boundaries: the active side's ``η`` jumps so that ``e*`` sits at the
+   fraction ``relax_kappa`` of its boundary, the other side widens to at least
+   ``relax_other_eta``, and both decay again in fixed time (step 2).  The true fault is never read.
+
+Choices that depart from (or fill gaps in) the garbled text are marked *choice* in
+:class:`PPCFTCConfig`.  The policy reads only the observation, and from the env only
+``dt``, the *nominal* parameters and the actuator limits (:class:`~otter_gym.policies.base.PlantKnowledge`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from ..observation import ObsIndex
+from ..performance import global_initial_eta
+from .base import Policy
+
+__all__ = ["PPCFTC", "PPCFTCConfig", "virtual_control"]
+
+DEG = math.pi / 180.0
+
+
+# ---------------------------------------------------------------------------------------------
+# configuration
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PPCFTCConfig:
+    """Tuning of :class:`PPCFTC` (SI units, radians; the default is the project's SI tuning).
+
+    ``PPCFTCConfig()`` is tuned for the real elevator (travel −26°/+14°, 40°/s, 20 ms lag) at
+    100 Hz; :meth:`paper` gives the paper's Section 5 values.  Every field is validated:
+    a bad value raises ``ValueError`` naming the field and the allowed range.
+    """
+
+    # -- backstepping gains ---------------------------------------------------------------
+    k1: float = 1.3
+    """Gain of the first backstepping step, ``ż1 = −k1 z1 + γ1 z2`` [1/s] (paper k_z1)."""
+    k2: float = 2.05
+    """Gain of the second step on ``z2`` [1/s] (paper k_z2)."""
+    lyapunov_weight: float = 2.5e-4
+    """*choice*: ``c`` in ``V1 = ½ c z1²``; scales the cross term ``(γ1/γ3) z1`` [rad²/s²·…].
+
+    CONTROLLER.md §8: ``c ≈ 100 (p∞ δ∞²)²`` removes the 100 Hz chatter (paper: c = 1)."""
+
+    # -- performance function, paper eq. (26) ------------------------------------------------
+    p0_rad: float = 20.0 * DEG
+    """Initial value ``p0`` of the performance function [rad]."""
+    p_inf_rad: float = 1.0 * DEG
+    """Final value ``p∞`` [rad]."""
+    tp_s: float = 3.0
+    """Time ``Tp`` at which ``p`` reaches ``p∞`` [s] (CONTROLLER.md §8: 3 s at the real travel)."""
+    p_order: int = 1
+    """Exponent ``n`` of ``((Tp − t)/Tp)^(n+2)`` (integer ≥ 1 so that ``p̈`` is continuous)."""
+
+    # -- boundary functions, paper eq. (27) ---------------------------------------------------
+    alpha_upper: float = 0.32
+    """``ᾱ``: final upper boundary (final upper bound ``ᾱ p∞``) [-]."""
+    alpha_lower: float = 0.28
+    """``α̲``: final lower boundary [-]."""
+    lam_a_upper: float = 0.12
+    """``λ̄a`` of the upper boundary decay [1/s]."""
+    lam_b_upper: float = 0.6
+    """``λ̄b`` of the upper boundary decay [1/s]."""
+    lam_a_lower: float = 0.1
+    """``λ̲a`` of the lower boundary decay [1/s]."""
+    lam_b_lower: float = 0.57
+    """``λ̲b`` of the lower boundary decay [1/s]."""
+    iota_a: float = 2.3
+    """``ιa > 1``: exponent of the fast decay term [-]."""
+    iota_b: float = 0.5
+    """``0 < ιb < 1``: exponent of the finite-time decay term [-]."""
+    kappa: float = 0.8
+    """Global initialisation: ``e*(0)`` starts at this fraction of its boundary, in (0, 1) [-]."""
+
+    # -- barrier on z2 and numerical guards ---------------------------------------------------
+    delta2_rad_s: float = 60.0 * DEG
+    """``δ2``: barrier of ``z2 = q − α1`` [rad/s] (paper δ_i)."""
+    guard_eps: float = 1e-3
+    """Remark 4: ``e*`` and ``z2`` are kept within ``(1 − ε)`` of their boundaries [-]."""
+
+    # -- adaptation -----------------------------------------------------------------------------
+    theta_hat0: tuple[float, float, float, float] | None = None
+    """``ϑ̂(0)`` [SI: rad/(s² m² s⁻²) …]; ``None`` = the nominal ``ϑ`` of the env's parameters."""
+    gamma_theta: tuple[float, float, float, float] = (1e-8, 1e-9, 1e-9, 1e-9)
+    """Diagonal of ``Γϑ`` (SI; tiny because ``φ`` ~ V² ~ 6·10³)."""
+    theta_box_rel: float = 1.0
+    """Projection of ``ϑ̂``: half-width of the box around nominal, relative to ``|ϑ_nom|`` [-]."""
+    theta_box_bias_rad_s2: float = 1.0
+    """Extra half-width of the box of the bias term ``ϑ3`` (multiplies ``V²``), expressed
+    as a pitch acceleration at 75 m/s [rad/s²]."""
+    varpi0_init: float = 1.0
+    """``ϖ̂0(0)``: initial estimate of ``1/ζ`` [-]."""
+    varpi1_init_rad: float = 0.0
+    """``ϖ̂1(0)``: initial estimate of the stuck-offset compensation [rad]."""
+    gamma_varpi0: float = 300.0
+    """``Γϖ0``: adaptation gain of ``ϖ̂0`` [SI]."""
+    gamma_varpi1: float = 1e-3
+    """``Γϖ1``: adaptation gain of ``ϖ̂1`` [SI]."""
+    varpi0_max: float = 4.0
+    """Projection: ``ϖ̂0 ∈ [1, varpi0_max]`` (health down to 1/varpi0_max) [-]."""
+    varpi1_max_rad: float = 0.35
+    """Projection: ``|ϖ̂1| ≤ varpi1_max_rad`` [rad]."""
+    freeze_adaptation_when_saturated: bool = True
+    """Anti-windup: no adaptation at steps whose command is clipped by the travel."""
+
+    # -- saturation-aware decay ------------------------------------------------------------------
+    sat_wait_ratio: float = 0.7
+    """*choice*: the boundary decay waits while saturated and ``|e*|/δ`` is above this [-]."""
+
+    # -- monitoring function (fault detection → boundary relaxation) ---------------------------
+    detect_ratio: float = 0.6
+    """*choice*: ``|e*|/δ`` must exceed this for a fault to be declared, in (0, 1) [-]."""
+    detect_margin: float = 0.15
+    """*choice*: ... and exceed its running minimum by this much [-]."""
+    detect_z2_ratio: float = 0.85
+    """*choice*: or ``|z2|`` must exceed this fraction of ``δ2`` [-]."""
+    detect_leak_s: float = 2.0
+    """*choice*: time constant with which the running minimum follows a rising ``|r|`` [s]."""
+    detect_cooldown_s: float = 1.0
+    """*choice*: minimum time between two declared faults [s]."""
+    relax_kappa: float = 0.6
+    """On detection, ``e*`` is placed at this fraction of the relaxed boundary, in (0, 1) [-]."""
+    relax_other_eta: float = 0.5
+    """On detection, the other side's ``η`` is raised to at least this [-]."""
+
+    def __post_init__(self) -> None:
+        def need(name: str, ok: bool, allowed: str) -> None:
+            if not ok:
+                raise ValueError(f"PPCFTCConfig.{name} must be {allowed}, got {getattr(self, name)!r}")
+
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if f.name in ("theta_hat0", "gamma_theta"):
+                if v is None and f.name == "theta_hat0":
+                    continue
+                need(f.name, isinstance(v, tuple) and len(v) == 4
+                     and all(isinstance(x, (int, float)) and math.isfinite(x) for x in v),
+                     "a tuple of 4 finite numbers")  # fmt: skip
+            elif f.name == "freeze_adaptation_when_saturated":
+                need(f.name, isinstance(v, bool), "a bool")
+            elif f.name == "p_order":
+                need(f.name, isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 10, "an integer in [1, 10]")
+            else:
+                need(f.name, isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v),
+                     "a finite number")  # fmt: skip
+        positive = ("k1", "k2", "lyapunov_weight", "p0_rad", "p_inf_rad", "tp_s", "alpha_upper", "alpha_lower",
+                    "lam_a_upper", "lam_b_upper", "lam_a_lower", "lam_b_lower", "delta2_rad_s",
+                    "detect_leak_s")  # fmt: skip
+        for name in positive:
+            need(name, getattr(self, name) > 0, "> 0")
+        need("p_inf_rad", self.p_inf_rad <= self.p0_rad, "in (0, p0_rad]")
+        need("iota_a", self.iota_a > 1, "> 1")
+        need("iota_b", 0 < self.iota_b < 1, "in (0, 1)")
+        for name in ("kappa", "relax_kappa", "detect_ratio"):
+            need(name, 0 < getattr(self, name) < 1, "in (0, 1)")
+        need("guard_eps", 0 < self.guard_eps < 0.5, "in (0, 0.5)")
+        need("sat_wait_ratio", 0 <= self.sat_wait_ratio <= 1, "in [0, 1]")
+        need("detect_margin", self.detect_margin >= 0, ">= 0")
+        need("detect_z2_ratio", 0 < self.detect_z2_ratio <= 1, "in (0, 1]")
+        need("detect_cooldown_s", self.detect_cooldown_s >= 0, ">= 0")
+        need("relax_other_eta", self.relax_other_eta >= 0, ">= 0")
+        need("gamma_theta", all(g >= 0 for g in self.gamma_theta), "4 numbers >= 0")
+        for name in ("gamma_varpi0", "gamma_varpi1", "theta_box_rel", "theta_box_bias_rad_s2"):
+            need(name, getattr(self, name) >= 0, ">= 0")
+        need("varpi0_max", self.varpi0_max >= 1, ">= 1")
+        need("varpi0_init", 1 <= self.varpi0_init <= self.varpi0_max, "in [1, varpi0_max]")
+        need("varpi1_max_rad", self.varpi1_max_rad >= 0, ">= 0")
+        need("varpi1_init_rad", abs(self.varpi1_init_rad) <= self.varpi1_max_rad, "in [-varpi1_max_rad, varpi1_max_rad]")
+
+    @classmethod
+    def paper(cls) -> PPCFTCConfig:
+        """The paper's Section 5 values (CONTROLLER.md §4), mapped to SI and reported as-is.
+
+        Mapping (the paper states its values in its own degree-based scaling without units):
+
+        * ``p∞ = 6``, ``p0 = 20`` are read as degrees → ``p_inf_rad = 6°``, ``p0_rad = 20°``;
+          ``Tp = 0.5`` s.
+        * ``δ_i = {1.2, 8, 0.05}``: the pitch channel has a single barrier (on ``z2``); we take the
+          second entry, ``δ2 = 8`` read as deg/s → ``delta2_rad_s = 8°/s``.  The entries 1.2 and
+          0.05 have no counterpart in the second-order channel and are unused.
+        * ``k = {1.3, 2.05}``, ``ιa = 2.3``, ``ιb = 0.5``, ``λ̄ = (0.12, 0.6)``, ``ᾱ = 0.32``,
+          ``λ̲ = (0.1, 0.57)``, ``α̲ = 0.28`` are dimensionless/[1/s] and used as given.
+        * ``ϑ̂(0) = [0, 0, 0.05, 0]`` and ``Γϑ = diag(0.12, 0.05, 0.65, 0.01)`` are used as given
+          on the SI regressor ``φ = [V²α, V²α², V², V²q]`` (the paper gives no scaling).
+        * ``ϖ̂(0) = [2.1, 0.1]``: ``ϖ̂0 = 2.1``, ``ϖ̂1 = 0.1°`` (an elevator angle, read as degrees).
+        * ``Γϖ = {1.2, 1, 0.02, 0.5}``: ``Γϖ0 = 1.2``, ``Γϖ1 = 1``; the entries 0.02 and 0.5 have
+          no counterpart in the two-estimate law (eq. 40 with one fault compensation term) and
+          are unused.  ``T1 = 0.001`` (the paper's step) is not used: ``dt`` comes from the env.
+        * No Lyapunov weighting (``c = 1``, as in the paper); κ = 0.8 global initialisation.
+
+        These values are **not** adjusted to the real elevator: with them the command saturates
+        at once and the estimates run to their projection bounds (the projection box is widened
+        to contain ``ϑ̂(0)``).  They are reported as they behave.
+        """
+        return cls(
+            k1=1.3, k2=2.05, lyapunov_weight=1.0,
+            p0_rad=20.0 * DEG, p_inf_rad=6.0 * DEG, tp_s=0.5,
+            alpha_upper=0.32, alpha_lower=0.28, lam_a_upper=0.12, lam_b_upper=0.6,
+            lam_a_lower=0.1, lam_b_lower=0.57, iota_a=2.3, iota_b=0.5,
+            delta2_rad_s=8.0 * DEG,
+            theta_hat0=(0.0, 0.0, 0.05, 0.0), gamma_theta=(0.12, 0.05, 0.65, 0.01),
+            varpi0_init=2.1, varpi1_init_rad=0.1 * DEG, gamma_varpi0=1.2, gamma_varpi1=1.0,
+        )  # fmt: skip
+
+
+PRESETS = ("default", "si", "paper")
+
+
+# ---------------------------------------------------------------------------------------------
+# scalar math (plain Python arithmetic: numpy-broadcastable and numba-compilable)
+# ---------------------------------------------------------------------------------------------
+
+
+def _perf_core(s, p0, pinf, tp, n):
+    """``p(s)`` of paper eq. (26) and its first two derivatives in ``s`` (scalar)."""
+    if s >= tp:
+        return pinf, 0.0, 0.0
+    r = (tp - s) / tp
+    k = n + 2
+    dp = p0 - pinf
+    return dp * r**k + pinf, -dp * k * r ** (k - 1) / tp, dp * k * (k - 1) * r ** (k - 2) / (tp * tp)
+
+
+def _eta_rate_core(eta, la, lb, ia, ib):
+    """``(η̇, η̈)`` of ``η̇ = −λa η^ιa − λb η^ιb`` (0, 0 at η = 0), scalar."""
+    if eta <= 0.0:
+        return 0.0, 0.0
+    rate = -la * eta**ia - lb * eta**ib
+    slope = -la * ia * eta ** (ia - 1.0) - lb * ib * eta ** (ib - 1.0)
+    return rate, slope * rate
+
+
+def _advance_core(eta, dt, la, lb, ia, ib):
+    """Scalar twin of :func:`otter_gym.performance.fixed_time_advance` (RK4 in ``y = η^(1−ιb)``)."""
+    if eta <= 0.0:
+        return 0.0
+    k = 1.0 - ib
+    r = (ia - ib) / k
+    y = eta**k
+    k1 = -k * (la * y**r + lb)
+    y2 = max(y + 0.5 * dt * k1, 0.0)
+    k2 = -k * (la * y2**r + lb)
+    y3 = max(y + 0.5 * dt * k2, 0.0)
+    k3 = -k * (la * y3**r + lb)
+    y4 = max(y + dt * k3, 0.0)
+    k4 = -k * (la * y4**r + lb)
+    yn = y + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    if yn <= 0.0:
+        return 0.0
+    return yn ** (1.0 / k)
+
+
+def virtual_control(e_star, theta_ref_dot, theta_ref_ddot, q, p, p_dot, p_ddot, delta, delta_dot, delta_ddot, k1):
+    """Virtual pitch-rate command ``α1`` and its exact time derivative ``α̇1`` (CONTROLLER.md §3).
+
+    ``α1 = θ̇r − (γ2 + μ1 δ̇ + k1 z1)/γ1`` (paper eq. 11/34) with ``γ1 = μ2/p``,
+    ``γ2 = −μ2 e ṗ/p²`` and ``(μ2, μ1)`` the partials of ``T`` (paper eq. 8); dividing through
+    by ``μ2`` gives the singularity-free form
+
+        ``α1 = θ̇r + ṗ e* + p·g``,   ``g = e*(2δδ̇ − k1(δ² − e*²))/(δ² + e*²)``
+
+    and, with ``ė* = (q − θ̇r − ṗ e*)/p`` (``θ̇ = q`` is measured),
+
+        ``α̇1 = θ̈r + p̈ e* + ṗ ė* + ṗ g + p (g_e ė* + g_δ δ̇ + g_δ̇ δ̈)``.
+
+    Works elementwise on floats and numpy arrays (and is compiled by numba for the policy).
+    Returns ``(α1, α̇1)``.
+    """
+    d2 = delta * delta
+    e2 = e_star * e_star
+    num = e_star * (2.0 * delta * delta_dot - k1 * (d2 - e2))
+    den = d2 + e2
+    g = num / den
+    n_e = 2.0 * delta * delta_dot - k1 * d2 + 3.0 * k1 * e2
+    n_d = 2.0 * delta_dot * e_star - 2.0 * k1 * delta * e_star
+    n_dd = 2.0 * delta * e_star
+    den2 = den * den
+    g_e = (n_e * den - num * 2.0 * e_star) / den2
+    g_d = (n_d * den - num * 2.0 * delta) / den2
+    g_dd = n_dd / den
+    es_dot = (q - theta_ref_dot - p_dot * e_star) / p
+    alpha1 = theta_ref_dot + p_dot * e_star + p * g
+    alpha1_dot = (theta_ref_ddot + p_ddot * e_star + p_dot * es_dot + p_dot * g
+                  + p * (g_e * es_dot + g_d * delta_dot + g_dd * delta_ddot))  # fmt: skip
+    return alpha1, alpha1_dot
+
+
+_perf_jit = numba.njit(cache=True, inline="always")(_perf_core)
+_eta_rate_jit = numba.njit(cache=True, inline="always")(_eta_rate_core)
+_advance_jit = numba.njit(cache=True, inline="always")(_advance_core)
+_virtual_jit = numba.njit(cache=True, inline="always")(virtual_control)
+
+
+# ---------------------------------------------------------------------------------------------
+# the batched control law
+# ---------------------------------------------------------------------------------------------
+
+# float state columns
+X_ETA_UP, X_ETA_LO, X_CLOCK = 0, 1, 2
+X_TH = 3  # 3..6 ϑ̂
+X_W0, X_W1 = 7, 8
+X_RMIN, X_LAST_DET, X_SAT = 9, 10, 11
+N_X = 12
+# integer counters
+C_EXC_E, C_EXC_Z2, C_DET, C_SAT = 0, 1, 2, 3
+N_C = 4
+# diagnostics (values at the last call)
+D_Z1, D_Z2, D_ALPHA1, D_ALPHA1_DOT, D_U, D_UPPER, D_LOWER, D_V, D_GAMMA1, D_GAMMA3, D_WAIT = range(11)
+N_D = 11
+
+# packed configuration
+(K_K1, K_K2, K_C, K_P0, K_PINF, K_TP, K_N, K_AU, K_AL, K_LAU, K_LBU, K_LAL, K_LBL, K_IA, K_IB, K_D2, K_EPS,
+ K_G0, K_G1, K_G2, K_G3, K_GW0, K_GW1, K_W0MAX, K_W1MAX, K_FREEZE, K_SATWAIT, K_DR, K_DM, K_DZ2, K_LEAK,
+ K_COOL, K_RK, K_ROTHER, K_B, K_DMIN, K_DMAX, K_DT) = range(38)  # fmt: skip
+N_K = 38
+
+
+def _step_core(obs, X, CNT, D, box, k, out, i):
+    """One control step of aircraft ``i`` (see the module docstring for the numbered steps)."""
+    V = obs[i, 0]
+    al = obs[i, 1]
+    q = obs[i, 3]
+    thr_d = obs[i, 5]
+    thr_dd = obs[i, 6]
+    e = obs[i, 7]
+    t = obs[i, 10]
+    dt = k[K_DT]
+    eps = k[K_EPS]
+    eta_u = X[i, X_ETA_UP]
+    eta_l = X[i, X_ETA_LO]
+    upper_side = e >= 0.0
+    # 1-2. performance function and boundary of the active side (current clock)
+    p, p1, p2 = _perf_jit(X[i, X_CLOCK], k[K_P0], k[K_PINF], k[K_TP], k[K_N])
+    if upper_side:
+        delta = k[K_AU] + eta_u
+    else:
+        delta = k[K_AL] + eta_l
+    es = e / p
+    ratio = abs(es) / delta
+    # 8. saturation-aware decay: wait while the last command saturated and e* is near the boundary
+    wait = X[i, X_SAT] != 0.0 and ratio > k[K_SATWAIT]
+    sd = 0.0 if wait else 1.0
+    p_dot = p1 * sd
+    p_ddot = p2 * sd * sd
+    if wait:
+        d_dot = 0.0
+        d_ddot = 0.0
+    elif upper_side:
+        d_dot, d_ddot = _eta_rate_jit(eta_u, k[K_LAU], k[K_LBU], k[K_IA], k[K_IB])
+    else:
+        d_dot, d_ddot = _eta_rate_jit(eta_l, k[K_LAL], k[K_LBL], k[K_IA], k[K_IB])
+    # 3. transformation with the Remark-4 guard
+    lim = (1.0 - eps) * delta
+    if es > lim:
+        es = lim
+        CNT[i, C_EXC_E] += 1
+    elif es < -lim:
+        es = -lim
+        CNT[i, C_EXC_E] += 1
+    d2 = delta * delta
+    den = d2 - es * es
+    z1 = es / den
+    mu2 = (d2 + es * es) / (den * den)
+    gamma1 = mu2 / p
+    # 4. virtual control and its exact derivative
+    alpha1, alpha1_dot = _virtual_jit(es, thr_d, thr_dd, q, p, p_dot, p_ddot, delta, d_dot, d_ddot, k[K_K1])
+    # 5. barrier on z2
+    z2 = q - alpha1
+    lim2 = (1.0 - eps) * k[K_D2]
+    if z2 > lim2:
+        z2 = lim2
+        CNT[i, C_EXC_Z2] += 1
+    elif z2 < -lim2:
+        z2 = -lim2
+        CNT[i, C_EXC_Z2] += 1
+    gamma3 = (k[K_D2] * k[K_D2] - z2 * z2) ** (-1.5)
+    # 6. desired acceleration and fault-compensating command
+    v2 = V * V
+    f0 = v2 * al
+    f1 = v2 * al * al
+    f2 = v2
+    f3 = v2 * q
+    th0 = X[i, X_TH + 0]
+    th1 = X[i, X_TH + 1]
+    th2 = X[i, X_TH + 2]
+    th3 = X[i, X_TH + 3]
+    v = -(f0 * th0 + f1 * th1 + f2 * th2 + f3 * th3) + alpha1_dot - k[K_K2] * z2 - k[K_C] * gamma1 * z1 / gamma3
+    bv2 = k[K_B] * v2
+    w0 = X[i, X_W0]
+    w1 = X[i, X_W1]
+    u = w0 * v / bv2 + w1
+    sat = u > k[K_DMAX] or u < k[K_DMIN]
+    uc = min(max(u, k[K_DMIN]), k[K_DMAX])
+    if sat:
+        CNT[i, C_SAT] += 1
+    # 7. adaptation with projection, frozen while saturated (anti-windup)
+    if not (sat and k[K_FREEZE] != 0.0):
+        s3 = gamma3 * z2 * dt
+        X[i, X_TH + 0] = min(max(th0 + k[K_G0] * f0 * s3, box[0, 0]), box[1, 0])
+        X[i, X_TH + 1] = min(max(th1 + k[K_G1] * f1 * s3, box[0, 1]), box[1, 1])
+        X[i, X_TH + 2] = min(max(th2 + k[K_G2] * f2 * s3, box[0, 2]), box[1, 2])
+        X[i, X_TH + 3] = min(max(th3 + k[K_G3] * f3 * s3, box[0, 3]), box[1, 3])
+        X[i, X_W0] = min(max(w0 - k[K_GW0] * s3 * v, 1.0), k[K_W0MAX])
+        X[i, X_W1] = min(max(w1 - k[K_GW1] * s3 * bv2, -k[K_W1MAX]), k[K_W1MAX])
+    # 9. monitoring function: detection from measured signals, relaxation of the own bounds
+    r = abs(es) / delta
+    rmin = X[i, X_RMIN]
+    armed = t - X[i, X_LAST_DET] >= k[K_COOL]
+    if armed and ((r > k[K_DR] and r > rmin + k[K_DM]) or abs(z2) > k[K_DZ2] * k[K_D2]):
+        CNT[i, C_DET] += 1
+        X[i, X_LAST_DET] = t
+        if upper_side:
+            eta_u = max(eta_u, abs(es) / k[K_RK] - k[K_AU])
+            eta_l = max(eta_l, k[K_ROTHER])
+            rmin = abs(es) / (k[K_AU] + eta_u)
+        else:
+            eta_l = max(eta_l, abs(es) / k[K_RK] - k[K_AL])
+            eta_u = max(eta_u, k[K_ROTHER])
+            rmin = abs(es) / (k[K_AL] + eta_l)
+    elif r < rmin:
+        rmin = r
+    else:
+        rmin += (r - rmin) * min(dt / k[K_LEAK], 1.0)
+    X[i, X_RMIN] = rmin
+    # advance the boundaries and the performance clock over [t, t + dt]
+    if not (wait and upper_side):
+        eta_u = _advance_jit(eta_u, dt, k[K_LAU], k[K_LBU], k[K_IA], k[K_IB])
+    if not (wait and not upper_side):
+        eta_l = _advance_jit(eta_l, dt, k[K_LAL], k[K_LBL], k[K_IA], k[K_IB])
+    X[i, X_ETA_UP] = eta_u
+    X[i, X_ETA_LO] = eta_l
+    X[i, X_CLOCK] += dt * sd
+    X[i, X_SAT] = 1.0 if sat else 0.0
+    # output: the same normalised command on both segments
+    a = uc / k[K_DMAX] if uc >= 0.0 else -uc / k[K_DMIN]
+    out[i, 0] = a
+    out[i, 1] = a
+    D[i, D_Z1] = z1
+    D[i, D_Z2] = z2
+    D[i, D_ALPHA1] = alpha1
+    D[i, D_ALPHA1_DOT] = alpha1_dot
+    D[i, D_U] = u
+    D[i, D_V] = v
+    D[i, D_GAMMA1] = gamma1
+    D[i, D_GAMMA3] = gamma3
+    D[i, D_WAIT] = 1.0 if wait else 0.0
+
+
+_step_jit = numba.njit(cache=True, inline="always")(_step_core)
+
+
+@numba.njit(cache=True, parallel=True)
+def _control_kernel_parallel(obs, X, CNT, D, box, k, out):
+    for i in numba.prange(obs.shape[0]):
+        _step_jit(obs, X, CNT, D, box, k, out, i)
+
+
+@numba.njit(cache=True)
+def _control_kernel_serial(obs, X, CNT, D, box, k, out):
+    for i in range(obs.shape[0]):
+        _step_jit(obs, X, CNT, D, box, k, out, i)
+
+
+# ---------------------------------------------------------------------------------------------
+# the policy
+# ---------------------------------------------------------------------------------------------
+
+
+class PPCFTC(Policy):
+    """Adaptive fault-tolerant prescribed-performance controller (Bai et al. 2025), batched.
+
+    Parameters
+    ----------
+    env :
+        An otter_gym env (single or vector, wrapped or not); only ``dt``, the nominal
+        parameters and the actuator limits are read.
+    preset : {"default", "si", "paper"}, optional
+        ``"default"``/``"si"``: :class:`PPCFTCConfig()` (the SI tuning); ``"paper"``:
+        :meth:`PPCFTCConfig.paper`.
+    config : PPCFTCConfig, optional
+        An explicit configuration (overrides ``preset``).
+
+    Attributes (per batch entry, since the entry's episode start)
+    ----------
+    excursions_e, excursions_z2 : ndarray of int
+        Steps at which the Remark-4 guard clamped ``e*`` / ``z2`` (an excursion of the
+        controller's own bound or barrier).
+    fault_detections : ndarray of int
+        Faults declared by the monitoring function; ``detection_time`` the last one [s].
+    saturated_steps : ndarray of int
+        Steps whose command was clipped by the elevator travel.
+    theta_hat, varpi_hat : ndarray
+        Current estimates ``ϑ̂`` (N, 4) and ``[ϖ̂0, ϖ̂1]`` (N, 2).
+    diagnostics : dict of ndarray
+        ``z1, z2, alpha1, alpha1_dot, u`` (unclipped command, rad), ``v``, ``gamma1``,
+        ``gamma3``, ``wait`` at the last call, and the controller's own bounds ``upper``,
+        ``lower`` [rad] for the next step.
+    """
+
+    stateful = True
+    PARALLEL_THRESHOLD = 256
+
+    def __init__(self, env, preset: str = "default", config: PPCFTCConfig | None = None):
+        super().__init__(env)
+        if config is None:
+            if preset not in PRESETS:
+                raise ValueError(f"preset must be one of {PRESETS}, got {preset!r}")
+            config = PPCFTCConfig.paper() if preset == "paper" else PPCFTCConfig()
+        elif not isinstance(config, PPCFTCConfig):
+            raise ValueError(f"config must be a PPCFTCConfig, got {type(config).__name__}")
+        self.config = config
+        plant = self.plant
+        c = config
+        self.theta_nominal = np.asarray(plant.params.theta_vector, dtype=np.float64)
+        self.theta_hat0 = self.theta_nominal.copy() if c.theta_hat0 is None else np.array(c.theta_hat0, float)
+        half = c.theta_box_rel * np.abs(self.theta_nominal)
+        half[2] += c.theta_box_bias_rad_s2 / 75.0**2
+        lo = np.minimum(self.theta_nominal - half, self.theta_hat0)
+        hi = np.maximum(self.theta_nominal + half, self.theta_hat0)
+        self._box = np.ascontiguousarray(np.stack([lo, hi]))
+        act = plant.actuator
+        self._k = np.array([
+            c.k1, c.k2, c.lyapunov_weight, c.p0_rad, c.p_inf_rad, c.tp_s, float(c.p_order), c.alpha_upper,
+            c.alpha_lower, c.lam_a_upper, c.lam_b_upper, c.lam_a_lower, c.lam_b_lower, c.iota_a, c.iota_b,
+            c.delta2_rad_s, c.guard_eps, *c.gamma_theta, c.gamma_varpi0, c.gamma_varpi1, c.varpi0_max,
+            c.varpi1_max_rad, float(c.freeze_adaptation_when_saturated), c.sat_wait_ratio, c.detect_ratio,
+            c.detect_margin, c.detect_z2_ratio, c.detect_leak_s, c.detect_cooldown_s, c.relax_kappa,
+            c.relax_other_eta, plant.params.b, act.min_deflection_rad, act.max_deflection_rad, plant.dt,
+        ], dtype=np.float64)  # fmt: skip
+        assert self._k.size == N_K
+
+    # -- state -------------------------------------------------------------------------------
+    def _reset_state(self, n: int) -> None:
+        self._X = np.zeros((n, N_X))
+        self._CNT = np.zeros((n, N_C), dtype=np.int64)
+        self._D = np.zeros((n, N_D))
+        self._out = np.zeros((n, 2))
+        self._kernel = _control_kernel_parallel if n >= self.PARALLEL_THRESHOLD else _control_kernel_serial
+
+    def _reset_entries(self, mask: NDArray[np.bool_], obs: NDArray[np.float64]) -> None:
+        c = self.config
+        e0 = obs[mask, ObsIndex.ERROR]
+        es0 = e0 / c.p0_rad
+        up = e0 >= 0
+        eta = global_initial_eta(es0, np.where(up, c.alpha_upper, c.alpha_lower), c.kappa)
+        X = self._X
+        X[mask] = 0.0
+        X[mask, X_ETA_UP] = np.where(up, eta, 0.0)
+        X[mask, X_ETA_LO] = np.where(up, 0.0, eta)
+        X[mask, X_CLOCK] = obs[mask, ObsIndex.TIME]
+        X[mask, X_TH:X_TH + 4] = self.theta_hat0
+        X[mask, X_W0] = c.varpi0_init
+        X[mask, X_W1] = c.varpi1_init_rad
+        X[mask, X_RMIN] = np.abs(es0) / (np.where(up, c.alpha_upper, c.alpha_lower) + eta)
+        X[mask, X_LAST_DET] = -np.inf
+        self._CNT[mask] = 0
+        self._D[mask] = 0.0
+
+    def _act(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
+        obs = np.ascontiguousarray(obs, dtype=np.float64)
+        self._kernel(obs, self._X, self._CNT, self._D, self._box, self._k, self._out)
+        return self._out
+
+    # -- read-outs ---------------------------------------------------------------------------
+    @property
+    def excursions_e(self) -> NDArray[np.int64]:
+        return self._CNT[:, C_EXC_E].copy()
+
+    @property
+    def excursions_z2(self) -> NDArray[np.int64]:
+        return self._CNT[:, C_EXC_Z2].copy()
+
+    @property
+    def fault_detections(self) -> NDArray[np.int64]:
+        return self._CNT[:, C_DET].copy()
+
+    @property
+    def saturated_steps(self) -> NDArray[np.int64]:
+        return self._CNT[:, C_SAT].copy()
+
+    @property
+    def detection_time(self) -> NDArray[np.float64]:
+        return self._X[:, X_LAST_DET].copy()
+
+    @property
+    def theta_hat(self) -> NDArray[np.float64]:
+        return self._X[:, X_TH:X_TH + 4].copy()
+
+    @property
+    def varpi_hat(self) -> NDArray[np.float64]:
+        return self._X[:, X_W0:X_W1 + 1].copy()
+
+    @property
+    def theta_box(self) -> NDArray[np.float64]:
+        """Projection box of ``ϑ̂``: rows (lower, upper)."""
+        return self._box.copy()
+
+    def own_bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The controller's own bounds ``(−p δ̲, p δ̄)`` [rad] for the next step."""
+        c = self.config
+        p = np.array([_perf_core(s, c.p0_rad, c.p_inf_rad, c.tp_s, c.p_order)[0] for s in self._X[:, X_CLOCK]])
+        return -p * (c.alpha_lower + self._X[:, X_ETA_LO]), p * (c.alpha_upper + self._X[:, X_ETA_UP])
+
+    @property
+    def diagnostics(self) -> dict[str, NDArray[np.float64]]:
+        names = ("z1", "z2", "alpha1", "alpha1_dot", "u", "upper", "lower", "v", "gamma1", "gamma3", "wait")
+        out = {n: self._D[:, j].copy() for j, n in enumerate(names)}
+        out["lower"], out["upper"] = self.own_bounds()
+        return out
