@@ -90,7 +90,8 @@ def bench_single(cfg: SpeedConfig) -> dict:
     cart = gym.make("CartPole-v1")
     t_ours = _best(lambda: _time_single(ours, lambda: hold, cfg.single_steps), cfg.repeats)
     t_cart = _best(lambda: _time_single(cart, lambda: 1, cfg.single_steps), cfg.repeats)
-    return {"otter_step_us": t_ours * 1e6, "cartpole_step_us": t_cart * 1e6, "ratio_otter_over_cartpole": t_ours / t_cart}
+    return {"otter_step_us": t_ours * 1e6, "cartpole_step_us": t_cart * 1e6,
+            "ratio_otter_over_cartpole": t_ours / t_cart}  # fmt: skip
 
 
 def bench_vector(cfg: SpeedConfig) -> dict:
@@ -101,8 +102,8 @@ def bench_vector(cfg: SpeedConfig) -> dict:
     for n in cfg.vector_sizes:
         v = gym.make_vec(otter_gym.ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", scenario=cfg.scenario)
         t = _best(lambda v=v, n=n: _time_vector(v, np.full((n, 2), hold), cfg.vector_steps), cfg.repeats)
-        rng = np.random.default_rng(0)
-        t_rand = _best(lambda v=v, n=n: _time_vector(v, rng.uniform(-1, 1, (n, 2)), cfg.vector_steps), cfg.repeats)
+        random_actions = np.random.default_rng(0).uniform(-1, 1, (n, 2))
+        t_rand = _best(lambda v=v, a=random_actions: _time_vector(v, a, cfg.vector_steps), cfg.repeats)
         cp = CartPoleVectorEnv(num_envs=n)
         t_cp = _best(lambda cp=cp, n=n: _time_vector(cp, np.ones(n, dtype=np.int64), cfg.vector_steps), cfg.repeats)
         out[n] = {
@@ -180,10 +181,12 @@ def report(res: dict) -> str:
         if isinstance(v, dict):
             lines.append(
                 f"| vector env N={n}, M steps/s (trim-hold / random actions) | {v['otter_msteps_per_s']:.2f} / "
-                f"{v['otter_random_actions_msteps_per_s']:.2f} | CartPole native {v['cartpole_native_msteps_per_s']:.2f}"
-                f" | {v['ratio_otter_over_cartpole_native']:.2f}× CartPole's rate |"
+                f"{v['otter_random_actions_msteps_per_s']:.2f} | CartPole native "
+                f"{v['cartpole_native_msteps_per_s']:.2f} | "
+                f"{v['ratio_otter_over_cartpole_native']:.2f}× CartPole's rate |"
             )
-    lines.append(f"| SyncVectorEnv of our env, N=64, M steps/s | {res['vector']['sync_vector_64_msteps_per_s']:.3f} | | |")
+    sync = res["vector"]["sync_vector_64_msteps_per_s"]
+    lines.append(f"| SyncVectorEnv of our env, N=64, M steps/s | {sync:.3f} | | |")
     cl = res.get("closed_loop", {})
     if "closed_loop_msteps_per_s" in cl:
         lines.append(f"| closed loop vector env + PPCFTC, N={cl['num_envs']}, M steps/s | "
@@ -204,8 +207,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-closed-loop", action="store_true")
     ap.add_argument("--output", default=SpeedConfig.output)
     args = ap.parse_args(argv)
-    cfg = SpeedConfig(scenario=args.scenario, repeats=args.repeats, ppo=args.ppo, closed_loop=not args.no_closed_loop,
-                      output=args.output)  # fmt: skip
+    cfg = SpeedConfig(scenario=args.scenario, repeats=args.repeats, ppo=args.ppo,
+                      closed_loop=not args.no_closed_loop, output=args.output)  # fmt: skip
     if args.quick:
         cfg.single_steps, cfg.vector_sizes, cfg.vector_steps, cfg.repeats = 2000, (1, 256), 20, 1
     res = run(cfg)

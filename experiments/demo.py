@@ -162,7 +162,8 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_plots:
         from otter_gym.dynamics import ActuatorParams
 
-        p1 = plot_errors(records, cfg.offsets_deg, out / "errors.png", f"{label}: tracking error in the scored envelope")
+        title = f"{label}: tracking error in the scored envelope"
+        p1 = plot_errors(records, cfg.offsets_deg, out / "errors.png", title)
         p2 = plot_tracking(records, cfg.offsets_deg, out / "tracking.png", f"{label}: pitch tracking and elevator",
                            ActuatorParams())  # fmt: skip
         print(f"\nfigures: {p1}, {p2}")
