@@ -22,6 +22,8 @@ buffer (:attr:`PlantBatch.noise`), refilled in chunks; the kernel only reads the
 from __future__ import annotations
 
 import math
+import os
+import threading
 
 import numba
 import numpy as np
@@ -253,6 +255,17 @@ def _make_step_kernel(parallel: bool):
 _step_serial = numba.njit(cache=True)(_make_step_kernel(False))
 _step_parallel = numba.njit(cache=True, parallel=True)(_make_step_kernel(True))
 
+# Threading layer for the parallel kernel.  GNU OpenMP (numba's default pick here) spin-waits
+# between parallel regions; when another process holds a core (a second benchmark job, a
+# training run, a test worker) every step then stalls for a scheduler time slice and the
+# parallel kernel runs several times slower than the serial one (measured: 6-7 ms against
+# 2 ms per N=4096 step).  numba's own "workqueue" layer sleeps instead and degrades gracefully.
+# It is not re-entrant across Python threads, hence the lock.  An explicit
+# NUMBA_THREADING_LAYER in the environment wins.
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    numba.config.THREADING_LAYER = "workqueue"
+_PARALLEL_LOCK = threading.Lock()
+
 
 @numba.njit(cache=True)
 def _observe_kernel(mask, F, C, R, FA, I, NB, obs_low, obs_high, obs, info):
@@ -362,9 +375,14 @@ class PlantBatch:
     # -- the transition ----------------------------------------------------------------------
     def step(self, active, action, obs, info, reward, terminated, truncated) -> None:
         """Advance the ``active`` aircraft by one control step with normalised ``action``."""
-        self._step(active, action, self.F, self.C, self.CN, self.R, self.FA, self.I, self.NB, self.phys,
-                   self.d, self.act, self.dt, self.substeps, self.limits, self.weights, OBS_LOW, OBS_HIGH,
-                   obs, info, reward, terminated, truncated)  # fmt: skip
+        args = (active, action, self.F, self.C, self.CN, self.R, self.FA, self.I, self.NB, self.phys, self.d,
+                self.act, self.dt, self.substeps, self.limits, self.weights, OBS_LOW, OBS_HIGH, obs, info, reward,
+                terminated, truncated)  # fmt: skip
+        if self._step is _step_parallel:
+            with _PARALLEL_LOCK:
+                self._step(*args)
+        else:
+            self._step(*args)
 
     def observe(self, mask, obs, info) -> None:
         """Observation and info of the masked aircraft at their current time (after a reset)."""

@@ -135,6 +135,7 @@ class TwinOtterPitchEnv(gym.Env):
         self._faults: list[dict] = []
         self._renderer = None
         self._history: list[np.ndarray] = []
+        self._human_every = max(1, round(1.0 / (self.config.dt * self.metadata["render_fps"])))
 
     # -- what the controllers may read -----------------------------------------------------
     @property
@@ -187,8 +188,8 @@ class TwinOtterPitchEnv(gym.Env):
         if self._info[0, K.O_FAULT_EVENT]:
             self._faults = active_faults(self.episode, self._info[0, K.O_TIME])
         self._record()
-        if self.render_mode == "human":
-            self.render()
+        if self.render_mode == "human" and len(self._history) % self._human_every == 0:
+            self.render()  # at most metadata["render_fps"] frames per simulated second
         return self._obs[0].copy(), float(self._reward[0]), bool(self._term[0]), bool(self._trunc[0]), self._make_info()
 
     def _make_info(self) -> dict[str, Any]:

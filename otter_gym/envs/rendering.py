@@ -10,9 +10,13 @@ from . import kernel as K
 
 DEG = math.pi / 180.0
 
-# a side-view silhouette of a high-wing twin (nose at +x), in metres
-_FUSELAGE = np.array([[7.8, 0.0], [7.0, 0.45], [4.5, 0.75], [-5.5, 0.6], [-7.4, 2.6], [-8.1, 2.6],
-                      [-7.9, 0.2], [-6.0, -0.4], [5.5, -0.6], [7.4, -0.35]])  # fmt: skip
+# a side view of a high-wing twin (nose at +x, metres, body axes with z up for drawing)
+_FUSELAGE = np.array([[7.6, 0.0], [7.2, 0.45], [5.6, 0.85], [4.6, 1.05], [-4.5, 0.9], [-6.2, 0.85], [-7.5, 3.3],
+                      [-8.3, 3.3], [-8.0, 0.7], [-8.3, 0.35], [-6.5, -0.1], [-4.0, -0.55], [5.8, -0.75],
+                      [7.2, -0.45]])  # fmt: skip
+_WING = np.array([[2.6, 1.05], [2.2, 1.35], [0.2, 1.35], [-0.6, 1.1]])
+_STABILISER = np.array([[-6.6, 0.55], [-8.2, 0.55]])
+_HINGE = np.array([-8.2, 0.55])
 
 
 class PitchRenderer:
@@ -56,16 +60,22 @@ class PitchRenderer:
         rot = np.array([[c, -s], [s, c]])
         body = _FUSELAGE @ rot.T
         ax.fill(body[:, 0], body[:, 1], color="#f4f4f4", ec="#333333", lw=1.2, zorder=3)
-        # elevator segments at the tail, drawn with their applied deflections (TE down positive)
-        for j, col in enumerate(("#d62728", "#1f77b4")):
+        wing = _WING @ rot.T
+        ax.fill(wing[:, 0], wing[:, 1], color="#d9d9d9", ec="#333333", lw=1.0, zorder=4)
+        stab = _STABILISER @ rot.T
+        ax.plot(stab[:, 0], stab[:, 1], color="#333333", lw=3, zorder=4)
+        # the two elevator segments behind the hinge, at their applied deflections
+        # (trailing edge down is positive: the trailing edge moves down, i.e. -z in the drawing)
+        hinge = _HINGE @ rot.T
+        for j, (col, label) in enumerate((("#d62728", "seg 1"), ("#1f77b4", "seg 2"))):
             dj = now[K.O_ELEV1 + j]
-            root = np.array([-7.9, 0.15 + 0.25 * j]) @ rot.T
-            tip = root + 1.6 * np.array([-math.cos(theta - dj), -math.sin(theta - dj)])
-            ax.plot([root[0], tip[0]], [root[1], tip[1]], color=col, lw=3, zorder=4)
+            tip = hinge + (1.5 - 0.3 * j) * np.array([-math.cos(theta + dj), -math.sin(theta + dj)])
+            ax.plot([hinge[0], tip[0]], [hinge[1], tip[1]], color=col, lw=3 - j, zorder=5, label=label)
         r = 9.5
         ax.plot([-r * math.cos(ref), r * math.cos(ref)], [-r * math.sin(ref), r * math.sin(ref)], "--",
                 color="#2ca02c", lw=1.5, zorder=2, label="θr")  # fmt: skip
         ax.set_title(f"θ = {theta / DEG:+.2f}°   θr = {ref / DEG:+.2f}°", fontsize=10)
+        ax.legend(loc="upper left", fontsize=7, framealpha=0.7)
         faults = [f for f in episode.faults if f.onset_s <= now[K.O_TIME]]
         if faults:
             txt = ", ".join(f"seg{f.segment + 1} {f.kind}" for f in faults)

@@ -163,11 +163,18 @@ class PPCFTCConfig:
     varpi1_max_rad: float = 0.35
     """Projection: ``|ϖ̂1| ≤ varpi1_max_rad`` [rad]."""
     freeze_adaptation_when_saturated: bool = True
-    """Anti-windup: no adaptation at steps whose command is clipped by the travel."""
+    """Anti-windup: no adaptation at steps whose command is clipped by the travel or cannot be
+    followed by the actuator (see ``adapt_tracking_tol_rad``)."""
 
     # -- saturation-aware decay ------------------------------------------------------------------
-    sat_wait_ratio: float = 0.7
+    sat_wait_ratio: float = 0.95
     """*choice*: the boundary decay waits while saturated and ``|e*|/δ`` is above this [-]."""
+    sat_wait_tau_s: float = 0.05
+    """*choice*: the decay rate σ ∈ [0, 1] moves to 0 (wait) or 1 with this time constant, so
+    the wait does not switch ``α1`` discontinuously (``σ̇`` enters the exact ``α̇1``) [s]."""
+    adapt_tracking_tol_rad: float = 1.0 * DEG
+    """Anti-windup: adaptation is also frozen while the command differs from the surface
+    position predicted by the known actuator model (lag, rate limit, travel) by more than this [rad]."""
 
     # -- monitoring function (fault detection → boundary relaxation) ---------------------------
     detect_ratio: float = 0.6
@@ -217,6 +224,8 @@ class PPCFTCConfig:
             need(name, 0 < getattr(self, name) < 1, "in (0, 1)")
         need("guard_eps", 0 < self.guard_eps < 0.5, "in (0, 0.5)")
         need("sat_wait_ratio", 0 <= self.sat_wait_ratio <= 1, "in [0, 1]")
+        need("sat_wait_tau_s", self.sat_wait_tau_s > 0, "> 0")
+        need("adapt_tracking_tol_rad", self.adapt_tracking_tol_rad > 0, "> 0")
         need("detect_margin", self.detect_margin >= 0, ">= 0")
         need("detect_z2_ratio", 0 < self.detect_z2_ratio <= 1, "in (0, 1]")
         need("detect_cooldown_s", self.detect_cooldown_s >= 0, ">= 0")
@@ -361,8 +370,8 @@ _virtual_jit = numba.njit(cache=True, inline="always")(virtual_control)
 X_ETA_UP, X_ETA_LO, X_CLOCK = 0, 1, 2
 X_TH = 3  # 3..6 ϑ̂
 X_W0, X_W1 = 7, 8
-X_RMIN, X_LAST_DET, X_SAT = 9, 10, 11
-N_X = 12
+X_RMIN, X_LAST_DET, X_SAT, X_SIGMA, X_POS = 9, 10, 11, 12, 13
+N_X = 14
 # integer counters
 C_EXC_E, C_EXC_Z2, C_DET, C_SAT = 0, 1, 2, 3
 N_C = 4
@@ -373,8 +382,8 @@ N_D = 11
 # packed configuration
 (K_K1, K_K2, K_C, K_P0, K_PINF, K_TP, K_N, K_AU, K_AL, K_LAU, K_LBU, K_LAL, K_LBL, K_IA, K_IB, K_D2, K_EPS,
  K_G0, K_G1, K_G2, K_G3, K_GW0, K_GW1, K_W0MAX, K_W1MAX, K_FREEZE, K_SATWAIT, K_DR, K_DM, K_DZ2, K_LEAK,
- K_COOL, K_RK, K_ROTHER, K_B, K_DMIN, K_DMAX, K_DT) = range(38)  # fmt: skip
-N_K = 38
+ K_COOL, K_RK, K_ROTHER, K_B, K_DMIN, K_DMAX, K_DT, K_TAU_SIG, K_TOL, K_RATE, K_LAG) = range(42)  # fmt: skip
+N_K = 42
 
 
 def _step_core(obs, X, CNT, D, box, k, out, i):
@@ -391,26 +400,25 @@ def _step_core(obs, X, CNT, D, box, k, out, i):
     eta_u = X[i, X_ETA_UP]
     eta_l = X[i, X_ETA_LO]
     upper_side = e >= 0.0
-    # 1-2. performance function and boundary of the active side (current clock)
+    # 1-2. performance function and boundary of the active side
     p, p1, p2 = _perf_jit(X[i, X_CLOCK], k[K_P0], k[K_PINF], k[K_TP], k[K_N])
     if upper_side:
         delta = k[K_AU] + eta_u
+        rate, rate2 = _eta_rate_jit(eta_u, k[K_LAU], k[K_LBU], k[K_IA], k[K_IB])
     else:
         delta = k[K_AL] + eta_l
+        rate, rate2 = _eta_rate_jit(eta_l, k[K_LAL], k[K_LBL], k[K_IA], k[K_IB])
     es = e / p
     ratio = abs(es) / delta
-    # 8. saturation-aware decay: wait while the last command saturated and e* is near the boundary
-    wait = X[i, X_SAT] != 0.0 and ratio > k[K_SATWAIT]
-    sd = 0.0 if wait else 1.0
-    p_dot = p1 * sd
-    p_ddot = p2 * sd * sd
-    if wait:
-        d_dot = 0.0
-        d_ddot = 0.0
-    elif upper_side:
-        d_dot, d_ddot = _eta_rate_jit(eta_u, k[K_LAU], k[K_LBU], k[K_IA], k[K_IB])
-    else:
-        d_dot, d_ddot = _eta_rate_jit(eta_l, k[K_LAL], k[K_LBL], k[K_IA], k[K_IB])
+    # 8. saturation-aware decay: the clock and the active side's decay run at the rate σ, which
+    # relaxes towards 0 while the last command saturated with e* near its boundary, else to 1
+    sig = X[i, X_SIGMA]
+    target = 0.0 if (X[i, X_SAT] != 0.0 and ratio > k[K_SATWAIT]) else 1.0
+    sig_dot = (target - sig) / k[K_TAU_SIG]
+    p_dot = p1 * sig
+    p_ddot = p2 * sig * sig + p1 * sig_dot
+    d_dot = rate * sig
+    d_ddot = rate2 * sig * sig + rate * sig_dot
     # 3. transformation with the Remark-4 guard
     lim = (1.0 - eps) * delta
     if es > lim:
@@ -455,8 +463,16 @@ def _step_core(obs, X, CNT, D, box, k, out, i):
     uc = min(max(u, k[K_DMIN]), k[K_DMAX])
     if sat:
         CNT[i, C_SAT] += 1
-    # 7. adaptation with projection, frozen while saturated (anti-windup)
-    if not (sat and k[K_FREEZE] != 0.0):
+    # the known actuator model (lag, rate limit, travel; no faults): can the surface follow?
+    pos = X[i, X_POS]
+    move = (uc - pos) * k[K_LAG]
+    mmax = k[K_RATE] * dt
+    move = min(max(move, -mmax), mmax)
+    pos = min(max(pos + move, k[K_DMIN]), k[K_DMAX])
+    X[i, X_POS] = pos
+    lagging = abs(uc - pos) > k[K_TOL]
+    # 7. adaptation with projection, frozen while saturated or not followed (anti-windup)
+    if not ((sat or lagging) and k[K_FREEZE] != 0.0):
         s3 = gamma3 * z2 * dt
         X[i, X_TH + 0] = min(max(th0 + k[K_G0] * f0 * s3, box[0, 0]), box[1, 0])
         X[i, X_TH + 1] = min(max(th1 + k[K_G1] * f1 * s3, box[0, 1]), box[1, 1])
@@ -484,14 +500,17 @@ def _step_core(obs, X, CNT, D, box, k, out, i):
     else:
         rmin += (r - rmin) * min(dt / k[K_LEAK], 1.0)
     X[i, X_RMIN] = rmin
-    # advance the boundaries and the performance clock over [t, t + dt]
-    if not (wait and upper_side):
-        eta_u = _advance_jit(eta_u, dt, k[K_LAU], k[K_LBU], k[K_IA], k[K_IB])
-    if not (wait and not upper_side):
+    # advance the boundaries (the active side at the rate σ) and the clock over [t, t + dt]
+    if upper_side:
+        eta_u = _advance_jit(eta_u, dt * sig, k[K_LAU], k[K_LBU], k[K_IA], k[K_IB])
         eta_l = _advance_jit(eta_l, dt, k[K_LAL], k[K_LBL], k[K_IA], k[K_IB])
+    else:
+        eta_u = _advance_jit(eta_u, dt, k[K_LAU], k[K_LBU], k[K_IA], k[K_IB])
+        eta_l = _advance_jit(eta_l, dt * sig, k[K_LAL], k[K_LBL], k[K_IA], k[K_IB])
     X[i, X_ETA_UP] = eta_u
     X[i, X_ETA_LO] = eta_l
-    X[i, X_CLOCK] += dt * sd
+    X[i, X_CLOCK] += dt * sig
+    X[i, X_SIGMA] = target + (sig - target) * math.exp(-dt / k[K_TAU_SIG])
     X[i, X_SAT] = 1.0 if sat else 0.0
     # output: the same normalised command on both segments
     a = uc / k[K_DMAX] if uc >= 0.0 else -uc / k[K_DMIN]
@@ -505,7 +524,7 @@ def _step_core(obs, X, CNT, D, box, k, out, i):
     D[i, D_V] = v
     D[i, D_GAMMA1] = gamma1
     D[i, D_GAMMA3] = gamma3
-    D[i, D_WAIT] = 1.0 if wait else 0.0
+    D[i, D_WAIT] = 1.0 - sig
 
 
 _step_jit = numba.njit(cache=True, inline="always")(_step_core)
@@ -588,6 +607,8 @@ class PPCFTC(Policy):
             c.varpi1_max_rad, float(c.freeze_adaptation_when_saturated), c.sat_wait_ratio, c.detect_ratio,
             c.detect_margin, c.detect_z2_ratio, c.detect_leak_s, c.detect_cooldown_s, c.relax_kappa,
             c.relax_other_eta, plant.params.b, act.min_deflection_rad, act.max_deflection_rad, plant.dt,
+            c.sat_wait_tau_s, c.adapt_tracking_tol_rad, act.rate_limit_rad_s,
+            1.0 - math.exp(-plant.dt / act.servo_time_constant_s) if act.servo_time_constant_s > 0 else 1.0,
         ], dtype=np.float64)  # fmt: skip
         assert self._k.size == N_K
 
@@ -615,6 +636,9 @@ class PPCFTC(Policy):
         X[mask, X_W1] = c.varpi1_init_rad
         X[mask, X_RMIN] = np.abs(es0) / (np.where(up, c.alpha_upper, c.alpha_lower) + eta)
         X[mask, X_LAST_DET] = -np.inf
+        X[mask, X_SIGMA] = 1.0
+        last = obs[mask, ObsIndex.LAST_ACTION_1]
+        X[mask, X_POS] = self.plant.actuator.to_deflection(last)
         self._CNT[mask] = 0
         self._D[mask] = 0.0
 
