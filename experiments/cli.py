@@ -2,6 +2,7 @@
 
     otter-gym demo                 the reference policy on the paper scenario: table + figures
     otter-gym evaluate ...         score a policy on scenario suites
+    otter-gym benchmark [--quick]  every policy x every suite: tables and plots
     otter-gym bench-speed ...      speed benchmark (ratios against Gymnasium's envs)
 
 ``otter-gym COMMAND --help`` lists each command's options.
@@ -15,6 +16,7 @@ import sys
 COMMANDS = {
     "demo": ("experiments.demo", "the reference policy on the paper scenario: metrics table and figures"),
     "evaluate": ("experiments.evaluate", "score a policy on scenario suites (batched, fixed seeds)"),
+    "benchmark": ("experiments.benchmark", "every policy x every suite -> markdown/CSV tables, JSON, plots"),
     "bench-speed": ("experiments.bench_speed", "speed benchmark against Gymnasium's own envs"),
 }
 
