@@ -161,6 +161,32 @@ def test_vector_env_equals_sync_vector_of_single_envs(scenario):
     sync.close()
 
 
+def test_same_step_autoreset_equals_sync_vector_env():
+    from gymnasium.vector import AutoresetMode
+
+    n = 4
+    opts = {"duration_s": 0.3}
+    native = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", scenario="standard",
+                          autoreset_mode=AutoresetMode.SAME_STEP)  # fmt: skip
+    sync = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="sync", scenario="standard",
+                        vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP})  # fmt: skip
+    assert_array_equal(native.reset(seed=3, options=opts)[0], sync.reset(seed=3, options=dict(opts))[0])
+    rng = np.random.default_rng(2)
+    finals = 0
+    for _ in range(100):
+        a = rng.uniform(-1, 1, (n, 2)).astype(np.float32)
+        r1, r2 = native.step(a), sync.step(a)
+        for k in range(4):
+            assert_array_equal(r1[k], r2[k])
+        if "final_obs" in r2[4]:
+            finals += 1
+            assert_array_equal(r1[4]["_final_obs"], r2[4]["_final_obs"])
+            for i in np.flatnonzero(r2[4]["_final_obs"]):
+                assert_array_equal(r1[4]["final_obs"][i], r2[4]["final_obs"][i])
+                assert r1[4]["final_info"]["error"][i] == r2[4]["final_info"]["error"][i]
+    assert finals >= 1  # (later episodes use the scenario duration: autoreset passes no options)
+
+
 def test_vector_env_reset_mask_and_seed_list():
     v = TwinOtterPitchVectorEnv(num_envs=3, scenario="nominal")
     o, _ = v.reset(seed=[1, 2, 3])

@@ -32,9 +32,12 @@ class TwinOtterPitchVectorEnv(VectorEnv):
     and runs the same transition as :class:`~otter_gym.envs.TwinOtterPitchEnv`, so the batch
     reproduces N single environments step for step and bit for bit (a test checks it).
 
-    Autoreset follows Gymnasium 1.x ``AutoresetMode.NEXT_STEP``: the step after an episode
-    ends resets that sub-environment, returning its first observation with reward 0 and
-    ``terminated = truncated = False``; that step's action is ignored.
+    Autoreset follows Gymnasium 1.x.  ``autoreset_mode=AutoresetMode.NEXT_STEP`` (default):
+    the step after an episode ends resets that sub-environment, returning its first
+    observation with reward 0 and ``terminated = truncated = False``; that step's action is
+    ignored.  ``AutoresetMode.SAME_STEP``: a sub-environment whose episode ends is reset in the
+    same step; the returned observation is the new episode's first, and the last one is in
+    ``info["final_obs"]`` (object array) with its info in ``info["final_info"]`` (masked).
 
     ``info`` holds arrays over the batch with the keys of the single env (``state`` (N, 4),
     ``time``, ``reference``, ``error``, ``bound_lower``, ``bound_upper``, ``cost``,
@@ -59,7 +62,18 @@ class TwinOtterPitchVectorEnv(VectorEnv):
         limits: LossOfControlLimits | None = None,
         reward_weights: tuple[float, float] = DEFAULT_REWARD_WEIGHTS,
         max_duration_s: float = 120.0,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
     ):
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ValueError(
+                f"autoreset_mode must be AutoresetMode.NEXT_STEP or SAME_STEP, got {autoreset_mode!r}"
+            ) from None
+        if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
+            raise ValueError(f"autoreset_mode must be AutoresetMode.NEXT_STEP or SAME_STEP, got {mode!r}")
+        self.metadata = {**self.metadata, "autoreset_mode": mode}
+        self.autoreset_mode = mode
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         if render_mode is not None:
@@ -176,10 +190,26 @@ class TwinOtterPitchVectorEnv(VectorEnv):
             idx = np.flatnonzero(resetting)
             episodes = self._reset_envs(idx, None)
             batch.observe(resetting, obs, info)
+        done = term | trunc
+        if self.autoreset_mode is AutoresetMode.SAME_STEP and done.any():
+            # reset in this step: keep the last observation and info, then overwrite the rows
+            idx = np.flatnonzero(done)
+            final_obs = np.full(n, None, dtype=object)
+            for i in idx:
+                final_obs[i] = obs[i].copy()
+            final_info = self._make_info(info.copy(), done)
+            episodes = self._reset_envs(idx, None)
+            batch.observe(done, obs, info)
+            infos = self._make_info(info, self._true)
+            infos["final_obs"], infos["_final_obs"] = final_obs, done
+            infos["final_info"], infos["_final_info"] = final_info, done
+            self._add_episodes(infos, idx, episodes)
+            return obs, reward, term, trunc, infos
         infos = self._make_info(info, self._true)
         if any_reset:
             self._add_episodes(infos, idx, episodes)
-        self._autoreset = term | trunc
+        if self.autoreset_mode is AutoresetMode.NEXT_STEP:
+            self._autoreset = done
         return obs, reward, term, trunc, infos
 
     def _make_info(self, info: np.ndarray, mask: np.ndarray) -> dict[str, Any]:

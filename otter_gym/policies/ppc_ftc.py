@@ -95,14 +95,17 @@ class PPCFTCConfig:
     """
 
     # -- backstepping gains ---------------------------------------------------------------
-    k1: float = 1.3
-    """Gain of the first backstepping step, ``ż1 = −k1 z1 + γ1 z2`` [1/s] (paper k_z1)."""
-    k2: float = 2.05
-    """Gain of the second step on ``z2`` [1/s] (paper k_z2)."""
-    lyapunov_weight: float = 2.5e-4
+    k1: float = 2.0
+    """Gain of the first backstepping step, ``ż1 = −k1 z1 + γ1 z2`` [1/s] (paper k_z1 = 1.3)."""
+    k2: float = 10.0
+    """Gain of the second step on ``z2`` [1/s] (paper k_z2 = 2.05; the inner loop must be
+    faster than the outer one, or ``q`` lags ``α1`` and the large offsets overshoot)."""
+    lyapunov_weight: float = 1.0e-4
     """*choice*: ``c`` in ``V1 = ½ c z1²``; scales the cross term ``(γ1/γ3) z1`` [rad²/s²·…].
 
-    CONTROLLER.md §8: ``c ≈ 100 (p∞ δ∞²)²`` removes the 100 Hz chatter (paper: c = 1)."""
+    CONTROLLER.md §8: ``c ≈ 100 (p∞ δ∞²)²`` (≈ 1.6·10⁻⁴ here) removes the 100 Hz chatter
+    (paper: c = 1).  Near e = 0 the cross term acts as a stiffness ``c/(p∞² δ∞⁴ γ3)`` ≈ 40 s⁻²,
+    so with k1, k2 the small-error loop is ``ë + 12 ė + 60 e ≈ 0`` (ωn ≈ 7.7 rad/s, ζ ≈ 0.8)."""
 
     # -- performance function, paper eq. (26) ------------------------------------------------
     p0_rad: float = 20.0 * DEG
@@ -158,6 +161,11 @@ class PPCFTCConfig:
     """``Γϖ0``: adaptation gain of ``ϖ̂0`` [SI]."""
     gamma_varpi1: float = 1e-3
     """``Γϖ1``: adaptation gain of ``ϖ̂1`` [SI]."""
+    varpi0_rate_max: float = 2.0
+    """*choice*: rate bound of ``ϖ̂0`` [1/s] (the gradient law is clipped to it: the large
+    ``z2·v`` of a transient shaped by the unmodelled actuator lag would otherwise kick ϖ̂0)."""
+    varpi1_rate_max_rad_s: float = 5.0 * DEG
+    """*choice*: rate bound of ``ϖ̂1`` [rad/s]."""
     varpi0_max: float = 4.0
     """Projection: ``ϖ̂0 ∈ [1, varpi0_max]`` (health down to 1/varpi0_max) [-]."""
     varpi1_max_rad: float = 0.35
@@ -234,6 +242,8 @@ class PPCFTCConfig:
         for name in ("gamma_varpi0", "gamma_varpi1", "theta_box_rel", "theta_box_bias_rad_s2"):
             need(name, getattr(self, name) >= 0, ">= 0")
         need("varpi0_max", self.varpi0_max >= 1, ">= 1")
+        need("varpi0_rate_max", self.varpi0_rate_max > 0, "> 0")
+        need("varpi1_rate_max_rad_s", self.varpi1_rate_max_rad_s > 0, "> 0")
         need("varpi0_init", 1 <= self.varpi0_init <= self.varpi0_max, "in [1, varpi0_max]")
         need("varpi1_max_rad", self.varpi1_max_rad >= 0, ">= 0")
         need("varpi1_init_rad", abs(self.varpi1_init_rad) <= self.varpi1_max_rad, "in [-varpi1_max_rad, varpi1_max_rad]")
@@ -382,8 +392,8 @@ N_D = 11
 # packed configuration
 (K_K1, K_K2, K_C, K_P0, K_PINF, K_TP, K_N, K_AU, K_AL, K_LAU, K_LBU, K_LAL, K_LBL, K_IA, K_IB, K_D2, K_EPS,
  K_G0, K_G1, K_G2, K_G3, K_GW0, K_GW1, K_W0MAX, K_W1MAX, K_FREEZE, K_SATWAIT, K_DR, K_DM, K_DZ2, K_LEAK,
- K_COOL, K_RK, K_ROTHER, K_B, K_DMIN, K_DMAX, K_DT, K_TAU_SIG, K_TOL, K_RATE, K_LAG) = range(42)  # fmt: skip
-N_K = 42
+ K_COOL, K_RK, K_ROTHER, K_B, K_DMIN, K_DMAX, K_DT, K_TAU_SIG, K_TOL, K_RATE, K_LAG, K_W0RATE, K_W1RATE) = range(44)  # fmt: skip
+N_K = 44
 
 
 def _step_core(obs, X, CNT, D, box, k, out, i):
@@ -478,12 +488,14 @@ def _step_core(obs, X, CNT, D, box, k, out, i):
         X[i, X_TH + 1] = min(max(th1 + k[K_G1] * f1 * s3, box[0, 1]), box[1, 1])
         X[i, X_TH + 2] = min(max(th2 + k[K_G2] * f2 * s3, box[0, 2]), box[1, 2])
         X[i, X_TH + 3] = min(max(th3 + k[K_G3] * f3 * s3, box[0, 3]), box[1, 3])
-        X[i, X_W0] = min(max(w0 - k[K_GW0] * s3 * v, 1.0), k[K_W0MAX])
-        X[i, X_W1] = min(max(w1 - k[K_GW1] * s3 * bv2, -k[K_W1MAX]), k[K_W1MAX])
+        dw0 = min(max(-k[K_GW0] * s3 * v, -k[K_W0RATE] * dt), k[K_W0RATE] * dt)
+        dw1 = min(max(-k[K_GW1] * s3 * bv2, -k[K_W1RATE] * dt), k[K_W1RATE] * dt)
+        X[i, X_W0] = min(max(w0 + dw0, 1.0), k[K_W0MAX])
+        X[i, X_W1] = min(max(w1 + dw1, -k[K_W1MAX]), k[K_W1MAX])
     # 9. monitoring function: detection from measured signals, relaxation of the own bounds
     r = abs(es) / delta
     rmin = X[i, X_RMIN]
-    armed = t - X[i, X_LAST_DET] >= k[K_COOL]
+    armed = X[i, X_CLOCK] >= k[K_TP] and t - X[i, X_LAST_DET] >= k[K_COOL]
     if armed and ((r > k[K_DR] and r > rmin + k[K_DM]) or abs(z2) > k[K_DZ2] * k[K_D2]):
         CNT[i, C_DET] += 1
         X[i, X_LAST_DET] = t
@@ -609,6 +621,7 @@ class PPCFTC(Policy):
             c.relax_other_eta, plant.params.b, act.min_deflection_rad, act.max_deflection_rad, plant.dt,
             c.sat_wait_tau_s, c.adapt_tracking_tol_rad, act.rate_limit_rad_s,
             1.0 - math.exp(-plant.dt / act.servo_time_constant_s) if act.servo_time_constant_s > 0 else 1.0,
+            c.varpi0_rate_max, c.varpi1_rate_max_rad_s,
         ], dtype=np.float64)  # fmt: skip
         assert self._k.size == N_K
 

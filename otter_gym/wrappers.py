@@ -1,0 +1,135 @@
+"""Wrappers: a learned residual on top of an analytical base policy.
+
+:class:`ResidualPolicyWrapper` (single env) and :class:`ResidualPolicyVectorWrapper` (the
+native vector env) turn the task into "correct the base controller":
+
+* **action** — the agent's residual ``r ∈ [−1, 1]²``; the env receives
+  ``clip(a_base + scale · r, −1, 1)``, where ``a_base`` is the base policy's normalised
+  action.  ``scale = 0.1`` lets the residual move each segment by 10 % of the normalised
+  range (≈ 1.4° down, 2.6° up): enough to reshape transients and to fight chatter, too little
+  to undo the base controller's stabilisation while the agent is still random;
+* **observation** — the env's 13 entries, then the base action (2 entries) and the measured
+  envelope margin ``m = e/upper`` for e ≥ 0, ``e/(−lower)`` otherwise (clipped to [−2, 2];
+  |m| < 1 inside), 16 entries in all.
+
+The base policy sees the env's own observations and keeps its adaptive state per episode:
+it is told ``episode_start`` at every reset (and resets itself on ``time_s == 0``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import VectorWrapper
+from gymnasium.vector.utils import batch_space
+
+from .observation import OBSERVATION_NAMES, ObsIndex
+
+__all__ = ["RESIDUAL_OBSERVATION_NAMES", "ResidualPolicyVectorWrapper", "ResidualPolicyWrapper"]
+
+RESIDUAL_OBSERVATION_NAMES = (*OBSERVATION_NAMES, "base_action_segment1", "base_action_segment2", "envelope_margin")
+_EXTRA_LOW = np.array([-1.0, -1.0, -2.0], dtype=np.float32)
+_EXTRA_HIGH = np.array([1.0, 1.0, 2.0], dtype=np.float32)
+
+
+def _check_scale(scale: float) -> float:
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not 0.0 < scale <= 2.0:
+        raise ValueError(f"residual scale must be a number in (0, 2], got {scale!r}")
+    return float(scale)
+
+
+def _augment(obs: np.ndarray, base_action: np.ndarray) -> np.ndarray:
+    e = obs[..., ObsIndex.ERROR]
+    side = np.where(e >= 0, obs[..., ObsIndex.BOUND_UPPER], -obs[..., ObsIndex.BOUND_LOWER])
+    margin = np.clip(e / np.maximum(side, 1e-9), -2.0, 2.0)
+    return np.concatenate([obs, base_action, margin[..., None]], axis=-1).astype(np.float32)
+
+
+def _augmented_space(space: spaces.Box) -> spaces.Box:
+    return spaces.Box(np.concatenate([space.low, _EXTRA_LOW]), np.concatenate([space.high, _EXTRA_HIGH]),
+                      dtype=np.float32)  # fmt: skip
+
+
+class ResidualPolicyWrapper(gym.Wrapper):
+    """Single env: the agent's action is a scaled residual on top of ``base_policy``.
+
+    Parameters
+    ----------
+    env : gym.Env
+        An ``otter_gym/TwinOtterPitch-v0`` env.
+    base_policy : object with ``predict``
+        Typically ``otter_gym.policies.PPCFTC(env)``.
+    scale : float
+        Residual authority in normalised action units (see the module docstring).
+    """
+
+    def __init__(self, env: gym.Env, base_policy, scale: float = 0.1):
+        super().__init__(env)
+        self.base_policy = base_policy
+        self.scale = _check_scale(scale)
+        self.observation_space = _augmented_space(env.observation_space)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.observation_names = RESIDUAL_OBSERVATION_NAMES
+        self._base = np.zeros(2)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._base = np.asarray(self.base_policy.predict(obs, episode_start=np.array([True]))[0], dtype=np.float64)
+        info["base_action"] = self._base.copy()
+        return _augment(obs, self._base), info
+
+    def step(self, action):
+        r = np.asarray(action, dtype=np.float64)
+        if r.shape != (2,) or not np.isfinite(r).all():
+            raise ValueError(f"residual action must be 2 finite numbers, got {action!r}")
+        applied = np.clip(self._base + self.scale * np.clip(r, -1.0, 1.0), -1.0, 1.0)
+        obs, reward, terminated, truncated, info = self.env.step(applied)
+        info["applied_action"] = applied
+        self._base = np.asarray(self.base_policy.predict(obs, episode_start=np.array([False]))[0], dtype=np.float64)
+        info["base_action"] = self._base.copy()
+        return _augment(obs, self._base), reward, terminated, truncated, info
+
+
+class ResidualPolicyVectorWrapper(VectorWrapper):
+    """The same for the native vector env (``AutoresetMode.NEXT_STEP``), batched.
+
+    The base policy is called once per step on the whole batch; sub-environments that were
+    reset in this step are flagged to it as ``episode_start``.
+    """
+
+    def __init__(self, env, base_policy, scale: float = 0.1):
+        super().__init__(env)
+        self.base_policy = base_policy
+        self.scale = _check_scale(scale)
+        self.single_observation_space = _augmented_space(env.single_observation_space)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_names = RESIDUAL_OBSERVATION_NAMES
+        self._base = np.zeros((self.num_envs, 2))
+        self._just_reset = np.ones(self.num_envs, dtype=np.bool_)
+
+    def reset(self, *, seed=None, options=None):
+        mask = None if not options else options.get("reset_mask")
+        obs, info = self.env.reset(seed=seed, options=options)
+        start = np.ones(self.num_envs, dtype=np.bool_) if mask is None else np.asarray(mask, dtype=np.bool_)
+        base = np.asarray(self.base_policy.predict(obs, episode_start=start)[0], dtype=np.float64)
+        self._base = np.where(start[:, None], base, self._base)
+        self._just_reset[:] = False
+        return _augment(obs, self._base), info
+
+    def step(self, actions):
+        r = np.asarray(actions, dtype=np.float64)
+        if r.shape != (self.num_envs, 2) or not np.isfinite(r).all():
+            raise ValueError(f"residual actions must be finite with shape ({self.num_envs}, 2), got {r.shape}")
+        applied = np.clip(self._base + self.scale * np.clip(r, -1.0, 1.0), -1.0, 1.0)
+        obs, reward, terminated, truncated, info = self.env.step(applied)
+        # sub-envs that ended last step were reset in this one (NEXT_STEP autoreset)
+        started = self._just_reset
+        self._base = np.asarray(self.base_policy.predict(obs, episode_start=started)[0], dtype=np.float64)
+        self._just_reset = terminated | truncated
+        info["applied_action"] = applied
+        return _augment(obs, self._base), reward, terminated, truncated, info
