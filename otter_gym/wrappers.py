@@ -28,7 +28,7 @@ from gymnasium.vector.utils import batch_space
 
 from .observation import OBSERVATION_NAMES, ObsIndex
 
-__all__ = ["RESIDUAL_OBSERVATION_NAMES", "ResidualPolicyVectorWrapper", "ResidualPolicyWrapper"]
+__all__ = ["RESIDUAL_OBSERVATION_NAMES", "ResidualPolicyVectorWrapper", "ResidualPolicyWrapper", "augment_observation"]
 
 RESIDUAL_OBSERVATION_NAMES = (*OBSERVATION_NAMES, "base_action_segment1", "base_action_segment2", "envelope_margin")
 _EXTRA_LOW = np.array([-1.0, -1.0, -2.0], dtype=np.float32)
@@ -41,7 +41,8 @@ def _check_scale(scale: float) -> float:
     return float(scale)
 
 
-def _augment(obs: np.ndarray, base_action: np.ndarray) -> np.ndarray:
+def augment_observation(obs: np.ndarray, base_action: np.ndarray) -> np.ndarray:
+    """The residual agent's observation: env observation, base action, envelope margin."""
     e = obs[..., ObsIndex.ERROR]
     side = np.where(e >= 0, obs[..., ObsIndex.BOUND_UPPER], -obs[..., ObsIndex.BOUND_LOWER])
     margin = np.clip(e / np.maximum(side, 1e-9), -2.0, 2.0)
@@ -79,7 +80,7 @@ class ResidualPolicyWrapper(gym.Wrapper):
         obs, info = self.env.reset(seed=seed, options=options)
         self._base = np.asarray(self.base_policy.predict(obs, episode_start=np.array([True]))[0], dtype=np.float64)
         info["base_action"] = self._base.copy()
-        return _augment(obs, self._base), info
+        return augment_observation(obs, self._base), info
 
     def step(self, action):
         r = np.asarray(action, dtype=np.float64)
@@ -90,7 +91,7 @@ class ResidualPolicyWrapper(gym.Wrapper):
         info["applied_action"] = applied
         self._base = np.asarray(self.base_policy.predict(obs, episode_start=np.array([False]))[0], dtype=np.float64)
         info["base_action"] = self._base.copy()
-        return _augment(obs, self._base), reward, terminated, truncated, info
+        return augment_observation(obs, self._base), reward, terminated, truncated, info
 
 
 class ResidualPolicyVectorWrapper(VectorWrapper):
@@ -119,7 +120,7 @@ class ResidualPolicyVectorWrapper(VectorWrapper):
         base = np.asarray(self.base_policy.predict(obs, episode_start=start)[0], dtype=np.float64)
         self._base = np.where(start[:, None], base, self._base)
         self._just_reset[:] = False
-        return _augment(obs, self._base), info
+        return augment_observation(obs, self._base), info
 
     def step(self, actions):
         r = np.asarray(actions, dtype=np.float64)
@@ -132,4 +133,4 @@ class ResidualPolicyVectorWrapper(VectorWrapper):
         self._base = np.asarray(self.base_policy.predict(obs, episode_start=started)[0], dtype=np.float64)
         self._just_reset = terminated | truncated
         info["applied_action"] = applied
-        return _augment(obs, self._base), reward, terminated, truncated, info
+        return augment_observation(obs, self._base), reward, terminated, truncated, info

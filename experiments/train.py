@@ -1,0 +1,253 @@
+"""``otter-gym train``: PPO from scratch or as a residual on the reference policy (SB3).
+
+Read top to bottom, as in cleanrl:
+
+1. :class:`TrainConfig` — the run (algorithm, seed, budget, folders); the algorithm's
+   hyperparameters come from ``baselines/configs/<algo>.yaml`` (rl-zoo3 style).
+2. :func:`make_training_env` — the native vector env with ``SAME_STEP`` autoreset (optionally
+   under the residual wrapper around ``PPCFTC``), seen by SB3 through
+   :class:`baselines.learned.vec_adapter.Sb3VecEnv`, then ``VecMonitor`` → ``VecNormalize``
+   → ``VecCheckNan(raise_exception=True)``: a NaN anywhere stops training at once.
+3. :class:`EnvelopeEvalCallback` — every ``eval_every`` steps, the current policy is scored
+   with the envelope metrics on a fixed validation set (seeds disjoint from the benchmark's
+   test seeds), logged to TensorBoard; the best model is kept.
+4. Checkpoints (model + ``VecNormalize`` statistics) every ``checkpoint_every`` steps;
+   ``--resume`` continues from the newest one, losing at most one interval.
+5. The final model, its normalisation statistics and ``config.json`` (command, seeds,
+   hyperparameters, package version, wall time) are written to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .common import atomic_write_json, provenance
+
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "baselines" / "configs"
+VALIDATION_SEED = 500_000
+"""First seed of the validation episodes (training uses seeds < 1000, tests >= 1 000 000)."""
+ALGOS = ("ppo", "ppo-residual")
+
+
+@dataclass
+class TrainConfig:
+    """One training run."""
+
+    algo: str = "ppo-residual"
+    """``ppo`` (from scratch) or ``ppo-residual`` (on top of PPCFTC)."""
+    timesteps: int | None = None
+    """Total environment steps; None takes ``n_timesteps`` from the YAML file."""
+    seed: int = 0
+    """Seed of the network initialisation, SB3 and the training envs (env i gets seed + i)."""
+    n_envs: int | None = None
+    """Sub-environments; None takes ``n_envs`` from the YAML file."""
+    out: str | None = None
+    """Run folder; default ``runs/<algo>/seed<seed>``."""
+    resume: bool = False
+    """Continue from the newest checkpoint in ``out`` if there is one."""
+    checkpoint_every: int = 50_000
+    """Environment steps between checkpoints."""
+    eval_every: int = 100_000
+    """Environment steps between validation scorings (0 disables)."""
+    eval_episodes: int = 64
+    """Validation episodes per scoring (suite ``standard``, seeds from VALIDATION_SEED)."""
+    hyperparameters: str | None = None
+    """YAML file overriding ``baselines/configs/<algo>.yaml``."""
+    progress_bar: bool = True
+    """SB3's progress bar."""
+    tensorboard: bool = True
+    """Write TensorBoard logs to ``out/tb``."""
+    torch_threads: int = 1
+    """torch intra-op threads (1 is fastest for these small networks on 2 cores)."""
+
+
+def load_hyperparameters(cfg: TrainConfig) -> dict:
+    import yaml
+
+    path = Path(cfg.hyperparameters) if cfg.hyperparameters else CONFIG_DIR / f"{cfg.algo}.yaml"
+    hp = yaml.safe_load(path.read_text())
+    if hp.get("algo") != cfg.algo:
+        raise ValueError(f"{path} is for algo {hp.get('algo')!r}, not {cfg.algo!r}")
+    if cfg.timesteps is not None:
+        hp["n_timesteps"] = int(cfg.timesteps)
+    if cfg.n_envs is not None:
+        hp["n_envs"] = int(cfg.n_envs)
+    return hp
+
+
+def make_training_env(hp: dict, seed: int, algo: str):
+    """The SB3 VecEnv stack over the native batched env (see the module docstring)."""
+    from gymnasium.vector import AutoresetMode
+    from stable_baselines3.common.vec_env import VecCheckNan, VecMonitor, VecNormalize
+
+    from baselines.learned.vec_adapter import Sb3VecEnv
+    from otter_gym.envs import TwinOtterPitchVectorEnv
+
+    venv = TwinOtterPitchVectorEnv(hp["n_envs"], scenario=hp["scenario"], autoreset_mode=AutoresetMode.SAME_STEP)
+    if algo == "ppo-residual":
+        from otter_gym.policies import PPCFTC
+        from otter_gym.wrappers import ResidualPolicyVectorWrapper
+
+        venv = ResidualPolicyVectorWrapper(venv, PPCFTC(venv), scale=hp["residual_scale"])
+    sb3 = Sb3VecEnv(venv)
+    sb3.seed(seed)
+    sb3 = VecMonitor(sb3, info_keywords=("episode_cost",))
+    sb3 = VecNormalize(sb3, norm_obs=hp["normalize_obs"], norm_reward=hp["normalize_reward"], gamma=hp["gamma"])
+    return VecCheckNan(sb3, raise_exception=True)
+
+
+def _vecnormalize(env):
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    while env is not None:
+        if isinstance(env, VecNormalize):
+            return env
+        env = getattr(env, "venv", None)
+    return None
+
+
+def make_eval_policy(algo: str, env, model, vecnorm, residual_scale: float):
+    from baselines.learned.policy import LearnedPolicy, ResidualLearnedPolicy, _Normalizer
+
+    norm = _Normalizer.from_vecnormalize(vecnorm)
+    if algo == "ppo":
+        return LearnedPolicy(env, model=model, normalizer=norm)
+    return ResidualLearnedPolicy(env, model=model, normalizer=norm, scale=residual_scale)
+
+
+def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+
+    from otter_gym.evaluation import evaluate
+
+    class EnvelopeEvalCallback(BaseCallback):
+        """Scores the policy on the fixed validation set with the envelope metrics."""
+
+        def __init__(self):
+            super().__init__()
+            self.best = (-np.inf, np.inf)
+            self.last_eval = 0
+
+        def _on_step(self) -> bool:
+            if cfg.eval_every <= 0 or self.num_timesteps - self.last_eval < cfg.eval_every:
+                return True
+            self.last_eval = self.num_timesteps
+            vn = _vecnormalize(self.training_env)
+            res = evaluate(lambda env: make_eval_policy(cfg.algo, env, self.model, vn, hp.get("residual_scale", 0.1)),
+                           "standard", cfg.eval_episodes, VALIDATION_SEED, num_envs=cfg.eval_episodes,
+                           progress=False)  # fmt: skip
+            success = float(np.mean([r["success"] for r in res]))
+            iae = float(np.mean([r["iae_deg_s"] for r in res]))
+            self.logger.record("envelope/success_rate", success)
+            self.logger.record("envelope/violation_fraction", float(np.mean([r["violation_fraction"] for r in res])))
+            self.logger.record("envelope/iae_deg_s", iae)
+            self.logger.record("envelope/loss_of_control", float(np.mean([r["loss_of_control"] for r in res])))
+            if (success, -iae) > (self.best[0], -self.best[1]):
+                self.best = (success, iae)
+                best = out / "best"
+                best.mkdir(parents=True, exist_ok=True)
+                self.model.save(best / "model.zip")
+                if vn is not None:
+                    vn.save(str(best / "vecnormalize.pkl"))
+                atomic_write_json(best / "validation.json", {"timesteps": self.num_timesteps, "success": success,
+                                                             "iae_deg_s": iae})  # fmt: skip
+            return True
+
+    every = max(cfg.checkpoint_every // hp["n_envs"], 1)
+    ckpt = CheckpointCallback(every, str(out / "checkpoints"), name_prefix="model", save_vecnormalize=True)
+    return CallbackList([ckpt, EnvelopeEvalCallback()])
+
+
+def latest_checkpoint(out: Path) -> tuple[Path, Path, int] | None:
+    """(model, vecnormalize, steps) of the newest checkpoint in ``out/checkpoints``."""
+    best = None
+    for p in (out / "checkpoints").glob("model_*_steps.zip"):
+        m = re.fullmatch(r"model_(\d+)_steps\.zip", p.name)
+        if m and (best is None or int(m.group(1)) > best[2]):
+            best = (p, out / "checkpoints" / f"model_vecnormalize_{m.group(1)}_steps.pkl", int(m.group(1)))
+    return best
+
+
+def train(cfg: TrainConfig) -> Path:
+    """Run (or resume) one training run; returns the run folder."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    if cfg.algo not in ALGOS:
+        raise ValueError(f"algo must be one of {ALGOS}, got {cfg.algo!r}")
+    torch.set_num_threads(cfg.torch_threads)
+    hp = load_hyperparameters(cfg)
+    out = Path(cfg.out or f"runs/{cfg.algo}/seed{cfg.seed}")
+    out.mkdir(parents=True, exist_ok=True)
+    env = make_training_env(hp, cfg.seed, cfg.algo)
+    tb = str(out / "tb") if cfg.tensorboard else None
+    ckpt = latest_checkpoint(out) if cfg.resume else None
+    if ckpt is not None:
+        model_path, vn_path, steps = ckpt
+        inner = _vecnormalize(env)
+        loaded = VecNormalize.load(str(vn_path), inner.venv)
+        inner.obs_rms, inner.ret_rms = loaded.obs_rms, loaded.ret_rms
+        model = PPO.load(model_path, env=env, device="cpu", tensorboard_log=tb)
+        print(f"resuming from {model_path} at {model.num_timesteps} steps")
+    else:
+        kw = {k: hp[k] for k in ("n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "gae_lambda",
+                                 "clip_range", "ent_coef", "vf_coef", "max_grad_norm")}  # fmt: skip
+        pk = dict(hp.get("policy_kwargs", {}))
+        model = PPO(hp["policy"], env, seed=cfg.seed, device="cpu", tensorboard_log=tb, policy_kwargs=pk,
+                    verbose=0, **kw)  # fmt: skip
+    remaining = hp["n_timesteps"] - model.num_timesteps
+    t0 = time.perf_counter()
+    if remaining > 0:
+        model.learn(remaining, callback=_callbacks(cfg, hp, out), progress_bar=cfg.progress_bar,
+                    reset_num_timesteps=ckpt is None, tb_log_name="ppo")  # fmt: skip
+    wall = time.perf_counter() - t0
+    model.save(out / "model.zip")
+    _vecnormalize(env).save(str(out / "vecnormalize.pkl"))
+    atomic_write_json(out / "config.json", {
+        "config": asdict(cfg), "hyperparameters": hp, "timesteps": int(model.num_timesteps),
+        "wall_time_s_this_invocation": wall, "fps_this_invocation": remaining / wall if remaining > 0 else None,
+        "resumed_from_steps": ckpt[2] if ckpt else None, **provenance()})  # fmt: skip
+    env.close()
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="otter-gym train", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--algo", choices=ALGOS, default=TrainConfig.algo)
+    ap.add_argument("--timesteps", type=int, default=None)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--n-envs", type=int, default=None)
+    ap.add_argument("--out", default=None)
+    ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--checkpoint-every", type=int, default=TrainConfig.checkpoint_every)
+    ap.add_argument("--eval-every", type=int, default=TrainConfig.eval_every)
+    ap.add_argument("--eval-episodes", type=int, default=TrainConfig.eval_episodes)
+    ap.add_argument("--hyperparameters", default=None, help="YAML file (default baselines/configs/<algo>.yaml)")
+    ap.add_argument("--no-progress-bar", action="store_true")
+    ap.add_argument("--no-tensorboard", action="store_true")
+    args = ap.parse_args(argv)
+    for name in ("timesteps", "n_envs"):
+        v = getattr(args, name)
+        if v is not None and v < 1:
+            raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {v}")
+    cfg = TrainConfig(algo=args.algo, timesteps=args.timesteps, seed=args.seed, n_envs=args.n_envs, out=args.out,
+                      resume=args.resume, checkpoint_every=args.checkpoint_every, eval_every=args.eval_every,
+                      eval_episodes=args.eval_episodes, hyperparameters=args.hyperparameters,
+                      progress_bar=not args.no_progress_bar, tensorboard=not args.no_tensorboard)  # fmt: skip
+    out = train(cfg)
+    print(f"model: {out / 'model.zip'}  normalisation: {out / 'vecnormalize.pkl'}  config: {out / 'config.json'}")
+    print(json.dumps({k: v for k, v in json.loads((out / 'config.json').read_text()).items()
+                      if k in ("timesteps", "wall_time_s_this_invocation", "fps_this_invocation")}))  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
