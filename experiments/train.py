@@ -191,7 +191,7 @@ def train(cfg: TrainConfig) -> Path:
     tb = str(out / "tb") if cfg.tensorboard else None
     ckpt = latest_checkpoint(out) if cfg.resume else None
     if ckpt is not None:
-        model_path, vn_path, steps = ckpt
+        model_path, vn_path, _ = ckpt
         inner = _vecnormalize(env)
         loaded = VecNormalize.load(str(vn_path), inner.venv)
         inner.obs_rms, inner.ret_rms = loaded.obs_rms, loaded.ret_rms

@@ -33,10 +33,10 @@ class Sb3VecEnv(VecEnv):
         self._cost = np.zeros(self.num_envs)
 
     def reset(self):
-        seeds = [s for s in self._seeds]
+        seeds = list(self._seeds)
         seed = seeds[0] if all(s is not None for s in seeds) else None
         opts = self._options[0] if self._options and self._options[0] else None
-        obs, info = self.venv.reset(seed=seed, options=opts)
+        obs, _ = self.venv.reset(seed=seed, options=opts)
         self._reset_seeds()
         self._reset_options()
         self._cost[:] = 0.0

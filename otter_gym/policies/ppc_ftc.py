@@ -157,14 +157,14 @@ class PPCFTCConfig:
     """``ϖ̂0(0)``: initial estimate of ``1/ζ`` [-]."""
     varpi1_init_rad: float = 0.0
     """``ϖ̂1(0)``: initial estimate of the stuck-offset compensation [rad]."""
-    gamma_varpi0: float = 300.0
+    gamma_varpi0: float = 600.0
     """``Γϖ0``: adaptation gain of ``ϖ̂0`` [SI]."""
-    gamma_varpi1: float = 1e-3
+    gamma_varpi1: float = 3.0
     """``Γϖ1``: adaptation gain of ``ϖ̂1`` [SI]."""
     varpi0_rate_max: float = 2.0
     """*choice*: rate bound of ``ϖ̂0`` [1/s] (the gradient law is clipped to it: the large
     ``z2·v`` of a transient shaped by the unmodelled actuator lag would otherwise kick ϖ̂0)."""
-    varpi1_rate_max_rad_s: float = 5.0 * DEG
+    varpi1_rate_max_rad_s: float = 10.0 * DEG
     """*choice*: rate bound of ``ϖ̂1`` [rad/s]."""
     varpi0_max: float = 4.0
     """Projection: ``ϖ̂0 ∈ [1, varpi0_max]`` (health down to 1/varpi0_max) [-]."""
@@ -193,11 +193,14 @@ class PPCFTCConfig:
     """*choice*: or ``|z2|`` must exceed this fraction of ``δ2`` [-]."""
     detect_leak_s: float = 2.0
     """*choice*: time constant with which the running minimum follows a rising ``|r|`` [s]."""
-    detect_cooldown_s: float = 1.0
+    detect_cooldown_s: float = 0.3
     """*choice*: minimum time between two declared faults [s]."""
     relax_kappa: float = 0.6
     """On detection, ``e*`` is placed at this fraction of the relaxed boundary, in (0, 1) [-]."""
-    relax_other_eta: float = 0.5
+    relax_min_eta: float = 1.0
+    """*choice*: on detection, the active side's ``η`` is raised to at least this, so the
+    relaxed bound leaves room for the post-fault transient (here ``(α + 1)·p∞`` ≈ 1.3°) [-]."""
+    relax_other_eta: float = 1.0
     """On detection, the other side's ``η`` is raised to at least this [-]."""
 
     def __post_init__(self) -> None:
@@ -238,6 +241,7 @@ class PPCFTCConfig:
         need("detect_z2_ratio", 0 < self.detect_z2_ratio <= 1, "in (0, 1]")
         need("detect_cooldown_s", self.detect_cooldown_s >= 0, ">= 0")
         need("relax_other_eta", self.relax_other_eta >= 0, ">= 0")
+        need("relax_min_eta", self.relax_min_eta >= 0, ">= 0")
         need("gamma_theta", all(g >= 0 for g in self.gamma_theta), "4 numbers >= 0")
         for name in ("gamma_varpi0", "gamma_varpi1", "theta_box_rel", "theta_box_bias_rad_s2"):
             need(name, getattr(self, name) >= 0, ">= 0")
@@ -246,7 +250,8 @@ class PPCFTCConfig:
         need("varpi1_rate_max_rad_s", self.varpi1_rate_max_rad_s > 0, "> 0")
         need("varpi0_init", 1 <= self.varpi0_init <= self.varpi0_max, "in [1, varpi0_max]")
         need("varpi1_max_rad", self.varpi1_max_rad >= 0, ">= 0")
-        need("varpi1_init_rad", abs(self.varpi1_init_rad) <= self.varpi1_max_rad, "in [-varpi1_max_rad, varpi1_max_rad]")
+        need("varpi1_init_rad", abs(self.varpi1_init_rad) <= self.varpi1_max_rad,
+             "in [-varpi1_max_rad, varpi1_max_rad]")
 
     @classmethod
     def paper(cls) -> PPCFTCConfig:
@@ -392,8 +397,8 @@ N_D = 11
 # packed configuration
 (K_K1, K_K2, K_C, K_P0, K_PINF, K_TP, K_N, K_AU, K_AL, K_LAU, K_LBU, K_LAL, K_LBL, K_IA, K_IB, K_D2, K_EPS,
  K_G0, K_G1, K_G2, K_G3, K_GW0, K_GW1, K_W0MAX, K_W1MAX, K_FREEZE, K_SATWAIT, K_DR, K_DM, K_DZ2, K_LEAK,
- K_COOL, K_RK, K_ROTHER, K_B, K_DMIN, K_DMAX, K_DT, K_TAU_SIG, K_TOL, K_RATE, K_LAG, K_W0RATE, K_W1RATE) = range(44)  # fmt: skip
-N_K = 44
+ K_COOL, K_RK, K_ROTHER, K_B, K_DMIN, K_DMAX, K_DT, K_TAU_SIG, K_TOL, K_RATE, K_LAG, K_W0RATE, K_W1RATE, K_RMIN) = range(45)  # fmt: skip
+N_K = 45
 
 
 def _step_core(obs, X, CNT, D, box, k, out, i):
@@ -464,7 +469,8 @@ def _step_core(obs, X, CNT, D, box, k, out, i):
     th1 = X[i, X_TH + 1]
     th2 = X[i, X_TH + 2]
     th3 = X[i, X_TH + 3]
-    v = -(f0 * th0 + f1 * th1 + f2 * th2 + f3 * th3) + alpha1_dot - k[K_K2] * z2 - k[K_C] * gamma1 * z1 / gamma3
+    v = -(f0 * th0 + f1 * th1 + f2 * th2 + f3 * th3) + alpha1_dot - k[K_K2] * z2
+    v -= k[K_C] * gamma1 * z1 / gamma3
     bv2 = k[K_B] * v2
     w0 = X[i, X_W0]
     w1 = X[i, X_W1]
@@ -500,11 +506,11 @@ def _step_core(obs, X, CNT, D, box, k, out, i):
         CNT[i, C_DET] += 1
         X[i, X_LAST_DET] = t
         if upper_side:
-            eta_u = max(eta_u, abs(es) / k[K_RK] - k[K_AU])
+            eta_u = max(eta_u, abs(es) / k[K_RK] - k[K_AU], k[K_RMIN])
             eta_l = max(eta_l, k[K_ROTHER])
             rmin = abs(es) / (k[K_AU] + eta_u)
         else:
-            eta_l = max(eta_l, abs(es) / k[K_RK] - k[K_AL])
+            eta_l = max(eta_l, abs(es) / k[K_RK] - k[K_AL], k[K_RMIN])
             eta_u = max(eta_u, k[K_ROTHER])
             rmin = abs(es) / (k[K_AL] + eta_l)
     elif r < rmin:
@@ -621,7 +627,7 @@ class PPCFTC(Policy):
             c.relax_other_eta, plant.params.b, act.min_deflection_rad, act.max_deflection_rad, plant.dt,
             c.sat_wait_tau_s, c.adapt_tracking_tol_rad, act.rate_limit_rad_s,
             1.0 - math.exp(-plant.dt / act.servo_time_constant_s) if act.servo_time_constant_s > 0 else 1.0,
-            c.varpi0_rate_max, c.varpi1_rate_max_rad_s,
+            c.varpi0_rate_max, c.varpi1_rate_max_rad_s, c.relax_min_eta,
         ], dtype=np.float64)  # fmt: skip
         assert self._k.size == N_K
 
