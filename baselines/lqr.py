@@ -55,7 +55,17 @@ from scipy.linalg import solve_discrete_are
 from otter_gym.observation import ObsIndex
 from otter_gym.policies.base import Policy
 
-from ._common import DEG, TrimTable, check_bool, check_number, elevator_model, theta_at_alpha, with_servo, zoh
+from ._common import (
+    DEG,
+    TrimTable,
+    check_bool,
+    check_number,
+    discrete_margins,
+    elevator_model,
+    theta_at_alpha,
+    with_servo,
+    zoh,
+)
 
 __all__ = ["LQR", "lqr_design"]
 
@@ -91,8 +101,8 @@ class LQR(Policy):
     env : otter_gym env (single or vector, possibly wrapped)
     max_dV_mps : float, default 10.0, in (0, 100]
     max_dalpha_deg : float, default 4.0, in (0, 90]
-    max_error_deg : float, default 0.5, in (0, 90]
-    max_rate_deg_s : float, default 8.0, in (0, 500]
+    max_error_deg : float, default 1.0, in (0, 90]
+    max_rate_deg_s : float, default 1.0, in (0, 500]
     max_integral_deg_s : float, default 0.5, in (0, 1000]
     max_deflection_deg : float, default 5.0, in (0, 90]
     design_alpha_deg : float, default 2.0, inside the nominal trim range
@@ -111,8 +121,8 @@ class LQR(Policy):
         env: Any,
         max_dV_mps: float = 10.0,
         max_dalpha_deg: float = 4.0,
-        max_error_deg: float = 0.5,
-        max_rate_deg_s: float = 8.0,
+        max_error_deg: float = 1.0,
+        max_rate_deg_s: float = 1.0,
         max_integral_deg_s: float = 0.5,
         max_deflection_deg: float = 5.0,
         design_alpha_deg: float = 2.0,
@@ -192,7 +202,8 @@ class LQR(Policy):
 
         Returns ``K``, ``z_poles`` (eig of Ad − Bd K), ``s_poles`` (ln z / dt),
         ``z_poles_servo`` (the same gain on the model with the servo lag, u = −K x applied
-        through the lag), ``dare_residual`` (max |AᵀPA − P − AᵀPB(R+BᵀPB)⁻¹BᵀPA + Q|) and
+        through the lag), ``gain_margin_db`` / ``phase_margin_deg`` / ``crossover_rad_s`` (loop
+        broken at the elevator command, servo included), ``dare_residual`` (max |AᵀPA − P − AᵀPB(R+BᵀPB)⁻¹BᵀPA + Q|) and
         ``stable`` / ``stable_servo``.
         """
         d = self.design
@@ -214,7 +225,17 @@ class LQR(Policy):
         Km[0, :4] = self.K[:4]
         Km[0, ns] = self.K[4]
         zs = np.linalg.eigvals(M - Bm @ Km)
-        return {"design_theta_deg": self.design_theta / DEG, "K": self.K.copy(), "z_poles": z,
+        # loop broken at the elevator command (with the servo): L(z) = K_x G(z) + K_ξ dt/(z−1) G_θ(z)
+        I = np.eye(ns)
+        kx = np.zeros(ns)
+        kx[:4] = self.K[:4]
+
+        def loop(zz: complex) -> complex:
+            G = np.linalg.solve(zz * I - Ads, Bds[:, 0])
+            return kx @ G + self.K[4] * dt / (zz - 1.0) * G[2]
+
+        margins = discrete_margins(loop, dt)
+        return {**margins, "design_theta_deg": self.design_theta / DEG, "K": self.K.copy(), "z_poles": z,
                 "s_poles": np.log(z.astype(complex)) / dt, "z_poles_servo": zs,
                 "s_poles_servo": np.log(zs.astype(complex)) / dt,
                 "dare_residual": float(np.abs(res).max()), "dare_scale": float(np.abs(P).max()),

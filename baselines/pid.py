@@ -18,8 +18,10 @@ Control law (both elevator segments get the same command; SI, radians)::
   time ``Tt = sqrt(Ti·Td)`` (their rule of thumb, Ti = Kp/Ki, Td = Kd/Kp).  The rate limit
   and the servo lag are not modelled in the anti-windup (they are transient, not a bound).
   Integration is also *conditional* on ``|e| < integral_zone`` (default 3°): during a large
-  initial transient the integral is frozen and only the PD part acts, which avoids the
-  overshoot that a 15° initial error would otherwise wind into ξ even without saturation.
+  initial transient ξ is frozen (neither e nor the bleed act) and only the PD part works,
+  which avoids the overshoot that a large initial error would otherwise wind into ξ.  The
+  bleed is frozen with it: alone it would wind ξ against the proportional term and hold the
+  loop at a standing error.
 * Feedforward: ``δ_trim(θr)``, the nominal-model trim deflection at the *current reference*
   (:func:`otter_gym.dynamics.trim` with the nominal parameters, tabulated on a 0.05° grid);
   optionally (``accel_feedforward``) the nominal pitch-acceleration inversion
@@ -35,17 +37,23 @@ Design (``PID.design_report()`` recomputes all of this):
   (:func:`otter_gym.dynamics.linearize`, short period ωn 3.44 rad/s ζ 0.75, phugoid
   0.134 rad/s ζ 0.15) with both segment columns summed, plus the 20 ms first-order servo,
   ZOH-discretised at dt = 0.01 s; the PID is the discrete law above (forward-Euler integral).
-  Gains were chosen by a small search on this model for fast, well-damped attitude response
-  (dominant closed-loop pole time constant ≲ 0.5 s, damping ≥ 0.7) with at least 6 dB / 45°
-  margins at the elevator (loop broken at the common segment command) and then checked on
-  the paper scenario for elevator saturation:
+  Gains: among gains meeting ≥ 6 dB / 45° on this linear model, the ones with the best
+  success on the nonlinear benchmark, by a grid search (kp ∈ 2…12, kd/kp ∈ 0.1…0.5,
+  ki ∈ 1…16; 100 episodes each of nominal/loe/stuck/compound on the *tuning* seeds
+  100000…100099, disjoint from the reporting seeds 0…199).  Success rises with kp up to a
+  plateau at kp ≈ 8–12 with Td = kd/kp ≈ 0.4 s; conditional integration (|e| < 3°) matters
+  more than any gain (without it success on nominal drops from 0.98 to 0.41):
 
-      Kp = 4.0 rad/rad,  Ki = 2.0 rad/(rad·s),  Kd = 1.2 rad/(rad/s)
+      Kp = 10 rad/rad,  Ki = 16 rad/(rad·s),  Kd = 4 rad/(rad/s)    (Ti = 0.625 s, Td = 0.4 s)
 
-  Resulting discrete closed-loop poles (z → s = ln z / dt) and margins are printed by
-  ``design_report()`` and listed in the README of this package's docs section; at the time of
-  writing: s ≈ −0.62, −1.6, −4.0 ± 4.2j (ζ 0.69) and the servo pole, gain margin ≈ 15 dB,
-  phase margin ≈ 62° at 9.8 rad/s crossover.  See ``tests/test_baselines_classical.py``.
+  Resulting discrete closed-loop poles, as s = ln z / dt (``design_report()``):
+  −19.6 ± 41.0j (pitch-rate loop with the servo, ζ 0.43), −1.16 ± 1.49j (ζ 0.61),
+  −1.75, −0.051 (the speed mode, nearly unobservable in θ); gain margin 14.5 dB (phase
+  crossover 97 rad/s; checked: the loop goes unstable between ×5.3 and ×5.6 gain),
+  phase margin 47° at a 34 rad/s gain crossover.  These are small-signal figures: a 1°
+  error step already asks for 10° of elevator, which the 40°/s rate limit needs 0.25 s to
+  deliver, so beyond a fraction of a degree the response is rate- and travel-limited and
+  the anti-windup and the integral zone carry it.
 
 Assumptions: the observation's V, α, θ, q are the (possibly noisy) measurements; θr, θ̇r, θ̈r
 are exact; the policy knows only the nominal model and the actuator travel, never the fault or
@@ -86,11 +94,11 @@ class PID(Policy):
     ----------
     env : otter_gym env (single or vector, possibly wrapped)
         Read for dt, the nominal parameters and the actuator only.
-    kp : float, default 4.0, in (0, 50]
+    kp : float, default 10.0, in (0, 200]
         Proportional gain [rad of elevator per rad of pitch error].
-    ki : float, default 2.0, in [0, 50]
+    ki : float, default 16.0, in [0, 200]
         Integral gain [rad/(rad·s)]; 0 disables the integrator.
-    kd : float, default 1.2, in [0, 20]
+    kd : float, default 4.0, in [0, 50]
         Derivative gain on ``q − θ̇r`` [rad/(rad/s)].
     tracking_time_s : float or None, default None (= sqrt(Ti·Td)), in (0, 100]
         Back-calculation time constant Tt [s].
@@ -109,9 +117,9 @@ class PID(Policy):
     def __init__(
         self,
         env: Any,
-        kp: float = 4.0,
-        ki: float = 2.0,
-        kd: float = 1.2,
+        kp: float = 10.0,
+        ki: float = 16.0,
+        kd: float = 4.0,
         tracking_time_s: float | None = None,
         integral_zone_deg: float = 3.0,
         accel_feedforward: bool = True,
@@ -119,9 +127,9 @@ class PID(Policy):
         design_alpha_deg: float = 2.0,
     ):
         super().__init__(env)
-        self.kp = check_number("kp", kp, 0.0, 50.0, low_open=True)
-        self.ki = check_number("ki", ki, 0.0, 50.0)
-        self.kd = check_number("kd", kd, 0.0, 20.0)
+        self.kp = check_number("kp", kp, 0.0, 200.0, low_open=True)
+        self.ki = check_number("ki", ki, 0.0, 200.0)
+        self.kd = check_number("kd", kd, 0.0, 50.0)
         if tracking_time_s is None:
             ti = self.kp / self.ki if self.ki > 0 else math.inf
             td = self.kd / self.kp

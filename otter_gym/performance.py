@@ -10,9 +10,13 @@ Everything here is elementwise numpy (works on floats and on batches) and follow
 * the asymmetric error transformation ``z1 = T(e*) = e*/(δ² − e*²)`` (paper eqs. 5–8) and its
   derivatives.
 
-The boundary ODE is integrated in the variable ``y = η^(1−ιb)``, in which it is Lipschitz
-(``ẏ = −(1−ιb)(λa y^r + λb)``, ``r = (ιa−ιb)/(1−ιb)``) and reaches 0 with a non-zero slope,
-so an explicit RK4 step neither overshoots below zero nor stalls near it.  For the exponents
+The boundary ODE is integrated in the variable ``y = η^(1−ιb)`` for η ≤ 1, in which it is
+Lipschitz (``ẏ = −(1−ιb)(λa y^r + λb)``, ``r = (ιa−ιb)/(1−ιb)``) and reaches 0 with a
+non-zero slope, and in ``w = η^(1−ιa)`` for η > 1, where the η^ιa term would make it stiff.
+
+The scalar cores (``_performance_core``, ``_boundary_rate_core``, ``_advance_core``) are the one
+definition; their numba twins (``*_jit``) run inside the controllers' compiled kernels and the
+public functions apply them elementwise.  For the exponents
 ``(ιa, ιb) = (3/2, 1/2)`` it has the closed form used by the scored envelope::
 
     √η(t) = √(λb/λa) · tan( max(0, arctan(√(η0 λa/λb)) − ½√(λa λb) t) ),
@@ -31,12 +35,15 @@ from scipy.special import gamma
 
 __all__ = [
     "boundary_rate",
+    "boundary_rate_jit",
     "envelope_rates",
     "fixed_time_advance",
+    "fixed_time_advance_jit",
     "fixed_time_decay_closed_form",
     "global_initial_eta",
     "inverse_transform",
     "performance_function",
+    "performance_function_jit",
     "settling_time_bound_least",
     "settling_time_bound_polyakov",
     "settling_time_from",
@@ -48,10 +55,23 @@ __all__ = [
 # --- performance function p(t), paper eq. (26) ---------------------------------------------
 
 
+def _performance_core(t, p0, p_inf, t_p, n):
+    """``(p, ṗ, p̈)`` at time ``t`` (scalar code; compiled by numba for the controllers)."""
+    if t >= t_p:
+        return p_inf, 0.0, 0.0
+    r = (t_p - t) / t_p
+    k = n + 2
+    dp = p0 - p_inf
+    return dp * r**k + p_inf, -dp * k * r ** (k - 1) / t_p, dp * k * (k - 1) * r ** (k - 2) / (t_p * t_p)
+
+
+performance_function_jit = numba.njit(cache=True, inline="always")(_performance_core)
+
+
 def performance_function(
     t: ArrayLike, p0: float, p_inf: float, t_p: float, n: int = 1
 ) -> tuple[NDArray, NDArray, NDArray]:
-    """Fixed-time performance function and its first two time derivatives.
+    """Fixed-time performance function and its first two time derivatives (paper eq. 26).
 
     ``p(t) = (p0 − p∞)((Tp − t)/Tp)^(n+2) + p∞`` for ``t < Tp``, ``p∞`` afterwards; it is
     ``C^(n+1)`` at ``Tp``, so ``ṗ`` and ``p̈`` (needed by the exact ``α̇1``) are continuous.
@@ -62,23 +82,29 @@ def performance_function(
     """
     if not (p0 > 0 and p_inf > 0 and t_p > 0 and n >= 0):
         raise ValueError(f"need p0 > 0, p_inf > 0, t_p > 0, n >= 0; got {p0}, {p_inf}, {t_p}, {n}")
-    t = np.asarray(t, dtype=np.float64)
-    s = np.clip((t_p - t) / t_p, 0.0, None)
-    k = n + 2
-    dp = p0 - p_inf
-    p = dp * s**k + p_inf
-    p_dot = -dp * k * s ** (k - 1) / t_p
-    p_ddot = dp * k * (k - 1) * s ** (k - 2) / t_p**2
-    return p, p_dot, p_ddot
+    out = np.vectorize(_performance_core, otypes=[float, float, float])(np.asarray(t, float), p0, p_inf, t_p, n)
+    return out[0], out[1], out[2]
 
 
 # --- fixed-time boundary functions, paper eq. (27) ------------------------------------------
 
 
+def _boundary_rate_core(eta, lam_a, lam_b, iota_a, iota_b):
+    """``(η̇, η̈)`` of ``η̇ = −λa η^ιa − λb η^ιb`` (both 0 at η ≤ 0); scalar code."""
+    if eta <= 0.0:
+        return 0.0, 0.0
+    rate = -lam_a * eta**iota_a - lam_b * eta**iota_b
+    slope = -lam_a * iota_a * eta ** (iota_a - 1.0) - lam_b * iota_b * eta ** (iota_b - 1.0)
+    return rate, slope * rate
+
+
+boundary_rate_jit = numba.njit(cache=True, inline="always")(_boundary_rate_core)
+
+
 def boundary_rate(eta: ArrayLike, lam_a: float, lam_b: float, iota_a: float, iota_b: float) -> NDArray:
     """``η̇ = −λa η^ιa − λb η^ιb`` for ``η ≥ 0`` (0 at η = 0)."""
-    eta = np.maximum(np.asarray(eta, dtype=np.float64), 0.0)
-    return -lam_a * eta**iota_a - lam_b * eta**iota_b
+    return np.vectorize(_boundary_rate_core, otypes=[float, float])(np.asarray(eta, float), lam_a, lam_b,
+                                                                   iota_a, iota_b)[0]  # fmt: skip
 
 
 def _check_exponents(lam_a: float, lam_b: float, iota_a: float, iota_b: float) -> None:
@@ -116,28 +142,54 @@ def settling_time_from(eta0: float, lam_a: float, lam_b: float, iota_a: float, i
     return float(val)
 
 
+def _advance_core(eta, dt, lam_a, lam_b, iota_a, iota_b):
+    """One RK4 step of ``η̇ = −λa η^ιa − λb η^ιb`` in a variable where the ODE is not stiff.
+
+    For η ≤ 1: ``y = η^(1−ιb)``, ``ẏ = −(1−ιb)(λa y^r + λb)``, ``r = (ιa−ιb)/(1−ιb)``, which
+    reaches 0 with slope ≤ −(1−ιb)λb (no stall, no overshoot below 0).  For η > 1 the
+    ``η^ιa`` term makes that stiff (an explicit step from η = 1e4 with dt = 1 ms jumped
+    straight to 0); there ``w = η^(1−ιa)`` is used, ``ẇ = (ιa−1)(λa + λb w^s)``,
+    ``s = (ιa−ιb)/(ιa−1)``, bounded for w ≤ 1.  Scalar code (numba-compiled too).
+    """
+    if eta <= 0.0:
+        return 0.0
+    if eta > 1.0:
+        m = iota_a - 1.0
+        sx = (iota_a - iota_b) / m
+        w = eta ** (-m)
+        k1 = m * (lam_a + lam_b * w**sx)
+        k2 = m * (lam_a + lam_b * (w + 0.5 * dt * k1) ** sx)
+        k3 = m * (lam_a + lam_b * (w + 0.5 * dt * k2) ** sx)
+        k4 = m * (lam_a + lam_b * (w + dt * k3) ** sx)
+        wn = w + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        return wn ** (-1.0 / m)
+    k = 1.0 - iota_b
+    r = (iota_a - iota_b) / k
+    y = eta**k
+    k1 = -k * (lam_a * y**r + lam_b)
+    y2 = max(y + 0.5 * dt * k1, 0.0)
+    k2 = -k * (lam_a * y2**r + lam_b)
+    y3 = max(y + 0.5 * dt * k2, 0.0)
+    k3 = -k * (lam_a * y3**r + lam_b)
+    y4 = max(y + dt * k3, 0.0)
+    k4 = -k * (lam_a * y4**r + lam_b)
+    yn = y + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    if yn <= 0.0:  # reached 0 within the step: the fixed-time property, exactly
+        return 0.0
+    return yn ** (1.0 / k)
+
+
+fixed_time_advance_jit = numba.njit(cache=True, inline="always")(_advance_core)
+
+
 def fixed_time_advance(
     eta: ArrayLike, dt: float, lam_a: float, lam_b: float, iota_a: float, iota_b: float
 ) -> NDArray:
-    """Advance ``η̇ = −λa η^ιa − λb η^ιb`` by ``dt`` (one RK4 step in ``y = η^(1−ιb)``).
+    """Advance ``η̇ = −λa η^ιa − λb η^ιb`` by ``dt`` (see :func:`_advance_core`).
 
     ``η`` stays ≥ 0 and, once 0, stays 0: the fixed-time property is preserved exactly.
     """
-    k = 1.0 - iota_b
-    r = (iota_a - iota_b) / k
-    y = np.maximum(np.asarray(eta, dtype=np.float64), 0.0) ** k
-
-    def f(y):
-        return -k * (lam_a * np.maximum(y, 0.0) ** r + lam_b)
-
-    k1 = f(y)
-    k2 = f(y + 0.5 * dt * k1)
-    k3 = f(y + 0.5 * dt * k2)
-    k4 = f(y + dt * k3)
-    y_new = y + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-    # where y would cross 0 within the step, it is 0 (ẏ ≤ −k λb < 0 until then)
-    y_new = np.where(y > 0.0, np.maximum(y_new, 0.0), 0.0)
-    return y_new ** (1.0 / k)
+    return np.vectorize(_advance_core, otypes=[float])(np.asarray(eta, float), dt, lam_a, lam_b, iota_a, iota_b)
 
 
 def _closed_form_core(eta0, t, lam_a, lam_b):

@@ -83,12 +83,23 @@ class EnvelopeSpec:
     """... and returns to w within this time (uniform bound)."""
     knee_deg: float = 1.5
     """η at which the fast and the finite-time terms of the decay are equal (shape)."""
+    initial_hold_s: float = 0.5
+    """The initial boundary stays at its initial width this long before it starts to converge.
+
+    Why: the aircraft starts with q = 0 and the elevator needs ~0.6 s at the 40°/s rate
+    limit to reach full travel.  A boundary that starts shrinking at t = 0 (≈ 27°/s for
+    e(0) = −15°) cannot be met by any policy for |e(0)| ≳ 11° — not even full deflection
+    from t = 0 (worst margin 1.10 at 15°, 1.23 at 20°).  0.5 s (about the elevator's time to
+    full travel) makes the start feasible for every admissible |e(0)| ≤ 30° (0.3 s fails at
+    30°: margin 1.01 to 1.07; tests/test_env.py) and leaves the 8 s convergence bound intact."""
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and (v > 0 or f.name == "initial_hold_s")):
                 raise ValueError(f"EnvelopeSpec.{f.name} must be a finite number > 0, got {v!r}")
+        if not 0 <= self.initial_hold_s < self.settle_s:
+            raise ValueError(f"EnvelopeSpec.initial_hold_s must be in [0, settle_s), got {self.initial_hold_s}")
         if not self.initial_fraction < 1:
             raise ValueError(f"EnvelopeSpec.initial_fraction must be < 1, got {self.initial_fraction}")
 

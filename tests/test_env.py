@@ -221,10 +221,40 @@ def test_envelope_initial_widths_and_fixed_time_convergence():
         assert math.isclose(info["bound_upper"] / DEG, up, rel_tol=1e-9)
         assert math.isclose(-info["bound_lower"] / DEG, lo, rel_tol=1e-9)
     b = _bounds(env, np.tile(TRIM_HOLD, (1000, 2)), {"initial_error_deg": -25.0})
+    held = b[b[:, 0] <= 0.5 + 1e-9]
+    np.testing.assert_allclose(held[:, 1], -25.0 / 0.8 * DEG, rtol=1e-12)  # the initial hold
     after = b[b[:, 0] >= 8.0]
     np.testing.assert_allclose(after[:, 2], 0.5 * DEG, rtol=1e-12)
     np.testing.assert_allclose(after[:, 1], -0.5 * DEG, rtol=1e-12)
     assert np.all(np.diff(b[:, 2]) <= 1e-15) and np.all(np.diff(b[:, 1]) >= -1e-15)  # monotone without faults
+
+
+def _full_deflection_margin(envelope, e0):
+    """Worst margin while full deflection toward the reference drives |e| down to |e0|/2."""
+    from otter_gym.scenarios import Scenario
+
+    env = TwinOtterPitchEnv(scenario=Scenario(name="feasibility", envelope=envelope))
+    worst = 0.0
+    for trim in (-0.5, 2.0):
+        env.reset(seed=0, options={"initial_error_deg": e0, "theta_trim_deg": trim,
+                                   "reference": {"kind": "constant"}})  # fmt: skip
+        a = np.full(2, -1.0 if e0 < 0 else 1.0)
+        for _ in range(200):
+            info = env.step(a)[4]
+            e = info["error"]
+            if abs(e) < 0.5 * abs(e0) * DEG:
+                break
+            worst = max(worst, e / info["bound_upper"] if e >= 0 else e / info["bound_lower"])
+    return worst
+
+
+@pytest.mark.parametrize("e0", [-30.0, -20.0, -15.0, 15.0, 20.0, 30.0])
+def test_initial_envelope_is_physically_feasible(e0):
+    from otter_gym.scenarios import EnvelopeSpec
+
+    assert _full_deflection_margin(EnvelopeSpec(), e0) < 1.0
+    if abs(e0) >= 15:  # without the initial hold it is not (why EnvelopeSpec.initial_hold_s exists)
+        assert _full_deflection_margin(EnvelopeSpec(initial_hold_s=0.0), e0) > 1.0
 
 
 def test_envelope_widens_at_fault_and_is_policy_independent():

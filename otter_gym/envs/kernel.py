@@ -90,7 +90,7 @@ def _envelope(F, C, FA, i, t):
     for k in range(FA.shape[1]):
         if FA[i, k, F_KIND] != 0.0 and FA[i, k, F_SEEN] == 0.0 and FA[i, k, F_ONSET] <= t:
             tf = FA[i, k, F_ONSET]
-            dt_a = tf - F[i, S_T_ANCHOR]
+            dt_a = max(tf - F[i, S_T_ANCHOR], 0.0)
             eu = closed_form_jit(F[i, S_ETA_UP], dt_a, F[i, S_LAM_A], F[i, S_LAM_B])
             el = closed_form_jit(F[i, S_ETA_LO], dt_a, F[i, S_LAM_A], F[i, S_LAM_B])
             F[i, S_ETA_UP] = max(eu, C[i, C_FAULT_ETA])
@@ -100,7 +100,7 @@ def _envelope(F, C, FA, i, t):
             F[i, S_LAM_B] = C[i, C_FAULT_LAM_B]
             FA[i, k, F_SEEN] = 1.0
             event = 1.0
-    dt_a = t - F[i, S_T_ANCHOR]
+    dt_a = max(t - F[i, S_T_ANCHOR], 0.0)  # the initial boundary holds until its anchor time
     w = C[i, C_WIDTH]
     upper = w + closed_form_jit(F[i, S_ETA_UP], dt_a, F[i, S_LAM_A], F[i, S_LAM_B])
     lower = -(w + closed_form_jit(F[i, S_ETA_LO], dt_a, F[i, S_LAM_A], F[i, S_LAM_B]))
@@ -335,7 +335,9 @@ class PlantBatch:
         F[S_ETA_UP] = (side if e0 >= 0 else other) - w
         F[S_ETA_LO] = (other if e0 >= 0 else side) - w
         knee = env.knee_deg * DEG
-        F[S_LAM_A], F[S_LAM_B] = envelope_rates(env.settle_s, knee)
+        # the initial boundary holds for initial_hold_s, then converges within settle_s − hold
+        F[S_T_ANCHOR] = env.initial_hold_s
+        F[S_LAM_A], F[S_LAM_B] = envelope_rates(env.settle_s - env.initial_hold_s, knee)
         C[:] = 0.0
         C[C_WIDTH] = w
         C[C_FAULT_ETA] = max(env.fault_half_width_deg * DEG - w, 0.0)

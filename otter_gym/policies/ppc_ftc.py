@@ -41,8 +41,10 @@ Per control step and aircraft (every formula elementwise; one compiled call for 
        ϑ̂̇ = Γϑ φ γ3 z2,     ϖ̂̇0 = −Γϖ0 γ3 z2 v,     ϖ̂̇1 = −Γϖ1 γ3 z2 b V²
 
    integrated by explicit Euler and **projected** onto known boxes (ϖ̂0 ∈ [1, ϖ0_max],
-   |ϖ̂1| ≤ ϖ1_max, ϑ̂ in a box around the nominal model).  **Anti-windup**: adaptation is
-   frozen at every step whose command is clipped by the elevator travel.
+   |ϖ̂1| ≤ ϖ1_max, ϑ̂ in a box around the nominal model); *choice*: the ϖ̂ steps are also
+   rate-bounded.  **Anti-windup**: adaptation is frozen at every step whose command is clipped
+   by the elevator travel, or differs by more than ``adapt_tracking_tol_rad`` from the surface
+   position predicted by the known actuator model (rate limit and lag, no faults).
 8. **Saturation-aware boundary decay** (CONTROLLER.md §6, after Ji et al. 2021): while the
    previous command was saturated and ``|e*|/δ`` exceeds ``sat_wait_ratio``, the performance
    clock and the decay of the active-side ``η`` stop (``ṡ = 0``, ``η̇ = 0``; ``α̇1`` uses the
@@ -53,8 +55,12 @@ Per control step and aircraft (every formula elementwise; one compiled call for 
    signals only) when ``|r|`` exceeds both ``detect_ratio`` and its running minimum plus
    ``detect_margin``, or ``|z2|`` exceeds ``detect_z2_ratio·δ2``.  The controller then
    relaxes its *own* boundaries: the active side's ``η`` jumps so that ``e*`` sits at the
-   fraction ``relax_kappa`` of its boundary, the other side widens to at least
-   ``relax_other_eta``, and both decay again in fixed time (step 2).  The true fault is never read.
+   fraction ``relax_kappa`` of its boundary (and to at least ``relax_min_eta``), the other
+   side widens to at least ``relax_other_eta``, and both decay again in fixed time (step 2).
+   *Choice*: the monitor is armed only once the performance clock has reached ``Tp`` (the
+   initial transient is handled by the global initialisation; relaxing then makes the
+   fixed-time decay *faster*, ``|η̇|`` grows with ``η``, and caused overshoot).  The true
+   fault is never read.
 
 Choices that depart from (or fill gaps in) the garbled text are marked *choice* in
 :class:`PPCFTCConfig`.  The policy reads only the observation, and from the env only
@@ -72,7 +78,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..observation import ObsIndex
-from ..performance import global_initial_eta
+from ..performance import (
+    _performance_core,
+    boundary_rate_jit,
+    fixed_time_advance_jit,
+    global_initial_eta,
+    performance_function_jit,
+)
 from .base import Policy
 
 __all__ = ["PPCFTC", "PPCFTCConfig", "virtual_control"]
@@ -297,45 +309,6 @@ PRESETS = ("default", "si", "paper")
 # ---------------------------------------------------------------------------------------------
 
 
-def _perf_core(s, p0, pinf, tp, n):
-    """``p(s)`` of paper eq. (26) and its first two derivatives in ``s`` (scalar)."""
-    if s >= tp:
-        return pinf, 0.0, 0.0
-    r = (tp - s) / tp
-    k = n + 2
-    dp = p0 - pinf
-    return dp * r**k + pinf, -dp * k * r ** (k - 1) / tp, dp * k * (k - 1) * r ** (k - 2) / (tp * tp)
-
-
-def _eta_rate_core(eta, la, lb, ia, ib):
-    """``(η̇, η̈)`` of ``η̇ = −λa η^ιa − λb η^ιb`` (0, 0 at η = 0), scalar."""
-    if eta <= 0.0:
-        return 0.0, 0.0
-    rate = -la * eta**ia - lb * eta**ib
-    slope = -la * ia * eta ** (ia - 1.0) - lb * ib * eta ** (ib - 1.0)
-    return rate, slope * rate
-
-
-def _advance_core(eta, dt, la, lb, ia, ib):
-    """Scalar twin of :func:`otter_gym.performance.fixed_time_advance` (RK4 in ``y = η^(1−ιb)``)."""
-    if eta <= 0.0:
-        return 0.0
-    k = 1.0 - ib
-    r = (ia - ib) / k
-    y = eta**k
-    k1 = -k * (la * y**r + lb)
-    y2 = max(y + 0.5 * dt * k1, 0.0)
-    k2 = -k * (la * y2**r + lb)
-    y3 = max(y + 0.5 * dt * k2, 0.0)
-    k3 = -k * (la * y3**r + lb)
-    y4 = max(y + dt * k3, 0.0)
-    k4 = -k * (la * y4**r + lb)
-    yn = y + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    if yn <= 0.0:
-        return 0.0
-    return yn ** (1.0 / k)
-
-
 def virtual_control(e_star, theta_ref_dot, theta_ref_ddot, q, p, p_dot, p_ddot, delta, delta_dot, delta_ddot, k1):
     """Virtual pitch-rate command ``α1`` and its exact time derivative ``α̇1`` (CONTROLLER.md §3).
 
@@ -371,9 +344,9 @@ def virtual_control(e_star, theta_ref_dot, theta_ref_ddot, q, p, p_dot, p_ddot, 
     return alpha1, alpha1_dot
 
 
-_perf_jit = numba.njit(cache=True, inline="always")(_perf_core)
-_eta_rate_jit = numba.njit(cache=True, inline="always")(_eta_rate_core)
-_advance_jit = numba.njit(cache=True, inline="always")(_advance_core)
+_perf_jit = performance_function_jit
+_eta_rate_jit = boundary_rate_jit
+_advance_jit = fixed_time_advance_jit
 _virtual_jit = numba.njit(cache=True, inline="always")(virtual_control)
 
 
@@ -397,7 +370,8 @@ N_D = 11
 # packed configuration
 (K_K1, K_K2, K_C, K_P0, K_PINF, K_TP, K_N, K_AU, K_AL, K_LAU, K_LBU, K_LAL, K_LBL, K_IA, K_IB, K_D2, K_EPS,
  K_G0, K_G1, K_G2, K_G3, K_GW0, K_GW1, K_W0MAX, K_W1MAX, K_FREEZE, K_SATWAIT, K_DR, K_DM, K_DZ2, K_LEAK,
- K_COOL, K_RK, K_ROTHER, K_B, K_DMIN, K_DMAX, K_DT, K_TAU_SIG, K_TOL, K_RATE, K_LAG, K_W0RATE, K_W1RATE, K_RMIN) = range(45)  # fmt: skip
+ K_COOL, K_RK, K_ROTHER, K_B, K_DMIN, K_DMAX, K_DT, K_TAU_SIG, K_TOL, K_RATE, K_LAG, K_W0RATE, K_W1RATE,
+ K_RMIN) = range(45)  # fmt: skip
 N_K = 45
 
 
@@ -703,7 +677,7 @@ class PPCFTC(Policy):
     def own_bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The controller's own bounds ``(−p δ̲, p δ̄)`` [rad] for the next step."""
         c = self.config
-        p = np.array([_perf_core(s, c.p0_rad, c.p_inf_rad, c.tp_s, c.p_order)[0] for s in self._X[:, X_CLOCK]])
+        p = np.array([_performance_core(s, c.p0_rad, c.p_inf_rad, c.tp_s, c.p_order)[0] for s in self._X[:, X_CLOCK]])
         return -p * (c.alpha_lower + self._X[:, X_ETA_LO]), p * (c.alpha_upper + self._X[:, X_ETA_UP])
 
     @property

@@ -1,0 +1,149 @@
+"""Learned policies: short training runs through the real code paths (small budgets)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+import gymnasium as gym  # noqa: E402
+
+import otter_gym  # noqa: E402
+from baselines.learned.policy import LearnedPolicy, ResidualLearnedPolicy  # noqa: E402
+from experiments.train import TrainConfig, _vecnormalize, make_eval_policy, make_training_env, train  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+FAST = dict(timesteps=2048, n_envs=8, checkpoint_every=1024, eval_every=0, progress_bar=False, tensorboard=False)
+
+
+def _obs_batch(n=16, seed=0):
+    env = gym.make(otter_gym.ENV_ID, scenario="compound")
+    obs = [env.reset(seed=seed + k)[0] for k in range(n)]
+    return np.stack(obs)
+
+
+def test_cli_training_writes_a_loadable_model(tmp_path):
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "experiments.cli", "train", "--algo", "ppo", "--timesteps", "4096",
+                        "--n-envs", "8", "--out", str(out), "--eval-every", "2048", "--eval-episodes", "4", "--checkpoint-every", "2048",
+                        "--no-progress-bar"], cwd=ROOT, capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["timesteps"] == 4096 and cfg["hyperparameters"]["algo"] == "ppo"
+    assert (out / "vecnormalize.pkl").exists() and (out / "best" / "model.zip").exists()
+    assert list((out / "checkpoints").glob("model_*_steps.zip"))
+    env = gym.make(otter_gym.ENV_ID)
+    policy = LearnedPolicy(env, folder=out)
+    action, _ = policy.predict(_obs_batch())
+    assert action.shape == (16, 2) and np.isfinite(action).all() and np.all(np.abs(action) <= 1)
+
+
+def test_same_seed_same_actions_and_save_load_round_trip(tmp_path):
+    obs = _obs_batch()
+    a = train(TrainConfig(algo="ppo", seed=3, out=str(tmp_path / "a"), **FAST))
+    b = train(TrainConfig(algo="ppo", seed=3, out=str(tmp_path / "b"), **FAST))
+    env = gym.make(otter_gym.ENV_ID)
+    pa = LearnedPolicy(env, folder=a).predict(obs)[0]
+    pb = LearnedPolicy(env, folder=b).predict(obs)[0]
+    np.testing.assert_array_equal(pa, pb)
+    c = train(TrainConfig(algo="ppo", seed=4, out=str(tmp_path / "c"), **FAST))
+    assert not np.array_equal(pa, LearnedPolicy(env, folder=c).predict(obs)[0])
+
+
+def test_loaded_model_matches_the_in_memory_one(tmp_path):
+    from stable_baselines3 import PPO
+
+    hp = {"n_envs": 4, "scenario": "standard", "normalize_obs": True, "normalize_reward": True, "gamma": 0.99}
+    venv = make_training_env(hp, seed=0, algo="ppo")
+    model = PPO("MlpPolicy", venv, n_steps=64, batch_size=128, seed=0, device="cpu")
+    model.learn(512)
+    vn = _vecnormalize(venv)
+    env = gym.make(otter_gym.ENV_ID)
+    obs = _obs_batch()
+    before = make_eval_policy("ppo", env, model, vn, 0.1).predict(obs)[0]
+    model.save(tmp_path / "model.zip")
+    vn.save(str(tmp_path / "vecnormalize.pkl"))
+    after = LearnedPolicy(env, folder=tmp_path).predict(obs)[0]
+    np.testing.assert_array_equal(before, after)
+    assert not np.allclose(vn.obs_rms.mean, 0)  # the statistics were really learned and used
+
+
+def test_training_env_raises_on_nan():
+    hp = {"n_envs": 2, "scenario": "standard", "normalize_obs": True, "normalize_reward": True, "gamma": 0.99}
+    venv = make_training_env(hp, seed=0, algo="ppo")
+    venv.reset()
+    with pytest.raises(ValueError):
+        venv.step(np.full((2, 2), np.nan, dtype=np.float32))
+
+
+def test_resume_after_kill_continues_the_step_count(tmp_path):
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "experiments.cli", "train", "--algo", "ppo", "--n-envs", "8", "--out", str(out),
+           "--checkpoint-every", "1024", "--eval-every", "0", "--no-progress-bar", "--no-tensorboard"]  # fmt: skip
+    proc = subprocess.Popen(cmd + ["--timesteps", "200000"], cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)  # fmt: skip
+    ckpts = out / "checkpoints"
+    deadline = time.time() + 300
+    while time.time() < deadline and not (ckpts / "model_vecnormalize_4096_steps.pkl").exists():
+        assert proc.poll() is None, "training ended before it could be interrupted"
+        time.sleep(0.1)
+    time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    saved = max(int(p.stem.split("_")[1]) for p in ckpts.glob("model_*_steps.zip"))
+    assert saved >= 4096 and not (out / "model.zip").exists()
+    r = subprocess.run(cmd + ["--timesteps", str(saved + 2048), "--resume"], cwd=ROOT, capture_output=True,
+                       text=True, timeout=600)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["resumed_from_steps"] == saved
+    assert cfg["timesteps"] == saved + 2048
+
+
+def test_residual_with_zero_residual_is_the_base_policy():
+    from otter_gym.evaluation import rollout
+    from otter_gym.policies import PPCFTC
+    from otter_gym.wrappers import ResidualPolicyWrapper
+
+    env = gym.make(otter_gym.ENV_ID, scenario="compound")
+    base_rec = rollout(PPCFTC(env), env, seed=11)
+    wrapped = ResidualPolicyWrapper(gym.make(otter_gym.ENV_ID, scenario="compound"), PPCFTC(env), scale=0.1)
+    obs, _ = wrapped.reset(seed=11)
+    errors = []
+    for _ in range(len(base_rec.action)):
+        obs, _, te, tr, info = wrapped.step(np.zeros(2))
+        errors.append(info["error"])
+        if te or tr:
+            break
+    assert wrapped.observation_space.contains(obs)
+    np.testing.assert_array_equal(np.array(errors), base_rec.error[1:len(errors) + 1])
+
+
+def test_residual_training_run_and_policy(tmp_path):
+    out = train(TrainConfig(algo="ppo-residual", seed=0, out=str(tmp_path / "res"), **FAST))
+    env = gym.make(otter_gym.ENV_ID)
+    policy = ResidualLearnedPolicy(env, folder=out)
+    a, _ = policy.predict(_obs_batch())
+    assert a.shape == (16, 2) and np.isfinite(a).all()
+    from otter_gym.evaluation import evaluate
+
+    res = evaluate(lambda e: ResidualLearnedPolicy(e, folder=out), "loe", episodes=4, seed=7, progress=False)
+    assert all(np.isfinite(r["iae_deg_s"]) for r in res)
+
+
+@pytest.mark.skipif(os.environ.get("CI") == "true", reason="covered by the CLI test")
+def test_validation_callback_writes_best_model(tmp_path):
+    cfg = TrainConfig(algo="ppo", seed=0, out=str(tmp_path / "v"), timesteps=2048, n_envs=8, eval_every=1024,
+                      eval_episodes=4, progress_bar=False, tensorboard=False)  # fmt: skip
+    out = train(cfg)
+    v = json.loads((out / "best" / "validation.json").read_text())
+    assert 0.0 <= v["success"] <= 1.0 and v["timesteps"] >= 1024

@@ -1,0 +1,281 @@
+"""Tests of the reference policy PPCFTC (otter_gym/policies/ppc_ftc.py) and its math."""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import math
+import pathlib
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import otter_gym  # noqa: F401  (registers the env)
+from otter_gym.observation import OBSERVATION_NAMES
+from otter_gym.performance import (
+    fixed_time_advance,
+    fixed_time_advance_jit,
+    inverse_transform,
+    performance_function,
+    settling_time_bound_least,
+    settling_time_bound_polyakov,
+    settling_time_from,
+    transform,
+)
+from otter_gym.policies import PPCFTC, PPCFTCConfig
+from otter_gym.policies import ppc_ftc as mod
+
+DEG = math.pi / 180.0
+PAPER_OFFSETS = (-15.0, -7.0, -3.0, 2.0, 5.0, 8.0)
+
+
+@pytest.fixture(scope="module")
+def paper_env():
+    env = gym.make("otter_gym/TwinOtterPitch-v0", scenario="paper")
+    yield env
+    env.close()
+
+
+def _run(env, policy, options, seed=0):
+    """Closed loop; returns per-step arrays (time, error, bounds, cost, diagnostics)."""
+    obs, info = env.reset(seed=seed, options=options)
+    log = {k: [] for k in ("t", "e", "lo", "up", "cost", "z1", "z2", "alpha1", "alpha1_dot", "theta_hat",
+                           "varpi_hat", "wait")}  # fmt: skip
+    start = True
+    while True:
+        a, _ = policy.predict(obs, episode_start=np.array([start]))
+        start = False
+        d = policy.diagnostics
+        for key in ("z1", "z2", "alpha1", "alpha1_dot", "wait"):
+            log[key].append(d[key][0])
+        log["theta_hat"].append(policy.theta_hat[0])
+        log["varpi_hat"].append(policy.varpi_hat[0])
+        obs, _, term, trunc, info = env.step(a)
+        log["t"].append(info["time"])
+        log["e"].append(info["error"])
+        log["lo"].append(info["bound_lower"])
+        log["up"].append(info["bound_upper"])
+        log["cost"].append(info["cost"])
+        if term or trunc:
+            break
+    out = {k: np.asarray(v) for k, v in log.items()}
+    out["loss"] = info["loss_of_control"]
+    return out
+
+
+# --- boundary functions and transformation ----------------------------------------------------
+
+
+@pytest.mark.parametrize("lam_a, lam_b, iota_a, iota_b", [(0.12, 0.6, 2.3, 0.5), (0.1, 0.57, 2.3, 0.5),
+                                                          (2.0, 0.3, 1.5, 0.5)])  # fmt: skip
+def test_boundary_settling_time_bounds_hold(lam_a, lam_b, iota_a, iota_b):
+    dt = 1e-3
+    least = settling_time_bound_least(lam_a, lam_b, iota_a, iota_b)
+    polyakov = settling_time_bound_polyakov(lam_a, lam_b, iota_a, iota_b)
+    assert least <= polyakov
+    # large η0 included: above η = 1 the step is taken in w = η^(1−ιa), where it is not stiff
+    for eta0 in (1e4, 100.0, 20.0, 1.0, 0.05):
+        eta, t = np.float64(eta0), 0.0
+        while eta > 0.0:
+            eta = fixed_time_advance(eta, dt, lam_a, lam_b, iota_a, iota_b)
+            t += dt
+            assert t < polyakov + 1.0, "boundary did not settle within the Polyakov bound"
+        exact = settling_time_from(eta0, lam_a, lam_b, iota_a, iota_b)
+        assert t <= least + dt
+        assert abs(t - exact) <= 2 * dt + 1e-3 * exact
+    # the compiled twin the controller runs is the same map
+    for eta0 in (3.0, 0.4, 1e-3):
+        ref = fixed_time_advance(eta0, 0.01, lam_a, lam_b, iota_a, iota_b)
+        assert fixed_time_advance_jit(eta0, 0.01, lam_a, lam_b, iota_a, iota_b) == pytest.approx(float(ref), rel=1e-12)
+
+
+def test_transform_inverse_is_identity():
+    rng = np.random.default_rng(0)
+    delta = rng.uniform(0.05, 5.0, 2000)
+    z = rng.standard_normal(2000) * 10.0 ** rng.uniform(-6, 6, 2000)
+    e = inverse_transform(z, delta)
+    assert np.all(np.abs(e) < delta)
+    np.testing.assert_allclose(transform(e, delta), z, rtol=1e-8, atol=1e-12)
+    e2 = rng.uniform(-0.999, 0.999, 2000) * delta
+    np.testing.assert_allclose(inverse_transform(transform(e2, delta), delta), e2, rtol=1e-9, atol=1e-14)
+
+
+# --- exact derivative of the virtual control --------------------------------------------------
+
+
+def test_alpha1_dot_matches_finite_differences_on_smooth_trajectory():
+    """``virtual_control`` along an analytic trajectory (θ, θr, p, δ all smooth)."""
+    k1 = 2.0
+
+    def signals(t):
+        thr_d, thr_dd = 0.01 * np.cos(0.5 * t), -0.005 * np.sin(0.5 * t)
+        e = 0.2 * np.exp(-0.7 * t) * np.cos(1.3 * t) + 0.01
+        e_d = 0.2 * np.exp(-0.7 * t) * (-0.7 * np.cos(1.3 * t) - 1.3 * np.sin(1.3 * t))
+        q = thr_d + e_d
+        p, p_d, p_dd = performance_function(t, 20 * DEG, DEG, 3.0)
+        delta = 0.3 + 0.8 * np.exp(-t)
+        return e / p, thr_d, thr_dd, q, p, p_d, p_dd, delta, -0.8 * np.exp(-t), 0.8 * np.exp(-t), k1
+
+    t = np.linspace(0.05, 5.0, 400)
+    t = t[np.abs(t - 3.0) > 1e-3]
+    h = 1e-5
+    _, ad = mod.virtual_control(*signals(t))
+    fd = (mod.virtual_control(*signals(t + h))[0] - mod.virtual_control(*signals(t - h))[0]) / (2 * h)
+    np.testing.assert_allclose(ad, fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max())
+
+
+def test_alpha1_dot_matches_finite_differences_in_closed_loop(paper_env):
+    """α̇1 computed by the policy vs central differences of its α1 along a closed-loop run."""
+    pol = PPCFTC(paper_env)
+    run = _run(paper_env, pol, {"initial_error_deg": 5.0, "faults": [], "duration_s": 8.0})
+    a1, ad, e, dt = run["alpha1"], run["alpha1_dot"], run["e"], paper_env.unwrapped.dt
+    fd = (a1[2:] - a1[:-2]) / (2 * dt)
+    mid = ad[1:-1]
+    # skip the kinks: a sign change of e (the active boundary switches) and the first steps
+    sign = np.sign(e)
+    smooth = (sign[:-2] == sign[1:-1]) & (sign[1:-1] == sign[2:]) & (run["wait"][1:-1] == 0)
+    smooth[:5] = False
+    assert smooth.sum() > 0.9 * len(smooth)
+    scale = np.abs(mid[smooth]).max()
+    err = np.abs(fd[smooth] - mid[smooth])
+    assert err.max() < 0.02 * scale
+    assert np.median(err) < 1e-3 * scale
+
+
+# --- Lyapunov function ------------------------------------------------------------------------
+
+
+def test_lyapunov_function_non_increasing_on_nominal_run(paper_env):
+    """V = ½c z1² + (δ2² − z2²)^(−½) + ½ϑ̃ᵀΓϑ⁻¹ϑ̃ + ϖ̃²/(2Γϖ) on a fault-free, exact-model run."""
+    pol = PPCFTC(paper_env)
+    cfg = pol.config
+    run = _run(paper_env, pol, {"initial_error_deg": 0.3, "faults": [], "duration_s": 10.0})
+    assert run["loss"] is None and pol.saturated_steps[0] == 0
+    assert pol.excursions_e[0] == 0 and pol.excursions_z2[0] == 0 and pol.fault_detections[0] == 0
+    th_err = run["theta_hat"] - pol.theta_nominal  # exact model: ϑ = nominal
+    active = np.array(cfg.gamma_theta) > 0
+    v_theta = 0.5 * np.sum(th_err[:, active] ** 2 / np.array(cfg.gamma_theta)[active], axis=1)
+    w0 = run["varpi_hat"][:, 0] - 1.0  # healthy: 1/ζ = 1, no offset
+    w1 = run["varpi_hat"][:, 1]
+    v_barrier = (cfg.delta2_rad_s**2 - run["z2"] ** 2) ** -0.5 - 1.0 / cfg.delta2_rad_s
+    V = (0.5 * cfg.lyapunov_weight * run["z1"] ** 2 + v_barrier + v_theta
+         + w0**2 / (2 * cfg.gamma_varpi0) + w1**2 / (2 * cfg.gamma_varpi1))
+    assert V[0] > 0
+    rises = np.diff(V)
+    # non-increasing up to the unmodelled 20 ms servo lag, the zero-order hold and the Euler
+    # adaptation step: single-step rises stay below 1 % of V(0) and sum to < 10 % of the decrease
+    assert V[-1] < 0.5 * V[0]
+    assert rises.max() <= 1e-2 * V[0]
+    assert rises[rises > 0].sum() <= 0.1 * (V[0] - V[-1])
+    coarse = V[::50]  # every 0.5 s
+    assert np.all(np.diff(coarse) <= 1e-3 * V[0])
+
+
+# --- information the controller may use -----------------------------------------------------
+
+
+def test_observation_has_no_fault_entry():
+    for name in OBSERVATION_NAMES:
+        assert not any(word in name.lower() for word in ("fault", "health", "stuck", "float", "loe"))
+
+
+def test_policy_module_imports_no_fault_scenario_or_env_code():
+    src = pathlib.Path(mod.__file__).read_text()
+    tree = ast.parse(src)
+    for node in ast.walk(tree):
+        names = []
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            names = [(node.module or "")] + [a.name for a in node.names]
+        for n in names:
+            assert not any(bad in n for bad in ("faults", "scenarios", "envs")), n
+    assert ".episode" not in src and ".scenario" not in src
+    code = ("import sys, otter_gym.policies.ppc_ftc; "
+            "print([m for m in sys.modules if m.startswith(('otter_gym.faults', 'otter_gym.scenarios', "
+            "'otter_gym.envs'))])")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+# --- configuration ------------------------------------------------------------------------------
+
+
+def test_bad_config_values_raise_value_error_naming_the_field():
+    for field, value in (("k1", -1.0), ("kappa", 1.0), ("iota_b", 1.5), ("p_inf_rad", 1.0),
+                         ("gamma_theta", (1.0, 2.0)), ("varpi0_init", 0.5), ("guard_eps", 0.0)):  # fmt: skip
+        with pytest.raises(ValueError, match=field):
+            dataclasses.replace(PPCFTCConfig(), **{field: value})
+    with pytest.raises(ValueError, match="preset"):
+        PPCFTC(gym.make("otter_gym/TwinOtterPitch-v0"), preset="nope")
+
+
+def test_paper_preset_maps_section5_values(paper_env):
+    c = PPCFTC(paper_env, preset="paper").config
+    assert (c.k1, c.k2, c.tp_s, c.varpi0_init) == (1.3, 2.05, 0.5, 2.1)
+    assert c.p0_rad == pytest.approx(20 * DEG) and c.p_inf_rad == pytest.approx(6 * DEG)
+    assert c.gamma_theta == (0.12, 0.05, 0.65, 0.01) and c.theta_hat0 == (0.0, 0.0, 0.05, 0.0)
+
+
+# --- batching ---------------------------------------------------------------------------------
+
+
+def test_batch_equals_single_episodes():
+    """One batched policy on the vector env (parallel kernel) == single policies on single envs."""
+    from otter_gym.envs import TwinOtterPitchVectorEnv
+
+    n, seed, steps = 300, 123, 250
+    venv = TwinOtterPitchVectorEnv(num_envs=n, scenario="standard")
+    batch = PPCFTC(venv)
+    obs, _ = venv.reset(seed=seed)
+    picks = (0, 7, 151, 299)
+    singles = []
+    for i in picks:
+        env = gym.make("otter_gym/TwinOtterPitch-v0", scenario="standard")
+        o, _ = env.reset(seed=seed + i)
+        singles.append([env, PPCFTC(env), o])
+    for _ in range(steps):
+        a, _ = batch.predict(obs)
+        for j, i in enumerate(picks):
+            env, pol, o = singles[j]
+            np.testing.assert_array_equal(o, obs[i])
+            b, _ = pol.predict(o)
+            np.testing.assert_array_equal(b, a[i])
+            singles[j][2] = env.step(b)[0]
+        obs = venv.step(a)[0]
+    for j, i in enumerate(picks):
+        assert np.array_equal(singles[j][1].theta_hat[0], batch.theta_hat[i])
+
+
+# --- the paper scenario -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("e0", [-15.0, -7.0, -3.0, 2.0, 5.0, 8.0])
+def test_paper_offsets_succeed(paper_env, e0):
+    pol = PPCFTC(paper_env)
+    run = _run(paper_env, pol, {"initial_error_deg": e0})
+    assert run["loss"] is None
+    ss = np.abs(run["e"][run["t"] >= 16.0 - 1e-9]).max() / DEG
+    assert ss <= 0.05
+    assert np.all(np.isfinite(run["theta_hat"])) and np.all(np.isfinite(run["varpi_hat"]))
+    assert run["cost"].max() == 0.0
+
+
+def test_estimates_stay_in_projection_box_on_compound_batch():
+    from otter_gym.envs import TwinOtterPitchVectorEnv
+
+    venv = TwinOtterPitchVectorEnv(num_envs=64, scenario="compound")
+    pol = PPCFTC(venv)
+    obs, _ = venv.reset(seed=5)
+    box = pol.theta_box
+    for _ in range(600):
+        a, _ = pol.predict(obs)
+        assert np.all(np.isfinite(a))
+        obs = venv.step(a)[0]
+        th, w = pol.theta_hat, pol.varpi_hat
+        assert np.all(th >= box[0]) and np.all(th <= box[1])
+        assert np.all(w[:, 0] >= 1.0) and np.all(w[:, 0] <= pol.config.varpi0_max)
+        assert np.all(np.abs(w[:, 1]) <= pol.config.varpi1_max_rad)
