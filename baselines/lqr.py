@@ -22,7 +22,24 @@ Weights: Bryson's rule (Bryson & Ho, *Applied Optimal Control*, 1975, §5.4;
 Q_ii = 1 / (largest acceptable deviation)², R = 1 / (largest acceptable deflection)²), with
 the acceptable deviations as keyword arguments (defaults are the tuned values):
 
-    ΔV 10 m/s, Δα 4°, e 0.5° (the scored final half-width), q − θ̇r 8°/s, ξ 0.5°·s, δ 5°.
+    ΔV 10 m/s, Δα 4°, e 1°, q − θ̇r 1°/s, ξ 0.5°·s, δ 5°.
+
+The ratios were picked by a grid search on the nonlinear benchmark (e ∈ 0.5…2°,
+q ∈ 0.5…8°/s, ξ ∈ 0.25…2°·s, Δα ∈ {4°, 90°}; 100 episodes each of nominal/loe/stuck/compound
+on the tuning seeds 100000…100099, disjoint from the reporting seeds 0…199).  The heavy
+rate weight matters most: with q − θ̇r at 8°/s (K_q ≈ 1.2) large initial errors drive the
+rate-limited elevator into a pitch oscillation (success on nominal 0.22); at 1°/s the
+result sits on a plateau with the neighbouring weights.  ΔV and Δα weights barely matter
+(K_V ≈ 1e-4).  Resulting gain at the design point (δ = −K x_a, SI)::
+
+    K = [−1.0e−4 rad/(m/s), 0.556, −8.94, −3.76 s, −7.77 1/s]
+
+Closed-loop discrete poles as s = ln z / dt: design model −51.8, −1.62, −1.11 ± 0.85j
+(ζ 0.79), −0.052 (speed mode); with the 20 ms servo added: −20.1 ± 39.5j (ζ 0.45),
+−1.61, −1.11 ± 0.86j, −0.052.  Loop broken at the elevator command, servo included:
+gain margin 15.1 dB (checked: unstable between ×5.5 and ×6 gain), phase margin 50° at a
+33 rad/s crossover (the servo lag, which the design model omits, and the 40°/s rate limit
+are what limit this design; LQR's return-difference margins hold only for the design model).
 
 Control law::
 

@@ -17,7 +17,7 @@ Control law (both elevator segments get the same command; SI, radians)::
   command exceeds the travel, the integrator is bled at rate (δ − δc)/(Ki·Tt) with tracking
   time ``Tt = sqrt(Ti·Td)`` (their rule of thumb, Ti = Kp/Ki, Td = Kd/Kp).  The rate limit
   and the servo lag are not modelled in the anti-windup (they are transient, not a bound).
-  Integration is also *conditional* on ``|e| < integral_zone`` (default 3°): during a large
+  Integration is also *conditional* on ``|e| < integral_zone`` (default 1.5°): during a large
   initial transient ξ is frozen (neither e nor the bleed act) and only the PD part works,
   which avoids the overshoot that a large initial error would otherwise wind into ξ.  The
   bleed is frozen with it: alone it would wind ξ against the proportional term and hold the
@@ -41,8 +41,10 @@ Design (``PID.design_report()`` recomputes all of this):
   success on the nonlinear benchmark, by a grid search (kp ∈ 2…12, kd/kp ∈ 0.1…0.5,
   ki ∈ 1…16; 100 episodes each of nominal/loe/stuck/compound on the *tuning* seeds
   100000…100099, disjoint from the reporting seeds 0…199).  Success rises with kp up to a
-  plateau at kp ≈ 8–12 with Td = kd/kp ≈ 0.4 s; conditional integration (|e| < 3°) matters
-  more than any gain (without it success on nominal drops from 0.98 to 0.41):
+  plateau at kp ≈ 8–12 with Td = kd/kp ≈ 0.4 s.  Conditional integration matters more than
+  any gain: on the tuning seeds, success nominal / compound is 0.51 / 0.24 without it,
+  0.98 / 0.76 with a 3° zone and 0.98 / 0.84 with a 1–2° zone (1.5° chosen; it removes the
+  overshoot past the narrow opposite-side bound after a 15° initial error):
 
       Kp = 10 rad/rad,  Ki = 16 rad/(rad·s),  Kd = 4 rad/(rad/s)    (Ti = 0.625 s, Td = 0.4 s)
 
@@ -102,7 +104,7 @@ class PID(Policy):
         Derivative gain on ``q − θ̇r`` [rad/(rad/s)].
     tracking_time_s : float or None, default None (= sqrt(Ti·Td)), in (0, 100]
         Back-calculation time constant Tt [s].
-    integral_zone_deg : float, default 3.0, in (0, 90]
+    integral_zone_deg : float, default 1.5, in (0, 90]
         Conditional integration: ξ integrates only while |e| is below this [deg].
     accel_feedforward : bool, default True
         Add the nominal inversion θ̈r/(bV²) of the reference's pitch acceleration.
@@ -121,7 +123,7 @@ class PID(Policy):
         ki: float = 16.0,
         kd: float = 4.0,
         tracking_time_s: float | None = None,
-        integral_zone_deg: float = 3.0,
+        integral_zone_deg: float = 1.5,
         accel_feedforward: bool = True,
         schedule_airspeed: bool = True,
         design_alpha_deg: float = 2.0,

@@ -2,6 +2,7 @@
 
     otter-gym demo                 the reference policy on the paper scenario: table + figures
     otter-gym evaluate ...         score a policy on scenario suites
+    otter-gym reproduce-paper      the paper's Figures 5-11 equivalents
     otter-gym train --algo ...     train PPO from scratch or as a residual on the reference policy
     otter-gym benchmark [--quick]  every policy x every suite: tables and plots
     otter-gym bench-speed ...      speed benchmark (ratios against Gymnasium's envs)
@@ -17,6 +18,7 @@ import sys
 COMMANDS = {
     "demo": ("experiments.demo", "the reference policy on the paper scenario: metrics table and figures"),
     "evaluate": ("experiments.evaluate", "score a policy on scenario suites (batched, fixed seeds)"),
+    "reproduce-paper": ("experiments.reproduce_paper", "the paper's Figures 5-11 equivalents and a metrics table"),
     "train": ("experiments.train", "train PPO (from scratch or residual on PPCFTC) with SB3"),
     "benchmark": ("experiments.benchmark", "every policy x every suite -> markdown/CSV tables, JSON, plots"),
     "bench-speed": ("experiments.bench_speed", "speed benchmark against Gymnasium's own envs"),

@@ -100,6 +100,7 @@ def test_lqr_closed_loop_is_stable_and_dare_residual_small(env):
     assert np.all(np.abs(z) < 1.0), z
     assert rep["stable"] and rep["stable_servo"]
     assert np.all(np.abs(rep["z_poles_servo"]) < 1.0)
+    assert rep["gain_margin_db"] >= 6.0 and rep["phase_margin_deg"] >= 45.0  # with the servo lag
     # DARE residual relative to the size of P
     A, B, P, Q, R = d["Ad"], d["Bd"], d["P"], d["Q"], d["R"]
     res = A.T @ P @ A - P - A.T @ P @ B @ np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A) + Q
