@@ -189,7 +189,7 @@ class LQR(Policy):
         """``K`` per entry, shape (N, 5): the design-point gain, or the schedule at θr."""
         th = np.asarray(theta_ref, dtype=np.float64)
         if not self.schedule:
-            return np.broadcast_to(self.K, th.shape + (5,))
+            return np.broadcast_to(self.K, (*th.shape, 5))
         return np.stack([np.interp(th, self._sched_th, self._sched_K[:, j]) for j in range(5)], axis=-1)
 
     def _act(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:

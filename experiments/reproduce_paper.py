@@ -201,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
     header = ["e(0) [°]", "success (scored)", "worst margin", "steady-state |e| [°]", "settling [s]",
               "post-fault peak [°]", "saturated share", "outside own bounds (share)", "loss of control"]  # fmt: skip
     md = markdown_table(header, rows)
-    paths = figures_5_to_9(first, out) + [figure_10(six, out)]
+    paths = [*figures_5_to_9(first, out), figure_10(six, out)]
     try:
         from . import fig11
     except ImportError:

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["METRICS", "EpisodeRecord", "score_episode", "summarize"]
+__all__ = ["BINARY_METRICS", "METRICS", "EpisodeRecord", "confidence_interval", "score_episode", "summarize"]
 
 DEG = math.pi / 180.0
 POST_FAULT_WINDOW_S = 3.0
@@ -119,21 +119,32 @@ def score_episode(rec: EpisodeRecord) -> dict[str, float | str | None]:
     }
 
 
-def summarize(results: list[dict], confidence: float = 0.95) -> dict[str, tuple[float, float, float]]:
-    """``{metric: (mean, ci_low, ci_high)}`` over episodes (Student-t interval; finite values only)."""
+BINARY_METRICS = ("success", "loss_of_control")
+"""Metrics that are 0/1 per episode: their intervals are Wilson score intervals."""
+
+
+def confidence_interval(values, confidence: float = 0.95, binary: bool = False) -> tuple[float, float, float]:
+    """``(mean, low, high)`` of the finite ``values``: Student-t, or Wilson for 0/1 data."""
     from scipy import stats
 
-    out = {}
-    for name in METRICS:
-        vals = np.array([r[name] for r in results if r.get(name) is not None], dtype=np.float64)
-        vals = vals[np.isfinite(vals)]
-        if len(vals) == 0:
-            out[name] = (math.nan, math.nan, math.nan)
-            continue
-        mean = float(vals.mean())
-        if len(vals) > 1 and vals.std() > 0:
-            half = float(stats.t.ppf(0.5 + confidence / 2, len(vals) - 1) * vals.std(ddof=1) / math.sqrt(len(vals)))
-        else:
-            half = 0.0
-        out[name] = (mean, mean - half, mean + half)
-    return out
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    if len(v) == 0:
+        return (math.nan, math.nan, math.nan)
+    mean = float(v.mean())
+    if binary:
+        ci = stats.binomtest(round(v.sum()), len(v)).proportion_ci(confidence, method="wilson")
+        return (mean, float(ci.low), float(ci.high))
+    if len(v) == 1 or v.std() == 0:
+        return (mean, mean, mean)
+    half = float(stats.t.ppf(0.5 + confidence / 2, len(v) - 1) * v.std(ddof=1) / math.sqrt(len(v)))
+    return (mean, mean - half, mean + half)
+
+
+def summarize(results: list[dict], confidence: float = 0.95) -> dict[str, tuple[float, float, float]]:
+    """``{metric: (mean, ci_low, ci_high)}`` over episodes (:func:`confidence_interval`)."""
+    return {
+        name: confidence_interval([r.get(name, math.nan) for r in results if r.get(name) is not None], confidence,
+                                  binary=name in BINARY_METRICS)
+        for name in METRICS
+    }

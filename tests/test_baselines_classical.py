@@ -54,7 +54,7 @@ def test_unknown_name_raises_keyerror_listing_known(env):
 def test_not_yet_implemented_names_say_so(env):
     missing = [n for n in baselines.KNOWN if n not in baselines.available()]
     for name in missing:
-        with pytest.raises((NotImplementedError, ImportError), match="not implemented|No module"):
+        with pytest.raises((NotImplementedError, ImportError), match=r"not implemented|No module"):
             baselines.make(name, env)
 
 
