@@ -52,6 +52,47 @@ def resolve_suites(name: str) -> tuple[str, ...]:
     return (name,)
 
 
+def failure_breakdown(results: list[dict], settle_s: float = 8.0, fault_window_s: float = 6.0) -> str:
+    """Why episodes failed: by first cause, by |e(0)| and by fault kinds (markdown)."""
+    from collections import Counter
+
+    fails = [r for r in results if not r["success"]]
+    if not fails:
+        return "no failures"
+    cause: Counter = Counter()
+    by_e0: Counter = Counter()
+    total_e0: Counter = Counter()
+    by_kind: Counter = Counter()
+    total_kind: Counter = Counter()
+    for r in results:
+        ep = r["episode"]
+        e0_bin = min(int(abs(ep["initial_error_deg"]) // 5) * 5, 25)
+        kinds = "+".join(sorted(f["kind"] for f in ep["faults"])) or "none"
+        total_e0[e0_bin] += 1
+        total_kind[kinds] += 1
+        if r["success"]:
+            continue
+        by_e0[e0_bin] += 1
+        by_kind[kinds] += 1
+        t = r["first_violation_s"]
+        onsets = [f["onset_s"] for f in ep["faults"]]
+        if r["loss_of_control"] and not t < float("inf"):
+            cause["loss of control (no violation before)"] += 1
+        elif any(0 <= t - tf <= fault_window_s for tf in onsets):
+            cause["violation within 6 s of a fault onset"] += 1
+        elif t <= settle_s and all(t < tf for tf in onsets):
+            cause["violation in the initial transient (t <= 8 s, before any fault)"] += 1
+        else:
+            cause["violation at another time (noise, turbulence, drift)"] += 1
+    lines = [f"{len(fails)} of {len(results)} episodes failed.", "", "| first cause | episodes |", "|---|---|"]
+    lines += [f"| {k} | {v} |" for k, v in cause.most_common()]
+    lines += ["", "| abs e(0) [deg] | failed / total |", "|---|---|"]
+    lines += [f"| {b}-{b + 5} | {by_e0[b]} / {total_e0[b]} |" for b in sorted(total_e0)]
+    lines += ["", "| fault kinds | failed / total |", "|---|---|"]
+    lines += [f"| {k} | {by_kind[k]} / {total_kind[k]} |" for k in sorted(total_kind, key=lambda k: -total_kind[k])]
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     import baselines
 
@@ -68,10 +109,11 @@ def main(argv: list[str] | None = None) -> int:
         raise ValueError(f"--episodes must be >= 1, got {cfg.episodes}")
     suites = resolve_suites(cfg.suite)
     baselines.registry_entry(cfg.policy)  # unknown names fail here, before any work
-    rows, raw = [], {}
+    rows, raw, analyses = [], {}, []
     for suite in suites:
         res = evaluate(lambda env: baselines.make(cfg.policy, env), suite, cfg.episodes, cfg.seed, cfg.num_envs)
         raw[suite] = res
+        analyses.append(f"### {suite}\n\n{failure_breakdown(res)}\n")
         summ = summarize(res)
         rows.append([suite] + [f"{summ[m][0]:.3g} [{summ[m][1]:.3g}, {summ[m][2]:.3g}]" for m in SUMMARY_METRICS])
     header = ["suite"] + [f"{m} (mean [95% CI])" for m in SUMMARY_METRICS]
@@ -79,7 +121,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{cfg.policy}: {cfg.episodes} episodes per suite, seeds {cfg.seed}..{cfg.seed + cfg.episodes - 1}\n")
     print(md)
     out = Path(cfg.out) / cfg.policy
-    atomic_write_text(out / "summary.md", md + "\n")
+    print("\n" + "\n".join(analyses))
+    atomic_write_text(out / "summary.md", md + "\n\n## Failures\n\n" + "\n".join(analyses))
     atomic_write_text(out / "summary.csv", csv_text(header, rows))
     atomic_write_json(out / "episodes.json", {"config": asdict(cfg), **provenance(), "results": raw})
     print(f"\nwritten {out}/summary.md, summary.csv, episodes.json")

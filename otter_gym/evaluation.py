@@ -137,6 +137,9 @@ def evaluate(
             )  # fmt: skip
             m = score_episode(rec)
             m["seed"] = seed + start + i
+            m["episode"] = {"initial_error_deg": eps[i].initial_error_rad / DEG,
+                            "faults": [f.to_dict() for f in eps[i].faults], "turbulence": eps[i].turbulence,
+                            "sensor_noise": eps[i].sensor_noise, "icing_severity": eps[i].icing.severity}  # fmt: skip
             results.append(m)
             if keep_records:
                 records.append(rec)

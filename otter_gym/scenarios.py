@@ -246,8 +246,11 @@ class Scenario:
             d = {"kind": "sine", "amplitude_deg": amp, "frequency_rad_s": freq,
                  "phase_rad": float(rng.uniform(0, 2 * math.pi))}  # fmt: skip
         elif kind == "steps":
-            d = {"kind": "steps", "amplitude_deg": amp, "period_s": float(rng.uniform(4.0, 8.0)),
-                 "rise_time_s": float(rng.uniform(0.5, 1.5))}  # fmt: skip
+            # rise times of 1.5-3 s keep |θ̈r| <= 5.8·Δ/τ² ≈ 15°/s² for the largest 6° jumps: a
+            # 0.5 s rise would demand ~140°/s², beyond what the rate-limited elevator can follow
+            # inside a ±0.5° envelope (every controller failed those episodes)
+            d = {"kind": "steps", "amplitude_deg": amp, "period_s": float(rng.uniform(6.0, 10.0)),
+                 "rise_time_s": float(rng.uniform(1.5, 3.0))}  # fmt: skip
         else:
             d = {"kind": "random", "amplitude_deg": amp, "max_frequency_rad_s": freq, "components": 3}
         return reference_from_dict(d, rng)
