@@ -348,6 +348,31 @@ def test_truncation_at_duration():
     assert flags == [False] * 29 + [True]
 
 
+def test_reward_formula_and_bounds():
+    env = TwinOtterPitchEnv(scenario="compound")
+    rng = np.random.default_rng(0)
+    terminal_rewards = []
+    for episode, noise in enumerate((0.3, 0.0)):
+        env.reset(seed=4 + episode)
+        prev = env.unwrapped._batch.F[0, 6:8].copy()  # the trim action the episode starts from
+        for _ in range(3000):
+            a = np.clip(TRIM_HOLD + rng.normal(0, noise, 2), -1, 1) if noise else np.ones(2)  # 2nd: nose down
+            _, r, te, tr, info = env.step(a)
+            e, up, lo = info["error"], info["bound_upper"], info["bound_lower"]
+            m = abs(e) / (up if e >= 0 else -lo)
+            expected = (1 - min(m, 2) / 2) * (1 - 0.5 * info["cost"]) - 0.1 * np.sum((a - prev) ** 2) / 8 - 1.0 * te
+            assert math.isclose(r, expected, rel_tol=1e-12, abs_tol=1e-12)
+            assert -1.1 <= r <= 1.0
+            prev = a
+            if te or tr:
+                if te:
+                    terminal_rewards.append(r)
+                break
+    assert terminal_rewards and terminal_rewards[-1] < 0  # the loss-of-control penalty applied
+    with pytest.raises(ValueError, match="reward_weights"):
+        TwinOtterPitchEnv(reward_weights=(2.0, 0.1, 1.0))
+
+
 # -- bad input: a clear error for every class ----------------------------------------------------------
 
 

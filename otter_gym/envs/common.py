@@ -15,8 +15,8 @@ DEG = math.pi / 180.0
 V_REF_MPS = 75.0
 """Airspeed at which the Dryden filter is discretised (see otter_gym.disturbances)."""
 
-DEFAULT_REWARD_WEIGHTS = (1.0, 0.1)
-"""(violation penalty, chatter penalty) of the reward; see the env docstring."""
+DEFAULT_REWARD_WEIGHTS = (0.5, 0.1, 1.0)
+"""(violation factor, chatter penalty, loss-of-control penalty) of the reward; see the env docstring."""
 
 
 class PlantConfig:
@@ -38,8 +38,11 @@ class PlantConfig:
         if not isinstance(self.actuator, ActuatorParams):
             raise ValueError(f"actuator must be an ActuatorParams, got {type(self.actuator).__name__}")
         w = tuple(float(x) for x in reward_weights)
-        if len(w) != 2 or not all(math.isfinite(x) and x >= 0 for x in w):
-            raise ValueError(f"reward_weights must be two finite numbers >= 0, got {reward_weights!r}")
+        if len(w) != 3 or not all(math.isfinite(x) and x >= 0 for x in w) or w[0] > 1:
+            raise ValueError(
+                "reward_weights must be (violation factor in [0, 1], chatter >= 0, loss of control >= 0), "
+                f"got {reward_weights!r}"
+            )
         self.reward_weights = w
         if not (math.isfinite(max_duration_s) and max_duration_s > 0):
             raise ValueError(f"max_duration_s must be > 0, got {max_duration_s!r}")

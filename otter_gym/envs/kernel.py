@@ -240,12 +240,14 @@ def _make_step_kernel(parallel: bool):
             e, lower, upper = _observe(F, C, R, FA, I, NB, i, obs, info, obs_low, obs_high)
             info[i, O_ELEV1] = u1
             info[i, O_ELEV2] = u2
-            # reward (see the env docstring): in [-(1 + w_viol + w_chatter), 1]
+            # reward (see the env docstring): in [-(w_chatter + w_loss), 1]; non-negative while
+            # flying steadily, so ending the episode early never pays
             half = upper if e >= 0.0 else -lower
             margin = abs(e) / half
             outside = info[i, O_COST]
             chatter = ((a1 - prev1) * (a1 - prev1) + (a2 - prev2) * (a2 - prev2)) * 0.125
-            reward[i] = 1.0 - min(margin, 1.0) - weights[0] * outside - weights[1] * chatter
+            track = 1.0 - 0.5 * min(margin, 2.0)
+            reward[i] = track * (1.0 - weights[0] * outside) - weights[1] * chatter - weights[2] * (code != 0)
             terminated[i] = code != 0
             truncated[i] = code == 0 and I[i, I_STEP] >= I[i, I_MAX_STEPS]
 

@@ -66,13 +66,15 @@ class TwinOtterPitchEnv(gym.Env):
     ## Rewards
 
     With the true error e, the envelope side h (upper for e ≥ 0, −lower otherwise), the
-    violation indicator c = ``info["cost"]`` and the action change Δa:
+    margin m = |e|/h, the violation indicator c = ``info["cost"]``, the action change Δa and
+    the loss-of-control indicator l (the terminating step only):
 
-    ``r = 1 − min(|e|/h, 1) − w_v·c − w_c·|Δa|²/8``, default ``(w_v, w_c) = (1.0, 0.1)``,
+    ``r = (1 − min(m, 2)/2)·(1 − w_v·c) − w_c·|Δa|²/8 − w_l·l``,
+    default ``(w_v, w_c, w_l) = (0.5, 0.1, 1.0)`` (``reward_weights=``),
 
-    so r ∈ [−1 − w_v − w_c, 1]: 1 for perfect tracking, 0 at the envelope, and lower still
-    outside it or when the command chatters.  Loss of control ends the episode and so forfeits
-    the remaining (mostly positive) reward.
+    so r ∈ [−w_c − w_l, 1]: 1 for perfect tracking, 0.5 just inside the envelope, 0.25 just
+    outside, 0 at twice its width.  It never goes negative while the aircraft flies with a
+    steady command, so crashing early never pays; chatter and loss of control cost extra.
 
     ## Starting State
 
@@ -99,7 +101,7 @@ class TwinOtterPitchEnv(gym.Env):
     ## Arguments
 
     ``gym.make("otter_gym/TwinOtterPitch-v0", scenario="standard", render_mode=None,
-    dt=0.01, substeps=1, params=None, actuator=None, limits=None, reward_weights=(1.0, 0.1),
+    dt=0.01, substeps=1, params=None, actuator=None, limits=None, reward_weights=(0.5, 0.1, 1.0),
     max_duration_s=120.0)``
     """
 
@@ -114,7 +116,7 @@ class TwinOtterPitchEnv(gym.Env):
         params=None,
         actuator=None,
         limits: LossOfControlLimits | None = None,
-        reward_weights: tuple[float, float] = DEFAULT_REWARD_WEIGHTS,
+        reward_weights: tuple[float, float, float] = DEFAULT_REWARD_WEIGHTS,
         max_duration_s: float = 120.0,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:

@@ -60,7 +60,7 @@ class TwinOtterPitchVectorEnv(VectorEnv):
         params=None,
         actuator=None,
         limits: LossOfControlLimits | None = None,
-        reward_weights: tuple[float, float] = DEFAULT_REWARD_WEIGHTS,
+        reward_weights: tuple[float, float, float] = DEFAULT_REWARD_WEIGHTS,
         max_duration_s: float = 120.0,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
     ):

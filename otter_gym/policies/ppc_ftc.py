@@ -85,7 +85,7 @@ from ..performance import (
     global_initial_eta,
     performance_function_jit,
 )
-from .base import Policy
+from .adaptive_core import KC_D2, KC_DT, KC_EPS, AdaptiveBackstepping, second_step_jit, to_action_jit
 
 __all__ = ["PPCFTC", "PPCFTCConfig", "virtual_control"]
 
@@ -354,12 +354,11 @@ _virtual_jit = numba.njit(cache=True, inline="always")(virtual_control)
 # the batched control law
 # ---------------------------------------------------------------------------------------------
 
-# float state columns
+# float state columns of the first step, the boundaries and the monitor (the adaptive state
+# ϑ̂, ϖ̂ and the predicted surface position are in A, see ``adaptive_core``)
 X_ETA_UP, X_ETA_LO, X_CLOCK = 0, 1, 2
-X_TH = 3  # 3..6 ϑ̂
-X_W0, X_W1 = 7, 8
-X_RMIN, X_LAST_DET, X_SAT, X_SIGMA, X_POS = 9, 10, 11, 12, 13
-N_X = 14
+X_RMIN, X_LAST_DET, X_SAT, X_SIGMA = 3, 4, 5, 6
+N_X = 7
 # integer counters
 C_EXC_E, C_EXC_Z2, C_DET, C_SAT = 0, 1, 2, 3
 N_C = 4
@@ -367,15 +366,14 @@ N_C = 4
 D_Z1, D_Z2, D_ALPHA1, D_ALPHA1_DOT, D_U, D_UPPER, D_LOWER, D_V, D_GAMMA1, D_GAMMA3, D_WAIT = range(11)
 N_D = 11
 
-# packed configuration
-(K_K1, K_K2, K_C, K_P0, K_PINF, K_TP, K_N, K_AU, K_AL, K_LAU, K_LBU, K_LAL, K_LBL, K_IA, K_IB, K_D2, K_EPS,
- K_G0, K_G1, K_G2, K_G3, K_GW0, K_GW1, K_W0MAX, K_W1MAX, K_FREEZE, K_SATWAIT, K_DR, K_DM, K_DZ2, K_LEAK,
- K_COOL, K_RK, K_ROTHER, K_B, K_DMIN, K_DMAX, K_DT, K_TAU_SIG, K_TOL, K_RATE, K_LAG, K_W0RATE, K_W1RATE,
- K_RMIN) = range(45)  # fmt: skip
-N_K = 45
+# packed configuration of the first step, the boundaries and the monitor (the second step's
+# parameters are packed by ``adaptive_core.pack_core``)
+(K_K1, K_C, K_P0, K_PINF, K_TP, K_N, K_AU, K_AL, K_LAU, K_LBU, K_LAL, K_LBL, K_IA, K_IB, K_SATWAIT, K_DR, K_DM,
+ K_DZ2, K_LEAK, K_COOL, K_RK, K_ROTHER, K_TAU_SIG, K_RMIN) = range(24)  # fmt: skip
+N_K = 24
 
 
-def _step_core(obs, X, CNT, D, box, k, out, i):
+def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
     """One control step of aircraft ``i`` (see the module docstring for the numbered steps)."""
     V = obs[i, 0]
     al = obs[i, 1]
@@ -384,8 +382,9 @@ def _step_core(obs, X, CNT, D, box, k, out, i):
     thr_dd = obs[i, 6]
     e = obs[i, 7]
     t = obs[i, 10]
-    dt = k[K_DT]
-    eps = k[K_EPS]
+    dt = kc[KC_DT]
+    eps = kc[KC_EPS]
+    d2max = kc[KC_D2]
     eta_u = X[i, X_ETA_UP]
     eta_l = X[i, X_ETA_LO]
     upper_side = e >= 0.0
@@ -423,60 +422,19 @@ def _step_core(obs, X, CNT, D, box, k, out, i):
     gamma1 = mu2 / p
     # 4. virtual control and its exact derivative
     alpha1, alpha1_dot = _virtual_jit(es, thr_d, thr_dd, q, p, p_dot, p_ddot, delta, d_dot, d_ddot, k[K_K1])
-    # 5. barrier on z2
-    z2 = q - alpha1
-    lim2 = (1.0 - eps) * k[K_D2]
-    if z2 > lim2:
-        z2 = lim2
+    # 5-7. barrier on z2, desired acceleration, fault-compensating command, adaptation with
+    # projection and anti-windup: the shared second step (adaptive_core)
+    z2, gamma3, v, u, uc, sat, clamped = second_step_jit(V, al, q, alpha1, alpha1_dot, k[K_C] * gamma1 * z1,
+                                                         A, box, kc, i)  # fmt: skip
+    if clamped:
         CNT[i, C_EXC_Z2] += 1
-    elif z2 < -lim2:
-        z2 = -lim2
-        CNT[i, C_EXC_Z2] += 1
-    gamma3 = (k[K_D2] * k[K_D2] - z2 * z2) ** (-1.5)
-    # 6. desired acceleration and fault-compensating command
-    v2 = V * V
-    f0 = v2 * al
-    f1 = v2 * al * al
-    f2 = v2
-    f3 = v2 * q
-    th0 = X[i, X_TH + 0]
-    th1 = X[i, X_TH + 1]
-    th2 = X[i, X_TH + 2]
-    th3 = X[i, X_TH + 3]
-    v = -(f0 * th0 + f1 * th1 + f2 * th2 + f3 * th3) + alpha1_dot - k[K_K2] * z2
-    v -= k[K_C] * gamma1 * z1 / gamma3
-    bv2 = k[K_B] * v2
-    w0 = X[i, X_W0]
-    w1 = X[i, X_W1]
-    u = w0 * v / bv2 + w1
-    sat = u > k[K_DMAX] or u < k[K_DMIN]
-    uc = min(max(u, k[K_DMIN]), k[K_DMAX])
     if sat:
         CNT[i, C_SAT] += 1
-    # the known actuator model (lag, rate limit, travel; no faults): can the surface follow?
-    pos = X[i, X_POS]
-    move = (uc - pos) * k[K_LAG]
-    mmax = k[K_RATE] * dt
-    move = min(max(move, -mmax), mmax)
-    pos = min(max(pos + move, k[K_DMIN]), k[K_DMAX])
-    X[i, X_POS] = pos
-    lagging = abs(uc - pos) > k[K_TOL]
-    # 7. adaptation with projection, frozen while saturated or not followed (anti-windup)
-    if not ((sat or lagging) and k[K_FREEZE] != 0.0):
-        s3 = gamma3 * z2 * dt
-        X[i, X_TH + 0] = min(max(th0 + k[K_G0] * f0 * s3, box[0, 0]), box[1, 0])
-        X[i, X_TH + 1] = min(max(th1 + k[K_G1] * f1 * s3, box[0, 1]), box[1, 1])
-        X[i, X_TH + 2] = min(max(th2 + k[K_G2] * f2 * s3, box[0, 2]), box[1, 2])
-        X[i, X_TH + 3] = min(max(th3 + k[K_G3] * f3 * s3, box[0, 3]), box[1, 3])
-        dw0 = min(max(-k[K_GW0] * s3 * v, -k[K_W0RATE] * dt), k[K_W0RATE] * dt)
-        dw1 = min(max(-k[K_GW1] * s3 * bv2, -k[K_W1RATE] * dt), k[K_W1RATE] * dt)
-        X[i, X_W0] = min(max(w0 + dw0, 1.0), k[K_W0MAX])
-        X[i, X_W1] = min(max(w1 + dw1, -k[K_W1MAX]), k[K_W1MAX])
     # 9. monitoring function: detection from measured signals, relaxation of the own bounds
     r = abs(es) / delta
     rmin = X[i, X_RMIN]
     armed = X[i, X_CLOCK] >= k[K_TP] and t - X[i, X_LAST_DET] >= k[K_COOL]
-    if armed and ((r > k[K_DR] and r > rmin + k[K_DM]) or abs(z2) > k[K_DZ2] * k[K_D2]):
+    if armed and ((r > k[K_DR] and r > rmin + k[K_DM]) or abs(z2) > k[K_DZ2] * d2max):
         CNT[i, C_DET] += 1
         X[i, X_LAST_DET] = t
         if upper_side:
@@ -505,7 +463,7 @@ def _step_core(obs, X, CNT, D, box, k, out, i):
     X[i, X_SIGMA] = target + (sig - target) * math.exp(-dt / k[K_TAU_SIG])
     X[i, X_SAT] = 1.0 if sat else 0.0
     # output: the same normalised command on both segments
-    a = uc / k[K_DMAX] if uc >= 0.0 else -uc / k[K_DMIN]
+    a = to_action_jit(uc, kc)
     out[i, 0] = a
     out[i, 1] = a
     D[i, D_Z1] = z1
@@ -523,15 +481,15 @@ _step_jit = numba.njit(cache=True, inline="always")(_step_core)
 
 
 @numba.njit(cache=True, parallel=True)
-def _control_kernel_parallel(obs, X, CNT, D, box, k, out):
+def _control_kernel_parallel(obs, X, A, CNT, D, box, k, kc, out):
     for i in numba.prange(obs.shape[0]):
-        _step_jit(obs, X, CNT, D, box, k, out, i)
+        _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
 
 
 @numba.njit(cache=True)
-def _control_kernel_serial(obs, X, CNT, D, box, k, out):
+def _control_kernel_serial(obs, X, A, CNT, D, box, k, kc, out):
     for i in range(obs.shape[0]):
-        _step_jit(obs, X, CNT, D, box, k, out, i)
+        _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -539,7 +497,7 @@ def _control_kernel_serial(obs, X, CNT, D, box, k, out):
 # ---------------------------------------------------------------------------------------------
 
 
-class PPCFTC(Policy):
+class PPCFTC(AdaptiveBackstepping):
     """Adaptive fault-tolerant prescribed-performance controller (Bai et al. 2025), batched.
 
     Parameters
@@ -582,31 +540,20 @@ class PPCFTC(Policy):
         elif not isinstance(config, PPCFTCConfig):
             raise ValueError(f"config must be a PPCFTCConfig, got {type(config).__name__}")
         self.config = config
-        plant = self.plant
         c = config
-        self.theta_nominal = np.asarray(plant.params.theta_vector, dtype=np.float64)
-        self.theta_hat0 = self.theta_nominal.copy() if c.theta_hat0 is None else np.array(c.theta_hat0, float)
-        half = c.theta_box_rel * np.abs(self.theta_nominal)
-        half[2] += c.theta_box_bias_rad_s2 / 75.0**2
-        lo = np.minimum(self.theta_nominal - half, self.theta_hat0)
-        hi = np.maximum(self.theta_nominal + half, self.theta_hat0)
-        self._box = np.ascontiguousarray(np.stack([lo, hi]))
-        act = plant.actuator
+        # the second step (z2 barrier, compensation, adaptation): adaptive_core
+        self._init_core(barrier=True)
         self._k = np.array([
-            c.k1, c.k2, c.lyapunov_weight, c.p0_rad, c.p_inf_rad, c.tp_s, float(c.p_order), c.alpha_upper,
+            c.k1, c.lyapunov_weight, c.p0_rad, c.p_inf_rad, c.tp_s, float(c.p_order), c.alpha_upper,
             c.alpha_lower, c.lam_a_upper, c.lam_b_upper, c.lam_a_lower, c.lam_b_lower, c.iota_a, c.iota_b,
-            c.delta2_rad_s, c.guard_eps, *c.gamma_theta, c.gamma_varpi0, c.gamma_varpi1, c.varpi0_max,
-            c.varpi1_max_rad, float(c.freeze_adaptation_when_saturated), c.sat_wait_ratio, c.detect_ratio,
-            c.detect_margin, c.detect_z2_ratio, c.detect_leak_s, c.detect_cooldown_s, c.relax_kappa,
-            c.relax_other_eta, plant.params.b, act.min_deflection_rad, act.max_deflection_rad, plant.dt,
-            c.sat_wait_tau_s, c.adapt_tracking_tol_rad, act.rate_limit_rad_s,
-            1.0 - math.exp(-plant.dt / act.servo_time_constant_s) if act.servo_time_constant_s > 0 else 1.0,
-            c.varpi0_rate_max, c.varpi1_rate_max_rad_s, c.relax_min_eta,
+            c.sat_wait_ratio, c.detect_ratio, c.detect_margin, c.detect_z2_ratio, c.detect_leak_s,
+            c.detect_cooldown_s, c.relax_kappa, c.relax_other_eta, c.sat_wait_tau_s, c.relax_min_eta,
         ], dtype=np.float64)  # fmt: skip
         assert self._k.size == N_K
 
     # -- state -------------------------------------------------------------------------------
     def _reset_state(self, n: int) -> None:
+        super()._reset_state(n)
         self._X = np.zeros((n, N_X))
         self._CNT = np.zeros((n, N_C), dtype=np.int64)
         self._D = np.zeros((n, N_D))
@@ -624,20 +571,16 @@ class PPCFTC(Policy):
         X[mask, X_ETA_UP] = np.where(up, eta, 0.0)
         X[mask, X_ETA_LO] = np.where(up, 0.0, eta)
         X[mask, X_CLOCK] = obs[mask, ObsIndex.TIME]
-        X[mask, X_TH:X_TH + 4] = self.theta_hat0
-        X[mask, X_W0] = c.varpi0_init
-        X[mask, X_W1] = c.varpi1_init_rad
         X[mask, X_RMIN] = np.abs(es0) / (np.where(up, c.alpha_upper, c.alpha_lower) + eta)
         X[mask, X_LAST_DET] = -np.inf
         X[mask, X_SIGMA] = 1.0
-        last = obs[mask, ObsIndex.LAST_ACTION_1]
-        X[mask, X_POS] = self.plant.actuator.to_deflection(last)
+        super()._reset_entries(mask, obs)  # ϑ̂(0), ϖ̂(0), predicted surface position
         self._CNT[mask] = 0
         self._D[mask] = 0.0
 
     def _act(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
         obs = np.ascontiguousarray(obs, dtype=np.float64)
-        self._kernel(obs, self._X, self._CNT, self._D, self._box, self._k, self._out)
+        self._kernel(obs, self._X, self._A, self._CNT, self._D, self._box, self._k, self._kc, self._out)
         return self._out
 
     # -- read-outs ---------------------------------------------------------------------------
@@ -660,19 +603,6 @@ class PPCFTC(Policy):
     @property
     def detection_time(self) -> NDArray[np.float64]:
         return self._X[:, X_LAST_DET].copy()
-
-    @property
-    def theta_hat(self) -> NDArray[np.float64]:
-        return self._X[:, X_TH:X_TH + 4].copy()
-
-    @property
-    def varpi_hat(self) -> NDArray[np.float64]:
-        return self._X[:, X_W0:X_W1 + 1].copy()
-
-    @property
-    def theta_box(self) -> NDArray[np.float64]:
-        """Projection box of ``ϑ̂``: rows (lower, upper)."""
-        return self._box.copy()
 
     def own_bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The controller's own bounds ``(−p δ̲, p δ̄)`` [rad] for the next step."""

@@ -1,0 +1,222 @@
+r"""The second backstepping step, fault compensation and adaptation shared by the adaptive controllers.
+
+Every adaptive controller of the project — the reference :class:`~otter_gym.policies.PPCFTC`
+and the baselines ``ppc-classic``, ``ppc-fixed-bound`` and ``abs-ftc`` — differs only in its
+*first* step: how the tracking error ``e = θ − θr`` is transformed into ``z1`` and which
+virtual pitch-rate command ``α1`` (with its exact derivative ``α̇1``) that implies.  Given
+``α1``, ``α̇1`` and the cross term ``c·γ1·z1`` (``γ1 = ∂z1/∂e``, ``c`` the weight of
+``V1 = ½ c z1²``), the rest is the same mathematics (CONTROLLER.md §3–4, §6), written once
+here as :func:`second_step` (scalar numba code, inlined into each controller's batched kernel):
+
+1. ``z2 = q − α1``; with a barrier (``V_b = (δ2² − z2²)^(−1/2)``, paper eq. 9)
+   ``γ3 = (δ2² − z2²)^(−3/2)`` and ``|z2|`` clamped to ``(1 − ε)δ2`` (Remark 4, reported as
+   an excursion); without one (``V2 = ½ z2²``, classical adaptive backstepping) ``γ3 = 1``.
+2. ``v = −φᵀϑ̂ + α̇1 − k2 z2 − c γ1 z1 / γ3`` with ``φ = [V²α, V²α², V², V²q]``.
+3. ``u = ϖ̂0 · v/(b V²) + ϖ̂1`` (paper eqs. 38–40: ϖ̂0 estimates 1/ζ, ϖ̂1 the stuck offset),
+   clipped to the travel.
+4. The known actuator model (lag, rate limit, travel; no faults) predicts the surface
+   position; **anti-windup**: adaptation is frozen at steps whose command is clipped or
+   differs from that prediction by more than a tolerance.
+5. **Adaptation with projection** (explicit Euler)::
+
+       ϑ̂̇ = Γϑ φ γ3 z2,   ϖ̂̇0 = −Γϖ0 γ3 z2 v,   ϖ̂̇1 = −Γϖ1 γ3 z2 b V²
+
+   ϑ̂ projected onto a box around the nominal model, ϖ̂0 ∈ [1, ϖ0_max], |ϖ̂1| ≤ ϖ1_max, and the
+   ϖ̂ steps rate-bounded.
+
+The adaptive state lives in its own array ``A`` (columns :data:`A_TH` … :data:`A_POS`), the
+packed parameters in ``kc`` (:func:`pack_core`), so each controller keeps its own state ``X``
+and parameters ``k`` for its first step.  Configuration objects are duck-typed: any object
+with the field names of :class:`~otter_gym.policies.PPCFTCConfig` listed in
+:data:`CORE_FIELDS` can be packed.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from ..observation import ObsIndex
+from .base import Policy
+
+__all__ = [
+    "A_POS",
+    "A_TH",
+    "A_W0",
+    "A_W1",
+    "CORE_FIELDS",
+    "N_A",
+    "AdaptiveBackstepping",
+    "pack_core",
+    "projection_box",
+    "second_step",
+    "second_step_jit",
+    "to_action",
+    "to_action_jit",
+]
+
+# columns of the adaptive state A
+A_TH = 0  # 0..3: ϑ̂
+A_W0, A_W1 = 4, 5  # ϖ̂0, ϖ̂1
+A_POS = 6  # surface position predicted by the known actuator model [rad]
+N_A = 7
+
+# packed parameters kc
+(KC_K2, KC_D2, KC_EPS, KC_G0, KC_G1, KC_G2, KC_G3, KC_GW0, KC_GW1, KC_W0MAX, KC_W1MAX, KC_FREEZE, KC_B, KC_DMIN,
+ KC_DMAX, KC_DT, KC_TOL, KC_RATE, KC_LAG, KC_W0RATE, KC_W1RATE, KC_BARRIER) = range(22)  # fmt: skip
+N_KC = 22
+
+CORE_FIELDS = (
+    "k2", "delta2_rad_s", "guard_eps", "theta_hat0", "gamma_theta", "theta_box_rel", "theta_box_bias_rad_s2",
+    "varpi0_init", "varpi1_init_rad", "gamma_varpi0", "gamma_varpi1", "varpi0_rate_max", "varpi1_rate_max_rad_s",
+    "varpi0_max", "varpi1_max_rad", "freeze_adaptation_when_saturated", "adapt_tracking_tol_rad",
+)  # fmt: skip
+"""Configuration fields read by :func:`pack_core` / :func:`projection_box` (names and units as
+in :class:`~otter_gym.policies.PPCFTCConfig`)."""
+
+
+def pack_core(cfg, plant, barrier: bool = True) -> NDArray[np.float64]:
+    """The parameter vector ``kc`` of :func:`second_step` from a config and the plant knowledge."""
+    act = plant.actuator
+    kc = np.array([
+        cfg.k2, cfg.delta2_rad_s, cfg.guard_eps, *cfg.gamma_theta, cfg.gamma_varpi0, cfg.gamma_varpi1,
+        cfg.varpi0_max, cfg.varpi1_max_rad, float(cfg.freeze_adaptation_when_saturated), plant.params.b,
+        act.min_deflection_rad, act.max_deflection_rad, plant.dt, cfg.adapt_tracking_tol_rad, act.rate_limit_rad_s,
+        1.0 - math.exp(-plant.dt / act.servo_time_constant_s) if act.servo_time_constant_s > 0 else 1.0,
+        cfg.varpi0_rate_max, cfg.varpi1_rate_max_rad_s, 1.0 if barrier else 0.0,
+    ], dtype=np.float64)  # fmt: skip
+    assert kc.size == N_KC
+    return kc
+
+
+def projection_box(cfg, theta_nominal: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(ϑ̂(0), box)``: the initial estimate and the projection box (rows lower, upper) of ϑ̂.
+
+    The box is ``ϑ_nom ± theta_box_rel·|ϑ_nom|``, the bias entry widened by
+    ``theta_box_bias_rad_s2 / (75 m/s)²``, and always contains ``ϑ̂(0)``.
+    """
+    theta_hat0 = theta_nominal.copy() if cfg.theta_hat0 is None else np.array(cfg.theta_hat0, float)
+    half = cfg.theta_box_rel * np.abs(theta_nominal)
+    half[2] += cfg.theta_box_bias_rad_s2 / 75.0**2
+    lo = np.minimum(theta_nominal - half, theta_hat0)
+    hi = np.maximum(theta_nominal + half, theta_hat0)
+    return theta_hat0, np.ascontiguousarray(np.stack([lo, hi]))
+
+
+def second_step(V, al, q, alpha1, alpha1_dot, cross, A, box, kc, i):
+    """Steps 1–5 of the module docstring for aircraft ``i``; updates ``A[i]`` in place.
+
+    ``cross`` is ``c·γ1·z1`` of the first step.  Returns
+    ``(z2, γ3, v, u, u_clipped, saturated, z2_clamped)``: ``z2`` after the Remark-4 clamp,
+    ``u`` the unclipped command [rad].
+    """
+    dt = kc[KC_DT]
+    eps = kc[KC_EPS]
+    # 1. z2 and its barrier
+    z2 = q - alpha1
+    clamped = False
+    if kc[KC_BARRIER] != 0.0:
+        lim2 = (1.0 - eps) * kc[KC_D2]
+        if z2 > lim2:
+            z2 = lim2
+            clamped = True
+        elif z2 < -lim2:
+            z2 = -lim2
+            clamped = True
+        gamma3 = (kc[KC_D2] * kc[KC_D2] - z2 * z2) ** (-1.5)
+    else:
+        gamma3 = 1.0
+    # 2-3. desired acceleration and fault-compensating command
+    v2 = V * V
+    f0 = v2 * al
+    f1 = v2 * al * al
+    f2 = v2
+    f3 = v2 * q
+    th0 = A[i, A_TH + 0]
+    th1 = A[i, A_TH + 1]
+    th2 = A[i, A_TH + 2]
+    th3 = A[i, A_TH + 3]
+    v = -(f0 * th0 + f1 * th1 + f2 * th2 + f3 * th3) + alpha1_dot - kc[KC_K2] * z2
+    v -= cross / gamma3
+    bv2 = kc[KC_B] * v2
+    w0 = A[i, A_W0]
+    w1 = A[i, A_W1]
+    u = w0 * v / bv2 + w1
+    sat = u > kc[KC_DMAX] or u < kc[KC_DMIN]
+    uc = min(max(u, kc[KC_DMIN]), kc[KC_DMAX])
+    # 4. the known actuator model (lag, rate limit, travel; no faults): can the surface follow?
+    pos = A[i, A_POS]
+    move = (uc - pos) * kc[KC_LAG]
+    mmax = kc[KC_RATE] * dt
+    move = min(max(move, -mmax), mmax)
+    pos = min(max(pos + move, kc[KC_DMIN]), kc[KC_DMAX])
+    A[i, A_POS] = pos
+    lagging = abs(uc - pos) > kc[KC_TOL]
+    # 5. adaptation with projection, frozen while saturated or not followed (anti-windup)
+    if not ((sat or lagging) and kc[KC_FREEZE] != 0.0):
+        s3 = gamma3 * z2 * dt
+        A[i, A_TH + 0] = min(max(th0 + kc[KC_G0] * f0 * s3, box[0, 0]), box[1, 0])
+        A[i, A_TH + 1] = min(max(th1 + kc[KC_G1] * f1 * s3, box[0, 1]), box[1, 1])
+        A[i, A_TH + 2] = min(max(th2 + kc[KC_G2] * f2 * s3, box[0, 2]), box[1, 2])
+        A[i, A_TH + 3] = min(max(th3 + kc[KC_G3] * f3 * s3, box[0, 3]), box[1, 3])
+        dw0 = min(max(-kc[KC_GW0] * s3 * v, -kc[KC_W0RATE] * dt), kc[KC_W0RATE] * dt)
+        dw1 = min(max(-kc[KC_GW1] * s3 * bv2, -kc[KC_W1RATE] * dt), kc[KC_W1RATE] * dt)
+        A[i, A_W0] = min(max(w0 + dw0, 1.0), kc[KC_W0MAX])
+        A[i, A_W1] = min(max(w1 + dw1, -kc[KC_W1MAX]), kc[KC_W1MAX])
+    return z2, gamma3, v, u, uc, sat, clamped
+
+
+def to_action(uc, kc):
+    """Normalised action of a (clipped) deflection ``uc`` [rad] (``ActuatorParams.to_action``)."""
+    return uc / kc[KC_DMAX] if uc >= 0.0 else -uc / kc[KC_DMIN]
+
+
+second_step_jit = numba.njit(cache=True, inline="always")(second_step)
+to_action_jit = numba.njit(cache=True, inline="always")(to_action)
+
+
+class AdaptiveBackstepping(Policy):
+    """Base class of the adaptive backstepping policies: the shared adaptive state and read-outs.
+
+    Subclasses set ``self.config`` (with the :data:`CORE_FIELDS`) before calling
+    :meth:`_init_core`, allocate their own state in :meth:`_reset_state` (calling
+    ``super()._reset_state(n)``) and reset it in :meth:`_reset_entries` (likewise).
+    """
+
+    stateful = True
+
+    def _init_core(self, barrier: bool = True) -> None:
+        cfg = self.config
+        self.theta_nominal = np.asarray(self.plant.params.theta_vector, dtype=np.float64)
+        self.theta_hat0, self._box = projection_box(cfg, self.theta_nominal)
+        self._kc = pack_core(cfg, self.plant, barrier)
+
+    def _reset_state(self, n: int) -> None:
+        self._A = np.zeros((n, N_A))
+
+    def _reset_entries(self, mask: NDArray[np.bool_], obs: NDArray[np.float64]) -> None:
+        cfg = self.config
+        A = self._A
+        A[mask] = 0.0
+        A[mask, A_TH:A_TH + 4] = self.theta_hat0
+        A[mask, A_W0] = cfg.varpi0_init
+        A[mask, A_W1] = cfg.varpi1_init_rad
+        A[mask, A_POS] = self.plant.actuator.to_deflection(obs[mask, ObsIndex.LAST_ACTION_1])
+
+    @property
+    def theta_hat(self) -> NDArray[np.float64]:
+        """Current estimates ``ϑ̂`` (N, 4)."""
+        return self._A[:, A_TH:A_TH + 4].copy()
+
+    @property
+    def varpi_hat(self) -> NDArray[np.float64]:
+        """Current estimates ``[ϖ̂0, ϖ̂1]`` (N, 2)."""
+        return self._A[:, A_W0:A_W1 + 1].copy()
+
+    @property
+    def theta_box(self) -> NDArray[np.float64]:
+        """Projection box of ``ϑ̂``: rows (lower, upper)."""
+        return self._box.copy()
