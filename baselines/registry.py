@@ -78,14 +78,17 @@ def make(name: str, env: Any, **kwargs: Any):
 
 
 def available() -> list[str]:
-    """Names (in :data:`KNOWN` order) whose implementation imports now."""
+    """Names (in :data:`KNOWN` order) whose implementation imports now (and, for learned
+    policies, whose trained weights are shipped)."""
     out = []
     for name in KNOWN:
         try:
-            resolve(name)
+            obj = resolve(name)
         except NotImplementedError:
             continue
         except ImportError:
             continue  # e.g. an optional dependency of a learned policy is not installed
+        if hasattr(obj, "is_available") and not obj.is_available():
+            continue  # e.g. a learned policy whose trained weights are not shipped
         out.append(name)
     return out

@@ -2,7 +2,7 @@
 algo: ppo
 scenario: standard          # training mix of nominal / loe / stuck / compound episodes
 n_envs: 32                  # sub-environments of the native vector env
-n_timesteps: 1000000
+n_timesteps: 3000000
 policy: MlpPolicy
 n_steps: 256                # per sub-env per rollout: 8192 transitions per update
 batch_size: 1024

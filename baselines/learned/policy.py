@@ -20,7 +20,7 @@ import numpy as np
 from otter_gym.policies.base import Policy
 from otter_gym.wrappers import augment_observation
 
-__all__ = ["MODELS_DIR", "LearnedPolicy", "ResidualLearnedPolicy", "load_learned", "model_dir"]
+__all__ = ["MODELS_DIR", "LearnedPolicy", "ResidualLearnedPolicy", "load_learned", "model_dir", "shipped_seeds"]
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 
@@ -28,6 +28,12 @@ MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 def model_dir(algo: str, seed: int = 0, root: str | Path | None = None) -> Path:
     """Folder of a shipped (or trained) model: ``<root>/<algo>/seed<seed>``."""
     return Path(root or MODELS_DIR) / algo / f"seed{seed}"
+
+
+def shipped_seeds(algo: str, root: str | Path | None = None) -> list[int]:
+    """Training seeds with a model in ``<root>/<algo>/`` (the shipped ones by default)."""
+    base = Path(root or MODELS_DIR) / algo
+    return sorted(int(p.parent.name[4:]) for p in base.glob("seed*/model.zip") if p.parent.name[4:].isdigit())
 
 
 class _Normalizer:
@@ -69,7 +75,18 @@ def _load_model(folder: Path):
 
 
 class LearnedPolicy(Policy):
-    """A PPO actor on the raw observation (deterministic: the mean action)."""
+    """A PPO actor on the raw observation (deterministic: the mean action).
+
+    ``LearnedPolicy(env, seed=k)`` loads the shipped model of training seed ``k``;
+    ``folder=`` loads any run folder written by ``otter-gym train``.
+    """
+
+    algo = "ppo"
+
+    @classmethod
+    def is_available(cls) -> bool:
+        """True when a shipped model exists (used by ``baselines.available()``)."""
+        return bool(shipped_seeds(cls.algo))
 
     def __init__(self, env, seed: int = 0, folder: str | Path | None = None, model=None, normalizer=None):
         super().__init__(env)
@@ -86,6 +103,11 @@ class LearnedPolicy(Policy):
 
 class ResidualLearnedPolicy(Policy):
     """``clip(a_PPCFTC + scale · a_PPO(obs, a_PPCFTC, margin), −1, 1)``."""
+
+    algo = "ppo-residual"
+    @classmethod
+    def is_available(cls) -> bool:
+        return bool(shipped_seeds(cls.algo))
 
     def __init__(self, env, seed: int = 0, folder: str | Path | None = None, model=None, normalizer=None,
                  scale: float | None = None, base=None):  # fmt: skip
