@@ -141,20 +141,34 @@ def bench_closed_loop(cfg: SpeedConfig, n: int = 4096) -> dict:
 
 
 def bench_ppo(cfg: SpeedConfig) -> dict:
+    import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
 
-    def fps(env_id: str, **kw) -> float:
-        venv = make_vec_env(env_id, n_envs=8, seed=0, env_kwargs=kw or None)
+    torch.set_num_threads(1)
+
+    def fps(venv) -> float:
         model = PPO("MlpPolicy", venv, n_steps=256, batch_size=512, n_epochs=4, seed=0, device="cpu", verbose=0)
         model.learn(2048)
         t0 = time.perf_counter()
         model.learn(cfg.ppo_steps, reset_num_timesteps=False)
         return cfg.ppo_steps / (time.perf_counter() - t0)
 
-    ours = _best(lambda: fps(otter_gym.ENV_ID, scenario=cfg.scenario), 1)
-    pend = _best(lambda: fps("Pendulum-v1"), 1)
-    return {"otter_fps": ours, "pendulum_fps": pend, "ratio_otter_over_pendulum": ours / pend}
+    def native():
+        from gymnasium.vector import AutoresetMode
+
+        from baselines.learned.vec_adapter import Sb3VecEnv
+        from otter_gym.envs import TwinOtterPitchVectorEnv
+
+        return Sb3VecEnv(TwinOtterPitchVectorEnv(8, scenario=cfg.scenario, autoreset_mode=AutoresetMode.SAME_STEP))
+
+    # same SB3 settings and the same DummyVecEnv of 8 single envs for both; then our native batch
+    ours = _best(lambda: fps(make_vec_env(otter_gym.ENV_ID, n_envs=8, seed=0, env_kwargs={"scenario": cfg.scenario})),
+                 cfg.repeats)  # fmt: skip
+    pend = _best(lambda: fps(make_vec_env("Pendulum-v1", n_envs=8, seed=0)), cfg.repeats)
+    ours_native = _best(lambda: fps(native()), cfg.repeats)
+    return {"otter_fps": ours, "pendulum_fps": pend, "ratio_otter_over_pendulum": ours / pend,
+            "otter_native_vector_fps": ours_native, "ratio_native_over_pendulum": ours_native / pend}  # fmt: skip
 
 
 def run(cfg: SpeedConfig) -> dict:
@@ -193,8 +207,10 @@ def report(res: dict) -> str:
                      f"{cl['closed_loop_msteps_per_s']:.2f} | | |")  # fmt: skip
     if "ppo" in res:
         p = res["ppo"]
-        lines.append(f"| SB3 PPO training, frames/s | {p['otter_fps']:.0f} | Pendulum-v1 {p['pendulum_fps']:.0f} | "
-                     f"{p['ratio_otter_over_pendulum']:.2f}× Pendulum's rate |")  # fmt: skip
+        lines.append(f"| SB3 PPO training, frames/s (DummyVecEnv × 8) | {p['otter_fps']:.0f} | Pendulum-v1 "
+                     f"{p['pendulum_fps']:.0f} | {p['ratio_otter_over_pendulum']:.2f}× Pendulum's rate |")  # fmt: skip
+        lines.append(f"| SB3 PPO training, frames/s (native vector env × 8) | {p['otter_native_vector_fps']:.0f} | "
+                     f"Pendulum-v1 {p['pendulum_fps']:.0f} | {p['ratio_native_over_pendulum']:.2f}× Pendulum's rate |")
     return "\n".join(lines)
 
 
