@@ -80,3 +80,20 @@ def test_killed_benchmark_resumes_with_only_the_missing_jobs(tmp_path):
                        env={**os.environ, "MPLBACKEND": "Agg"})  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert f"{20 - done_before} of 20 jobs computed" in r.stdout
+
+
+def test_ray_backend_gives_the_same_results_as_local(tmp_path):
+    pytest.importorskip("ray")
+    import ray
+
+    local = _cfg(tmp_path / "local", suites=("loe",))
+    remote = _cfg(tmp_path / "ray", suites=("loe",), backend="ray")
+    jobs = B.plan_jobs(local, local.policies)
+    B.run_jobs(local, jobs, progress=False)
+    try:
+        assert B.run_jobs(remote, jobs, progress=False) == jobs
+    finally:
+        ray.shutdown()
+    a = B.aggregate(local, jobs)["raw"]["pid"]["loe"]
+    b = B.aggregate(remote, jobs)["raw"]["pid"]["loe"]
+    assert [r["iae_deg_s"] for r in a] == [r["iae_deg_s"] for r in b]
