@@ -328,6 +328,26 @@ def plot_trajectories(cfg: BenchmarkConfig, policies: list[str]) -> Path:
     return path
 
 
+README_START = "<!-- benchmark:start -->"
+README_END = "<!-- benchmark:end -->"
+
+
+def readme_table(path: Path) -> str:
+    """The text between the benchmark markers of a README."""
+    text = path.read_text()
+    if README_START not in text or README_END not in text:
+        raise ValueError(f"{path} has no {README_START} ... {README_END} block")
+    return text.split(README_START, 1)[1].split(README_END, 1)[0].strip()
+
+
+def update_readme(path: Path, table: str) -> None:
+    text = path.read_text()
+    readme_table(path)  # validates the markers
+    head, rest = text.split(README_START, 1)
+    tail = rest.split(README_END, 1)[1]
+    atomic_write_text(path, f"{head}{README_START}\n{table.strip()}\n{README_END}{tail}")
+
+
 def main(argv: list[str] | None = None) -> int:
     import baselines
 
@@ -342,6 +362,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=None)
     ap.add_argument("--quick", action="store_true", help="a smoke run: 8 episodes per suite, no PPO, under a minute")
     ap.add_argument("--no-plots", action="store_true")
+    ap.add_argument("--readme", default=None, help="also replace the table between the benchmark markers of this file")
     args = ap.parse_args(argv)
     policies = tuple(args.policies) if args.policies else tuple(baselines.available())
     for p in policies:
@@ -373,6 +394,9 @@ def main(argv: list[str] | None = None) -> int:
     atomic_write_json(out / "results.json", {"config": asdict(cfg), **provenance(), "summary": agg["summary"],
                                              "raw": agg["raw"]})  # fmt: skip
     print(header + md)
+    if args.readme:
+        update_readme(Path(args.readme), header + md)
+        print(f"updated the benchmark table in {args.readme}")
     print(f"\n{len(ran)} of {len(jobs)} jobs computed in {time.perf_counter() - t0:.1f} s (the rest from cache)")
     if cfg.plots:
         for p in make_plots(cfg, agg):
