@@ -181,7 +181,6 @@ def _kernel_parallel(obs, X, A, CNT, D, box, k, kc, out):
         _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
 
 
-
 class PPCClassic(AdaptiveBaseline):
     """Conventional PPC (Bechlioulis & Rovithakis 2008) + the reference's adaptive compensation.
 
@@ -227,7 +226,8 @@ class PPCClassic(AdaptiveBaseline):
             shown = ", ".join(f"{i}: {e / DEG:+.2f}°" for i, e in zip(idx[:5], e0[bad][:5]))
             more = f" (+{len(idx) - 5} more)" if len(idx) > 5 else ""
             warnings.warn(
-                f"PPCClassic: initial error outside the performance bound |e(0)| < p0 = {self.config.p0_rad / DEG:.2f}° "
+                f"PPCClassic: initial error outside the performance bound |e(0)| < p0 = "
+                f"{self.config.p0_rad / DEG:.2f}° "
                 f"for {len(idx)} entr{'y' if len(idx) == 1 else 'ies'} [{shown}{more}]; conventional PPC is not "
                 "defined there: these entries hold their initial action for the episode (see infeasible_start)",
                 UserWarning,

@@ -62,6 +62,11 @@ Per control step and aircraft (every formula elementwise; one compiled call for 
    fixed-time decay *faster*, ``|η̇|`` grows with ``η``, and caused overshoot).  The true
    fault is never read.
 
+Steps 5–7 (the ``z2`` barrier, the compensating command, adaptation with projection and
+anti-windup) are :func:`~otter_gym.policies.adaptive_core.second_step`, shared with the adaptive
+baselines (``baselines.ppc_classic``, ``baselines.ppc_fixed_bound``, ``baselines.abs_ftc``),
+which differ from this controller only in the first step.
+
 Choices that depart from (or fill gaps in) the garbled text are marked *choice* in
 :class:`PPCFTCConfig`.  The policy reads only the observation, and from the env only
 ``dt``, the *nominal* parameters and the actuator limits (:class:`~otter_gym.policies.base.PlantKnowledge`).

@@ -1,0 +1,129 @@
+r"""Adaptive backstepping actuator-failure compensation without prescribed performance, batched.
+
+Source family: X. Tang, G. Tao, S. M. Joshi, "Adaptive actuator failure compensation for
+parametric strict feedback systems and an aircraft application", *Automatica* 39(11), 2003,
+1975–1982 (adaptive backstepping whose control law carries adaptive estimates that absorb the
+unknown failure pattern: effectiveness and stuck values); Bai et al. (2025) eq. 38 uses the
+same compensation structure.  The original treats n-th order parametric strict-feedback
+systems with several actuators; this is its second-order, one-command specialisation with the
+reference's estimator (one gain estimate ϖ̂0 ≈ 1/ζ, one offset ϖ̂1).  CONTROLLER.md §7.
+
+Law (pitch channel of MODEL.md, both segments commanded together)::
+
+    z1 = e = θ − θr,     α1 = θ̇r − k1 z1,     α̇1 = θ̈r − k1 (q − θ̇r)   (exact: q is measured)
+    z2 = q − α1,         v = −φᵀϑ̂ + α̇1 − k2 z2 − c z1,     u = ϖ̂0 v/(bV²) + ϖ̂1
+
+with ``V = ½ c z1² + ½ z2² + ½ϑ̃ᵀΓϑ⁻¹ϑ̃ + ζϖ̃0²/(2Γϖ0) + ζϖ̃1²/(2Γϖ1)`` and the gradient laws
+``ϑ̂̇ = Γϑ φ z2``, ``ϖ̂̇0 = −Γϖ0 z2 v``, ``ϖ̂̇1 = −Γϖ1 z2 bV²`` — the reference's adaptation with
+``γ3 = 1``.  Everything after ``α1`` is the reference's own code
+(:func:`otter_gym.policies.adaptive_core.second_step`, quadratic mode): projection, rate bounds
+and anti-windup included, so the comparison isolates the absence of a performance bound.
+
+Choices (ours): the quadratic ``V2`` of Tang et al. by default (``z2_barrier=False``; ``True``
+gives the reference's barrier); adaptation gains, projection and anti-windup as the reference.
+Gains: ``k1 = 2 s⁻¹`` (the reference's), ``k2 = 15 s⁻¹``, ``c = 9 s⁻²`` — the small-error loop
+``ë + (k1 + k2) ė + (k1 k2 + c) e ≈ 0`` has ωn ≈ 6.2 rad/s, ζ ≈ 1.4.  Picked by a grid
+(k1 ∈ {0.7, 1, 1.5, 2}, k2 ∈ {6, 10, 15}, c ∈ {9, 20, 36}; 100 episodes each of
+nominal/loe/stuck/compound on the tuning seeds 100000…100099 plus the paper's six offsets).
+Matching the reference's small-signal stiffness instead (``c = 36 s⁻²``, ``k2 = 10``) overshoots
+the scored envelope from the large offsets: without a performance bound shaping the transient,
+a saturated large-error response overshoots by up to 4° (success on nominal 0.53 vs 1.0).
+There is no bound to leave, so no guard on ``z1`` (``excursions_e`` stays 0); :meth:`own_bounds` is ``(−∞, ∞)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from otter_gym.policies.adaptive_core import second_step_jit, to_action_jit
+
+from ._adaptive import AdaptiveBaseline, AdaptiveCoreConfig
+
+__all__ = ["AdaptiveBacksteppingFTC", "AdaptiveBacksteppingFTCConfig"]
+
+
+@dataclass(frozen=True)
+class AdaptiveBacksteppingFTCConfig(AdaptiveCoreConfig):
+    """Tuning of :class:`AdaptiveBacksteppingFTC` (SI, radians); shared fields: :class:`AdaptiveCoreConfig`."""
+
+    k2: float = 15.0
+    """Gain of the second step [1/s] (tuned, module docstring; the reference uses 10)."""
+    lyapunov_weight: float = 9.0
+    """``c`` in ``V1 = ½ c z1²``: stiffness of the cross term ``c z1`` [1/s²] (tuned, module docstring)."""
+    z2_barrier: bool = False
+    """Quadratic ``V2 = ½ z2²`` (Tang et al.); ``True``: the reference's barrier on ``z2``."""
+
+
+K_K1, K_C = range(2)
+N_K = 2
+D_Z1, D_Z2, D_ALPHA1, D_ALPHA1_DOT, D_U, D_V, D_GAMMA1, D_GAMMA3 = range(8)
+
+
+def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
+    V = obs[i, 0]
+    al = obs[i, 1]
+    q = obs[i, 3]
+    thr_d = obs[i, 5]
+    thr_dd = obs[i, 6]
+    e = obs[i, 7]
+    k1 = k[K_K1]
+    alpha1 = thr_d - k1 * e
+    alpha1_dot = thr_dd - k1 * (q - thr_d)
+    z2, gamma3, v, u, uc, sat, clamped = second_step_jit(V, al, q, alpha1, alpha1_dot, k[K_C] * e, A, box, kc, i)
+    if clamped:
+        CNT[i, 1] += 1
+    if sat:
+        CNT[i, 2] += 1
+    a = to_action_jit(uc, kc)
+    out[i, 0] = a
+    out[i, 1] = a
+    D[i, D_Z1] = e
+    D[i, D_Z2] = z2
+    D[i, D_ALPHA1] = alpha1
+    D[i, D_ALPHA1_DOT] = alpha1_dot
+    D[i, D_U] = u
+    D[i, D_V] = v
+    D[i, D_GAMMA1] = 1.0
+    D[i, D_GAMMA3] = gamma3
+
+
+_step_jit = numba.njit(cache=True, inline="always")(_step_core)
+
+
+@numba.njit(cache=True)
+def _kernel_serial(obs, X, A, CNT, D, box, k, kc, out):
+    for i in range(obs.shape[0]):
+        _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
+
+
+@numba.njit(cache=True, parallel=True)
+def _kernel_parallel(obs, X, A, CNT, D, box, k, kc, out):
+    for i in numba.prange(obs.shape[0]):
+        _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
+
+
+class AdaptiveBacksteppingFTC(AdaptiveBaseline):
+    """Adaptive backstepping failure compensation (Tang, Tao & Joshi 2003 family), no performance bound.
+
+    Parameters
+    ----------
+    env :
+        An otter_gym env (single or vector); only dt, the nominal parameters and the actuator are read.
+    config : AdaptiveBacksteppingFTCConfig, optional
+        Tuning (default :class:`AdaptiveBacksteppingFTCConfig()`); keyword arguments override its fields.
+
+    Attributes: ``theta_hat``, ``varpi_hat``, ``saturated_steps``, ``excursions_z2`` (barrier mode
+    only), ``diagnostics`` — as for the other adaptive policies.
+    """
+
+    CONFIG = AdaptiveBacksteppingFTCConfig
+    N_X = 1
+    _KERNELS = (_kernel_serial, _kernel_parallel)
+
+    def _pack(self) -> NDArray[np.float64]:
+        c = self.config
+        return np.array([c.k1, c.lyapunov_weight])
