@@ -51,11 +51,21 @@ def test_unknown_name_raises_keyerror_listing_known(env):
         baselines.registry_entry("nope")
 
 
-def test_not_yet_implemented_names_say_so(env):
-    missing = [n for n in baselines.KNOWN if n not in baselines.available()]
-    for name in missing:
-        with pytest.raises((NotImplementedError, ImportError), match=r"not implemented|No module"):
-            baselines.make(name, env)
+def test_not_yet_implemented_names_say_so(env, monkeypatch, tmp_path):
+    from baselines import registry
+
+    monkeypatch.setitem(registry.REGISTRY, "future", "baselines.no_such_module:Nothing")
+    monkeypatch.setitem(registry.REGISTRY, "half-done", "baselines.pid:NoSuchClass")
+    with pytest.raises(NotImplementedError, match="not implemented"):
+        baselines.make("future", env)
+    with pytest.raises(NotImplementedError, match="no attribute"):
+        baselines.make("half-done", env)
+    assert "future" not in baselines.available() and "half-done" not in baselines.available()
+    # a learned policy without trained weights says where it looked and how to train one
+    from baselines.learned import LearnedPolicy
+
+    with pytest.raises(FileNotFoundError, match="otter-gym train"):
+        LearnedPolicy(env, folder=tmp_path / "nothing-here")
 
 
 @pytest.mark.parametrize("name", ["pid", "lqr"])
