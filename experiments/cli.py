@@ -18,6 +18,7 @@ import sys
 COMMANDS = {
     "demo": ("experiments.demo", "the reference policy on the paper scenario: metrics table and figures"),
     "evaluate": ("experiments.evaluate", "score a policy on scenario suites (batched, fixed seeds)"),
+    "fig11": ("experiments.fig11", "fixed against adaptive boundaries at a fault (the paper's Fig. 11)"),
     "reproduce-paper": ("experiments.reproduce_paper", "the paper's Figures 5-11 equivalents and a metrics table"),
     "train": ("experiments.train", "train PPO (from scratch or residual on PPCFTC) with SB3"),
     "benchmark": ("experiments.benchmark", "every policy x every suite -> markdown/CSV tables, JSON, plots"),

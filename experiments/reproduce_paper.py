@@ -8,7 +8,7 @@ effectiveness of segment 1 from t = 3 s and the reference θr = 1.2° sin(0.5 t)
   tracking (5), error inside its boundaries (6), V, α, q (7–9);
 * Fig 10 — the six initial offsets {−15, −7, −3, 2, 5, 8}°, with zooms at t = 0 and at the fault;
 * Fig 11 — adaptive (the paper's) against fixed (Zhao, Song & Chen 2022) boundaries at the
-  fault: produced by :mod:`experiments.fig11` when that baseline is available.
+  fault (:mod:`experiments.fig11`), for the paper's fault and for a segment stuck at +6°.
 
 Figures are PNG files in ``--out`` (default ``results/paper``) with ``metrics.md``,
 ``metrics.csv`` and ``config.json``.  "Boundaries" are drawn twice: the controller's own
@@ -202,14 +202,13 @@ def main(argv: list[str] | None = None) -> int:
               "post-fault peak [°]", "saturated share", "outside own bounds (share)", "loss of control"]  # fmt: skip
     md = markdown_table(header, rows)
     paths = [*figures_5_to_9(first, out), figure_10(six, out)]
-    try:
-        from . import fig11
-    except ImportError:
-        fig11 = None
-    if fig11 is not None:
-        paths += fig11.make_figure(out / "fig11_fixed_vs_adaptive.png")
-    else:
-        print("Fig. 11 needs the ppc-fixed-bound baseline (experiments/fig11.py); skipped")
+    # Fig. 11: fixed (Zhao, Song & Chen 2022) vs adaptive boundaries, at the paper's fault and,
+    # because that mild fault leaves both far inside their bounds, at a segment stuck at +6°
+    from . import fig11
+
+    for fault in ("paper", "stuck-+6"):
+        fig11.main(["--out", str(out), "--fault", fault])
+        paths.append(out / ("fig11.png" if fault == "paper" else f"fig11_{fault}.png"))
     title = f"PPCFTC (preset {cfg.preset}) on the paper scenario"
     atomic_write_text(out / "metrics.md", f"{title}\n\n{md}\n")
     atomic_write_text(out / "metrics.csv", csv_text(header, rows))
