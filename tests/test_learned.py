@@ -15,11 +15,11 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-import gymnasium as gym  # noqa: E402
+import gymnasium as gym
 
-import otter_gym  # noqa: E402
-from baselines.learned.policy import LearnedPolicy, ResidualLearnedPolicy  # noqa: E402
-from experiments.train import TrainConfig, _vecnormalize, make_eval_policy, make_training_env, train  # noqa: E402
+import otter_gym
+from baselines.learned.policy import LearnedPolicy, ResidualLearnedPolicy
+from experiments.train import TrainConfig, _vecnormalize, make_eval_policy, make_training_env, train
 
 ROOT = Path(__file__).resolve().parents[1]
 FAST = dict(timesteps=2048, n_envs=8, checkpoint_every=1024, eval_every=0, progress_bar=False, tensorboard=False)
@@ -34,8 +34,9 @@ def _obs_batch(n=16, seed=0):
 def test_cli_training_writes_a_loadable_model(tmp_path):
     out = tmp_path / "run"
     r = subprocess.run([sys.executable, "-m", "experiments.cli", "train", "--algo", "ppo", "--timesteps", "4096",
-                        "--n-envs", "8", "--out", str(out), "--eval-every", "2048", "--eval-episodes", "4", "--checkpoint-every", "2048",
-                        "--no-progress-bar"], cwd=ROOT, capture_output=True, text=True, timeout=600)  # fmt: skip
+                        "--n-envs", "8", "--out", str(out), "--eval-every", "2048", "--eval-episodes", "4",
+                        "--checkpoint-every", "2048", "--no-progress-bar"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=600)  # fmt: skip
     assert r.returncode == 0, r.stderr
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["timesteps"] == 4096 and cfg["hyperparameters"]["algo"] == "ppo"
@@ -89,7 +90,7 @@ def test_resume_after_kill_continues_the_step_count(tmp_path):
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "experiments.cli", "train", "--algo", "ppo", "--n-envs", "8", "--out", str(out),
            "--checkpoint-every", "1024", "--eval-every", "0", "--no-progress-bar", "--no-tensorboard"]  # fmt: skip
-    proc = subprocess.Popen(cmd + ["--timesteps", "200000"], cwd=ROOT, stdout=subprocess.DEVNULL,
+    proc = subprocess.Popen([*cmd, "--timesteps", "200000"], cwd=ROOT, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)  # fmt: skip
     ckpts = out / "checkpoints"
     deadline = time.time() + 300
@@ -101,7 +102,7 @@ def test_resume_after_kill_continues_the_step_count(tmp_path):
     proc.wait()
     saved = max(int(p.stem.split("_")[1]) for p in ckpts.glob("model_*_steps.zip"))
     assert saved >= 4096 and not (out / "model.zip").exists()
-    r = subprocess.run(cmd + ["--timesteps", str(saved + 2048), "--resume"], cwd=ROOT, capture_output=True,
+    r = subprocess.run([*cmd, "--timesteps", str(saved + 2048), "--resume"], cwd=ROOT, capture_output=True,
                        text=True, timeout=600)  # fmt: skip
     assert r.returncode == 0, r.stderr
     cfg = json.loads((out / "config.json").read_text())

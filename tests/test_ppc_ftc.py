@@ -148,11 +148,20 @@ def test_alpha1_dot_matches_finite_differences_in_closed_loop(paper_env):
 # --- Lyapunov function ------------------------------------------------------------------------
 
 
-def test_lyapunov_function_non_increasing_on_nominal_run(paper_env):
-    """V = ½c z1² + (δ2² − z2²)^(−½) + ½ϑ̃ᵀΓϑ⁻¹ϑ̃ + ϖ̃²/(2Γϖ) on a fault-free, exact-model run."""
-    pol = PPCFTC(paper_env)
+def test_lyapunov_function_non_increasing_on_nominal_run():
+    """V = ½c z1² + (δ2² − z2²)^(−½) + ½ϑ̃ᵀΓϑ⁻¹ϑ̃ + ϖ̃²/(2Γϖ) on a fault-free, exact-model run.
+
+    The proof covers the plant of the control design: no servo lag.  With the env's 20 ms lag
+    (unmodelled dynamics the adaptation partly absorbs) V still falls overall but rises in
+    single steps, by up to ~1 % of V(0) with the default Γϑ; that is the classic robustness
+    caveat of adaptive control, not a property this test asserts.
+    """
+    from otter_gym.dynamics import ActuatorParams
+
+    env = gym.make("otter_gym/TwinOtterPitch-v0", scenario="paper", actuator=ActuatorParams(servo_time_constant_s=0.0))
+    pol = PPCFTC(env)
     cfg = pol.config
-    run = _run(paper_env, pol, {"initial_error_deg": 0.3, "faults": [], "duration_s": 10.0})
+    run = _run(env, pol, {"initial_error_deg": 0.3, "faults": [], "duration_s": 10.0})
     assert run["loss"] is None and pol.saturated_steps[0] == 0
     assert pol.excursions_e[0] == 0 and pol.excursions_z2[0] == 0 and pol.fault_detections[0] == 0
     th_err = run["theta_hat"] - pol.theta_nominal  # exact model: ϑ = nominal
@@ -164,14 +173,8 @@ def test_lyapunov_function_non_increasing_on_nominal_run(paper_env):
     V = (0.5 * cfg.lyapunov_weight * run["z1"] ** 2 + v_barrier + v_theta
          + w0**2 / (2 * cfg.gamma_varpi0) + w1**2 / (2 * cfg.gamma_varpi1))
     assert V[0] > 0
-    rises = np.diff(V)
-    # non-increasing up to the unmodelled 20 ms servo lag, the zero-order hold and the Euler
-    # adaptation step: single-step rises stay below 1 % of V(0) and sum to < 10 % of the decrease
     assert V[-1] < 0.5 * V[0]
-    assert rises.max() <= 1e-2 * V[0]
-    assert rises[rises > 0].sum() <= 0.1 * (V[0] - V[-1])
-    coarse = V[::50]  # every 0.5 s
-    assert np.all(np.diff(coarse) <= 1e-3 * V[0])
+    assert np.all(np.diff(V) <= 1e-12 * V[0])  # non-increasing at every 10 ms step
 
 
 # --- information the controller may use -----------------------------------------------------

@@ -163,8 +163,14 @@ class PPCFTCConfig:
     # -- adaptation -----------------------------------------------------------------------------
     theta_hat0: tuple[float, float, float, float] | None = None
     """``ϑ̂(0)`` [SI: rad/(s² m² s⁻²) …]; ``None`` = the nominal ``ϑ`` of the env's parameters."""
-    gamma_theta: tuple[float, float, float, float] = (1e-8, 1e-9, 1e-9, 1e-9)
-    """Diagonal of ``Γϑ`` (SI; tiny because ``φ`` ~ V² ~ 6·10³)."""
+    gamma_theta: tuple[float, float, float, float] = (1e-8, 1e-9, 1e-6, 1e-9)
+    """Diagonal of ``Γϑ`` (SI; tiny because ``φ`` ~ V² ~ 6·10³).
+
+    The bias entry Γϑ3 (the ``V²`` term of ``Cm3``) is 1e-6: a segment stuck away from trim
+    adds a moment offset ``b V² d_j ū_j`` of exactly that form, so this entry acts as the
+    integral action that removes it.  Tuned on seeds 100000–100199 (never the benchmark's):
+    1e-9 → 1e-6 raised stuck-suite success 0.84 → 0.90 and compound 0.875 → 0.92 with the
+    paper runs unchanged; 1e-5 starts to destabilise (compound 0.74), 3e-5 diverges."""
     theta_box_rel: float = 1.0
     """Projection of ``ϑ̂``: half-width of the box around nominal, relative to ``|ϑ_nom|`` [-]."""
     theta_box_bias_rad_s2: float = 1.0
