@@ -13,7 +13,9 @@
 from __future__ import annotations
 
 import importlib
+import os
 import sys
+import traceback
 
 COMMANDS = {
     "demo": ("experiments.demo", "the reference policy on the paper scenario: metrics table and figures"),
@@ -52,8 +54,12 @@ def main(argv: list[str] | None = None) -> int:
     module = importlib.import_module(COMMANDS[name][0])
     try:
         return int(module.main(rest) or 0)
-    except (KeyError, ValueError) as exc:  # bad input from the command line: say what, not a traceback
-        print(f"otter-gym {name}: error: {exc}", file=sys.stderr)
+    except (KeyError, ValueError) as exc:  # bad input: say what, not a traceback (unless asked)
+        if os.environ.get("OTTER_GYM_TRACEBACK"):
+            raise
+        where = traceback.extract_tb(exc.__traceback__)[-1]
+        print(f"otter-gym {name}: error: {exc}\n  (raised at {where.filename}:{where.lineno}; "
+              "OTTER_GYM_TRACEBACK=1 shows the full traceback)", file=sys.stderr)  # fmt: skip
         return 2
     except KeyboardInterrupt:
         print(f"\notter-gym {name}: interrupted; finished results were already written", file=sys.stderr)

@@ -128,9 +128,22 @@ class ResidualPolicyVectorWrapper(VectorWrapper):
             raise ValueError(f"residual actions must be finite with shape ({self.num_envs}, 2), got {r.shape}")
         applied = np.clip(self._base + self.scale * np.clip(r, -1.0, 1.0), -1.0, 1.0)
         obs, reward, terminated, truncated, info = self.env.step(applied)
-        # sub-envs that ended last step were reset in this one (NEXT_STEP autoreset)
-        started = self._just_reset
+        done = terminated | truncated
+        same_step = "final_obs" in info
+        if same_step:
+            # SAME_STEP autoreset: this step's observation of a finished env is already its next
+            # episode's first; its last one is in final_obs.  The base policy is not asked about
+            # that last observation (its state has moved on to the new episode): the augmented
+            # final observation carries the base action applied in this step instead.
+            final = info["final_obs"].copy()
+            for i in np.flatnonzero(info["_final_obs"]):
+                final[i] = augment_observation(final[i], self._base[i])
+            info["final_obs"] = final
+            started = done
+        else:
+            # NEXT_STEP autoreset: sub-envs that ended last step were reset in this one
+            started = self._just_reset
         self._base = np.asarray(self.base_policy.predict(obs, episode_start=started)[0], dtype=np.float64)
-        self._just_reset = terminated | truncated
+        self._just_reset = np.zeros_like(done) if same_step else done
         info["applied_action"] = applied
         return augment_observation(obs, self._base), reward, terminated, truncated, info

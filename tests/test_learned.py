@@ -148,3 +148,30 @@ def test_validation_callback_writes_best_model(tmp_path):
     out = train(cfg)
     v = json.loads((out / "best" / "validation.json").read_text())
     assert 0.0 <= v["success"] <= 1.0 and v["timesteps"] >= 1024
+
+
+def test_residual_vector_wrapper_same_step_final_observations():
+    from gymnasium.vector import AutoresetMode
+
+    from baselines.learned.vec_adapter import Sb3VecEnv
+    from otter_gym.envs import TwinOtterPitchVectorEnv
+    from otter_gym.policies import PPCFTC
+    from otter_gym.wrappers import ResidualPolicyVectorWrapper
+
+    inner = TwinOtterPitchVectorEnv(4, scenario="standard", autoreset_mode=AutoresetMode.SAME_STEP)
+    venv = ResidualPolicyVectorWrapper(inner, PPCFTC(inner))
+    sb3 = Sb3VecEnv(venv)
+    sb3.set_options({"duration_s": 0.2})
+    obs = sb3.reset()
+    assert obs.shape == (4, 16)
+    finals = 0
+    for _ in range(25):
+        sb3.step_async(np.zeros((4, 2), dtype=np.float32))
+        obs, _, dones, infos = sb3.step_wait()
+        for i in np.flatnonzero(dones):
+            term = infos[i]["terminal_observation"]
+            assert term.shape == (16,) and venv.single_observation_space.contains(term)
+            assert infos[i]["TimeLimit.truncated"]
+            finals += 1
+        assert venv.observation_space.contains(obs)
+    assert finals == 4
