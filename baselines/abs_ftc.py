@@ -39,7 +39,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from otter_gym.policies.adaptive_core import second_step_jit, to_action_jit
+from otter_gym.policies.adaptive_core import make_kernels, second_step_jit, write_outputs_jit
 
 from ._adaptive import AdaptiveBaseline, AdaptiveCoreConfig
 
@@ -60,7 +60,6 @@ class AdaptiveBacksteppingFTCConfig(AdaptiveCoreConfig):
 
 K_K1, K_C = range(2)
 N_K = 2
-D_Z1, D_Z2, D_ALPHA1, D_ALPHA1_DOT, D_U, D_V, D_GAMMA1, D_GAMMA3 = range(8)
 
 
 def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
@@ -78,32 +77,11 @@ def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
         CNT[i, 1] += 1
     if sat:
         CNT[i, 2] += 1
-    a = to_action_jit(uc, kc)
-    out[i, 0] = a
-    out[i, 1] = a
-    D[i, D_Z1] = e
-    D[i, D_Z2] = z2
-    D[i, D_ALPHA1] = alpha1
-    D[i, D_ALPHA1_DOT] = alpha1_dot
-    D[i, D_U] = u
-    D[i, D_V] = v
-    D[i, D_GAMMA1] = 1.0
-    D[i, D_GAMMA3] = gamma3
+    write_outputs_jit(out, D, i, uc, kc, e, z2, alpha1, alpha1_dot, u, v, 1.0, gamma3)
 
 
 _step_jit = numba.njit(cache=True, inline="always")(_step_core)
-
-
-@numba.njit(cache=True)
-def _kernel_serial(obs, X, A, CNT, D, box, k, kc, out):
-    for i in range(obs.shape[0]):
-        _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
-
-
-@numba.njit(cache=True, parallel=True)
-def _kernel_parallel(obs, X, A, CNT, D, box, k, kc, out):
-    for i in numba.prange(obs.shape[0]):
-        _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
+_kernel_serial, _kernel_parallel = make_kernels(_step_jit)
 
 
 class AdaptiveBacksteppingFTC(AdaptiveBaseline):

@@ -55,7 +55,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from otter_gym.observation import ObsIndex
-from otter_gym.policies.adaptive_core import KC_DT, KC_EPS, second_step_jit, to_action_jit
+from otter_gym.policies.adaptive_core import KC_DT, KC_EPS, make_kernels, second_step_jit, write_outputs_jit
 
 from ._adaptive import AdaptiveBaseline, AdaptiveCoreConfig
 
@@ -116,7 +116,6 @@ N_X = 4
 K_K1, K_C, K_P0, K_PINF, K_L = range(5)
 N_K = 5
 # diagnostics
-D_Z1, D_Z2, D_ALPHA1, D_ALPHA1_DOT, D_U, D_V, D_GAMMA1, D_GAMMA3 = range(8)
 
 
 def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
@@ -153,32 +152,11 @@ def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
         CNT[i, 1] += 1
     if sat:
         CNT[i, 2] += 1
-    a = to_action_jit(uc, kc)
-    out[i, 0] = a
-    out[i, 1] = a
-    D[i, D_Z1] = z1
-    D[i, D_Z2] = z2
-    D[i, D_ALPHA1] = alpha1
-    D[i, D_ALPHA1_DOT] = alpha1_dot
-    D[i, D_U] = u
-    D[i, D_V] = v
-    D[i, D_GAMMA1] = gamma1
-    D[i, D_GAMMA3] = gamma3
+    write_outputs_jit(out, D, i, uc, kc, z1, z2, alpha1, alpha1_dot, u, v, gamma1, gamma3)
 
 
 _step_jit = numba.njit(cache=True, inline="always")(_step_core)
-
-
-@numba.njit(cache=True)
-def _kernel_serial(obs, X, A, CNT, D, box, k, kc, out):
-    for i in range(obs.shape[0]):
-        _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
-
-
-@numba.njit(cache=True, parallel=True)
-def _kernel_parallel(obs, X, A, CNT, D, box, k, kc, out):
-    for i in numba.prange(obs.shape[0]):
-        _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
+_kernel_serial, _kernel_parallel = make_kernels(_step_jit)
 
 
 class PPCClassic(AdaptiveBaseline):

@@ -177,6 +177,45 @@ def to_action(uc, kc):
 second_step_jit = numba.njit(cache=True, inline="always")(second_step)
 to_action_jit = numba.njit(cache=True, inline="always")(to_action)
 
+# the diagnostics columns every adaptive backstepping policy writes (D[:, :N_D_COMMON])
+D_Z1, D_Z2, D_ALPHA1, D_ALPHA1_DOT, D_U, D_V, D_GAMMA1, D_GAMMA3 = range(8)
+N_D_COMMON = 8
+
+
+@numba.njit(cache=True, inline="always")
+def write_outputs_jit(out, D, i, uc, kc, z1, z2, alpha1, alpha1_dot, u, v, gamma1, gamma3):
+    """The same normalised command on both segments, and the common diagnostics of entry ``i``."""
+    a = to_action_jit(uc, kc)
+    out[i, 0] = a
+    out[i, 1] = a
+    D[i, D_Z1] = z1
+    D[i, D_Z2] = z2
+    D[i, D_ALPHA1] = alpha1
+    D[i, D_ALPHA1_DOT] = alpha1_dot
+    D[i, D_U] = u
+    D[i, D_V] = v
+    D[i, D_GAMMA1] = gamma1
+    D[i, D_GAMMA3] = gamma3
+
+
+def make_kernels(step_jit):
+    """``(serial, parallel)`` batch kernels looping a policy's compiled per-entry ``step_jit``.
+
+    Every adaptive policy's per-entry step has the signature
+    ``step(obs, X, A, CNT, D, box, k, kc, out, i)``; entries are independent, so the parallel
+    kernel (``prange``) gives the same numbers as the serial one.
+    """
+
+    def serial(obs, X, A, CNT, D, box, k, kc, out):
+        for i in range(obs.shape[0]):
+            step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
+
+    def parallel(obs, X, A, CNT, D, box, k, kc, out):
+        for i in numba.prange(obs.shape[0]):
+            step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
+
+    return numba.njit(cache=True)(serial), numba.njit(cache=True, parallel=True)(parallel)
+
 
 class AdaptiveBackstepping(Policy):
     """Base class of the adaptive backstepping policies: the shared adaptive state and read-outs.

@@ -90,7 +90,16 @@ from ..performance import (
     global_initial_eta,
     performance_function_jit,
 )
-from .adaptive_core import KC_D2, KC_DT, KC_EPS, AdaptiveBackstepping, second_step_jit, to_action_jit
+from .adaptive_core import (
+    KC_D2,
+    KC_DT,
+    KC_EPS,
+    N_D_COMMON,
+    AdaptiveBackstepping,
+    make_kernels,
+    second_step_jit,
+    write_outputs_jit,
+)
 
 __all__ = ["PPCFTC", "PPCFTCConfig", "virtual_control"]
 
@@ -374,8 +383,8 @@ N_X = 7
 C_EXC_E, C_EXC_Z2, C_DET, C_SAT = 0, 1, 2, 3
 N_C = 4
 # diagnostics (values at the last call)
-D_Z1, D_Z2, D_ALPHA1, D_ALPHA1_DOT, D_U, D_UPPER, D_LOWER, D_V, D_GAMMA1, D_GAMMA3, D_WAIT = range(11)
-N_D = 11
+D_WAIT = N_D_COMMON  # after the common diagnostics columns of adaptive_core
+N_D = N_D_COMMON + 1
 
 # packed configuration of the first step, the boundaries and the monitor (the second step's
 # parameters are packed by ``adaptive_core.pack_core``)
@@ -474,33 +483,12 @@ def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
     X[i, X_SIGMA] = target + (sig - target) * math.exp(-dt / k[K_TAU_SIG])
     X[i, X_SAT] = 1.0 if sat else 0.0
     # output: the same normalised command on both segments
-    a = to_action_jit(uc, kc)
-    out[i, 0] = a
-    out[i, 1] = a
-    D[i, D_Z1] = z1
-    D[i, D_Z2] = z2
-    D[i, D_ALPHA1] = alpha1
-    D[i, D_ALPHA1_DOT] = alpha1_dot
-    D[i, D_U] = u
-    D[i, D_V] = v
-    D[i, D_GAMMA1] = gamma1
-    D[i, D_GAMMA3] = gamma3
+    write_outputs_jit(out, D, i, uc, kc, z1, z2, alpha1, alpha1_dot, u, v, gamma1, gamma3)
     D[i, D_WAIT] = 1.0 - sig
 
 
 _step_jit = numba.njit(cache=True, inline="always")(_step_core)
-
-
-@numba.njit(cache=True, parallel=True)
-def _control_kernel_parallel(obs, X, A, CNT, D, box, k, kc, out):
-    for i in numba.prange(obs.shape[0]):
-        _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
-
-
-@numba.njit(cache=True)
-def _control_kernel_serial(obs, X, A, CNT, D, box, k, kc, out):
-    for i in range(obs.shape[0]):
-        _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
+_control_kernel_serial, _control_kernel_parallel = make_kernels(_step_jit)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -623,7 +611,7 @@ class PPCFTC(AdaptiveBackstepping):
 
     @property
     def diagnostics(self) -> dict[str, NDArray[np.float64]]:
-        names = ("z1", "z2", "alpha1", "alpha1_dot", "u", "upper", "lower", "v", "gamma1", "gamma3", "wait")
+        names = ("z1", "z2", "alpha1", "alpha1_dot", "u", "v", "gamma1", "gamma3", "wait")
         out = {n: self._D[:, j].copy() for j, n in enumerate(names)}
         out["lower"], out["upper"] = self.own_bounds()
         return out
