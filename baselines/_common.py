@@ -13,6 +13,8 @@ from numpy.typing import NDArray
 from scipy.linalg import expm
 
 from otter_gym.dynamics import TwinOtterParams, linearize, trim
+from otter_gym.observation import ObsIndex
+from otter_gym.policies.base import Policy
 
 DEG = math.pi / 180.0
 
@@ -152,3 +154,57 @@ def discrete_margins(L: callable, dt: float, n: int = 20000) -> dict[str, float]
         gm = min(gms, key=lambda t: abs(t[0]))
         out["gain_margin_db"], out["phase_crossover_rad_s"] = float(gm[0]), float(gm[1])
     return out
+
+
+class TrimIntegralPolicy(Policy):
+    """What PID and LQR share: nominal trim feedforward at the current reference (plus the
+    inversion of θ̈r), saturation at the travel, and an integrator ``ξ`` of the pitch error with
+    back-calculation anti-windup and conditional integration (frozen outside the zone).
+
+    Subclasses call :meth:`_init_feedforward` in ``__init__`` and, in ``_act``, build their
+    command from :meth:`_feedforward` and pass it to :meth:`_saturate_and_integrate`.
+    """
+
+    stateful = True
+
+    def _init_feedforward(self, accel_feedforward: bool, tracking_time_s: float, integral_zone_rad: float) -> None:
+        p = self.plant.params
+        act = self.plant.actuator
+        self._trim = TrimTable(p)
+        self._dmin, self._dmax = act.min_deflection_rad, act.max_deflection_rad
+        self._b = p.b  # ρScCm4/(2Iy) < 0
+        self.accel_feedforward = accel_feedforward
+        self.tracking_time_s = tracking_time_s
+        self.integral_zone = integral_zone_rad
+        self._xi = np.zeros(0)
+
+    def _reset_state(self, n: int) -> None:
+        self._xi = np.zeros(n)
+
+    def _reset_entries(self, mask: NDArray[np.bool_], obs: NDArray[np.float64]) -> None:
+        self._xi[mask] = 0.0
+
+    def _feedforward(self, obs: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
+        """``(δ_ff, V_trim, α_trim)`` at the current reference (nominal model)."""
+        V = obs[:, ObsIndex.V]
+        Vt, at, ff = self._trim(obs[:, ObsIndex.THETA_REF])
+        if self.accel_feedforward:
+            Vs = np.maximum(V, 1.0)
+            ff = ff + obs[:, ObsIndex.THETA_REF_DDOT] / (self._b * Vs * Vs)
+        return ff, Vt, at
+
+    def _saturate_and_integrate(self, cmd: NDArray, e: NDArray, integral_gain: NDArray | float) -> NDArray:
+        """Clip ``cmd`` to the travel, advance ``ξ``; return the normalised action (N, 2).
+
+        Back-calculation: ``ξ̇ = e + (sat − cmd)/(g Tt)`` with ``g`` the integral gain of ``ξ`` in
+        ``cmd``; inside |e| < zone only (outside, neither e nor the bleed act, else the bleed
+        alone would wind ξ against the proportional term and hold it).
+        """
+        sat = np.clip(cmd, self._dmin, self._dmax)
+        g = np.asarray(integral_gain, dtype=np.float64)
+        if np.any(g != 0.0):
+            bleed = (sat - cmd) / (np.where(np.abs(g) > 1e-12, g, 1e-12) * self.tracking_time_s)
+            inside = np.abs(e) < self.integral_zone
+            self._xi = np.where(inside, self._xi + self.plant.dt * (e + bleed), self._xi)
+        a = self.plant.actuator.to_action(sat)
+        return np.stack([a, a], axis=-1)

@@ -70,11 +70,10 @@ from numpy.typing import NDArray
 from scipy.linalg import solve_discrete_are
 
 from otter_gym.observation import ObsIndex
-from otter_gym.policies.base import Policy
 
 from ._common import (
     DEG,
-    TrimTable,
+    TrimIntegralPolicy,
     check_bool,
     check_number,
     discrete_margins,
@@ -110,7 +109,7 @@ def lqr_design(theta_design: float, params, dt: float, Q: NDArray, R: NDArray) -
             "x_trim": x_trim, "u_trim": u_trim}  # fmt: skip
 
 
-class LQR(Policy):
+class LQR(TrimIntegralPolicy):
     """Discrete LQR (ZOH model at trim) with integral action, trim feedforward and anti-windup.
 
     Parameters (all keyword; acceptable deviations of Bryson's rule)
@@ -131,7 +130,6 @@ class LQR(Policy):
     integral_zone_deg : float, default 3.0, in (0, 90]
     """
 
-    stateful = True
 
     def __init__(
         self,
@@ -160,9 +158,11 @@ class LQR(Policy):
         self.Q = np.diag(1.0 / np.square(dev))
         self.R = np.array([[1.0 / umax**2]])
         self.schedule = check_bool("schedule", schedule)
-        self.accel_feedforward = check_bool("accel_feedforward", accel_feedforward)
-        self.tracking_time_s = check_number("tracking_time_s", tracking_time_s, 0.0, 100.0, low_open=True)
-        self.integral_zone = check_number("integral_zone_deg", integral_zone_deg, 0.0, 90.0, low_open=True) * DEG
+        self._init_feedforward(
+            check_bool("accel_feedforward", accel_feedforward),
+            check_number("tracking_time_s", tracking_time_s, 0.0, 100.0, low_open=True),
+            check_number("integral_zone_deg", integral_zone_deg, 0.0, 90.0, low_open=True) * DEG,
+        )
         p = self.plant.params
         self.design_alpha = check_number("design_alpha_deg", design_alpha_deg, -10.0, 15.0) * DEG
         self.design_theta = theta_at_alpha(self.design_alpha, p)
@@ -172,18 +172,6 @@ class LQR(Policy):
             gains = [lqr_design(th * DEG, p, self.plant.dt, self.Q, self.R)["K"][0] for th in SCHEDULE_GRID_DEG]
             self._sched_th = SCHEDULE_GRID_DEG * DEG
             self._sched_K = np.array(gains)  # (n_grid, 5)
-        self._trim = TrimTable(p)
-        act = self.plant.actuator
-        self._dmin, self._dmax = act.min_deflection_rad, act.max_deflection_rad
-        self._b = p.b
-        self._xi = np.zeros(0)
-
-    # -- Policy hooks ------------------------------------------------------------------------
-    def _reset_state(self, n: int) -> None:
-        self._xi = np.zeros(n)
-
-    def _reset_entries(self, mask: NDArray[np.bool_], obs: NDArray[np.float64]) -> None:
-        self._xi[mask] = 0.0
 
     def gains(self, theta_ref: NDArray[np.float64]) -> NDArray[np.float64]:
         """``K`` per entry, shape (N, 5): the design-point gain, or the schedule at θr."""
@@ -195,23 +183,13 @@ class LQR(Policy):
     def _act(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
         V = obs[:, ObsIndex.V]
         theta_r = obs[:, ObsIndex.THETA_REF]
-        Vt, at, dt_trim = self._trim(theta_r)
+        ff, Vt, at = self._feedforward(obs)
         e = obs[:, ObsIndex.THETA] - theta_r
         x = np.stack([V - Vt, obs[:, ObsIndex.ALPHA] - at, e, obs[:, ObsIndex.Q] - obs[:, ObsIndex.THETA_REF_DOT],
                       self._xi], axis=-1)  # fmt: skip
         K = self.gains(theta_r)
-        ff = dt_trim
-        if self.accel_feedforward:
-            Vs = np.maximum(V, 1.0)
-            ff = ff + obs[:, ObsIndex.THETA_REF_DDOT] / (self._b * Vs * Vs)
-        cmd = ff - np.einsum("nj,nj->n", K, x)
-        sat = np.clip(cmd, self._dmin, self._dmax)
-        k_xi = K[:, 4]
-        bleed = -(sat - cmd) / (np.where(np.abs(k_xi) > 1e-12, k_xi, 1e-12) * self.tracking_time_s)
-        inside = np.abs(e) < self.integral_zone
-        self._xi = np.where(inside, self._xi + self.plant.dt * (e + bleed), self._xi)
-        a = self.plant.actuator.to_action(sat)
-        return np.stack([a, a], axis=-1)
+        # u = ff − K x: the integral gain of ξ is −K[:, 4]
+        return self._saturate_and_integrate(ff - np.einsum("nj,nj->n", K, x), e, -K[:, 4])
 
     # -- design documentation ----------------------------------------------------------------
     def design_report(self) -> dict:

@@ -72,11 +72,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from otter_gym.observation import ObsIndex
-from otter_gym.policies.base import Policy
 
 from ._common import (
     DEG,
-    TrimTable,
+    TrimIntegralPolicy,
     check_bool,
     check_number,
     discrete_margins,
@@ -89,7 +88,7 @@ from ._common import (
 __all__ = ["PID"]
 
 
-class PID(Policy):
+class PID(TrimIntegralPolicy):
     """PID on pitch with rate-gyro derivative, back-calculation anti-windup, trim feedforward.
 
     Parameters
@@ -114,7 +113,6 @@ class PID(Policy):
         Trim angle of attack of the design point (sets V0 and the report's linear model).
     """
 
-    stateful = True
 
     def __init__(
         self,
@@ -139,48 +137,24 @@ class PID(Policy):
             self.tracking_time_s = float(min(max(tt, 10 * self.plant.dt), 100.0))
         else:
             self.tracking_time_s = check_number("tracking_time_s", tracking_time_s, 0.0, 100.0, low_open=True)
-        self.integral_zone = check_number("integral_zone_deg", integral_zone_deg, 0.0, 90.0, low_open=True) * DEG
-        self.accel_feedforward = check_bool("accel_feedforward", accel_feedforward)
+        zone = check_number("integral_zone_deg", integral_zone_deg, 0.0, 90.0, low_open=True) * DEG
+        self._init_feedforward(check_bool("accel_feedforward", accel_feedforward), self.tracking_time_s, zone)
         self.schedule_airspeed = check_bool("schedule_airspeed", schedule_airspeed)
         p = self.plant.params
         self.design_alpha = check_number("design_alpha_deg", design_alpha_deg, -10.0, 15.0) * DEG
         self.design_theta = theta_at_alpha(self.design_alpha, p)
-        self._trim = TrimTable(p)
         self.V0 = float(np.interp(self.design_theta, self._trim.grid, self._trim.V))
-        act = self.plant.actuator
-        self._dmin, self._dmax = act.min_deflection_rad, act.max_deflection_rad
-        self._b = p.b  # ρScCm4/(2Iy) < 0
-        self._xi = np.zeros(0)
-
-    # -- Policy hooks ------------------------------------------------------------------------
-    def _reset_state(self, n: int) -> None:
-        self._xi = np.zeros(n)
-
-    def _reset_entries(self, mask: NDArray[np.bool_], obs: NDArray[np.float64]) -> None:
-        self._xi[mask] = 0.0
 
     def _act(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
         V = obs[:, ObsIndex.V]
         e = obs[:, ObsIndex.THETA] - obs[:, ObsIndex.THETA_REF]
         edot = obs[:, ObsIndex.Q] - obs[:, ObsIndex.THETA_REF_DOT]
-        theta_r = obs[:, ObsIndex.THETA_REF]
-        ff = self._trim(theta_r)[2]
+        ff = self._feedforward(obs)[0]
         Vs = np.maximum(V, 1.0)
-        if self.accel_feedforward:
-            ff = ff + obs[:, ObsIndex.THETA_REF_DDOT] / (self._b * Vs * Vs)
         s = np.clip((self.V0 / Vs) ** 2, 0.5, 2.0) if self.schedule_airspeed else 1.0
         fb = self.kp * e + self.ki * self._xi + self.kd * edot
-        cmd = ff + s * fb
-        sat = np.clip(cmd, self._dmin, self._dmax)
-        if self.ki > 0.0:
-            # back-calculation (in the scaled loop the effective integral gain is s·Ki)
-            bleed = (sat - cmd) / (s * self.ki * self.tracking_time_s)
-            # conditional integration: outside the zone ξ is frozen (neither e nor the bleed act,
-            # otherwise the bleed alone would wind ξ against the proportional term and hold it)
-            inside = np.abs(e) < self.integral_zone
-            self._xi = np.where(inside, self._xi + self.plant.dt * (e + bleed), self._xi)
-        a = self.plant.actuator.to_action(sat)
-        return np.stack([a, a], axis=-1)
+        # in the scaled loop the integral gain of ξ is s·Ki
+        return self._saturate_and_integrate(ff + s * fb, e, s * self.ki)
 
     # -- design documentation ----------------------------------------------------------------
     def design_report(self) -> dict:

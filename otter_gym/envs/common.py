@@ -66,6 +66,32 @@ class PlantConfig:
         batch.load_episode(i, ep, rng, dryden)
 
 
+class PlantInfo:
+    """What a controller may read from either env: dt, the nominal model, the actuator."""
+
+    config: PlantConfig
+
+    @property
+    def dt(self) -> float:
+        """Control step [s]."""
+        return self.config.dt
+
+    @property
+    def params(self) -> TwinOtterParams:
+        """The *nominal* plant parameters (what a model-based controller may know)."""
+        return self.config.params
+
+    @property
+    def actuator(self) -> ActuatorParams:
+        """Actuator travel, rate limit and lag (known to the designer)."""
+        return self.config.actuator
+
+    @property
+    def scenario(self) -> Scenario:
+        """The scenario suite episodes are drawn from (for logging; controllers must not use it)."""
+        return self.config.scenario
+
+
 def active_faults(ep: EpisodeSpec, t: float) -> list[dict]:
     """The faults of ``ep`` whose onset has passed at time ``t`` (the dict form of API.md)."""
     return [f.to_dict() for f in sorted(ep.faults, key=lambda f: f.onset_s) if f.onset_s <= t]

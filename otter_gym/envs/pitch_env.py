@@ -11,12 +11,12 @@ from gymnasium import spaces
 
 from ..scenarios import EpisodeSpec, LossOfControlLimits, Scenario
 from . import kernel as K
-from .common import DEFAULT_REWARD_WEIGHTS, PlantConfig, active_faults, loss_reason
+from .common import DEFAULT_REWARD_WEIGHTS, PlantConfig, PlantInfo, active_faults, loss_reason
 
 DEG = math.pi / 180.0
 
 
-class TwinOtterPitchEnv(gym.Env):
+class TwinOtterPitchEnv(PlantInfo, gym.Env):
     r"""Pitch-attitude tracking for a Twin Otter with randomized elevator faults.
 
     ## Description
@@ -138,26 +138,6 @@ class TwinOtterPitchEnv(gym.Env):
         self._renderer = None
         self._history: list[np.ndarray] = []
         self._human_every = max(1, round(1.0 / (self.config.dt * self.metadata["render_fps"])))
-
-    # -- what the controllers may read -----------------------------------------------------
-    @property
-    def dt(self) -> float:
-        """Control step [s]."""
-        return self.config.dt
-
-    @property
-    def params(self):
-        """The *nominal* plant parameters (what a model-based controller may know)."""
-        return self.config.params
-
-    @property
-    def actuator(self):
-        """Actuator travel, rate limit and lag (known to the designer)."""
-        return self.config.actuator
-
-    @property
-    def scenario(self) -> Scenario:
-        return self.config.scenario
 
     # -- gymnasium API ------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):

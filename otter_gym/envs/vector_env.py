@@ -12,7 +12,7 @@ from gymnasium.vector.utils import batch_space
 
 from ..scenarios import EpisodeSpec, LossOfControlLimits, Scenario
 from . import kernel as K
-from .common import DEFAULT_REWARD_WEIGHTS, PlantConfig, active_faults
+from .common import DEFAULT_REWARD_WEIGHTS, PlantConfig, PlantInfo, active_faults
 
 _INFO_SCALARS = {
     "time": K.O_TIME,
@@ -24,7 +24,7 @@ _INFO_SCALARS = {
 }
 
 
-class TwinOtterPitchVectorEnv(VectorEnv):
+class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
     """N Twin Otters advanced by one compiled call per step (numba, parallel over cores).
 
     Each sub-environment ``i`` has its own generator, seeded ``seed + i`` by
@@ -97,23 +97,6 @@ class TwinOtterPitchVectorEnv(VectorEnv):
         self._autoreset = np.zeros(n, dtype=np.bool_)
         self._started = False
         self._true = np.ones(n, dtype=np.bool_)
-
-    # -- what the controllers may read (same as the single env) --------------------------------
-    @property
-    def dt(self) -> float:
-        return self.config.dt
-
-    @property
-    def params(self):
-        return self.config.params
-
-    @property
-    def actuator(self):
-        return self.config.actuator
-
-    @property
-    def scenario(self) -> Scenario:
-        return self.config.scenario
 
     # -- gymnasium API ------------------------------------------------------------------------
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
