@@ -103,9 +103,29 @@ class Job:
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
+def policy_variants(name: str) -> list[str]:
+    """``["ppo@0", "ppo@1", ...]`` for a learned policy (one per shipped training seed), else ``[name]``."""
+    import baselines
+
+    obj = baselines.resolve(name.split("@")[0])
+    if "@" in name or not hasattr(obj, "algo"):
+        return [name]
+    from baselines.learned import shipped_seeds
+
+    return [f"{name}@{k}" for k in shipped_seeds(obj.algo)]
+
+
+def make_policy(spec: str, env):
+    """``baselines.make`` for ``name`` or ``name@seed`` (a learned policy's training seed)."""
+    import baselines
+
+    name, _, seed = spec.partition("@")
+    return baselines.make(name, env, seed=int(seed)) if seed else baselines.make(name, env)
+
+
 def plan_jobs(cfg: BenchmarkConfig, policies: Iterable[str]) -> list[Job]:
     jobs = []
-    for policy in policies:
+    for policy in (v for p in policies for v in policy_variants(p)):
         for suite in cfg.suites:
             if suite == "paper":
                 jobs += [Job(policy, suite, TEST_SEEDS[suite], 1, (("initial_error_deg", e0),))
@@ -135,11 +155,10 @@ def load_job(cfg: BenchmarkConfig, job: Job) -> list[dict] | None:
 
 def run_job(job: Job, cfg: BenchmarkConfig) -> str:
     """Score one job and write it atomically; returns the file written."""
-    import baselines
     from otter_gym.evaluation import evaluate
 
     t0 = time.perf_counter()
-    results = evaluate(lambda env: baselines.make(job.policy, env), job.suite, job.episodes, job.first_seed,
+    results = evaluate(lambda env: make_policy(job.policy, env), job.suite, job.episodes, job.first_seed,
                        num_envs=job.episodes, options=dict(job.options) or None, progress=False)  # fmt: skip
     for r in results:
         r.update(dict(job.options))
@@ -149,10 +168,13 @@ def run_job(job: Job, cfg: BenchmarkConfig) -> str:
     return str(path)
 
 
+WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+"""Each worker computes on one thread: the parallelism is across jobs.  (Two workers whose torch
+and numba thread pools spin-wait on each other's cores ran a one-episode job 30× slower.)"""
+
+
 def _worker_init() -> None:
-    # each worker runs the kernel on one thread: the parallelism is across jobs
-    os.environ["NUMBA_NUM_THREADS"] = "1"
-    os.environ.setdefault("MPLBACKEND", "Agg")
+    os.environ.update(WORKER_ENV)
 
 
 def run_jobs(cfg: BenchmarkConfig, jobs: list[Job], progress: bool = True) -> list[Job]:
@@ -168,7 +190,7 @@ def run_jobs(cfg: BenchmarkConfig, jobs: list[Job], progress: bool = True) -> li
         import ray
 
         ray.init(address=cfg.ray_address, ignore_reinit_error=True, include_dashboard=False,
-                 runtime_env={"env_vars": {"NUMBA_NUM_THREADS": "1"}})  # fmt: skip
+                 runtime_env={"env_vars": WORKER_ENV})  # fmt: skip
         remote = ray.remote(num_cpus=1)(run_job)
         pending = {remote.remote(j, cfg): j for j in todo}
         while pending:
@@ -202,20 +224,38 @@ def run_jobs(cfg: BenchmarkConfig, jobs: list[Job], progress: bool = True) -> li
 
 
 def aggregate(cfg: BenchmarkConfig, jobs: list[Job]) -> dict:
-    """Per policy × suite: mean and 95 % CI of every metric, plus the raw episodes."""
+    """Per policy × suite: mean and 95 % CI of every metric, plus the raw episodes.
+
+    A learned policy's training seeds (``ppo@0``, ``ppo@1``, ...) are pooled under its name:
+    the mean is over all their episodes, the interval is the Student-t interval of the
+    per-seed means (so it shows the spread over training seeds), and ``per_seed`` keeps each
+    seed's own mean.
+    """
     raw: dict[str, dict[str, list[dict]]] = {}
     for j in jobs:
         res = load_job(cfg, j)
         if res is None:
             raise RuntimeError(f"job {j.key} has no result; run the benchmark to completion first")
-        raw.setdefault(j.policy, {}).setdefault(j.suite, []).extend(res)
+        name, _, seed = j.policy.partition("@")
+        for r in res:
+            r.setdefault("training_seed", int(seed) if seed else None)
+        raw.setdefault(name, {}).setdefault(j.suite, []).extend(res)
     summary: dict = {}
     for policy, suites in raw.items():
         for suite, res in suites.items():
-            cell = {"episodes": len(res)}
+            seeds = sorted({r["training_seed"] for r in res if r["training_seed"] is not None})
+            cell: dict = {"episodes": len(res), "training_seeds": seeds}
             for metric, _ in TABLE_METRICS:
                 vals = [math.nan if r[metric] is None else r[metric] for r in res]
-                cell[metric] = confidence_interval(vals, binary=metric in BINARY_METRICS)
+                if seeds:
+                    per_seed = [float(np.nanmean([math.nan if r[metric] is None else r[metric]
+                                                  for r in res if r["training_seed"] == s])) for s in seeds]  # fmt: skip
+                    pooled = float(np.nanmean(vals)) if np.isfinite(vals).any() else math.nan
+                    _, lo, hi = confidence_interval(per_seed)
+                    cell[metric] = (pooled, lo, hi)
+                    cell.setdefault("per_seed", {})[metric] = per_seed
+                else:
+                    cell[metric] = confidence_interval(vals, binary=metric in BINARY_METRICS)
             summary.setdefault(policy, {})[suite] = cell
     return {"summary": summary, "raw": raw}
 
@@ -236,7 +276,14 @@ def tables(cfg: BenchmarkConfig, agg: dict) -> tuple[str, str]:
                 cs.append(f"{mean:.6g}")
             rows_md.append(md)
             rows_csv.append(cs)
-    return markdown_table(header, rows_md), csv_text(header, rows_csv)
+    md = markdown_table(header, rows_md)
+    seeded = [(p, s, c) for p, suites in agg["summary"].items() for s, c in suites.items() if c["training_seeds"]]
+    if seeded:
+        seeds = seeded[0][2]["training_seeds"]
+        rows = [[p, s] + [f"{v:.3g}" for v in c["per_seed"]["success"]] for p, s, c in seeded]
+        md += "\n\nLearned policies, success rate per training seed:\n\n" + markdown_table(
+            ["policy", "suite"] + [f"seed {k}" for k in seeds], rows)
+    return md, csv_text(header, rows_csv)
 
 
 def make_plots(cfg: BenchmarkConfig, agg: dict) -> list[Path]:
@@ -387,7 +434,8 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(cfg.out)
     cmd = "otter-gym benchmark " + " ".join(argv if argv is not None else os.sys.argv[1:])
     header = (f"Generated by `{cmd.strip()}`; {cfg.episodes} episodes per suite (paper: its six initial errors), "
-              f"seeds {TEST_SEEDS}; mean [95 % CI] (Wilson for rates, Student-t otherwise). Scored envelope: "
+              f"seeds {TEST_SEEDS}; mean [95 % CI] (Wilson for rates, Student-t otherwise; learned policies: all "
+              "episodes of their 3 training seeds, interval over the seeds' means). Scored envelope: "
               "final ±0.5°, fault relaxation to ±2° (SCORING.md).\n\n")  # fmt: skip
     atomic_write_text(out / "results.md", header + md + "\n")
     atomic_write_text(out / "results.csv", csv)
