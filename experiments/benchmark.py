@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from otter_gym.scoring import BINARY_METRICS, confidence_interval
+from otter_gym.scoring import BINARY_METRICS, confidence_interval, metric_bounds
 
 from .common import atomic_write_json, atomic_write_text, csv_text, markdown_table, provenance
 
@@ -223,6 +223,12 @@ def run_jobs(cfg: BenchmarkConfig, jobs: list[Job], progress: bool = True) -> li
     return todo
 
 
+def _finite_mean(values) -> float:
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if len(v) else math.nan
+
+
 def aggregate(cfg: BenchmarkConfig, jobs: list[Job]) -> dict:
     """Per policy × suite: mean and 95 % CI of every metric, plus the raw episodes.
 
@@ -248,16 +254,41 @@ def aggregate(cfg: BenchmarkConfig, jobs: list[Job]) -> dict:
             for metric, _ in TABLE_METRICS:
                 vals = [math.nan if r[metric] is None else r[metric] for r in res]
                 if seeds:
-                    per_seed = [float(np.nanmean([math.nan if r[metric] is None else r[metric]
-                                                  for r in res if r["training_seed"] == s])) for s in seeds]  # fmt: skip
-                    pooled = float(np.nanmean(vals)) if np.isfinite(vals).any() else math.nan
-                    _, lo, hi = confidence_interval(per_seed)
+                    per_seed = [_finite_mean([v for v, r in zip(vals, res) if r["training_seed"] == s]) for s in seeds]
+                    pooled = _finite_mean(vals)
+                    _, lo, hi = confidence_interval(per_seed, bounds=metric_bounds(metric))
                     cell[metric] = (pooled, lo, hi)
                     cell.setdefault("per_seed", {})[metric] = per_seed
                 else:
-                    cell[metric] = confidence_interval(vals, binary=metric in BINARY_METRICS)
+                    cell[metric] = confidence_interval(vals, binary=metric in BINARY_METRICS,
+                                                       bounds=metric_bounds(metric))
             summary.setdefault(policy, {})[suite] = cell
     return {"summary": summary, "raw": raw}
+
+
+HEADLINE_FAULT_METRICS = (("iae_deg_s", "IAE [° s]"), ("post_fault_peak_deg", "post-fault peak [°]"),
+                          ("chatter_seg1_rad", "chatter [rad]"))  # fmt: skip
+
+
+def _cell(c: tuple[float, float, float], digits: int = 3) -> str:
+    mean, lo, hi = c
+    return "—" if math.isnan(mean) else f"{mean:.{digits}g} [{lo:.{digits}g}, {hi:.{digits}g}]"
+
+
+def headline_tables(cfg: BenchmarkConfig, agg: dict) -> str:
+    """Success rate per policy × suite, then IAE, post-fault peak and chatter on the fault suites."""
+    summ = agg["summary"]
+    suites = [s for s in cfg.suites if any(s in summ[p] for p in summ)]
+    rows = [[p] + [_cell(summ[p][s]["success"]) if s in summ[p] else "—" for s in suites] for p in summ]
+    md = "Success rate (no step outside the envelope, no loss of control), mean [95 % CI]:\n\n"
+    md += markdown_table(["policy", *suites], rows)
+    fault_suites = [s for s in suites if s in ("loe", "stuck", "compound")]
+    if fault_suites:
+        header = ["policy"] + [f"{s}: {label}" for s in fault_suites for _, label in HEADLINE_FAULT_METRICS]
+        rows = [[p] + [_cell(summ[p][s][m]) if s in summ[p] else "—" for s in fault_suites
+                       for m, _ in HEADLINE_FAULT_METRICS] for p in summ]  # fmt: skip
+        md += "\n\nOn the fault suites (lower is better), mean [95 % CI]:\n\n" + markdown_table(header, rows)
+    return md
 
 
 def tables(cfg: BenchmarkConfig, agg: dict) -> tuple[str, str]:
@@ -271,9 +302,8 @@ def tables(cfg: BenchmarkConfig, agg: dict) -> tuple[str, str]:
             md = [policy, suite, cell["episodes"]]
             cs = [policy, suite, cell["episodes"]]
             for metric, _ in TABLE_METRICS:
-                mean, lo, hi = cell[metric]
-                md.append("—" if math.isnan(mean) else f"{mean:.3g} [{lo:.3g}, {hi:.3g}]")
-                cs.append(f"{mean:.6g}")
+                md.append(_cell(cell[metric]))
+                cs.append(f"{cell[metric][0]:.6g}")
             rows_md.append(md)
             rows_csv.append(cs)
     md = markdown_table(header, rows_md)
@@ -437,13 +467,15 @@ def main(argv: list[str] | None = None) -> int:
               f"seeds {TEST_SEEDS}; mean [95 % CI] (Wilson for rates, Student-t otherwise; learned policies: all "
               "episodes of their 3 training seeds, interval over the seeds' means). Scored envelope: "
               "final ±0.5°, fault relaxation to ±2° (SCORING.md).\n\n")  # fmt: skip
-    atomic_write_text(out / "results.md", header + md + "\n")
+    atomic_write_text(out / "results.md", header + headline_tables(cfg, agg) + "\n\nAll metrics:\n\n" + md + "\n")
     atomic_write_text(out / "results.csv", csv)
     atomic_write_json(out / "results.json", {"config": asdict(cfg), **provenance(), "summary": agg["summary"],
                                              "raw": agg["raw"]})  # fmt: skip
-    print(header + md)
+    headline = headline_tables(cfg, agg)
+    print(header + headline + "\n\nAll metrics:\n\n" + md)
     if args.readme:
-        update_readme(Path(args.readme), header + md)
+        full = f"<details><summary>All metrics, every policy and suite</summary>\n\n{md}\n\n</details>"
+        update_readme(Path(args.readme), header + headline + "\n\n" + full)
         print(f"updated the benchmark table in {args.readme}")
     print(f"\n{len(ran)} of {len(jobs)} jobs computed in {time.perf_counter() - t0:.1f} s (the rest from cache)")
     if cfg.plots:

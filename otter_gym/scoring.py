@@ -19,7 +19,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["BINARY_METRICS", "METRICS", "EpisodeRecord", "confidence_interval", "score_episode", "summarize"]
+__all__ = [
+    "BINARY_METRICS",
+    "METRICS",
+    "UNIT_INTERVAL_METRICS",
+    "EpisodeRecord",
+    "confidence_interval",
+    "metric_bounds",
+    "score_episode",
+    "summarize",
+]
 
 DEG = math.pi / 180.0
 POST_FAULT_WINDOW_S = 3.0
@@ -123,8 +132,18 @@ BINARY_METRICS = ("success", "loss_of_control")
 """Metrics that are 0/1 per episode: their intervals are Wilson score intervals."""
 
 
-def confidence_interval(values, confidence: float = 0.95, binary: bool = False) -> tuple[float, float, float]:
-    """``(mean, low, high)`` of the finite ``values``: Student-t, or Wilson for 0/1 data."""
+UNIT_INTERVAL_METRICS = ("success", "loss_of_control", "violation_fraction", "saturation_fraction")
+"""Metrics that are shares in [0, 1]; every other metric is ≥ 0."""
+
+
+def confidence_interval(
+    values, confidence: float = 0.95, binary: bool = False, bounds: tuple[float, float] = (-math.inf, math.inf)
+) -> tuple[float, float, float]:
+    """``(mean, low, high)`` of the finite ``values``: Student-t, or Wilson for 0/1 data.
+
+    The interval is truncated to ``bounds``, the range the quantity can take (a share cannot
+    be below 0 however few the samples).
+    """
     from scipy import stats
 
     v = np.asarray(values, dtype=np.float64)
@@ -134,17 +153,24 @@ def confidence_interval(values, confidence: float = 0.95, binary: bool = False) 
     mean = float(v.mean())
     if binary:
         ci = stats.binomtest(round(v.sum()), len(v)).proportion_ci(confidence, method="wilson")
-        return (mean, float(ci.low), float(ci.high))
-    if len(v) == 1 or v.std() == 0:
-        return (mean, mean, mean)
-    half = float(stats.t.ppf(0.5 + confidence / 2, len(v) - 1) * v.std(ddof=1) / math.sqrt(len(v)))
-    return (mean, mean - half, mean + half)
+        lo, hi = float(ci.low), float(ci.high)
+    elif len(v) == 1 or v.std() == 0:
+        lo = hi = mean
+    else:
+        half = float(stats.t.ppf(0.5 + confidence / 2, len(v) - 1) * v.std(ddof=1) / math.sqrt(len(v)))
+        lo, hi = mean - half, mean + half
+    return (mean, max(lo, bounds[0]), min(hi, bounds[1]))
+
+
+def metric_bounds(name: str) -> tuple[float, float]:
+    """The range a metric can take: [0, 1] for shares, [0, ∞) otherwise."""
+    return (0.0, 1.0) if name in UNIT_INTERVAL_METRICS else (0.0, math.inf)
 
 
 def summarize(results: list[dict], confidence: float = 0.95) -> dict[str, tuple[float, float, float]]:
     """``{metric: (mean, ci_low, ci_high)}`` over episodes (:func:`confidence_interval`)."""
     return {
         name: confidence_interval([r.get(name, math.nan) for r in results if r.get(name) is not None], confidence,
-                                  binary=name in BINARY_METRICS)
+                                  binary=name in BINARY_METRICS, bounds=metric_bounds(name))
         for name in METRICS
     }
