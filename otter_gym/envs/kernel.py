@@ -22,7 +22,6 @@ buffer (:attr:`PlantBatch.noise`), refilled in chunks; the kernel only reads the
 from __future__ import annotations
 
 import math
-import os
 import threading
 
 import numba
@@ -159,8 +158,8 @@ def _make_step_kernel(parallel: bool):
         for i in loop(n):
             if not active[i]:
                 continue
-            a1 = action[i, 0]
-            a2 = action[i, 1]
+            a1 = min(max(action[i, 0], -1.0), 1.0)  # out-of-range finite actions are clipped
+            a2 = min(max(action[i, 1], -1.0), 1.0)
             c1 = a1 * dmax if a1 >= 0.0 else -a1 * dmin
             c2 = a2 * dmax if a2 >= 0.0 else -a2 * dmin
             V = F[i, S_V]
@@ -257,15 +256,13 @@ def _make_step_kernel(parallel: bool):
 _step_serial = numba.njit(cache=True)(_make_step_kernel(False))
 _step_parallel = numba.njit(cache=True, parallel=True)(_make_step_kernel(True))
 
-# Threading layer for the parallel kernel.  GNU OpenMP (numba's default pick here) spin-waits
-# between parallel regions; when another process holds a core (a second benchmark job, a
-# training run, a test worker) every step then stalls for a scheduler time slice and the
-# parallel kernel runs several times slower than the serial one (measured: 6-7 ms against
-# 2 ms per N=4096 step).  numba's own "workqueue" layer sleeps instead and degrades gracefully.
-# It is not re-entrant across Python threads, hence the lock.  An explicit
-# NUMBA_THREADING_LAYER in the environment wins.
-if "NUMBA_THREADING_LAYER" not in os.environ:
-    numba.config.THREADING_LAYER = "workqueue"
+# Threading layer: numba's default choice (GNU OpenMP here) is the fastest on an idle machine
+# (N = 4096: 6.4-6.6 M steps/s against 4.0 for numba's "workqueue" layer, measured in one run).
+# OpenMP threads spin-wait between parallel regions, so when other processes load the cores
+# the parallel kernel can fall far behind (seen: 6-8 ms per N = 4096 step with two other busy
+# processes); there set NUMBA_THREADING_LAYER=workqueue, or NUMBA_NUM_THREADS=1 as the benchmark
+# runner's workers do.  The lock makes the kernel safe to call from several Python threads
+# whichever layer is in use (workqueue is not re-entrant).
 _PARALLEL_LOCK = threading.Lock()
 
 
@@ -387,6 +384,17 @@ class PlantBatch:
                 self._step(*args)
         else:
             self._step(*args)
+
+    def stepper(self, active, action, obs, info, reward, terminated, truncated):
+        """A zero-argument :meth:`step` over fixed buffers (the single env's hot path: binding the
+        23 kernel arguments once saves a third of its Python overhead)."""
+        import functools
+
+        if self._step is _step_parallel:
+            return lambda: self.step(active, action, obs, info, reward, terminated, truncated)
+        return functools.partial(self._step, active, action, self.F, self.C, self.CN, self.R, self.FA, self.I,
+                                 self.NB, self.phys, self.d, self.act, self.dt, self.substeps, self.limits,
+                                 self.weights, OBS_LOW, OBS_HIGH, obs, info, reward, terminated, truncated)  # fmt: skip
 
     def observe(self, mask, obs, info) -> None:
         """Observation and info of the masked aircraft at their current time (after a reset)."""

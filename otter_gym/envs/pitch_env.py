@@ -133,6 +133,9 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
         self._reward = np.zeros(1)
         self._term = np.zeros(1, dtype=np.bool_)
         self._trunc = np.zeros(1, dtype=np.bool_)
+        self._action = np.zeros((1, 2))
+        self._step = self._batch.stepper(self._active, self._action, self._obs, self._info, self._reward,
+                                         self._term, self._trunc)  # fmt: skip
         self.episode: EpisodeSpec | None = None
         self._faults: list[dict] = []
         self._renderer = None
@@ -161,12 +164,14 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (2,):
             raise ValueError(f"action must have shape (2,) (one command per elevator segment), got {a.shape}")
-        if not (math.isfinite(a[0]) and math.isfinite(a[1])):
+        a0, a1 = float(a[0]), float(a[1])
+        if not (math.isfinite(a0) and math.isfinite(a1)):
             raise ValueError(f"action must be finite, got {action!r}")
-        a = np.clip(a, -1.0, 1.0).reshape(1, 2)
+        self._action[0, 0] = a0  # the kernel clips to [-1, 1]
+        self._action[0, 1] = a1
         if self._batch.I[0, K.I_NOISE_IDX] >= K.NOISE_CHUNK:
             self._batch.refill(0, self.np_random)
-        self._batch.step(self._active, a, self._obs, self._info, self._reward, self._term, self._trunc)
+        self._step()
         if self._info[0, K.O_FAULT_EVENT]:
             self._faults = active_faults(self.episode, self._info[0, K.O_TIME])
         self._record()
@@ -214,4 +219,10 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
     def __getstate__(self):
         state = self.__dict__.copy()
         state["_renderer"] = None  # matplotlib figures do not pickle; re-created on demand
+        del state["_step"]  # bound to this object's buffers; rebuilt on unpickling
         return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._step = self._batch.stepper(self._active, self._action, self._obs, self._info, self._reward,
+                                         self._term, self._trunc)  # fmt: skip

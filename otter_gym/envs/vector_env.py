@@ -152,8 +152,7 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
         if not np.isfinite(a).all():
             bad = np.flatnonzero(~np.isfinite(a).all(axis=1))
             raise ValueError(f"actions must be finite; non-finite rows: {bad[:10].tolist()}")
-        a = np.clip(a, -1.0, 1.0)
-        batch = self._batch
+        batch = self._batch  # (the kernel clips out-of-range actions to [-1, 1])
         for i in batch.needs_refill():
             batch.refill(int(i), self._rngs[i])
         resetting = self._autoreset
