@@ -177,6 +177,8 @@ def run(cfg: SpeedConfig) -> dict:
         res["closed_loop"] = bench_closed_loop(cfg)
     if cfg.ppo:
         res["ppo"] = bench_ppo(cfg)
+        # how much of the DummyVecEnv PPO loop our env's steps take (the rest is SB3 and torch)
+        res["ppo"]["env_share_of_dummy_loop"] = res["ppo"]["otter_fps"] * res["single"]["otter_step_us"] * 1e-6
     res["machine"] = {"python": platform.python_version(), "processor": platform.processor(),
                       "numpy": np.__version__, "gymnasium": gym.__version__}  # fmt: skip
     cfg.results = res
@@ -209,6 +211,7 @@ def report(res: dict) -> str:
         p = res["ppo"]
         lines.append(f"| SB3 PPO training, frames/s (DummyVecEnv × 8) | {p['otter_fps']:.0f} | Pendulum-v1 "
                      f"{p['pendulum_fps']:.0f} | {p['ratio_otter_over_pendulum']:.2f}× Pendulum's rate |")  # fmt: skip
+        lines.append(f"| share of that PPO loop spent in our env's steps | {p['env_share_of_dummy_loop']:.1%} | | |")
         lines.append(f"| SB3 PPO training, frames/s (native vector env × 8) | {p['otter_native_vector_fps']:.0f} | "
                      f"Pendulum-v1 {p['pendulum_fps']:.0f} | {p['ratio_native_over_pendulum']:.2f}× Pendulum's rate |")
     return "\n".join(lines)
