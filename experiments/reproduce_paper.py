@@ -126,8 +126,8 @@ def figures_5_to_9(run: dict, out: Path) -> list[Path]:
         ax.plot(t, run["error"] / DEG, "k", lw=1.2, label="e = θ − θr")
         _fault_lines(ax, run)
         if lim:
-            sel = (t >= lim[0]) & (t <= lim[1])
-            span = max(0.6, 1.2 * np.max(np.abs(run["bound_upper"][sel])) / DEG)
+            sel = (t >= lim[0]) & (t <= lim[1])  # empty if the run ended (loss of control) before
+            span = max(0.6, 1.2 * np.max(np.abs(run["bound_upper"][sel]), initial=0.0) / DEG)
             ax.set_xlim(*lim)
             ax.set_ylim(-span, span)
             ax.set_title("zoom at the fault")
