@@ -28,16 +28,9 @@ DEG = math.pi / 180
 P = TwinOtterParams()
 
 
-def _known_answers() -> dict:
-    here = Path(__file__).resolve()
-    for base in (here.parents[1].parent / "shared", here.parents[1] / "shared", here.parent / "data"):
-        f = base / "data" / "plant_known_answers.json" if base.name == "shared" else base / "plant_known_answers.json"
-        if f.exists():
-            return json.loads(f.read_text())
-    pytest.skip("plant_known_answers.json not found beside the repository")
-
-
-KA = _known_answers()
+# derivatives, trims and a trajectory computed by an implementation independent of this one
+# (a copy of shared/data/plant_known_answers.json, so the tests run from any clone)
+KA = json.loads((Path(__file__).resolve().parent / "data" / "plant_known_answers.json").read_text())
 
 
 def test_derivatives_match_independent_implementation():
