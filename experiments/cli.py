@@ -58,7 +58,8 @@ def main(argv: list[str] | None = None) -> int:
         if os.environ.get("OTTER_GYM_TRACEBACK"):
             raise
         where = traceback.extract_tb(exc.__traceback__)[-1]
-        print(f"otter-gym {name}: error: {exc}\n  (raised at {where.filename}:{where.lineno}; "
+        message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc  # KeyError's str() adds quotes
+        print(f"otter-gym {name}: error: {message}\n  (raised at {where.filename}:{where.lineno}; "
               "OTTER_GYM_TRACEBACK=1 shows the full traceback)", file=sys.stderr)  # fmt: skip
         return 2
     except KeyboardInterrupt:

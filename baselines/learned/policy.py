@@ -62,7 +62,18 @@ class _Normalizer:
         return np.clip((obs - self.mean) / self.std, -self.clip, self.clip).astype(np.float32)
 
 
+def _sb3_installed() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("stable_baselines3") is not None
+
+
 def _load_model(folder: Path):
+    if not _sb3_installed():
+        raise ImportError(
+            "learned policies need Stable-Baselines3 and PyTorch: install a CPU-only torch first "
+            "(pip install torch==2.13.0 here), then pip install -e '.[rl]'"
+        )
     from stable_baselines3 import PPO
 
     path = folder / "model.zip"
@@ -85,8 +96,8 @@ class LearnedPolicy(Policy):
 
     @classmethod
     def is_available(cls) -> bool:
-        """True when a shipped model exists (used by ``baselines.available()``)."""
-        return bool(shipped_seeds(cls.algo))
+        """True when Stable-Baselines3 is installed and a shipped model exists (``baselines.available()``)."""
+        return _sb3_installed() and bool(shipped_seeds(cls.algo))
 
     def __init__(self, env, seed: int = 0, folder: str | Path | None = None, model=None, normalizer=None):
         super().__init__(env)
@@ -107,7 +118,7 @@ class ResidualLearnedPolicy(Policy):
     algo = "ppo-residual"
     @classmethod
     def is_available(cls) -> bool:
-        return bool(shipped_seeds(cls.algo))
+        return _sb3_installed() and bool(shipped_seeds(cls.algo))
 
     def __init__(self, env, seed: int = 0, folder: str | Path | None = None, model=None, normalizer=None,
                  scale: float | None = None, base=None):  # fmt: skip
