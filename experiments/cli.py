@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     module = importlib.import_module(COMMANDS[name][0])
     try:
         return int(module.main(rest) or 0)
-    except (KeyError, ValueError) as exc:  # bad input: say what, not a traceback (unless asked)
+    except (KeyError, ValueError, ImportError, FileNotFoundError) as exc:  # bad input or set-up: say what
         if os.environ.get("OTTER_GYM_TRACEBACK"):
             raise
         where = traceback.extract_tb(exc.__traceback__)[-1]
