@@ -24,15 +24,11 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["FAULT_KINDS", "STUCK_TRIM_RANGE_DEG", "FaultSpec", "fault_from_dict", "pack_faults"]
+__all__ = ["FAULT_KINDS", "FaultSpec", "fault_from_dict", "pack_faults"]
 
 DEG = math.pi / 180.0
 FAULT_KINDS = ("loe", "stuck", "float")
 _KIND_CODE = {"loe": 1, "stuck": 2, "float": 3}
-
-STUCK_TRIM_RANGE_DEG = (-12.7, 14.0)
-"""Stuck angles of one segment for which, with the other segment healthy, the trim stays
-reachable (MODEL.md); random stuck faults are drawn inside it."""
 
 # packed fault row: one per fault slot
 F_SEGMENT, F_KIND, F_ONSET, F_HEALTH, F_RAMP, F_ANGLE, F_CAPTURED, F_SEEN = range(8)
@@ -69,7 +65,7 @@ _FAULT_KEYS = {
 }
 
 
-def fault_from_dict(d: dict, travel_rad: tuple[float, float], duration_s: float | None = None) -> FaultSpec:
+def fault_from_dict(d: dict, travel_rad: tuple[float, float]) -> FaultSpec:
     """Validate one fault dict of ``reset(options={"faults": [...]})``.
 
     ``{"segment": 0|1, "kind": "loe"|"stuck"|"float", "onset_s": float, "health": float

@@ -192,7 +192,10 @@ def reference_from_dict(d: dict, rng: np.random.Generator) -> ReferenceSpec:
     else:
         a = _number(d, "amplitude_deg", 2.0, 0.0, lim, "an amplitude in degrees") * DEG
         wmax = _number(d, "max_frequency_rad_s", 1.0, 0.01, 5.0, "a frequency in rad/s")
-        n = int(_number(d, "components", 3, 1, MAX_SINES, "a whole number of components"))
+        n = _number(d, "components", 3, 1, MAX_SINES, "a whole number of components")
+        if n != int(n):
+            raise ValueError(f"reference 'components' must be a whole number in [1, {MAX_SINES}], got {n!r}")
+        n = int(n)
         weights = rng.dirichlet(np.ones(n))
         freqs = rng.uniform(0.1 * wmax, wmax, size=n)
         phases = rng.uniform(0.0, 2 * math.pi, size=n)

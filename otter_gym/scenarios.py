@@ -196,7 +196,8 @@ class Scenario:
     sensor_noise: bool = False
     envelope: EnvelopeSpec = field(default_factory=EnvelopeSpec)
     mixture: tuple[tuple[str, float], ...] = ()
-    """If given, each episode is drawn from one of these named scenarios with these weights."""
+    """If given, each episode is drawn from one of these named scenarios with these weights
+    (with this scenario's ``duration_s`` and ``envelope``; its other fields are not used)."""
 
     def sample(
         self, rng: np.random.Generator, params: TwinOtterParams, actuator: ActuatorParams
@@ -206,7 +207,9 @@ class Scenario:
             names = [n for n, _ in self.mixture]
             w = np.array([w for _, w in self.mixture])
             pick = names[int(rng.choice(len(names), p=w / w.sum()))]
-            return SUITES[pick].sample(rng, params, actuator)
+            # a mixture's own duration and envelope apply to every episode it draws
+            ep = SUITES[pick].sample(rng, params, actuator)
+            return dataclasses.replace(ep, duration_s=self.duration_s, envelope=self.envelope)
         theta_trim = rng.uniform(*self.theta_trim_deg) * DEG
         if self.initial_error_choices_deg:
             e0 = float(rng.choice(self.initial_error_choices_deg)) * DEG
@@ -350,7 +353,13 @@ def apply_options(
     limits: LossOfControlLimits,
     max_duration_s: float,
 ) -> EpisodeSpec:
-    """Override fields of a sampled episode with ``reset`` options (API.md), validating each."""
+    """Override fields of a sampled episode with ``reset`` options (API.md), validating each.
+
+    Each option replaces the drawn value whole: ``faults`` replaces the drawn faults (``[]``
+    for none), ``parameter_scale`` the drawn coefficient errors (unnamed coefficients get 1.0).
+    Options are applied after the draw, so an episode's random stream is the same with or
+    without them.
+    """
     if not options:
         return episode
     if not isinstance(options, dict):
@@ -385,6 +394,7 @@ def apply_options(
             _finite_number(ic.get("ramp_s", 60.0), "icing.ramp_s"),
         )
     if "parameter_scale" in options:
+        # the option replaces the drawn scale whole: coefficients it does not name get 1.0
         ps = options["parameter_scale"]
         if not isinstance(ps, dict):
             raise ValueError(f"option 'parameter_scale' must be a dict name -> factor, got {ps!r}")

@@ -115,10 +115,16 @@ class ResidualPolicyVectorWrapper(VectorWrapper):
 
     def reset(self, *, seed=None, options=None):
         mask = None if not options else options.get("reset_mask")
+        if mask is not None and not np.all(mask):
+            # the base policy advances every batch entry on each call: a partial reset would step
+            # the adaptive state of the entries that were not reset a second time
+            raise ValueError(
+                "ResidualPolicyVectorWrapper resets all sub-environments together; reset_mask with False "
+                "entries is not supported (autoreset handles episode ends)"
+            )
         obs, info = self.env.reset(seed=seed, options=options)
-        start = np.ones(self.num_envs, dtype=np.bool_) if mask is None else np.asarray(mask, dtype=np.bool_)
-        base = np.asarray(self.base_policy.predict(obs, episode_start=start)[0], dtype=np.float64)
-        self._base = np.where(start[:, None], base, self._base)
+        start = np.ones(self.num_envs, dtype=np.bool_)
+        self._base = np.asarray(self.base_policy.predict(obs, episode_start=start)[0], dtype=np.float64)
         self._just_reset[:] = False
         return augment_observation(obs, self._base), info
 

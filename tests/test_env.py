@@ -192,10 +192,30 @@ def test_vector_env_reset_mask_and_seed_list():
     o, _ = v.reset(seed=[1, 2, 3])
     single = TwinOtterPitchEnv(scenario="nominal")
     assert_array_equal(o[1], single.reset(seed=2)[0])
-    v.step(np.zeros((3, 2)))
+    o1, *_, info1 = v.step(np.zeros((3, 2)))
     o2, info = v.reset(seed=[None, 9, None], options={"reset_mask": np.array([False, True, False])})
     assert_array_equal(o2[1], single.reset(seed=9)[0])
     assert info["_episode"].tolist() == [False, True, False]
+    # the other rows keep their last observation and info, as SyncVectorEnv does
+    assert_array_equal(o2[[0, 2]], o1[[0, 2]])
+    assert_array_equal(info["time"][[0, 2]], info1["time"][[0, 2]])
+    assert np.isfinite(o2).all() and v.single_observation_space.contains(o2[0])
+
+
+def test_vector_env_equals_single_envs_when_an_episode_ends_with_its_noise_buffer():
+    """An episode of exactly one noise chunk: the autoreset must not draw an extra chunk."""
+    from otter_gym.envs.kernel import NOISE_CHUNK
+    from otter_gym.scenarios import Scenario
+
+    sc = Scenario(name="noisy", duration_s=(NOISE_CHUNK - 1) * 0.01, sensor_noise=True, turbulence=("light",))
+    native = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="vector_entry_point", scenario=sc)
+    sync = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="sync", scenario=sc)
+    assert_array_equal(native.reset(seed=5)[0], sync.reset(seed=5)[0])
+    a = np.full((2, 2), TRIM_HOLD, dtype=np.float32)
+    for _ in range(3 * NOISE_CHUNK):
+        r1, r2 = native.step(a), sync.step(a)
+        assert_array_equal(r1[0], r2[0])
+        assert_array_equal(r1[1], r2[1])
 
 
 # -- the scored envelope ---------------------------------------------------------------------------
@@ -300,7 +320,9 @@ def test_fault_kinds_on_applied_deflection():
 
 def test_stuck_at_given_angle():
     env = TwinOtterPitchEnv(scenario="nominal")
-    env.reset(seed=0, options={"faults": [{"segment": 1, "kind": "stuck", "onset_s": 0.0, "angle_deg": -5.0}]})
+    _, info = env.reset(seed=0, options={"faults": [{"segment": 1, "kind": "stuck", "onset_s": 0.0,
+                                                     "angle_deg": -5.0}]})  # fmt: skip
+    assert math.isclose(info["elevator"][1], -5.0 * DEG, rel_tol=1e-12)  # already at reset (after faults)
     _, _, _, _, info = env.step(np.zeros(2))
     assert math.isclose(info["elevator"][1], -5.0 * DEG, rel_tol=1e-12)
 

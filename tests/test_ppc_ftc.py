@@ -282,3 +282,22 @@ def test_estimates_stay_in_projection_box_on_compound_batch():
         assert np.all(th >= box[0]) and np.all(th <= box[1])
         assert np.all(w[:, 0] >= 1.0) and np.all(w[:, 0] <= pol.config.varpi0_max)
         assert np.all(np.abs(w[:, 1]) <= pol.config.varpi1_max_rad)
+
+
+def test_first_call_mid_episode_starts_inside_its_own_bound(paper_env):
+    """Built (or reset) mid-episode, the controller scales e by p at that time, not p(0)."""
+    from otter_gym.dynamics import ActuatorParams
+
+    obs, _ = paper_env.reset(seed=0, options={"initial_error_deg": 1.0})
+    hold = np.full(2, ActuatorParams().to_action(-1.37 * DEG))
+    for _ in range(400):  # 4 s of open-loop trim hold: the clock of a fresh policy starts at t = 4 s
+        obs, *_ = paper_env.step(hold)
+    pol = PPCFTC(paper_env)
+    lo, up = None, None
+    for _ in range(20):
+        a, _ = pol.predict(obs)
+        if lo is None:
+            lo, up = pol.own_bounds()
+        obs, *_ = paper_env.step(a)
+    assert lo[0] < 0 < up[0]
+    assert pol.excursions_e[0] == 0  # never clamped at its own bound

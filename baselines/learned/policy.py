@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from otter_gym.observation import N_OBS
 from otter_gym.policies.base import Policy
 from otter_gym.wrappers import augment_observation
 
@@ -137,6 +138,8 @@ class ResidualLearnedPolicy(Policy):
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         obs = np.asarray(observation, dtype=np.float64)
+        if obs.shape[-1:] != (N_OBS,) or obs.ndim not in (1, 2) or not np.isfinite(obs).all():
+            raise ValueError(f"observation must be finite with shape ({N_OBS},) or (N, {N_OBS}), got {obs.shape}")
         single = obs.ndim == 1
         base, _ = self.base.predict(obs, episode_start=episode_start)
         base = np.asarray(base, dtype=np.float64).reshape(-1, 2)

@@ -271,8 +271,10 @@ def _observe_kernel(mask, F, C, R, FA, I, NB, obs_low, obs_high, obs, info):
     for i in range(F.shape[0]):
         if mask[i]:
             _observe(F, C, R, FA, I, NB, i, obs, info, obs_low, obs_high)
-            info[i, O_ELEV1] = F[i, S_POS1]
-            info[i, O_ELEV2] = F[i, S_POS2]
+            # applied deflections after the faults active at this time (API.md: info["elevator"])
+            t = F[i, S_TIME]
+            info[i, O_ELEV1] = apply_faults_jit(t, F[i, S_POS1], 0.0, FA[i])
+            info[i, O_ELEV2] = apply_faults_jit(t, F[i, S_POS2], 1.0, FA[i])
 
 
 class PlantBatch:

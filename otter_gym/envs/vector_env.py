@@ -97,6 +97,8 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
         self._autoreset = np.zeros(n, dtype=np.bool_)
         self._started = False
         self._true = np.ones(n, dtype=np.bool_)
+        self._last_obs = np.zeros((n, K.N_OBS), dtype=np.float32)
+        self._last_info = np.zeros((n, K.N_INFO))
 
     # -- gymnasium API ------------------------------------------------------------------------
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
@@ -124,12 +126,14 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
         episodes = self._reset_envs(idx, options or None)
         self._started = True
         self._autoreset[idx] = False
-        obs = np.empty((n, K.N_OBS), dtype=np.float32)
-        info = np.empty((n, K.N_INFO))
+        # rows not in reset_mask keep their last observation and info (as SyncVectorEnv does)
+        obs = self._last_obs.copy()
+        info = self._last_info.copy()
         self._batch.observe(mask, obs, info)
+        self._last_obs, self._last_info = obs, info
         infos = self._make_info(info, mask)
         self._add_episodes(infos, idx, episodes)
-        return obs, infos
+        return obs.copy(), infos
 
     def _reset_envs(self, idx, options) -> list[EpisodeSpec]:
         eps = []
@@ -153,10 +157,11 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
             bad = np.flatnonzero(~np.isfinite(a).all(axis=1))
             raise ValueError(f"actions must be finite; non-finite rows: {bad[:10].tolist()}")
         batch = self._batch  # (the kernel clips out-of-range actions to [-1, 1])
-        for i in batch.needs_refill():
-            batch.refill(int(i), self._rngs[i])
         resetting = self._autoreset
         any_reset = bool(resetting.any())
+        for i in batch.needs_refill():
+            if not resetting[i]:  # a resetting row draws its fresh buffer with its new episode
+                batch.refill(int(i), self._rngs[i])
         active = ~resetting if any_reset else self._true
         obs = np.empty((n, K.N_OBS), dtype=np.float32)
         info = np.empty((n, K.N_INFO))
@@ -186,12 +191,14 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
             infos["final_obs"], infos["_final_obs"] = final_obs, done
             infos["final_info"], infos["_final_info"] = final_info, done
             self._add_episodes(infos, idx, episodes)
+            self._last_obs, self._last_info = obs, info  # fresh arrays every step: no copy needed
             return obs, reward, term, trunc, infos
         infos = self._make_info(info, self._true)
         if any_reset:
             self._add_episodes(infos, idx, episodes)
         if self.autoreset_mode is AutoresetMode.NEXT_STEP:
             self._autoreset = done
+        self._last_obs, self._last_info = obs, info  # fresh arrays every step: no copy needed
         return obs, reward, term, trunc, infos
 
     def _make_info(self, info: np.ndarray, mask: np.ndarray) -> dict[str, Any]:

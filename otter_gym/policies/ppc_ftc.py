@@ -562,7 +562,11 @@ class PPCFTC(AdaptiveBackstepping):
     def _reset_entries(self, mask: NDArray[np.bool_], obs: NDArray[np.float64]) -> None:
         c = self.config
         e0 = obs[mask, ObsIndex.ERROR]
-        es0 = e0 / c.p0_rad
+        # the clock starts at the observation's time (0 at a reset): scale e by p at that time
+        # so a policy first called mid-episode starts at the fraction κ of its bound as well
+        p_start = np.array([_performance_core(t, c.p0_rad, c.p_inf_rad, c.tp_s, c.p_order)[0]
+                            for t in obs[mask, ObsIndex.TIME]])  # fmt: skip
+        es0 = e0 / p_start
         up = e0 >= 0
         eta = global_initial_eta(es0, np.where(up, c.alpha_upper, c.alpha_lower), c.kappa)
         X = self._X
