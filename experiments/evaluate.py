@@ -36,8 +36,9 @@ class EvaluateConfig:
     """A suite name, or a group: 'faults' (loe, stuck, compound) or 'all'."""
     episodes: int = 200
     """Episodes per suite."""
-    seed: int = 100_000
-    """Seed of the first episode; episode k uses seed + k."""
+    seed: int = 5_000_000
+    """Seed of the first episode; episode k uses seed + k (default: a block no tuning, training,
+    validation or benchmark run uses; see the README's seed map)."""
     num_envs: int = 512
     """Batch size of the vector env."""
     out: str = "results/evaluate"
