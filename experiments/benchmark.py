@@ -33,7 +33,7 @@ import numpy as np
 
 from otter_gym.scoring import BINARY_METRICS, confidence_interval, metric_bounds
 
-from .common import atomic_write_json, atomic_write_text, csv_text, markdown_table, provenance
+from .common import atomic_write_json, atomic_write_text, csv_text, markdown_table, provenance, symlog_error_axis
 
 DEG = math.pi / 180.0
 
@@ -393,7 +393,7 @@ def plot_trajectories(cfg: BenchmarkConfig, policies: list[str]) -> Path:
                         label="scored envelope")  # fmt: skip
         for tf in rec.fault_onsets:
             ax.axvline(tf, color="darkred", ls=":", lw=1)
-        ax.set_yscale("symlog", linthresh=0.5)
+        symlog_error_axis(ax)
         ax.set_title(f"{suite}, seed {seed}" + (f", {opts}" if opts else ""), fontsize=9)
         ax.set_xlabel("time [s]")
         ax.set_ylabel("e [deg] (symlog)")

@@ -56,6 +56,17 @@ def provenance() -> dict[str, Any]:
     return {"otter_gym_version": otter_gym.__version__, "git_commit": commit, "argv": sys.argv}
 
 
+def symlog_error_axis(ax) -> None:
+    """A symmetric-log error axis in degrees with readable ticks (linear within ±0.5°)."""
+    from matplotlib.ticker import FixedLocator, FuncFormatter
+
+    ax.set_yscale("symlog", linthresh=0.5, linscale=0.6)
+    ticks = [-20, -10, -5, -2, -1, -0.5, 0, 0.5, 1, 2, 5, 10, 20]
+    ax.yaxis.set_major_locator(FixedLocator(ticks))
+    ax.yaxis.set_minor_locator(FixedLocator([]))
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+
+
 def fmt(value: Any, digits: int = 3) -> str:
     """Format a table cell: floats to ``digits`` significant places, inf/nan spelled out."""
     if value is None:

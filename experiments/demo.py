@@ -19,7 +19,7 @@ import otter_gym
 from otter_gym.evaluation import rollout
 from otter_gym.scoring import score_episode
 
-from .common import atomic_write_json, atomic_write_text, csv_text, markdown_table, provenance
+from .common import atomic_write_json, atomic_write_text, csv_text, markdown_table, provenance, symlog_error_axis
 
 DEG = math.pi / 180.0
 PAPER_OFFSETS_DEG = (-15.0, -7.0, -3.0, 2.0, 5.0, 8.0)
@@ -97,7 +97,7 @@ def plot_errors(records, offsets, path: Path, title: str) -> Path:
         ax.plot(t, rec.error / DEG, "k", lw=1.1, label="e = θ − θr")
         for tf in rec.fault_onsets:
             ax.axvline(tf, color="darkred", ls=":", lw=1, label="fault onset")
-        ax.set_yscale("symlog", linthresh=0.5)
+        symlog_error_axis(ax)
         ax.set_title(f"e(0) = {e0:+g}°", fontsize=10)
         ax.grid(alpha=0.3)
     for ax in axes[-1]:
