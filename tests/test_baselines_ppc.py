@@ -13,6 +13,7 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from _batching import assert_batch_equals_single
 
 import baselines
 import otter_gym  # noqa: F401  (registers the env)
@@ -270,29 +271,11 @@ def test_abs_ftc_has_no_bound(paper_env):
 @pytest.mark.parametrize("name", sorted(NAMES))
 def test_batch_equals_single_episodes(name):
     """One batched policy on the vector env (parallel kernel) == single policies on single envs."""
-    from otter_gym.envs import TwinOtterPitchVectorEnv
-
-    n, seed, steps = 260, 77, 150
-    venv = TwinOtterPitchVectorEnv(num_envs=n, scenario="standard")
+    picks = (0, 41, 259)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
-        batch = baselines.make(name, venv)
-        obs, _ = venv.reset(seed=seed)
-        picks = (0, 41, 259)
-        singles = []
-        for i in picks:
-            env = gym.make("otter_gym/TwinOtterPitch-v0", scenario="standard")
-            o, _ = env.reset(seed=seed + i)
-            singles.append([env, baselines.make(name, env), o])
-        for _ in range(steps):
-            a, _ = batch.predict(obs)
-            for j, i in enumerate(picks):
-                env, pol, o = singles[j]
-                np.testing.assert_array_equal(o, obs[i])
-                b, _ = pol.predict(o)
-                np.testing.assert_array_equal(b, a[i])
-                singles[j][2] = env.step(b)[0]
-            obs = venv.step(a)[0]
-    for j, i in enumerate(picks):
-        np.testing.assert_array_equal(singles[j][1].theta_hat[0], batch.theta_hat[i])
-        np.testing.assert_array_equal(singles[j][1].varpi_hat[0], batch.varpi_hat[i])
+        batch, singles = assert_batch_equals_single(lambda env: baselines.make(name, env), n=260, seed=77,
+                                                    steps=150, picks=picks)  # fmt: skip
+    for pol, i in zip(singles, picks):
+        np.testing.assert_array_equal(pol.theta_hat[0], batch.theta_hat[i])
+        np.testing.assert_array_equal(pol.varpi_hat[0], batch.varpi_hat[i])

@@ -12,6 +12,7 @@ import sys
 import gymnasium as gym
 import numpy as np
 import pytest
+from _batching import assert_batch_equals_single
 
 import otter_gym  # noqa: F401  (registers the env)
 from otter_gym.observation import OBSERVATION_NAMES
@@ -228,29 +229,9 @@ def test_paper_preset_maps_section5_values(paper_env):
 
 def test_batch_equals_single_episodes():
     """One batched policy on the vector env (parallel kernel) == single policies on single envs."""
-    from otter_gym.envs import TwinOtterPitchVectorEnv
-
-    n, seed, steps = 300, 123, 250
-    venv = TwinOtterPitchVectorEnv(num_envs=n, scenario="standard")
-    batch = PPCFTC(venv)
-    obs, _ = venv.reset(seed=seed)
-    picks = (0, 7, 151, 299)
-    singles = []
-    for i in picks:
-        env = gym.make("otter_gym/TwinOtterPitch-v0", scenario="standard")
-        o, _ = env.reset(seed=seed + i)
-        singles.append([env, PPCFTC(env), o])
-    for _ in range(steps):
-        a, _ = batch.predict(obs)
-        for j, i in enumerate(picks):
-            env, pol, o = singles[j]
-            np.testing.assert_array_equal(o, obs[i])
-            b, _ = pol.predict(o)
-            np.testing.assert_array_equal(b, a[i])
-            singles[j][2] = env.step(b)[0]
-        obs = venv.step(a)[0]
-    for j, i in enumerate(picks):
-        assert np.array_equal(singles[j][1].theta_hat[0], batch.theta_hat[i])
+    batch, singles = assert_batch_equals_single(PPCFTC, n=300, seed=123, steps=250, picks=(0, 7, 151, 299))
+    for pol, i in zip(singles, (0, 7, 151, 299)):
+        assert np.array_equal(pol.theta_hat[0], batch.theta_hat[i])
 
 
 # --- the paper scenario -----------------------------------------------------------------------

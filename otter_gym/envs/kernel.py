@@ -28,6 +28,7 @@ import numba
 import numpy as np
 from numba import prange
 
+from ..disturbances import SENSOR_NOISE_STD
 from ..dynamics import COEFFICIENT_NAMES, ActuatorParams, TwinOtterParams, rk4_jit
 from ..faults import F_KIND, F_ONSET, F_SEEN, FAULT_ROW, apply_faults_jit, pack_faults
 from ..observation import N_OBS, OBS_HIGH, OBS_LOW, OBSERVATION_NAMES  # noqa: F401 (re-exported)
@@ -321,8 +322,6 @@ class PlantBatch:
     # -- episode set-up (python, per aircraft) -------------------------------------------------
     def load_episode(self, i: int, ep, rng: np.random.Generator, dryden) -> None:
         """Write episode ``ep`` (an :class:`~otter_gym.scenarios.EpisodeSpec`) into row ``i``."""
-        from ..disturbances import SENSOR_NOISE_STD
-
         F, C = self.F[i], self.C[i]
         F[:] = 0.0
         F[S_V:S_Q + 1] = ep.initial_state
