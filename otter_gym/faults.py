@@ -6,13 +6,23 @@ position the actuator produced (after travel, rate limit and lag) into the appli
 * ``loe`` — loss of effectiveness: ``u_applied = h(t)·u``, ``0 < h ≤ 1``; with
   ``ramp_s > 0`` the health falls linearly from 1 to ``health`` over ``ramp_s`` (a
   time-varying ``h_j``); the paper's case is ``h1 = 0.7`` from ``t = 3 s``;
-* ``stuck`` — lock in place at ``angle_deg``, or at the position held at onset when
-  ``angle_deg`` is ``None``;
-* ``float`` — the surface floats to the trail and produces nothing, ``u_applied = 0``.
+* ``stuck`` — a jam.  With ``angle_deg`` the surface runs away from its position at onset
+  to that angle at the actuator's rate limit and stays there (a real jam cannot move the
+  surface faster than its actuator can); with ``angle_deg`` ``None`` it holds the position
+  it had at onset;
+* ``float`` — the surface floats to the trail and produces nothing (``u_applied = 0``),
+  reached from its position at onset no faster than the rate limit.
+
+The rate-limited approach is what makes every drawn jam flyable: an instantaneous 13° jump
+of the 60 % segment in one step, as the first fault model applied, left some episodes that no
+controller could keep inside the envelope (``docs/SCORING.md``, "Every scored episode must be
+feasible").
 
 Several faults may hit one segment; they act in order of onset, each on the output of
-the previous ones.  Controllers never see any of this: the env reports active faults in
-``info`` only.
+the previous ones, so the map from the actuator position ``p`` to the applied deflection
+is affine, ``u = A·p + B`` (:func:`segment_fault_map_jit`).  Controllers never see any of
+this: the env reports active faults in ``info`` only, and the privileged oracle reads them
+through ``env.unwrapped.privileged_state()``.
 """
 
 from __future__ import annotations
@@ -24,14 +34,19 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["FAULT_KINDS", "FaultSpec", "fault_from_dict", "pack_faults"]
+__all__ = ["FAULT_KINDS", "KIND_CODE", "FaultSpec", "fault_from_dict", "pack_faults"]
 
 DEG = math.pi / 180.0
 FAULT_KINDS = ("loe", "stuck", "float")
-_KIND_CODE = {"loe": 1, "stuck": 2, "float": 3}
+KIND_CODE = {"loe": 1, "stuck": 2, "float": 3}
+"""Numeric code of each fault kind in the packed rows (0: empty slot)."""
+_LOE, _STUCK, _FLOAT = 1.0, 2.0, 3.0
+FLOAT_POSITION_RAD = 0.0
+"""Where a floating surface settles: the trail, zero deflection (MODEL.md "Faults")."""
 
-# packed fault row: one per fault slot
-F_SEGMENT, F_KIND, F_ONSET, F_HEALTH, F_RAMP, F_ANGLE, F_CAPTURED, F_SEEN = range(8)
+# packed fault row: one per fault slot.  F_SURFACE is the state of a jammed or floating
+# surface (NaN until onset); F_SEEN marks onsets the env has already reported.
+F_SEGMENT, F_KIND, F_ONSET, F_HEALTH, F_RAMP, F_ANGLE, F_SURFACE, F_SEEN = range(8)
 FAULT_ROW = 8
 
 
@@ -112,10 +127,10 @@ def pack_faults(faults: tuple[FaultSpec, ...], slots: int) -> NDArray[np.float64
         raise ValueError(f"at most {slots} faults per episode, got {len(faults)}")
     rows = np.zeros((slots, FAULT_ROW))
     rows[:, F_ONSET] = np.inf
-    rows[:, F_CAPTURED] = np.nan
+    rows[:, F_SURFACE] = np.nan
     for k, f in enumerate(sorted(faults, key=lambda f: f.onset_s)):
         rows[k, F_SEGMENT] = f.segment
-        rows[k, F_KIND] = _KIND_CODE[f.kind]
+        rows[k, F_KIND] = KIND_CODE[f.kind]
         rows[k, F_ONSET] = f.onset_s
         rows[k, F_HEALTH] = f.health
         rows[k, F_RAMP] = f.ramp_s
@@ -123,30 +138,85 @@ def pack_faults(faults: tuple[FaultSpec, ...], slots: int) -> NDArray[np.float64
     return rows
 
 
+@numba.njit(cache=True, inline="always")
+def _loe_health(t, rows, k):
+    """Health of loss-of-effectiveness row ``k`` at time ``t`` (linear ramp from 1 if any)."""
+    h = rows[k, F_HEALTH]
+    ramp = rows[k, F_RAMP]
+    if ramp > 0.0:
+        frac = (t - rows[k, F_ONSET]) / ramp
+        if frac < 1.0:
+            h = 1.0 - (1.0 - h) * frac
+    return h
+
+
+@numba.njit(cache=True, inline="always")
+def _surface_target(rows, k):
+    """Where jammed/floating row ``k`` drives its surface (NaN: it holds its position)."""
+    return FLOAT_POSITION_RAD if rows[k, F_KIND] == _FLOAT else rows[k, F_ANGLE]
+
+
+@numba.njit(cache=True, inline="always")
+def _run_toward(s, target, max_move):
+    """``s`` moved toward ``target`` by at most ``max_move`` (a NaN target holds ``s``)."""
+    if math.isnan(target):
+        return s
+    return s + max(-max_move, min(max_move, target - s))
+
+
 @numba.njit(cache=True)
-def apply_faults_jit(t, position, segment, rows):
+def apply_faults_jit(t, position, segment, rows, max_move, advance):
     """Applied deflection of ``segment`` at time ``t`` from the actuator ``position`` [rad].
 
-    Mutates ``rows[:, F_CAPTURED]`` the first time a hold-at-onset stuck fault is active.
+    A jammed or floating surface starts from the position it had at onset (the output of
+    the earlier faults) and moves toward its target by at most ``max_move`` per call (the
+    actuator's rate limit times the integration step).  With ``advance`` true (the
+    integration substeps) that motion is stored in ``rows[:, F_SURFACE]``; with it false
+    (reporting the applied deflection between steps) nothing is changed.
     """
     out = position
     for k in range(rows.shape[0]):
         kind = rows[k, F_KIND]
         if kind == 0.0 or rows[k, F_SEGMENT] != segment or t < rows[k, F_ONSET]:
             continue
-        if kind == 1.0:
-            ramp = rows[k, F_RAMP]
-            h = rows[k, F_HEALTH]
-            if ramp > 0.0:
-                frac = (t - rows[k, F_ONSET]) / ramp
-                if frac < 1.0:
-                    h = 1.0 - (1.0 - h) * frac
-            out = h * out
-        elif kind == 2.0:
-            if math.isnan(rows[k, F_CAPTURED]):
-                a = rows[k, F_ANGLE]
-                rows[k, F_CAPTURED] = out if math.isnan(a) else a
-            out = rows[k, F_CAPTURED]
-        else:
-            out = 0.0
+        if kind == _LOE:
+            out = _loe_health(t, rows, k) * out
+            continue
+        s = rows[k, F_SURFACE]
+        if math.isnan(s):
+            s = out  # the surface is where it was at onset; it moves from the next call on
+        elif advance:
+            s = _run_toward(s, _surface_target(rows, k), max_move)
+        if advance:
+            rows[k, F_SURFACE] = s
+        out = s
     return out
+
+
+@numba.njit(cache=True)
+def segment_fault_map_jit(t, segment, rows, max_move):
+    """The applied deflection of ``segment`` one call ahead, as ``u = A·p + B`` (privileged).
+
+    ``(A, B)`` describe what :func:`apply_faults_jit` with ``advance`` will make of an actuator
+    position ``p`` at time ``t``: ``A = 0`` for a jammed or floating surface and ``B`` its
+    position after one more rate-limited move; a jam whose onset has passed but that has
+    not captured the surface yet passes the position through (it captures the next one).
+    Nothing is changed.
+    """
+    gain = 1.0
+    offset = 0.0
+    for k in range(rows.shape[0]):
+        kind = rows[k, F_KIND]
+        if kind == 0.0 or rows[k, F_SEGMENT] != segment or t < rows[k, F_ONSET]:
+            continue
+        if kind == _LOE:
+            h = _loe_health(t, rows, k)
+            gain *= h
+            offset *= h
+            continue
+        s = rows[k, F_SURFACE]
+        if math.isnan(s):
+            continue  # not captured yet: it will capture whatever the actuator does next
+        gain = 0.0
+        offset = _run_toward(s, _surface_target(rows, k), max_move)
+    return gain, offset

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .disturbances import TURBULENCE_LEVELS, IcingSpec
+from .disturbances import ICING_COEFFICIENTS, TURBULENCE_LEVELS, IcingSpec
 from .dynamics import COEFFICIENT_NAMES, ActuatorParams, TwinOtterParams, trim_scaled
 from .faults import FaultSpec, fault_from_dict
 from .references import MAX_EXCURSION_DEG, ReferenceSpec, reference_from_dict
@@ -51,6 +51,7 @@ __all__ = [
     "LossOfControlLimits",
     "Scenario",
     "apply_options",
+    "elevator_authority",
     "get_scenario",
     "stuck_reachable_range",
 ]
@@ -58,6 +59,15 @@ __all__ = [
 DEG = math.pi / 180.0
 MAX_INITIAL_ERROR_DEG = 30.0
 MAX_FAULTS = 4
+MAX_FAULT_DRAWS = 1000
+"""Draws (fault sets, initial errors) for one episode before the generator gives up: a
+scenario that cannot produce a flyable episode is a configuration error, raised as such."""
+INITIAL_RESPONSE_S = 0.2
+"""Time the aircraft, starting at rest with a rate-limited elevator, needs before its pitch
+rate follows a command (q̇ ≈ 10 rad/s² per rad of elevator at 40°/s: ~2°/s after 0.2 s)."""
+
+
+_HOLD_FIELDS = ("initial_hold_s", "fault_hold_s")  # the only EnvelopeSpec fields that may be 0
 
 
 @dataclass(frozen=True)
@@ -79,8 +89,10 @@ class EnvelopeSpec:
     """Uniform settling-time bound of the initial boundary (from any e(0))."""
     fault_half_width_deg: float = 2.0
     """At each fault onset each side widens to at least this half-width ..."""
+    fault_hold_s: float = 0.5
+    """... holds that width this long after the onset (the post-fault hold) ..."""
     fault_settle_s: float = 6.0
-    """... and returns to w within this time (uniform bound)."""
+    """... and returns to w within this time of the onset (uniform bound, hold included)."""
     knee_deg: float = 1.5
     """η at which the fast and the finite-time terms of the decay are equal (shape)."""
     initial_hold_s: float = 0.5
@@ -96,10 +108,23 @@ class EnvelopeSpec:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and (v > 0 or f.name == "initial_hold_s")):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and (v > 0 or f.name in _HOLD_FIELDS)):
                 raise ValueError(f"EnvelopeSpec.{f.name} must be a finite number > 0, got {v!r}")
         if not 0 <= self.initial_hold_s < self.settle_s:
             raise ValueError(f"EnvelopeSpec.initial_hold_s must be in [0, settle_s), got {self.initial_hold_s}")
+        if not 0 <= self.fault_hold_s < self.fault_settle_s:
+            raise ValueError(f"EnvelopeSpec.fault_hold_s must be in [0, fault_settle_s), got {self.fault_hold_s}")
+
+    def describe(self) -> str:
+        """The envelope in words, built from the fields (the benchmark header states it)."""
+        return (
+            f"final half-width ±{self.final_half_width_deg:g}° each side; initially |e(0)|/{self.initial_fraction:g}"
+            f" on the side of e(0) and the larger of {self.initial_other_side_deg:g}° and the final width on the"
+            f" other, held for {self.initial_hold_s:g} s, then converging in fixed time within {self.settle_s:g} s"
+            f" of t = 0; at each fault onset each side widens to at least {self.fault_half_width_deg:g}°, holds"
+            f" that width for {self.fault_hold_s:g} s and returns to the final width within"
+            f" {self.fault_settle_s:g} s of the onset"
+        )
         if not self.initial_fraction < 1:
             raise ValueError(f"EnvelopeSpec.initial_fraction must be < 1, got {self.initial_fraction}")
 
@@ -131,6 +156,12 @@ class EpisodeSpec:
     sensor_noise: bool
     duration_s: float
     envelope: EnvelopeSpec
+    rejected_fault_draws: int = 0
+    """Fault sets the generator drew and rejected for this episode because they left too
+    little elevator authority (:func:`elevator_authority`); 0 when faults came from options."""
+    rejected_initial_errors: int = 0
+    """Initial errors drawn and rejected because the reference alone would carry the error out
+    of the envelope's initial side before the aircraft can respond (``Scenario``)."""
 
     @property
     def initial_error_rad(self) -> float:
@@ -151,6 +182,8 @@ class EpisodeSpec:
             "turbulence": self.turbulence,
             "sensor_noise": self.sensor_noise,
             "duration_s": self.duration_s,
+            "rejected_fault_draws": self.rejected_fault_draws,
+            "rejected_initial_errors": self.rejected_initial_errors,
         }
 
 
@@ -163,6 +196,32 @@ def stuck_reachable_range(
     lo = (delta_trim * sum(d) - do * (act.max_deflection_rad - margin_rad)) / dj
     hi = (delta_trim * sum(d) - do * (act.min_deflection_rad + margin_rad)) / dj
     return max(lo, act.min_deflection_rad), min(hi, act.max_deflection_rad)
+
+
+def elevator_authority(
+    faults: tuple[FaultSpec, ...], hold_position_rad: float, d: tuple[float, float], act: ActuatorParams
+) -> tuple[float, float]:
+    """The effective elevator ``δ = d1 u1 + d2 u2`` [rad] reachable once every fault is in place.
+
+    Each segment contributes ``d_j·h_j·[δ_min, δ_max]`` (h_j the product of its
+    loss-of-effectiveness healths) or, once jammed or floating, ``d_j`` times its fixed
+    position (a jam without an angle holds where it was: ``hold_position_rad``, the trim).
+    """
+    lo = hi = 0.0
+    for seg in (0, 1):
+        gain, fixed = 1.0, None
+        for f in sorted((f for f in faults if f.segment == seg), key=lambda f: f.onset_s):
+            if f.kind == "loe":
+                gain *= f.health
+                fixed = None if fixed is None else fixed * f.health
+            elif f.kind == "stuck":
+                gain, fixed = 0.0, hold_position_rad if f.angle_rad is None else f.angle_rad
+            else:
+                gain, fixed = 0.0, 0.0
+        base = fixed if fixed is not None else 0.0
+        lo += d[seg] * (base + gain * act.min_deflection_rad)
+        hi += d[seg] * (base + gain * act.max_deflection_rad)
+    return lo, hi
 
 
 Range = tuple[float, float]
@@ -187,6 +246,15 @@ class Scenario:
     fault_onset_s: Range = (2.0, 10.0)
     loe_health: Range = (0.3, 0.9)
     stuck_hold_probability: float = 0.5
+    min_elevator_margin_deg: float = 2.0
+    """Drawn fault sets must leave the effective elevator this much room beyond every trim
+    the episode needs (over the reference's range, icing at its worst), on both sides;
+    others are redrawn.  Why: a jam or float far from trim combined with a loss of
+    effectiveness of the other segment can leave no deflection to trim with, or none to
+    spare for turbulence and the reference; no controller can fly those (seen in the
+    compound suite: a segment jammed at −20° with the other at 33 % health).  On the tuning
+    seeds the privileged oracle loses 3 of 400 compound episodes with a margin of 0 (trim
+    only) and none with 2°, the value used."""
     fixed_faults: tuple[FaultSpec, ...] = ()
     parameter_spread: float = 0.0
     """Each coefficient is scaled by a factor drawn from U(1 − spread, 1 + spread)."""
@@ -211,18 +279,30 @@ class Scenario:
             ep = SUITES[pick].sample(rng, params, actuator)
             return dataclasses.replace(ep, duration_s=self.duration_s, envelope=self.envelope)
         theta_trim = rng.uniform(*self.theta_trim_deg) * DEG
-        if self.initial_error_choices_deg:
-            e0 = float(rng.choice(self.initial_error_choices_deg)) * DEG
-        else:
-            e0 = rng.uniform(*self.initial_error_deg) * DEG
         reference = self.fixed_reference or self._sample_reference(rng)
+        e0, rejected_e0 = self._sample_initial_error(rng, reference)
         scale = np.ones(len(COEFFICIENT_NAMES))
         if self.parameter_spread > 0:
             scale = rng.uniform(1 - self.parameter_spread, 1 + self.parameter_spread, size=scale.size)
         icing = IcingSpec(float(rng.uniform(*self.icing_severity)), self.icing_ramp_s)
         turbulence = str(self.turbulence[int(rng.integers(len(self.turbulence)))])
         tr = trim_scaled(theta_trim, params, scale)
-        faults = self.fixed_faults or self._sample_faults(rng, params, actuator, tr.delta)
+        rejected = 0
+        if self.fixed_faults:
+            faults = list(self.fixed_faults)
+        else:
+            needed = self._trim_range(theta_trim, reference, icing, params, scale)
+            margin = self.min_elevator_margin_deg * DEG
+            for rejected in range(MAX_FAULT_DRAWS):  # noqa: B007 (the count is reported)
+                faults = self._sample_faults(rng, params, actuator, tr.delta)
+                lo, hi = elevator_authority(tuple(faults), tr.delta, params.d, actuator)
+                if lo + margin <= needed[0] and needed[1] <= hi - margin:
+                    break
+            else:
+                raise ValueError(
+                    f"scenario {self.name!r}: no fault set in {MAX_FAULT_DRAWS} draws leaves "
+                    f"{self.min_elevator_margin_deg}° of elevator authority; widen its fault ranges"
+                )
         theta0 = reference.evaluate(0.0, theta_trim)[0].item() + e0
         return EpisodeSpec(
             scenario=self.name,
@@ -237,7 +317,45 @@ class Scenario:
             sensor_noise=self.sensor_noise,
             duration_s=self.duration_s,
             envelope=self.envelope,
+            rejected_fault_draws=rejected,
+            rejected_initial_errors=rejected_e0,
         )
+
+    def _sample_initial_error(self, rng: np.random.Generator, reference: ReferenceSpec) -> tuple[float, int]:
+        """e(0) [rad] and how many draws were rejected.
+
+        The aircraft starts at rest (q = 0) and its rate-limited elevator needs about
+        :data:`INITIAL_RESPONSE_S` to build up a pitch rate, while the envelope's initial
+        side is only |e(0)|/κ.  A draw whose error the reference alone would carry beyond
+        that side within that time (e(t) = e(0) − (θr(t) − θr(0)) with θ held) cannot be met
+        by any controller (seen: e(0) = −0.69°, θ̇r(0) = 2.3°/s), so it is drawn again.
+        """
+        t = np.linspace(0.0, INITIAL_RESPONSE_S, 9)
+        drift = reference.evaluate(t)[0] - reference.evaluate(0.0)[0].item()
+        kappa = self.envelope.initial_fraction
+        w = self.envelope.final_half_width_deg * DEG
+        for rejected in range(MAX_FAULT_DRAWS):
+            if self.initial_error_choices_deg:
+                e0 = float(rng.choice(self.initial_error_choices_deg)) * DEG
+            else:
+                e0 = float(rng.uniform(*self.initial_error_deg)) * DEG
+            side = max(abs(e0) / kappa, w)
+            held = e0 - drift  # the error if the aircraft could not respond at all
+            if not np.any(np.sign(e0 or 1.0) * held >= side):
+                return e0, rejected
+        raise ValueError(f"scenario {self.name!r}: no initial error in {MAX_FAULT_DRAWS} draws suits its reference")
+
+    def _trim_range(self, theta_trim, reference, icing, params, scale) -> tuple[float, float]:
+        """Lowest and highest trim deflection [rad] over the reference's pitch range, with
+        and without the icing reached at the end of the episode (trim is monotone in θ)."""
+        excursion = reference.max_excursion_rad()
+        iced = scale.copy()
+        loss = icing.severity * min(self.duration_s / icing.ramp_s, 1.0)
+        for name in ICING_COEFFICIENTS:
+            iced[COEFFICIENT_NAMES.index(name)] *= 1.0 - loss
+        deltas = [trim_scaled(theta_trim + side * excursion, params, coef).delta
+                  for side in (-1.0, 1.0) for coef in (scale, iced)]  # fmt: skip
+        return min(deltas), max(deltas)
 
     def _sample_reference(self, rng: np.random.Generator) -> ReferenceSpec:
         kind = self.reference_kinds[int(rng.integers(len(self.reference_kinds)))]

@@ -33,10 +33,10 @@ def env():
 
 
 def test_known_lists_every_served_name():
-    assert set(baselines.KNOWN) == {"ppc-ftc", "ppc-classic", "ppc-fixed-bound", "abs-ftc", "pid", "lqr", "ppo",
-                                    "ppo-residual"}  # fmt: skip
+    assert set(baselines.KNOWN) == {"ppc-ftc", "ppc-classic", "ppc-fixed-bound", "abs-ftc", "pid", "lqr", "oracle",
+                                    "ppo", "ppo-residual"}  # fmt: skip
     avail = baselines.available()
-    assert {"pid", "lqr"} <= set(avail)
+    assert {"pid", "lqr", "oracle"} <= set(avail)
     assert set(avail) <= set(baselines.KNOWN)
 
 
@@ -222,9 +222,9 @@ def test_pid_integrator_removes_trim_mismatch():
 # -- batching and per-episode state -----------------------------------------------------------
 
 
-def _batch_of_observations(n=5, steps=40, seed=11):
+def _batch_of_observations(n=5, steps=40, seed=11, options=None):
     venv = TwinOtterPitchVectorEnv(num_envs=n, scenario="compound")
-    obs, _ = venv.reset(seed=seed)
+    obs, _ = venv.reset(seed=seed, options=options)
     rng = np.random.default_rng(0)
     out = [obs.astype(np.float64)]
     for _ in range(steps):
@@ -249,7 +249,8 @@ def test_batch_predict_equals_one_by_one(env, cls):
 
 @pytest.mark.parametrize("cls", [PID, LQR])
 def test_integrator_is_per_entry_and_reset_per_episode(env, cls):
-    seq = _batch_of_observations(n=3, steps=60)
+    # errors inside the integral zone, so that the integrator acts
+    seq = _batch_of_observations(n=3, steps=60, options={"initial_error_deg": 0.5})
     pol = cls(env)
     for k in range(seq.shape[0]):
         pol.predict(seq[k])

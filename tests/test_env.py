@@ -295,21 +295,29 @@ def test_envelope_widens_at_fault_and_is_policy_independent():
 # -- faults act as specified ----------------------------------------------------------------------
 
 
+RATE_PER_STEP = ActuatorParams().rate_limit_rad_s * 0.01  # the default dt
+
+
+def _applied(env, options, steps, action=None):
+    """(time, applied segment 1, applied segment 2, active faults) after each step."""
+    env.reset(seed=0, options=options)
+    rows = []
+    for k in range(steps):
+        a = np.full(2, TRIM_HOLD + 0.05 * math.sin(0.2 * k)) if action is None else action
+        info = env.step(a)[4]
+        rows.append((info["time"], *info["elevator"], len(info["faults"])))
+    return np.array(rows)
+
+
 def test_fault_kinds_on_applied_deflection():
     env = TwinOtterPitchEnv(scenario="nominal")
-    opts = {"initial_error_deg": 0.0, "faults": [
+    rows = _applied(env, {"initial_error_deg": 0.0, "faults": [
         {"segment": 0, "kind": "stuck", "onset_s": 0.5, "angle_deg": None},
-        {"segment": 1, "kind": "float", "onset_s": 1.0}]}  # fmt: skip
-    env.reset(seed=0, options=opts)
-    rows = []
-    for k in range(200):
-        a = TRIM_HOLD + 0.05 * math.sin(0.2 * k)
-        _, _, _, _, info = env.step(np.array([a, a]))
-        rows.append((info["time"], *info["elevator"], len(info["faults"])))
-    rows = np.array(rows)
+        {"segment": 1, "kind": "float", "onset_s": 1.0}]}, 200)  # fmt: skip
     stuck = rows[rows[:, 0] > 0.5 + 1e-9, 1]
-    assert np.ptp(stuck) == 0.0 and np.ptp(rows[rows[:, 0] <= 0.5, 1]) > 0
-    assert np.all(rows[rows[:, 0] > 1.0 + 1e-9, 2] == 0.0)
+    assert np.ptp(stuck) == 0.0 and np.ptp(rows[rows[:, 0] <= 0.5, 1]) > 0  # held where it was at onset
+    floated = rows[rows[:, 0] > 1.0 + 1e-9, 2]
+    assert floated[-1] == 0.0 and np.all(np.diff(np.abs(floated)) <= 0.0)  # floats to the trail and stays
     assert rows[-1, 3] == 2 and rows[0, 3] == 0
 
     env.reset(seed=0, options={"initial_error_deg": 0.0, "faults": [
@@ -318,13 +326,92 @@ def test_fault_kinds_on_applied_deflection():
     assert math.isclose(info["elevator"][0], 0.3 * info["elevator"][1], rel_tol=1e-12)
 
 
+@pytest.mark.parametrize("substeps", [1, 4])
+@pytest.mark.parametrize(("fault", "target_deg"), [
+    ({"segment": 0, "kind": "stuck", "onset_s": 1.0, "angle_deg": 11.0}, 11.0),
+    ({"segment": 1, "kind": "stuck", "onset_s": 1.0, "angle_deg": -20.0}, -20.0),
+    ({"segment": 0, "kind": "float", "onset_s": 1.0}, 0.0),
+])  # fmt: skip
+def test_runaway_and_float_move_at_the_rate_limit(fault, target_deg, substeps):
+    env = TwinOtterPitchEnv(scenario="nominal", substeps=substeps)
+    hold = ActuatorParams().to_action(-8.0 * DEG)  # start away from every target
+    rows = _applied(env, {"initial_error_deg": 0.0, "faults": [fault]}, 250, action=np.full(2, hold))
+    seg = 1 + fault["segment"]
+    after = rows[rows[:, 0] >= 1.0 - 1e-9]
+    steps = np.abs(np.diff(after[:, seg]))
+    assert steps.max() <= RATE_PER_STEP * (1 + 1e-9)  # never faster than the actuator
+    # the first substep with the fault captures the surface where it is, the others move it
+    assert math.isclose(steps[0], RATE_PER_STEP * (substeps - 1) / substeps, abs_tol=1e-15)
+    moving = steps[1: int(abs(target_deg + 8.0) * DEG / RATE_PER_STEP)]
+    np.testing.assert_allclose(moving, RATE_PER_STEP, rtol=1e-9)  # ... then it runs at the rate limit
+    assert math.isclose(after[-1, seg], target_deg * DEG, abs_tol=1e-12)
+    other = rows[:, 3 - seg]
+    assert np.ptp(other[-100:]) == 0.0  # the healthy segment keeps following its command
+
+
 def test_stuck_at_given_angle():
     env = TwinOtterPitchEnv(scenario="nominal")
     _, info = env.reset(seed=0, options={"faults": [{"segment": 1, "kind": "stuck", "onset_s": 0.0,
                                                      "angle_deg": -5.0}]})  # fmt: skip
-    assert math.isclose(info["elevator"][1], -5.0 * DEG, rel_tol=1e-12)  # already at reset (after faults)
-    _, _, _, _, info = env.step(np.zeros(2))
+    start = info["elevator"][1]  # at onset the surface is where the actuator put it
+    n = math.ceil(abs(-5.0 * DEG - start) / RATE_PER_STEP)
+    for _ in range(n + 2):  # one step captures, the first may see the actuator move too
+        info = env.step(np.zeros(2))[4]
     assert math.isclose(info["elevator"][1], -5.0 * DEG, rel_tol=1e-12)
+
+
+def _no_effect_pair(make, seed, actions):
+    """Observations of the same episodes with and without a health-1.0 loss of effectiveness."""
+    out = []
+    for faults in ([], [{"segment": 0, "kind": "loe", "onset_s": 4.0, "health": 1.0}]):
+        env = make()
+        obs = [env.reset(seed=seed, options={"faults": faults})[0]]
+        for a in actions:
+            obs.append(env.step(a)[0])
+        out.append(np.stack(obs))
+    return out
+
+
+@pytest.mark.parametrize("scenario", ["compound", "stuck"])
+def test_observation_is_fault_blind_single_env(scenario):
+    rng = np.random.default_rng(5)
+    for seed in (0, 1, 2):
+        actions = TRIM_HOLD + rng.uniform(-0.05, 0.05, size=(700, 2))
+        a, b = _no_effect_pair(lambda: TwinOtterPitchEnv(scenario=scenario), seed, actions)
+        assert_array_equal(a, b)  # every column, bit for bit, before and after the onset
+
+
+def test_observation_is_fault_blind_vector_env():
+    n = 4
+    rng = np.random.default_rng(6)
+    actions = TRIM_HOLD + rng.uniform(-0.05, 0.05, size=(700, n, 2))
+    a, b = _no_effect_pair(lambda: TwinOtterPitchVectorEnv(num_envs=n, scenario="compound"), 3, actions)
+    assert_array_equal(a, b)
+
+
+def test_scored_envelope_holds_after_each_onset_and_returns_within_settle_time():
+    from otter_gym.scenarios import EnvelopeSpec
+
+    spec = EnvelopeSpec()
+    onset = 10.0
+    env = TwinOtterPitchEnv(scenario="nominal")
+    env.reset(seed=0, options={"initial_error_deg": 1.0, "faults": [
+        {"segment": 0, "kind": "loe", "onset_s": onset, "health": 0.9}]})  # fmt: skip
+    rows = []
+    for _ in range(2000):
+        obs, *_, info = env.step(np.full(2, TRIM_HOLD))
+        rows.append((info["time"], info["bound_lower"], info["bound_upper"], obs[8], obs[9]))
+    rows = np.array(rows)
+    t = rows[:, 0]
+    hold = rows[(t >= onset - 1e-9) & (t <= onset + spec.fault_hold_s + 1e-9)]
+    np.testing.assert_allclose(hold[:, 2], spec.fault_half_width_deg * DEG, rtol=1e-12)
+    np.testing.assert_allclose(hold[:, 1], -spec.fault_half_width_deg * DEG, rtol=1e-12)
+    back = rows[t >= onset + spec.fault_settle_s - 1e-9]
+    np.testing.assert_allclose(back[:, 2], spec.final_half_width_deg * DEG, rtol=1e-12)
+    shrinking = rows[t >= onset + spec.fault_hold_s]
+    assert np.all(np.diff(shrinking[:, 2]) <= 1e-15)
+    assert np.all(rows[:, 2] >= rows[:, 4] - 1e-7) and np.all(rows[:, 1] <= rows[:, 3] + 1e-7)  # never tighter
+    np.testing.assert_allclose(rows[t >= 8.0, 4], spec.final_half_width_deg * DEG, rtol=1e-6)  # obs: nominal
 
 
 # -- robustness ---------------------------------------------------------------------------------------

@@ -13,7 +13,8 @@ Per control step and aircraft (all inside the kernel):
    travel limit, faults (:func:`otter_gym.faults.apply_faults_jit`), icing drift of the
    coefficients, then one RK4 step of :func:`otter_gym.dynamics._xdot`;
 4. loss-of-control check on the true state (a non-finite state is never returned);
-5. reference, scored envelope (widened at fault onsets), measurement noise, reward, cost.
+5. reference, the nominal envelope (observed) and the scored one (nominal, widened at each
+   fault onset; reported in ``info`` only), measurement noise, reward, cost.
 
 Random numbers are drawn by numpy from each aircraft's own generator into a per-aircraft
 buffer (:attr:`PlantBatch.noise`), refilled in chunks; the kernel only reads them.
@@ -30,7 +31,7 @@ from numba import prange
 
 from ..disturbances import SENSOR_NOISE_STD
 from ..dynamics import COEFFICIENT_NAMES, ActuatorParams, TwinOtterParams, rk4_jit
-from ..faults import F_KIND, F_ONSET, F_SEEN, FAULT_ROW, apply_faults_jit, pack_faults
+from ..faults import F_KIND, F_ONSET, F_SEEN, FAULT_ROW, apply_faults_jit, pack_faults, segment_fault_map_jit
 from ..observation import N_OBS, OBS_HIGH, OBS_LOW, OBSERVATION_NAMES  # noqa: F401 (re-exported)
 from ..performance import closed_form_jit, envelope_rates
 from ..references import REFERENCE_ROW, reference_jit
@@ -43,18 +44,20 @@ S_POS1, S_POS2 = 4, 5  # actuator (surface before faults) positions [rad]
 S_PREV1, S_PREV2 = 6, 7  # last normalised action
 S_GUST1, S_GUST2 = 8, 9  # Dryden filter state
 S_TIME = 10
-S_ETA_UP, S_ETA_LO, S_T_ANCHOR, S_LAM_A, S_LAM_B = 11, 12, 13, 14, 15
-N_STATE = 16
+N_STATE = 11
 
 # --- per-episode configuration columns --------------------------------------------------------
-C_WIDTH, C_FAULT_ETA, C_FAULT_LAM_A, C_FAULT_LAM_B = 0, 1, 2, 3
-C_ICE_SEV, C_ICE_RAMP = 4, 5
-C_NOISE = 6  # 6..9 sensor noise std V, alpha, theta, q
-C_AD = 10  # 10..13 Dryden Ad (row major)
-C_LD = 14  # 14..17 Dryden Ld
-C_CW = 18  # 18..19 Dryden output row
-C_TURB = 20  # 1.0 if turbulence is on
-C_COEF0 = 21  # 21..34 coefficients at t = 0
+# envelope: final width w; the initial boundary's η̄(0), η̲(0), hold and decay rates; each
+# fault's relaxation η_f(0), hold and decay rates (EnvelopeSpec)
+C_WIDTH, C_ETA0_UP, C_ETA0_LO, C_HOLD, C_LAM_A, C_LAM_B = 0, 1, 2, 3, 4, 5
+C_FAULT_ETA, C_FAULT_HOLD, C_FAULT_LAM_A, C_FAULT_LAM_B = 6, 7, 8, 9
+C_ICE_SEV, C_ICE_RAMP = 10, 11
+C_NOISE = 12  # 12..15 sensor noise std V, alpha, theta, q
+C_AD = 16  # 16..19 Dryden Ad (row major)
+C_LD = 20  # 20..23 Dryden Ld
+C_CW = 24  # 24..25 Dryden output row
+C_TURB = 26  # 1.0 if turbulence is on
+C_COEF0 = 27  # 27..40 coefficients at t = 0
 N_CONFIG = C_COEF0 + len(COEFFICIENT_NAMES)
 
 # --- integer state columns --------------------------------------------------------------------
@@ -84,27 +87,29 @@ LOSS_REASONS = (
 
 
 @numba.njit(cache=True, inline="always")
-def _envelope(F, C, FA, i, t):
-    """Scored envelope at time t: widen at fault onsets ≤ t not yet seen, then evaluate."""
+def _envelopes(C, FA, i, t):
+    """Nominal and scored envelope of aircraft i at time t, and whether a fault began.
+
+    Nominal (observed): the initial boundary, held for C_HOLD, then the fixed-time decay;
+    a function of t and e(0) only.  Scored (info): on each side the larger of the nominal
+    one and, for each fault with onset t_f ≤ t, the relaxation η_f held until t_f + hold
+    and then decaying, so it returns to w within fault_settle_s of t_f whatever came before.
+    """
+    w = C[i, C_WIDTH]
+    tau = max(t - C[i, C_HOLD], 0.0)
+    eta_up = closed_form_jit(C[i, C_ETA0_UP], tau, C[i, C_LAM_A], C[i, C_LAM_B])
+    eta_lo = closed_form_jit(C[i, C_ETA0_LO], tau, C[i, C_LAM_A], C[i, C_LAM_B])
+    relax = 0.0
     event = 0.0
     for k in range(FA.shape[1]):
-        if FA[i, k, F_KIND] != 0.0 and FA[i, k, F_SEEN] == 0.0 and FA[i, k, F_ONSET] <= t:
-            tf = FA[i, k, F_ONSET]
-            dt_a = max(tf - F[i, S_T_ANCHOR], 0.0)
-            eu = closed_form_jit(F[i, S_ETA_UP], dt_a, F[i, S_LAM_A], F[i, S_LAM_B])
-            el = closed_form_jit(F[i, S_ETA_LO], dt_a, F[i, S_LAM_A], F[i, S_LAM_B])
-            F[i, S_ETA_UP] = max(eu, C[i, C_FAULT_ETA])
-            F[i, S_ETA_LO] = max(el, C[i, C_FAULT_ETA])
-            F[i, S_T_ANCHOR] = tf
-            F[i, S_LAM_A] = C[i, C_FAULT_LAM_A]
-            F[i, S_LAM_B] = C[i, C_FAULT_LAM_B]
+        if FA[i, k, F_KIND] == 0.0 or FA[i, k, F_ONSET] > t:
+            continue
+        if FA[i, k, F_SEEN] == 0.0:
             FA[i, k, F_SEEN] = 1.0
             event = 1.0
-    dt_a = max(t - F[i, S_T_ANCHOR], 0.0)  # the initial boundary holds until its anchor time
-    w = C[i, C_WIDTH]
-    upper = w + closed_form_jit(F[i, S_ETA_UP], dt_a, F[i, S_LAM_A], F[i, S_LAM_B])
-    lower = -(w + closed_form_jit(F[i, S_ETA_LO], dt_a, F[i, S_LAM_A], F[i, S_LAM_B]))
-    return lower, upper, event
+        tau_f = max(t - FA[i, k, F_ONSET] - C[i, C_FAULT_HOLD], 0.0)
+        relax = max(relax, closed_form_jit(C[i, C_FAULT_ETA], tau_f, C[i, C_FAULT_LAM_A], C[i, C_FAULT_LAM_B]))
+    return -(w + eta_lo), w + eta_up, -(w + max(eta_lo, relax)), w + max(eta_up, relax), event
 
 
 @numba.njit(cache=True, inline="always")
@@ -112,7 +117,7 @@ def _observe(F, C, R, FA, I, NB, i, obs, info, obs_low, obs_high):
     """Write observation and info for aircraft i at its current time (noise: next buffer row)."""
     t = F[i, S_TIME]
     r, rd, rdd = reference_jit(t, R[i])
-    lower, upper, event = _envelope(F, C, FA, i, t)
+    nom_lower, nom_upper, lower, upper, event = _envelopes(C, FA, i, t)
     e = F[i, S_THETA] - r
     mV = F[i, S_V]
     ma = F[i, S_ALPHA]
@@ -125,7 +130,7 @@ def _observe(F, C, R, FA, I, NB, i, obs, info, obs_low, obs_high):
         mth += C[i, C_NOISE + 2] * NB[i, row, 4]
         mq += C[i, C_NOISE + 3] * NB[i, row, 5]
         I[i, I_NOISE_IDX] = row + 1
-    vals = (mV, ma, mth, mq, r, rd, rdd, mth - r, lower, upper, t, F[i, S_PREV1], F[i, S_PREV2])
+    vals = (mV, ma, mth, mq, r, rd, rdd, mth - r, nom_lower, nom_upper, t, F[i, S_PREV1], F[i, S_PREV2])
     for j in range(len(vals)):
         v = vals[j]
         lo = obs_low[j]
@@ -199,8 +204,8 @@ def _make_step_kernel(parallel: bool):
                 # otherwise decay into subnormal numbers (slow arithmetic, odd-looking infos)
                 p1 = c1 if abs(c1 - p1 - m1) < 1e-12 else max(dmin, min(dmax, p1 + m1))
                 p2 = c2 if abs(c2 - p2 - m2) < 1e-12 else max(dmin, min(dmax, p2 + m2))
-                u1 = apply_faults_jit(t, p1, 0.0, FA[i])
-                u2 = apply_faults_jit(t, p2, 1.0, FA[i])
+                u1 = apply_faults_jit(t, p1, 0.0, FA[i], max_move, True)
+                u2 = apply_faults_jit(t, p2, 1.0, FA[i], max_move, True)
                 if sev != 0.0:
                     f = 1.0 - sev * min(t / C[i, C_ICE_RAMP], 1.0)
                     for k in _ICING_IDX:
@@ -274,8 +279,17 @@ def _observe_kernel(mask, F, C, R, FA, I, NB, obs_low, obs_high, obs, info):
             _observe(F, C, R, FA, I, NB, i, obs, info, obs_low, obs_high)
             # applied deflections after the faults active at this time (API.md: info["elevator"])
             t = F[i, S_TIME]
-            info[i, O_ELEV1] = apply_faults_jit(t, F[i, S_POS1], 0.0, FA[i])
-            info[i, O_ELEV2] = apply_faults_jit(t, F[i, S_POS2], 1.0, FA[i])
+            info[i, O_ELEV1] = apply_faults_jit(t, F[i, S_POS1], 0.0, FA[i], 0.0, False)
+            info[i, O_ELEV2] = apply_faults_jit(t, F[i, S_POS2], 1.0, FA[i], 0.0, False)
+
+
+@numba.njit(cache=True)
+def _fault_maps_kernel(F, FA, max_move, gain, offset):
+    """Per aircraft and segment, the next applied deflection as ``gain·p + offset``."""
+    for i in range(F.shape[0]):
+        t = F[i, S_TIME]
+        for j in range(2):
+            gain[i, j], offset[i, j] = segment_fault_map_jit(t, float(j), FA[i], max_move)
 
 
 class PlantBatch:
@@ -332,16 +346,17 @@ class PlantBatch:
         e0 = ep.initial_error_rad
         side = max(abs(e0) / env.initial_fraction, w)
         other = max(env.initial_other_side_deg * DEG, w)
-        F[S_ETA_UP] = (side if e0 >= 0 else other) - w
-        F[S_ETA_LO] = (other if e0 >= 0 else side) - w
         knee = env.knee_deg * DEG
-        # the initial boundary holds for initial_hold_s, then converges within settle_s − hold
-        F[S_T_ANCHOR] = env.initial_hold_s
-        F[S_LAM_A], F[S_LAM_B] = envelope_rates(env.settle_s - env.initial_hold_s, knee)
         C[:] = 0.0
         C[C_WIDTH] = w
+        C[C_ETA0_UP] = (side if e0 >= 0 else other) - w
+        C[C_ETA0_LO] = (other if e0 >= 0 else side) - w
+        # each boundary holds for its hold time, then converges within its settle time − hold
+        C[C_HOLD] = env.initial_hold_s
+        C[C_LAM_A], C[C_LAM_B] = envelope_rates(env.settle_s - env.initial_hold_s, knee)
         C[C_FAULT_ETA] = max(env.fault_half_width_deg * DEG - w, 0.0)
-        C[C_FAULT_LAM_A], C[C_FAULT_LAM_B] = envelope_rates(env.fault_settle_s, knee)
+        C[C_FAULT_HOLD] = env.fault_hold_s
+        C[C_FAULT_LAM_A], C[C_FAULT_LAM_B] = envelope_rates(env.fault_settle_s - env.fault_hold_s, knee)
         C[C_ICE_SEV] = ep.icing.severity
         C[C_ICE_RAMP] = ep.icing.ramp_s
         if ep.sensor_noise:
@@ -396,6 +411,31 @@ class PlantBatch:
         return functools.partial(self._step, active, action, self.F, self.C, self.CN, self.R, self.FA, self.I,
                                  self.NB, self.phys, self.d, self.act, self.dt, self.substeps, self.limits,
                                  self.weights, OBS_LOW, OBS_HIGH, obs, info, reward, terminated, truncated)  # fmt: skip
+
+    def privileged(self, info) -> dict[str, np.ndarray]:
+        """The true plant behind the observation (for the privileged oracle only; see
+        :meth:`otter_gym.envs.TwinOtterPitchEnv.privileged_state`).  ``info`` is the
+        latest info buffer (applied deflections)."""
+        n = self.n
+        gain = np.empty((n, 2))
+        offset = np.empty((n, 2))
+        # one control step of rate-limited motion (the kernel moves per substep; same total)
+        _fault_maps_kernel(self.F, self.FA, self.act[2] * self.dt, gain, offset)
+        gust_state = self.F[:, S_GUST1:S_GUST2 + 1]
+        ad = self.C[:, C_AD:C_AD + 4].reshape(n, 2, 2)
+        expected_state = np.einsum("nij,nj->ni", ad, gust_state)
+        gust = np.where(self.C[:, C_TURB] != 0.0, np.einsum("ni,ni->n", self.C[:, C_CW:C_CW + 2], expected_state),
+                        0.0)  # fmt: skip
+        return {
+            "time": self.F[:, S_TIME].copy(),
+            "state": self.F[:, S_V:S_Q + 1].copy(),
+            "actuator_position": self.F[:, S_POS1:S_POS2 + 1].copy(),
+            "applied_deflection": info[:, O_ELEV1:O_ELEV2 + 1].copy(),
+            "effectiveness_next": gain,
+            "offset_next": offset,
+            "coefficients": self.CN.copy(),
+            "expected_gust_mps": gust,
+        }
 
     def observe(self, mask, obs, info) -> None:
         """Observation and info of the masked aircraft at their current time (after a reset)."""

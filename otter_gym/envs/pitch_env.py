@@ -45,7 +45,10 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
     ## Observation Space
 
     ``Box(float32, (13,))``; names in ``env.unwrapped.observation_names``.  Measured signals
-    carry sensor noise when the episode has it; nothing reveals the faults.
+    carry sensor noise when the episode has it.  Nothing reveals the faults: the envelope
+    columns are the *nominal* envelope (a function of time and e(0) only, no relaxation at
+    fault onsets), and an episode with a fault that has no effect (loss of effectiveness
+    with health 1.0) gives bit-identical observations to the same episode without it.
 
     | Num | Observation              | Unit  | Min   | Max  |
     |-----|--------------------------|-------|-------|------|
@@ -57,8 +60,8 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
     | 5   | reference rate θ̇r        | rad/s | -10   | 10   |
     | 6   | reference accel. θ̈r      | rad/s²| -100  | 100  |
     | 7   | tracking error θ − θr (measured) | rad | -2π | 2π |
-    | 8   | envelope lower bound     | rad   | -π    | 0    |
-    | 9   | envelope upper bound     | rad   | 0     | π    |
+    | 8   | nominal envelope, lower  | rad   | -π    | 0    |
+    | 9   | nominal envelope, upper  | rad   | 0     | π    |
     | 10  | time since reset         | s     | 0     | 1e4  |
     | 11  | last action, segment 1   | -     | -1    | 1    |
     | 12  | last action, segment 2   | -     | -1    | 1    |
@@ -94,7 +97,8 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
     ## Info
 
     Every step: ``state`` (true [V, α, θ, q]), ``time``, ``reference``, ``error`` (true
-    θ − θr), ``bound_lower``, ``bound_upper``, ``cost`` (1.0 outside the envelope), ``elevator``
+    θ − θr), ``bound_lower``, ``bound_upper`` (the *scored* envelope: the nominal one widened
+    at each fault onset), ``cost`` (1.0 outside the scored envelope), ``elevator``
     (applied segment deflections after faults, limits and lag), ``faults`` (active ones),
     ``loss_of_control`` (None or the reason), and ``episode`` (the drawn episode, on reset).
 
@@ -193,6 +197,31 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
             "faults": list(self._faults),
             "loss_of_control": loss_reason(row[K.O_LOSS]),
         }
+
+    # -- privileged interface (the oracle's only) -----------------------------------------------
+    def privileged_state(self) -> dict[str, np.ndarray]:
+        """The true plant behind the current observation, for the privileged oracle only.
+
+        No controller may read this (a test checks that only ``baselines/oracle.py`` calls
+        it): it reveals the faults.  Arrays have a leading batch axis (1 here, ``num_envs``
+        in the vector env):
+
+        ================== ======== ===================================================
+        key                shape    meaning
+        ================== ======== ===================================================
+        time               (N,)     simulated time [s]
+        state              (N, 4)   true [V, α, θ, q] (SI, no sensor noise)
+        actuator_position  (N, 2)   actuator (pre-fault) surface positions [rad]
+        applied_deflection (N, 2)   applied deflections after the faults [rad]
+        effectiveness_next (N, 2)   A in "applied = A·p + B" for the next step
+        offset_next        (N, 2)   B: a jammed/floating surface's next position [rad]
+        coefficients       (N, 14)  true aerodynamic coefficients now (errors, icing)
+        expected_gust_mps  (N,)     expected vertical gust over the next step [m/s]
+        ================== ======== ===================================================
+        """
+        if self.episode is None:
+            raise RuntimeError("call reset() before privileged_state()")
+        return self._batch.privileged(self._info)
 
     # -- rendering ----------------------------------------------------------------------------
     def _record(self) -> None:

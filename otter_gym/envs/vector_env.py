@@ -201,6 +201,13 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
         self._last_obs, self._last_info = obs, info  # fresh arrays every step: no copy needed
         return obs, reward, term, trunc, infos
 
+    def privileged_state(self) -> dict[str, np.ndarray]:
+        """The true plant behind the current observations, for the privileged oracle only
+        (see :meth:`otter_gym.envs.TwinOtterPitchEnv.privileged_state`; arrays (num_envs, ...))."""
+        if not self._started:
+            raise RuntimeError("call reset() before privileged_state()")
+        return self._batch.privileged(self._last_info)
+
     def _make_info(self, info: np.ndarray, mask: np.ndarray) -> dict[str, Any]:
         out: dict[str, Any] = {"state": info[:, K.O_V:K.O_Q + 1], "_state": mask}
         for key, col in _INFO_SCALARS.items():

@@ -1,0 +1,119 @@
+"""``oracle``: the privileged bound row of the benchmark, not a competitor.
+
+A controller that knows everything the others must not: the true state (no sensor noise),
+the true aerodynamic coefficients (errors and icing included), the expected gust, the
+surface positions and the exact effect of every active fault.  It reads them through the
+env's one privileged interface, ``env.unwrapped.privileged_state()``; nothing else in the
+package calls it (``tests/test_oracle.py`` checks the source tree).  Its success rate is
+what a controller can achieve on a suite's episodes: the benchmark shows it as the bound
+row, and the suites are built so that it reaches at least 0.99 (``docs/SCORING.md``).
+
+Control law, per aircraft and step (SI, radians)::
+
+    e = θ − θr,  ė = q − θ̇r                                 (true θ, q; exact reference)
+    q̇_d = θ̈r − 2ζω ė − ω² e                                 (second-order error dynamics)
+    δ_d = ( q̇_d / k_m − Cm0(α + w_g/V, q) ) / Cm4            (pitch-moment inversion, true
+                                                              coefficients, k_m = q̄Sc/Iy)
+
+``Cm0`` is the pitch-moment coefficient without the elevator term (MODEL.md).  The effective
+elevator ``δ = d1 u1 + d2 u2`` of the next step is affine in the actuator positions,
+``u_j = A_j p_j + B_j`` (A_j the product of the segment's loss-of-effectiveness healths, 0 for
+a jammed or floating surface with B_j its next rate-limited position).  The actuator is
+inverted: the positions reachable in one step are ``p_j ± rate·dt`` within what the servo
+lag can reach toward the stops, the δ they span is an interval, and ``δ_d`` is clipped to it.
+The change of δ is shared between the working segments in proportion to the authority each
+has in that direction, and each command is the one the servo lag turns into that position,
+``c = p + (p' − p)/(1 − e^(−dt/τ))``.
+
+Tuning (``bandwidth_rad_s``, ``damping``) on the tuning seeds 100000+ only, like every other
+policy.  Known approximation: with ``substeps > 1`` the servo is inverted as one step of
+``dt`` (exact for the default ``substeps = 1``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from otter_gym.observation import ObsIndex
+from otter_gym.policies import Policy
+
+from ._common import check_number
+
+__all__ = ["Oracle"]
+
+
+class Oracle(Policy):
+    """Privileged feedback linearisation with the actuator and the true faults inverted.
+
+    Parameters
+    ----------
+    env : otter_gym env (single or vector, possibly wrapped)
+        The env whose episodes it flies: it reads that env's ``privileged_state()`` at every
+        call, so ``predict`` must be given that env's current observation.
+    bandwidth_rad_s : float, default 6.0, in (0, 50]
+        ω of the error dynamics ``ë + 2ζω ė + ω² e = 0``.
+    damping : float, default 1.0, in (0, 3]
+        ζ of the error dynamics.
+    max_rate_deg_s : float, default 12.0, in (0, 180]
+        Largest error rate |ė| the law demands (large errors are removed at this rate).
+    """
+
+    privileged = True
+    """Reads the true faults: the benchmark marks it as an achievable bound, not a competitor."""
+
+    def __init__(self, env: Any, bandwidth_rad_s: float = 6.0, damping: float = 1.0, max_rate_deg_s: float = 12.0):
+        super().__init__(env)
+        base = getattr(env, "unwrapped", env)
+        if not hasattr(base, "privileged_state"):
+            raise ValueError(f"the oracle needs an otter_gym env with privileged_state(), got {type(env).__name__}")
+        self._env = base
+        self.bandwidth = check_number("bandwidth_rad_s", bandwidth_rad_s, 0.0, 50.0, low_open=True)
+        self.damping = check_number("damping", damping, 0.0, 3.0, low_open=True)
+        self.max_rate = check_number("max_rate_deg_s", max_rate_deg_s, 0.0, 180.0, low_open=True) * math.pi / 180
+        p = self.plant.params
+        act = self.plant.actuator
+        self._d = np.array(p.d, dtype=np.float64)
+        self._km_per_v2 = 0.5 * p.rho * p.S * p.c / p.Iy
+        self._dmin, self._dmax = act.min_deflection_rad, act.max_deflection_rad
+        tau = act.servo_time_constant_s
+        self._lag = 1.0 - math.exp(-self.plant.dt / tau) if tau > 0 else 1.0
+        self._max_move = act.rate_limit_rad_s * self.plant.dt
+
+    def _act(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
+        ps = self._env.privileged_state()
+        x = ps["state"]
+        if x.shape[0] != obs.shape[0]:
+            raise ValueError(f"the oracle flies its own env's {x.shape[0]} aircraft; got {obs.shape[0]} observations")
+        V, alpha, q = x[:, 0], x[:, 1], x[:, 3]
+        coef = ps["coefficients"]
+        e = x[:, 2] - obs[:, ObsIndex.THETA_REF]
+        edot = q - obs[:, ObsIndex.THETA_REF_DOT]
+        w, z = self.bandwidth, self.damping
+        # cascade: the error-rate demand saturates smoothly at max_rate, so a large initial
+        # error is removed at a bounded pitch rate (a linear law would pitch at ~36°/s from
+        # 20° and push α beyond the credible range); for small e it is ë + 2ζω ė + ω² e = 0
+        w_in, w_out = 2.0 * z * w, w / (2.0 * z)
+        edot_d = -self.max_rate * np.tanh(w_out * e / self.max_rate)
+        qdot_d = obs[:, ObsIndex.THETA_REF_DDOT] - w_in * (edot - edot_d)
+        a = alpha + ps["expected_gust_mps"] / V
+        cm0 = coef[:, 9] * a + coef[:, 10] * a * a + coef[:, 11] + coef[:, 13] * q
+        delta_d = (qdot_d / (self._km_per_v2 * V * V) - cm0) / coef[:, 12]
+
+        # the next step's effective elevator is affine in the actuator positions p
+        p = ps["actuator_position"]
+        gain = ps["effectiveness_next"] * self._d  # ∂δ/∂p_j
+        delta_hold = (gain * p).sum(axis=1) + (ps["offset_next"] * self._d).sum(axis=1)
+        up = np.minimum(self._max_move, self._lag * (self._dmax - p))  # reachable moves, ≥ 0
+        down = np.maximum(-self._max_move, self._lag * (self._dmin - p))  # ≤ 0
+        need = delta_d - delta_hold
+        room = np.where(need[:, None] >= 0.0, up, down)  # each segment's move in that direction
+        authority = (gain * room).sum(axis=1)
+        frac = np.divide(need, authority, out=np.zeros_like(need), where=np.abs(authority) > 1e-12)
+        frac = np.clip(frac, 0.0, 1.0)
+        p_next = p + frac[:, None] * room
+        cmd = np.clip(p + (p_next - p) / self._lag, self._dmin, self._dmax)
+        return self.plant.actuator.to_action(cmd)

@@ -1,0 +1,136 @@
+"""The privileged oracle, the privileged interface it alone reads, and the feasible generator."""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import math
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from _batching import assert_batch_equals_single
+
+import baselines
+import otter_gym
+from otter_gym.dynamics import ActuatorParams, TwinOtterParams
+from otter_gym.envs import TwinOtterPitchEnv, TwinOtterPitchVectorEnv
+from otter_gym.evaluation import evaluate, rollout
+from otter_gym.scenarios import SUITES, Scenario, elevator_authority
+from otter_gym.scoring import score_episode
+
+DEG = math.pi / 180
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_only_the_oracle_reads_the_privileged_interface():
+    callers = set()
+    for path in ROOT.glob("*/**/*.py"):
+        rel = path.relative_to(ROOT).as_posix()
+        if rel.startswith(("tests/", ".")) or "site-packages" in rel:
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr in (
+                "privileged_state", "privileged"):  # fmt: skip
+                callers.add(rel)
+    # the single and the vector env forward to the batch; the oracle is the only other caller
+    assert callers == {"baselines/oracle.py", "otter_gym/envs/pitch_env.py", "otter_gym/envs/vector_env.py"}
+
+
+def test_privileged_state_matches_info_and_episode():
+    env = TwinOtterPitchEnv(scenario="nominal")
+    opts = {"initial_error_deg": 0.0, "faults": [{"segment": 1, "kind": "stuck", "onset_s": 0.2, "angle_deg": 6.0}]}
+    _, info = env.reset(seed=3, options=opts)
+    for _ in range(40):
+        info = env.step(np.zeros(2))[4]
+    ps = env.privileged_state()
+    np.testing.assert_array_equal(ps["state"][0], info["state"])
+    np.testing.assert_array_equal(ps["applied_deflection"][0], info["elevator"])
+    assert ps["effectiveness_next"][0].tolist() == [1.0, 0.0]  # segment 2 jammed: no authority
+    # its next position: one more rate-limited step toward 6°
+    step = ActuatorParams().rate_limit_rad_s * env.dt
+    expected = min(info["elevator"][1] + step, 6.0 * DEG)
+    assert math.isclose(ps["offset_next"][0, 1], expected, rel_tol=1e-12)
+    np.testing.assert_array_equal(ps["coefficients"][0], TwinOtterParams().coefficient_array())
+    with pytest.raises(RuntimeError, match="reset"):
+        TwinOtterPitchEnv().privileged_state()
+
+
+def test_oracle_batch_equals_single():
+    assert_batch_equals_single(lambda e: baselines.make("oracle", e), n=6, seed=40, steps=300, picks=(0, 3, 5))
+
+
+def test_oracle_is_marked_privileged_and_refuses_a_foreign_batch():
+    venv = TwinOtterPitchVectorEnv(num_envs=3, scenario="stuck")
+    obs, _ = venv.reset(seed=0)
+    oracle = baselines.make("oracle", venv)
+    assert oracle.privileged is True
+    assert not getattr(baselines.make("pid", venv), "privileged", False)
+    with pytest.raises(ValueError, match="its own env"):
+        oracle.predict(obs[:2])
+    with pytest.raises(ValueError, match="bandwidth_rad_s"):
+        baselines.make("oracle", venv, bandwidth_rad_s=0.0)
+
+
+@pytest.mark.parametrize("angle_deg", [11.0, -8.0])
+def test_oracle_flies_a_runaway_of_the_large_segment_inside_the_envelope(angle_deg):
+    # the case the first fault model made infeasible: the 60 % segment jams far from trim
+    env = gym.make(otter_gym.ENV_ID, scenario="nominal")
+    opts = {"initial_error_deg": 3.0, "reference": {"kind": "sine", "amplitude_deg": 2.0, "frequency_rad_s": 0.5},
+            "faults": [{"segment": 0, "kind": "stuck", "onset_s": 4.0, "angle_deg": angle_deg}]}
+    m = score_episode(rollout(baselines.make("oracle", env), env, seed=1, options=opts))
+    assert m["success"] == 1.0 and m["worst_margin"] < 0.9
+
+
+def test_oracle_keeps_every_paper_case_inside():
+    res = evaluate(lambda e: baselines.make("oracle", e), "paper", 6, 0, num_envs=6, progress=False)
+    assert all(r["success"] == 1.0 for r in res)
+
+
+# -- the generator draws only flyable episodes ------------------------------------------------------
+
+
+@pytest.mark.parametrize("suite", ["stuck", "compound"])
+def test_drawn_fault_sets_leave_elevator_authority(suite):
+    p, act = TwinOtterParams(), ActuatorParams()
+    sc = SUITES[suite]
+    margin = sc.min_elevator_margin_deg * DEG
+    rejected = 0
+    for k in range(300):
+        ep = sc.sample(np.random.default_rng(10_000 + k), p, act)
+        lo, hi = elevator_authority(ep.faults, ep.trim_deflection_rad, p.d, act)
+        assert lo + margin <= ep.trim_deflection_rad <= hi - margin
+        rejected += ep.rejected_fault_draws
+        assert ep.describe()["rejected_fault_draws"] == ep.rejected_fault_draws
+    assert rejected > 0  # these suites do draw fault sets that leave too little authority
+
+
+def test_authority_of_known_fault_sets():
+    p, act = TwinOtterParams(), ActuatorParams()
+    from otter_gym.faults import FaultSpec
+
+    lo, hi = elevator_authority((), 0.0, p.d, act)
+    assert math.isclose(lo, act.min_deflection_rad) and math.isclose(hi, act.max_deflection_rad)
+    jam = (FaultSpec(1, "stuck", 1.0, angle_rad=-20 * DEG), FaultSpec(0, "loe", 2.0, health=0.33))
+    lo, hi = elevator_authority(jam, 0.0, p.d, act)
+    assert math.isclose(hi, 0.4 * -20 * DEG + 0.6 * 0.33 * act.max_deflection_rad)  # cannot trim at -1.4°
+
+
+def test_a_scenario_that_cannot_leave_authority_is_refused():
+    sc = Scenario(name="hopeless", fault_count=(1, 1), fault_kinds=("float",), min_elevator_margin_deg=30.0)
+    with pytest.raises(ValueError, match="elevator authority"):
+        sc.sample(np.random.default_rng(0), TwinOtterParams(), ActuatorParams())
+
+
+def test_initial_errors_the_reference_would_carry_out_are_redrawn():
+    sc = dataclasses.replace(SUITES["nominal"], initial_error_deg=(-1.0, 1.0))
+    p, act = TwinOtterParams(), ActuatorParams()
+    eps = [sc.sample(np.random.default_rng(k), p, act) for k in range(300)]
+    assert sum(ep.rejected_initial_errors for ep in eps) > 0
+    for ep in eps:
+        t = np.linspace(0.0, 0.2, 9)
+        held = ep.initial_error_rad - (ep.reference.evaluate(t)[0] - ep.reference.evaluate(0.0)[0].item())
+        side = max(abs(ep.initial_error_rad) / 0.8, 0.5 * DEG)
+        assert np.all(np.sign(ep.initial_error_rad or 1.0) * held < side)
