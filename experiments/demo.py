@@ -17,6 +17,7 @@ import numpy as np
 
 import otter_gym
 from otter_gym.evaluation import rollout
+from otter_gym.scenarios import get_scenario
 from otter_gym.scoring import score_episode
 
 from .common import atomic_write_json, atomic_write_text, csv_text, markdown_table, provenance, symlog_error_axis
@@ -153,7 +154,8 @@ def main(argv: list[str] | None = None) -> int:
     md, csv = metrics_table(metrics)
     label = cfg.policy + (f" (preset {cfg.preset})" if cfg.preset else "")
     out = Path(cfg.out)
-    print(f"{label} on the '{cfg.scenario}' scenario (scored envelope: final ±0.5°, fault relaxation to ±2°)\n")
+    envelope = get_scenario(cfg.scenario).envelope.describe()
+    print(f"{label} on the '{cfg.scenario}' scenario; scored envelope: {envelope}\n")
     print(md)
     atomic_write_text(out / "metrics.md", md + "\n")
     atomic_write_text(out / "metrics.csv", csv)

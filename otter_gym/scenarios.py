@@ -161,7 +161,8 @@ class EpisodeSpec:
     little elevator authority (:func:`elevator_authority`); 0 when faults came from options."""
     rejected_initial_errors: int = 0
     """Initial errors drawn and rejected because the reference alone would carry the error out
-    of the envelope's initial side before the aircraft can respond (``Scenario``)."""
+    of the envelope's initial side before the aircraft can respond (``Scenario``); 0 when the
+    initial error or state came from options."""
 
     @property
     def initial_error_rad(self) -> float:
@@ -462,6 +463,28 @@ def _finite_number(value, name: str) -> float:
     return float(value)
 
 
+def _check_trim(tr, theta_trim: float, options: dict, actuator: ActuatorParams, limits: LossOfControlLimits) -> None:
+    """Refuse options whose aircraft cannot be trimmed inside the travel and the credible region.
+
+    The episode starts trimmed with its true coefficients; a ``parameter_scale`` (or an
+    operating pitch) for which that trim needs a deflection beyond the stops, or lies outside
+    the credible airspeed / angle-of-attack range, describes no aircraft the model can fly.
+    """
+    problems = []
+    if not actuator.min_deflection_rad <= tr.delta <= actuator.max_deflection_rad:
+        problems.append(f"elevator {tr.delta / DEG:.3g}° beyond the travel "
+                        f"[{actuator.min_deflection_rad / DEG:g}, {actuator.max_deflection_rad / DEG:g}]°")  # fmt: skip
+    if not limits.min_airspeed_mps < tr.V < limits.max_airspeed_mps:
+        problems.append(f"airspeed {tr.V:.4g} m/s outside ({limits.min_airspeed_mps:g}, {limits.max_airspeed_mps:g})")
+    if not limits.min_alpha_deg * DEG < tr.alpha < limits.max_alpha_deg * DEG:
+        problems.append(f"angle of attack {tr.alpha / DEG:.3g}° outside "
+                        f"({limits.min_alpha_deg:g}, {limits.max_alpha_deg:g})°")  # fmt: skip
+    if problems:
+        given = {k: options[k] for k in ("parameter_scale", "theta_trim_deg") if k in options}
+        raise ValueError(f"no flyable trim at θ_trim = {theta_trim / DEG:.3g}° with {given or 'the drawn episode'}: "
+                         + "; ".join(problems))
+
+
 def apply_options(
     episode: EpisodeSpec,
     options: dict | None,
@@ -544,6 +567,7 @@ def apply_options(
     # the aircraft starts trimmed (true coefficients) unless an explicit state is given
     scale = changes.get("parameter_scale", episode.parameter_scale)
     tr = trim_scaled(theta_trim, params, np.asarray(scale))
+    _check_trim(tr, theta_trim, options, actuator, limits)
     theta_r0 = reference.evaluate(0.0, theta_trim)[0].item()
     e0 = episode.initial_error_rad
     state = (tr.V, tr.alpha, theta_r0 + e0, 0.0)
@@ -582,4 +606,7 @@ def apply_options(
             raise ValueError(f"at most {MAX_FAULTS} faults per episode, got {len(fl)}")
         travel = (actuator.min_deflection_rad, actuator.max_deflection_rad)
         changes["faults"] = tuple(fault_from_dict(f, travel) for f in fl)
+        changes["rejected_fault_draws"] = 0  # the user's faults replace the drawn ones
+    if "initial_error_deg" in options or "initial_state" in options:
+        changes["rejected_initial_errors"] = 0
     return dataclasses.replace(episode, **changes)

@@ -531,6 +531,10 @@ def test_bad_vector_actions():
         ({"initial_state": [75.0, 0.03, 0.0, 0.0], "initial_error_deg": 1.0}, ValueError, "at most one"),
         ({"duration_s": 0.0}, ValueError, "duration_s"),
         ({"icing": {"severity": 0.9}}, ValueError, "severity"),
+        # in-range scales whose aircraft has no trim inside the travel / credible region
+        ({"parameter_scale": {"Cx4": 1e-6, "Cm1": 3.0, "Cm4": 1e-6, "Cz4": 1e-6}}, ValueError, "beyond the travel"),
+        ({"parameter_scale": {"Cx2": 0.2}, "theta_trim_deg": 6.0}, ValueError, "airspeed 48.6"),
+        ({"parameter_scale": {"Cm4": 0.2}, "theta_trim_deg": 6.0}, ValueError, "Cm4.*elevator -36.9"),
     ],
 )
 def test_bad_reset_options(options, exc, match):
@@ -555,6 +559,18 @@ def test_bad_construction_arguments():
 def test_step_before_reset_is_an_error():
     with pytest.raises(RuntimeError, match="reset"):
         TwinOtterPitchEnv().step(np.zeros(2))
+
+
+def test_step_after_the_episode_ended_is_an_error():
+    env = TwinOtterPitchEnv(scenario="nominal")
+    env.reset(seed=0, options={"duration_s": 0.05})
+    for _ in range(5):
+        *_, truncated, _ = env.step(np.zeros(2))
+    assert truncated
+    with pytest.raises(RuntimeError, match="ended.*reset"):
+        env.step(np.zeros(2))
+    env.reset(seed=0)
+    env.step(np.zeros(2))  # a reset starts a new episode
 
 
 def test_every_suite_resets_and_steps():

@@ -340,7 +340,7 @@ class PlantBatch:
         F[:] = 0.0
         F[S_V:S_Q + 1] = ep.initial_state
         F[S_POS1] = F[S_POS2] = ep.trim_deflection_rad
-        F[S_PREV1:S_PREV2 + 1] = self.actuator.to_action(ep.trim_deflection_rad)
+        F[S_PREV1:S_PREV2 + 1] = np.clip(self.actuator.to_action(ep.trim_deflection_rad), -1.0, 1.0)
         env = ep.envelope
         w = env.final_half_width_deg * DEG
         e0 = ep.initial_error_rad

@@ -141,6 +141,7 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
         self._step = self._batch.stepper(self._active, self._action, self._obs, self._info, self._reward,
                                          self._term, self._trunc)  # fmt: skip
         self.episode: EpisodeSpec | None = None
+        self._ended = False
         self._faults: list[dict] = []
         self._renderer = None
         self._history: list[np.ndarray] = []
@@ -152,6 +153,7 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
         ep = self.config.draw_episode(self.np_random, options)
         self.config.load(self._batch, 0, ep, self.np_random)
         self.episode = ep
+        self._ended = False
         self._batch.observe(self._active, self._obs, self._info)
         self._faults = active_faults(ep, 0.0)
         self._history = []
@@ -165,6 +167,10 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
     def step(self, action):
         if self.episode is None:
             raise RuntimeError("call reset() before step()")
+        if self._ended:
+            # stepping on would integrate a lost aircraft (the state diverges) or run past the
+            # scenario's duration: neither is an episode of this env
+            raise RuntimeError("the episode has ended (terminated or truncated); call reset() before step()")
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (2,):
             raise ValueError(f"action must have shape (2,) (one command per elevator segment), got {a.shape}")
@@ -176,6 +182,7 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
         if self._batch.I[0, K.I_NOISE_IDX] >= K.NOISE_CHUNK:
             self._batch.refill(0, self.np_random)
         self._step()
+        self._ended = bool(self._term[0] or self._trunc[0])
         if self._info[0, K.O_FAULT_EVENT]:
             self._faults = active_faults(self.episode, self._info[0, K.O_TIME])
         self._record()
