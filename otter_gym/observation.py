@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-__all__ = ["N_OBS", "OBSERVATION_NAMES", "OBS_HIGH", "OBS_LOW", "ObsIndex"]
+__all__ = ["N_OBS", "OBSERVATION_NAMES", "OBS_HIGH", "OBS_LOW", "ObsIndex", "check_observation"]
 
 OBSERVATION_NAMES: tuple[str, ...] = (
     "airspeed_mps",
@@ -53,3 +53,34 @@ class ObsIndex:
     TIME = 10
     LAST_ACTION_1 = 11
     LAST_ACTION_2 = 12
+
+
+_LOW64 = OBS_LOW.astype(np.float64)
+_HIGH64 = OBS_HIGH.astype(np.float64)
+
+
+def check_observation(observation) -> np.ndarray:
+    """One observation ``(13,)`` or a batch ``(N, 13)`` as a float64 batch ``(N, 13)``.
+
+    Raises ``ValueError`` naming the problem for a wrong shape, a non-numeric or non-finite
+    entry, or an entry outside the observation space (the env clips every observation into
+    it, so anything outside did not come from the env and would drive a controller to NaN).
+    """
+    try:
+        obs = np.asarray(observation, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"observation must be numeric, shape ({N_OBS},) or (N, {N_OBS}); got {observation!r:.80}") \
+            from None  # fmt: skip
+    if obs.ndim not in (1, 2) or obs.shape[-1:] != (N_OBS,):
+        raise ValueError(f"observation must have shape ({N_OBS},) or (N, {N_OBS}), got {obs.shape}")
+    obs = obs.reshape(-1, N_OBS)
+    if not np.isfinite(obs).all():
+        raise ValueError("observation contains non-finite values")
+    bad = (obs < _LOW64) | (obs > _HIGH64)
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        raise ValueError(
+            f"observation entry {OBSERVATION_NAMES[col]!r} = {obs[row, col]:g} (row {row}) is outside the "
+            f"observation space [{_LOW64[col]:g}, {_HIGH64[col]:g}]"
+        )
+    return obs

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from otter_gym.observation import N_OBS
+from otter_gym.observation import check_observation
 from otter_gym.policies.base import Policy
 from otter_gym.wrappers import augment_observation
 
@@ -137,13 +137,11 @@ class ResidualLearnedPolicy(Policy):
         self.base = base if base is not None else PPCFTC(env)
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        obs = np.asarray(observation, dtype=np.float64)
-        if obs.shape[-1:] != (N_OBS,) or obs.ndim not in (1, 2) or not np.isfinite(obs).all():
-            raise ValueError(f"observation must be finite with shape ({N_OBS},) or (N, {N_OBS}), got {obs.shape}")
-        single = obs.ndim == 1
+        single = np.ndim(observation) == 1
+        obs = check_observation(observation)
         base, _ = self.base.predict(obs, episode_start=episode_start)
         base = np.asarray(base, dtype=np.float64).reshape(-1, 2)
-        aug = augment_observation(obs.reshape(-1, obs.shape[-1]), base)
+        aug = augment_observation(obs, base)
         x = self.normalize(aug) if self.normalize else aug
         residual, _ = self.model.predict(x, deterministic=True)
         action = np.clip(base + self.scale * np.clip(residual, -1, 1), -1.0, 1.0).astype(np.float32)

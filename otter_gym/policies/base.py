@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..dynamics import ActuatorParams, TwinOtterParams
-from ..observation import N_OBS, ObsIndex
+from ..observation import ObsIndex, check_observation
 
 __all__ = ["PlantKnowledge", "Policy"]
 
@@ -76,13 +76,8 @@ class Policy:
         deterministic: bool = True,
     ) -> tuple[NDArray[np.float32], None]:
         """SB3-compatible: ``(action, None)`` for one observation or a batch."""
-        obs = np.asarray(observation, dtype=np.float64)
-        single = obs.ndim == 1
-        if obs.shape[-1:] != (N_OBS,) or obs.ndim not in (1, 2):
-            raise ValueError(f"observation must have shape ({N_OBS},) or (N, {N_OBS}), got {obs.shape}")
-        obs = obs.reshape(-1, N_OBS)
-        if not np.isfinite(obs).all():
-            raise ValueError("observation contains non-finite values")
+        single = np.ndim(observation) == 1
+        obs = check_observation(observation)
         n = obs.shape[0]
         fresh = obs[:, ObsIndex.TIME] == 0.0
         if self._n != n:
@@ -96,7 +91,16 @@ class Policy:
             fresh = fresh | es
         if self.stateful and fresh.any():
             self._reset_entries(fresh, obs)
-        action = np.clip(self._act(obs), -1.0, 1.0).astype(np.float32)
+        try:
+            raw = self._act(obs)
+        except (ZeroDivisionError, FloatingPointError, OverflowError) as exc:  # e.g. V = 0 in a compiled law
+            raise ValueError(f"{type(self).__name__} cannot act on this observation ({exc}); first row: "
+                             f"{obs[0].tolist()}") from None  # fmt: skip
+        if not np.isfinite(raw).all():  # never hand a NaN to the env (np.clip passes NaN through)
+            rows = np.flatnonzero(~np.isfinite(raw).all(axis=1))
+            raise ValueError(f"{type(self).__name__} produced a non-finite action for observation rows "
+                             f"{rows[:10].tolist()}: {obs[rows[0]].tolist()}")  # fmt: skip
+        action = np.clip(raw, -1.0, 1.0).astype(np.float32)
         return (action[0] if single else action), None
 
     def reset(self) -> None:
