@@ -6,6 +6,7 @@
     otter-gym train --algo ...     train PPO from scratch or as a residual on the reference policy
     otter-gym benchmark [--quick]  every policy x every suite: tables and plots
     otter-gym bench-speed ...      speed benchmark (ratios against Gymnasium's envs)
+    otter-gym feasibility ...      can any controller fly an episode the oracle fails? (sequential LP)
 
 ``otter-gym COMMAND --help`` lists each command's options.
 """
@@ -25,6 +26,7 @@ COMMANDS = {
     "train": ("experiments.train", "train PPO (from scratch or residual on PPCFTC) with SB3"),
     "benchmark": ("experiments.benchmark", "every policy x every suite -> markdown/CSV tables, JSON, plots"),
     "bench-speed": ("experiments.bench_speed", "speed benchmark against Gymnasium's own envs"),
+    "feasibility": ("experiments.feasibility", "certify whether any controller can fly an episode (sequential LP)"),
 }
 
 

@@ -1,0 +1,730 @@
+"""``otter-gym feasibility``: can *any* controller keep one episode inside its scored envelope?
+
+The privileged oracle (``baselines/oracle.py``) is the benchmark's bound row.  For an episode
+it fails, either no controller can fly it (the episode is infeasible and the generator should
+not draw it) or the oracle is weak there.  :func:`certify` decides that over a window
+``[start_s, start_s + horizon_s]`` by searching the elevator commands directly.
+
+Read top to bottom:
+
+1. **Start.**  One env is reset (``gym.make("otter_gym/TwinOtterPitch-v0", scenario=...)``,
+   ``reset(seed=seed, options=options)``) and flown by the oracle up to ``start_s``; there it is
+   deep-copied.  The env is deterministic given its state (turbulence and sensor noise come
+   from a buffer and a generator stored in it), so every copy stepped with the same actions
+   gives the same infos; :func:`certify` checks this bit for bit on the oracle's own commands
+   before relying on it.  Default ``start_s``: the earlier of (first fault onset − 0.2 s) and
+   (the oracle's first violation − 1 s), not below 0, found by flying the oracle over the whole
+   episode first.  The scored envelope ``lower(t), upper(t)`` does not depend on the policy
+   (it is a function of t, e(0) and the fault onsets), so it is known along the window.
+2. **Decision variables: surface positions, not commands.**  The programme is over the
+   actuator positions ``P[k, j]`` the two segments reach at the end of step ``k`` (before the
+   faults act on them).  Why: the command → position map has the rate limit and the servo lag
+   in it; linearised through commands, a rate-limited step has zero sensitivity (the clip is
+   active), which is exactly where a fault transient or a tight initial envelope lives, and
+   the linear programme then sees no authority at all.  In positions the actuator is *exactly*
+   a set of linear constraints (per segment, with ``lag = 1 − e^(−dt/τ)``)::
+
+       |P[k+1] − P[k]| ≤ rate·dt,
+       P[k] + lag·(dmin − P[k]) ≤ P[k+1] ≤ P[k] + lag·(dmax − P[k]),   dmin ≤ P ≤ dmax
+
+   and the commands follow by inverting the lag, ``c = P[k] + (P[k+1] − P[k])/lag``
+   (the oracle's own inversion), mapped onto the normalised action.  The rest of the step map
+   is smooth: with ``substeps = 1`` (required) the kernel applies the faults to the new
+   position and takes one RK4 step, so the plant state after step ``k`` depends on the state
+   before it, the new positions and the jammed/floating surfaces' own state.
+3. **Linearisation by finite differences on the env's own kernel.**  The state of the map is
+   ``z = [V, α, θ, q, s_1..s_m]`` (``s`` the surface of each jam/float slot, which captures the
+   position at onset and then runs at the rate limit).  Along the current trajectory the
+   pre-step kernel rows of every step are stored; one call of the compiled transition on a
+   batch of ``2·K·(4 + m + 2)`` copies with one coordinate moved ± gives every Jacobian
+   ``z[k+1] = A_k z[k] + B_k P[k+1]`` with central differences (a perturbed position is fed
+   as a command equal to the position it already holds, so the servo lands on it exactly and
+   the rate limit plays no part).  Same code, same gust and noise, faults included: no second
+   plant model to drift out of sync.  Condensing gives ``δe[k] = Σ_i G[k, i] δP[i]``.
+4. **The linear programme** (``scipy.optimize.linprog(method="highs")``): minimise ``t``
+   subject to ``e[k] + G δP ≤ t·upper[k]`` and ``e[k] + G δP ≥ t·lower[k]`` for every step of
+   the window (the envelope scaled by ``t``: ``t`` is the linearised worst margin, ``t − 1`` the
+   slack, and ``t ≤ 1`` means zero slack), the actuator constraints above, and a trust region
+   ``|δP| ≤ ρ`` per step.  A second LP then keeps ``t`` at its optimum and minimises ``Σ|δP|``,
+   so steps that do not bind are left alone (a bare minimax vertex moves them anywhere).
+5. **Sequential LP.**  The new positions are re-simulated on a nonlinear copy of the env; a
+   step is accepted if the re-simulated worst margin falls, and ``ρ`` grows or shrinks with the
+   ratio of actual to predicted improvement.  Converged: the LP predicts no further fall, or
+   ``ρ`` has shrunk below :data:`RHO_MIN`.  Warm start: the oracle's own positions.
+6. **Verdict.**  ``feasible=True`` when a re-simulated trajectory stays inside over the window
+   (worst margin < 1): the command sequence that flies it is returned.  ``feasible=False`` only
+   when, at a converged linearisation, the LP without trust region (over *every*
+   actuator-feasible position sequence) has optimum ``t > 1`` — infeasible with zero slack —
+   and, re-checked, its optimum re-simulated and the plant re-linearised there, the LP is
+   again above 1.  That is a certificate on the plant linearised along the trajectory (exact
+   in the actuator, approximate in the aerodynamics), not a proof for the nonlinear plant; with
+   ``start_s > 0`` it is moreover conditional on the state the oracle reached at ``start_s``.
+   How far the linear model holds is then measured on the shortest sub-window that is already
+   infeasible (there the surfaces can move least): on sampled actuator-feasible sequences
+   (the LP optimum, bang-bang, random) its largest error in margin units is compared with the
+   gap ``t − 1`` (``model_checked``).  Otherwise ``None`` (undecided).
+
+The certifier is privileged like the oracle: it reads and writes the env's kernel rows
+(``env.unwrapped._batch``) directly, never through ``privileged_state()`` (which only the
+oracle may call, ``tests/test_oracle.py``).
+
+Run: ``otter-gym feasibility --suite stuck --seeds 3000012 3000047 [--start-s S] [--horizon-s H]
+[--out result.json]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import math
+from dataclasses import asdict, dataclass, field
+
+import gymnasium as gym
+import numpy as np
+import scipy.optimize
+import scipy.sparse as sp
+
+import otter_gym  # noqa: F401 (registers the env id)
+from otter_gym.envs import kernel as K
+from otter_gym.faults import F_KIND, F_SURFACE, KIND_CODE
+from otter_gym.scenarios import SUITES
+
+__all__ = ["FeasibilityResult", "certify", "main"]
+
+DEG = math.pi / 180.0
+ENV_ID = "otter_gym/TwinOtterPitch-v0"
+FAULT_LEAD_S = 0.2
+"""Default start: this long before the first fault onset."""
+VIOLATION_LEAD_S = 1.0
+"""... or this long before the oracle's first violation, whichever is earlier."""
+FD_STEP = np.array([1e-3, 1e-6, 1e-6, 1e-6])
+"""Finite-difference steps of V [m/s], α, θ [rad], q [rad/s]; surfaces and positions use 1e-6 rad."""
+FD_STEP_SURFACE = 1e-6
+RHO_INIT = 1.0 * DEG
+"""Initial trust region on the change of each position per iteration [rad]."""
+RHO_MIN = 1e-4 * DEG
+RHO_MAX = 40.0 * DEG
+CONVERGED_GAIN = 1e-7
+"""The sequential LP stops when the LP predicts a smaller fall of the worst margin than this."""
+RANDOM_SAMPLES = 3
+"""Random actuator-feasible sequences on which the linear model is checked (besides the bangs)."""
+RATE_SHRINK = 1.0 - 1e-9
+"""The LP's rate limit is this fraction of the true one (round-off never meets the clip)."""
+
+
+# -------------------------------------------------------------------------------------------
+# 1. Result
+# -------------------------------------------------------------------------------------------
+
+
+@dataclass
+class FeasibilityResult:
+    """What :func:`certify` found for one episode window.
+
+    Attributes
+    ----------
+    feasible : bool or None
+        True: a re-simulated command sequence stays inside the envelope over the window.
+        False: the linear programme on the linearised plant is infeasible with zero slack
+        (optimum ``lp_bound > 1``), re-checked at its own optimum (see the module docstring).
+        None: undecided.
+    worst_margin : float
+        Worst margin (max of e/upper, e/lower; < 1 inside) of the best re-simulated trajectory.
+    iterations : int
+        Sequential-LP iterations used (linearisations solved with a trust region).
+    message : str
+        How the verdict was reached, in words and numbers.
+    actions : list of [float, float]
+        The normalised commands of the best trajectory, one pair per step from ``start_s``.
+    scenario, seed, start_s, horizon_s :
+        The window certified (``horizon_s`` is cut at the end of the episode).
+    oracle_worst_margin : float
+        The oracle's worst margin over the same window (the warm start).
+    lp_bound : float or None
+        Optimum of the LP without trust region at the best iterate: the linearised plant's
+        lowest reachable worst margin (None if not computed).
+    check_window_s : float or None
+        Length of the window (from ``start_s``) on which the linear model was checked against
+        the nonlinear plant: the shortest one already infeasible, lengthened until the
+        model's error there is below the gap ``t − 1`` (or the whole window).
+    model_error : float or None
+        The linear model's largest error (margin units) on sampled actuator-feasible sequences
+        of that window (:func:`_model_error`).
+    model_checked : bool
+        For ``feasible=False``: ``model_error`` is below the gap, so on every sampled sequence
+        the nonlinear plant is as infeasible as the linear model says (otherwise the verdict
+        rests on the linearisation alone).
+    positions_deg : list of [float, float]
+        Actuator positions of the best trajectory [deg].
+    history : list of dict
+        Per iteration: trust region [deg], predicted and re-simulated worst margin, accepted.
+    """
+
+    feasible: bool | None
+    worst_margin: float
+    iterations: int
+    message: str
+    actions: list = field(default_factory=list)
+    scenario: str = ""
+    seed: int = 0
+    start_s: float = 0.0
+    horizon_s: float = 0.0
+    oracle_worst_margin: float = math.nan
+    lp_bound: float | None = None
+    check_window_s: float | None = None
+    model_error: float | None = None
+    model_checked: bool = False
+    positions_deg: list = field(default_factory=list)
+    history: list = field(default_factory=list)
+
+    @property
+    def verdict(self) -> str:
+        """``"feasible"``, ``"infeasible"``, ``"infeasible (linearised only)"`` or ``"undecided"``."""
+        if self.feasible is False:
+            return "infeasible" if self.model_checked else "infeasible (linearised only)"
+        return {True: "feasible", None: "undecided"}[self.feasible]
+
+
+# -------------------------------------------------------------------------------------------
+# 2. The env: reset, the oracle up to the start, copies
+# -------------------------------------------------------------------------------------------
+
+
+def _check_inputs(scenario, horizon_s, iterations, start_s) -> None:
+    if not isinstance(scenario, str) or scenario not in SUITES:
+        raise KeyError(f"unknown suite {scenario!r}; known: {sorted(SUITES)}")
+    if isinstance(horizon_s, bool) or not isinstance(horizon_s, (int, float)) or not (
+            math.isfinite(horizon_s) and horizon_s > 0):  # fmt: skip
+        raise ValueError(f"horizon_s must be a finite number of seconds > 0, got {horizon_s!r}")
+    if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 0:
+        raise ValueError(f"iterations must be an integer >= 0, got {iterations!r}")
+    if start_s is not None and (isinstance(start_s, bool) or not isinstance(start_s, (int, float))
+                                or not (math.isfinite(start_s) and start_s >= 0)):  # fmt: skip
+        raise ValueError(f"start_s must be None or a finite number of seconds >= 0, got {start_s!r}")
+
+
+def _fly_oracle(env, steps: int) -> tuple[np.ndarray, list[dict], bool]:
+    """Fly ``env`` (unwrapped, already reset) with the oracle for ``steps`` steps, in place.
+
+    Returns the actions (float64, as :func:`otter_gym.evaluation.rollout` clips them), the
+    infos and whether control was lost (the flight stops there).
+    """
+    import baselines
+
+    oracle = baselines.make("oracle", env)
+    obs = env.unwrapped._obs[0].copy()
+    actions, infos = [], []
+    for k in range(steps):
+        a, _ = oracle.predict(obs, episode_start=np.array([k == 0]), deterministic=True)
+        a = np.clip(np.asarray(a, dtype=np.float64), -1.0, 1.0)
+        obs, _, term, trunc, info = env.step(a)
+        actions.append(a)
+        infos.append(info)
+        if term:
+            return np.asarray(actions).reshape(-1, 2), infos, True
+        if trunc:
+            break
+    return np.asarray(actions).reshape(-1, 2), infos, False
+
+
+def _margin(e, lower, upper):
+    """Scoring's margin per step: e/upper for e ≥ 0, e/lower otherwise (< 1 inside)."""
+    e = np.asarray(e, dtype=np.float64)
+    return np.where(e >= 0.0, e / np.asarray(upper), e / np.asarray(lower))
+
+
+def _default_start(env0, dt: float) -> float:
+    """The earlier of (first onset − 0.2 s) and (the oracle's first violation − 1 s), ≥ 0."""
+    env = copy.deepcopy(env0)
+    steps = int(env._batch.I[0, K.I_MAX_STEPS])
+    _, infos, _ = _fly_oracle(env, steps)
+    candidates = [f.onset_s - FAULT_LEAD_S for f in env0.episode.faults]
+    margin = _margin([i["error"] for i in infos], [i["bound_lower"] for i in infos], [i["bound_upper"] for i in infos])
+    if (margin >= 1.0).any() or infos[-1]["loss_of_control"]:
+        first = int(np.argmax(margin >= 1.0)) if (margin >= 1.0).any() else len(infos) - 1
+        candidates.append(infos[first]["time"] - VIOLATION_LEAD_S)
+    if not candidates:
+        return 0.0
+    return max(0.0, math.floor(min(candidates) / dt + 1e-9) * dt)
+
+
+# -------------------------------------------------------------------------------------------
+# 3. Simulating a position sequence on a nonlinear copy of the env
+# -------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Trajectory:
+    """One re-simulated window: what the env did with the commands inverting ``positions``."""
+
+    positions: np.ndarray  # (K, 2) positions reached at the end of each step [rad]
+    actions: np.ndarray  # (K, 2) normalised commands sent
+    error: np.ndarray  # (K,) e after each step
+    lower: np.ndarray
+    upper: np.ndarray
+    margin: np.ndarray  # (K,)
+    worst: float  # max margin; inf if control was lost
+    rows: dict  # pre-step kernel rows of every step (F, FA, I, NB row, CN)
+
+
+class Plant:
+    """The nonlinear window from the start copy of the env, and its batched linearisation."""
+
+    def __init__(self, start_env, steps: int):
+        self.env = start_env  # unwrapped, at start_s; never stepped itself
+        b = start_env._batch
+        if b.substeps != 1:
+            raise ValueError(f"the certifier needs substeps=1 (the default), got {b.substeps}")
+        self.steps = steps
+        self.dmin, self.dmax, rate, tau = (float(v) for v in b.act)
+        self.max_move = rate * b.dt
+        self.lag = 1.0 - math.exp(-b.dt / tau) if tau > 0 else 1.0
+        self.p0 = b.F[0, K.S_POS1:K.S_POS2 + 1].copy()
+        kinds = b.FA[0, :, F_KIND]
+        self.slots = np.flatnonzero((kinds == KIND_CODE["stuck"]) | (kinds == KIND_CODE["float"]))
+        self.nz = 4 + len(self.slots)
+        self._fd = None
+
+    def to_action(self, c):
+        return np.clip(np.where(c >= 0.0, c / self.dmax, -c / self.dmin), -1.0, 1.0)
+
+    def simulate(self, positions: np.ndarray) -> Trajectory:
+        """Step a copy of the start env with the commands that reach ``positions`` (lag inverted)."""
+        env = copy.deepcopy(self.env)
+        b = env._batch
+        n = len(positions)
+        rows = {"F": np.empty((n, K.N_STATE)), "FA": np.empty((n, *b.FA.shape[1:])),
+                "I": np.empty((n, K.N_INT), dtype=np.int64), "NB": np.empty((n, K.NOISE_CHANNELS), dtype=np.float32),
+                "CN": np.empty((n, b.CN.shape[1]))}  # fmt: skip
+        reached, acts = np.empty((n, 2)), np.empty((n, 2))
+        err, lo, up = np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)
+        lost = False
+        for k in range(n):
+            if b.I[0, K.I_NOISE_IDX] >= K.NOISE_CHUNK:
+                b.refill(0, env.np_random)  # what env.step would do first; then it does not
+            rows["F"][k], rows["FA"][k], rows["I"][k] = b.F[0], b.FA[0], b.I[0]
+            rows["NB"][k], rows["CN"][k] = b.NB[0, b.I[0, K.I_NOISE_IDX]], b.CN[0]
+            p = b.F[0, K.S_POS1:K.S_POS2 + 1]
+            c = np.clip(p + (positions[k] - p) / self.lag, self.dmin, self.dmax)
+            acts[k] = self.to_action(c)
+            _, _, term, _, info = env.step(acts[k])
+            reached[k] = b.F[0, K.S_POS1:K.S_POS2 + 1]
+            err[k], lo[k], up[k] = info["error"], info["bound_lower"], info["bound_upper"]
+            if term:
+                lost = True
+                reached[k + 1:] = reached[k]
+                acts[k + 1:] = acts[k]
+                break
+        margin = _margin(err, lo, up)
+        worst = math.inf if lost or not np.isfinite(margin).all() else float(margin.max())
+        return Trajectory(reached, acts, err, lo, up, margin, worst, rows)
+
+    # -- linearisation ----------------------------------------------------------------------
+    def _fd_batch(self):
+        """A kernel batch of 2·K·(nz + 2) rows (built once; rows refilled per linearisation)."""
+        if self._fd is None:
+            nc = self.nz + 2
+            n = 2 * self.steps * nc
+            batch = self.env.config.make_batch(n)
+            src = self.env._batch
+            batch.C[:] = src.C[0]
+            batch.R[:] = src.R[0]
+            batch.NB = np.zeros((n, 1, K.NOISE_CHANNELS), dtype=np.float32)  # one noise row per step
+            flags = np.zeros(n, dtype=np.bool_)
+            bufs = (np.ones(n, dtype=np.bool_), np.zeros((n, 2)), np.zeros((n, K.N_OBS), dtype=np.float32),
+                    np.zeros((n, K.N_INFO)), np.zeros(n), flags, flags.copy())  # fmt: skip
+            self._fd = (batch, bufs)
+        return self._fd
+
+    def linearise(self, tr: Trajectory) -> np.ndarray:
+        """``G`` (K, 2K): sensitivity of e after step k to the positions of every step ≤ k."""
+        Kn, nz, nc = self.steps, self.nz, self.nz + 2
+        batch, bufs = self._fd_batch()
+        shape = (Kn, nc, 2)
+        F = np.broadcast_to(tr.rows["F"][:, None, None], (*shape, K.N_STATE)).copy()
+        FA = np.broadcast_to(tr.rows["FA"][:, None, None], (*shape, *tr.rows["FA"].shape[1:])).copy()
+        I = np.broadcast_to(tr.rows["I"][:, None, None], (*shape, K.N_INT)).copy()
+        I[..., K.I_NOISE_IDX] = 0
+        NB = np.broadcast_to(tr.rows["NB"][:, None, None], (*shape, K.NOISE_CHANNELS)).copy()
+        CN = np.broadcast_to(tr.rows["CN"][:, None, None], (*shape, tr.rows["CN"].shape[1])).copy()
+        pos = np.broadcast_to(tr.positions[:, None, None], (*shape, 2)).copy()
+        sign = np.array([-1.0, 1.0])
+        width = np.empty(nc)
+        for c in range(4):  # plant state
+            F[:, c, :, c] += sign * FD_STEP[c]
+            width[c] = 2 * FD_STEP[c]
+        for i, slot in enumerate(self.slots):  # jammed/floating surfaces (NaN before capture stays NaN)
+            FA[:, 4 + i, :, slot, F_SURFACE] += sign * FD_STEP_SURFACE
+            width[4 + i] = 2 * FD_STEP_SURFACE
+        h = FD_STEP_SURFACE
+        for j in range(2):  # new positions: a centred pair kept inside the travel
+            c = nz + j
+            a = np.clip(tr.positions[:, j] - h, self.dmin, self.dmax - 2 * h)
+            pos[:, c, 0, j], pos[:, c, 1, j] = a, a + 2 * h
+            width[c] = 2 * h
+        # the servo already holds the new position and is commanded to it: it lands exactly there
+        F[..., K.S_POS1:K.S_POS2 + 1] = pos
+        n = F.shape[0] * nc * 2
+        batch.F[:], batch.FA[:], batch.I[:] = F.reshape(n, -1), FA.reshape(n, *FA.shape[3:]), I.reshape(n, -1)
+        batch.NB[:, 0], batch.CN[:] = NB.reshape(n, -1), CN.reshape(n, -1)
+        active, action, obs, info, reward, term, trunc = bufs
+        action[:] = self.to_action(pos.reshape(n, 2))
+        batch.step(active, action, obs, info, reward, term, trunc)
+        post = np.concatenate([batch.F[:, K.S_V:K.S_Q + 1], batch.FA[:, self.slots, F_SURFACE]], axis=1)
+        post = post.reshape(Kn, nc, 2, nz)
+        J = (post[:, :, 1] - post[:, :, 0]) / width[None, :, None]  # (K, nc, nz): d z[k+1] / d col
+        J = np.nan_to_num(J, nan=0.0, posinf=0.0, neginf=0.0)
+        # condense z[k+1] = A_k z[k] + B_k P[k+1] (z[0] fixed) into de[k] = G[k] dP
+        G = np.zeros((Kn, 2 * Kn))
+        M = np.zeros((nz, 2 * Kn))
+        for k in range(Kn):
+            A, B = J[k, :nz].T, J[k, nz:].T
+            M[:, : 2 * k] = A @ M[:, : 2 * k]
+            M[:, 2 * k:2 * k + 2] = B
+            G[k] = M[K.S_THETA]
+        return G
+
+
+# -------------------------------------------------------------------------------------------
+# 4. The linear programme
+# -------------------------------------------------------------------------------------------
+
+
+def solve_lp(plant: Plant, tr: Trajectory, G: np.ndarray, rho: float | None, steps: int | None = None,
+             minimal_change: bool = True) -> tuple[np.ndarray | None, float]:
+    """Minimise the linearised worst margin ``t`` over position changes ``dP`` (``|dP| ≤ rho``).
+
+    Over the first ``steps`` steps of ``tr`` (all by default); ``rho=None``: no trust region.
+    With ``minimal_change`` it is lexicographic: the first LP gives the optimum ``t*``; a second
+    one keeps ``t ≤ t*`` and minimises ``Σ|dP|``, so the steps that do not bind stay where they
+    are (the minimax LP alone returns a vertex that moves them anywhere in the trust region,
+    which only adds linearisation error).  Returns ``(dP (steps, 2), t*)``, or ``(None, nan)`` if
+    HiGHS finds no solution.
+    """
+    n = len(tr.error) if steps is None else steps
+    nv = 2 * n
+    G = G[:n, :nv]
+    up, lo_abs, err = tr.upper[:n], -tr.lower[:n], tr.error[:n]
+    # envelope (scaled by t): (e + G dP)/upper ≤ t and −(e + G dP)/|lower| ≤ t
+    env_A = np.block([[G / up[:, None], -np.ones((n, 1))], [-G / lo_abs[:, None], -np.ones((n, 1))]])
+    env_b = np.concatenate([-err / up, err / lo_abs])
+    # actuator (per segment, variable 2k + j is P[k+1, j]; P[0] fixed): rate and lag reach
+    P = tr.positions[:n]
+    prev = np.vstack([plant.p0, P[:-1]])
+    eye = sp.identity(nv, format="csr")
+    shift = sp.eye(nv, k=-2, format="csr")  # (shift @ dP)[2k + j] = dP[k−1, j]
+    mm, lag = plant.max_move * RATE_SHRINK, plant.lag
+    step_now = (P - prev).ravel()
+    act_A = sp.vstack([eye - shift, shift - eye, eye - (1 - lag) * shift, (1 - lag) * shift - eye])
+    act_b = np.concatenate([mm - step_now, mm + step_now,
+                            (lag * plant.dmax + (1 - lag) * prev - P).ravel(),
+                            (-lag * plant.dmin - (1 - lag) * prev + P).ravel()])  # fmt: skip
+    act_A = sp.hstack([act_A, sp.csr_matrix((act_A.shape[0], 1))])
+    A_ub = sp.vstack([sp.csr_matrix(env_A), act_A], format="csr")
+    b_ub = np.concatenate([env_b, act_b])
+    lo_b = (plant.dmin - P).ravel()
+    hi_b = (plant.dmax - P).ravel()
+    if rho is not None:
+        lo_b, hi_b = np.maximum(lo_b, -rho), np.minimum(hi_b, rho)
+    lo_b, hi_b = np.minimum(lo_b, 0.0), np.maximum(hi_b, 0.0)
+    bounds = np.column_stack([np.append(lo_b, None), np.append(hi_b, None)])
+    cost = np.zeros(nv + 1)
+    cost[-1] = 1.0
+    res = scipy.optimize.linprog(cost, A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs")
+    if res.status != 0:
+        return None, math.nan
+    t_star = float(res.x[-1])
+    if not minimal_change:
+        return res.x[:nv].reshape(n, 2), t_star
+    # second stage: t ≤ t* (+ HiGHS's tolerance), minimise Σ u with u ≥ |dP|
+    A2 = sp.vstack([sp.hstack([A_ub, sp.csr_matrix((A_ub.shape[0], nv))]),
+                    sp.hstack([eye, sp.csr_matrix((nv, 1)), -eye]),
+                    sp.hstack([-eye, sp.csr_matrix((nv, 1)), -eye])], format="csr")  # fmt: skip
+    b2 = np.concatenate([b_ub, np.zeros(2 * nv)])
+    bounds2 = [*map(tuple, np.column_stack([lo_b, hi_b])), (None, t_star + 1e-7 * max(1.0, abs(t_star)))]
+    bounds2 += [(0.0, None)] * nv
+    cost2 = np.concatenate([np.zeros(nv + 1), np.ones(nv)])
+    res2 = scipy.optimize.linprog(cost2, A_ub=A2, b_ub=b2, bounds=bounds2, method="highs")
+    x = res2.x if res2.status == 0 else res.x
+    return x[:nv].reshape(n, 2), t_star
+
+
+def _project(plant: Plant, positions: np.ndarray) -> np.ndarray:
+    """Clip a position sequence onto what the actuator can reach (guards LP round-off)."""
+    out = np.empty_like(positions)
+    p = plant.p0.copy()
+    for k in range(len(positions)):
+        hi = np.minimum(p + plant.max_move, p + plant.lag * (plant.dmax - p))
+        lo = np.maximum(p - plant.max_move, p + plant.lag * (plant.dmin - p))
+        p = np.clip(positions[k], lo, hi)
+        out[k] = p
+    return out
+
+
+# -------------------------------------------------------------------------------------------
+# 5. The certifier
+# -------------------------------------------------------------------------------------------
+
+
+def certify(
+    scenario: str,
+    seed: int,
+    start_s: float | None = None,
+    horizon_s: float = 2.0,
+    iterations: int = 30,
+    options: dict | None = None,
+    warm_start: str = "oracle",
+    stop_margin: float = 1.0,
+) -> FeasibilityResult:
+    """Decide whether some command sequence keeps the episode inside its envelope over a window.
+
+    Parameters
+    ----------
+    scenario : str
+        Suite name (``otter_gym.scenarios.SUITES``).
+    seed : int
+        ``env.reset(seed=seed)``.
+    start_s : float, optional
+        Start of the window [s] (rounded down to the control step); the oracle flies the
+        episode up to it.  Default: the earlier of (first fault onset − 0.2 s) and (the oracle's
+        first violation − 1 s), not below 0.
+    horizon_s : float, default 2.0
+        Length of the window [s] (> 0; cut at the end of the episode).
+    iterations : int, default 30
+        Maximum sequential-LP iterations (0: only check the warm start and the LP bound).
+    options : dict, optional
+        ``reset(options=...)`` of the episode (e.g. constructed faults).
+    warm_start : {"oracle", "hold"}, default "oracle"
+        First trajectory: the oracle's positions, or both surfaces held where they start.
+    stop_margin : float, default 1.0
+        Stop as soon as a re-simulated worst margin is below this (1: first feasible one).
+
+    Returns
+    -------
+    FeasibilityResult
+
+    Raises
+    ------
+    KeyError
+        Unknown suite.
+    ValueError
+        Non-positive horizon, negative iterations or start, a start at or after the episode end,
+        an unknown ``warm_start``, or an env with ``substeps != 1``.
+    RuntimeError
+        If two copies of the env stepped with the same actions give different infos.
+    """
+    _check_inputs(scenario, horizon_s, iterations, start_s)
+    if warm_start not in ("oracle", "hold"):
+        raise ValueError(f"warm_start must be 'oracle' or 'hold', got {warm_start!r}")
+    env0 = gym.make(ENV_ID, scenario=scenario).unwrapped
+    env0.reset(seed=seed, options=options)
+    dt = env0.dt
+    total = int(env0._batch.I[0, K.I_MAX_STEPS])
+    if start_s is None:
+        start_s = _default_start(env0, dt)
+    k0 = math.floor(start_s / dt + 1e-9)
+    if k0 >= total:
+        raise ValueError(f"start_s={start_s} is at or after the end of the episode ({total * dt:g} s)")
+    steps = min(max(1, round(horizon_s / dt)), total - k0)
+
+    # 1. the oracle up to the start; the start copy; determinism of copies
+    _, _, lost = _fly_oracle(env0, k0)
+    if lost:
+        raise ValueError(f"the oracle loses control before start_s={k0 * dt:g} s; pick an earlier start")
+    start = copy.deepcopy(env0)
+    probe = copy.deepcopy(start)
+    oracle_actions, oracle_infos, _ = _fly_oracle(probe, steps)
+    replay = copy.deepcopy(start)
+    oracle_positions = []
+    for a, ref in zip(oracle_actions, oracle_infos):
+        got = replay.step(a)[4]
+        if got["error"] != ref["error"] or not np.array_equal(got["state"], ref["state"]):
+            raise RuntimeError("two copies of the env stepped with the same actions disagree; cannot certify")
+        oracle_positions.append(replay._batch.F[0, K.S_POS1:K.S_POS2 + 1].copy())
+    plant = Plant(start, steps)
+    base = dict(scenario=scenario, seed=seed, start_s=k0 * dt, horizon_s=steps * dt)
+
+    # warm start
+    if warm_start == "oracle" and len(oracle_actions) == steps:
+        warm = plant.simulate(np.asarray(oracle_positions))
+    else:
+        warm = plant.simulate(np.tile(plant.p0, (steps, 1)))
+    oracle_margin = _margin([i["error"] for i in oracle_infos], [i["bound_lower"] for i in oracle_infos],
+                            [i["bound_upper"] for i in oracle_infos])  # fmt: skip
+    oracle_worst = float(oracle_margin.max()) if len(oracle_infos) == steps else math.inf
+    best = warm
+    history: list[dict] = []
+
+    def result(feasible, message, used, **extra):
+        return FeasibilityResult(feasible=feasible, worst_margin=best.worst, iterations=used, message=message,
+                                 actions=best.actions.tolist(), oracle_worst_margin=oracle_worst,
+                                 positions_deg=(best.positions / DEG).tolist(), history=history, **base, **extra)
+
+    # 2. sequential LP with a trust region on the positions
+    rho = RHO_INIT
+    used = 0
+    converged = False
+    G = plant.linearise(best) if math.isfinite(best.worst) else None
+    while used < iterations and best.worst >= stop_margin and G is not None:
+        if rho < RHO_MIN:
+            converged = True  # no step the linearisation trusts improves the nonlinear plant
+            break
+        used += 1
+        dP, t_pred = solve_lp(plant, best, G, rho)
+        if dP is None:
+            rho /= 4
+            history.append({"rho_deg": rho / DEG, "predicted": None, "actual": None, "accepted": False})
+            continue
+        gain_pred = best.worst - t_pred
+        if gain_pred < CONVERGED_GAIN:  # the linearisation predicts nothing better
+            converged = True
+            history.append({"rho_deg": rho / DEG, "predicted": t_pred, "actual": None, "accepted": False})
+            break
+        trial = plant.simulate(_project(plant, best.positions + dP))
+        ratio = (best.worst - trial.worst) / gain_pred
+        accepted = trial.worst < best.worst
+        history.append({"rho_deg": rho / DEG, "predicted": t_pred, "actual": trial.worst, "accepted": accepted})
+        if ratio > 0.75 and np.abs(dP).max() > 0.5 * rho:
+            rho = min(2 * rho, RHO_MAX)
+        elif ratio < 0.25:
+            rho /= 4
+        if accepted:
+            best = trial
+            G = plant.linearise(best)
+    if best.worst < 1.0:
+        return result(True, f"re-simulated trajectory inside the envelope: worst margin {best.worst:.4f} < 1 "
+                            f"(oracle {oracle_worst:.4f}) after {used} iteration(s)", used)  # fmt: skip
+    if G is None:
+        return result(None, "the warm start loses control; no linearisation to start from", used)
+
+    # 3. the LP without trust region at the best iterate: the linearised plant's best over every
+    # actuator-feasible sequence; then re-simulated and re-linearised at its own optimum
+    dP, t1 = solve_lp(plant, best, G, None)
+    if dP is None:
+        return result(None, "HiGHS found no solution of the LP without trust region", used)
+    lin = best  # the linearisation point
+    far = plant.simulate(_project(plant, lin.positions + dP))
+    best = far if far.worst < best.worst else best
+    if far.worst < 1.0:
+        return result(True, f"the LP without trust region found a trajectory inside: worst margin {far.worst:.4f}",
+                      used, lp_bound=t1)  # fmt: skip
+    if t1 < 1.0:
+        return result(None, f"undecided: the linearised plant reaches worst margin {t1:.4f} < 1 but the nonlinear "
+                            f"plant does not (best re-simulated {best.worst:.4f})", used, lp_bound=t1)  # fmt: skip
+    t2 = solve_lp(plant, far, plant.linearise(far), None)[1] if math.isfinite(far.worst) else math.nan
+
+    # 4. how far the linear model can be trusted: on windows from the shortest one that is already
+    # infeasible, compare it with the nonlinear plant on sampled actuator-feasible sequences
+    # (the shorter the window, the less the surfaces can move and the better the model)
+    lo, hi = 0, len(lin.error)  # the zero-slack LP is feasible on `lo` steps, infeasible on `hi`
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        t_mid = solve_lp(plant, lin, G, None, mid, minimal_change=False)[1]
+        lo, hi = (lo, mid) if t_mid > 1.0 else (mid, hi)
+    check = None  # (gap − error, window steps, t on it, model error)
+    n = hi
+    while True:
+        t_n = solve_lp(plant, lin, G, None, n, minimal_change=False)[1]
+        eps, sims = _model_error(plant, lin, G, n)
+        best = min([best, *sims], key=lambda tr: tr.worst)
+        if check is None or t_n - 1.0 - eps > check[0]:
+            check = (t_n - 1.0 - eps, n, t_n, eps)
+        if check[0] > 0 or n == len(lin.error):
+            break
+        n = min(len(lin.error), math.ceil(1.5 * n))
+    _, nb, t_b, eps = check
+    strong = check[0] > 0
+    window = f"{k0 * dt:g}-{(k0 + nb) * dt:g} s"
+    numbers = (f"LP without trust region: optimum t = {t1:.4f} at the best iterate (re-simulated {lin.worst:.4f}), "
+               f"t = {t2:.4f} re-linearised at its own optimum (re-simulated {far.worst:.4f}); over {window} alone "
+               f"t = {t_b:.4f}, and the linear model's largest error there on {1 + 4 + RANDOM_SAMPLES} sampled "
+               f"actuator-feasible sequences (LP optimum, bang-bang, random) is {eps:.2g} (margin units) "
+               f"{'<' if strong else '>='} the gap {t_b - 1:.4f}; oracle {oracle_worst:.4f}")
+    extra = dict(lp_bound=t1, check_window_s=nb * dt, model_error=eps, model_checked=strong)
+    if converged and t2 > 1.0:
+        where = "from t = 0, i.e. for the whole episode" if k0 == 0 else f"from the oracle's state at {k0 * dt:g} s"
+        trust = ("and the linear model is accurate on every sampled sequence the surfaces can fly there"
+                 if strong else "but the linear model is NOT accurate on the sampled sequences of any window "
+                 "checked, so this rests on the linearisation")  # fmt: skip
+        msg = (f"infeasible on the linearised plant at a converged linearisation, re-checked, {where}: the "
+               f"zero-slack LP has no solution ({trust}). {numbers}")
+        return result(False, msg, used, **extra)
+    why = "the sequential LP did not converge (raise iterations)" if not converged else "re-linearised t <= 1"
+    return result(None, f"undecided: {why}. {numbers}", used, **extra)
+
+
+def _model_error(plant: Plant, lin: Trajectory, G: np.ndarray, n: int) -> tuple[float, list[Trajectory]]:
+    """How well the model linearised at ``lin`` predicts the nonlinear plant over the first ``n`` steps.
+
+    Samples the actuator-feasible sequences on that window (the rest of the window keeps
+    ``lin``'s positions): the LP's minimal-change optimum, the four bang-bang runs (each segment
+    at its rate limit toward a stop, nose up or down) and :data:`RANDOM_SAMPLES` random ones.
+    Returns the largest prediction error (margin units, |e_lin − e| / envelope side) and the
+    re-simulated trajectories.  A sample, not a bound: the model is not proven accurate in between.
+    """
+    d, _ = solve_lp(plant, lin, G, None, n)
+    if d is None:
+        return math.inf, []
+    optimum = lin.positions.copy()
+    optimum[:n] += d
+    stops = np.array([plant.dmin, plant.dmax])
+    candidates = [optimum] + [np.tile([stops[i], stops[j]], (len(lin.error), 1)) for i in (0, 1) for j in (0, 1)]
+    rng = np.random.default_rng(0)
+    for _ in range(RANDOM_SAMPLES):  # piecewise-constant random targets, a few hundred ms each
+        hold = rng.integers(5, 30, size=len(lin.error))
+        change = np.cumsum(hold) - hold
+        targets = rng.uniform(plant.dmin, plant.dmax, size=(len(change), 2))
+        candidates.append(targets[np.searchsorted(change, np.arange(len(lin.error)), side="right") - 1])
+    eps, sims = 0.0, []
+    for cand in candidates:
+        cand = cand.copy()
+        cand[n:] = lin.positions[n:]
+        sim = plant.simulate(_project(plant, cand))
+        sims.append(sim)
+        if not np.isfinite(sim.error[:n]).all():
+            return math.inf, sims
+        pred = lin.error[:n] + G[:n] @ (sim.positions - lin.positions).ravel()
+        side = np.where(sim.error[:n] >= 0, sim.upper[:n], -sim.lower[:n])
+        eps = max(eps, float(np.max(np.abs(pred - sim.error[:n]) / side)))
+    return eps, sims
+
+
+# -------------------------------------------------------------------------------------------
+# 6. Command line
+# -------------------------------------------------------------------------------------------
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .common import atomic_write_json, provenance
+
+    ap = argparse.ArgumentParser(prog="otter-gym feasibility", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--suite", required=True, help=f"one of {sorted(SUITES)}")
+    ap.add_argument("--seeds", type=int, nargs="+", required=True)
+    ap.add_argument("--start-s", type=float, default=None,
+                    help="window start [s] (default: min(first onset - 0.2, oracle's first violation - 1), >= 0)")
+    ap.add_argument("--horizon-s", type=float, default=2.0, help="window length [s]")
+    ap.add_argument("--iterations", type=int, default=30, help="maximum sequential-LP iterations")
+    ap.add_argument("--options", default=None, help="reset options as JSON, e.g. '{\"initial_error_deg\": 0}'")
+    ap.add_argument("--out", default=None, help="write the results to this JSON file")
+    args = ap.parse_args(argv)
+    options = json.loads(args.options) if args.options else None
+    _check_inputs(args.suite, args.horizon_s, args.iterations, args.start_s)
+    results = []
+    for seed in args.seeds:
+        r = certify(args.suite, seed, args.start_s, args.horizon_s, args.iterations, options=options)
+        results.append(r)
+        bound = "—" if r.lp_bound is None else f"{r.lp_bound:.4f}"
+        print(f"{args.suite} seed {seed}: {r.verdict}, worst margin {r.worst_margin:.4g} (oracle "
+              f"{r.oracle_worst_margin:.4g}, LP bound {bound}) window {r.start_s:g}-{r.start_s + r.horizon_s:g} s, "
+              f"{r.iterations} iterations")  # fmt: skip
+        print(f"  {r.message}")
+    if args.out:
+        rows = [{"verdict": r.verdict, **asdict(r)} for r in results]
+        atomic_write_json(args.out, {"config": vars(args), **provenance(), "results": rows})
+        print(f"written {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
