@@ -195,7 +195,7 @@ def test_vector_env_reset_mask_and_seed_list():
     o1, *_, info1 = v.step(np.zeros((3, 2)))
     o2, info = v.reset(seed=[None, 9, None], options={"reset_mask": np.array([False, True, False])})
     assert_array_equal(o2[1], single.reset(seed=9)[0])
-    assert info["_episode"].tolist() == [False, True, False]
+    assert info["_scenario"].tolist() == [False, True, False] and "episode" not in info
     # the other rows keep their last observation and info, as SyncVectorEnv does
     assert_array_equal(o2[[0, 2]], o1[[0, 2]])
     assert_array_equal(info["time"][[0, 2]], info1["time"][[0, 2]])
@@ -577,6 +577,39 @@ def test_every_suite_resets_and_steps():
     for name in SUITES:
         env = TwinOtterPitchEnv(scenario=name)
         obs, info = env.reset(seed=3)
-        assert info["episode"]["scenario"] in SUITES
+        drawn = info["scenario"]["scenario"]
+        mixed = {n for n, _ in SUITES[name].mixture}
+        assert drawn in mixed if mixed else drawn == name
+        assert "episode" not in info
         obs, *_ = env.step(np.full(2, TRIM_HOLD))
         assert env.observation_space.contains(obs)
+
+
+@pytest.mark.parametrize("kind", ["single", "sync", "native-next", "native-same"])
+def test_gymnasium_episode_statistics_wrappers(kind):
+    from gymnasium.vector import AutoresetMode
+    from gymnasium.wrappers import RecordEpisodeStatistics
+    from gymnasium.wrappers.vector import RecordEpisodeStatistics as VecRecordEpisodeStatistics
+
+    opts = {"duration_s": 0.3}
+    if kind == "single":
+        env = RecordEpisodeStatistics(gym.make(ENV_ID, scenario="nominal"))
+        env.reset(seed=0, options=opts)
+        for _ in range(30):
+            *_, term, trunc, info = env.step(np.full(2, TRIM_HOLD))
+        assert term or trunc
+        assert info["episode"]["l"] == 30 and math.isfinite(info["episode"]["r"])
+        return
+    if kind == "sync":
+        venv = gym.make_vec(ENV_ID, num_envs=3, vectorization_mode="sync", scenario="nominal")
+    else:
+        mode = AutoresetMode.NEXT_STEP if kind == "native-next" else AutoresetMode.SAME_STEP
+        venv = TwinOtterPitchVectorEnv(num_envs=3, scenario="nominal", autoreset_mode=mode)
+    env = VecRecordEpisodeStatistics(venv)
+    env.reset(seed=0, options=opts)
+    lengths = []
+    for _ in range(40):
+        *_, info = env.step(np.full((3, 2), TRIM_HOLD))
+        if "episode" in info:
+            lengths += info["episode"]["l"][info["_episode"]].tolist()
+    assert lengths and set(lengths) == {30}

@@ -100,7 +100,8 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
     θ − θr), ``bound_lower``, ``bound_upper`` (the *scored* envelope: the nominal one widened
     at each fault onset), ``cost`` (1.0 outside the scored envelope), ``elevator``
     (applied segment deflections after faults, limits and lag), ``faults`` (active ones),
-    ``loss_of_control`` (None or the reason), and ``episode`` (the drawn episode, on reset).
+    ``loss_of_control`` (None or the reason), and ``scenario`` (the drawn episode, on reset).
+    The key ``"episode"`` is left to Gymnasium's and SB3's episode statistics.
 
     ## Arguments
 
@@ -158,7 +159,7 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
         self._faults = active_faults(ep, 0.0)
         self._history = []
         info = self._make_info()
-        info["episode"] = ep.describe()
+        info["scenario"] = ep.describe()  # "episode" belongs to Gymnasium's/SB3's episode statistics
         self._record()
         if self.render_mode == "human":
             self.render()

@@ -42,7 +42,8 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
     ``info`` holds arrays over the batch with the keys of the single env (``state`` (N, 4),
     ``time``, ``reference``, ``error``, ``bound_lower``, ``bound_upper``, ``cost``,
     ``elevator`` (N, 2), ``faults`` and ``loss_of_control`` as object arrays), each with its
-    ``_key`` mask; ``episode`` appears, masked, for the sub-environments that were reset.
+    ``_key`` mask; ``scenario`` (the drawn episode) appears, masked, for the sub-environments
+    that were reset.
 
     ``reset(options=...)`` applies the same options to every sub-environment, and accepts
     Gymnasium's ``reset_mask`` to reset only some.
@@ -231,5 +232,5 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
         for i, ep in zip(idx, episodes, strict=True):
             ep_arr[i] = ep.describe()
             m[i] = True
-        infos["episode"] = ep_arr
-        infos["_episode"] = m
+        infos["scenario"] = ep_arr  # not "episode": that key is Gymnasium's episode statistics
+        infos["_scenario"] = m
