@@ -24,6 +24,7 @@ REGISTRY: dict[str, str] = {
     "abs-ftc": "baselines.abs_ftc:AdaptiveBacksteppingFTC",
     "pid": "baselines.pid:PID",
     "lqr": "baselines.lqr:LQR",
+    "indi": "baselines.indi:INDI",
     "oracle": "baselines.oracle:Oracle",
     "ppo": "baselines.learned:PPOPolicy",
     "ppo-residual": "baselines.learned:PPOResidualPolicy",

@@ -10,8 +10,16 @@ Read top to bottom:
    where it stopped and never leaves a half-written file.
 4. :func:`run_jobs` executes the missing jobs on local processes (``--workers``) or on a Ray
    cluster (``--backend ray``).
-5. :func:`aggregate` builds the tables (mean and 95 % confidence interval per policy × suite;
-   markdown, CSV and the raw per-episode JSON) and :func:`make_plots` the figures.
+5. :func:`aggregate` builds the tables (mean and 95 % confidence interval per policy × suite,
+   and each policy's paired difference from ``ppc-ftc`` on the same episodes; markdown, CSV
+   and the raw per-episode JSON) and :func:`make_plots` the figures.
+
+Intervals (``shared/design/SCORING.md``): over episodes, Wilson for rates and Student-t
+otherwise; a learned policy's (several training seeds) is a hierarchical bootstrap over seeds
+and episodes (:func:`otter_gym.scoring.hierarchical_bootstrap`); the difference from the
+reference is paired by episode seed (:func:`otter_gym.scoring.paired_difference`).  A
+privileged policy (class attribute ``privileged = True``: the oracle) is the bound row, listed
+first and labelled as such everywhere (:func:`policy_label`).
 
 The published seeds: episode ``k`` of suite ``s`` uses seed ``TEST_SEEDS[s] + k``; they are
 disjoint from the seeds used for training and validation of the learned policies.
@@ -31,7 +39,14 @@ from pathlib import Path
 
 import numpy as np
 
-from otter_gym.scoring import BINARY_METRICS, confidence_interval, metric_bounds
+from otter_gym.scoring import (
+    BINARY_METRICS,
+    N_BOOT,
+    confidence_interval,
+    hierarchical_bootstrap,
+    metric_bounds,
+    paired_difference,
+)
 
 from .common import atomic_write_json, atomic_write_text, csv_text, markdown_table, provenance, symlog_error_axis
 
@@ -53,6 +68,13 @@ TABLE_METRICS = (
     ("saturation_fraction", "saturated share"),
     ("loss_of_control", "loss of control"),
 )
+
+REFERENCE = "ppc-ftc"
+"""The policy every other is compared with, pairwise on the same episodes."""
+FAULT_SUITES = ("loe", "stuck", "compound")
+DIFF_METRICS = (("success", "success rate", "success"), ("iae_deg_s", "IAE [° s]", "IAE"),
+                ("post_fault_peak_deg", "post-fault peak [°]", "peak"))  # fmt: skip
+"""(metric, column label, short label of its Δ column): the paired differences from :data:`REFERENCE`."""
 
 
 @dataclass
@@ -77,8 +99,9 @@ class BenchmarkConfig:
     """Output folder: ``jobs/`` cache, tables, raw JSON, figures."""
     plots: bool = True
     """Write the figures."""
-    version: int = 1
-    """Bump to invalidate cached jobs when the scoring changes."""
+    version: int = 2
+    """Bump to invalidate cached jobs when the scoring or the physics changes (2: physical faults,
+    post-fault hold of the scored envelope, fault-blind observations)."""
     extra: dict = field(default_factory=dict)
 
 
@@ -113,6 +136,24 @@ def policy_variants(name: str) -> list[str]:
     from baselines.learned import shipped_seeds
 
     return [f"{name}@{k}" for k in shipped_seeds(obj.algo)]
+
+
+def is_privileged(name: str) -> bool:
+    """True for a policy that reads what the others must not (``privileged = True``: the oracle)."""
+    import baselines
+
+    return bool(getattr(baselines.resolve(name.split("@")[0]), "privileged", False))
+
+
+def policy_label(name: str) -> str:
+    """The name shown in tables and legends: a privileged policy is marked as the bound row."""
+    return f"{name} (privileged bound)" if is_privileged(name) else name
+
+
+def order_policies(names: Iterable[str]) -> list[str]:
+    """Privileged policies (the bound rows) first, then the others in the given order."""
+    names = list(names)
+    return [p for p in names if is_privileged(p)] + [p for p in names if not is_privileged(p)]
 
 
 def make_policy(spec: str, env):
@@ -229,13 +270,64 @@ def _finite_mean(values) -> float:
     return float(v.mean()) if len(v) else math.nan
 
 
-def aggregate(cfg: BenchmarkConfig, jobs: list[Job]) -> dict:
-    """Per policy × suite: mean and 95 % CI of every metric, plus the raw episodes.
+def _value(r: dict, metric: str) -> float:
+    return math.nan if r.get(metric) is None else float(r[metric])
 
-    A learned policy's training seeds (``ppo@0``, ``ppo@1``, ...) are pooled under its name:
-    the mean is over all their episodes, the interval is the Student-t interval of the
-    per-seed means (so it shows the spread over training seeds), and ``per_seed`` keeps each
-    seed's own mean.
+
+def episode_key(r: dict) -> tuple:
+    """What identifies an episode across policies: its seed (and the paper suite's initial error)."""
+    return (r["seed"], r.get("initial_error_deg"))
+
+
+def _by_seed(res: list[dict]) -> dict[int | None, list[dict]]:
+    out: dict[int | None, list[dict]] = {}
+    for r in res:
+        out.setdefault(r["training_seed"], []).append(r)
+    return out
+
+
+def _seed_matrix(res: list[dict], metric: str) -> tuple[np.ndarray, list[tuple]]:
+    """``(values, keys)``: the metric per training seed (rows) and episode (columns, ``keys``)."""
+    groups = list(_by_seed(res).values())
+    keys = [episode_key(r) for r in groups[0]]
+    rows = []
+    for g in groups:
+        vals = {episode_key(r): _value(r, metric) for r in g}
+        if set(vals) != set(keys) or len(vals) != len(g):
+            raise ValueError("the training seeds of a learned policy were not scored on the same episodes")
+        rows.append([vals[k] for k in keys])
+    return np.array(rows, dtype=np.float64), keys
+
+
+def _widen_to_wilson(c: tuple[float, float, float], n: int) -> tuple[float, float, float]:
+    """A rate's bootstrap interval, widened to at least the Wilson interval of ``n`` episodes.
+
+    A bootstrap cannot widen a sample without variation: a learned policy that succeeds on
+    every episode of every seed would get [1, 1].  Its rate is not better known than that of
+    a policy flown once on the same ``n`` episodes, whose Wilson interval is the floor.
+    """
+    mean, lo, hi = c
+    if math.isnan(mean) or n < 1:
+        return c
+    k = round(mean * n)
+    _, wlo, whi = confidence_interval([1.0] * k + [0.0] * (n - k), binary=True)
+    return (mean, min(lo, wlo), max(hi, whi))
+
+
+def aggregate(cfg: BenchmarkConfig, jobs: list[Job]) -> dict:
+    """Per policy × suite: mean and 95 % CI of every metric, the paired differences from
+    :data:`REFERENCE`, plus the raw episodes.
+
+    A policy with one set of episodes gets :func:`~otter_gym.scoring.confidence_interval`
+    over them (Wilson for rates, Student-t otherwise).  A learned policy's training seeds
+    (``ppo@0``, ``ppo@1``, ...) are pooled under its name: the mean is over all their
+    episodes and the interval a hierarchical bootstrap (seeds, then episodes within each
+    seed: :func:`~otter_gym.scoring.hierarchical_bootstrap`); ``per_seed`` keeps each seed's
+    own mean; a rate's interval is widened to at least the Wilson interval over one seed's
+    episodes (:func:`_widen_to_wilson`).  ``vs_reference`` holds, for the metrics of :data:`DIFF_METRICS`, the mean
+    difference from the reference on the same episodes with its paired-bootstrap interval
+    (:func:`~otter_gym.scoring.paired_difference`; the reference itself has none).  Policies
+    are ordered by :func:`order_policies` (the privileged bound rows first).
     """
     raw: dict[str, dict[str, list[dict]]] = {}
     for j in jobs:
@@ -246,28 +338,33 @@ def aggregate(cfg: BenchmarkConfig, jobs: list[Job]) -> dict:
         for r in res:
             r.setdefault("training_seed", int(seed) if seed else None)
         raw.setdefault(name, {}).setdefault(j.suite, []).extend(res)
+    raw = {p: raw[p] for p in order_policies(raw)}
     summary: dict = {}
     for policy, suites in raw.items():
         for suite, res in suites.items():
             seeds = sorted({r["training_seed"] for r in res if r["training_seed"] is not None})
             cell: dict = {"episodes": len(res), "training_seeds": seeds}
+            groups = _by_seed(res)
             for metric, _ in TABLE_METRICS:
-                vals = [math.nan if r[metric] is None else r[metric] for r in res]
                 if seeds:
-                    per_seed = [_finite_mean([v for v, r in zip(vals, res) if r["training_seed"] == s]) for s in seeds]
-                    pooled = _finite_mean(vals)
-                    _, lo, hi = confidence_interval(per_seed, bounds=metric_bounds(metric))
-                    cell[metric] = (pooled, lo, hi)
-                    cell.setdefault("per_seed", {})[metric] = per_seed
+                    per_seed = [[_value(r, metric) for r in groups[s]] for s in seeds]
+                    cell[metric] = hierarchical_bootstrap(per_seed, bounds=metric_bounds(metric))
+                    if metric in BINARY_METRICS:
+                        cell[metric] = _widen_to_wilson(cell[metric], min(len(v) for v in per_seed))
+                    cell.setdefault("per_seed", {})[metric] = [_finite_mean(v) for v in per_seed]
                 else:
-                    cell[metric] = confidence_interval(vals, binary=metric in BINARY_METRICS,
-                                                       bounds=metric_bounds(metric))
+                    cell[metric] = confidence_interval([_value(r, metric) for r in res],
+                                                       binary=metric in BINARY_METRICS, bounds=metric_bounds(metric))
+            ref = raw.get(REFERENCE, {}).get(suite)
+            if ref is not None and policy != REFERENCE:
+                cell["vs_reference"] = {}
+                for metric, _, _ in DIFF_METRICS:
+                    a, keys_a = _seed_matrix(res, metric)
+                    b, keys_b = _seed_matrix(ref, metric)
+                    cell["vs_reference"][metric] = paired_difference(a, b, keys_a, keys_b)
             summary.setdefault(policy, {})[suite] = cell
-    return {"summary": summary, "raw": raw}
-
-
-HEADLINE_FAULT_METRICS = (("iae_deg_s", "IAE [° s]"), ("post_fault_peak_deg", "post-fault peak [°]"),
-                          ("chatter_seg1_rad", "chatter [rad]"))  # fmt: skip
+    return {"summary": summary, "raw": raw, "reference": REFERENCE,
+            "privileged": [p for p in raw if is_privileged(p)]}  # fmt: skip
 
 
 def _cell(c: tuple[float, float, float], digits: int = 3) -> str:
@@ -275,46 +372,95 @@ def _cell(c: tuple[float, float, float], digits: int = 3) -> str:
     return "—" if math.isnan(mean) else f"{mean:.{digits}g} [{lo:.{digits}g}, {hi:.{digits}g}]"
 
 
+def _signed(x: float, decimals: int) -> str:
+    text = f"{x:+.{decimals}f}"
+    if float(text) == 0.0:
+        text = f"{0.0:+.{decimals}f}"  # no "-0.000"
+    return text.replace("-", "\N{MINUS SIGN}")
+
+
+def diff_cell(c: tuple[float, float, float] | None) -> str:
+    """A paired difference as ``+0.010 [−0.005, +0.025]``: signed, the same decimals for all three
+    numbers, enough for two significant digits of the interval's width (of the largest number if
+    the interval has none); ``—`` when there is none."""
+    if c is None or math.isnan(c[0]):
+        return "—"
+    finite = [v for v in c if math.isfinite(v)]
+    width = max(finite) - min(finite)
+    top = max(abs(v) for v in finite)
+    if width > 0:
+        decimals = 1 - math.floor(math.log10(width))
+    else:
+        decimals = 3 if top == 0 else 2 - math.floor(math.log10(top))
+    decimals = min(6, max(0, decimals))
+    lo, hi = (_signed(v, decimals) if math.isfinite(v) else "—" for v in c[1:])
+    return f"{_signed(c[0], decimals)} [{lo}, {hi}]"
+
+
 def headline_tables(cfg: BenchmarkConfig, agg: dict) -> str:
-    """Success rate per policy × suite, then IAE, post-fault peak and chatter on the fault suites."""
+    """Success rate per policy × suite; then, per fault suite, success, IAE, post-fault peak and
+    chatter with each policy's paired difference from :data:`REFERENCE` on the same episodes."""
     summ = agg["summary"]
     suites = [s for s in cfg.suites if any(s in summ[p] for p in summ)]
-    rows = [[p] + [_cell(summ[p][s]["success"]) if s in summ[p] else "—" for s in suites] for p in summ]
+    rows = [[policy_label(p)] + [_cell(summ[p][s]["success"]) if s in summ[p] else "—" for s in suites]
+            for p in summ]  # fmt: skip
     md = "Success rate (no step outside the envelope, no loss of control), mean [95 % CI]:\n\n"
     md += markdown_table(["policy", *suites], rows)
-    fault_suites = [s for s in suites if s in ("loe", "stuck", "compound")]
-    if fault_suites:
-        header = ["policy"] + [f"{s}: {label}" for s in fault_suites for _, label in HEADLINE_FAULT_METRICS]
-        rows = [[p] + [_cell(summ[p][s][m]) if s in summ[p] else "—" for s in fault_suites
-                       for m, _ in HEADLINE_FAULT_METRICS] for p in summ]  # fmt: skip
-        md += "\n\nOn the fault suites (lower is better), mean [95 % CI]:\n\n" + markdown_table(header, rows)
+    paired = REFERENCE in summ
+    for s in (s for s in suites if s in FAULT_SUITES):
+        header, rows = ["policy"], []
+        for _, label, short in DIFF_METRICS:
+            header += [label] + ([f"Δ {short} vs {REFERENCE}"] if paired else [])
+        header.append("chatter seg1 [rad]")
+        for p in summ:
+            if s not in summ[p]:
+                continue
+            cell = summ[p][s]
+            row = [policy_label(p)]
+            for metric, _, _ in DIFF_METRICS:
+                row.append(_cell(cell[metric]))
+                if paired:
+                    row.append(diff_cell(cell.get("vs_reference", {}).get(metric)))
+            row.append(_cell(cell["chatter_seg1_rad"]))
+            rows.append(row)
+        n = max(summ[p][s]["episodes"] for p in summ if s in summ[p])
+        what = (f"; Δ: mean difference from {REFERENCE} on the same episodes [95 % CI, paired bootstrap] "
+                "(higher success and lower IAE and peak are better)" if paired else "")  # fmt: skip
+        md += (f"\n\nSuite `{s}` ({n} episodes per policy), mean [95 % CI]{what}:\n\n"
+               + markdown_table(header, rows))  # fmt: skip
     return md
 
 
 def tables(cfg: BenchmarkConfig, agg: dict) -> tuple[str, str]:
+    """Every metric of every policy × suite: markdown (mean [95 % CI]) and CSV (means, plus the
+    paired differences from :data:`REFERENCE` with their intervals)."""
     header = ["policy", "suite", "episodes"] + [label for _, label in TABLE_METRICS]
+    diff_header = [f"Δ {short} vs {REFERENCE}{end}" for _, _, short in DIFF_METRICS for end in ("", " low", " high")]
+    csv_header = ["policy", "privileged", "suite", "episodes", *header[3:], *diff_header]
     rows_md, rows_csv = [], []
     for policy, suites in agg["summary"].items():
         for suite in cfg.suites:
             if suite not in suites:
                 continue
             cell = suites[suite]
-            md = [policy, suite, cell["episodes"]]
-            cs = [policy, suite, cell["episodes"]]
+            md = [policy_label(policy), suite, cell["episodes"]]
+            cs = [policy, int(is_privileged(policy)), suite, cell["episodes"]]
             for metric, _ in TABLE_METRICS:
                 md.append(_cell(cell[metric]))
                 cs.append(f"{cell[metric][0]:.6g}")
+            diffs = cell.get("vs_reference", {})
+            cs += [f"{v:.6g}" if m in diffs else "" for m, _, _ in DIFF_METRICS for v in diffs.get(m, (0, 0, 0))]
             rows_md.append(md)
             rows_csv.append(cs)
     md = markdown_table(header, rows_md)
     seeded = [(p, s, c) for p, suites in agg["summary"].items() for s, c in suites.items() if c["training_seeds"]]
     if seeded:
         seeds = sorted({k for _, _, c in seeded for k in c["training_seeds"]})
-        rows = [[p, s] + [f"{dict(zip(c['training_seeds'], c['per_seed']['success']))[k]:.3g}"
+        rows = [[policy_label(p), s] + [f"{dict(zip(c['training_seeds'], c['per_seed']['success']))[k]:.3g}"
                           if k in c["training_seeds"] else "—" for k in seeds] for p, s, c in seeded]  # fmt: skip
         md += "\n\nLearned policies, success rate per training seed:\n\n" + markdown_table(
             ["policy", "suite"] + [f"seed {k}" for k in seeds], rows)
-    return md, csv_text(header, rows_csv)
+    return md, csv_text(csv_header, rows_csv)
 
 
 def make_plots(cfg: BenchmarkConfig, agg: dict) -> list[Path]:
@@ -336,7 +482,7 @@ def make_plots(cfg: BenchmarkConfig, agg: dict) -> list[Path]:
             cells = [agg["summary"][p].get(s, {}).get(metric, (np.nan, np.nan, np.nan)) for s in suites]
             means = np.array([c[0] for c in cells])
             errs = np.array([[c[0] - c[1] for c in cells], [c[2] - c[0] for c in cells]])
-            ax.bar(x + k * width, means, width, yerr=np.nan_to_num(errs), capsize=2, label=p)
+            ax.bar(x + k * width, means, width, yerr=np.nan_to_num(errs), capsize=2, label=policy_label(p))
     for ax, title in zip(axes, ("success rate (95 % CI)", "share of steps outside the envelope"), strict=True):
         ax.set_xticks(x + width * (len(policies) - 1) / 2, suites)
         ax.set_title(title)
@@ -348,7 +494,7 @@ def make_plots(cfg: BenchmarkConfig, agg: dict) -> list[Path]:
     fig.savefig(paths[-1], dpi=110)
     plt.close(fig)
     # distributions of IAE and post-fault peak on the fault suites
-    fault_suites = [s for s in suites if s in ("loe", "stuck", "compound")]
+    fault_suites = [s for s in suites if s in FAULT_SUITES]
     if fault_suites:
         fig, axes = plt.subplots(2, len(fault_suites), figsize=(4 * len(fault_suites), 6), squeeze=False)
         for c, s in enumerate(fault_suites):
@@ -358,7 +504,7 @@ def make_plots(cfg: BenchmarkConfig, agg: dict) -> list[Path]:
                     vals = np.array([e[metric] for e in agg["raw"][p].get(s, [])], dtype=float)
                     data.append(vals[np.isfinite(vals)])
                 ax = axes[r, c]
-                ax.boxplot(data, tick_labels=policies, showfliers=True)
+                ax.boxplot(data, tick_labels=[policy_label(p) for p in policies], showfliers=True)
                 ax.set_yscale("log")
                 ax.set_title(f"{s}: {metric}", fontsize=9)
                 ax.tick_params(axis="x", rotation=45, labelsize=7)
@@ -388,7 +534,7 @@ def plot_trajectories(cfg: BenchmarkConfig, policies: list[str]) -> Path:
         rec = None
         for p in policies:
             rec = rollout(baselines.make(p, env), env, seed=seed, options=opts)
-            ax.plot(rec.time, rec.error / DEG, lw=1, label=p)
+            ax.plot(rec.time, rec.error / DEG, lw=1, label=policy_label(p))
         ax.fill_between(rec.time, rec.bound_lower / DEG, rec.bound_upper / DEG, color="tab:green", alpha=0.15,
                         label="scored envelope")  # fmt: skip
         for tf in rec.fault_onsets:
@@ -405,6 +551,47 @@ def plot_trajectories(cfg: BenchmarkConfig, policies: list[str]) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def envelope_statement(suites: Iterable[str]) -> str:
+    """The scored envelope of the suites in words, from their :class:`~otter_gym.scenarios.EnvelopeSpec`
+    (once if they share it, else per suite)."""
+    from otter_gym.scenarios import get_scenario
+
+    groups: dict = {}
+    for s in suites:
+        groups.setdefault(get_scenario(s).envelope, []).append(s)
+    if len(groups) == 1:
+        return f"Scored envelope (every suite): {next(iter(groups)).describe()}."
+    return "Scored envelopes: " + "; ".join(f"{', '.join(ss)}: {env.describe()}" for env, ss in groups.items()) + "."
+
+
+def benchmark_header(cfg: BenchmarkConfig, agg: dict, cmd: str) -> str:
+    """What the tables are: the command, the episodes and seeds, the intervals, the envelope."""
+    summ = agg["summary"]
+    learned = {p: sorted({k for c in suites.values() for k in c["training_seeds"]}) for p, suites in summ.items()}
+    learned = {p: k for p, k in learned.items() if k}
+    text = (f"Generated by `{cmd.strip()}`; {cfg.episodes} episodes per suite (paper: its six initial errors), "
+            f"seeds {TEST_SEEDS}. Mean [95 % CI] over the episodes: Wilson score interval for rates, Student-t "
+            "otherwise")  # fmt: skip
+    if learned:
+        who = ", ".join(f"{p}: {len(k)} training seed{'s' * (len(k) != 1)}" for p, k in learned.items())
+        text += (f"; learned policies ({who}): mean over all episodes of all their training seeds, interval from a "
+                 "hierarchical bootstrap (resample the training seeds, then the episodes within each; percentile "
+                 f"interval of {N_BOOT} resamples; for rates at least the Wilson interval of one seed's episodes)")
+    text += "."
+    if REFERENCE in summ:
+        text += (f" Δ vs {REFERENCE}: paired difference on the same episodes (matched by seed), percentile bootstrap "
+                 f"of the mean difference over episodes ({N_BOOT} resamples"
+                 + ("; learned policies: training seeds resampled too" if learned else "")
+                 + "); an episode where either value is undefined (no fault: no post-fault peak) is left out; "
+                 "a Δ success of +0.000 [+0.000, +0.000] means no episode that one of the two failed and the other "
+                 "did not, not that the rates are known exactly (see their own intervals).")
+    bound = [p for p in summ if is_privileged(p)]
+    if bound:
+        text += (f" {', '.join(bound)} (privileged bound): reads the true faults, coefficients and surface positions, "
+                 "so its row is what a controller can achieve on these episodes, not a competitor.")  # fmt: skip
+    return text + " " + envelope_statement(cfg.suites) + "\n\n"
 
 
 README_START = "<!-- benchmark:start -->"
@@ -465,12 +652,7 @@ def main(argv: list[str] | None = None) -> int:
     md, csv = tables(cfg, agg)
     out = Path(cfg.out)
     cmd = "otter-gym benchmark " + " ".join(argv if argv is not None else os.sys.argv[1:])
-    n_seeds = max((len(c["training_seeds"]) for s in agg["summary"].values() for c in s.values()), default=0)
-    header = (f"Generated by `{cmd.strip()}`; {cfg.episodes} episodes per suite (paper: its six initial errors), "
-              f"seeds {TEST_SEEDS}; mean [95 % CI] (Wilson for rates, Student-t otherwise; learned policies: all "
-              f"episodes of their {n_seeds} training seeds, interval over the seeds' means). Scored envelope: "
-              "initial side |e(0)|/0.8 (other side 2°) held 0.5 s, then fixed-time convergence to ±0.5° within 8 s; "
-              "at each fault onset back to ±2°, converging within 6 s (SCORING.md, README).\n\n")  # fmt: skip
+    header = benchmark_header(cfg, agg, cmd)
     atomic_write_text(out / "results.md", header + headline_tables(cfg, agg) + "\n\nAll metrics:\n\n" + md + "\n")
     atomic_write_text(out / "results.csv", csv)
     atomic_write_json(out / "results.json", {"config": asdict(cfg), **provenance(), "summary": agg["summary"],

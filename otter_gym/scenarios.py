@@ -114,6 +114,8 @@ class EnvelopeSpec:
             raise ValueError(f"EnvelopeSpec.initial_hold_s must be in [0, settle_s), got {self.initial_hold_s}")
         if not 0 <= self.fault_hold_s < self.fault_settle_s:
             raise ValueError(f"EnvelopeSpec.fault_hold_s must be in [0, fault_settle_s), got {self.fault_hold_s}")
+        if not self.initial_fraction < 1:
+            raise ValueError(f"EnvelopeSpec.initial_fraction must be < 1, got {self.initial_fraction}")
 
     def describe(self) -> str:
         """The envelope in words, built from the fields (the benchmark header states it)."""
@@ -125,8 +127,6 @@ class EnvelopeSpec:
             f" that width for {self.fault_hold_s:g} s and returns to the final width within"
             f" {self.fault_settle_s:g} s of the onset"
         )
-        if not self.initial_fraction < 1:
-            raise ValueError(f"EnvelopeSpec.initial_fraction must be < 1, got {self.initial_fraction}")
 
 
 @dataclass(frozen=True)

@@ -33,8 +33,8 @@ def env():
 
 
 def test_known_lists_every_served_name():
-    assert set(baselines.KNOWN) == {"ppc-ftc", "ppc-classic", "ppc-fixed-bound", "abs-ftc", "pid", "lqr", "oracle",
-                                    "ppo", "ppo-residual"}  # fmt: skip
+    assert set(baselines.KNOWN) == {"ppc-ftc", "ppc-classic", "ppc-fixed-bound", "abs-ftc", "pid", "lqr", "indi",
+                                    "oracle", "ppo", "ppo-residual"}  # fmt: skip
     avail = baselines.available()
     assert {"pid", "lqr", "oracle"} <= set(avail)
     assert set(avail) <= set(baselines.KNOWN)
@@ -284,3 +284,30 @@ def test_same_command_on_both_segments_and_bad_obs(env, cls):
     assert a[0] < 0.0  # nose low (e < 0) -> trailing edge up (negative) -> nose up
     with pytest.raises(ValueError):
         pol.predict(np.zeros(N_OBS - 1))
+
+
+# -- INDI ---------------------------------------------------------------------------------------------
+
+
+def test_indi_batch_equals_single():
+    from _batching import assert_batch_equals_single
+
+    assert_batch_equals_single(lambda e: baselines.make("indi", e), n=5, seed=60, steps=300, picks=(0, 4))
+
+
+def test_indi_flies_the_paper_cases_and_a_runaway_without_knowing_the_fault(env):
+    from otter_gym.evaluation import evaluate
+
+    res = evaluate(lambda e: baselines.make("indi", e), "paper", 6, 0, num_envs=6, progress=False)
+    assert all(r["success"] == 1.0 for r in res)
+    assert max(r["steady_state_error_deg"] for r in res) < 0.05  # 1/10 of the final envelope
+    opts = {"initial_error_deg": 2.0, "faults": [{"segment": 0, "kind": "stuck", "onset_s": 4.0, "angle_deg": 8.0}]}
+    res = evaluate(lambda e: baselines.make("indi", e), "nominal", 4, 7, num_envs=4, options=opts, progress=False)
+    assert all(r["success"] == 1.0 for r in res)
+
+
+@pytest.mark.parametrize(("kw", "match"), [({"k_q": 0.0}, "k_q"), ({"filter_s": -1.0}, "filter_s"),
+                                           ({"invert_lag": "yes"}, "invert_lag")])  # fmt: skip
+def test_indi_bad_arguments(env, kw, match):
+    with pytest.raises(ValueError, match=match):
+        baselines.make("indi", env, **kw)

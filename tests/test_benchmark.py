@@ -3,16 +3,22 @@
 from __future__ import annotations
 
 import json
+import math
 import os
+import re
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from experiments import benchmark as B
+from experiments.common import atomic_write_json
+from otter_gym.scenarios import EnvelopeSpec
+from otter_gym.scoring import hierarchical_bootstrap
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -27,14 +33,117 @@ def _cfg(tmp_path, **kw) -> B.BenchmarkConfig:
 def test_quick_benchmark_cli_writes_tables(tmp_path):
     out = tmp_path / "quick"
     r = subprocess.run([sys.executable, "-m", "experiments.cli", "benchmark", "--quick", "--policies", "pid", "lqr",
-                        "--workers", "1", "--out", str(out)], cwd=ROOT, capture_output=True, text=True,
-                       timeout=600, env={**os.environ, "MPLBACKEND": "Agg"})  # fmt: skip
+                        "ppc-ftc", "oracle", "--workers", "1", "--out", str(out)], cwd=ROOT, capture_output=True,
+                       text=True, timeout=600, env={**os.environ, "MPLBACKEND": "Agg"})  # fmt: skip
     assert r.returncode == 0, r.stderr
     md = (out / "results.md").read_text()
     assert "| pid | compound |" in md and "| lqr | paper | 6 |" in md
+    # the bound row comes first, labelled, in every table; the fault suites give paired differences
+    tables = [t for t in md.split("\n\n") if t.startswith("| policy |")]
+    assert len(tables) == 1 + 3 + 1
+    for t in tables:
+        assert t.splitlines()[2].startswith("| oracle (privileged bound) |")
+        assert "| oracle |" not in t
+    for suite in ("loe", "stuck", "compound"):
+        assert f"Suite `{suite}`" in md
+    assert "Δ IAE vs ppc-ftc" in md and "Δ peak vs ppc-ftc" in md and "Δ success vs ppc-ftc" in md
+    ref_row = next(line for line in tables[1].splitlines() if line.startswith("| ppc-ftc |"))
+    assert ref_row.count("| — |") == 3
+    assert "training seed" not in md.split("\n\n")[0]  # no learned policy: no clause about their seeds
+    assert EnvelopeSpec().describe() in md
     raw = json.loads((out / "results.json").read_text())["raw"]
     assert len(raw["pid"]["loe"]) == 8 and len(raw["pid"]["paper"]) == 6
     assert (out / "success_violation.png").stat().st_size > 0 and (out / "trajectories.png").exists()
+
+
+def _fake_jobs(cfg: B.BenchmarkConfig, policies: dict[str, float], episodes: int = 6, shuffle: bool = False):
+    """Job files for ``{policy spec: IAE offset}`` on the loe suite, without running anything:
+    episode k's IAE is ``k + offset`` (every policy meets the same episodes); ppo always succeeds."""
+    jobs = []
+    rng = np.random.default_rng(0)
+    for spec, offset in policies.items():
+        job = B.Job(spec, "loe", B.TEST_SEEDS["loe"], episodes)
+        always = offset < 1 or spec.startswith("ppo")  # the others fail episodes 0, 3, ...
+        res = [{m: 0.0 for m, _ in B.TABLE_METRICS} | {"seed": B.TEST_SEEDS["loe"] + k, "episode": k,
+                "success": float(k % 3 != 0 or always), "iae_deg_s": k + offset + 0.1 * rng.random(),
+                "post_fault_peak_deg": math.nan if k == 0 else 0.5 * k + offset} for k in range(episodes)]  # fmt: skip
+        if shuffle:
+            res = res[::-1]
+        atomic_write_json(B.job_path(cfg, job), {"job": {}, "fingerprint": job.fingerprint(cfg), "results": res})
+        jobs.append(job)
+    return jobs
+
+
+def test_aggregate_pairs_every_policy_with_the_reference_and_bootstraps_learned_seeds(tmp_path):
+    cfg = _cfg(tmp_path, suites=("loe",), episodes=6)
+    jobs = _fake_jobs(cfg, {"ppc-ftc": 0.0, "pid": 1.0, "ppo@0": 0.5, "ppo@1": 2.5, "oracle": -0.5})
+    agg = B.aggregate(cfg, jobs)
+    summ = agg["summary"]
+    assert list(summ) == ["oracle", "ppc-ftc", "pid", "ppo"] and agg["privileged"] == ["oracle"]
+    assert "vs_reference" not in summ["ppc-ftc"]["loe"]
+    # a constant shift on the same episodes: the paired difference is that shift (up to the jitter)
+    mean, lo, hi = summ["pid"]["loe"]["vs_reference"]["iae_deg_s"]
+    assert mean == pytest.approx(1.0, abs=0.1) and hi - lo < 0.2
+    # learned: pooled mean over both seeds; interval from the hierarchical bootstrap, wide (seeds disagree)
+    ppo = summ["ppo"]["loe"]
+    res = agg["raw"]["ppo"]["loe"]
+    per_seed = [[r["iae_deg_s"] for r in res if r["training_seed"] == s] for s in (0, 1)]
+    assert ppo["iae_deg_s"] == hierarchical_bootstrap(per_seed, bounds=(0.0, math.inf))
+    assert ppo["training_seeds"] == [0, 1] and ppo["per_seed"]["iae_deg_s"] == pytest.approx(
+        [np.mean(v) for v in per_seed])  # fmt: skip
+    # a rate that does not vary still has the Wilson interval of one seed's 6 episodes, not [1, 1]
+    boot = hierarchical_bootstrap([[r["success"] for r in res if r["training_seed"] == s] for s in (0, 1)])
+    assert boot[1] == boot[2] == 1.0 and ppo["success"][0] == 1.0
+    assert ppo["success"][1] == pytest.approx(B.confidence_interval([1.0] * 6, binary=True)[1])
+    assert ppo["success"][1] < 0.7
+    d_mean, d_lo, d_hi = ppo["vs_reference"]["iae_deg_s"]
+    assert d_mean == pytest.approx(1.5, abs=0.1) and d_lo < 1.0 and d_hi > 2.0
+    # post-fault peak: episode 0 has none, so it is left out of the comparison
+    assert summ["pid"]["loe"]["vs_reference"]["post_fault_peak_deg"][0] == pytest.approx(1.0)
+    md = B.headline_tables(cfg, agg)
+    rows = [line for line in md.split("Suite `loe`")[1].splitlines() if line.startswith("| ") and "policy" not in line]
+    assert [r.split(" | ")[0] for r in rows] == ["| oracle (privileged bound)", "| ppc-ftc", "| pid", "| ppo"]
+    assert rows[1].count("| — |") == 3
+    assert re.search(r"\| \+1\.0\d+ \[\+\d\.\d+, \+1\.\d+\] \|", rows[2])  # Δ IAE of pid: +1.0x [+0.9x, +1.0x]
+    header = B.benchmark_header(cfg, agg, "otter-gym benchmark")
+    assert "hierarchical bootstrap" in header and "ppo: 2 training seeds" in header
+    assert "seeds' means" not in header and "oracle (privileged bound)" in header
+    assert EnvelopeSpec().describe() in header
+    full, csv = B.tables(cfg, agg)
+    assert "| oracle (privileged bound) | loe | 6 |" in full and csv.splitlines()[1].startswith("oracle,1,loe,6,")
+
+
+def test_paired_differences_align_episodes_by_seed_not_by_position(tmp_path):
+    cfg = _cfg(tmp_path, suites=("loe",), episodes=6)
+    jobs = _fake_jobs(cfg, {"ppc-ftc": 0.0}) + _fake_jobs(cfg, {"pid": 1.0}, shuffle=True)
+    mean, lo, hi = B.aggregate(cfg, jobs)["summary"]["pid"]["loe"]["vs_reference"]["iae_deg_s"]
+    assert mean == pytest.approx(1.0, abs=0.1) and hi - lo < 0.2
+
+
+def test_no_reference_and_no_learned_policy_means_no_such_columns_or_clauses(tmp_path):
+    cfg = _cfg(tmp_path, suites=("loe",), episodes=6)
+    agg = B.aggregate(cfg, _fake_jobs(cfg, {"pid": 1.0, "lqr": 0.0}))
+    md = B.headline_tables(cfg, agg)
+    assert "Δ" not in md and "Suite `loe`" in md
+    header = B.benchmark_header(cfg, agg, "otter-gym benchmark")
+    assert "training seed" not in header and "Δ" not in header and "privileged" not in header
+
+
+def test_diff_cell_format():
+    assert B.diff_cell((0.01, -0.005, 0.025)) == "+0.010 [\u22120.005, +0.025]"
+    assert B.diff_cell((0.0, 0.0, 0.0)) == "+0.000 [+0.000, +0.000]"
+    assert B.diff_cell((28.1, 0.01, 64.9)) == "+28 [+0, +65]"
+    assert B.diff_cell((-0.00089, -0.00241, -0.00005)) == "\u22120.0009 [\u22120.0024, \u22120.0001]"
+    assert B.diff_cell((0.25, 0.25, 0.25)) == "+0.250 [+0.250, +0.250]"
+    assert B.diff_cell((math.nan,) * 3) == "—" and B.diff_cell(None) == "—"
+
+
+def test_cached_jobs_of_another_config_version_are_not_reused(tmp_path):
+    cfg = _cfg(tmp_path, suites=("loe",), episodes=6)
+    jobs = _fake_jobs(cfg, {"pid": 1.0})
+    assert B.load_job(cfg, jobs[0]) is not None
+    assert B.load_job(_cfg(tmp_path, suites=("loe",), episodes=6, version=cfg.version - 1), jobs[0]) is None
+    assert cfg.version >= 2  # results from before the physical faults are not reused
 
 
 def test_cache_reruns_only_missing_jobs(tmp_path):

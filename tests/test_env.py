@@ -567,7 +567,7 @@ def test_step_after_the_episode_ended_is_an_error():
     for _ in range(5):
         *_, truncated, _ = env.step(np.zeros(2))
     assert truncated
-    with pytest.raises(RuntimeError, match="ended.*reset"):
+    with pytest.raises(RuntimeError, match=r"ended.*reset"):
         env.step(np.zeros(2))
     env.reset(seed=0)
     env.step(np.zeros(2))  # a reset starts a new episode
@@ -613,3 +613,13 @@ def test_gymnasium_episode_statistics_wrappers(kind):
         if "episode" in info:
             lengths += info["episode"]["l"][info["_episode"]].tolist()
     assert lengths and set(lengths) == {30}
+
+
+@pytest.mark.parametrize(("field", "value", "match"), [
+    ("initial_fraction", 1.0, "initial_fraction"), ("fault_hold_s", 6.0, "fault_hold_s"),
+    ("fault_hold_s", -0.1, "fault_hold_s"), ("settle_s", 0.0, "settle_s")])  # fmt: skip
+def test_bad_envelope_spec(field, value, match):
+    from otter_gym.scenarios import EnvelopeSpec
+
+    with pytest.raises(ValueError, match=match):
+        EnvelopeSpec(**{field: value})
