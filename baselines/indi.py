@@ -14,7 +14,7 @@ Per aircraft and step (SI, radians)::
     q_c  = θ̇r − r_max·tanh(K_θ e / r_max)                     outer loop (bounded rate demand)
     ν    = θ̈r + K_q (q_c − q_f)                               desired pitch acceleration
     δ_c  = δ̂_f + (ν − q̇_f) / (b V²)                           the incremental inversion
-    c    = δ̂ + (δ_c − δ̂) / (1 − e^(−dt/τ))                    servo lag inverted (optional)
+    c    = δ̂ + (δ_c − δ̂) / (1 − e^(−dt/τ))  or  c = δ_c          servo lag inverted or not
 
 ``b V² = ρ S c Cm4 V²/(2 Iy)`` is the nominal elevator effectiveness at the measured airspeed
 (MODEL.md's strict-feedback form).  ``q_f`` and ``q̇_f`` come from a second-order low-pass
@@ -24,8 +24,19 @@ by the policy's own commands, and ``δ̂_f`` the same model output through the s
 that the acceleration and the deflection it is compared with have the same delay (the
 synchronisation of Smeur et al.).  Both segments get the same command.
 
-Tuning (``k_theta``, ``k_q``, ``max_rate_deg_s``, ``filter_s``) on the tuning seeds 100000+
-only, like the other baselines.
+Tuning on the tuning seeds 100000–100199 only (200 episodes per suite), like the other
+baselines; success stuck / compound and compound chatter (total variation, segment 1)::
+
+    defaults below                         0.995 / 0.990   10.1 rad
+    with the servo lag inverted            1.000 / 0.990   31.3 rad
+    filter_s 0.01 (lag inverted)           1.000 / 0.990   62.7 rad
+    filter_s 0.04 (lag inverted)           0.990 / 0.970   25.8 rad
+    k_q 8 / 20 (lag inverted)              0.995 / 0.985,  1.000 / 0.980
+    k_theta 2 / 4.5 (lag inverted)         1.000 / 0.990,  1.000 / 0.975
+    k_theta 2 (lag not inverted)           0.995 / 0.985    8.4 rad
+
+Inverting the lag buys one stuck episode in 200 for three times the chatter under sensor
+noise; the default does not invert it.  Nominal and loe: 1.000 in every variant.
 """
 
 from __future__ import annotations
@@ -59,14 +70,14 @@ class INDI(Policy):
         Largest pitch-rate demand relative to θ̇r [deg/s].
     filter_s : float, default 0.02, in (0, 1]
         Time constant of each of the two first-order stages filtering q (and δ̂).
-    invert_lag : bool, default True
-        Command through the inverse of the servo lag.
+    invert_lag : bool, default False
+        Command through the inverse of the servo lag (faster, three times the chatter).
     """
 
     stateful = True
 
     def __init__(self, env: Any, k_theta: float = 3.0, k_q: float = 12.0, max_rate_deg_s: float = 12.0,
-                 filter_s: float = 0.02, invert_lag: bool = True):  # fmt: skip
+                 filter_s: float = 0.02, invert_lag: bool = False):  # fmt: skip
         super().__init__(env)
         self.k_theta = check_number("k_theta", k_theta, 0.0, 50.0, low_open=True)
         self.k_q = check_number("k_q", k_q, 0.0, 200.0, low_open=True)
