@@ -606,6 +606,13 @@ def readme_table(path: Path) -> str:
     return text.split(README_START, 1)[1].split(README_END, 1)[0].strip()
 
 
+def check_readme(path: Path) -> None:
+    """``ValueError`` unless ``path`` is a file with the benchmark markers (checked before any job runs)."""
+    if not path.is_file():
+        raise ValueError(f"--readme {path}: no such file")
+    readme_table(path)
+
+
 def update_readme(path: Path, table: str) -> None:
     text = path.read_text()
     readme_table(path)  # validates the markers
@@ -620,7 +627,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="otter-gym benchmark", description=__doc__.split("\n\n")[0])
     ap.add_argument("--policies", nargs="*", default=None, help=f"default: all available of {baselines.KNOWN}")
     ap.add_argument("--suites", nargs="*", default=list(SUITES))
-    ap.add_argument("--episodes", type=int, default=BenchmarkConfig.episodes)
+    ap.add_argument("--episodes", type=int, default=None,
+                    help=f"per policy and suite (default {BenchmarkConfig.episodes})")  # fmt: skip
     ap.add_argument("--block", type=int, default=BenchmarkConfig.block)
     ap.add_argument("--workers", type=int, default=BenchmarkConfig.workers)
     ap.add_argument("--backend", choices=("local", "ray"), default="local")
@@ -636,15 +644,29 @@ def main(argv: list[str] | None = None) -> int:
     for s in args.suites:
         if s not in SUITES:
             raise KeyError(f"unknown suite {s!r}; known: {list(SUITES)}")
-    cfg = BenchmarkConfig(policies=policies, suites=tuple(args.suites), episodes=args.episodes, block=args.block,
+    for flag, names in (("--policies", policies), ("--suites", args.suites)):
+        twice = sorted({n for n in names if list(names).count(n) > 1})
+        if twice:  # a name given twice would count its episodes twice and narrow the intervals
+            raise ValueError(f"{flag} names {twice} more than once; give each once")
+    for flag, value in (("--episodes", args.episodes), ("--block", args.block), ("--workers", args.workers)):
+        if value is not None and value < 1:
+            raise ValueError(f"{flag} must be >= 1, got {value}")
+    if args.quick and args.episodes is not None:
+        raise ValueError("--quick runs 8 episodes per suite; give --quick or --episodes, not both")
+    if args.out is not None and not args.out.strip():
+        raise ValueError("--out must name a folder, got an empty string")
+    if args.out is not None and Path(args.out).exists() and not Path(args.out).is_dir():
+        raise ValueError(f"--out {args.out} exists and is not a folder")
+    if args.readme is not None:
+        check_readme(Path(args.readme))  # before any job runs, not after
+    cfg = BenchmarkConfig(policies=policies, suites=tuple(args.suites),
+                          episodes=args.episodes or BenchmarkConfig.episodes, block=args.block,
                           workers=args.workers, backend=args.backend, ray_address=args.ray_address,
                           out=args.out or "results/benchmark", plots=not args.no_plots)  # fmt: skip
     if args.quick:
         cfg.episodes, cfg.block = 8, 8
         cfg.policies = tuple(p for p in policies if not p.startswith("ppo")) if not args.policies else policies
         cfg.out = args.out or "results/benchmark-quick"
-    if cfg.episodes < 1 or cfg.block < 1:
-        raise ValueError("--episodes and --block must be >= 1")
     jobs = plan_jobs(cfg, cfg.policies)
     t0 = time.perf_counter()
     ran = run_jobs(cfg, jobs)

@@ -224,3 +224,20 @@ def test_readme_table_matches_a_fresh_run_of_its_command(tmp_path):
     fresh = [line for line in (tmp_path / "results.md").read_text().splitlines() if line.startswith("|")]
     shown = [line for line in table.splitlines() if line.startswith("|")]
     assert fresh == shown
+
+
+@pytest.mark.parametrize(("argv", "match"), [
+    (["--policies", "pid", "pid", "--suites", "nominal"], "more than once"),
+    (["--policies", "pid", "--suites", "nominal", "nominal"], "more than once"),
+    (["--policies", "pid", "--episodes", "-5"], "--episodes must be >= 1"),
+    (["--policies", "pid", "--quick", "--episodes", "5"], "not both"),
+    (["--policies", "pid", "--workers", "-3"], "--workers must be >= 1"),
+    (["--policies", "pid", "--out", ""], "empty"),
+    (["--policies", "pid", "--readme", "no/such/README.md"], "no such file"),
+])  # fmt: skip
+def test_bad_benchmark_arguments_are_refused_before_any_job_runs(tmp_path, argv, match):
+    from experiments.benchmark import main
+
+    with pytest.raises(ValueError, match=match):
+        main([*argv, "--no-plots"] + ([] if "--out" in argv else ["--out", str(tmp_path / "b")]))
+    assert not (tmp_path / "b" / "jobs").exists()
