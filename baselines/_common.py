@@ -15,6 +15,7 @@ from scipy.linalg import expm
 from otter_gym.dynamics import TwinOtterParams, linearize, trim
 from otter_gym.observation import ObsIndex
 from otter_gym.policies.base import Policy
+from otter_gym.validation import check_flag, check_real
 
 DEG = math.pi / 180.0
 
@@ -46,24 +47,9 @@ class TrimTable:
                 np.interp(th, self.grid, self.delta))  # fmt: skip
 
 
-def check_number(name: str, value, low: float, high: float, *, low_open: bool = False,
-                 high_open: bool = False) -> float:  # fmt: skip
-    """``float(value)`` if finite and inside the range, else ``ValueError`` naming field and range."""
-    lo_b, hi_b = ("(" if low_open else "["), (")" if high_open else "]")
-    allowed = f"{lo_b}{low}, {high}{hi_b}"
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a real number in {allowed}, got {value!r}")
-    v = float(value)
-    ok = math.isfinite(v) and (v > low if low_open else v >= low) and (v < high if high_open else v <= high)
-    if not ok:
-        raise ValueError(f"{name} must be in {allowed}, got {value!r}")
-    return v
-
-
-def check_bool(name: str, value) -> bool:
-    if not isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{name} must be a bool (True or False), got {value!r}")
-    return bool(value)
+# the package's one validation of numbers and flags (kept under the names the baselines use)
+check_number = check_real
+check_bool = check_flag
 
 
 def theta_at_alpha(alpha_rad: float, params: TwinOtterParams) -> float:

@@ -34,6 +34,8 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from .validation import check_name, check_real
+
 __all__ = ["FAULT_KINDS", "KIND_CODE", "FaultSpec", "fault_from_dict", "pack_faults"]
 
 DEG = math.pi / 180.0
@@ -89,36 +91,21 @@ def fault_from_dict(d: dict, travel_rad: tuple[float, float]) -> FaultSpec:
     """
     if not isinstance(d, dict):
         raise ValueError(f"a fault must be a dict, got {d!r}")
-    kind = d.get("kind")
-    if kind not in FAULT_KINDS:
-        raise ValueError(f"fault kind must be one of {FAULT_KINDS}, got {kind!r}")
+    kind = check_name("fault kind", d.get("kind"), FAULT_KINDS)
     extra = set(d) - _FAULT_KEYS[kind]
     if extra:
         raise KeyError(f"unknown key(s) {sorted(extra)} for a {kind!r} fault; allowed: {sorted(_FAULT_KEYS[kind])}")
-    seg = d.get("segment")
-    if isinstance(seg, bool) or seg not in (0, 1):
-        raise ValueError(f"fault segment must be 0 or 1, got {seg!r}")
-    onset = d.get("onset_s", 0.0)
-    if isinstance(onset, bool) or not isinstance(onset, (int, float)) or not math.isfinite(onset) or onset < 0:
-        raise ValueError(f"fault onset_s must be a finite number >= 0, got {onset!r}")
+    seg = check_real("fault segment", d.get("segment"), 0, 1, integer=True)
+    onset = check_real("fault onset_s", d.get("onset_s", 0.0), 0.0)
     health, angle, ramp = 1.0, None, 0.0
     if kind == "loe":
-        health = d.get("health")
-        if isinstance(health, bool) or not isinstance(health, (int, float)) or not (0.0 < health <= 1.0):
-            raise ValueError(f"loe fault health must be a number in (0, 1], got {health!r}")
-        ramp = d.get("ramp_s", 0.0)
-        if isinstance(ramp, bool) or not isinstance(ramp, (int, float)) or not (math.isfinite(ramp) and ramp >= 0):
-            raise ValueError(f"loe fault ramp_s must be a finite number >= 0, got {ramp!r}")
-    if kind == "stuck":
-        a = d.get("angle_deg")
-        if a is not None:
-            lo, hi = travel_rad[0] / DEG, travel_rad[1] / DEG
-            if isinstance(a, bool) or not isinstance(a, (int, float)) or not (lo <= a <= hi):
-                raise ValueError(
-                    f"stuck fault angle_deg must be None or within the travel [{lo:g}, {hi:g}]°, got {a!r}"
-                )
-            angle = float(a) * DEG
-    return FaultSpec(int(seg), kind, float(onset), float(health), angle, float(ramp))
+        health = check_real("loe fault health", d.get("health"), 0.0, 1.0, low_open=True)
+        ramp = check_real("loe fault ramp_s", d.get("ramp_s", 0.0), 0.0)
+    if kind == "stuck" and d.get("angle_deg") is not None:
+        lo, hi = travel_rad[0] / DEG, travel_rad[1] / DEG
+        what = "stuck fault angle_deg (within the travel; None holds the position at onset)"
+        angle = check_real(what, d["angle_deg"], lo, hi) * DEG
+    return FaultSpec(int(seg), kind, onset, health, angle, ramp)
 
 
 def pack_faults(faults: tuple[FaultSpec, ...], slots: int) -> NDArray[np.float64]:

@@ -20,6 +20,8 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .validation import check_name, check_real, check_real_array
+
 __all__ = ["MAX_SINES", "MAX_STEPS", "REFERENCE_KINDS", "ReferenceSpec", "reference_from_dict"]
 
 DEG = math.pi / 180.0
@@ -121,13 +123,7 @@ _ALLOWED_KEYS = {
 
 
 def _number(d: dict, key: str, default: float, lo: float, hi: float, what: str) -> float:
-    v = d.get(key, default)
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
-        raise ValueError(f"reference {key!r} must be a number, got {v!r}")
-    v = float(v)
-    if not (math.isfinite(v) and lo <= v <= hi):
-        raise ValueError(f"reference {key!r} must be {what} (in [{lo}, {hi}]), got {v!r}")
-    return v
+    return check_real(f"reference {key!r} ({what})", d.get(key, default), lo, hi)
 
 
 def reference_from_dict(d: dict, rng: np.random.Generator) -> ReferenceSpec:
@@ -147,9 +143,7 @@ def reference_from_dict(d: dict, rng: np.random.Generator) -> ReferenceSpec:
     """
     if not isinstance(d, dict):
         raise ValueError(f"reference must be a dict with a 'kind' key, got {d!r}")
-    kind = d.get("kind")
-    if kind not in REFERENCE_KINDS:
-        raise ValueError(f"reference kind must be one of {REFERENCE_KINDS}, got {kind!r}")
+    kind = check_name("reference kind", d.get("kind"), REFERENCE_KINDS)
     extra = set(d) - _ALLOWED_KEYS[kind]
     if extra:
         raise KeyError(
@@ -167,8 +161,8 @@ def reference_from_dict(d: dict, rng: np.random.Generator) -> ReferenceSpec:
     elif kind == "steps":
         rise = _number(d, "rise_time_s", 1.0, 0.05, 10.0, "a rise time in s")
         if "times_s" in d or "values_deg" in d:
-            times = np.asarray(d.get("times_s", []), dtype=float)
-            values = np.asarray(d.get("values_deg", []), dtype=float)
+            times = check_real_array("steps reference times_s", d.get("times_s", []))
+            values = check_real_array("steps reference values_deg", d.get("values_deg", []))
             if times.ndim != 1 or times.shape != values.shape or not 1 <= len(times) <= MAX_STEPS:
                 raise ValueError(
                     f"steps reference needs 'times_s' and 'values_deg' of equal length 1..{MAX_STEPS}"
@@ -192,10 +186,7 @@ def reference_from_dict(d: dict, rng: np.random.Generator) -> ReferenceSpec:
     else:
         a = _number(d, "amplitude_deg", 2.0, 0.0, lim, "an amplitude in degrees") * DEG
         wmax = _number(d, "max_frequency_rad_s", 1.0, 0.01, 5.0, "a frequency in rad/s")
-        n = _number(d, "components", 3, 1, MAX_SINES, "a whole number of components")
-        if n != int(n):
-            raise ValueError(f"reference 'components' must be a whole number in [1, {MAX_SINES}], got {n!r}")
-        n = int(n)
+        n = int(check_real("reference 'components'", d.get("components", 3), 1, MAX_SINES, integer=True))
         weights = rng.dirichlet(np.ones(n))
         freqs = rng.uniform(0.1 * wmax, wmax, size=n)
         phases = rng.uniform(0.0, 2 * math.pi, size=n)

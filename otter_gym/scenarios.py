@@ -41,7 +41,8 @@ import numpy as np
 from .disturbances import ICING_COEFFICIENTS, TURBULENCE_LEVELS, IcingSpec
 from .dynamics import COEFFICIENT_NAMES, ActuatorParams, TwinOtterParams, trim_scaled
 from .faults import FaultSpec, fault_from_dict
-from .references import MAX_EXCURSION_DEG, ReferenceSpec, reference_from_dict
+from .references import ReferenceSpec, reference_from_dict
+from .validation import check_flag, check_name, check_real, check_real_array
 
 __all__ = [
     "OPTION_KEYS",
@@ -435,6 +436,8 @@ def get_scenario(scenario: str | Scenario) -> Scenario:
     """A suite by name (``KeyError`` listing the known ones) or a :class:`Scenario` as is."""
     if isinstance(scenario, Scenario):
         return scenario
+    if not isinstance(scenario, str):
+        raise ValueError(f"scenario must be a suite name {sorted(SUITES)} or a Scenario, got {scenario!r}")
     if scenario not in SUITES:
         raise KeyError(f"unknown scenario {scenario!r}; known: {sorted(SUITES)}")
     return SUITES[scenario]
@@ -455,12 +458,77 @@ OPTION_KEYS = (
 """Keys accepted by ``reset(options=...)``."""
 
 
-def _finite_number(value, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ValueError(f"option {name!r} must be a number, got {value!r}")
-    if not math.isfinite(value):
-        raise ValueError(f"option {name!r} must be finite, got {value!r}")
-    return float(value)
+THETA_TRIM_RANGE_DEG = (-3.0, 6.0)
+"""Operating pitch angles an option may ask for: within it the nominal aircraft trims inside the
+travel and the credible airspeed range (above ≈ 9° the nominal model has no trim at all)."""
+MAX_PARAMETER_SCALE = 3.0
+"""Largest factor an option may apply to a coefficient (a threefold error is far beyond any
+identification error; the trim check refuses whatever cannot be flown below it)."""
+MAX_INITIAL_PITCH_RATE = 1.0
+"""|q(0)| allowed in ``initial_state`` [rad/s] (57°/s: beyond it the aircraft is not flying)."""
+
+
+def _opt_duration(value, max_duration_s: float) -> dict:
+    return {"duration_s": check_real("option 'duration_s' [s]", value, 0.0, max_duration_s, low_open=True)}
+
+
+def _opt_turbulence(value, _) -> dict:
+    return {"turbulence": check_name("option 'turbulence'", value, tuple(TURBULENCE_LEVELS))}
+
+
+def _opt_sensor_noise(value, _) -> dict:
+    return {"sensor_noise": check_flag("option 'sensor_noise'", value)}
+
+
+def _opt_icing(value, _) -> dict:
+    if not isinstance(value, dict) or set(value) - {"severity", "ramp_s"}:
+        raise ValueError(f"option 'icing' must be a dict with keys 'severity', 'ramp_s', got {value!r}")
+    return {"icing": IcingSpec(check_real("option 'icing' severity", value.get("severity", 0.0), 0.0, 0.5),
+                               check_real("option 'icing' ramp_s", value.get("ramp_s", 60.0), 0.0,
+                                          low_open=True))}  # fmt: skip
+
+
+def _opt_parameter_scale(value, _) -> dict:
+    # the option replaces the drawn scale whole: coefficients it does not name get 1.0
+    if not isinstance(value, dict):
+        raise ValueError(f"option 'parameter_scale' must be a dict name -> factor, got {value!r}")
+    bad = set(value) - set(COEFFICIENT_NAMES)
+    if bad:
+        raise KeyError(f"unknown coefficient(s) {sorted(bad, key=str)} in 'parameter_scale'; "
+                       f"known: {list(COEFFICIENT_NAMES)}")  # fmt: skip
+    scale = [1.0] * len(COEFFICIENT_NAMES)
+    for name, factor in value.items():
+        scale[COEFFICIENT_NAMES.index(name)] = check_real(f"parameter_scale[{name!r}]", factor, 0.0,
+                                                          MAX_PARAMETER_SCALE, low_open=True)  # fmt: skip
+    return {"parameter_scale": tuple(scale)}
+
+
+def _opt_theta_trim(value, _) -> dict:
+    return {"theta_trim_rad": check_real("option 'theta_trim_deg'", value, *THETA_TRIM_RANGE_DEG) * DEG}
+
+
+_OPTION_VALIDATORS = {
+    "duration_s": _opt_duration,
+    "turbulence": _opt_turbulence,
+    "sensor_noise": _opt_sensor_noise,
+    "icing": _opt_icing,
+    "parameter_scale": _opt_parameter_scale,
+    "theta_trim_deg": _opt_theta_trim,
+}
+"""Options that stand alone: key → ``validator(value, max_duration_s) -> EpisodeSpec changes``.
+The others (``reference``, ``initial_error_deg``, ``initial_state``, ``faults``) depend on the
+trim or on each other and are applied after these by :func:`apply_options`."""
+
+
+def _initial_state(value, theta_r0: float, limits: LossOfControlLimits) -> tuple[float, float, float, float]:
+    x = check_real_array("option 'initial_state' [V, alpha, theta, q] (SI)", value, shape=(4,))
+    V, a, th, q = (float(v) for v in x)
+    check_real("initial_state V [m/s]", V, limits.min_airspeed_mps, limits.max_airspeed_mps)
+    check_real("initial_state alpha [rad]", a, limits.min_alpha_deg * DEG, limits.max_alpha_deg * DEG)
+    check_real("initial_state theta − θr(0) [rad]", th - theta_r0, -MAX_INITIAL_ERROR_DEG * DEG,
+               MAX_INITIAL_ERROR_DEG * DEG)  # fmt: skip
+    check_real("initial_state q [rad/s]", q, -MAX_INITIAL_PITCH_RATE, MAX_INITIAL_PITCH_RATE)
+    return V, a, th, q
 
 
 def _check_trim(tr, theta_trim: float, options: dict, actuator: ActuatorParams, limits: LossOfControlLimits) -> None:
@@ -501,68 +569,25 @@ def apply_options(
     Options are applied after the draw, so an episode's random stream is the same with or
     without them.
     """
-    if not options:
+    if options is None:
         return episode
     if not isinstance(options, dict):
-        raise ValueError(f"reset options must be a dict, got {type(options).__name__}")
+        raise ValueError(f"reset options must be None or a dict, got {options!r:.80} ({type(options).__name__})")
     unknown = set(options) - set(OPTION_KEYS)
     if unknown:
-        raise KeyError(f"unknown reset option(s) {sorted(unknown)}; allowed: {list(OPTION_KEYS)}")
+        raise KeyError(f"unknown reset option(s) {sorted(unknown, key=str)}; allowed: {list(OPTION_KEYS)}")
+    if not options:
+        return episode
     if "initial_state" in options and "initial_error_deg" in options:
         raise ValueError("give at most one of the options 'initial_state' and 'initial_error_deg'")
     changes: dict = {}
-
-    if "duration_s" in options:
-        dur = _finite_number(options["duration_s"], "duration_s")
-        if not 0 < dur <= max_duration_s:
-            raise ValueError(f"option 'duration_s' must be in (0, {max_duration_s}] s, got {dur}")
-        changes["duration_s"] = dur
-    if "turbulence" in options:
-        level = options["turbulence"]
-        if level not in TURBULENCE_LEVELS:
-            raise ValueError(f"option 'turbulence' must be one of {list(TURBULENCE_LEVELS)}, got {level!r}")
-        changes["turbulence"] = level
-    if "sensor_noise" in options:
-        if not isinstance(options["sensor_noise"], (bool, np.bool_)):
-            raise ValueError(f"option 'sensor_noise' must be a bool, got {options['sensor_noise']!r}")
-        changes["sensor_noise"] = bool(options["sensor_noise"])
-    if "icing" in options:
-        ic = options["icing"]
-        if not isinstance(ic, dict) or set(ic) - {"severity", "ramp_s"}:
-            raise ValueError(f"option 'icing' must be a dict with keys 'severity', 'ramp_s', got {ic!r}")
-        changes["icing"] = IcingSpec(
-            _finite_number(ic.get("severity", 0.0), "icing.severity"),
-            _finite_number(ic.get("ramp_s", 60.0), "icing.ramp_s"),
-        )
-    if "parameter_scale" in options:
-        # the option replaces the drawn scale whole: coefficients it does not name get 1.0
-        ps = options["parameter_scale"]
-        if not isinstance(ps, dict):
-            raise ValueError(f"option 'parameter_scale' must be a dict name -> factor, got {ps!r}")
-        bad = set(ps) - set(COEFFICIENT_NAMES)
-        if bad:
-            raise KeyError(
-                f"unknown coefficient(s) {sorted(bad)} in 'parameter_scale'; known: {list(COEFFICIENT_NAMES)}"
-            )
-        scale = [1.0] * len(COEFFICIENT_NAMES)
-        for name, factor in ps.items():
-            f = _finite_number(factor, f"parameter_scale.{name}")
-            if not 0.0 < f <= 3.0:
-                raise ValueError(f"parameter_scale[{name!r}] must be in (0, 3], got {f}")
-            scale[COEFFICIENT_NAMES.index(name)] = f
-        changes["parameter_scale"] = tuple(scale)
-    theta_trim = episode.theta_trim_rad
-    if "theta_trim_deg" in options:
-        tt = _finite_number(options["theta_trim_deg"], "theta_trim_deg")
-        if not -3.0 <= tt <= 6.0:
-            raise ValueError(f"option 'theta_trim_deg' must be in [-3, 6] deg, got {tt}")
-        theta_trim = tt * DEG
-        changes["theta_trim_rad"] = theta_trim
+    for key, validate in _OPTION_VALIDATORS.items():
+        if key in options:
+            changes.update(validate(options[key], max_duration_s))
+    theta_trim = changes.get("theta_trim_rad", episode.theta_trim_rad)
     if "reference" in options:
         changes["reference"] = reference_from_dict(options["reference"], rng)
     reference = changes.get("reference", episode.reference)
-    if reference.max_excursion_rad() > MAX_EXCURSION_DEG * DEG + 1e-12:
-        raise ValueError(f"reference exceeds ±{MAX_EXCURSION_DEG}° from trim")
 
     # the aircraft starts trimmed (true coefficients) unless an explicit state is given
     scale = changes.get("parameter_scale", episode.parameter_scale)
@@ -570,32 +595,12 @@ def apply_options(
     _check_trim(tr, theta_trim, options, actuator, limits)
     theta_r0 = reference.evaluate(0.0, theta_trim)[0].item()
     e0 = episode.initial_error_rad
-    state = (tr.V, tr.alpha, theta_r0 + e0, 0.0)
     if "initial_error_deg" in options:
-        e = _finite_number(options["initial_error_deg"], "initial_error_deg")
-        if abs(e) > MAX_INITIAL_ERROR_DEG:
-            raise ValueError(f"option 'initial_error_deg' must be within ±{MAX_INITIAL_ERROR_DEG}, got {e}")
-        state = (tr.V, tr.alpha, theta_r0 + e * DEG, 0.0)
+        e0 = check_real("option 'initial_error_deg'", options["initial_error_deg"], -MAX_INITIAL_ERROR_DEG,
+                        MAX_INITIAL_ERROR_DEG) * DEG  # fmt: skip
+    state = (tr.V, tr.alpha, theta_r0 + e0, 0.0)
     if "initial_state" in options:
-        x = np.asarray(options["initial_state"], dtype=object)
-        if x.shape != (4,):
-            raise ValueError(f"option 'initial_state' must be [V, alpha, theta, q] (SI), got shape {x.shape}")
-        vals = [_finite_number(v, "initial_state") for v in x]
-        V, a, th, q = vals
-        if not (limits.min_airspeed_mps <= V <= limits.max_airspeed_mps):
-            raise ValueError(
-                f"initial_state V={V} m/s outside the credible "
-                f"[{limits.min_airspeed_mps}, {limits.max_airspeed_mps}] m/s"
-            )
-        if not (limits.min_alpha_deg * DEG <= a <= limits.max_alpha_deg * DEG):
-            raise ValueError(
-                f"initial_state alpha={a} rad outside [{limits.min_alpha_deg}, {limits.max_alpha_deg}] deg"
-            )
-        if abs(th - theta_r0) > MAX_INITIAL_ERROR_DEG * DEG:
-            raise ValueError(f"initial_state theta is more than {MAX_INITIAL_ERROR_DEG}° from the reference")
-        if abs(q) > 1.0:
-            raise ValueError(f"initial_state q={q} rad/s; |q| <= 1 rad/s is allowed")
-        state = (V, a, th, q)
+        state = _initial_state(options["initial_state"], theta_r0, limits)
     changes["initial_state"] = tuple(float(s) for s in state)
     changes["trim_deflection_rad"] = tr.delta
     if "faults" in options:

@@ -488,7 +488,8 @@ def test_reward_formula_and_bounds():
 @pytest.mark.parametrize(
     "action, match",
     [(np.zeros(3), "shape"), (np.zeros((1, 2)), "shape"), (np.array([np.nan, 0.0]), "finite"),
-     (np.array([0.0, np.inf]), "finite")],
+     (np.array([0.0, np.inf]), "finite"), ({"a": 1}, "real numbers"), ("ab", "real numbers"),
+     (np.array([1j, 0.0]), "real numbers"), (np.array([True, False]), "real numbers")],
 )  # fmt: skip
 def test_bad_actions(action, match):
     env = TwinOtterPitchEnv()
@@ -520,14 +521,24 @@ def test_bad_vector_actions():
         ({"reference": {"kind": "sine", "amplitude_deg": 30}}, ValueError, "amplitude"),
         ({"reference": {"kind": "sine", "period": 3}}, KeyError, "allowed"),
         ({"turbulence": "hurricane"}, ValueError, "turbulence"),
-        ({"sensor_noise": "yes"}, ValueError, "bool"),
+        ({"sensor_noise": "yes"}, ValueError, "True or False"),
         ({"parameter_scale": {"Cm9": 1.1}}, KeyError, "Cm9"),
         ({"parameter_scale": {"Cm4": -1}}, ValueError, "Cm4"),
         ({"parameter_scale": {"Cm4": float("nan")}}, ValueError, "finite"),
         ({"initial_error_deg": 45.0}, ValueError, "initial_error_deg"),
         ({"initial_error_deg": float("nan")}, ValueError, "finite"),
         ({"initial_state": [75.0, 0.03, 0.0]}, ValueError, "initial_state"),
-        ({"initial_state": [20.0, 0.03, 0.0, 0.0]}, ValueError, "V="),
+        ({"initial_state": [20.0, 0.03, 0.0, 0.0]}, ValueError, r"V \[m/s\] must be in \[50, 95\]"),
+        # wrong types: a ValueError naming the option, never a TypeError from inside
+        ({"turbulence": ["light"]}, ValueError, "turbulence"),
+        ({"turbulence": {}}, ValueError, "turbulence"),
+        ({"faults": [{"segment": 0, "kind": np.array(["loe"]), "onset_s": 1, "health": 0.5}]}, ValueError, "kind"),
+        ({"faults": [{"segment": np.array([0, 1]), "kind": "float", "onset_s": 1}]}, ValueError, "segment"),
+        ({"faults": [{"segment": 0, "kind": "loe", "onset_s": np.float32(1), "health": np.float64(0.5)}]}, None, ""),
+        ({"reference": {"kind": "steps", "times_s": {}, "values_deg": []}}, ValueError, "times_s"),
+        ({"reference": {"kind": "steps", "times_s": ["1", "3"], "values_deg": [1, 2]}}, ValueError, "times_s"),
+        ({"initial_error_deg": "5"}, ValueError, "initial_error_deg"),
+        ({"initial_state": ["75", 0.03, 0.0, 0.0]}, ValueError, "initial_state"),
         ({"initial_state": [75.0, 0.03, 0.0, 0.0], "initial_error_deg": 1.0}, ValueError, "at most one"),
         ({"duration_s": 0.0}, ValueError, "duration_s"),
         ({"icing": {"severity": 0.9}}, ValueError, "severity"),
@@ -539,8 +550,24 @@ def test_bad_vector_actions():
 )
 def test_bad_reset_options(options, exc, match):
     env = TwinOtterPitchEnv()
+    if exc is None:  # NumPy scalars are numbers like any other
+        env.reset(seed=0, options=options)
+        return
     with pytest.raises(exc, match=match):
         env.reset(seed=0, options=options)
+
+
+@pytest.mark.parametrize("options", [[], 0, "", ()])
+def test_reset_options_that_are_not_a_dict_are_refused(options):
+    with pytest.raises(ValueError, match="None or a dict"):
+        TwinOtterPitchEnv().reset(seed=0, options=options)
+
+
+def test_wrong_construction_types_are_value_errors():
+    for kw, match in [({"scenario": ["paper"]}, "scenario"), ({"max_duration_s": "5"}, "max_duration_s"),
+                      ({"reward_weights": 3}, "reward_weights"), ({"dt": "0.01"}, "dt")]:  # fmt: skip
+        with pytest.raises(ValueError, match=match):
+            TwinOtterPitchEnv(**kw)
 
 
 def test_bad_construction_arguments():

@@ -18,7 +18,7 @@ pytest.importorskip("stable_baselines3")
 import gymnasium as gym
 
 import otter_gym
-from baselines.learned.policy import LearnedPolicy, ResidualLearnedPolicy
+from baselines.learned.policy import POLICY_FILES, LearnedPolicy, ResidualLearnedPolicy, save_policy
 from experiments.train import TrainConfig, _vecnormalize, make_eval_policy, make_training_env, train
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,8 +40,11 @@ def test_cli_training_writes_a_loadable_model(tmp_path):
     assert r.returncode == 0, r.stderr
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["timesteps"] == 4096 and cfg["hyperparameters"]["algo"] == "ppo"
-    assert (out / "vecnormalize.pkl").exists() and (out / "best" / "model.zip").exists()
-    assert list((out / "checkpoints").glob("model_*_steps.zip"))
+    for folder in (out, out / "best"):  # both are loadable, pickle-free policy folders with their config
+        assert all((folder / name).is_file() for name in POLICY_FILES), sorted(p.name for p in folder.iterdir())
+    assert json.loads((out / "best" / "config.json").read_text())["hyperparameters"]["algo"] == "ppo"
+    assert (out / "model.zip").exists() and list((out / "checkpoints").glob("model_*_steps.zip"))  # for --resume
+    LearnedPolicy(gym.make(otter_gym.ENV_ID), folder=out / "best")
     env = gym.make(otter_gym.ENV_ID)
     policy = LearnedPolicy(env, folder=out)
     action, _ = policy.predict(_obs_batch())
@@ -71,11 +74,52 @@ def test_loaded_model_matches_the_in_memory_one(tmp_path):
     env = gym.make(otter_gym.ENV_ID)
     obs = _obs_batch()
     before = make_eval_policy("ppo", env, model, vn, 0.1).predict(obs)[0]
-    model.save(tmp_path / "model.zip")
-    vn.save(str(tmp_path / "vecnormalize.pkl"))
+    save_policy(tmp_path, model, vn, "ppo")
+    (tmp_path / "config.json").write_text("{}")
     after = LearnedPolicy(env, folder=tmp_path).predict(obs)[0]
     np.testing.assert_array_equal(before, after)
     assert not np.allclose(vn.obs_rms.mean, 0)  # the statistics were really learned and used
+
+
+@pytest.mark.parametrize("missing", ["policy.pt", "policy.json", "normalization.json", "config.json"])
+def test_a_partial_policy_folder_is_refused(tmp_path, missing):
+    import shutil
+
+    from baselines.learned.policy import model_dir
+
+    for name in POLICY_FILES:
+        if name != missing:
+            shutil.copy(model_dir("ppo-residual", 0) / name, tmp_path / name)
+    with pytest.raises(FileNotFoundError, match=missing):
+        ResidualLearnedPolicy(gym.make(otter_gym.ENV_ID), folder=tmp_path)
+
+
+def test_loading_a_policy_runs_no_code_from_its_files(tmp_path):
+    import pickle
+    import shutil
+
+    import torch
+
+    from baselines.learned.policy import model_dir
+
+    for name in POLICY_FILES:
+        shutil.copy(model_dir("ppo", 0) / name, tmp_path / name)
+    marker = tmp_path / "pwned"
+
+    class Payload:
+        def __reduce__(self):
+            return (os.system, (f"touch {marker}",))
+
+    with open(tmp_path / "policy.pt", "wb") as f:  # a crafted "weights" file
+        pickle.dump({"weights": Payload()}, f)
+    with pytest.raises(pickle.UnpicklingError):
+        LearnedPolicy(gym.make(otter_gym.ENV_ID), folder=tmp_path)
+    assert not marker.exists()
+    # the shipped folders hold no pickle at all besides torch's tensor-only archive
+    for algo in ("ppo", "ppo-residual"):
+        names = {p.name for p in model_dir(algo, 0).iterdir()}
+        assert not names & {"model.zip", "vecnormalize.pkl"}
+        torch.load(model_dir(algo, 0) / "policy.pt", weights_only=True)
 
 
 def test_training_env_raises_on_nan():

@@ -1,29 +1,44 @@
 """Learned policies (SB3 PPO) behind the common ``predict`` interface.
 
 :class:`LearnedPolicy` runs a trained PPO actor on the env's observation, normalised with
-the ``VecNormalize`` statistics saved beside the model.  :class:`ResidualLearnedPolicy` runs
-the reference controller ``PPCFTC`` and adds the PPO residual exactly as
+the statistics saved beside it.  :class:`ResidualLearnedPolicy` runs the reference controller
+``PPCFTC`` and adds the PPO residual exactly as
 :class:`otter_gym.wrappers.ResidualPolicyWrapper` did in training.
 
-Shipped models live in ``baselines/models/<algo>/seed<k>/`` (``model.zip``,
-``vecnormalize.pkl``, ``config.json`` with the command, seeds and package version).
+**Loading runs no code from the files.**  A policy folder holds (:func:`save_policy`):
+
+* ``policy.pt`` — the torch state dict of SB3's ``ActorCriticPolicy``, read with
+  ``torch.load(weights_only=True)`` (tensors only);
+* ``policy.json`` — what rebuilds the network: spaces, ``net_arch``, activation (a name from
+  a fixed list), ``log_std_init``, the algorithm and its residual scale;
+* ``normalization.json`` — the observation statistics of ``VecNormalize``;
+* ``config.json`` — the run (command, hyperparameters, seeds, versions).
+
+SB3's own ``model.zip`` and ``vecnormalize.pkl`` (pickles) stay in a run folder for
+``otter-gym train --resume`` only, which reads them from the run's own folder.  Shipped models
+live in ``baselines/models/<algo>/seed<k>/``.  A folder missing any of the files above is
+refused with the name of what is missing; nothing falls back to a default.
 """
 
 from __future__ import annotations
 
 import json
-import pickle
 from pathlib import Path
 
 import numpy as np
 
 from otter_gym.observation import check_observation
 from otter_gym.policies.base import Policy
-from otter_gym.wrappers import augment_observation
+from otter_gym.wrappers import RESIDUAL_OBSERVATION_NAMES, augment_observation
 
-__all__ = ["MODELS_DIR", "LearnedPolicy", "ResidualLearnedPolicy", "load_learned", "model_dir", "shipped_seeds"]
+__all__ = ["MODELS_DIR", "POLICY_FILES", "LearnedPolicy", "ResidualLearnedPolicy", "export_run", "load_learned",
+           "model_dir", "save_policy", "shipped_seeds"]  # fmt: skip
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+POLICY_FILES = ("policy.pt", "policy.json", "normalization.json", "config.json")
+"""What a loadable policy folder must hold (see the module docstring)."""
+POLICY_FORMAT = 1
+_ACTIVATIONS = ("Tanh", "ReLU", "ELU", "LeakyReLU", "SiLU")
 
 
 def model_dir(algo: str, seed: int = 0, root: str | Path | None = None) -> Path:
@@ -34,7 +49,27 @@ def model_dir(algo: str, seed: int = 0, root: str | Path | None = None) -> Path:
 def shipped_seeds(algo: str, root: str | Path | None = None) -> list[int]:
     """Training seeds with a model in ``<root>/<algo>/`` (the shipped ones by default)."""
     base = Path(root or MODELS_DIR) / algo
-    return sorted(int(p.parent.name[4:]) for p in base.glob("seed*/model.zip") if p.parent.name[4:].isdigit())
+    return sorted(int(p.parent.name[4:]) for p in base.glob("seed*/policy.pt") if p.parent.name[4:].isdigit())
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path} is not valid JSON: {exc}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path} must hold a JSON object, got {type(data).__name__}")
+    return data
+
+
+def check_policy_folder(folder: Path) -> None:
+    """``FileNotFoundError`` naming every file of :data:`POLICY_FILES` that ``folder`` lacks."""
+    missing = [name for name in POLICY_FILES if not (folder / name).is_file()]
+    if missing:
+        raise FileNotFoundError(
+            f"{folder} is not a complete policy folder: missing {missing} (a run of `otter-gym train` writes "
+            f"{list(POLICY_FILES)}; `baselines.learned.export_run` converts an older run)"
+        )
 
 
 class _Normalizer:
@@ -51,13 +86,26 @@ class _Normalizer:
             return None
         return cls(vn.obs_rms.mean, vn.obs_rms.var, vn.clip_obs, vn.epsilon)
 
+    @staticmethod
+    def to_dict(vn) -> dict:
+        if vn is None or not vn.norm_obs:
+            return {"norm_obs": False}
+        return {"norm_obs": True, "mean": np.asarray(vn.obs_rms.mean).tolist(),
+                "var": np.asarray(vn.obs_rms.var).tolist(), "clip_obs": float(vn.clip_obs),
+                "epsilon": float(vn.epsilon)}  # fmt: skip
+
     @classmethod
-    def load(cls, path: Path) -> _Normalizer | None:
-        if not path.exists():
+    def from_json(cls, path: Path, size: int) -> _Normalizer | None:
+        d = _read_json(path)
+        if not d.get("norm_obs", False):
             return None
-        with open(path, "rb") as f:
-            vn = pickle.load(f)
-        return cls.from_vecnormalize(vn)
+        try:
+            norm = cls(d["mean"], d["var"], d["clip_obs"], d["epsilon"])
+        except KeyError as exc:
+            raise ValueError(f"{path} lacks {exc}; expected norm_obs, mean, var, clip_obs, epsilon") from None
+        if norm.mean.shape != (size,) or norm.std.shape != (size,) or not np.isfinite(norm.std).all():
+            raise ValueError(f"{path}: mean and var must be {size} finite numbers")
+        return norm
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         return np.clip((obs - self.mean) / self.std, -self.clip, self.clip).astype(np.float32)
@@ -69,21 +117,88 @@ def _sb3_installed() -> bool:
     return importlib.util.find_spec("stable_baselines3") is not None
 
 
-def _load_model(folder: Path):
+def _require_sb3() -> None:
     if not _sb3_installed():
         raise ImportError(
             "learned policies need Stable-Baselines3 and PyTorch: install a CPU-only torch first "
             "(pip install torch==2.13.0 here), then pip install -e '.[rl]'"
         )
-    from stable_baselines3 import PPO
 
-    path = folder / "model.zip"
-    if not path.exists():
-        raise FileNotFoundError(
-            f"no trained model at {path}; train one with `otter-gym train --algo {folder.parent.name}` "
-            "or use a shipped seed"
-        )
-    return PPO.load(path, device="cpu")
+
+def save_policy(folder: str | Path, model, vecnormalize, algo: str, residual_scale: float | None = None) -> Path:
+    """Write the pickle-free policy files (``policy.pt``, ``policy.json``, ``normalization.json``)."""
+    import torch
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    pol = model.policy
+    act = type(pol.activation_fn).__name__ if isinstance(pol.activation_fn, torch.nn.Module) else \
+        pol.activation_fn.__name__  # fmt: skip
+    obs, act_space = pol.observation_space, pol.action_space
+    spec = {"format": POLICY_FORMAT, "algo": algo, "residual_scale": residual_scale,
+            "observation_low": obs.low.tolist(), "observation_high": obs.high.tolist(),
+            "action_low": act_space.low.tolist(), "action_high": act_space.high.tolist(),
+            "net_arch": pol.net_arch, "activation": act, "log_std_init": float(pol.log_std_init)}  # fmt: skip
+    torch.save(pol.state_dict(), folder / "policy.pt")
+    (folder / "policy.json").write_text(json.dumps(spec, indent=2) + "\n")
+    (folder / "normalization.json").write_text(json.dumps(_Normalizer.to_dict(vecnormalize)) + "\n")
+    return folder
+
+
+def _load_actor(folder: Path):
+    """SB3's ``ActorCriticPolicy`` rebuilt from ``policy.json`` with the tensors of ``policy.pt``."""
+    _require_sb3()
+    import torch
+    from gymnasium import spaces
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    spec = _read_json(folder / "policy.json")
+    if spec.get("format") != POLICY_FORMAT or spec.get("activation") not in _ACTIVATIONS:
+        raise ValueError(f"{folder / 'policy.json'}: unsupported format {spec.get('format')!r} or activation "
+                         f"{spec.get('activation')!r} (known: format {POLICY_FORMAT}, "
+                         f"activations {_ACTIVATIONS})")  # fmt: skip
+
+    def box(low, high):
+        return spaces.Box(np.array(spec[low], np.float32), np.array(spec[high], np.float32))
+
+    obs_space, act_space = box("observation_low", "observation_high"), box("action_low", "action_high")
+    policy = ActorCriticPolicy(obs_space, act_space, lambda _: 0.0, net_arch=spec["net_arch"],
+                               activation_fn=getattr(torch.nn, spec["activation"]),
+                               log_std_init=spec["log_std_init"], ortho_init=False)  # fmt: skip
+    state = torch.load(folder / "policy.pt", map_location="cpu", weights_only=True)
+    policy.load_state_dict(state, strict=True)
+    policy.set_training_mode(False)
+    return policy, spec
+
+
+def export_run(folder: str | Path, algo: str | None = None) -> Path:
+    """Write the pickle-free files into a run folder from its own SB3 ``model.zip`` and
+    ``vecnormalize.pkl`` (for runs made before ``otter-gym train`` wrote them).  This *does*
+    unpickle: use it only on folders you trained yourself."""
+    _require_sb3()
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    folder = Path(folder)
+    cfg = _read_json(folder / "config.json") if (folder / "config.json").exists() else \
+        _read_json(folder.parent / "config.json")  # fmt: skip
+    algo = algo or cfg["hyperparameters"]["algo"]
+    model = PPO.load(folder / "model.zip", device="cpu")
+    vn_path = folder / "vecnormalize.pkl"
+    vn = VecNormalize.load(str(vn_path), None) if vn_path.exists() else None
+    if not (folder / "config.json").exists():
+        (folder / "config.json").write_text(json.dumps(cfg, indent=2) + "\n")
+    return save_policy(folder, model, vn, algo, cfg["hyperparameters"].get("residual_scale"))
+
+
+def _load_folder(folder: Path, algo: str, size: int):
+    check_policy_folder(folder)
+    actor, spec = _load_actor(folder)
+    if spec.get("algo") != algo:
+        raise ValueError(f"{folder} holds a {spec.get('algo')!r} policy, not {algo!r}")
+    if actor.observation_space.shape != (size,):
+        raise ValueError(f"{folder}: the policy takes {actor.observation_space.shape} observations, expected ({size},)")
+    return actor, _Normalizer.from_json(folder / "normalization.json", size), spec
 
 
 class LearnedPolicy(Policy):
@@ -101,11 +216,15 @@ class LearnedPolicy(Policy):
         return _sb3_installed() and bool(shipped_seeds(cls.algo))
 
     def __init__(self, env, seed: int = 0, folder: str | Path | None = None, model=None, normalizer=None):
+        from otter_gym.observation import N_OBS
+
         super().__init__(env)
         folder = Path(folder) if folder else model_dir("ppo", seed)
         self.folder = folder
-        self.model = model if model is not None else _load_model(folder)
-        self.normalize = normalizer if model is not None else _Normalizer.load(folder / "vecnormalize.pkl")
+        if model is not None:  # in training: the live model and its VecNormalize statistics
+            self.model, self.normalize = model, normalizer
+        else:
+            self.model, self.normalize, _ = _load_folder(folder, self.algo, N_OBS)
 
     def _act(self, obs: np.ndarray) -> np.ndarray:
         x = self.normalize(obs) if self.normalize else obs.astype(np.float32)
@@ -128,11 +247,18 @@ class ResidualLearnedPolicy(Policy):
         super().__init__(env)
         folder = Path(folder) if folder else model_dir("ppo-residual", seed)
         self.folder = folder
-        self.model = model if model is not None else _load_model(folder)
-        self.normalize = normalizer if model is not None else _Normalizer.load(folder / "vecnormalize.pkl")
-        if scale is None:
-            cfg = folder / "config.json"
-            scale = json.loads(cfg.read_text())["hyperparameters"]["residual_scale"] if cfg.exists() else 0.1
+        if model is not None:  # in training: the live model, its statistics and scale
+            if scale is None:
+                raise ValueError("a residual policy built from a live model needs its residual scale")
+            self.model, self.normalize = model, normalizer
+        else:
+            self.model, self.normalize, spec = _load_folder(folder, self.algo, len(RESIDUAL_OBSERVATION_NAMES))
+            saved = spec.get("residual_scale")
+            if not isinstance(saved, (int, float)) or not 0 < saved <= 2:
+                raise ValueError(f"{folder / 'policy.json'}: residual_scale must be a number in (0, 2], got {saved!r}")
+            if scale is not None and float(scale) != float(saved):
+                raise ValueError(f"scale={scale} differs from the {saved} the policy in {folder} was trained with")
+            scale = saved
         self.scale = float(scale)
         self.base = base if base is not None else PPCFTC(env)
 

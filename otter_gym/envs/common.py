@@ -9,6 +9,7 @@ import numpy as np
 from ..disturbances import TURBULENCE_LEVELS, dryden_filter
 from ..dynamics import ActuatorParams, TwinOtterParams
 from ..scenarios import EpisodeSpec, LossOfControlLimits, Scenario, apply_options, get_scenario
+from ..validation import check_real, check_real_array
 from . import kernel as K
 
 DEG = math.pi / 180.0
@@ -24,12 +25,8 @@ class PlantConfig:
 
     def __init__(self, scenario, dt, substeps, params, actuator, limits, reward_weights, max_duration_s):
         self.scenario: Scenario = get_scenario(scenario)
-        if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (0.0 < dt <= 0.1):
-            raise ValueError(f"dt must be a control step in (0, 0.1] s, got {dt!r}")
-        if isinstance(substeps, bool) or not isinstance(substeps, int) or not 1 <= substeps <= 100:
-            raise ValueError(f"substeps must be an integer in [1, 100], got {substeps!r}")
-        self.dt = float(dt)
-        self.substeps = substeps
+        self.dt = check_real("dt (control step) [s]", dt, 0.0, 0.1, low_open=True)
+        self.substeps = int(check_real("substeps", substeps, 1, 100, integer=True))
         self.params = params if params is not None else TwinOtterParams()
         self.actuator = actuator if actuator is not None else ActuatorParams()
         self.limits = limits if limits is not None else LossOfControlLimits()
@@ -37,16 +34,12 @@ class PlantConfig:
             raise ValueError(f"params must be a TwinOtterParams, got {type(self.params).__name__}")
         if not isinstance(self.actuator, ActuatorParams):
             raise ValueError(f"actuator must be an ActuatorParams, got {type(self.actuator).__name__}")
-        w = tuple(float(x) for x in reward_weights)
-        if len(w) != 3 or not all(math.isfinite(x) and x >= 0 for x in w) or w[0] > 1:
-            raise ValueError(
-                "reward_weights must be (violation factor in [0, 1], chatter >= 0, loss of control >= 0), "
-                f"got {reward_weights!r}"
-            )
-        self.reward_weights = w
-        if not (math.isfinite(max_duration_s) and max_duration_s > 0):
-            raise ValueError(f"max_duration_s must be > 0, got {max_duration_s!r}")
-        self.max_duration_s = float(max_duration_s)
+        w = check_real_array("reward_weights (violation factor, chatter, loss of control)", reward_weights,
+                             shape=(3,))  # fmt: skip
+        self.reward_weights = (check_real("reward_weights[0] (violation factor)", w[0], 0.0, 1.0),
+                               check_real("reward_weights[1] (chatter)", w[1], 0.0),
+                               check_real("reward_weights[2] (loss of control)", w[2], 0.0))  # fmt: skip
+        self.max_duration_s = check_real("max_duration_s", max_duration_s, 0.0, low_open=True)
         if self.scenario.duration_s > self.max_duration_s:
             raise ValueError(
                 f"scenario duration {self.scenario.duration_s} s exceeds max_duration_s {self.max_duration_s}"

@@ -10,6 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..scenarios import EpisodeSpec, LossOfControlLimits, Scenario
+from ..validation import check_real_array
 from . import kernel as K
 from .common import DEFAULT_REWARD_WEIGHTS, PlantConfig, PlantInfo, active_faults, loss_reason
 
@@ -172,14 +173,8 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
             # stepping on would integrate a lost aircraft (the state diverges) or run past the
             # scenario's duration: neither is an episode of this env
             raise RuntimeError("the episode has ended (terminated or truncated); call reset() before step()")
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (2,):
-            raise ValueError(f"action must have shape (2,) (one command per elevator segment), got {a.shape}")
-        a0, a1 = float(a[0]), float(a[1])
-        if not (math.isfinite(a0) and math.isfinite(a1)):
-            raise ValueError(f"action must be finite, got {action!r}")
-        self._action[0, 0] = a0  # the kernel clips to [-1, 1]
-        self._action[0, 1] = a1
+        a = check_real_array("action (one command per elevator segment)", action, shape=(2,))
+        self._action[0] = a  # the kernel clips to [-1, 1]
         if self._batch.I[0, K.I_NOISE_IDX] >= K.NOISE_CHUNK:
             self._batch.refill(0, self.np_random)
         self._step()

@@ -11,6 +11,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ..scenarios import EpisodeSpec, LossOfControlLimits, Scenario
+from ..validation import check_real_array
 from . import kernel as K
 from .common import DEFAULT_REWARD_WEIGHTS, PlantConfig, PlantInfo, active_faults
 
@@ -151,12 +152,7 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
         if not self._started:
             raise RuntimeError("call reset() before step()")
         n = self.num_envs
-        a = np.asarray(actions, dtype=np.float64)
-        if a.shape != (n, 2):
-            raise ValueError(f"actions must have shape ({n}, 2) (num_envs x elevator segments), got {a.shape}")
-        if not np.isfinite(a).all():
-            bad = np.flatnonzero(~np.isfinite(a).all(axis=1))
-            raise ValueError(f"actions must be finite; non-finite rows: {bad[:10].tolist()}")
+        a = check_real_array(f"actions (num_envs={n} x elevator segments)", actions, shape=(n, 2))
         batch = self._batch  # (the kernel clips out-of-range actions to [-1, 1])
         resetting = self._autoreset
         any_reset = bool(resetting.any())

@@ -85,7 +85,10 @@ class Policy:
             self._n = n
             fresh = np.ones(n, dtype=np.bool_)
         if episode_start is not None:
-            es = np.asarray(episode_start, dtype=np.bool_).reshape(-1)
+            es = np.asarray(episode_start)
+            if es.dtype.kind not in "biu" or (es.dtype.kind in "iu" and not np.isin(es, (0, 1)).all()):
+                raise ValueError(f"episode_start must be booleans (or 0/1), got {episode_start!r:.80}")
+            es = es.astype(np.bool_).reshape(-1)
             if es.shape != (n,):
                 raise ValueError(f"episode_start must have {n} entries, got shape {np.shape(episode_start)}")
             fresh = fresh | es
