@@ -125,6 +125,7 @@ def make_eval_policy(algo: str, env, model, vecnorm, residual_scale: float):
 def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 
+    from baselines.learned import save_policy
     from otter_gym.evaluation import evaluate
 
     class EnvelopeEvalCallback(BaseCallback):
@@ -134,6 +135,13 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
             super().__init__()
             self.best = (-np.inf, np.inf)
             self.last_eval = 0
+            saved = out / "best" / "validation.json"
+            if cfg.resume and saved.exists():  # a resumed run keeps its best model unless it beats it
+                v = json.loads(saved.read_text())
+                self.best = (float(v["success"]), float(v["iae_deg_s"]))
+
+        def _on_training_start(self) -> None:
+            self.last_eval = self.num_timesteps  # a resumed run does not re-score at once
 
         def _on_step(self) -> bool:
             if cfg.eval_every <= 0 or self.num_timesteps - self.last_eval < cfg.eval_every:
@@ -152,10 +160,8 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
             if (success, -iae) > (self.best[0], -self.best[1]):
                 self.best = (success, iae)
                 best = out / "best"
-                best.mkdir(parents=True, exist_ok=True)
-                self.model.save(best / "model.zip")
-                if vn is not None:
-                    vn.save(str(best / "vecnormalize.pkl"))
+                save_policy(best, self.model, vn, cfg.algo, hp.get("residual_scale"))  # what users load
+                atomic_write_json(best / "config.json", _run_record(cfg, hp, self.num_timesteps))
                 atomic_write_json(best / "validation.json", {"timesteps": self.num_timesteps, "success": success,
                                                              "iae_deg_s": iae})  # fmt: skip
             return True
@@ -163,6 +169,11 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
     every = max(cfg.checkpoint_every // hp["n_envs"], 1)
     ckpt = CheckpointCallback(every, str(out / "checkpoints"), name_prefix="model", save_vecnormalize=True)
     return CallbackList([ckpt, EnvelopeEvalCallback()])
+
+
+def _run_record(cfg: TrainConfig, hp: dict, timesteps: int, **extra) -> dict:
+    """What ``config.json`` says about a run (saved next to every model it writes)."""
+    return {"config": asdict(cfg), "hyperparameters": hp, "timesteps": int(timesteps), **extra, **provenance()}
 
 
 def latest_checkpoint(out: Path) -> tuple[Path, Path, int] | None:
@@ -190,6 +201,11 @@ def train(cfg: TrainConfig) -> Path:
     env = make_training_env(hp, cfg.seed, cfg.algo)
     tb = str(out / "tb") if cfg.tensorboard else None
     ckpt = latest_checkpoint(out) if cfg.resume else None
+    if cfg.resume and ckpt is None:
+        raise ValueError(f"--resume: no checkpoint in {out / 'checkpoints'} to resume from; "
+                         "run without --resume to start a new run")  # fmt: skip
+    if not cfg.resume and (out / "policy.pt").exists():
+        raise ValueError(f"{out} already holds a finished run; choose another --out, or --resume to continue it")
     if ckpt is not None:
         model_path, vn_path, _ = ckpt
         inner = _vecnormalize(env)
@@ -203,18 +219,26 @@ def train(cfg: TrainConfig) -> Path:
         pk = dict(hp.get("policy_kwargs", {}))
         model = PPO(hp["policy"], env, seed=cfg.seed, device="cpu", tensorboard_log=tb, policy_kwargs=pk,
                     verbose=0, **kw)  # fmt: skip
-    remaining = hp["n_timesteps"] - model.num_timesteps
+    start_steps = model.num_timesteps
+    remaining = hp["n_timesteps"] - start_steps
+    rollout = hp["n_steps"] * hp["n_envs"]
+    if remaining > 0 and remaining % rollout:
+        print(f"note: PPO collects whole rollouts of n_steps x n_envs = {rollout} steps, so the budget of "
+              f"{hp['n_timesteps']} steps runs to {start_steps + -(-remaining // rollout) * rollout}")  # fmt: skip
     t0 = time.perf_counter()
     if remaining > 0:
         model.learn(remaining, callback=_callbacks(cfg, hp, out), progress_bar=cfg.progress_bar,
                     reset_num_timesteps=ckpt is None, tb_log_name="ppo")  # fmt: skip
     wall = time.perf_counter() - t0
-    model.save(out / "model.zip")
+    model.save(out / "model.zip")  # SB3's own format, for --resume from this folder only
     _vecnormalize(env).save(str(out / "vecnormalize.pkl"))
-    atomic_write_json(out / "config.json", {
-        "config": asdict(cfg), "hyperparameters": hp, "timesteps": int(model.num_timesteps),
-        "wall_time_s_this_invocation": wall, "fps_this_invocation": remaining / wall if remaining > 0 else None,
-        "resumed_from_steps": ckpt[2] if ckpt else None, **provenance()})  # fmt: skip
+    from baselines.learned import save_policy
+
+    save_policy(out, model, _vecnormalize(env), cfg.algo, hp.get("residual_scale"))  # what users load
+    atomic_write_json(out / "config.json", _run_record(
+        cfg, hp, model.num_timesteps, wall_time_s_this_invocation=wall,
+        fps_this_invocation=(model.num_timesteps - start_steps) / wall if remaining > 0 else None,
+        resumed_from_steps=ckpt[2] if ckpt else None))  # fmt: skip
     env.close()
     return out
 
@@ -243,7 +267,8 @@ def main(argv: list[str] | None = None) -> int:
                       eval_episodes=args.eval_episodes, hyperparameters=args.hyperparameters,
                       progress_bar=not args.no_progress_bar, tensorboard=not args.no_tensorboard)  # fmt: skip
     out = train(cfg)
-    print(f"model: {out / 'model.zip'}  normalisation: {out / 'vecnormalize.pkl'}  config: {out / 'config.json'}")
+    print(f"policy: {out / 'policy.pt'}  normalisation: {out / 'normalization.json'}  config: {out / 'config.json'}"
+          f"  (SB3 checkpoint for --resume: {out / 'model.zip'})")
     print(json.dumps({k: v for k, v in json.loads((out / 'config.json').read_text()).items()
                       if k in ("timesteps", "wall_time_s_this_invocation", "fps_this_invocation")}))  # fmt: skip
     return 0

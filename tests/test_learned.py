@@ -219,3 +219,27 @@ def test_residual_vector_wrapper_same_step_final_observations():
             finals += 1
         assert venv.observation_space.contains(obs)
     assert finals == 4
+
+
+def test_resume_without_a_checkpoint_and_a_second_run_on_a_finished_folder_are_refused(tmp_path):
+    out = tmp_path / "run"
+    with pytest.raises(ValueError, match="no checkpoint"):
+        train(TrainConfig(algo="ppo", seed=0, out=str(out), resume=True, **FAST))
+    train(TrainConfig(algo="ppo", seed=0, out=str(out), **FAST))
+    with pytest.raises(ValueError, match="finished run"):
+        train(TrainConfig(algo="ppo", seed=0, out=str(out), **FAST))
+
+
+def test_resume_keeps_the_best_model_and_counts_only_the_steps_it_ran(tmp_path):
+    out = tmp_path / "run"
+    fast = {**FAST, "eval_every": 1024, "eval_episodes": 2}
+    train(TrainConfig(algo="ppo", seed=0, out=str(out), **fast))
+    best = json.loads((out / "best" / "validation.json").read_text())
+    (out / "policy.pt").unlink()  # (a finished folder refuses a new run, not a resume)
+    train(TrainConfig(algo="ppo", seed=0, out=str(out), resume=True, **{**fast, "timesteps": 4096}))
+    after = json.loads((out / "best" / "validation.json").read_text())
+    cfg = json.loads((out / "config.json").read_text())
+    assert (after["success"], -after["iae_deg_s"]) >= (best["success"], -best["iae_deg_s"])
+    assert after["timesteps"] == best["timesteps"] or after["timesteps"] > cfg["resumed_from_steps"]
+    steps_run = cfg["timesteps"] - cfg["resumed_from_steps"]
+    assert cfg["fps_this_invocation"] == pytest.approx(steps_run / cfg["wall_time_s_this_invocation"])

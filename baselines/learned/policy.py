@@ -185,7 +185,14 @@ def export_run(folder: str | Path, algo: str | None = None) -> Path:
     algo = algo or cfg["hyperparameters"]["algo"]
     model = PPO.load(folder / "model.zip", device="cpu")
     vn_path = folder / "vecnormalize.pkl"
-    vn = VecNormalize.load(str(vn_path), None) if vn_path.exists() else None
+    vn = None
+    if vn_path.exists():
+        import pickle
+
+        with open(vn_path, "rb") as f:  # VecNormalize.load needs a live env; the statistics do not
+            vn = pickle.load(f)
+        if not isinstance(vn, VecNormalize):
+            raise ValueError(f"{vn_path} does not hold VecNormalize statistics")
     if not (folder / "config.json").exists():
         (folder / "config.json").write_text(json.dumps(cfg, indent=2) + "\n")
     return save_policy(folder, model, vn, algo, cfg["hyperparameters"].get("residual_scale"))
