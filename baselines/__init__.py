@@ -1,4 +1,4 @@
-"""Baseline controllers of the benchmark and the policy registry (API.md, "Policies").
+"""Baseline controllers of the benchmark and the policy registry (docs/API.md, "Policies").
 
 ``baselines.make(name, env, **kwargs)`` builds any policy the benchmark serves by name;
 :data:`KNOWN` lists all names, :func:`available` those implemented now.  Classical

@@ -20,7 +20,7 @@ from otter_gym.validation import check_flag, check_real
 DEG = math.pi / 180.0
 
 #: θ grid of the tabulated nominal trim [rad].  Above ≈ 9.1° the nominal model has no trim
-#: with positive dynamic pressure (MODEL.md: every trim is a shallow descent), so θr beyond the
+#: with positive dynamic pressure (docs/MODEL.md: every trim is a shallow descent), so θr beyond the
 #: grid is clamped to its ends for the feedforward only.
 TRIM_GRID_RAD = np.arange(-20.0, 9.0 + 1e-9, 0.05) * DEG
 

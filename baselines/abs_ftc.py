@@ -6,9 +6,9 @@ parametric strict feedback systems and an aircraft application", *Automatica* 39
 unknown failure pattern: effectiveness and stuck values); Bai et al. (2025) eq. 38 uses the
 same compensation structure.  The original treats n-th order parametric strict-feedback
 systems with several actuators; this is its second-order, one-command specialisation with the
-reference's estimator (one gain estimate ϖ̂0 ≈ 1/ζ, one offset ϖ̂1).  CONTROLLER.md §7.
+reference's estimator (one gain estimate ϖ̂0 ≈ 1/ζ, one offset ϖ̂1).  docs/CONTROLLER.md §7.
 
-Law (pitch channel of MODEL.md, both segments commanded together)::
+Law (pitch channel of docs/MODEL.md, both segments commanded together)::
 
     z1 = e = θ − θr,     α1 = θ̇r − k1 z1,     α̇1 = θ̈r − k1 (q − θ̇r)   (exact: q is measured)
     z2 = q − α1,         v = −φᵀϑ̂ + α̇1 − k2 z2 − c z1,     u = ϖ̂0 v/(bV²) + ϖ̂1

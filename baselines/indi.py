@@ -17,7 +17,7 @@ Per aircraft and step (SI, radians)::
     c    = δ̂ + (δ_c − δ̂) / (1 − e^(−dt/τ))  or  c = δ_c          servo lag inverted or not
 
 ``b V² = ρ S c Cm4 V²/(2 Iy)`` is the nominal elevator effectiveness at the measured airspeed
-(MODEL.md's strict-feedback form).  ``q_f`` and ``q̇_f`` come from a second-order low-pass
+(docs/MODEL.md's strict-feedback form).  ``q_f`` and ``q̇_f`` come from a second-order low-pass
 filter of the measured q (two first-order stages of time constant ``filter_s``; ``q̇_f`` is the
 filtered q's backward difference); ``δ̂`` is the actuator model (lag, rate limit, travel) driven
 by the policy's own commands, and ``δ̂_f`` the same model output through the same filter, so

@@ -15,7 +15,7 @@ Control law, per aircraft and step (SI, radians)::
     δ_d = ( q̇_d / k_m − Cm0(α + w_g/V, q) ) / Cm4            (pitch-moment inversion, true
                                                               coefficients, k_m = q̄Sc/Iy)
 
-``Cm0`` is the pitch-moment coefficient without the elevator term (MODEL.md).  The effective
+``Cm0`` is the pitch-moment coefficient without the elevator term (docs/MODEL.md).  The effective
 elevator ``δ = d1 u1 + d2 u2`` of the next step is affine in the actuator positions,
 ``u_j = A_j p_j + B_j`` (A_j the product of the segment's loss-of-effectiveness healths, 0 for
 a jammed or floating surface with B_j its next rate-limited position).  The actuator is

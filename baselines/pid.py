@@ -33,7 +33,7 @@ Control law (both elevator segments get the same command; SI, radians)::
 
 Design (``PID.design_report()`` recomputes all of this):
   design point: nominal trim at α = 2° (θ = −0.54°, V = 77.5 m/s, δ = −1.37°) — the paper's
-  operating point (MODEL.md trim table).  Plant: the 4-state linearisation
+  operating point (docs/MODEL.md trim table).  Plant: the 4-state linearisation
   (:func:`otter_gym.dynamics.linearize`, short period ωn 3.44 rad/s ζ 0.75, phugoid
   0.134 rad/s ζ 0.15) with both segment columns summed, plus the 20 ms first-order servo,
   ZOH-discretised at dt = 0.01 s; the PID is the discrete law above (forward-Euler integral).

@@ -3,7 +3,7 @@ r"""Conventional prescribed-performance control (Bechlioulis & Rovithakis 2008),
 Source: C. P. Bechlioulis, G. A. Rovithakis, "Robust adaptive control of feedback linearizable
 MIMO nonlinear systems with prescribed performance", *IEEE TAC* 53(9), 2008, 2090–2099 —
 ref. [8] of Bai et al. (2025), whose first motivation is exactly this method's limit: it needs
-``|e(0)| < p(0)``.  CONTROLLER.md §7.
+``|e(0)| < p(0)``.  docs/CONTROLLER.md §7.
 
 First step (the only part that differs from the reference :class:`~otter_gym.policies.PPCFTC`):
 

@@ -5,7 +5,7 @@ r"""Fixed-bound global prescribed-performance control (after Zhao, Song & Chen 2
 tracking with global performance for nonlinear systems with unknown control directions",
 *IEEE TAC* 67(3), 2022, 1566–1573.  The original paper was not at hand; Bai et al. describe
 it as: a performance function β(t) with an *infinite* initial value, *constant* bounds α1, α2,
-and a transformed error that must be *normalised* to stay bounded (intro, §1, and CONTROLLER.md
+and a transformed error that must be *normalised* to stay bounded (intro, §1, and docs/CONTROLLER.md
 §7).  This module implements exactly that description, and nothing it does should be read as
 a reproduction of ref. [14]'s own equations.  Its ingredients:
 

@@ -1,4 +1,4 @@
-"""Name → policy registry: ``baselines.make("pid", env)`` (API.md, "Policies").
+"""Name → policy registry: ``baselines.make("pid", env)`` (docs/API.md, "Policies").
 
 Entries are lazy: a name maps to ``"module:attribute"`` and the module is imported only when
 the policy is made (or when :func:`available` probes it), so the registry works before every
@@ -32,7 +32,7 @@ REGISTRY: dict[str, str] = {
 """Name → ``"module:attribute"`` of the policy class (or factory ``f(env, **kwargs)``)."""
 
 KNOWN: tuple[str, ...] = tuple(REGISTRY)
-"""All names the benchmark serves (API.md), whether or not implemented yet."""
+"""All names the benchmark serves (docs/API.md), whether or not implemented yet."""
 
 
 def _check_name(name: Any) -> str:

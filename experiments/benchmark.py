@@ -14,7 +14,7 @@ Read top to bottom:
    and each policy's paired difference from ``ppc-ftc`` on the same episodes; markdown, CSV
    and the raw per-episode JSON) and :func:`make_plots` the figures.
 
-Intervals (``shared/design/SCORING.md``): over episodes, Wilson for rates and Student-t
+Intervals (``docs/SCORING.md``): over episodes, Wilson for rates and Student-t
 otherwise; a learned policy's (several training seeds) is a hierarchical bootstrap over seeds
 and episodes (:func:`otter_gym.scoring.hierarchical_bootstrap`); the difference from the
 reference is paired by episode seed (:func:`otter_gym.scoring.paired_difference`).  A

@@ -3,7 +3,7 @@
 Runs both controllers on the paper scenario (θr = θ_trim + 1.2° sin 0.5t, 30 % loss of
 effectiveness of segment 0 at t = 3 s) from the given initial offsets, and reports per run:
 
-* post-fault peak: max |e| in the 3 s after the onset [deg] (SCORING.md);
+* post-fault peak: max |e| in the 3 s after the onset [deg] (docs/SCORING.md);
 * scored violations after the fault: steps at t ≥ t_f outside the scored envelope;
 * saturation share: steps with a segment commanded to a travel limit (whole episode, and in
   the 3 s after the onset);
@@ -207,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     suffix = "" if args.fault == "paper" else f"_{args.fault}"
     figure(fig_runs, out / f"fig11{suffix}.png", args.fault, *args.window)
-    text = (f"Fault '{args.fault}': {fault}; scored envelope = the scenario's (SCORING.md); own bound = the "
+    text = (f"Fault '{args.fault}': {fault}; scored envelope = the scenario's (docs/SCORING.md); own bound = the "
             f"controller's internal bound (ppc-ftc: own_bounds(), relaxes on detection; ppc-fixed-bound: "
             f"±α β(t)/sqrt(1-α²), fixed).\n\n" + table(rows))  # fmt: skip
     atomic_write_text(out / f"table{suffix}.md", text + "\n")

@@ -5,7 +5,7 @@ native vector environment and the controllers' nominal model all use it: the vec
 calls the numba-compiled twins of the very same Python functions defined here, so there is
 no second copy of the equations to drift out of sync.
 
-Model (``shared/design/MODEL.md``; Bai et al., Aerospace 2025, 12(4), 311, Section 5, with
+Model (``docs/MODEL.md``; Bai et al., Aerospace 2025, 12(4), 311, Section 5, with
 the minus signs the text extraction lost restored from the body-axis derivation)::
 
     V̇ = (Fx cos α + Fz sin α) / m
@@ -158,7 +158,7 @@ class TwinOtterParams:
 
     @property
     def theta_vector(self) -> NDArray[np.float64]:
-        """ϑ = (ρSc/2Iy)·[Cm1, Cm2, Cm3, Cm5] of the strict-feedback form (MODEL.md)."""
+        """ϑ = (ρSc/2Iy)·[Cm1, Cm2, Cm3, Cm5] of the strict-feedback form (docs/MODEL.md)."""
         return self.pitch_scale * np.array([self.Cm1, self.Cm2, self.Cm3, self.Cm5])
 
     @property
@@ -505,7 +505,7 @@ def linearize(theta: float, p: TwinOtterParams | None = None, eps: float = 1e-6)
 def control_design_terms(
     V: ArrayLike, alpha: ArrayLike, q: ArrayLike, p: TwinOtterParams | None = None
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
-    """Strict-feedback form ``q̇ = φᵀϑ + b V² δ`` used by the controllers (MODEL.md).
+    """Strict-feedback form ``q̇ = φᵀϑ + b V² δ`` used by the controllers (docs/MODEL.md).
 
     Returns ``(phi, theta_vec, b)`` with ``phi = [V²α, V²α², V², V²q]`` of shape (..., 4).
     It equals ``derivatives(...)[..., 3]`` exactly for ``δ`` the effective elevator.

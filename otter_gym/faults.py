@@ -1,4 +1,4 @@
-"""Elevator-segment actuator faults (MODEL.md "Faults"; paper eqs. 38–40).
+"""Elevator-segment actuator faults (docs/MODEL.md "Faults"; paper eqs. 38–40).
 
 Each fault acts on one segment ``j`` from its onset time and transforms the surface
 position the actuator produced (after travel, rate limit and lag) into the applied one:
@@ -44,7 +44,7 @@ KIND_CODE = {"loe": 1, "stuck": 2, "float": 3}
 """Numeric code of each fault kind in the packed rows (0: empty slot)."""
 _LOE, _STUCK, _FLOAT = 1.0, 2.0, 3.0
 FLOAT_POSITION_RAD = 0.0
-"""Where a floating surface settles: the trail, zero deflection (MODEL.md "Faults")."""
+"""Where a floating surface settles: the trail, zero deflection (docs/MODEL.md "Faults")."""
 
 # packed fault row: one per fault slot.  F_SURFACE is the state of a jammed or floating
 # surface (NaN until onset); F_SEEN marks onsets the env has already reported.

@@ -1,7 +1,7 @@
 """Prescribed-performance mathematics shared by the scored envelope and the controllers.
 
 Everything here is elementwise numpy (works on floats and on batches) and follows
-``shared/design/CONTROLLER.md`` §1–2, i.e. Bai et al. (2025):
+``docs/CONTROLLER.md`` §1–2, i.e. Bai et al. (2025):
 
 * the fixed-time performance function ``p(t)`` (paper eq. 26);
 * the fixed-time boundary functions ``δ(t) = α + η(t)``, ``η̇ = −λa η^ιa − λb η^ιb``
@@ -224,7 +224,7 @@ def envelope_rates(settle_s: float, knee: float) -> tuple[float, float]:
     return lam_a, lam_a * knee
 
 
-# --- global initialisation and the transformation, CONTROLLER.md §1–2 -----------------------
+# --- global initialisation and the transformation, docs/CONTROLLER.md §1–2 -----------------------
 
 
 def global_initial_eta(e_scaled: ArrayLike, alpha_side: ArrayLike, kappa: float) -> NDArray:

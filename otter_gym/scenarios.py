@@ -2,10 +2,10 @@
 
 A :class:`Scenario` describes how episodes are drawn (operating point, initial tracking
 error, reference, faults, parameter uncertainty and drift, turbulence, sensor noise) and the
-scored envelope (:class:`EnvelopeSpec`, ``shared/design/SCORING.md``).  ``Scenario.sample``
+scored envelope (:class:`EnvelopeSpec`, ``docs/SCORING.md``).  ``Scenario.sample``
 turns it into a concrete :class:`EpisodeSpec` using only the generator it is given (the env's
 ``np_random``), and :func:`apply_options` overrides fields of that episode from the
-``reset(options=...)`` dict of ``API.md``.
+``reset(options=...)`` dict of ``docs/API.md``.
 
 Suites (:data:`SUITES`):
 
@@ -13,7 +13,7 @@ Suites (:data:`SUITES`):
     Bai et al. (2025) Section 5.  The text says θr = 1.2 sin(0.0005 t) and x3(0) = {15, 7,
     3, 2, 5, 8}: the extraction lost the minus signs and a decimal point.  We read it as the
     reference ``θr = θ_trim + 1.2° sin(0.5 t)`` about the trim at α = 2° (θ_trim = −0.54°,
-    V = 77.5 m/s), initial pitch offsets e(0) ∈ {−15, −7, −3, 2, 5, 8}° (CONTROLLER.md §8),
+    V = 77.5 m/s), initial pitch offsets e(0) ∈ {−15, −7, −3, 2, 5, 8}° (docs/CONTROLLER.md §8),
     and the fault "b1 = 0.7 for t > 3 s" as a 30 % loss of effectiveness of segment 1
     (index 0).  No turbulence, noise or parameter error (the paper's "idealized conditions").
 ``nominal``
@@ -73,10 +73,10 @@ _HOLD_FIELDS = ("initial_hold_s", "fault_hold_s")  # the only EnvelopeSpec field
 
 @dataclass(frozen=True)
 class EnvelopeSpec:
-    """The scored error envelope (SCORING.md); the same for every policy.
+    """The scored error envelope (docs/SCORING.md); the same for every policy.
 
     ``upper(t) = w + η̄(t)``, ``lower(t) = −(w + η̲(t))`` with the fixed-time boundary of
-    CONTROLLER.md §1 (p ≡ 1, ᾱ = α̲ = w, exponents (3/2, 1/2), closed form in
+    docs/CONTROLLER.md §1 (p ≡ 1, ᾱ = α̲ = w, exponents (3/2, 1/2), closed form in
     :func:`otter_gym.performance.fixed_time_decay_closed_form`).
     """
 
@@ -132,7 +132,7 @@ class EnvelopeSpec:
 
 @dataclass(frozen=True)
 class LossOfControlLimits:
-    """The credible region of the model (MODEL.md); leaving it terminates the episode."""
+    """The credible region of the model (docs/MODEL.md); leaving it terminates the episode."""
 
     min_airspeed_mps: float = 50.0
     max_airspeed_mps: float = 95.0
@@ -402,7 +402,7 @@ class Scenario:
         return faults
 
 
-_PAPER_TRIM_DEG = -0.54  # the trim at α = 2.0° (MODEL.md trim table)
+_PAPER_TRIM_DEG = -0.54  # the trim at α = 2.0° (docs/MODEL.md trim table)
 
 SUITES: dict[str, Scenario] = {
     "paper": Scenario(
@@ -562,7 +562,7 @@ def apply_options(
     limits: LossOfControlLimits,
     max_duration_s: float,
 ) -> EpisodeSpec:
-    """Override fields of a sampled episode with ``reset`` options (API.md), validating each.
+    """Override fields of a sampled episode with ``reset`` options (docs/API.md), validating each.
 
     Each option replaces the drawn value whole: ``faults`` replaces the drawn faults (``[]``
     for none), ``parameter_scale`` the drawn coefficient errors (unnamed coefficients get 1.0).

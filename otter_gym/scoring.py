@@ -1,4 +1,4 @@
-"""Scoring against the prescribed envelope (``shared/design/SCORING.md``).
+"""Scoring against the prescribed envelope (``docs/SCORING.md``).
 
 Rollouts that produce the records are in :mod:`otter_gym.evaluation`.
 
@@ -6,7 +6,7 @@ Every policy is scored on the same envelope, which the scenario defines (the env
 as ``info["bound_lower"]``/``info["bound_upper"]``), never the controller's own bounds.
 
 * :class:`EpisodeRecord` — the arrays of one rollout (t = 0 and after every step).
-* :func:`score_episode` — every metric of SCORING.md from one record.
+* :func:`score_episode` — every metric of docs/SCORING.md from one record.
 * :func:`summarize` — mean and 95 % confidence interval of each metric over episodes.
 * :func:`confidence_interval` — one policy over episodes: Wilson for rates, Student-t otherwise.
 * :func:`hierarchical_bootstrap` — a learned policy over training seeds *and* episodes.
@@ -89,7 +89,7 @@ class EpisodeRecord:
 
 
 def score_episode(rec: EpisodeRecord) -> dict[str, float | str | None]:
-    """Every metric of SCORING.md (see :data:`METRICS`) for one episode."""
+    """Every metric of docs/SCORING.md (see :data:`METRICS`) for one episode."""
     t = np.asarray(rec.time, dtype=np.float64)[1:]
     e = np.asarray(rec.error, dtype=np.float64)[1:]
     lo = np.asarray(rec.bound_lower, dtype=np.float64)[1:]

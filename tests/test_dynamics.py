@@ -1,4 +1,4 @@
-"""Known-answer tests of the plant (MODEL.md, shared/data/plant_known_answers.json)."""
+"""Known-answer tests of the plant (docs/MODEL.md, tests/data/plant_known_answers.json)."""
 
 from __future__ import annotations
 
@@ -29,7 +29,7 @@ P = TwinOtterParams()
 
 
 # derivatives, trims and a trajectory computed by an implementation independent of this one
-# (a copy of shared/data/plant_known_answers.json, so the tests run from any clone)
+# (a copy of tests/data/plant_known_answers.json, so the tests run from any clone)
 KA = json.loads((Path(__file__).resolve().parent / "data" / "plant_known_answers.json").read_text())
 
 
@@ -106,7 +106,7 @@ def test_linearisation_modes_match_model_table(theta_deg, sp, ph):
 
 
 def _forces(x, u):
-    """Fx, Fz written out from MODEL.md, independently of otter_gym.dynamics."""
+    """Fx, Fz written out from docs/MODEL.md, independently of otter_gym.dynamics."""
     V, a, th, q = x
     delta = P.d[0] * u[0] + P.d[1] * u[1]
     qs = 0.5 * P.rho * V * V * P.S
@@ -116,7 +116,7 @@ def _forces(x, u):
 
 
 def test_body_axis_consistency_far_from_trim():
-    """Integrate (u, w, θ, q) with u̇ = Fx/m − q w, ẇ = Fz/m + q u and compare V, α (MODEL.md).
+    """Integrate (u, w, θ, q) with u̇ = Fx/m − q w, ẇ = Fz/m + q u and compare V, α (docs/MODEL.md).
 
     Far from trim Fx is large, which tells the sign in α̇ apart; the flipped sign must fail."""
     x0 = np.array([80.0, 8.0 * DEG, 15.0 * DEG, 0.2])

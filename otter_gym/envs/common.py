@@ -49,7 +49,7 @@ class PlantConfig:
         return K.PlantBatch(n, self.params, self.actuator, self.dt, self.substeps, self.limits, self.reward_weights)
 
     def draw_episode(self, rng: np.random.Generator, options: dict | None) -> EpisodeSpec:
-        """Sample the scenario with ``rng``, then apply ``reset`` options (API.md)."""
+        """Sample the scenario with ``rng``, then apply ``reset`` options (docs/API.md)."""
         ep = self.scenario.sample(rng, self.params, self.actuator)
         return apply_options(ep, options, rng, self.params, self.actuator, self.limits, self.max_duration_s)
 
@@ -86,7 +86,7 @@ class PlantInfo:
 
 
 def active_faults(ep: EpisodeSpec, t: float) -> list[dict]:
-    """The faults of ``ep`` whose onset has passed at time ``t`` (the dict form of API.md)."""
+    """The faults of ``ep`` whose onset has passed at time ``t`` (the dict form of docs/API.md)."""
     return [f.to_dict() for f in sorted(ep.faults, key=lambda f: f.onset_s) if f.onset_s <= t]
 
 

@@ -29,7 +29,7 @@ import numba
 import numpy as np
 from numba import prange
 
-from ..disturbances import SENSOR_NOISE_STD
+from ..disturbances import ICING_COEFFICIENTS, SENSOR_NOISE_STD
 from ..dynamics import COEFFICIENT_NAMES, ActuatorParams, TwinOtterParams, rk4_jit
 from ..faults import F_KIND, F_ONSET, F_SEEN, FAULT_ROW, apply_faults_jit, pack_faults, segment_fault_map_jit
 from ..observation import N_OBS, OBS_HIGH, OBS_LOW, OBSERVATION_NAMES  # noqa: F401 (re-exported)
@@ -72,7 +72,7 @@ N_INFO = 14
 NOISE_CHANNELS = 6  # 2 gust + 4 sensors
 NOISE_CHUNK = 256
 
-_ICING_IDX = np.array([COEFFICIENT_NAMES.index(n) for n in ("Cz1", "Cm1", "Cm4")])
+_ICING_IDX = np.array([COEFFICIENT_NAMES.index(n) for n in ICING_COEFFICIENTS])
 
 LOSS_REASONS = (
     None,
@@ -277,7 +277,7 @@ def _observe_kernel(mask, F, C, R, FA, I, NB, obs_low, obs_high, obs, info):
     for i in range(F.shape[0]):
         if mask[i]:
             _observe(F, C, R, FA, I, NB, i, obs, info, obs_low, obs_high)
-            # applied deflections after the faults active at this time (API.md: info["elevator"])
+            # applied deflections after the faults active at this time (docs/API.md: info["elevator"])
             t = F[i, S_TIME]
             info[i, O_ELEV1] = apply_faults_jit(t, F[i, S_POS1], 0.0, FA[i], 0.0, False)
             info[i, O_ELEV2] = apply_faults_jit(t, F[i, S_POS2], 1.0, FA[i], 0.0, False)

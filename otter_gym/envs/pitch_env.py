@@ -23,7 +23,7 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
     ## Description
 
     The longitudinal dynamics of the DHC-6 Twin Otter at 5000 m (Bai et al., *Aerospace*
-    2025, 12(4), 311; ``shared/design/MODEL.md``) with two independently actuated elevator
+    2025, 12(4), 311; ``docs/MODEL.md``) with two independently actuated elevator
     segments.  The task is to make the pitch angle θ track a reference θr while the tracking
     error e = θ − θr stays inside a prescribed envelope that starts wide enough for any
     initial error, shrinks in fixed time to ±0.5°, and widens at each fault onset.  Episodes

@@ -5,7 +5,7 @@ and the baselines ``ppc-classic``, ``ppc-fixed-bound`` and ``abs-ftc`` — diffe
 *first* step: how the tracking error ``e = θ − θr`` is transformed into ``z1`` and which
 virtual pitch-rate command ``α1`` (with its exact derivative ``α̇1``) that implies.  Given
 ``α1``, ``α̇1`` and the cross term ``c·γ1·z1`` (``γ1 = ∂z1/∂e``, ``c`` the weight of
-``V1 = ½ c z1²``), the rest is the same mathematics (CONTROLLER.md §3–4, §6), written once
+``V1 = ½ c z1²``), the rest is the same mathematics (docs/CONTROLLER.md §3–4, §6), written once
 here as :func:`second_step` (scalar numba code, inlined into each controller's batched kernel):
 
 1. ``z2 = q − α1``; with a barrier (``V_b = (δ2² − z2²)^(−1/2)``, paper eq. 9)

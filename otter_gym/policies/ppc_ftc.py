@@ -1,8 +1,8 @@
 r"""The reference policy: adaptive fault-tolerant control with a global prescribed performance function.
 
 Bai et al., *Aerospace* 2025, 12(4), 311, Sections 3–4, written for the second-order pitch
-channel (``shared/design/CONTROLLER.md`` is the authoritative derivation; the extracted text
-of the paper garbles most formulas).  Control-design form (MODEL.md)::
+channel (``docs/CONTROLLER.md`` is the authoritative derivation; the extracted text
+of the paper garbles most formulas).  Control-design form (docs/MODEL.md)::
 
     θ̇ = q,    q̇ = φᵀϑ + b V² (ζ u + s),    φ = [V²α, V²α², V², V²q]
 
@@ -15,11 +15,11 @@ Per control step and aircraft (every formula elementwise; one compiled call for 
    advances with time except while the boundary decay waits (step 8).
 2. **Boundaries** ``δ̄ = ᾱ + η̄``, ``δ̲ = α̲ + η̲`` with the fixed-time decay
    ``η̇ = −λa η^ιa − λb η^ιb`` (paper eq. 27), **globally initialised** from ``e(0)``
-   (CONTROLLER.md §1): ``η(0) = max(0, |e(0)|/(κ p0) − α_side)`` on the side of ``e(0)``.
+   (docs/CONTROLLER.md §1): ``η(0) = max(0, |e(0)|/(κ p0) − α_side)`` on the side of ``e(0)``.
 3. **Error transformation** ``e* = e/p``, ``z1 = e*/(δ² − e*²)`` (paper eqs. 5–8), with the
    Remark-4 guard: ``|e*|`` is clamped to ``(1 − ε)δ`` and the clamp is counted as an
    excursion (:attr:`PPCFTC.excursions_e`).
-4. **Virtual control** (paper eq. 11/34, CONTROLLER.md §3) ``α1 = θ̇r − (γ2 + μ1 δ̇ + k1 z1)/γ1``,
+4. **Virtual control** (paper eq. 11/34, docs/CONTROLLER.md §3) ``α1 = θ̇r − (γ2 + μ1 δ̇ + k1 z1)/γ1``,
    which simplifies (no division by a vanishing quantity) to::
 
        α1 = θ̇r + ṗ e* + p · e*(2δδ̇ − k1(δ² − e*²)) / (δ² + e*²)
@@ -33,7 +33,7 @@ Per control step and aircraft (every formula elementwise; one compiled call for 
 
        v = −φᵀϑ̂ + α̇1 − k2 z2 − c·(γ1/γ3)·z1,        u = ϖ̂0 · v/(b V²) + ϖ̂1
 
-   ``c`` weights the first Lyapunov term, ``V1 = ½ c z1²`` (CONTROLLER.md §8: with ``c = 1``
+   ``c`` weights the first Lyapunov term, ``V1 = ½ c z1²`` (docs/CONTROLLER.md §8: with ``c = 1``
    the cross term chatters at 100 Hz; the weight keeps the proof intact).
 7. **Adaptation** (gradient laws of the Lyapunov function
    ``V = ½ c z1² + V_b + ½ϑ̃ᵀΓϑ⁻¹ϑ̃ + ζ ϖ̃0²/(2Γϖ0) + ζ ϖ̃1²/(2Γϖ1)``)::
@@ -45,11 +45,11 @@ Per control step and aircraft (every formula elementwise; one compiled call for 
    rate-bounded.  **Anti-windup**: adaptation is frozen at every step whose command is clipped
    by the elevator travel, or differs by more than ``adapt_tracking_tol_rad`` from the surface
    position predicted by the known actuator model (rate limit and lag, no faults).
-8. **Saturation-aware boundary decay** (CONTROLLER.md §6, after Ji et al. 2021): while the
+8. **Saturation-aware boundary decay** (docs/CONTROLLER.md §6, after Ji et al. 2021): while the
    previous command was saturated and ``|e*|/δ`` exceeds ``sat_wait_ratio``, the performance
    clock and the decay of the active-side ``η`` stop (``ṡ = 0``, ``η̇ = 0``; ``α̇1`` uses the
    same rates, so it stays exact).
-9. **Monitoring function** (paper eqs. 21–29, Remarks 5–7, CONTROLLER.md §5): fault-free,
+9. **Monitoring function** (paper eqs. 21–29, Remarks 5–7, docs/CONTROLLER.md §5): fault-free,
    ``V`` is non-increasing, so the normalised position ``r = e*/δ`` of the error in its own
    boundary cannot rise much above its running minimum.  A fault is declared (from measured
    signals only) when ``|r|`` exceeds both ``detect_ratio`` and its running minimum plus
@@ -129,7 +129,7 @@ class PPCFTCConfig:
     lyapunov_weight: float = 1.0e-4
     """*choice*: ``c`` in ``V1 = ½ c z1²``; scales the cross term ``(γ1/γ3) z1`` [rad²/s²·…].
 
-    CONTROLLER.md §8: ``c ≈ 100 (p∞ δ∞²)²`` (≈ 1.6·10⁻⁴ here) removes the 100 Hz chatter
+    docs/CONTROLLER.md §8: ``c ≈ 100 (p∞ δ∞²)²`` (≈ 1.6·10⁻⁴ here) removes the 100 Hz chatter
     (paper: c = 1).  Near e = 0 the cross term acts as a stiffness ``c/(p∞² δ∞⁴ γ3)`` ≈ 40 s⁻²,
     so with k1, k2 the small-error loop is ``ë + 12 ė + 60 e ≈ 0`` (ωn ≈ 7.7 rad/s, ζ ≈ 0.8)."""
 
@@ -139,7 +139,7 @@ class PPCFTCConfig:
     p_inf_rad: float = 1.0 * DEG
     """Final value ``p∞`` [rad]."""
     tp_s: float = 3.0
-    """Time ``Tp`` at which ``p`` reaches ``p∞`` [s] (CONTROLLER.md §8: 3 s at the real travel)."""
+    """Time ``Tp`` at which ``p`` reaches ``p∞`` [s] (docs/CONTROLLER.md §8: 3 s at the real travel)."""
     p_order: int = 1
     """Exponent ``n`` of ``((Tp − t)/Tp)^(n+2)`` (integer ≥ 1 so that ``p̈`` is continuous)."""
 
@@ -287,7 +287,7 @@ class PPCFTCConfig:
 
     @classmethod
     def paper(cls) -> PPCFTCConfig:
-        """The paper's Section 5 values (CONTROLLER.md §4), mapped to SI and reported as-is.
+        """The paper's Section 5 values (docs/CONTROLLER.md §4), mapped to SI and reported as-is.
 
         Mapping (the paper states its values in its own degree-based scaling without units):
 
@@ -330,7 +330,7 @@ PRESETS = ("default", "si", "paper")
 
 
 def virtual_control(e_star, theta_ref_dot, theta_ref_ddot, q, p, p_dot, p_ddot, delta, delta_dot, delta_ddot, k1):
-    """Virtual pitch-rate command ``α1`` and its exact time derivative ``α̇1`` (CONTROLLER.md §3).
+    """Virtual pitch-rate command ``α1`` and its exact time derivative ``α̇1`` (docs/CONTROLLER.md §3).
 
     ``α1 = θ̇r − (γ2 + μ1 δ̇ + k1 z1)/γ1`` (paper eq. 11/34) with ``γ1 = μ2/p``,
     ``γ2 = −μ2 e ṗ/p²`` and ``(μ2, μ1)`` the partials of ``T`` (paper eq. 8); dividing through
