@@ -7,6 +7,7 @@ gives), so the numbers are reproducible and comparable across policies.
 from __future__ import annotations
 
 import argparse
+import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -94,11 +95,36 @@ def failure_breakdown(results: list[dict], settle_s: float = 8.0, fault_window_s
     return "\n".join(lines)
 
 
+def policy_factory(policy: str):
+    """``(make_policy(env), label)`` for a registry name or a run folder of ``otter-gym train``.
+
+    A folder is recognised by its ``policy.json`` (the algorithm it names picks the loader);
+    an incomplete folder is refused with the names of the missing files.
+    """
+    import baselines
+
+    folder = Path(policy)
+    if folder.is_dir():
+        from baselines.learned.policy import check_policy_folder
+
+        check_policy_folder(folder)
+        algo = json.loads((folder / "policy.json").read_text()).get("algo")
+        baselines.registry_entry(algo)
+        label = "-".join(p for p in folder.resolve().parts[-3:] if p) or algo
+        return (lambda env: baselines.make(algo, env, folder=folder)), label
+    if "/" in policy or policy.startswith("."):
+        raise ValueError(f"--policy {policy}: no such folder (a registry name, or a folder of `otter-gym train`)")
+    baselines.registry_entry(policy)
+    return (lambda env: baselines.make(policy, env)), policy
+
+
 def main(argv: list[str] | None = None) -> int:
     import baselines
 
     ap = argparse.ArgumentParser(prog="otter-gym evaluate", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--policy", default=EvaluateConfig.policy, help=f"one of {baselines.KNOWN}")
+    ap.add_argument("--policy", default=EvaluateConfig.policy,
+                    help=f"a registry name, one of {list(baselines.KNOWN)}, or a run folder written by "
+                         "`otter-gym train` (e.g. runs/ppo-residual/seed0 or its best/)")  # fmt: skip
     ap.add_argument("--suite", default=EvaluateConfig.suite)
     ap.add_argument("--episodes", type=int, default=EvaluateConfig.episodes)
     ap.add_argument("--seed", type=int, default=EvaluateConfig.seed)
@@ -109,10 +135,10 @@ def main(argv: list[str] | None = None) -> int:
     if cfg.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {cfg.episodes}")
     suites = resolve_suites(cfg.suite)
-    baselines.registry_entry(cfg.policy)  # unknown names fail here, before any work
+    make_policy, label = policy_factory(cfg.policy)  # unknown names and bad folders fail here, before any work
     rows, raw, analyses = [], {}, []
     for suite in suites:
-        res = evaluate(lambda env: baselines.make(cfg.policy, env), suite, cfg.episodes, cfg.seed, cfg.num_envs)
+        res = evaluate(make_policy, suite, cfg.episodes, cfg.seed, cfg.num_envs)
         raw[suite] = res
         analyses.append(f"### {suite}\n\n{failure_breakdown(res)}\n")
         summ = summarize(res)
@@ -121,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     md = markdown_table(header, rows)
     print(f"{cfg.policy}: {cfg.episodes} episodes per suite, seeds {cfg.seed}..{cfg.seed + cfg.episodes - 1}\n")
     print(md)
-    out = Path(cfg.out) / cfg.policy
+    out = Path(cfg.out) / label
     print("\n" + "\n".join(analyses))
     atomic_write_text(out / "summary.md", md + "\n\n## Failures\n\n" + "\n".join(analyses))
     atomic_write_text(out / "summary.csv", csv_text(header, rows))

@@ -243,3 +243,16 @@ def test_resume_keeps_the_best_model_and_counts_only_the_steps_it_ran(tmp_path):
     assert after["timesteps"] == best["timesteps"] or after["timesteps"] > cfg["resumed_from_steps"]
     steps_run = cfg["timesteps"] - cfg["resumed_from_steps"]
     assert cfg["fps_this_invocation"] == pytest.approx(steps_run / cfg["wall_time_s_this_invocation"])
+
+
+def test_evaluate_accepts_a_run_folder(tmp_path, capsys):
+    from experiments.evaluate import main as evaluate_main
+
+    run = train(TrainConfig(algo="ppo", seed=1, out=str(tmp_path / "run"), **FAST))
+    assert evaluate_main(["--policy", str(run), "--suite", "nominal", "--episodes", "2", "--num-envs", "2",
+                          "--out", str(tmp_path / "ev")]) == 0  # fmt: skip
+    written = list((tmp_path / "ev").glob("*/episodes.json"))
+    assert len(written) == 1 and len(json.loads(written[0].read_text())["results"]["nominal"]) == 2
+    (run / "normalization.json").unlink()
+    with pytest.raises(FileNotFoundError, match="normalization.json"):
+        evaluate_main(["--policy", str(run), "--suite", "nominal", "--episodes", "2", "--out", str(tmp_path / "x")])
