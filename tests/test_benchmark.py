@@ -191,8 +191,7 @@ def test_killed_benchmark_resumes_with_only_the_missing_jobs(tmp_path):
     assert f"{20 - done_before} of 20 jobs computed" in r.stdout
 
 
-def test_ray_backend_gives_the_same_results_as_local(tmp_path):
-    pytest.importorskip("ray")
+def test_ray_backend_gives_the_same_results_as_local(tmp_path):  # the README's install includes ray
     import ray
 
     local = _cfg(tmp_path / "local", suites=("loe",))

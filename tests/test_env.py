@@ -64,8 +64,7 @@ def test_gymnasium_check_env_is_silent():
     env.close()
 
 
-def test_sb3_check_env_is_silent():
-    pytest.importorskip("stable_baselines3")
+def test_sb3_check_env_is_silent():  # the README's install includes SB3: a missing one fails, not skips
     from stable_baselines3.common.env_checker import check_env
 
     with warnings.catch_warnings():

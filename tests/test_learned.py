@@ -10,12 +10,9 @@ import sys
 import time
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
-
-pytest.importorskip("stable_baselines3")
-
-import gymnasium as gym
 
 import otter_gym
 from baselines.learned.policy import POLICY_FILES, LearnedPolicy, ResidualLearnedPolicy, save_policy
@@ -185,7 +182,7 @@ def test_residual_training_run_and_policy(tmp_path):
     assert all(np.isfinite(r["iae_deg_s"]) for r in res)
 
 
-@pytest.mark.skipif(os.environ.get("CI") == "true", reason="covered by the CLI test")
+@pytest.mark.slow  # the CLI test covers the same callback on a smaller budget
 def test_validation_callback_writes_best_model(tmp_path):
     cfg = TrainConfig(algo="ppo", seed=0, out=str(tmp_path / "v"), timesteps=2048, n_envs=8, eval_every=1024,
                       eval_episodes=4, progress_bar=False, tensorboard=False)  # fmt: skip
@@ -256,3 +253,9 @@ def test_evaluate_accepts_a_run_folder(tmp_path, capsys):
     (run / "normalization.json").unlink()
     with pytest.raises(FileNotFoundError, match="normalization.json"):
         evaluate_main(["--policy", str(run), "--suite", "nominal", "--episodes", "2", "--out", str(tmp_path / "x")])
+
+
+def test_training_with_the_default_progress_bar(tmp_path):
+    # the README's install must cover SB3's progress bar (tqdm and rich), the default of `otter-gym train`
+    out = train(TrainConfig(algo="ppo", seed=2, out=str(tmp_path / "run"), **{**FAST, "progress_bar": True}))
+    assert (out / "policy.pt").is_file()
