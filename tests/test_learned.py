@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import os
 import signal
 import subprocess
@@ -87,7 +88,7 @@ def test_a_partial_policy_folder_is_refused(tmp_path, missing):
     for name in POLICY_FILES:
         if name != missing:
             shutil.copy(model_dir("ppo-residual", 0) / name, tmp_path / name)
-    with pytest.raises(FileNotFoundError, match=missing):
+    with pytest.raises(FileNotFoundError, match=re.escape(missing)):
         ResidualLearnedPolicy(gym.make(otter_gym.ENV_ID), folder=tmp_path)
 
 
@@ -251,7 +252,7 @@ def test_evaluate_accepts_a_run_folder(tmp_path, capsys):
     written = list((tmp_path / "ev").glob("*/episodes.json"))
     assert len(written) == 1 and len(json.loads(written[0].read_text())["results"]["nominal"]) == 2
     (run / "normalization.json").unlink()
-    with pytest.raises(FileNotFoundError, match="normalization.json"):
+    with pytest.raises(FileNotFoundError, match=r"normalization\.json"):
         evaluate_main(["--policy", str(run), "--suite", "nominal", "--episodes", "2", "--out", str(tmp_path / "x")])
 
 
