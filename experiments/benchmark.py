@@ -423,10 +423,10 @@ def headline_tables(cfg: BenchmarkConfig, agg: dict) -> str:
                     row.append(diff_cell(cell.get("vs_reference", {}).get(metric)))
             row.append(_cell(cell["chatter_seg1_rad"]))
             rows.append(row)
-        n = max(summ[p][s]["episodes"] for p in summ if s in summ[p])
         what = (f"; Δ: mean difference from {REFERENCE} on the same episodes [95 % CI, paired bootstrap] "
                 "(higher success and lower IAE and peak are better)" if paired else "")  # fmt: skip
-        md += (f"\n\nSuite `{s}` ({n} episodes per policy), mean [95 % CI]{what}:\n\n"
+        md += (f"\n\nSuite `{s}` ({cfg.episodes} episodes, the same for every policy and training seed), "
+               f"mean [95 % CI]{what}:\n\n"
                + markdown_table(header, rows))  # fmt: skip
     return md
 
