@@ -22,7 +22,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from .validation import check_name, check_real, check_real_array
 
-__all__ = ["MAX_SINES", "MAX_STEPS", "REFERENCE_KINDS", "ReferenceSpec", "reference_from_dict"]
+__all__ = ["MAX_ACCEL_RAD_S2", "MAX_RATE_RAD_S", "MAX_SINES", "MAX_STEPS", "REFERENCE_KINDS", "ReferenceSpec",
+           "reference_from_dict"]  # fmt: skip
 
 DEG = math.pi / 180.0
 MAX_SINES = 4
@@ -30,6 +31,13 @@ MAX_STEPS = 8
 REFERENCE_KINDS = ("constant", "sine", "steps", "random")
 MAX_EXCURSION_DEG = 8.0
 """Largest |θr − θ_trim| a reference may command (keeps V inside the credible 50–95 m/s)."""
+
+MAX_RATE_RAD_S = 10.0
+"""Largest |θ̇r| a reference may have: the observation's range for it (573°/s, far beyond flight)."""
+MAX_ACCEL_RAD_S2 = 100.0
+"""Largest |θ̈r| a reference may have: the observation's range for it."""
+_STEP_PEAK_RATE = 1.875  # max of 30 x²(1−x)² at x = 1/2
+_STEP_PEAK_ACCEL = 60.0 * (3 - math.sqrt(3)) / 6 * (3 + math.sqrt(3)) / 6 * math.sqrt(3) / 3  # at x = (3−√3)/6
 
 # packed row layout
 _BASE = 0
@@ -103,6 +111,19 @@ class ReferenceSpec:
         ts = np.asarray(t, dtype=np.float64)
         out = np.array([_reference_core(float(ti), row) for ti in ts.ravel()]).reshape((*ts.shape, 3))
         return out[..., 0], out[..., 1], out[..., 2]
+
+    def max_rates(self) -> tuple[float, float]:
+        """Upper bounds of |θ̇r| [rad/s] and |θ̈r| [rad/s²] over all time.
+
+        Sines add ``A·ω`` and ``A·ω²``; a smoothed step of size Δ peaks at ``1.875·|Δ|/τ`` in rate
+        and ``5.774·|Δ|/τ²`` in acceleration (the quintic's extrema), and steps never overlap
+        (they are at least one rise time apart), so the worst one counts once.
+        """
+        rate = sum(abs(a) * w for a, w, _ in self.sines)
+        accel = sum(abs(a) * w * w for a, w, _ in self.sines)
+        worst = max((abs(d) for _, d in self.steps), default=0.0)
+        tau = self.rise_time_s
+        return rate + _STEP_PEAK_RATE * worst / tau, accel + _STEP_PEAK_ACCEL * worst / (tau * tau)
 
     def max_excursion_rad(self) -> float:
         """An upper bound of |θr − θ_trim| over all time."""
@@ -193,6 +214,14 @@ def reference_from_dict(d: dict, rng: np.random.Generator) -> ReferenceSpec:
         # amplitudes split so that the peak never exceeds `a`; phases chosen so θr(0) is arbitrary
         sines = tuple((a * float(wt), float(w), float(p)) for wt, w, p in zip(weights, freqs, phases, strict=True))
         spec = ReferenceSpec("random", offset, sines)
+    rate, accel = spec.max_rates()
+    if rate > MAX_RATE_RAD_S or accel > MAX_ACCEL_RAD_S2:
+        # the observation could not carry it (it would clip silently): refuse instead
+        raise ValueError(
+            f"reference reaches |θ̇r| ≤ {rate:.3g} rad/s and |θ̈r| ≤ {accel:.3g} rad/s²; at most "
+            f"{MAX_RATE_RAD_S:g} rad/s and {MAX_ACCEL_RAD_S2:g} rad/s² are allowed (lengthen rise_time_s "
+            "or lower the amplitude or frequency)"
+        )
     if spec.max_excursion_rad() > lim * DEG + 1e-12:
         raise ValueError(
             f"reference reaches {spec.max_excursion_rad() / DEG:.2f}° from trim; at most ±{lim}° is allowed"

@@ -537,6 +537,9 @@ def test_bad_vector_actions():
         ({"reference": {"kind": "steps", "times_s": {}, "values_deg": []}}, ValueError, "times_s"),
         ({"reference": {"kind": "steps", "times_s": ["1", "3"], "values_deg": [1, 2]}}, ValueError, "times_s"),
         ({"initial_error_deg": "5"}, ValueError, "initial_error_deg"),
+        # legal-looking but beyond what the observation can carry (it would clip silently)
+        ({"reference": {"kind": "steps", "times_s": [1.0], "values_deg": [8.0], "rise_time_s": 0.05}}, ValueError,
+         "322 rad/s²"),
         ({"initial_state": ["75", 0.03, 0.0, 0.0]}, ValueError, "initial_state"),
         ({"initial_state": [75.0, 0.03, 0.0, 0.0], "initial_error_deg": 1.0}, ValueError, "at most one"),
         ({"duration_s": 0.0}, ValueError, "duration_s"),
