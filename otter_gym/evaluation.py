@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from .envs.vector_env import TwinOtterPitchVectorEnv
+from .envs.vector_env import LOSS_REASONS, TwinOtterPitchVectorEnv
 from .scoring import EpisodeRecord, score_episode
 
 __all__ = ["evaluate", "rollout"]
@@ -122,7 +122,7 @@ def evaluate(
             length[idx] = k
             done = alive & (term | trunc)
             for i in np.flatnonzero(done & term):
-                loss[i] = info["loss_of_control"][i]
+                loss[i] = LOSS_REASONS[info["loss_of_control"][i]]
             alive &= ~done
             if not alive.any():
                 break

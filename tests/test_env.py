@@ -14,6 +14,7 @@ from numpy.testing import assert_array_equal
 import otter_gym
 from otter_gym.dynamics import ActuatorParams
 from otter_gym.envs import TwinOtterPitchEnv, TwinOtterPitchVectorEnv
+from otter_gym.envs.vector_env import LOSS_REASONS
 from otter_gym.scenarios import SUITES
 
 DEG = math.pi / 180
@@ -153,7 +154,7 @@ def test_vector_env_equals_sync_vector_of_single_envs(scenario):
             assert_array_equal(r1[k], r2[k])
         for key in ("state", "time", "reference", "error", "bound_lower", "bound_upper", "cost", "elevator"):
             assert_array_equal(r1[4][key], r2[4][key], err_msg=key)
-        assert list(r1[4]["loss_of_control"]) == list(r2[4]["loss_of_control"])
+        assert [LOSS_REASONS[c] for c in r1[4]["loss_of_control"]] == list(r2[4]["loss_of_control"])
         resets += int(r1[2].sum() + r1[3].sum())
     assert resets >= n  # autoreset was exercised
     native.close()
@@ -434,7 +435,7 @@ def test_a_million_random_steps_under_extreme_conditions():
         assert np.isfinite(info["state"]).all()
         ends += int(term.sum())
     assert ends > 0  # random actions do lose control; the env says so instead of producing NaN
-    reasons = {r for r in info["loss_of_control"] if r}
+    reasons = {LOSS_REASONS[c] for c in info["loss_of_control"] if c}
     assert all(isinstance(r, str) for r in reasons)
 
 

@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
+import types
+import typing
+from collections.abc import Mapping
 
 import numpy as np
 
 from ..disturbances import TURBULENCE_LEVELS, dryden_filter
 from ..dynamics import ActuatorParams, TwinOtterParams
-from ..scenarios import EpisodeSpec, LossOfControlLimits, Scenario, apply_options, get_scenario
+from ..scenarios import SUITES, EpisodeSpec, LossOfControlLimits, Scenario, apply_options, get_scenario
 from ..validation import check_real, check_real_array
 from . import kernel as K
 
@@ -20,20 +25,86 @@ DEFAULT_REWARD_WEIGHTS = (0.5, 0.1, 1.0)
 """(violation factor, chatter penalty, loss-of-control penalty) of the reward; see the env docstring."""
 
 
+@functools.cache
+def _field_types(cls) -> dict[str, typing.Any]:
+    return typing.get_type_hints(cls)
+
+
+def dataclass_from_dict(cls, value, what: str | None = None):
+    """``cls`` built from its ``dataclasses.asdict`` form (as a JSON round trip leaves it).
+
+    Nested dataclass fields are built from their dicts in turn, and lists become the tuples
+    the field types name (``Scenario.envelope``, ``fixed_reference``, ``fixed_faults``,
+    ``mixture``, ``TwinOtterParams.d``, ...).  An instance of ``cls`` is returned as is.
+    Unknown or missing fields and values of the wrong structure raise ``ValueError`` naming
+    the field; the values themselves are validated by ``cls`` as usual.
+    """
+    what = what or cls.__name__
+    if isinstance(value, cls):
+        return value
+    if not isinstance(value, Mapping):
+        raise ValueError(f"{what} must be a {cls.__name__} or a dict of its fields, got {value!r:.120}")
+    fields = [f.name for f in dataclasses.fields(cls) if f.init]
+    unknown = [k for k in value if k not in fields]
+    if unknown:
+        raise ValueError(f"{what}: unknown field(s) {unknown} for {cls.__name__}; known: {fields}")
+    hints = _field_types(cls)
+    kwargs = {k: _from_plain(hints[k], v, f"{what}.{k}") for k, v in value.items()}
+    try:
+        return cls(**kwargs)
+    except TypeError as e:  # a missing required field
+        raise ValueError(f"{what}: cannot build {cls.__name__} from the fields {sorted(value)}: {e}") from None
+
+
+def _from_plain(hint, value, what: str):
+    """``value`` (JSON-like: dicts, lists, scalars) as the type ``hint`` of a dataclass field."""
+    if dataclasses.is_dataclass(hint):
+        return dataclass_from_dict(hint, value, what)
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        options = [a for a in args if a is not type(None)]
+        return _from_plain(options[0], value, what) if len(options) == 1 else value
+    if origin is tuple and args:
+        if not isinstance(value, (list, tuple)):
+            raise ValueError(f"{what} must be a list or tuple, got {value!r:.120}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_from_plain(args[0], v, f"{what}[{k}]") for k, v in enumerate(value))
+        if len(value) != len(args):
+            raise ValueError(f"{what} must have {len(args)} entries, got {value!r:.120}")
+        return tuple(_from_plain(a, v, f"{what}[{k}]") for k, (a, v) in enumerate(zip(args, value)))
+    return value
+
+
+def _dataclass_arg(name: str, cls, value):
+    if value is None:
+        return cls()
+    if isinstance(value, (cls, Mapping)):
+        return dataclass_from_dict(cls, value, name)
+    raise ValueError(f"{name} must be a {cls.__name__} or a dict of its fields, got {type(value).__name__}")
+
+
 class PlantConfig:
-    """Validated construction arguments common to both envs."""
+    """Validated construction arguments common to both envs.
+
+    ``scenario``, ``params``, ``actuator`` and ``limits`` are also accepted in their dict form
+    (``dataclasses.asdict``, what ``EnvSpec.to_json`` writes), so that
+    ``gym.make(EnvSpec.from_json(env.spec.to_json()))`` rebuilds the same env.
+    """
 
     def __init__(self, scenario, dt, substeps, params, actuator, limits, reward_weights, max_duration_s):
+        if isinstance(scenario, Mapping):
+            scenario = dataclass_from_dict(Scenario, scenario, "scenario")
+        elif not isinstance(scenario, (str, Scenario)):
+            raise ValueError(f"scenario must be a suite name {sorted(SUITES)}, a Scenario or a dict of its fields, "
+                             f"got {scenario!r:.120}")  # fmt: skip
         self.scenario: Scenario = get_scenario(scenario)
         self.dt = check_real("dt (control step) [s]", dt, 0.0, 0.1, low_open=True)
         self.substeps = int(check_real("substeps", substeps, 1, 100, integer=True))
-        self.params = params if params is not None else TwinOtterParams()
-        self.actuator = actuator if actuator is not None else ActuatorParams()
-        self.limits = limits if limits is not None else LossOfControlLimits()
-        if not isinstance(self.params, TwinOtterParams):
-            raise ValueError(f"params must be a TwinOtterParams, got {type(self.params).__name__}")
-        if not isinstance(self.actuator, ActuatorParams):
-            raise ValueError(f"actuator must be an ActuatorParams, got {type(self.actuator).__name__}")
+        self.params: TwinOtterParams = _dataclass_arg("params", TwinOtterParams, params)
+        self.actuator: ActuatorParams = _dataclass_arg("actuator", ActuatorParams, actuator)
+        self.limits: LossOfControlLimits = _dataclass_arg("limits", LossOfControlLimits, limits)
         w = check_real_array("reward_weights (violation factor, chatter, loss of control)", reward_weights,
                              shape=(3,))  # fmt: skip
         self.reward_weights = (check_real("reward_weights[0] (violation factor)", w[0], 0.0, 1.0),

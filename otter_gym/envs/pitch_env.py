@@ -108,7 +108,10 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
 
     ``gym.make("otter_gym/TwinOtterPitch-v0", scenario="standard", render_mode=None,
     dt=0.01, substeps=1, params=None, actuator=None, limits=None, reward_weights=(0.5, 0.1, 1.0),
-    max_duration_s=120.0)``
+    max_duration_s=120.0)``.  ``scenario``, ``params``, ``actuator`` and ``limits`` also take
+    the dict of their fields (``dataclasses.asdict``, nested for a ``Scenario``), the form
+    ``env.spec.to_json()`` writes, so ``gym.make(EnvSpec.from_json(env.spec.to_json()))``
+    rebuilds the same env.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 25}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -10,10 +11,25 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from ..disturbances import TURBULENCE_LEVELS
+from ..dynamics import COEFFICIENT_NAMES
+from ..faults import KIND_CODE, FaultSpec
 from ..scenarios import EpisodeSpec, LossOfControlLimits, Scenario
-from ..validation import check_real_array
+from ..validation import check_real, check_real_array
 from . import kernel as K
 from .common import DEFAULT_REWARD_WEIGHTS, PlantConfig, PlantInfo, active_faults
+from .kernel import LOSS_REASONS
+
+__all__ = ["FAULT_COLUMNS", "LOSS_REASONS", "TwinOtterPitchVectorEnv"]
+
+DEG = math.pi / 180.0
+
+FAULT_COLUMNS = ("segment", "kind", "onset_s", "health", "ramp_s", "angle_deg")
+"""Columns of the packed fault rows ``info["faults"]`` and ``info["scenario"]["faults"]``
+(``(num_envs, 4, 6)`` float64, one row per fault in order of onset, unused rows all 0):
+``kind`` is :data:`otter_gym.faults.KIND_CODE` (1 loe, 2 stuck, 3 float; 0 = unused row),
+``health`` is 1.0 for a stuck or floating segment, ``angle_deg`` NaN except for a jam at a
+given angle (a stuck fault holding its position at onset has NaN, like ``None`` in its dict)."""
 
 _INFO_SCALARS = {
     "time": K.O_TIME,
@@ -40,14 +56,26 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
     same step; the returned observation is the new episode's first, and the last one is in
     ``info["final_obs"]`` (object array) with its info in ``info["final_info"]`` (masked).
 
-    ``info`` holds arrays over the batch with the keys of the single env (``state`` (N, 4),
-    ``time``, ``reference``, ``error``, ``bound_lower``, ``bound_upper``, ``cost``,
-    ``elevator`` (N, 2), ``faults`` and ``loss_of_control`` as object arrays), each with its
-    ``_key`` mask; ``scenario`` (the drawn episode) appears, masked, for the sub-environments
-    that were reset.
+    ``info`` holds numeric arrays over the batch (so array-converting wrappers such as
+    ``gymnasium.wrappers.vector.NumpyToTorch`` work), each with its ``_key`` mask:
+    ``state`` (N, 4), ``time``, ``reference``, ``error``, ``bound_lower``, ``bound_upper``,
+    ``cost`` (N,), ``elevator`` (N, 2) as float64 (the single env's values);
+    ``loss_of_control`` (N,) int64, a code into :data:`LOSS_REASONS` (0 = none, else the
+    single env's reason ``LOSS_REASONS[code]``); ``n_faults_active`` (N,) int64 and
+    ``faults`` (N, 4, 6) float64, the active faults packed by :data:`FAULT_COLUMNS`.  The
+    nested dict ``scenario`` (masked by ``_scenario``, each entry by its own mask) describes
+    the episodes drawn for the sub-environments reset in that call or step: ``theta_trim_deg``,
+    ``initial_error_deg``, ``duration_s``, ``icing_severity``, ``icing_ramp_s``,
+    ``turbulence_sigma_mps`` (N,) float64, ``initial_state`` (N, 4), ``parameter_scale``
+    (N, 14) float64, ``sensor_noise`` (N,) bool, ``n_faults``, ``rejected_fault_draws``,
+    ``rejected_initial_errors`` (N,) int64 and ``faults`` (N, 4, 6), all of the episode's
+    faults.  The readable forms of the single env are :meth:`describe` (the episode dict,
+    ``EpisodeSpec.describe()``) and :meth:`active_faults` (the fault dicts).
 
     ``reset(options=...)`` applies the same options to every sub-environment, and accepts
-    Gymnasium's ``reset_mask`` to reset only some.
+    Gymnasium's ``reset_mask`` to reset only some (at least one, as SyncVectorEnv requires).
+    ``np_random_seed`` and ``np_random`` are tuples over the sub-environments, as in
+    :class:`gymnasium.vector.SyncVectorEnv`.
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -92,10 +120,16 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         n = self.num_envs
         self._batch = self.config.make_batch(n)
-        self._rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(n)]
+        self._rngs: list[np.random.Generator] = []
+        self._seeds: list[int] = []
+        for _ in range(n):
+            rng, s = seeding.np_random(None)
+            self._rngs.append(rng)
+            self._seeds.append(int(s))
         self.episodes: list[EpisodeSpec | None] = [None] * n
-        self._faults = np.empty(n, dtype=object)
-        self._faults[:] = [[] for _ in range(n)]
+        self._slots = self._batch.FA.shape[1]
+        self._faults = np.zeros((n, self._slots, len(FAULT_COLUMNS)))  # active faults, packed
+        self._n_faults = np.zeros(n, dtype=np.int64)
         self._autoreset = np.zeros(n, dtype=np.bool_)
         self._started = False
         self._true = np.ones(n, dtype=np.bool_)
@@ -111,6 +145,8 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
             mask = np.ones(n, dtype=np.bool_)
         elif not (isinstance(mask, np.ndarray) and mask.dtype == np.bool_ and mask.shape == (n,)):
             raise ValueError(f"options['reset_mask'] must be a bool numpy array of shape ({n},)")
+        elif not mask.any():  # as gymnasium.vector.SyncVectorEnv
+            raise ValueError(f"options['reset_mask'] must contain at least one True value, got {mask}")
         elif not self._started and not mask.all():
             raise ValueError("the first reset must reset every sub-environment (reset_mask all True)")
         if seed is None:
@@ -124,7 +160,8 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
         idx = np.flatnonzero(mask)
         for i in idx:
             if seeds[i] is not None:
-                self._rngs[i] = seeding.np_random(seeds[i])[0]
+                self._rngs[i], seed_i = seeding.np_random(seeds[i])
+                self._seeds[i] = int(seed_i)
         episodes = self._reset_envs(idx, options or None)
         self._started = True
         self._autoreset[idx] = False
@@ -144,9 +181,34 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
             ep = self.config.draw_episode(rng, options)
             self.config.load(self._batch, int(i), ep, rng)
             self.episodes[i] = ep
-            self._faults[i] = active_faults(ep, 0.0)
+            self._n_faults[i] = _pack_faults(ep.faults, 0.0, self._faults[i])
             eps.append(ep)
         return eps
+
+    @property
+    def np_random_seed(self) -> tuple[int, ...]:
+        """The seeds of the sub-environments' generators (as ``SyncVectorEnv.np_random_seed``)."""
+        return tuple(self._seeds)
+
+    @property
+    def np_random(self) -> tuple[np.random.Generator, ...]:
+        """The sub-environments' generators (as ``SyncVectorEnv.np_random``)."""
+        return tuple(self._rngs)
+
+    def _index(self, i) -> int:
+        if not self._started:
+            raise RuntimeError("call reset() before asking about an episode")
+        return int(check_real("sub-environment index i", i, 0, self.num_envs - 1, integer=True))
+
+    def describe(self, i: int) -> dict:
+        """Sub-environment ``i``'s current episode as a dict (``EpisodeSpec.describe()``, the
+        single env's ``info["scenario"]``)."""
+        return self.episodes[self._index(i)].describe()
+
+    def active_faults(self, i: int) -> list[dict]:
+        """Sub-environment ``i``'s active faults as the single env's ``info["faults"]`` (fault dicts)."""
+        i = self._index(i)
+        return active_faults(self.episodes[i], float(self._last_info[i, K.O_TIME]))
 
     def step(self, actions):
         if not self._started:
@@ -169,7 +231,7 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
         events = np.flatnonzero(info[:, K.O_FAULT_EVENT] != 0.0)
         for i in events:
             if active[i]:
-                self._faults[i] = active_faults(self.episodes[i], info[i, K.O_TIME])
+                self._n_faults[i] = _pack_faults(self.episodes[i].faults, info[i, K.O_TIME], self._faults[i])
         if any_reset:
             idx = np.flatnonzero(resetting)
             episodes = self._reset_envs(idx, None)
@@ -214,19 +276,59 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
         out["_elevator"] = mask
         out["faults"] = self._faults.copy()
         out["_faults"] = mask
-        loss = np.empty(self.num_envs, dtype=object)
-        codes = info[:, K.O_LOSS]
-        for i in np.flatnonzero(codes):
-            loss[i] = K.LOSS_REASONS[int(codes[i])]
-        out["loss_of_control"] = loss
+        out["n_faults_active"] = self._n_faults.copy()
+        out["_n_faults_active"] = mask
+        out["loss_of_control"] = info[:, K.O_LOSS].astype(np.int64)  # LOSS_REASONS[code]
         out["_loss_of_control"] = mask
         return out
 
     def _add_episodes(self, infos: dict, idx, episodes) -> None:
-        ep_arr = np.empty(self.num_envs, dtype=object)
-        m = np.zeros(self.num_envs, dtype=np.bool_)
+        n = self.num_envs
+        m = np.zeros(n, dtype=np.bool_)
+        d: dict[str, np.ndarray] = {
+            "theta_trim_deg": np.zeros(n),
+            "initial_error_deg": np.zeros(n),
+            "initial_state": np.zeros((n, 4)),
+            "n_faults": np.zeros(n, dtype=np.int64),
+            "faults": np.zeros((n, self._slots, len(FAULT_COLUMNS))),
+            "parameter_scale": np.zeros((n, len(COEFFICIENT_NAMES))),
+            "icing_severity": np.zeros(n),
+            "icing_ramp_s": np.zeros(n),
+            "turbulence_sigma_mps": np.zeros(n),
+            "sensor_noise": np.zeros(n, dtype=np.bool_),
+            "duration_s": np.zeros(n),
+            "rejected_fault_draws": np.zeros(n, dtype=np.int64),
+            "rejected_initial_errors": np.zeros(n, dtype=np.int64),
+        }
         for i, ep in zip(idx, episodes, strict=True):
-            ep_arr[i] = ep.describe()
             m[i] = True
-        infos["scenario"] = ep_arr  # not "episode": that key is Gymnasium's episode statistics
+            d["theta_trim_deg"][i] = ep.theta_trim_rad / DEG
+            d["initial_error_deg"][i] = ep.initial_error_rad / DEG
+            d["initial_state"][i] = ep.initial_state
+            d["n_faults"][i] = _pack_faults(ep.faults, math.inf, d["faults"][i])
+            d["parameter_scale"][i] = ep.parameter_scale
+            d["icing_severity"][i] = ep.icing.severity
+            d["icing_ramp_s"][i] = ep.icing.ramp_s
+            d["turbulence_sigma_mps"][i] = TURBULENCE_LEVELS[ep.turbulence]
+            d["sensor_noise"][i] = ep.sensor_noise
+            d["duration_s"][i] = ep.duration_s
+            d["rejected_fault_draws"][i] = ep.rejected_fault_draws
+            d["rejected_initial_errors"][i] = ep.rejected_initial_errors
+        for key in list(d):
+            d["_" + key] = m
+        # not "episode": that key is Gymnasium's episode statistics; the readable dict is describe(i)
+        infos["scenario"] = d
         infos["_scenario"] = m
+
+
+def _pack_faults(faults: tuple[FaultSpec, ...], t: float, out: np.ndarray) -> int:
+    """Write the faults with onset <= ``t`` into ``out`` (rows by :data:`FAULT_COLUMNS`, in order
+    of onset, the rest zero); return how many."""
+    out[:] = 0.0
+    k = 0
+    for f in sorted(faults, key=lambda f: f.onset_s):  # the order of active_faults and the kernel
+        if f.onset_s <= t:
+            angle = math.nan if f.angle_rad is None else f.angle_rad / DEG
+            out[k] = (f.segment, KIND_CODE[f.kind], f.onset_s, f.health, f.ramp_s, angle)
+            k += 1
+    return k

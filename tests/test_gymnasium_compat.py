@@ -1,0 +1,302 @@
+"""Gymnasium interoperability: array-converting wrappers, SyncVectorEnv semantics, spec JSON round trip."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.envs.registration import EnvSpec
+from gymnasium.vector import AutoresetMode
+from numpy.testing import assert_array_equal
+
+import otter_gym
+from otter_gym.dynamics import ActuatorParams, TwinOtterParams
+from otter_gym.envs import TwinOtterPitchEnv, TwinOtterPitchVectorEnv
+from otter_gym.envs.vector_env import FAULT_COLUMNS, LOSS_REASONS
+from otter_gym.faults import KIND_CODE, FaultSpec
+from otter_gym.references import ReferenceSpec
+from otter_gym.scenarios import EnvelopeSpec, LossOfControlLimits, Scenario
+
+DEG = math.pi / 180
+ENV_ID = otter_gym.ENV_ID
+N = 3
+# sub-env 1 (full nose-up from a pitched-up start) loses control after about 0.5 s, the others
+# are truncated at 0.6 s; both faults are active by then
+LOSS_OPTS = {
+    "duration_s": 0.6, "theta_trim_deg": 0.0, "reference": {"kind": "constant"},
+    "initial_state": [77.5, 0.03, 29.0 * DEG, 1.0],
+    "faults": [{"segment": 1, "kind": "loe", "onset_s": 0.1, "health": 0.8},
+               {"segment": 0, "kind": "stuck", "onset_s": 0.2, "angle_deg": -20.0}],
+}  # fmt: skip
+LOSS_ACTIONS = np.array([[1.0, 1.0], [-1.0, -1.0], [0.0, 0.0]], dtype=np.float32)
+
+
+def _walk(info: dict, path: str = ""):
+    """(path, key, value) of every entry of a (nested) vector info dict."""
+    for key, value in info.items():
+        if isinstance(value, dict):
+            yield from _walk(value, f"{path}{key}.")
+        else:
+            yield path, key, value
+
+
+def _assert_numeric_info(info: dict, n: int) -> None:
+    for path, key, value in _walk(info):
+        where = path + key
+        assert isinstance(value, np.ndarray), (where, type(value))
+        assert value.shape[:1] == (n,), (where, value.shape)
+        if key == "final_obs":  # Gymnasium's own SyncVectorEnv convention: an object array
+            assert value.dtype == object
+            continue
+        assert value.dtype.kind in "biuf", (where, value.dtype)
+        if key.startswith("_"):
+            assert value.dtype == np.bool_ and value.shape == (n,), where
+        else:
+            parent = info
+            for part in path.split(".")[:-1]:
+                parent = parent[part]
+            assert "_" + key in parent, f"{where} has no mask"
+
+
+def _run(venv, steps: int, actions=LOSS_ACTIONS):
+    """Reset, then step, yielding every info (and the step results)."""
+    _obs, info = venv.reset(seed=0, options=LOSS_OPTS)
+    yield None, info
+    for _ in range(steps):
+        out = venv.step(actions)
+        yield out, out[4]
+
+
+# -- 1. numeric info: array-converting wrappers --------------------------------------------------
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_every_vector_info_value_is_a_numeric_array(mode):
+    venv = TwinOtterPitchVectorEnv(N, scenario="nominal", autoreset_mode=mode)
+    final_loss, losses, scenario_at_step = {}, set(), False
+    for k, (_out, info) in enumerate(_run(venv, 65)):
+        _assert_numeric_info(info, N)
+        assert info["loss_of_control"].dtype == np.int64 and info["n_faults_active"].dtype == np.int64
+        assert info["faults"].shape == (N, 4, len(FAULT_COLUMNS))
+        losses |= {LOSS_REASONS[c] for c in info["loss_of_control"]}
+        if "final_info" in info:
+            assert mode is AutoresetMode.SAME_STEP
+            for i in np.flatnonzero(info["_final_info"]):
+                final_loss[i] = LOSS_REASONS[info["final_info"]["loss_of_control"][i]]
+                assert info["final_info"]["n_faults_active"][i] == 2  # the ended episode's, not the new one's
+                assert info["scenario"]["n_faults"][i] == len(venv.episodes[i].faults)  # the new one's
+        scenario_at_step |= k > 0 and "scenario" in info
+    assert scenario_at_step
+    if mode is AutoresetMode.SAME_STEP:
+        assert final_loss == {0: None, 1: "pitch angle beyond the credible range", 2: None}
+    else:
+        assert losses == {None, "pitch angle beyond the credible range"}
+
+
+def test_final_obs_is_an_object_array_like_sync_vector_env():
+    kw = {"scenario": "nominal"}
+    native = TwinOtterPitchVectorEnv(2, autoreset_mode=AutoresetMode.SAME_STEP, **kw)
+    sync = gym.make_vec(ENV_ID, 2, vectorization_mode="sync", vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP},
+                        **kw)  # fmt: skip
+    opts = {"duration_s": 0.05}
+    native.reset(seed=0, options=opts)
+    sync.reset(seed=0, options=dict(opts))
+    for _ in range(5):
+        i1, i2 = native.step(np.zeros((2, 2)))[4], sync.step(np.zeros((2, 2)))[4]
+    assert i1["final_obs"].dtype == i2["final_obs"].dtype == object
+    assert_array_equal(i1["_final_obs"], i2["_final_obs"])
+    for i in range(2):
+        assert_array_equal(i1["final_obs"][i], i2["final_obs"][i])
+    sync.close()
+
+
+def test_every_vector_info_array_converts_to_torch():
+    torch = pytest.importorskip("torch")
+    venv = TwinOtterPitchVectorEnv(N, scenario="nominal")
+    for _out, info in _run(venv, 65):
+        for path, key, value in _walk(info):
+            t = torch.from_dlpack(value)  # strided views too
+            assert tuple(t.shape) == value.shape, path + key
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_numpy_to_torch_wrapper_on_the_vector_env(mode):
+    torch = pytest.importorskip("torch")
+    pytest.importorskip("array_api_compat", reason="gymnasium's NumpyToTorch needs array-api-compat (gymnasium[torch])")
+    from gymnasium.wrappers.vector import NumpyToTorch
+
+    env = NumpyToTorch(TwinOtterPitchVectorEnv(N, scenario="compound", autoreset_mode=mode))
+    obs, info = env.reset(seed=0)
+    assert isinstance(obs, torch.Tensor) and obs.shape == (N, 13)
+    assert isinstance(info["scenario"]["initial_error_deg"], torch.Tensor)
+    # NumpyToTorch turns reset options into numpy arrays (and cannot convert strings): the
+    # options that make episodes end go to the env itself
+    env.unwrapped.reset(seed=0, options=LOSS_OPTS)
+    # SAME_STEP: stop before an episode ends (final_obs is an object array, as in SyncVectorEnv,
+    # which NumpyToTorch cannot convert for Gymnasium's own envs either)
+    steps = 65 if mode is AutoresetMode.NEXT_STEP else 45
+    ended = autoresets = 0
+    for _ in range(steps):
+        obs, reward, term, trunc, info = env.step(torch.as_tensor(LOSS_ACTIONS))
+        assert isinstance(obs, torch.Tensor) and isinstance(reward, torch.Tensor)
+        assert isinstance(info["loss_of_control"], torch.Tensor) and isinstance(info["faults"], torch.Tensor)
+        ended += int(term.sum() + trunc.sum())
+        if "scenario" in info:
+            assert isinstance(info["scenario"]["n_faults"], torch.Tensor)
+            autoresets += int(info["_scenario"].sum())
+    assert ended == autoresets == (N if mode is AutoresetMode.NEXT_STEP else 0)
+    env.close()
+
+
+def test_numeric_info_decodes_to_the_single_env_forms():
+    """LOSS_REASONS, the packed faults and describe(i) give back what the single env reports."""
+    native = TwinOtterPitchVectorEnv(N, scenario="compound")
+    sync = gym.make_vec(ENV_ID, N, vectorization_mode="sync", scenario="compound")
+    r1, r2 = native.reset(seed=4, options=LOSS_OPTS), sync.reset(seed=4, options=dict(LOSS_OPTS))
+    for i in range(N):
+        single = sync.envs[i].unwrapped.episode.describe()
+        assert native.describe(i) == native.episodes[i].describe() == single
+        assert r2[1]["scenario"]["scenario"][i] == single["scenario"]
+        sc = r1[1]["scenario"]
+        assert sc["initial_error_deg"][i] == single["initial_error_deg"]
+        assert sc["theta_trim_deg"][i] == single["theta_trim_deg"]
+        assert sc["n_faults"][i] == len(single["faults"])
+    kind_name = {code: name for name, code in KIND_CODE.items()}
+    ends = 0
+    for _ in range(62):
+        i1, i2 = native.step(LOSS_ACTIONS)[4], sync.step(LOSS_ACTIONS)[4]
+        assert [LOSS_REASONS[c] for c in i1["loss_of_control"]] == list(i2["loss_of_control"])
+        assert i1["n_faults_active"].tolist() == [len(f) for f in i2["faults"]]
+        for i in range(N):
+            assert native.active_faults(i) == i2["faults"][i]
+            n_active = i1["n_faults_active"][i]
+            for row, d in zip(i1["faults"][i], i2["faults"][i]):
+                cols = dict(zip(FAULT_COLUMNS, row))
+                got = (int(cols["segment"]), kind_name[int(cols["kind"])], cols["onset_s"])
+                assert got == (d["segment"], d["kind"], d["onset_s"])
+                if d["kind"] == "loe":
+                    assert (cols["health"], cols["ramp_s"]) == (d["health"], d.get("ramp_s", 0.0))
+                if d["kind"] == "stuck":
+                    angle = None if np.isnan(cols["angle_deg"]) else cols["angle_deg"]
+                    assert angle == d["angle_deg"]
+            assert not i1["faults"][i, n_active:].any()  # unused rows are zero
+        ends += int(i1["loss_of_control"].astype(bool).sum())
+    assert ends == 1
+    with pytest.raises(ValueError, match="index"):
+        native.describe(N)
+    sync.close()
+
+
+class _FixedActions:
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return LOSS_ACTIONS[: len(obs)], None
+
+
+def test_evaluate_reports_the_loss_reason_as_text():
+    from otter_gym.evaluation import evaluate
+
+    res = evaluate(_FixedActions(), "nominal", episodes=N, num_envs=N, options=LOSS_OPTS, progress=False)
+    assert [r["loss_reason"] for r in res] == [None, "pitch angle beyond the credible range", None]
+    assert [r["loss_of_control"] for r in res] == [0.0, 1.0, 0.0]
+
+
+# -- 2. SyncVectorEnv semantics --------------------------------------------------------------------
+
+
+def test_np_random_seed_like_sync_vector_env():
+    native = gym.make_vec(ENV_ID, N, vectorization_mode="vector_entry_point", scenario="nominal")
+    sync = gym.make_vec(ENV_ID, N, vectorization_mode="sync", scenario="nominal")
+    fresh = native.unwrapped.np_random_seed
+    assert isinstance(fresh, tuple) and len(fresh) == N and all(isinstance(s, int) for s in fresh)
+    for env in (native, sync):
+        env.reset(seed=11)
+    assert native.np_random_seed == sync.np_random_seed == (11, 12, 13)
+    for env in (native, sync):
+        env.reset()  # no seed: the generators and their seeds are kept
+    assert native.np_random_seed == sync.np_random_seed == (11, 12, 13)
+    mask = np.array([False, True, False])
+    for env in (native, sync):
+        env.reset(seed=[None, 7, 99], options={"reset_mask": mask.copy()})  # unmasked seeds are ignored
+    assert native.np_random_seed == sync.np_random_seed == (11, 7, 13)
+    for env in (native, sync):
+        env.reset(seed=[5, None, 6])
+    assert native.np_random_seed == sync.np_random_seed == (5, 7, 6)
+    assert all(isinstance(g, np.random.Generator) for g in native.unwrapped.np_random)
+    sync.close()
+
+
+def test_all_false_reset_mask_is_refused_like_sync_vector_env():
+    native = TwinOtterPitchVectorEnv(N, scenario="nominal")
+    sync = gym.make_vec(ENV_ID, N, vectorization_mode="sync", scenario="nominal")
+    for env in (native, sync):
+        env.reset(seed=0)
+        env.step(np.zeros((N, 2)))
+        with pytest.raises(ValueError, match="at least one True"):
+            env.reset(options={"reset_mask": np.zeros(N, dtype=np.bool_)})
+    sync.close()
+
+
+# -- 3. spec JSON round trip with dataclass arguments ------------------------------------------------
+
+
+SCENARIO = Scenario(
+    name="custom", duration_s=5.0, initial_error_choices_deg=(-4.0, 3.0),
+    fixed_reference=ReferenceSpec("sine", 0.01, ((1.0 * DEG, 0.5, 0.3),)),
+    fixed_faults=(FaultSpec(0, "loe", 1.0, 0.6, ramp_s=0.5), FaultSpec(1, "stuck", 2.0, angle_rad=None)),
+    envelope=EnvelopeSpec(settle_s=6.0), turbulence=("light",), sensor_noise=True,
+)  # fmt: skip
+ROUND_TRIP_KWARGS = {
+    "params": {"params": dataclasses.replace(TwinOtterParams(), Cm4=-1.7, d=(0.55, 0.45))},
+    "actuator": {"actuator": ActuatorParams(rate_limit_rad_s=30.0 * DEG, servo_time_constant_s=0.03)},
+    "limits": {"limits": LossOfControlLimits(max_abs_pitch_deg=10.0), "scenario": "compound"},
+    "scenario": {"scenario": SCENARIO},
+    "mixture": {"scenario": Scenario(name="mix", mixture=(("loe", 0.5), ("stuck", 0.5)), duration_s=4.0)},
+}
+
+
+def _trajectory(env):
+    obs = [env.reset(seed=0)[0]]
+    for _ in range(10):
+        obs.append(env.step(np.zeros(2, dtype=np.float32))[0])
+    return np.array(obs)
+
+
+@pytest.mark.parametrize("kind", list(ROUND_TRIP_KWARGS))
+def test_spec_json_round_trip(kind):
+    env = gym.make(ENV_ID, **ROUND_TRIP_KWARGS[kind])
+    again = gym.make(EnvSpec.from_json(env.spec.to_json()))
+    assert_array_equal(_trajectory(env), _trajectory(again))
+    for attr in ("params", "actuator", "scenario"):
+        assert getattr(again.unwrapped, attr) == getattr(env.unwrapped, attr), attr
+    assert again.unwrapped.config.limits == env.unwrapped.config.limits
+    assert again.spec.to_json() == env.spec.to_json()
+
+
+def test_dict_arguments_build_the_same_vector_env():
+    kw = {"params": TwinOtterParams(Cm4=-1.7), "actuator": ActuatorParams(servo_time_constant_s=0.03),
+          "limits": LossOfControlLimits(max_abs_pitch_deg=30.0), "scenario": SCENARIO}  # fmt: skip
+    a = gym.make_vec(ENV_ID, 2, vectorization_mode="vector_entry_point", **kw)
+    b = TwinOtterPitchVectorEnv(2, **{k: dataclasses.asdict(v) for k, v in kw.items()})
+    assert_array_equal(a.reset(seed=1)[0], b.reset(seed=1)[0])
+    assert b.scenario == SCENARIO and b.params == kw["params"]
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"params": {"mass": 4000.0}}, r"unknown field.*mass.*TwinOtterParams"),
+    ({"actuator": {"rate_limit": 1.0}}, r"unknown field.*rate_limit.*ActuatorParams"),
+    ({"limits": {"max_pitch_deg": 30.0}}, r"unknown field.*max_pitch_deg.*LossOfControlLimits"),
+    ({"scenario": {"name": "x", "envelope": {"width": 1.0}}}, r"scenario\.envelope.*unknown field.*width"),
+    ({"scenario": {"name": "x", "fixed_faults": [{"segment": 0, "kind": "loe", "onset": 1.0}]}},
+     r"fixed_faults\[0\].*unknown field.*onset"),
+    ({"scenario": {"duration_s": 5.0}}, r"cannot build Scenario.*'name'"),
+    ({"scenario": {"name": "x", "theta_trim_deg": 1.0}}, r"scenario\.theta_trim_deg must be a list"),
+    ({"params": {"m": -1.0}}, r"TwinOtterParams\.m"),
+    ({"limits": 3}, r"limits must be a LossOfControlLimits"),
+    ({"params": "default"}, r"params must be a TwinOtterParams"),
+])  # fmt: skip
+def test_bad_dict_arguments_are_value_errors(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        TwinOtterPitchEnv(**kwargs)
