@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-__all__ = ["N_OBS", "OBSERVATION_NAMES", "OBS_HIGH", "OBS_LOW", "ObsIndex", "check_observation"]
+__all__ = ["MAX_TIME_S", "N_OBS", "OBSERVATION_NAMES", "OBS_HIGH", "OBS_LOW", "ObsIndex", "check_observation"]
 
 OBSERVATION_NAMES: tuple[str, ...] = (
     "airspeed_mps",
@@ -31,9 +31,12 @@ OBSERVATION_NAMES: tuple[str, ...] = (
 
 N_OBS = len(OBSERVATION_NAMES)
 
+MAX_TIME_S = 1e4
+"""Upper bound of the observation's time column: no episode may be longer (``max_duration_s``)."""
+
 OBS_LOW = np.array([0, -math.pi / 2, -math.pi, -20, -math.pi / 2, -10, -100, -2 * math.pi, -math.pi, 0, 0, -1, -1],
                    dtype=np.float32)  # fmt: skip
-OBS_HIGH = np.array([200, math.pi / 2, math.pi, 20, math.pi / 2, 10, 100, 2 * math.pi, 0, math.pi, 1e4, 1, 1],
+OBS_HIGH = np.array([200, math.pi / 2, math.pi, 20, math.pi / 2, 10, 100, 2 * math.pi, 0, math.pi, MAX_TIME_S, 1, 1],
                     dtype=np.float32)  # fmt: skip
 
 

@@ -568,6 +568,7 @@ def test_reset_options_that_are_not_a_dict_are_refused(options):
 
 def test_wrong_construction_types_are_value_errors():
     for kw, match in [({"scenario": ["paper"]}, "scenario"), ({"max_duration_s": "5"}, "max_duration_s"),
+                      ({"max_duration_s": 2e4}, r"max_duration_s \[s\] must be in \(0, 10000\]"),
                       ({"reward_weights": 3}, "reward_weights"), ({"dt": "0.01"}, "dt")]:  # fmt: skip
         with pytest.raises(ValueError, match=match):
             TwinOtterPitchEnv(**kw)

@@ -13,6 +13,7 @@ import numpy as np
 
 from ..disturbances import TURBULENCE_LEVELS, dryden_filter
 from ..dynamics import ActuatorParams, TwinOtterParams
+from ..observation import MAX_TIME_S
 from ..scenarios import SUITES, EpisodeSpec, LossOfControlLimits, Scenario, apply_options, get_scenario
 from ..validation import check_real, check_real_array
 from . import kernel as K
@@ -110,7 +111,8 @@ class PlantConfig:
         self.reward_weights = (check_real("reward_weights[0] (violation factor)", w[0], 0.0, 1.0),
                                check_real("reward_weights[1] (chatter)", w[1], 0.0),
                                check_real("reward_weights[2] (loss of control)", w[2], 0.0))  # fmt: skip
-        self.max_duration_s = check_real("max_duration_s", max_duration_s, 0.0, low_open=True)
+        # the observation's time column ends at MAX_TIME_S: a longer episode would clip it silently
+        self.max_duration_s = check_real("max_duration_s [s]", max_duration_s, 0.0, MAX_TIME_S, low_open=True)
         if self.scenario.duration_s > self.max_duration_s:
             raise ValueError(
                 f"scenario duration {self.scenario.duration_s} s exceeds max_duration_s {self.max_duration_s}"
