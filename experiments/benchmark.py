@@ -5,11 +5,16 @@ Read top to bottom:
 1. :class:`BenchmarkConfig` says what runs (policies, suites, episodes, the published seeds).
 2. :func:`plan_jobs` cuts the work into independent jobs: (policy, suite, block of episodes).
 3. :func:`run_job` scores one job through the batched vector env and writes its per-episode
-   metrics atomically (temporary file, then rename) under ``<out>/jobs/``; a job whose file
-   exists with the same configuration is not run again, so an interrupted benchmark resumes
-   where it stopped and never leaves a half-written file.
+   metrics atomically (temporary file, then rename) under ``<out>/jobs/``, with a checksum of
+   the results and the job's fingerprint (configuration, code version of ``otter_gym`` and
+   ``baselines``, a learned policy's model files).  A job whose file passes :func:`check_job`
+   is not run again, so an interrupted benchmark resumes where it stopped and never leaves a
+   half-written file; a file that fails (edited, corrupted, from other code or another model)
+   is recomputed with a :class:`StaleJobWarning` naming it.
 4. :func:`run_jobs` executes the missing jobs on local processes (``--workers``) or on a Ray
-   cluster (``--backend ray``).
+   cluster (``--backend ray``).  Local workers die with the benchmark (``PR_SET_PDEATHSIG`` on
+   Linux, a watch on the parent's pid elsewhere); SIGTERM stops the workers at once.  One
+   benchmark at a time per ``--out``: :func:`out_lock`.
 5. :func:`aggregate` builds the tables (mean and 95 % confidence interval per policy × suite,
    and each policy's paired difference from ``ppc-ftc`` on the same episodes; markdown, CSV
    and the raw per-episode JSON) and :func:`make_plots` the figures.
@@ -28,12 +33,17 @@ disjoint from the seeds used for training and validation of the learned policies
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
 import json
 import math
 import os
+import signal
+import sys
+import threading
 import time
-from collections.abc import Iterable
+import warnings
+from collections.abc import Iterable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -41,14 +51,25 @@ import numpy as np
 
 from otter_gym.scoring import (
     BINARY_METRICS,
+    METRICS,
     N_BOOT,
+    UNIT_INTERVAL_METRICS,
     confidence_interval,
     hierarchical_bootstrap,
     metric_bounds,
     paired_difference,
 )
 
-from .common import atomic_write_json, atomic_write_text, csv_text, markdown_table, provenance, symlog_error_axis
+from .common import (
+    atomic_write_json,
+    atomic_write_text,
+    canonical_json,
+    check_out_folder,
+    csv_text,
+    markdown_table,
+    provenance,
+    symlog_error_axis,
+)
 
 DEG = math.pi / 180.0
 
@@ -122,8 +143,70 @@ class Job:
         return f"{self.policy}/{self.suite}/seed{self.first_seed}_n{self.episodes}{opt}"
 
     def fingerprint(self, cfg: BenchmarkConfig) -> str:
-        blob = json.dumps([asdict(self), cfg.version], sort_keys=True)
+        """What the cached result depends on: the job, ``cfg.version``, the code
+        (:func:`code_version`) and a learned policy's model files (:func:`model_version`)."""
+        blob = json.dumps([asdict(self), cfg.version, code_version(), model_version(self.policy)], sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def _code_roots() -> list[Path]:
+    import baselines
+    import otter_gym
+
+    return [Path(otter_gym.__file__).resolve().parent, Path(baselines.__file__).resolve().parent]
+
+
+_CODE_VERSION: str | None = None
+
+
+def code_version() -> str:
+    """The package version and a hash of every ``*.py`` under ``otter_gym/`` and ``baselines/``
+    (computed once per process): a cached job from other code is not reused."""
+    global _CODE_VERSION
+    if _CODE_VERSION is None:
+        import otter_gym
+
+        h = hashlib.sha256(otter_gym.__version__.encode())
+        for root in _code_roots():
+            for path in sorted(root.rglob("*.py")):
+                h.update(f"\0{root.name}/{path.relative_to(root).as_posix()}\0".encode())
+                h.update(path.read_bytes())
+        _CODE_VERSION = f"{otter_gym.__version__}+{h.hexdigest()[:16]}"
+    return _CODE_VERSION
+
+
+_MODEL_HASHES: dict[tuple, str] = {}
+
+
+def model_version(spec: str) -> str | None:
+    """A hash of the model files a learned policy (``ppo@1``) loads; None for the others.
+
+    Cached on the files' sizes and modification times, so a retrained model changes it."""
+    import baselines
+
+    name, _, seed = spec.partition("@")
+    algo = getattr(baselines.resolve(name), "algo", None)
+    if algo is None:
+        return None
+    from baselines.learned import POLICY_FILES, model_dir
+
+    folder = model_dir(algo, int(seed) if seed else 0)
+    files = [folder / f for f in POLICY_FILES]
+    stamp = tuple((str(f), st.st_size, st.st_mtime_ns) if (st := _stat(f)) else (str(f), None) for f in files)
+    if stamp not in _MODEL_HASHES:
+        h = hashlib.sha256()
+        for f in files:
+            h.update(f"\0{f.name}\0".encode())
+            h.update(f.read_bytes() if f.is_file() else b"<missing>")
+        _MODEL_HASHES[stamp] = h.hexdigest()[:16]
+    return _MODEL_HASHES[stamp]
+
+
+def _stat(path: Path):
+    try:
+        return path.stat()
+    except OSError:
+        return None
 
 
 def policy_variants(name: str) -> list[str]:
@@ -182,16 +265,118 @@ def job_path(cfg: BenchmarkConfig, job: Job) -> Path:
     return Path(cfg.out) / "jobs" / f"{job.key}.json"
 
 
-def load_job(cfg: BenchmarkConfig, job: Job) -> list[dict] | None:
-    """The cached results of ``job``, or None if missing, unreadable or from another config."""
+JOB_FILE_KEYS = ("job", "fingerprint", "checksum", "results")
+"""What a job file holds (and ``seconds``, the time it took)."""
+FINITE_METRICS = ("success", "loss_of_control", "violation_fraction", "saturation_fraction", "worst_margin",
+                  "iae_deg_s", "rmse_deg", "duration_s")  # fmt: skip
+"""Metrics that are finite in every episode (the state is never non-finite, see the kernel); the
+others may be infinite (``first_violation_s``: none) or NaN (``post_fault_peak_deg``: no fault)."""
+
+
+class StaleJobWarning(UserWarning):
+    """A cached job file was not used (it fails :func:`check_job`) and is recomputed."""
+
+
+def results_checksum(results: list[dict]) -> str:
+    """sha256 of the canonical JSON of a job's results (:func:`~experiments.common.canonical_json`)."""
+    return hashlib.sha256(canonical_json(results).encode()).hexdigest()
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def check_results(job: Job, results) -> str | None:
+    """Why ``results`` are not a valid result of ``job`` (None if they are): one dict per episode
+    with every metric of :data:`~otter_gym.scoring.METRICS` (finite where
+    :data:`FINITE_METRICS` says, 0/1 rates, shares in [0, 1]), the job's reset options, and the
+    seeds of the job's block, each once."""
+    if not isinstance(results, list):
+        return f"its results are a JSON {type(results).__name__}, not a list of episodes"
+    if len(results) != job.episodes:
+        return f"it holds {len(results)} episodes, the job has {job.episodes}"
+    for k, r in enumerate(results):
+        if not isinstance(r, dict):
+            return f"episode {k} is a JSON {type(r).__name__}, not an object"
+        missing = [m for m in (*METRICS, "seed", *(o for o, _ in job.options)) if m not in r]
+        if missing:
+            return f"episode {k} lacks {missing}"
+        for m in METRICS:
+            v = r[m]
+            if not _is_number(v):
+                return f"episode {k}: {m} is {v!r}, not a number"
+            if m in FINITE_METRICS and not math.isfinite(v):
+                return f"episode {k}: {m} is {v!r}, must be finite"
+            if m in BINARY_METRICS and v not in (0, 1):
+                return f"episode {k}: {m} is {v!r}, must be 0 or 1"
+            if m in UNIT_INTERVAL_METRICS and not 0.0 <= v <= 1.0:
+                return f"episode {k}: {m} is {v!r}, must be in [0, 1]"
+        for o, value in job.options:
+            if r[o] != value:
+                return f"episode {k}: {o} is {r[o]!r}, the job's is {value!r}"
+    seeds = [r["seed"] for r in results]
+    if not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
+        return "an episode seed is not an integer"
+    expected = list(range(job.first_seed, job.first_seed + job.episodes))
+    if len(set(seeds)) != len(seeds):
+        return f"episode seeds repeat: {sorted(s for s in set(seeds) if seeds.count(s) > 1)}"
+    if sorted(seeds) != expected:
+        return f"its seeds are not the job's block {job.first_seed}..{expected[-1]}"
+    return None
+
+
+def check_job(cfg: BenchmarkConfig, job: Job, data) -> str | None:
+    """Why the parsed job file ``data`` must not be used for ``job`` (None if it can): not an
+    object with :data:`JOB_FILE_KEYS`, another job, another fingerprint (configuration, code,
+    model), results that do not match their checksum, or results that fail :func:`check_results`."""
+    if not isinstance(data, dict):
+        return f"it is a JSON {type(data).__name__}, not an object"
+    missing = [k for k in JOB_FILE_KEYS if k not in data]
+    if missing:
+        return f"it lacks {missing} (written by an older version?)"
+    if data["job"] != json.loads(canonical_json(asdict(job))):
+        return f"it is for another job: {data['job']!r}"
+    expected = job.fingerprint(cfg)
+    if data["fingerprint"] != expected:
+        return (f"it was computed with another configuration, code version or model (fingerprint "
+                f"{data['fingerprint']!r}, now {expected!r})")  # fmt: skip
+    if data["checksum"] != results_checksum(data["results"]):
+        return "its results do not match their checksum (edited or corrupted)"
+    return check_results(job, data["results"])
+
+
+def _read_job(cfg: BenchmarkConfig, job: Job) -> tuple[list[dict] | None, str | None]:
+    """``(results, None)``, or ``(None, why)`` when the file is missing (``why`` None) or fails."""
     path = job_path(cfg, job)
     try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
-    if data.get("fingerprint") != job.fingerprint(cfg):
-        return None
-    return data["results"]
+        text = path.read_text()
+    except FileNotFoundError:
+        return None, None
+    except (OSError, UnicodeDecodeError) as exc:
+        return None, f"unreadable ({exc})"
+    try:
+        data = json.loads(text)
+    except ValueError as exc:
+        return None, f"not valid JSON ({exc})"
+    why = check_job(cfg, job, data)
+    return (None, why) if why else (data["results"], None)
+
+
+def load_job(cfg: BenchmarkConfig, job: Job, warn: bool = False) -> list[dict] | None:
+    """The cached results of ``job``, or None if its file is missing or fails :func:`check_job`
+    (with ``warn``, a :class:`StaleJobWarning` naming the file and why)."""
+    results, why = _read_job(cfg, job)
+    if why and warn:
+        warnings.warn(f"{job_path(cfg, job)}: {why}; recomputing it", StaleJobWarning, stacklevel=2)
+    return results
+
+
+def write_job(cfg: BenchmarkConfig, job: Job, results: list[dict], seconds: float | None = None) -> Path:
+    """Write ``job``'s results atomically with its fingerprint and their checksum."""
+    results = json.loads(canonical_json(results))  # what reading the file back gives
+    return atomic_write_json(job_path(cfg, job), {
+        "job": asdict(job), "fingerprint": job.fingerprint(cfg), "seconds": seconds,
+        "checksum": results_checksum(results), "results": results})  # fmt: skip
 
 
 def run_job(job: Job, cfg: BenchmarkConfig) -> str:
@@ -203,10 +388,10 @@ def run_job(job: Job, cfg: BenchmarkConfig) -> str:
                        num_envs=job.episodes, options=dict(job.options) or None, progress=False)  # fmt: skip
     for r in results:
         r.update(dict(job.options))
-    path = atomic_write_json(job_path(cfg, job), {
-        "job": asdict(job), "fingerprint": job.fingerprint(cfg), "seconds": time.perf_counter() - t0,
-        "results": results})  # fmt: skip
-    return str(path)
+    why = check_results(job, json.loads(canonical_json(results)))
+    if why:  # it would never be accepted from the cache: a scoring bug, say so now
+        raise RuntimeError(f"job {job.key}: the computed results fail the job-file check: {why}")
+    return str(write_job(cfg, job, results, time.perf_counter() - t0))
 
 
 WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
@@ -214,15 +399,158 @@ WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS
 and numba thread pools spin-wait on each other's cores ran a one-episode job 30× slower.)"""
 
 
-def _worker_init() -> None:
+PARENT_POLL_S = 0.5
+"""How often a worker checks that the benchmark that started it is still alive."""
+
+
+def _worker_init(parent_pid: int | None = None) -> None:
+    """Set up a worker: one thread, and death with ``parent_pid`` (:func:`die_with_parent`)."""
     os.environ.update(WORKER_ENV)
+    if parent_pid is not None:
+        die_with_parent(parent_pid)
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """End this process when ``parent_pid`` (its parent) ends, even by SIGKILL.
+
+    On Linux the kernel sends SIGTERM (``prctl(PR_SET_PDEATHSIG)``); everywhere a daemon thread
+    polls ``os.getppid()`` (a child whose parent died is adopted by another process).  A parent
+    that died before this ran is caught by the first check.
+    """
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
+        except (OSError, AttributeError):  # no prctl: the watch below still works
+            pass
+    if os.getppid() != parent_pid:
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(PARENT_POLL_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="otter-gym-parent-watch", daemon=True).start()
+
+
+class Terminated(SystemExit):
+    """Raised in the benchmark's main thread on SIGTERM: the workers are stopped, then it exits 128 + 15."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated(128 + signum)
+
+
+def _stop_workers(pool) -> None:
+    """Cancel the queued jobs and end the running ones now (they are recomputed on the next run)."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())  # shutdown() forgets them
+    manager = getattr(pool, "_executor_manager_thread", None)
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    for p in procs:
+        p.join(5.0)
+        if p.is_alive():
+            p.kill()
+            p.join(1.0)
+    if manager is not None:
+        manager.join(5.0)  # it sees the workers gone and closes the queues
+
+
+def _run_pool(cfg: BenchmarkConfig, todo: list[Job], bar) -> None:
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    ctx = mp.get_context("spawn")  # fresh interpreters: NUMBA_NUM_THREADS takes effect
+    in_main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _on_sigterm) if in_main else None
+    try:
+        pool = ProcessPoolExecutor(cfg.workers, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),))
+        futures = []
+        try:
+            futures = [pool.submit(run_job, j, cfg) for j in todo]
+            for f in as_completed(futures):
+                f.result()
+                bar.update(1)
+        except Exception:  # a job failed: the others still running finish and are kept
+            for f in futures:
+                f.cancel()
+            pool.shutdown(wait=True)
+            raise
+        except BaseException as exc:  # Ctrl-C, SIGTERM: stop now
+            _stop_workers(pool)
+            if isinstance(exc, Terminated):
+                print(f"\notter-gym benchmark: terminated (SIGTERM); workers stopped; finished jobs are kept in "
+                      f"{Path(cfg.out) / 'jobs'}", file=sys.stderr)  # fmt: skip
+            raise
+        pool.shutdown(wait=True)
+    finally:
+        if in_main:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
+
+
+LOCK_NAME = ".benchmark.lock"
+"""The lock file in ``--out`` held while a benchmark runs there (:func:`out_lock`)."""
+_HELD_LOCKS: dict[str, int] = {}
+
+
+@contextlib.contextmanager
+def out_lock(out: str | Path) -> Iterator[None]:
+    """Hold ``<out>/.benchmark.lock`` (``fcntl.flock``, not blocking) while the block runs;
+    ``ValueError`` if another benchmark holds it.  Re-entrant within a process; the kernel
+    releases it when the process ends, however it ends.  (No locking where ``fcntl`` is missing.)"""
+    path = Path(out) / LOCK_NAME
+    path.parent.mkdir(parents=True, exist_ok=True)
+    key = str(path.resolve())
+    if key in _HELD_LOCKS:
+        _HELD_LOCKS[key] += 1
+        try:
+            yield
+        finally:
+            _HELD_LOCKS[key] -= 1
+        return
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.read(fd, 64).decode(errors="replace").strip()
+            raise ValueError(f"another benchmark is running on {out} (it holds {path}"
+                             + (f", pid {holder}" if holder else "")
+                             + "); wait for it to finish or give another --out") from None  # fmt: skip
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        _HELD_LOCKS[key] = 1
+        try:
+            yield
+        finally:
+            del _HELD_LOCKS[key]
+            os.ftruncate(fd, 0)
+            fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)
 
 
 def run_jobs(cfg: BenchmarkConfig, jobs: list[Job], progress: bool = True) -> list[Job]:
-    """Run the jobs whose cached result is missing; returns the jobs that were run."""
+    """Run the jobs whose cached result is missing or fails :func:`check_job` (warning which);
+    returns the jobs that were run.  Holds :func:`out_lock` on ``cfg.out`` meanwhile."""
+    with out_lock(cfg.out):
+        return _run_jobs(cfg, jobs, progress)
+
+
+def _run_jobs(cfg: BenchmarkConfig, jobs: list[Job], progress: bool) -> list[Job]:
     from tqdm.auto import tqdm
 
-    todo = [j for j in jobs if load_job(cfg, j) is None]
+    todo = [j for j in jobs if load_job(cfg, j, warn=True) is None]
     bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc="benchmark jobs", disable=not progress)
     if not todo:
         bar.close()
@@ -244,20 +572,7 @@ def run_jobs(cfg: BenchmarkConfig, jobs: list[Job], progress: bool = True) -> li
             run_job(j, cfg)
             bar.update(1)
     elif cfg.backend == "local":
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
-        ctx = mp.get_context("spawn")  # fresh interpreters: NUMBA_NUM_THREADS takes effect
-        with ProcessPoolExecutor(cfg.workers, mp_context=ctx, initializer=_worker_init) as pool:
-            futures = [pool.submit(run_job, j, cfg) for j in todo]
-            try:
-                for f in as_completed(futures):
-                    f.result()
-                    bar.update(1)
-            except BaseException:
-                for f in futures:
-                    f.cancel()
-                raise
+        _run_pool(cfg, todo, bar)
     else:
         raise ValueError(f"backend must be 'local' or 'ray', got {cfg.backend!r}")
     bar.close()
@@ -331,9 +646,10 @@ def aggregate(cfg: BenchmarkConfig, jobs: list[Job]) -> dict:
     """
     raw: dict[str, dict[str, list[dict]]] = {}
     for j in jobs:
-        res = load_job(cfg, j)
+        res, why = _read_job(cfg, j)
         if res is None:
-            raise RuntimeError(f"job {j.key} has no result; run the benchmark to completion first")
+            raise RuntimeError(f"job {j.key} has no usable result ({why or 'no file'}: {job_path(cfg, j)}); "
+                               "run the benchmark to completion first")  # fmt: skip
         name, _, seed = j.policy.partition("@")
         for r in res:
             r.setdefault("training_seed", int(seed) if seed else None)
@@ -653,10 +969,7 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"{flag} must be >= 1, got {value}")
     if args.quick and args.episodes is not None:
         raise ValueError("--quick runs 8 episodes per suite; give --quick or --episodes, not both")
-    if args.out is not None and not args.out.strip():
-        raise ValueError("--out must name a folder, got an empty string")
-    if args.out is not None and Path(args.out).exists() and not Path(args.out).is_dir():
-        raise ValueError(f"--out {args.out} exists and is not a folder")
+    check_out_folder(args.out)
     if args.readme is not None:
         check_readme(Path(args.readme))  # before any job runs, not after
     cfg = BenchmarkConfig(policies=policies, suites=tuple(args.suites),
@@ -667,6 +980,11 @@ def main(argv: list[str] | None = None) -> int:
         cfg.episodes, cfg.block = 8, 8
         cfg.policies = tuple(p for p in policies if not p.startswith("ppo")) if not args.policies else policies
         cfg.out = args.out or "results/benchmark-quick"
+    with out_lock(cfg.out):  # one benchmark at a time on a folder, until its tables and figures are written
+        return _run_and_report(cfg, argv, args.readme)
+
+
+def _run_and_report(cfg: BenchmarkConfig, argv: list[str] | None, readme: str | None) -> int:
     jobs = plan_jobs(cfg, cfg.policies)
     t0 = time.perf_counter()
     ran = run_jobs(cfg, jobs)
@@ -681,10 +999,10 @@ def main(argv: list[str] | None = None) -> int:
                                              "raw": agg["raw"]})  # fmt: skip
     headline = headline_tables(cfg, agg)
     print(header + headline + "\n\nAll metrics:\n\n" + md)
-    if args.readme:
+    if readme:
         full = f"<details><summary>All metrics, every policy and suite</summary>\n\n{md}\n\n</details>"
-        update_readme(Path(args.readme), header + headline + "\n\n" + full)
-        print(f"updated the benchmark table in {args.readme}")
+        update_readme(Path(readme), header + headline + "\n\n" + full)
+        print(f"updated the benchmark table in {readme}")
     print(f"\n{len(ran)} of {len(jobs)} jobs computed in {time.perf_counter() - t0:.1f} s (the rest from cache)")
     if cfg.plots:
         for p in make_plots(cfg, agg):

@@ -32,6 +32,28 @@ def atomic_write_json(path: str | Path, obj: Any) -> Path:
     return atomic_write_text(path, json.dumps(obj, indent=2, default=_json_default, allow_nan=True) + "\n")
 
 
+def canonical_json(obj: Any) -> str:
+    """``obj`` as compact JSON with sorted keys (NaN and infinities allowed): the text a checksum is taken of."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=_json_default, allow_nan=True)
+
+
+def check_out_folder(value: str | Path | None, flag: str = "--out") -> None:
+    """``ValueError`` unless ``value`` can be (or already is) a folder: not empty, not an existing
+    file, and no file in the way among its parents (checked before any work)."""
+    if value is None:
+        return
+    if not str(value).strip():
+        raise ValueError(f"{flag} must name a folder, got an empty string")
+    path = Path(value)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{flag} {value} exists and is not a folder")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ValueError(f"{flag} {value}: {parent} is a file, not a folder")
+            break
+
+
 def _json_default(o):
     import numpy as np
 

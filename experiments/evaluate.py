@@ -15,7 +15,7 @@ from otter_gym.evaluation import evaluate
 from otter_gym.scenarios import SUITES
 from otter_gym.scoring import summarize
 
-from .common import atomic_write_json, atomic_write_text, csv_text, markdown_table, provenance
+from .common import atomic_write_json, atomic_write_text, check_out_folder, csv_text, markdown_table, provenance
 
 SUITE_GROUPS = {
     "faults": ("loe", "stuck", "compound"),
@@ -132,10 +132,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=EvaluateConfig.out)
     args = ap.parse_args(argv)
     cfg = EvaluateConfig(args.policy, args.suite, args.episodes, args.seed, args.num_envs, args.out)
-    if cfg.episodes < 1:
-        raise ValueError(f"--episodes must be >= 1, got {cfg.episodes}")
+    for flag, value in (("--episodes", cfg.episodes), ("--num-envs", cfg.num_envs)):
+        if value < 1:
+            raise ValueError(f"{flag} must be >= 1, got {value}")
+    if cfg.seed < 0:
+        raise ValueError(f"--seed must be >= 0 (episode k uses seed + k), got {cfg.seed}")
+    check_out_folder(cfg.out)
     suites = resolve_suites(cfg.suite)
     make_policy, label = policy_factory(cfg.policy)  # unknown names and bad folders fail here, before any work
+    check_out_folder(Path(cfg.out) / label)
     rows, raw, analyses = [], {}, []
     for suite in suites:
         res = evaluate(make_policy, suite, cfg.episodes, cfg.seed, cfg.num_envs)

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import atomic_write_json, provenance
+from .common import atomic_write_json, check_out_folder, provenance
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "baselines" / "configs"
 VALIDATION_SEED = 500_000
@@ -68,17 +68,63 @@ class TrainConfig:
     """torch intra-op threads (1 is fastest for these small networks on 2 cores)."""
 
 
-def load_hyperparameters(cfg: TrainConfig) -> dict:
+REQUIRED_HYPERPARAMETERS = ("algo", "scenario", "n_envs", "n_timesteps", "policy", "n_steps", "batch_size",
+                            "n_epochs", "learning_rate", "gamma", "gae_lambda", "clip_range", "ent_coef", "vf_coef",
+                            "max_grad_norm", "normalize_obs", "normalize_reward")  # fmt: skip
+"""Keys every hyperparameter file needs (``ppo-residual`` also ``residual_scale``; ``policy_kwargs``
+is optional); ``n_envs`` and ``n_timesteps`` may come from ``--n-envs`` and ``--timesteps``."""
+
+
+def required_hyperparameters(algo: str) -> tuple[str, ...]:
+    return REQUIRED_HYPERPARAMETERS + (("residual_scale",) if algo == "ppo-residual" else ())
+
+
+def _read_yaml_mapping(path: Path, what: str) -> dict:
+    """The mapping in the YAML file ``path``; ``ValueError`` saying what is wrong (``what`` names it)."""
     import yaml
 
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ValueError(f"{what}: no such file") from None
+    except IsADirectoryError:
+        raise ValueError(f"{what} is a folder, not a YAML file") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{what} is not a text (YAML) file") from None
+    except OSError as exc:
+        raise ValueError(f"{what}: cannot read it ({exc.strerror or exc})") from None
+    try:
+        hp = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ValueError(f"{what} is not valid YAML: {problem}{where}") from None
+    if not isinstance(hp, dict):
+        got = "an empty file" if hp is None else f"a YAML {type(hp).__name__}"
+        raise ValueError(f"{what} must hold a mapping of hyperparameters (`key: value` lines), got {got}")
+    return hp
+
+
+def load_hyperparameters(cfg: TrainConfig) -> dict:
+    """The algorithm's hyperparameters (``--hyperparameters`` or ``baselines/configs/<algo>.yaml``)
+    with ``--timesteps`` and ``--n-envs`` applied; ``ValueError`` naming the file for a file that
+    cannot be read, is not a YAML mapping, lacks a required key or is for another algorithm."""
     path = Path(cfg.hyperparameters) if cfg.hyperparameters else CONFIG_DIR / f"{cfg.algo}.yaml"
-    hp = yaml.safe_load(path.read_text())
-    if hp.get("algo") != cfg.algo:
-        raise ValueError(f"{path} is for algo {hp.get('algo')!r}, not {cfg.algo!r}")
+    what = f"--hyperparameters {path}" if cfg.hyperparameters else str(path)
+    hp = _read_yaml_mapping(path, what)
     if cfg.timesteps is not None:
         hp["n_timesteps"] = int(cfg.timesteps)
     if cfg.n_envs is not None:
         hp["n_envs"] = int(cfg.n_envs)
+    required = required_hyperparameters(cfg.algo)
+    missing = [k for k in required if k not in hp]
+    if missing:
+        raise ValueError(f"{what} lacks the required key{'s' * (len(missing) > 1)} {', '.join(missing)}; "
+                         f"{cfg.algo} needs {', '.join(required)} (n_envs and n_timesteps may come from --n-envs "
+                         f"and --timesteps; see {CONFIG_DIR / (cfg.algo + '.yaml')})")  # fmt: skip
+    if hp["algo"] != cfg.algo:
+        raise ValueError(f"{what} is for algo {hp['algo']!r}, not {cfg.algo!r}")
     return hp
 
 
@@ -176,30 +222,60 @@ def _run_record(cfg: TrainConfig, hp: dict, timesteps: int, **extra) -> dict:
     return {"config": asdict(cfg), "hyperparameters": hp, "timesteps": int(timesteps), **extra, **provenance()}
 
 
-def latest_checkpoint(out: Path) -> tuple[Path, Path, int] | None:
-    """(model, vecnormalize, steps) of the newest checkpoint in ``out/checkpoints``."""
-    best = None
+def checkpoints(out: Path) -> list[tuple[Path, Path, int]]:
+    """(model, vecnormalize, steps) of every checkpoint in ``out/checkpoints``, oldest first."""
+    found = []
     for p in (out / "checkpoints").glob("model_*_steps.zip"):
         m = re.fullmatch(r"model_(\d+)_steps\.zip", p.name)
-        if m and (best is None or int(m.group(1)) > best[2]):
-            best = (p, out / "checkpoints" / f"model_vecnormalize_{m.group(1)}_steps.pkl", int(m.group(1)))
-    return best
+        if m:
+            found.append((p, out / "checkpoints" / f"model_vecnormalize_{m.group(1)}_steps.pkl", int(m.group(1))))
+    return sorted(found, key=lambda c: c[2])
+
+
+def latest_checkpoint(out: Path) -> tuple[Path, Path, int] | None:
+    """(model, vecnormalize, steps) of the newest checkpoint in ``out/checkpoints``."""
+    found = checkpoints(out)
+    return found[-1] if found else None
+
+
+def _bad_checkpoint(out: Path, ckpt: tuple[Path, Path, int], problem: str) -> ValueError:
+    model_path, vn_path, steps = ckpt
+    older = [c for c in checkpoints(out) if c[2] < steps]
+    then = f"resume from {older[-1][0].name}" if older else "start over (there is no older checkpoint)"
+    return ValueError(f"--resume: checkpoint {model_path} {problem} (a run killed while saving it?); delete it and "
+                      f"{vn_path.name} to {then}")  # fmt: skip
+
+
+def check_checkpoint(out: Path, ckpt: tuple[Path, Path, int]) -> None:
+    """``ValueError`` naming the file, and what to delete, when a checkpoint cannot be resumed from:
+    the model is not a complete zip file of SB3's, or its ``VecNormalize`` statistics are missing
+    or empty.  (Cheap: before torch is imported.)"""
+    import zipfile
+
+    model_path, vn_path, _ = ckpt
+    try:
+        with zipfile.ZipFile(model_path) as z:
+            if "data" not in z.namelist():
+                raise _bad_checkpoint(out, ckpt, "is a zip file but not an SB3 model (no 'data' member)")
+            broken = z.testzip()
+    except zipfile.BadZipFile as exc:
+        raise _bad_checkpoint(out, ckpt, f"is truncated or not a zip file ({exc})") from None
+    except OSError as exc:
+        raise _bad_checkpoint(out, ckpt, f"cannot be read ({exc.strerror or exc})") from None
+    if broken is not None:
+        raise _bad_checkpoint(out, ckpt, f"is corrupt (member {broken!r} fails its CRC check)")
+    if not vn_path.is_file() or vn_path.stat().st_size == 0:
+        raise _bad_checkpoint(out, ckpt, f"has no {'non-empty ' if vn_path.is_file() else ''}{vn_path.name} "
+                                         "beside it")  # fmt: skip
 
 
 def train(cfg: TrainConfig) -> Path:
     """Run (or resume) one training run; returns the run folder."""
-    import torch
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import VecNormalize
-
     if cfg.algo not in ALGOS:
         raise ValueError(f"algo must be one of {ALGOS}, got {cfg.algo!r}")
-    torch.set_num_threads(cfg.torch_threads)
+    check_out_folder(cfg.out)  # everything the arguments can get wrong is refused before torch is imported
     hp = load_hyperparameters(cfg)
     out = Path(cfg.out or f"runs/{cfg.algo}/seed{cfg.seed}")
-    out.mkdir(parents=True, exist_ok=True)
-    env = make_training_env(hp, cfg.seed, cfg.algo)
-    tb = str(out / "tb") if cfg.tensorboard else None
     ckpt = latest_checkpoint(out) if cfg.resume else None
     if cfg.resume and ckpt is None:
         raise ValueError(f"--resume: no checkpoint in {out / 'checkpoints'} to resume from; "
@@ -207,11 +283,32 @@ def train(cfg: TrainConfig) -> Path:
     if not cfg.resume and (out / "policy.pt").exists():
         raise ValueError(f"{out} already holds a finished run; choose another --out, or --resume to continue it")
     if ckpt is not None:
+        check_checkpoint(out, ckpt)
+
+    import pickle
+    import zipfile
+
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    torch.set_num_threads(cfg.torch_threads)
+    out.mkdir(parents=True, exist_ok=True)
+    env = make_training_env(hp, cfg.seed, cfg.algo)
+    tb = str(out / "tb") if cfg.tensorboard else None
+    if ckpt is not None:
         model_path, vn_path, _ = ckpt
         inner = _vecnormalize(env)
-        loaded = VecNormalize.load(str(vn_path), inner.venv)
+        try:
+            loaded = VecNormalize.load(str(vn_path), inner.venv)
+        except (EOFError, pickle.UnpicklingError) as exc:  # truncated or not a pickle
+            raise _bad_checkpoint(out, ckpt, f"has {vn_path.name} that cannot be loaded "
+                                             f"({type(exc).__name__}: {exc})") from exc  # fmt: skip
         inner.obs_rms, inner.ret_rms = loaded.obs_rms, loaded.ret_rms
-        model = PPO.load(model_path, env=env, device="cpu", tensorboard_log=tb)
+        try:
+            model = PPO.load(model_path, env=env, device="cpu", tensorboard_log=tb)
+        except (EOFError, pickle.UnpicklingError, zipfile.BadZipFile) as exc:  # (other errors: not the file's fault)
+            raise _bad_checkpoint(out, ckpt, f"cannot be loaded ({type(exc).__name__}: {exc})") from exc
         print(f"resuming from {model_path} at {model.num_timesteps} steps")
     else:
         kw = {k: hp[k] for k in ("n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "gae_lambda",
@@ -262,6 +359,8 @@ def main(argv: list[str] | None = None) -> int:
         v = getattr(args, name)
         if v is not None and v < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {v}")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {args.seed}")
     cfg = TrainConfig(algo=args.algo, timesteps=args.timesteps, seed=args.seed, n_envs=args.n_envs, out=args.out,
                       resume=args.resume, checkpoint_every=args.checkpoint_every, eval_every=args.eval_every,
                       eval_episodes=args.eval_episodes, hyperparameters=args.hyperparameters,

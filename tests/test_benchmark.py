@@ -1,24 +1,29 @@
-"""The benchmark runner: quick run end to end, cache and resume after a kill."""
+"""The benchmark runner: quick run end to end, cache and resume after a kill, the trust in the
+job cache (checksums, schema, fingerprints, the lock) and workers that die with the benchmark."""
 
 from __future__ import annotations
 
+import copy
+import fcntl
 import json
 import math
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from experiments import benchmark as B
-from experiments.common import atomic_write_json
+from experiments.common import canonical_json
 from otter_gym.scenarios import EnvelopeSpec
-from otter_gym.scoring import hierarchical_bootstrap
+from otter_gym.scoring import METRICS, hierarchical_bootstrap
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -64,12 +69,12 @@ def _fake_jobs(cfg: B.BenchmarkConfig, policies: dict[str, float], episodes: int
     for spec, offset in policies.items():
         job = B.Job(spec, "loe", B.TEST_SEEDS["loe"], episodes)
         always = offset < 1 or spec.startswith("ppo")  # the others fail episodes 0, 3, ...
-        res = [{m: 0.0 for m, _ in B.TABLE_METRICS} | {"seed": B.TEST_SEEDS["loe"] + k, "episode": k,
+        res = [{m: 0.0 for m in METRICS} | {"seed": B.TEST_SEEDS["loe"] + k, "episode": k,
                 "success": float(k % 3 != 0 or always), "iae_deg_s": k + offset + 0.1 * rng.random(),
                 "post_fault_peak_deg": math.nan if k == 0 else 0.5 * k + offset} for k in range(episodes)]  # fmt: skip
         if shuffle:
             res = res[::-1]
-        atomic_write_json(B.job_path(cfg, job), {"job": {}, "fingerprint": job.fingerprint(cfg), "results": res})
+        B.write_job(cfg, job, res)
         jobs.append(job)
     return jobs
 
@@ -153,8 +158,10 @@ def test_cache_reruns_only_missing_jobs(tmp_path):
     assert len(B.run_jobs(cfg, jobs, progress=False)) == len(jobs)
     assert B.run_jobs(cfg, jobs, progress=False) == []
     B.job_path(cfg, jobs[3]).unlink()
-    B.job_path(cfg, jobs[-1]).write_text("{ half a file")  # a corrupt file counts as missing
-    assert B.run_jobs(cfg, jobs, progress=False) == [jobs[3], jobs[-1]]
+    B.job_path(cfg, jobs[-1]).write_text("{ half a file")  # a corrupt file counts as missing, with a warning
+    with pytest.warns(B.StaleJobWarning, match="not valid JSON") as caught:
+        assert B.run_jobs(cfg, jobs, progress=False) == [jobs[3], jobs[-1]]
+    assert [str(B.job_path(cfg, jobs[-1])) in str(w.message) for w in caught] == [True]
     # results do not depend on how the episodes were cut into jobs
     agg = B.aggregate(cfg, jobs)
     cfg2 = _cfg(tmp_path / "other", block=4)
@@ -240,3 +247,254 @@ def test_bad_benchmark_arguments_are_refused_before_any_job_runs(tmp_path, argv,
     with pytest.raises(ValueError, match=match):
         main([*argv, "--no-plots"] + ([] if "--out" in argv else ["--out", str(tmp_path / "b")]))
     assert not (tmp_path / "b" / "jobs").exists()
+
+
+# --------------------------------------------------------------------------------------------
+# the job cache is trusted only when it should be
+# --------------------------------------------------------------------------------------------
+
+_EVALUATED: dict = {}
+
+
+@pytest.fixture
+def memo_evaluate(monkeypatch):
+    """The real ``evaluate``, run once per job for the whole module (recomputing a job gives the
+    same numbers in a fraction of the time); the list records every call."""
+    import otter_gym.evaluation as E
+
+    real, calls = E.evaluate, []
+
+    def evaluate(make_policy, suite, episodes, seed, **kw):
+        key = (suite, episodes, seed, repr(kw.get("options")))
+        calls.append(key)
+        if key not in _EVALUATED:
+            _EVALUATED[key] = real(make_policy, suite, episodes, seed, **kw)
+        return copy.deepcopy(_EVALUATED[key])
+
+    monkeypatch.setattr(E, "evaluate", evaluate)
+    return calls
+
+
+def _edit(path: Path, change, resign: bool = False) -> None:
+    """Apply ``change`` to a job file's parsed JSON; with ``resign``, also recompute the checksum
+    (as a careless writer would), so only the schema check can catch it."""
+    data = json.loads(path.read_text())
+    data = change(data) or data
+    if resign and isinstance(data, dict):
+        data["checksum"] = B.results_checksum(json.loads(canonical_json(data["results"])))
+    path.write_text(json.dumps(data))
+
+
+def _set(metric, value):
+    def change(data):
+        data["results"][1][metric] = value
+
+    return change
+
+
+def _scale_iae(data):
+    data["results"][0]["iae_deg_s"] *= 1000
+
+
+def _flip_success(data):
+    data["results"][0]["success"] = 1.0 - data["results"][0]["success"]
+
+
+def _duplicate_episode(data):
+    data["results"][1] = copy.deepcopy(data["results"][0])
+
+
+def _drop_metric(data):
+    del data["results"][1]["worst_margin"]
+
+
+def _drop_checksum(data):
+    del data["checksum"]
+
+
+def _results_as_dict(data):
+    data["results"] = {"0": data["results"][0]}
+
+
+TAMPERING = {  # name: (change, resign, what the warning says)
+    "flipped success": (_flip_success, False, "checksum"),
+    "IAE x1000": (_scale_iae, False, "checksum"),
+    "NaN IAE, re-signed": (_set("iae_deg_s", math.nan), True, "iae_deg_s is nan, must be finite"),
+    "success 0.5, re-signed": (_set("success", 0.5), True, "must be 0 or 1"),
+    "duplicated episode, re-signed": (_duplicate_episode, True, "seeds repeat"),
+    "missing metric, re-signed": (_drop_metric, True, "episode 1 lacks ['worst_margin']"),
+    "a JSON list": (lambda d: [d], False, "JSON list, not an object"),
+    "results a dict": (_results_as_dict, True, "JSON dict, not a list"),
+    "a JSON number": (lambda d: 3, False, "JSON int, not an object"),
+    "no checksum": (_drop_checksum, False, "lacks ['checksum']"),
+}
+
+
+@pytest.mark.parametrize("case", list(TAMPERING))
+def test_a_tampered_job_file_is_recomputed_with_a_warning_and_the_numbers_are_right(tmp_path, memo_evaluate, case):
+    change, resign, says = TAMPERING[case]
+    cfg = _cfg(tmp_path, suites=("loe",), episodes=2, block=2)
+    jobs = B.plan_jobs(cfg, cfg.policies)
+    assert B.run_jobs(cfg, jobs, progress=False) == jobs
+    right = B.aggregate(cfg, jobs)["summary"]["pid"]["loe"]
+    path = B.job_path(cfg, jobs[0])
+    good = path.read_text()
+    _edit(path, change, resign)
+    assert B.load_job(cfg, jobs[0]) is None  # never used, never a crash
+    with pytest.raises(RuntimeError, match="no usable result"):
+        B.aggregate(cfg, jobs)
+    calls = len(memo_evaluate)
+    with pytest.warns(B.StaleJobWarning) as caught:
+        assert B.run_jobs(cfg, jobs, progress=False) == jobs
+    assert len(memo_evaluate) == calls + 1
+    [w] = caught
+    assert str(path) in str(w.message) and says in str(w.message) and "recomputing" in str(w.message)
+    assert canonical_json(B.load_job(cfg, jobs[0])) == canonical_json(json.loads(good)["results"])
+    assert canonical_json(B.aggregate(cfg, jobs)["summary"]["pid"]["loe"]) == canonical_json(right)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert B.run_jobs(cfg, jobs, progress=False) == []  # and trusted again
+
+
+def test_a_changed_code_version_or_model_invalidates_the_cache(tmp_path, memo_evaluate, monkeypatch):
+    import otter_gym
+
+    cfg = _cfg(tmp_path, suites=("loe",), episodes=2, block=2)
+    jobs = B.plan_jobs(cfg, cfg.policies)
+    B.run_jobs(cfg, jobs, progress=False)
+    right = B.load_job(cfg, jobs[0])
+    monkeypatch.setattr(B, "_CODE_VERSION", B.code_version() + "-edited")
+    with pytest.warns(B.StaleJobWarning, match="another configuration, code version or model"):
+        assert B.run_jobs(cfg, jobs, progress=False) == jobs
+    assert json.loads(B.job_path(cfg, jobs[0]).read_text())["fingerprint"] == jobs[0].fingerprint(cfg)
+    assert canonical_json(B.load_job(cfg, jobs[0])) == canonical_json(right)
+    # the code version hashes every .py file of the packages
+    code = tmp_path / "code"
+    (code / "otter_gym").mkdir(parents=True)
+    (code / "baselines").mkdir()
+    (code / "otter_gym" / "a.py").write_text("x = 1\n")
+    (code / "otter_gym" / "data.txt").write_text("not code")
+    monkeypatch.setattr(B, "_code_roots", lambda: [code / "otter_gym", code / "baselines"])
+    versions = []
+    for edit in (None, ("otter_gym/data.txt", "other"), ("otter_gym/a.py", "x = 2\n"), ("baselines/b.py", "")):
+        if edit:
+            (code / edit[0]).write_text(edit[1])
+        monkeypatch.setattr(B, "_CODE_VERSION", None)
+        versions.append(B.code_version())
+    assert versions[0] == versions[1] and len(set(versions[1:])) == 3
+    assert versions[0].startswith(f"{otter_gym.__version__}+")
+    # a learned policy's fingerprint follows its model files; the others have none
+    import baselines.learned.policy as LP
+
+    shutil.copytree(LP.MODELS_DIR / "ppo" / "seed0", tmp_path / "models" / "ppo" / "seed0")
+    monkeypatch.setattr(LP, "MODELS_DIR", tmp_path / "models")
+    job = B.Job("ppo@0", "loe", B.TEST_SEEDS["loe"], 2)
+    before = job.fingerprint(cfg)
+    assert B.model_version("pid") is None and B.model_version("ppo@0") is not None
+    with (tmp_path / "models" / "ppo" / "seed0" / "normalization.json").open("a") as f:
+        f.write(" ")
+    os.utime(tmp_path / "models" / "ppo" / "seed0" / "normalization.json", ns=(1, 1))
+    assert job.fingerprint(cfg) != before
+
+
+def test_a_second_benchmark_on_the_same_out_is_refused(tmp_path, capsys):
+    from experiments.cli import main
+
+    out = tmp_path / "bench"
+    out.mkdir()
+    argv = ["benchmark", "--policies", "pid", "--suites", "loe", "--episodes", "2", "--block", "2", "--workers", "1",
+            "--no-plots", "--out", str(out)]  # fmt: skip
+    with open(out / B.LOCK_NAME, "w") as held:  # another process's flock; the kernel refuses a second
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert f"error: another benchmark is running on {out}" in err and "Traceback" not in err
+        assert not (out / "jobs").exists()
+        cfg = _cfg(out, suites=("loe",), episodes=2, block=2)
+        with pytest.raises(ValueError, match="another benchmark is running"):
+            B.run_jobs(cfg, B.plan_jobs(cfg, cfg.policies), progress=False)
+    with B.out_lock(out), B.out_lock(out):  # free again; re-entrant within a process
+        with open(out / B.LOCK_NAME) as other, pytest.raises(BlockingIOError):
+            fcntl.flock(other, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    with open(out / B.LOCK_NAME) as other:  # released on exit
+        fcntl.flock(other, fcntl.LOCK_EX | fcntl.LOCK_NB)
+
+
+# --------------------------------------------------------------------------------------------
+# killing the benchmark kills its workers
+# --------------------------------------------------------------------------------------------
+
+
+def _processes() -> dict[int, tuple[int, str]]:
+    """pid: (parent pid, state) of every process, from /proc."""
+    procs = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                fields = Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            procs[int(entry)] = (int(fields[1]), fields[0])
+    return procs
+
+
+def _descendants(pid: int) -> set[int]:
+    procs, found, todo = _processes(), set(), [pid]
+    while todo:
+        parent = todo.pop()
+        for child, (ppid, _) in procs.items():
+            if ppid == parent and child not in found:
+                found.add(child)
+                todo.append(child)
+    return found
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return ""
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the process table from /proc")
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
+def test_killing_the_benchmark_ends_its_workers_at_once(tmp_path, sig):
+    """SIGKILL once a job is written (the others keep theirs valid); SIGTERM as soon as the
+    workers exist (perhaps still starting: they must not outlive the benchmark either)."""
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "experiments.cli", "benchmark", "--policies", "pid", "--suites", "loe", "--episodes",
+           "30", "--block", "1", "--workers", "2", "--no-plots", "--out", str(out)]  # fmt: skip
+    log = tmp_path / "stderr.txt"  # a file, not a pipe: orphans holding a pipe open would block reading it
+    with log.open("w") as stderr:
+        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=stderr, start_new_session=True,
+                                env={**os.environ, "MPLBACKEND": "Agg"})  # fmt: skip
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline:
+            children = _descendants(proc.pid)
+            workers = [p for p in children if "spawn_main" in _cmdline(p)]
+            if len(workers) == 2 and (sig == signal.SIGTERM or list((out / "jobs").rglob("*.json"))):
+                break
+            assert proc.poll() is None, log.read_text()
+            time.sleep(0.05)
+        assert len(workers) == 2, [_cmdline(p) for p in children]
+        os.kill(proc.pid, sig)
+        code = proc.wait(timeout=30)
+        deadline = time.time() + 10
+        while (alive := [p for p in children if _processes().get(p, (0, "Z"))[1] != "Z"]) and time.time() < deadline:
+            time.sleep(0.05)
+        assert not alive, f"orphaned: {[_cmdline(p) for p in alive]}"
+        if sig == signal.SIGTERM:
+            err = log.read_text()
+            assert code == 128 + signal.SIGTERM and "terminated (SIGTERM)" in err and "Traceback" not in err
+        files = list((out / "jobs").rglob("*.json"))
+        assert (sig == signal.SIGTERM or len(files) >= 1) and len(files) < 30
+        cfg = B.BenchmarkConfig(policies=("pid",), suites=("loe",), episodes=30, block=1, out=str(out))
+        done = [j for j in B.plan_jobs(cfg, cfg.policies) if B.job_path(cfg, j).exists()]
+        assert len(done) == len(files) and all(B.load_job(cfg, j) is not None for j in done)  # each complete
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # the session started above: nothing else
+        except ProcessLookupError:
+            pass
+        proc.wait()
