@@ -125,11 +125,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--policy", default=EvaluateConfig.policy,
                     help=f"a registry name, one of {list(baselines.KNOWN)}, or a run folder written by "
                          "`otter-gym train` (e.g. runs/ppo-residual/seed0 or its best/)")  # fmt: skip
-    ap.add_argument("--suite", default=EvaluateConfig.suite)
-    ap.add_argument("--episodes", type=int, default=EvaluateConfig.episodes)
-    ap.add_argument("--seed", type=int, default=EvaluateConfig.seed)
-    ap.add_argument("--num-envs", type=int, default=EvaluateConfig.num_envs)
-    ap.add_argument("--out", default=EvaluateConfig.out)
+    groups = ", ".join(f"{g} = {'+'.join(m)}" for g, m in SUITE_GROUPS.items())
+    ap.add_argument("--suite", default=EvaluateConfig.suite,
+                    help=f"a suite, one of {sorted(SUITES)}, or a group ({groups}) (default: %(default)s)")
+    ap.add_argument("--episodes", type=int, default=EvaluateConfig.episodes,
+                    help="episodes per suite (default: %(default)s)")
+    ap.add_argument("--seed", type=int, default=EvaluateConfig.seed,
+                    help="episode k uses seed SEED + k; the default block is disjoint from the benchmark's test "
+                         "seeds (default: %(default)s)")
+    ap.add_argument("--num-envs", type=int, default=EvaluateConfig.num_envs,
+                    help="aircraft simulated at once in the vector env (default: %(default)s)")
+    ap.add_argument("--out", default=EvaluateConfig.out,
+                    help="folder for summary.md, summary.csv and episodes.json (default: %(default)s)")  # fmt: skip
     args = ap.parse_args(argv)
     cfg = EvaluateConfig(args.policy, args.suite, args.episodes, args.seed, args.num_envs, args.out)
     for flag, value in (("--episodes", cfg.episodes), ("--num-envs", cfg.num_envs)):

@@ -180,7 +180,7 @@ def figure(runs: dict[str, dict], path: Path, fault_name: str, t0: float, t1: fl
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="fig11", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="otter-gym fig11", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default="results/fig11", help="output directory (default results/fig11)")
     ap.add_argument("--e0", type=float, default=2.0, help="initial offset of the figure [deg] (default 2)")
     ap.add_argument("--offsets", type=float, nargs="*", default=list(PAPER_OFFSETS),

@@ -342,18 +342,24 @@ def train(cfg: TrainConfig) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="otter-gym train", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--algo", choices=ALGOS, default=TrainConfig.algo)
-    ap.add_argument("--timesteps", type=int, default=None)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--n-envs", type=int, default=None)
-    ap.add_argument("--out", default=None)
-    ap.add_argument("--resume", action="store_true")
-    ap.add_argument("--checkpoint-every", type=int, default=TrainConfig.checkpoint_every)
-    ap.add_argument("--eval-every", type=int, default=TrainConfig.eval_every)
-    ap.add_argument("--eval-episodes", type=int, default=TrainConfig.eval_episodes)
-    ap.add_argument("--hyperparameters", default=None, help="YAML file (default baselines/configs/<algo>.yaml)")
-    ap.add_argument("--no-progress-bar", action="store_true")
-    ap.add_argument("--no-tensorboard", action="store_true")
+    ap.add_argument("--algo", choices=ALGOS, default=TrainConfig.algo,
+                    help="PPO from scratch, or a residual on the reference PPCFTC (default: %(default)s)")
+    ap.add_argument("--timesteps", type=int, default=None,
+                    help="environment steps (default: n_timesteps of the YAML file; rounded up to whole rollouts)")
+    ap.add_argument("--seed", type=int, default=0,
+                    help="network, SB3 and training-env seed (env i gets SEED + i) (default: %(default)s)")
+    ap.add_argument("--n-envs", type=int, default=None, help="sub-environments (default: n_envs of the YAML file)")
+    ap.add_argument("--out", default=None, help="run folder (default: runs/<algo>/seed<seed>)")
+    ap.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
+    ap.add_argument("--checkpoint-every", type=int, default=TrainConfig.checkpoint_every,
+                    help="steps between checkpoints (default: %(default)s)")
+    ap.add_argument("--eval-every", type=int, default=TrainConfig.eval_every,
+                    help="steps between validation scorings; 0 disables (default: %(default)s)")
+    ap.add_argument("--eval-episodes", type=int, default=TrainConfig.eval_episodes,
+                    help=f"validation episodes (suite standard, seeds from {VALIDATION_SEED}) (default: %(default)s)")
+    ap.add_argument("--hyperparameters", default=None, help="YAML file (default: baselines/configs/<algo>.yaml)")
+    ap.add_argument("--no-progress-bar", action="store_true", help="no SB3 progress bar")
+    ap.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard logs in --out/tb")  # fmt: skip
     args = ap.parse_args(argv)
     for name in ("timesteps", "n_envs"):
         v = getattr(args, name)
