@@ -17,116 +17,13 @@ allocation, per-entry resets, the compiled kernel call and the read-outs.
 from __future__ import annotations
 
 import dataclasses
-import math
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from otter_gym.policies import PPCFTCConfig
-from otter_gym.policies.adaptive_core import AdaptiveBackstepping
+from otter_gym.policies.adaptive_core import AdaptiveBackstepping, AdaptiveCoreConfig
 
 __all__ = ["AdaptiveBaseline", "AdaptiveCoreConfig"]
-
-_REF = PPCFTCConfig()
-
-
-@dataclass(frozen=True)
-class AdaptiveCoreConfig:
-    """Fields shared with the reference controller (SI units, radians); defaults = PPCFTCConfig().
-
-    Subclasses add the fields of their first step and validate them in :meth:`_validate`
-    (call ``super()._validate()``).  A bad value raises ``ValueError`` naming the field and
-    the allowed range.
-    """
-
-    k1: float = _REF.k1
-    """Gain of the first backstepping step [1/s] (as in the reference)."""
-    k2: float = _REF.k2
-    """Gain of the second step on ``z2 = q − α1`` [1/s] (as in the reference)."""
-    lyapunov_weight: float = _REF.lyapunov_weight
-    """``c`` in ``V1 = ½ c z1²``: weight of the cross term ``c γ1 z1/γ3`` in ``v`` [units of z1⁻²·rad²/s²].
-
-    Each baseline sets its default so that its small-error loop has the reference's
-    stiffness (see the subclass)."""
-    z2_barrier: bool = True
-    """``True``: barrier Lyapunov function on ``z2`` (``V_b = (δ2² − z2²)^(−1/2)``, as the
-    reference); ``False``: quadratic ``V2 = ½ z2²`` (classical adaptive backstepping)."""
-    delta2_rad_s: float = _REF.delta2_rad_s
-    """``δ2``: barrier of ``z2`` [rad/s] (unused without the barrier)."""
-    guard_eps: float = _REF.guard_eps
-    """Remark 4: transformed errors and ``z2`` are kept within ``(1 − ε)`` of their bounds [-]."""
-    theta_hat0: tuple[float, float, float, float] | None = _REF.theta_hat0
-    """``ϑ̂(0)`` [SI]; ``None`` = the nominal ``ϑ`` of the env's parameters."""
-    gamma_theta: tuple[float, float, float, float] = _REF.gamma_theta
-    """Diagonal of ``Γϑ`` [SI]."""
-    theta_box_rel: float = _REF.theta_box_rel
-    """Projection of ``ϑ̂``: half-width of the box around nominal, relative to ``|ϑ_nom|`` [-]."""
-    theta_box_bias_rad_s2: float = _REF.theta_box_bias_rad_s2
-    """Extra half-width of the box of the bias term ``ϑ3``, as a pitch acceleration at 75 m/s [rad/s²]."""
-    varpi0_init: float = _REF.varpi0_init
-    """``ϖ̂0(0)``: initial estimate of ``1/ζ`` [-]."""
-    varpi1_init_rad: float = _REF.varpi1_init_rad
-    """``ϖ̂1(0)``: initial estimate of the stuck-offset compensation [rad]."""
-    gamma_varpi0: float = _REF.gamma_varpi0
-    """``Γϖ0``: adaptation gain of ``ϖ̂0`` [SI]."""
-    gamma_varpi1: float = _REF.gamma_varpi1
-    """``Γϖ1``: adaptation gain of ``ϖ̂1`` [SI]."""
-    varpi0_rate_max: float = _REF.varpi0_rate_max
-    """Rate bound of ``ϖ̂0`` [1/s]."""
-    varpi1_rate_max_rad_s: float = _REF.varpi1_rate_max_rad_s
-    """Rate bound of ``ϖ̂1`` [rad/s]."""
-    varpi0_max: float = _REF.varpi0_max
-    """Projection: ``ϖ̂0 ∈ [1, varpi0_max]`` [-]."""
-    varpi1_max_rad: float = _REF.varpi1_max_rad
-    """Projection: ``|ϖ̂1| ≤ varpi1_max_rad`` [rad]."""
-    freeze_adaptation_when_saturated: bool = _REF.freeze_adaptation_when_saturated
-    """Anti-windup: no adaptation at steps whose command is clipped or cannot be followed."""
-    adapt_tracking_tol_rad: float = _REF.adapt_tracking_tol_rad
-    """Anti-windup: adaptation is also frozen while the command differs from the surface position
-    predicted by the known actuator model by more than this [rad]."""
-
-    def __post_init__(self) -> None:
-        self._validate()
-
-    # -- validation helpers ---------------------------------------------------------------------
-    def _need(self, name: str, ok: bool, allowed: str) -> None:
-        if not ok:
-            raise ValueError(f"{type(self).__name__}.{name} must be {allowed}, got {getattr(self, name)!r}")
-
-    def _number(self, name: str) -> float:
-        v = getattr(self, name)
-        self._need(name, isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v),
-                   "a finite number")  # fmt: skip
-        return float(v)
-
-    def _validate(self) -> None:
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if f.name in ("theta_hat0", "gamma_theta"):
-                if v is None and f.name == "theta_hat0":
-                    continue
-                self._need(f.name, isinstance(v, tuple) and len(v) == 4
-                           and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-                                   for x in v), "a tuple of 4 finite numbers")  # fmt: skip
-            elif isinstance(f.default, bool) or f.type in ("bool", bool):
-                self._need(f.name, isinstance(v, bool), "a bool")
-            elif f.type in ("int", int):
-                self._need(f.name, isinstance(v, int) and not isinstance(v, bool), "an integer")
-            else:
-                self._number(f.name)
-        for name in ("k1", "k2", "lyapunov_weight", "delta2_rad_s", "varpi0_rate_max", "varpi1_rate_max_rad_s",
-                     "adapt_tracking_tol_rad"):  # fmt: skip
-            self._need(name, getattr(self, name) > 0, "> 0")
-        self._need("guard_eps", 0 < self.guard_eps < 0.5, "in (0, 0.5)")
-        self._need("gamma_theta", all(g >= 0 for g in self.gamma_theta), "4 numbers >= 0")
-        for name in ("gamma_varpi0", "gamma_varpi1", "theta_box_rel", "theta_box_bias_rad_s2", "varpi1_max_rad"):
-            self._need(name, getattr(self, name) >= 0, ">= 0")
-        self._need("varpi0_max", self.varpi0_max >= 1, ">= 1")
-        self._need("varpi0_init", 1 <= self.varpi0_init <= self.varpi0_max, "in [1, varpi0_max]")
-        self._need("varpi1_init_rad", abs(self.varpi1_init_rad) <= self.varpi1_max_rad,
-                   "in [-varpi1_max_rad, varpi1_max_rad]")  # fmt: skip
-
 
 class AdaptiveBaseline(AdaptiveBackstepping):
     """Batched scaffolding of the adaptive baselines (one compiled call per step for N aircraft).

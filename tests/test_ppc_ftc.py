@@ -155,12 +155,13 @@ def test_lyapunov_function_non_increasing_on_nominal_run():
     The proof covers the plant of the control design: no servo lag.  With the env's 20 ms lag
     (unmodelled dynamics the adaptation partly absorbs) V still falls overall but rises in
     single steps, by up to ~1 % of V(0) with the default Γϑ; that is the classic robustness
-    caveat of adaptive control, not a property this test asserts.
+    caveat of adaptive control, not a property this test asserts.  The paper's inner loop
+    (``inner_loop="adaptive"``): the filter-based one has no such Lyapunov function.
     """
     from otter_gym.dynamics import ActuatorParams
 
     env = gym.make("otter_gym/TwinOtterPitch-v0", scenario="paper", actuator=ActuatorParams(servo_time_constant_s=0.0))
-    pol = PPCFTC(env)
+    pol = PPCFTC(env, config=PPCFTCConfig(inner_loop="adaptive"))
     cfg = pol.config
     run = _run(env, pol, {"initial_error_deg": 0.3, "faults": [], "duration_s": 10.0})
     assert run["loss"] is None and pol.saturated_steps[0] == 0
@@ -252,7 +253,7 @@ def test_estimates_stay_in_projection_box_on_compound_batch():
     from otter_gym.envs import TwinOtterPitchVectorEnv
 
     venv = TwinOtterPitchVectorEnv(num_envs=64, scenario="compound")
-    pol = PPCFTC(venv)
+    pol = PPCFTC(venv, config=PPCFTCConfig(inner_loop="adaptive"))
     obs, _ = venv.reset(seed=5)
     box = pol.theta_box
     for _ in range(600):
@@ -282,3 +283,71 @@ def test_first_call_mid_episode_starts_inside_its_own_bound(paper_env):
         obs, *_ = paper_env.step(a)
     assert lo[0] < 0 < up[0]
     assert pol.excursions_e[0] == 0  # never clamped at its own bound
+
+
+# --- the monitor, the filter, the packing ------------------------------------------------------
+
+
+def test_fault_at_two_seconds_is_detected_and_the_error_reconverges():
+    """The deadlock of the first version: a fault before the clock reached Tp was never relaxed.
+
+    A segment jammed at +6° at t = 2 s (before Tp = 3 s, while the initial transient of an 8°
+    error still runs): the monitor must declare it, and the error must come back inside
+    the final nominal envelope and stay there with no clamp of its own bound in the last 4 s.
+    """
+    env = gym.make("otter_gym/TwinOtterPitch-v0", scenario="paper")
+    pol = PPCFTC(env)
+    faults = [{"segment": 0, "kind": "stuck", "onset_s": 2.0, "angle_deg": 6.0}]
+    run = _run(env, pol, {"initial_error_deg": 8.0, "faults": faults, "duration_s": 12.0})
+    assert run["loss"] is None
+    assert pol.fault_detections[0] >= 1
+    assert 2.0 <= pol.detection_time[0] <= 3.0
+    late = run["t"] >= 8.0 - 1e-9
+    assert np.abs(run["e"][late]).max() < 0.5 * DEG
+    assert run["cost"].max() == 0.0
+
+
+def test_filter_estimate_settles_to_zero_on_the_exact_nominal_model():
+    """No noise, no fault, the exact nominal plant: the unknown acceleration d̂ stays near 0 and
+    the filtered pitch rate equals the true one; a stuck segment makes d̂ match its moment."""
+    from otter_gym.dynamics import ActuatorParams
+
+    env = gym.make("otter_gym/TwinOtterPitch-v0", scenario="paper", actuator=ActuatorParams(servo_time_constant_s=0.0))
+    pol = PPCFTC(env)
+    obs, _ = env.reset(seed=0, options={"initial_error_deg": 0.0, "faults": [], "duration_s": 4.0})
+    d_hat = []
+    for _ in range(300):
+        a, _ = pol.predict(obs)
+        obs, *_ = env.step(a)
+        d_hat.append(pol.accel_hat[0])
+    # the reference's sine is flown on the nominal model: only the lag-free actuator model differs
+    assert np.abs(d_hat[50:]).max() < 0.02  # rad/s², vs b V² · 1° ≈ 0.4 rad/s²
+
+
+def test_relaxation_defaults_follow_the_scored_fault_relaxation():
+    from otter_gym.scenarios import EnvelopeSpec
+
+    spec, cfg = EnvelopeSpec(), PPCFTCConfig()
+    assert cfg.relax_settle_s == pytest.approx(spec.fault_settle_s - spec.fault_hold_s)
+    assert cfg.relax_knee_rad == pytest.approx(spec.knee_deg * DEG)
+    # the relaxed bound stays inside the scored fault relaxation
+    assert (cfg.alpha_upper + cfg.relax_max_eta) * cfg.p_inf_rad < spec.fault_half_width_deg * DEG
+
+
+def test_kernel_parameters_are_packed_by_name():
+    from otter_gym.policies.adaptive_core import KC_NAMES, N_KC, pack_fields
+
+    env = gym.make("otter_gym/TwinOtterPitch-v0")
+    pol = PPCFTC(env)
+    assert pol._k.size == mod.N_K == len(mod.K_NAMES) and pol._kc.size == N_KC == len(KC_NAMES)
+    assert pol._k[mod.K_NAMES.index("arm_time_s")] == pol.config.arm_time_s
+    assert pol._k[mod.K_RMAX] == pol.config.max_rate_rad_s
+    with pytest.raises(KeyError, match="extra"):
+        pack_fields(pol.config, ("k1",), {"extra": 1.0}, ())
+    with pytest.raises(AttributeError, match="no_such_field"):
+        pack_fields(pol.config, ("no_such_field",))
+
+
+def test_inner_loop_is_validated():
+    with pytest.raises(ValueError, match="inner_loop"):
+        PPCFTCConfig(inner_loop="pid")

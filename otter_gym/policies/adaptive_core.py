@@ -33,7 +33,9 @@ with the field names of :class:`~otter_gym.policies.PPCFTCConfig` listed in
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -50,6 +52,7 @@ __all__ = [
     "CORE_FIELDS",
     "N_A",
     "AdaptiveBackstepping",
+    "AdaptiveCoreConfig",
     "pack_core",
     "projection_box",
     "second_step",
@@ -58,16 +61,145 @@ __all__ = [
     "to_action_jit",
 ]
 
+DEG = math.pi / 180.0
+
+
+@dataclass(frozen=True)
+class AdaptiveCoreConfig:
+    """The tuning of the shared second step (SI units, radians): the fields every adaptive controller has.
+
+    :class:`~otter_gym.policies.PPCFTCConfig` and the baselines' configs extend it; none re-declares
+    a field it does not change.
+
+    Subclasses add the fields of their first step and validate them in :meth:`_validate`
+    (call ``super()._validate()``).  A bad value raises ``ValueError`` naming the field and
+    the allowed range.
+    """
+
+    k1: float = 2.0
+    """Gain of the first backstepping step [1/s] (as in the reference)."""
+    k2: float = 10.0
+    """Gain of the second step on ``z2 = q − α1`` [1/s] (as in the reference)."""
+    lyapunov_weight: float = 1.0e-4
+    """``c`` in ``V1 = ½ c z1²``: weight of the cross term ``c γ1 z1/γ3`` in ``v`` [units of z1⁻²·rad²/s²].
+
+    Each baseline sets its default so that its small-error loop has the reference's
+    stiffness (see the subclass)."""
+    z2_barrier: bool = True
+    """``True``: barrier Lyapunov function on ``z2`` (``V_b = (δ2² − z2²)^(−1/2)``, as the
+    reference); ``False``: quadratic ``V2 = ½ z2²`` (classical adaptive backstepping)."""
+    delta2_rad_s: float = 60.0 * DEG
+    """``δ2``: barrier of ``z2`` [rad/s] (unused without the barrier)."""
+    guard_eps: float = 1e-3
+    """Remark 4: transformed errors and ``z2`` are kept within ``(1 − ε)`` of their bounds [-]."""
+    theta_hat0: tuple[float, float, float, float] | None = None
+    """``ϑ̂(0)`` [SI]; ``None`` = the nominal ``ϑ`` of the env's parameters."""
+    gamma_theta: tuple[float, float, float, float] = (1e-8, 1e-9, 1e-6, 1e-9)
+    """Diagonal of ``Γϑ`` [SI]."""
+    theta_box_rel: float = 1.0
+    """Projection of ``ϑ̂``: half-width of the box around nominal, relative to ``|ϑ_nom|`` [-]."""
+    theta_box_bias_rad_s2: float = 1.0
+    """Extra half-width of the box of the bias term ``ϑ3``, as a pitch acceleration at 75 m/s [rad/s²]."""
+    varpi0_init: float = 1.0
+    """``ϖ̂0(0)``: initial estimate of ``1/ζ`` [-]."""
+    varpi1_init_rad: float = 0.0
+    """``ϖ̂1(0)``: initial estimate of the stuck-offset compensation [rad]."""
+    gamma_varpi0: float = 600.0
+    """``Γϖ0``: adaptation gain of ``ϖ̂0`` [SI]."""
+    gamma_varpi1: float = 3.0
+    """``Γϖ1``: adaptation gain of ``ϖ̂1`` [SI]."""
+    varpi0_rate_max: float = 2.0
+    """Rate bound of ``ϖ̂0`` [1/s]."""
+    varpi1_rate_max_rad_s: float = 10.0 * DEG
+    """Rate bound of ``ϖ̂1`` [rad/s]."""
+    varpi0_max: float = 4.0
+    """Projection: ``ϖ̂0 ∈ [1, varpi0_max]`` [-]."""
+    varpi1_max_rad: float = 0.35
+    """Projection: ``|ϖ̂1| ≤ varpi1_max_rad`` [rad]."""
+    freeze_adaptation_when_saturated: bool = True
+    """Anti-windup: no adaptation at steps whose command is clipped or cannot be followed."""
+    adapt_tracking_tol_rad: float = 1.0 * DEG
+    """Anti-windup: adaptation is also frozen while the command differs from the surface position
+    predicted by the known actuator model by more than this [rad]."""
+
+    def __post_init__(self) -> None:
+        self._validate()
+
+    # -- validation helpers ---------------------------------------------------------------------
+    def _need(self, name: str, ok: bool, allowed: str) -> None:
+        if not ok:
+            raise ValueError(f"{type(self).__name__}.{name} must be {allowed}, got {getattr(self, name)!r}")
+
+    def _number(self, name: str) -> float:
+        v = getattr(self, name)
+        self._need(name, isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v),
+                   "a finite number")  # fmt: skip
+        return float(v)
+
+    def _validate(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if f.name in ("theta_hat0", "gamma_theta"):
+                if v is None and f.name == "theta_hat0":
+                    continue
+                self._need(f.name, isinstance(v, tuple) and len(v) == 4
+                           and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+                                   for x in v), "a tuple of 4 finite numbers")  # fmt: skip
+            elif f.type in ("str", str):
+                self._need(f.name, isinstance(v, str), "a string")
+            elif isinstance(f.default, bool) or f.type in ("bool", bool):
+                self._need(f.name, isinstance(v, bool), "a bool")
+            elif f.type in ("int", int):
+                self._need(f.name, isinstance(v, int) and not isinstance(v, bool), "an integer")
+            else:
+                self._number(f.name)
+        for name in ("k1", "k2", "lyapunov_weight", "delta2_rad_s", "varpi0_rate_max", "varpi1_rate_max_rad_s",
+                     "adapt_tracking_tol_rad"):  # fmt: skip
+            self._need(name, getattr(self, name) > 0, "> 0")
+        self._need("guard_eps", 0 < self.guard_eps < 0.5, "in (0, 0.5)")
+        self._need("gamma_theta", all(g >= 0 for g in self.gamma_theta), "4 numbers >= 0")
+        for name in ("gamma_varpi0", "gamma_varpi1", "theta_box_rel", "theta_box_bias_rad_s2", "varpi1_max_rad"):
+            self._need(name, getattr(self, name) >= 0, ">= 0")
+        self._need("varpi0_max", self.varpi0_max >= 1, ">= 1")
+        self._need("varpi0_init", 1 <= self.varpi0_init <= self.varpi0_max, "in [1, varpi0_max]")
+        self._need("varpi1_init_rad", abs(self.varpi1_init_rad) <= self.varpi1_max_rad,
+                   "in [-varpi1_max_rad, varpi1_max_rad]")  # fmt: skip
+
+
+
 # columns of the adaptive state A
 A_TH = 0  # 0..3: ϑ̂
 A_W0, A_W1 = 4, 5  # ϖ̂0, ϖ̂1
 A_POS = 6  # surface position predicted by the known actuator model [rad]
 N_A = 7
 
-# packed parameters kc
-(KC_K2, KC_D2, KC_EPS, KC_G0, KC_G1, KC_G2, KC_G3, KC_GW0, KC_GW1, KC_W0MAX, KC_W1MAX, KC_FREEZE, KC_B, KC_DMIN,
- KC_DMAX, KC_DT, KC_TOL, KC_RATE, KC_LAG, KC_W0RATE, KC_W1RATE, KC_BARRIER) = range(22)  # fmt: skip
-N_KC = 22
+def pack_fields(config, fields: tuple[str, ...], derived: dict | None = None,
+                derived_names: tuple[str, ...] = ()) -> NDArray[np.float64]:
+    """A kernel's parameter vector: ``config``'s ``fields`` then ``derived[name]`` for ``derived_names``.
+
+    The kernel indexes the vector by constants made from the same tuples, so a field cannot be
+    packed in the wrong place without a ``KeyError`` or ``AttributeError`` naming it.
+    """
+    derived = derived or {}
+    missing = set(derived_names) ^ set(derived)
+    if missing:
+        raise KeyError(f"derived kernel parameters do not match their names: {sorted(missing)}")
+    values = [float(getattr(config, name)) for name in fields] + [float(derived[name]) for name in derived_names]
+    return np.ascontiguousarray(values, dtype=np.float64)
+
+
+# packed parameters kc: the config fields of the shared second step, then values derived
+# from the config and the plant knowledge (pack_core); the KC_* indices are made from the names
+KC_CONFIG_FIELDS = (
+    "k2", "delta2_rad_s", "guard_eps", "gamma_varpi0", "gamma_varpi1", "varpi0_max", "varpi1_max_rad",
+    "freeze_adaptation_when_saturated", "adapt_tracking_tol_rad", "varpi0_rate_max", "varpi1_rate_max_rad_s",
+)  # fmt: skip
+KC_DERIVED = ("gamma_theta0", "gamma_theta1", "gamma_theta2", "gamma_theta3", "b", "dmin", "dmax", "dt", "rate",
+              "lag", "barrier")  # fmt: skip
+KC_NAMES = KC_CONFIG_FIELDS + KC_DERIVED
+(KC_K2, KC_D2, KC_EPS, KC_GW0, KC_GW1, KC_W0MAX, KC_W1MAX, KC_FREEZE, KC_TOL, KC_W0RATE, KC_W1RATE, KC_G0,
+ KC_G1, KC_G2, KC_G3, KC_B, KC_DMIN, KC_DMAX, KC_DT, KC_RATE, KC_LAG, KC_BARRIER) = range(len(KC_NAMES))  # fmt: skip
+N_KC = len(KC_NAMES)
 
 CORE_FIELDS = (
     "k2", "delta2_rad_s", "guard_eps", "theta_hat0", "gamma_theta", "theta_box_rel", "theta_box_bias_rad_s2",
@@ -75,19 +207,20 @@ CORE_FIELDS = (
     "varpi0_max", "varpi1_max_rad", "freeze_adaptation_when_saturated", "adapt_tracking_tol_rad",
 )  # fmt: skip
 """Configuration fields read by :func:`pack_core` / :func:`projection_box` (names and units as
-in :class:`~otter_gym.policies.PPCFTCConfig`)."""
+in :class:`AdaptiveCoreConfig`)."""
 
 
 def pack_core(cfg, plant, barrier: bool = True) -> NDArray[np.float64]:
     """The parameter vector ``kc`` of :func:`second_step` from a config and the plant knowledge."""
     act = plant.actuator
-    kc = np.array([
-        cfg.k2, cfg.delta2_rad_s, cfg.guard_eps, *cfg.gamma_theta, cfg.gamma_varpi0, cfg.gamma_varpi1,
-        cfg.varpi0_max, cfg.varpi1_max_rad, float(cfg.freeze_adaptation_when_saturated), plant.params.b,
-        act.min_deflection_rad, act.max_deflection_rad, plant.dt, cfg.adapt_tracking_tol_rad, act.rate_limit_rad_s,
-        1.0 - math.exp(-plant.dt / act.servo_time_constant_s) if act.servo_time_constant_s > 0 else 1.0,
-        cfg.varpi0_rate_max, cfg.varpi1_rate_max_rad_s, 1.0 if barrier else 0.0,
-    ], dtype=np.float64)  # fmt: skip
+    derived = {
+        **{f"gamma_theta{j}": g for j, g in enumerate(cfg.gamma_theta)},
+        "b": plant.params.b, "dmin": act.min_deflection_rad, "dmax": act.max_deflection_rad, "dt": plant.dt,
+        "rate": act.rate_limit_rad_s,
+        "lag": 1.0 - math.exp(-plant.dt / act.servo_time_constant_s) if act.servo_time_constant_s > 0 else 1.0,
+        "barrier": 1.0 if barrier else 0.0,
+    }  # fmt: skip
+    kc = pack_fields(cfg, KC_CONFIG_FIELDS, derived, KC_DERIVED)
     assert kc.size == N_KC
     return kc
 
@@ -106,6 +239,37 @@ def projection_box(cfg, theta_nominal: NDArray[np.float64]) -> tuple[NDArray[np.
     return theta_hat0, np.ascontiguousarray(np.stack([lo, hi]))
 
 
+def z2_barrier(z2, kc):
+    """Step 1 with the barrier: ``(z2, γ3, clamped)``, ``|z2|`` clamped to ``(1 − ε)δ2`` (Remark 4)."""
+    lim2 = (1.0 - kc[KC_EPS]) * kc[KC_D2]
+    clamped = False
+    if z2 > lim2:
+        z2 = lim2
+        clamped = True
+    elif z2 < -lim2:
+        z2 = -lim2
+        clamped = True
+    return z2, (kc[KC_D2] * kc[KC_D2] - z2 * z2) ** (-1.5), clamped
+
+
+def clip_command(u, kc):
+    """``(saturated, u clipped to the travel)`` for a deflection command ``u`` [rad]."""
+    return u > kc[KC_DMAX] or u < kc[KC_DMIN], min(max(u, kc[KC_DMIN]), kc[KC_DMAX])
+
+
+def actuator_model(pos, uc, kc):
+    """The known actuator (servo lag, rate limit, travel; no faults): the next surface position [rad]."""
+    move = (uc - pos) * kc[KC_LAG]
+    mmax = kc[KC_RATE] * kc[KC_DT]
+    move = min(max(move, -mmax), mmax)
+    return min(max(pos + move, kc[KC_DMIN]), kc[KC_DMAX])
+
+
+z2_barrier_jit = numba.njit(cache=True, inline="always")(z2_barrier)
+clip_command_jit = numba.njit(cache=True, inline="always")(clip_command)
+actuator_model_jit = numba.njit(cache=True, inline="always")(actuator_model)
+
+
 def second_step(V, al, q, alpha1, alpha1_dot, cross, A, box, kc, i):
     """Steps 1–5 of the module docstring for aircraft ``i``; updates ``A[i]`` in place.
 
@@ -114,21 +278,11 @@ def second_step(V, al, q, alpha1, alpha1_dot, cross, A, box, kc, i):
     ``u`` the unclipped command [rad].
     """
     dt = kc[KC_DT]
-    eps = kc[KC_EPS]
     # 1. z2 and its barrier
-    z2 = q - alpha1
-    clamped = False
     if kc[KC_BARRIER] != 0.0:
-        lim2 = (1.0 - eps) * kc[KC_D2]
-        if z2 > lim2:
-            z2 = lim2
-            clamped = True
-        elif z2 < -lim2:
-            z2 = -lim2
-            clamped = True
-        gamma3 = (kc[KC_D2] * kc[KC_D2] - z2 * z2) ** (-1.5)
+        z2, gamma3, clamped = z2_barrier_jit(q - alpha1, kc)
     else:
-        gamma3 = 1.0
+        z2, gamma3, clamped = q - alpha1, 1.0, False
     # 2-3. desired acceleration and fault-compensating command
     v2 = V * V
     f0 = v2 * al
@@ -145,14 +299,9 @@ def second_step(V, al, q, alpha1, alpha1_dot, cross, A, box, kc, i):
     w0 = A[i, A_W0]
     w1 = A[i, A_W1]
     u = w0 * v / bv2 + w1
-    sat = u > kc[KC_DMAX] or u < kc[KC_DMIN]
-    uc = min(max(u, kc[KC_DMIN]), kc[KC_DMAX])
+    sat, uc = clip_command_jit(u, kc)
     # 4. the known actuator model (lag, rate limit, travel; no faults): can the surface follow?
-    pos = A[i, A_POS]
-    move = (uc - pos) * kc[KC_LAG]
-    mmax = kc[KC_RATE] * dt
-    move = min(max(move, -mmax), mmax)
-    pos = min(max(pos + move, kc[KC_DMIN]), kc[KC_DMAX])
+    pos = actuator_model_jit(A[i, A_POS], uc, kc)
     A[i, A_POS] = pos
     lagging = abs(uc - pos) > kc[KC_TOL]
     # 5. adaptation with projection, frozen while saturated or not followed (anti-windup)
@@ -176,6 +325,11 @@ def to_action(uc, kc):
 
 second_step_jit = numba.njit(cache=True, inline="always")(second_step)
 to_action_jit = numba.njit(cache=True, inline="always")(to_action)
+
+# the counters every adaptive policy keeps (CNT[:, :N_C_COMMON]): excursions of the own bound
+# (guard clamp of the transformed error), of the z2 barrier, and saturated steps
+C_EXC_E, C_EXC_Z2, C_SAT = 0, 1, 2
+N_C_COMMON = 3
 
 # the diagnostics columns every adaptive backstepping policy writes (D[:, :N_D_COMMON])
 D_Z1, D_Z2, D_ALPHA1, D_ALPHA1_DOT, D_U, D_V, D_GAMMA1, D_GAMMA3 = range(8)

@@ -11,11 +11,20 @@ Both segments receive the same command ``u`` (the effective elevator ``d1 u1 + d
 
 Per control step and aircraft (every formula elementwise; one compiled call for the batch):
 
+0. **Measurement filter** (*departure*, docs/CONTROLLER.md §9; the paper assumes exact
+   measurements).  A steady-state Kalman filter on ``x = [θ, q, d]`` with the nominal model
+   ``q̇ = φᵀϑ_nom + b V² δ̂ + d``: ``δ̂`` is the surface position the known actuator model
+   (lag, rate limit, travel; no faults) predicts from the policy's own commands and ``d`` a
+   random walk that collects everything the nominal model misses — the faults, coefficient
+   errors, icing and gusts.  Its gain comes from scipy's discrete Riccati solver with the
+   sensor's noise (``SENSOR_NOISE_STD``) and ``observer_accel_std``.  α is low-passed
+   (``alpha_filter_s``).  Everything below uses ``θ̂, q̂``, not the raw measurements.
 1. **Performance function** ``p(s)`` (paper eq. 26) of a *performance clock* ``s`` that
    advances with time except while the boundary decay waits (step 8).
-2. **Boundaries** ``δ̄ = ᾱ + η̄``, ``δ̲ = α̲ + η̲`` with the fixed-time decay
+2. **Boundaries** ``δ̄ = ᾱ + η̄ + ρ̄``, ``δ̲ = α̲ + η̲ + ρ̲``: ``η`` is the fixed-time decay
    ``η̇ = −λa η^ιa − λb η^ιb`` (paper eq. 27), **globally initialised** from ``e(0)``
-   (docs/CONTROLLER.md §1): ``η(0) = max(0, |e(0)|/(κ p0) − α_side)`` on the side of ``e(0)``.
+   (docs/CONTROLLER.md §1): ``η(0) = max(0, |e(0)|/(κ p0) − α_side)`` on the side of ``e(0)``;
+   ``ρ`` is the relaxation the monitor (step 9) adds after a detected fault.
 3. **Error transformation** ``e* = e/p``, ``z1 = e*/(δ² − e*²)`` (paper eqs. 5–8), with the
    Remark-4 guard: ``|e*|`` is clamped to ``(1 − ε)δ`` and the clamp is counted as an
    excursion (:attr:`PPCFTC.excursions_e`).
@@ -25,85 +34,100 @@ Per control step and aircraft (every formula elementwise; one compiled call for 
        α1 = θ̇r + ṗ e* + p · e*(2δδ̇ − k1(δ² − e*²)) / (δ² + e*²)
 
    and its **exact** time derivative ``α̇1`` by the chain rule in ``(e*, δ, δ̇, p, ṗ)``
-   (:func:`virtual_control`; tests compare it with central finite differences).
-5. **Barrier on z2** ``z2 = q − α1`` (paper eq. 9): ``V_b = (δ2² − z2²)^(−1/2)``,
-   ``γ3 = (δ2² − z2²)^(−3/2)``, ``|z2|`` clamped to ``(1 − ε)δ2`` and counted
-   (:attr:`PPCFTC.excursions_z2`).
+   (:func:`virtual_control`; tests compare it with central finite differences).  *Departure*:
+   the pitch-rate demand relative to ``θ̇r`` is bounded smoothly,
+   ``α1 ← θ̇r + r_max tanh((α1 − θ̇r)/r_max)`` (``α̇1`` by the chain rule), so that a large
+   initial error cannot ask for a pitch rate that carries α out of the credible range.
+5. **Barrier on z2** ``z2 = q̂ − α1`` (paper eq. 9): ``V_b = (δ2² − z2²)^(−1/2)``,
+   ``γ3 = (δ2² − z2²)^(−3/2)``, ``|z2|`` clamped to ``(1 − ε)δ2`` and counted.
 6. **Desired pitch acceleration and fault compensation** (paper eqs. 38–40)::
 
-       v = −φᵀϑ̂ + α̇1 − k2 z2 − c·(γ1/γ3)·z1,        u = ϖ̂0 · v/(b V²) + ϖ̂1
+       v = α̇1 − k2 z2 − c·(γ1/γ3)·z1 − φᵀϑ̂,        u = ϖ̂0 · v/(b V²) + ϖ̂1
 
-   ``c`` weights the first Lyapunov term, ``V1 = ½ c z1²`` (docs/CONTROLLER.md §8: with ``c = 1``
-   the cross term chatters at 100 Hz; the weight keeps the proof intact).
-7. **Adaptation** (gradient laws of the Lyapunov function
-   ``V = ½ c z1² + V_b + ½ϑ̃ᵀΓϑ⁻¹ϑ̃ + ζ ϖ̃0²/(2Γϖ0) + ζ ϖ̃1²/(2Γϖ1)``)::
+   ``c`` weights the first Lyapunov term, ``V1 = ½ c z1²`` (docs/CONTROLLER.md §8).
+   ``inner_loop="observer"`` (default, *departure*): the compensation ``ϖ̂1`` is the filter's
+   estimate, ``ϖ̂1 = −d̂/(bV²)`` with ``ϑ̂ = ϑ_nom`` and ``ϖ̂0 = 1`` — the offset of a stuck
+   segment, a loss of effectiveness (``d = bV²(ζ − 1)δ``) and every model error are read from
+   the measured motion within a few tens of milliseconds, the incremental (INDI) idea of
+   Sieberling et al. 2010 with a model-based acceleration estimate instead of a differentiated,
+   low-passed q.  ``inner_loop="adaptive"`` (the paper's law, used by ``preset="paper"``):
+7. **Adaptation** (gradient laws of ``V = ½ c z1² + V_b + ½ϑ̃ᵀΓϑ⁻¹ϑ̃ + ζ ϖ̃0²/(2Γϖ0) + ζ ϖ̃1²/(2Γϖ1)``)::
 
        ϑ̂̇ = Γϑ φ γ3 z2,     ϖ̂̇0 = −Γϖ0 γ3 z2 v,     ϖ̂̇1 = −Γϖ1 γ3 z2 b V²
 
-   integrated by explicit Euler and **projected** onto known boxes (ϖ̂0 ∈ [1, ϖ0_max],
-   |ϖ̂1| ≤ ϖ1_max, ϑ̂ in a box around the nominal model); *choice*: the ϖ̂ steps are also
-   rate-bounded.  **Anti-windup**: adaptation is frozen at every step whose command is clipped
-   by the elevator travel, or differs by more than ``adapt_tracking_tol_rad`` from the surface
-   position predicted by the known actuator model (rate limit and lag, no faults).
+   with projection, rate bounds and anti-windup
+   (:func:`~otter_gym.policies.adaptive_core.second_step`, shared with the adaptive baselines).
 8. **Saturation-aware boundary decay** (docs/CONTROLLER.md §6, after Ji et al. 2021): while the
    previous command was saturated and ``|e*|/δ`` exceeds ``sat_wait_ratio``, the performance
-   clock and the decay of the active-side ``η`` stop (``ṡ = 0``, ``η̇ = 0``; ``α̇1`` uses the
-   same rates, so it stays exact).
+   clock and the decay of the active side stop (``α̇1`` uses the same rates, so it stays exact).
 9. **Monitoring function** (paper eqs. 21–29, Remarks 5–7, docs/CONTROLLER.md §5): fault-free,
    ``V`` is non-increasing, so the normalised position ``r = e*/δ`` of the error in its own
    boundary cannot rise much above its running minimum.  A fault is declared (from measured
    signals only) when ``|r|`` exceeds both ``detect_ratio`` and its running minimum plus
-   ``detect_margin``, or ``|z2|`` exceeds ``detect_z2_ratio·δ2``.  The controller then
-   relaxes its *own* boundaries: the active side's ``η`` jumps so that ``e*`` sits at the
-   fraction ``relax_kappa`` of its boundary (and to at least ``relax_min_eta``), the other
-   side widens to at least ``relax_other_eta``, and both decay again in fixed time (step 2).
-   *Choice*: the monitor is armed only once the performance clock has reached ``Tp`` (the
-   initial transient is handled by the global initialisation; relaxing then makes the
-   fixed-time decay *faster*, ``|η̇|`` grows with ``η``, and caused overshoot).  The true
-   fault is never read.
+   ``detect_margin``, or ``|z2|`` exceeds ``detect_z2_ratio·δ2``.  The controller then relaxes
+   its *own* boundaries by ``ρ``: the active side so that ``e*`` sits at the fraction
+   ``relax_kappa`` of its boundary (at least ``relax_min_eta``, at most ``relax_max_eta``), the
+   other side to at least ``relax_other_eta``.  *Departures* (the two causes of the first
+   version's lost episodes): the monitor is armed ``arm_time_s`` after the episode starts,
+   on the episode's time and not on the performance clock, which the saturation wait can
+   freeze (a fault before the clock reached Tp was never relaxed); and ``ρ`` decays like the
+   scored envelope's fault relaxation, ``ρ̇ = −λa ρ^{3/2} − λb ρ^{1/2}`` with the rates of
+   ``relax_settle_s`` and ``relax_knee_rad``, so the controller's own bound closes at least as fast
+   as the one it is scored against.  The true fault is never read.
 
-Steps 5–7 (the ``z2`` barrier, the compensating command, adaptation with projection and
-anti-windup) are :func:`~otter_gym.policies.adaptive_core.second_step`, shared with the adaptive
-baselines (``baselines.ppc_classic``, ``baselines.ppc_fixed_bound``, ``baselines.abs_ftc``),
-which differ from this controller only in the first step.
-
-Choices that depart from (or fill gaps in) the garbled text are marked *choice* in
-:class:`PPCFTCConfig`.  The policy reads only the observation, and from the env only
+Choices that depart from (or fill gaps in) the garbled text are marked *choice* or *departure*
+in :class:`PPCFTCConfig`.  The policy reads only the observation, and from the env only
 ``dt``, the *nominal* parameters and the actuator limits (:class:`~otter_gym.policies.base.PlantKnowledge`).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
 import numba
 import numpy as np
+import scipy.linalg
 from numpy.typing import NDArray
 
+from ..disturbances import SENSOR_NOISE_STD
 from ..observation import ObsIndex
 from ..performance import (
     _performance_core,
     boundary_rate_jit,
+    envelope_rates,
     fixed_time_advance_jit,
     global_initial_eta,
     performance_function_jit,
 )
 from .adaptive_core import (
+    A_POS,
+    A_TH,
+    C_EXC_E,
+    C_EXC_Z2,
+    C_SAT,
+    KC_B,
     KC_D2,
     KC_DT,
     KC_EPS,
+    KC_K2,
+    N_C_COMMON,
     N_D_COMMON,
     AdaptiveBackstepping,
+    AdaptiveCoreConfig,
+    actuator_model_jit,
+    clip_command_jit,
     make_kernels,
+    pack_fields,
     second_step_jit,
     write_outputs_jit,
+    z2_barrier_jit,
 )
 
 __all__ = ["PPCFTC", "PPCFTCConfig", "virtual_control"]
 
 DEG = math.pi / 180.0
+INNER_LOOPS = ("observer", "adaptive")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -112,26 +136,17 @@ DEG = math.pi / 180.0
 
 
 @dataclass(frozen=True)
-class PPCFTCConfig:
+class PPCFTCConfig(AdaptiveCoreConfig):
     """Tuning of :class:`PPCFTC` (SI units, radians; the default is the project's SI tuning).
 
+    The fields of the shared second step (``k1``, ``k2``, ``lyapunov_weight``, the ``z2`` barrier,
+    the adaptation) are :class:`~otter_gym.policies.adaptive_core.AdaptiveCoreConfig`'s, with its
+    defaults; this class adds the first step, the monitor and the measurement filter.
     ``PPCFTCConfig()`` is tuned for the real elevator (travel −26°/+14°, 40°/s, 20 ms lag) at
-    100 Hz; :meth:`paper` gives the paper's Section 5 values.  Every field is validated:
-    a bad value raises ``ValueError`` naming the field and the allowed range.
+    100 Hz on the tuning seeds 100000–100399 only; :meth:`paper` gives the paper's Section 5
+    values.  Every field is validated: a bad value raises ``ValueError`` naming the field and
+    the allowed range.
     """
-
-    # -- backstepping gains ---------------------------------------------------------------
-    k1: float = 2.0
-    """Gain of the first backstepping step, ``ż1 = −k1 z1 + γ1 z2`` [1/s] (paper k_z1 = 1.3)."""
-    k2: float = 10.0
-    """Gain of the second step on ``z2`` [1/s] (paper k_z2 = 2.05; the inner loop must be
-    faster than the outer one, or ``q`` lags ``α1`` and the large offsets overshoot)."""
-    lyapunov_weight: float = 1.0e-4
-    """*choice*: ``c`` in ``V1 = ½ c z1²``; scales the cross term ``(γ1/γ3) z1`` [rad²/s²·…].
-
-    docs/CONTROLLER.md §8: ``c ≈ 100 (p∞ δ∞²)²`` (≈ 1.6·10⁻⁴ here) removes the 100 Hz chatter
-    (paper: c = 1).  Near e = 0 the cross term acts as a stiffness ``c/(p∞² δ∞⁴ γ3)`` ≈ 40 s⁻²,
-    so with k1, k2 the small-error loop is ``ë + 12 ė + 60 e ≈ 0`` (ωn ≈ 7.7 rad/s, ζ ≈ 0.8)."""
 
     # -- performance function, paper eq. (26) ------------------------------------------------
     p0_rad: float = 20.0 * DEG
@@ -145,7 +160,7 @@ class PPCFTCConfig:
 
     # -- boundary functions, paper eq. (27) ---------------------------------------------------
     alpha_upper: float = 0.32
-    """``ᾱ``: final upper boundary (final upper bound ``ᾱ p∞``) [-]."""
+    """``ᾱ``: final upper boundary (final upper bound ``ᾱ p∞`` = 0.32°, inside the scored 0.5°) [-]."""
     alpha_lower: float = 0.28
     """``α̲``: final lower boundary [-]."""
     lam_a_upper: float = 0.12
@@ -162,49 +177,12 @@ class PPCFTCConfig:
     """``0 < ιb < 1``: exponent of the finite-time decay term [-]."""
     kappa: float = 0.8
     """Global initialisation: ``e*(0)`` starts at this fraction of its boundary, in (0, 1) [-]."""
+    max_rate_rad_s: float = 8.0 * DEG
+    """*departure*: bound ``r_max`` of the pitch-rate demand ``α1 − θ̇r`` (smooth, tanh) [rad/s].
 
-    # -- barrier on z2 and numerical guards ---------------------------------------------------
-    delta2_rad_s: float = 60.0 * DEG
-    """``δ2``: barrier of ``z2 = q − α1`` [rad/s] (paper δ_i)."""
-    guard_eps: float = 1e-3
-    """Remark 4: ``e*`` and ``z2`` are kept within ``(1 − ε)`` of their boundaries [-]."""
-
-    # -- adaptation -----------------------------------------------------------------------------
-    theta_hat0: tuple[float, float, float, float] | None = None
-    """``ϑ̂(0)`` [SI: rad/(s² m² s⁻²) …]; ``None`` = the nominal ``ϑ`` of the env's parameters."""
-    gamma_theta: tuple[float, float, float, float] = (1e-8, 1e-9, 1e-6, 1e-9)
-    """Diagonal of ``Γϑ`` (SI; tiny because ``φ`` ~ V² ~ 6·10³).
-
-    The bias entry Γϑ3 (the ``V²`` term of ``Cm3``) is 1e-6: a segment stuck away from trim
-    adds a moment offset ``b V² d_j ū_j`` of exactly that form, so this entry acts as the
-    integral action that removes it.  Tuned on seeds 100000–100199 (never the benchmark's):
-    1e-9 → 1e-6 raised stuck-suite success 0.84 → 0.90 and compound 0.875 → 0.92 with the
-    paper runs unchanged; 1e-5 starts to destabilise (compound 0.74), 3e-5 diverges."""
-    theta_box_rel: float = 1.0
-    """Projection of ``ϑ̂``: half-width of the box around nominal, relative to ``|ϑ_nom|`` [-]."""
-    theta_box_bias_rad_s2: float = 1.0
-    """Extra half-width of the box of the bias term ``ϑ3`` (multiplies ``V²``), expressed
-    as a pitch acceleration at 75 m/s [rad/s²]."""
-    varpi0_init: float = 1.0
-    """``ϖ̂0(0)``: initial estimate of ``1/ζ`` [-]."""
-    varpi1_init_rad: float = 0.0
-    """``ϖ̂1(0)``: initial estimate of the stuck-offset compensation [rad]."""
-    gamma_varpi0: float = 600.0
-    """``Γϖ0``: adaptation gain of ``ϖ̂0`` [SI]."""
-    gamma_varpi1: float = 3.0
-    """``Γϖ1``: adaptation gain of ``ϖ̂1`` [SI]."""
-    varpi0_rate_max: float = 2.0
-    """*choice*: rate bound of ``ϖ̂0`` [1/s] (the gradient law is clipped to it: the large
-    ``z2·v`` of a transient shaped by the unmodelled actuator lag would otherwise kick ϖ̂0)."""
-    varpi1_rate_max_rad_s: float = 10.0 * DEG
-    """*choice*: rate bound of ``ϖ̂1`` [rad/s]."""
-    varpi0_max: float = 4.0
-    """Projection: ``ϖ̂0 ∈ [1, varpi0_max]`` (health down to 1/varpi0_max) [-]."""
-    varpi1_max_rad: float = 0.35
-    """Projection: ``|ϖ̂1| ≤ varpi1_max_rad`` [rad]."""
-    freeze_adaptation_when_saturated: bool = True
-    """Anti-windup: no adaptation at steps whose command is clipped by the travel or cannot be
-    followed by the actuator (see ``adapt_tracking_tol_rad``)."""
+    Without it a 20° initial error asked for pitch rates that took α past the credible range
+    (compound seed 100026); 12°/s and 8°/s gave the same success on the tuning seeds, 8°/s less
+    overshoot."""
 
     # -- saturation-aware decay ------------------------------------------------------------------
     sat_wait_ratio: float = 0.95
@@ -212,9 +190,6 @@ class PPCFTCConfig:
     sat_wait_tau_s: float = 0.05
     """*choice*: the decay rate σ ∈ [0, 1] moves to 0 (wait) or 1 with this time constant, so
     the wait does not switch ``α1`` discontinuously (``σ̇`` enters the exact ``α̇1``) [s]."""
-    adapt_tracking_tol_rad: float = 1.0 * DEG
-    """Anti-windup: adaptation is also frozen while the command differs from the surface
-    position predicted by the known actuator model (lag, rate limit, travel) by more than this [rad]."""
 
     # -- monitoring function (fault detection → boundary relaxation) ---------------------------
     detect_ratio: float = 0.6
@@ -227,63 +202,57 @@ class PPCFTCConfig:
     """*choice*: time constant with which the running minimum follows a rising ``|r|`` [s]."""
     detect_cooldown_s: float = 0.3
     """*choice*: minimum time between two declared faults [s]."""
+    arm_time_s: float = 1.0
+    """*departure*: the monitor is armed this long after the episode starts (episode time, not
+    the performance clock; the suites draw fault onsets from 2 s) [s]."""
     relax_kappa: float = 0.6
     """On detection, ``e*`` is placed at this fraction of the relaxed boundary, in (0, 1) [-]."""
     relax_min_eta: float = 1.0
-    """*choice*: on detection, the active side's ``η`` is raised to at least this, so the
-    relaxed bound leaves room for the post-fault transient (here ``(α + 1)·p∞`` ≈ 1.3°) [-]."""
+    """*choice*: on detection, the active side's relaxation ``ρ`` is at least this, so the
+    relaxed bound leaves room for the post-fault transient (``(ᾱ + 1)·p∞`` ≈ 1.3°) [-]."""
+    relax_max_eta: float = 1.5
+    """*departure*: ... and at most this (``(ᾱ + 1.5)·p∞`` ≈ 1.8°, inside the scored 2° fault
+    relaxation: a bound looser than the scored one only lets the error drift out) [-]."""
     relax_other_eta: float = 1.0
-    """On detection, the other side's ``η`` is raised to at least this [-]."""
+    """On detection, the other side's relaxation is raised to at least this [-]."""
+    relax_settle_s: float = 5.5
+    """*departure*: the relaxation ``ρ`` decays with the fixed-time (3/2, 1/2) law whose settling
+    bound is this (the scored fault relaxation: back to w 6 s after the onset, after a 0.5 s
+    hold: the scored envelope's ``fault_settle_s − fault_hold_s``) [s]."""
+    relax_knee_rad: float = 1.5 * DEG
+    """*departure*: knee of that law (the scored envelope's ``knee_deg``) [rad]."""
 
-    def __post_init__(self) -> None:
-        def need(name: str, ok: bool, allowed: str) -> None:
-            if not ok:
-                raise ValueError(f"PPCFTCConfig.{name} must be {allowed}, got {getattr(self, name)!r}")
+    # -- the inner loop and the measurement filter ------------------------------------------------
+    inner_loop: str = "observer"
+    """``"observer"``: compensation from the Kalman filter's unknown-acceleration estimate
+    (step 6); ``"adaptive"``: the paper's gradient adaptation of ϑ̂, ϖ̂0, ϖ̂1 (step 7)."""
+    observer_accel_std: float = 4.0
+    """*departure*: σ of the random walk of the unknown pitch acceleration ``d`` in the Kalman
+    filter [rad/s³] — its bandwidth.  On the tuning seeds (compound, 400 episodes): 2 → success
+    0.980, command total variation 7.5 rad; 4 → 0.988, 9.7 rad; 5 → 0.988, 12.9 rad."""
+    alpha_filter_s: float = 0.095
+    """*departure*: time constant of the first-order filter of the measured α in ``φ`` [s]."""
 
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if f.name in ("theta_hat0", "gamma_theta"):
-                if v is None and f.name == "theta_hat0":
-                    continue
-                need(f.name, isinstance(v, tuple) and len(v) == 4
-                     and all(isinstance(x, (int, float)) and math.isfinite(x) for x in v),
-                     "a tuple of 4 finite numbers")  # fmt: skip
-            elif f.name == "freeze_adaptation_when_saturated":
-                need(f.name, isinstance(v, bool), "a bool")
-            elif f.name == "p_order":
-                need(f.name, isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 10, "an integer in [1, 10]")
-            else:
-                need(f.name, isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v),
-                     "a finite number")  # fmt: skip
-        positive = ("k1", "k2", "lyapunov_weight", "p0_rad", "p_inf_rad", "tp_s", "alpha_upper", "alpha_lower",
-                    "lam_a_upper", "lam_b_upper", "lam_a_lower", "lam_b_lower", "delta2_rad_s",
-                    "detect_leak_s")  # fmt: skip
-        for name in positive:
+    def _validate(self) -> None:
+        super()._validate()
+        need = self._need
+        for name in ("p0_rad", "p_inf_rad", "tp_s", "alpha_upper", "alpha_lower", "lam_a_upper", "lam_b_upper",
+                     "lam_a_lower", "lam_b_lower", "detect_leak_s", "max_rate_rad_s", "sat_wait_tau_s",
+                     "relax_settle_s", "relax_knee_rad", "observer_accel_std", "alpha_filter_s"):  # fmt: skip
             need(name, getattr(self, name) > 0, "> 0")
+        need("p_order", 1 <= self.p_order <= 10, "an integer in [1, 10]")
         need("p_inf_rad", self.p_inf_rad <= self.p0_rad, "in (0, p0_rad]")
         need("iota_a", self.iota_a > 1, "> 1")
         need("iota_b", 0 < self.iota_b < 1, "in (0, 1)")
         for name in ("kappa", "relax_kappa", "detect_ratio"):
             need(name, 0 < getattr(self, name) < 1, "in (0, 1)")
-        need("guard_eps", 0 < self.guard_eps < 0.5, "in (0, 0.5)")
         need("sat_wait_ratio", 0 <= self.sat_wait_ratio <= 1, "in [0, 1]")
-        need("sat_wait_tau_s", self.sat_wait_tau_s > 0, "> 0")
-        need("adapt_tracking_tol_rad", self.adapt_tracking_tol_rad > 0, "> 0")
         need("detect_margin", self.detect_margin >= 0, ">= 0")
         need("detect_z2_ratio", 0 < self.detect_z2_ratio <= 1, "in (0, 1]")
-        need("detect_cooldown_s", self.detect_cooldown_s >= 0, ">= 0")
-        need("relax_other_eta", self.relax_other_eta >= 0, ">= 0")
-        need("relax_min_eta", self.relax_min_eta >= 0, ">= 0")
-        need("gamma_theta", all(g >= 0 for g in self.gamma_theta), "4 numbers >= 0")
-        for name in ("gamma_varpi0", "gamma_varpi1", "theta_box_rel", "theta_box_bias_rad_s2"):
+        for name in ("detect_cooldown_s", "arm_time_s", "relax_other_eta", "relax_min_eta"):
             need(name, getattr(self, name) >= 0, ">= 0")
-        need("varpi0_max", self.varpi0_max >= 1, ">= 1")
-        need("varpi0_rate_max", self.varpi0_rate_max > 0, "> 0")
-        need("varpi1_rate_max_rad_s", self.varpi1_rate_max_rad_s > 0, "> 0")
-        need("varpi0_init", 1 <= self.varpi0_init <= self.varpi0_max, "in [1, varpi0_max]")
-        need("varpi1_max_rad", self.varpi1_max_rad >= 0, ">= 0")
-        need("varpi1_init_rad", abs(self.varpi1_init_rad) <= self.varpi1_max_rad,
-             "in [-varpi1_max_rad, varpi1_max_rad]")
+        need("relax_max_eta", self.relax_max_eta >= self.relax_min_eta, ">= relax_min_eta")
+        need("inner_loop", self.inner_loop in INNER_LOOPS, f"one of {INNER_LOOPS}")
 
     @classmethod
     def paper(cls) -> PPCFTCConfig:
@@ -305,6 +274,8 @@ class PPCFTCConfig:
           no counterpart in the two-estimate law (eq. 40 with one fault compensation term) and
           are unused.  ``T1 = 0.001`` (the paper's step) is not used: ``dt`` comes from the env.
         * No Lyapunov weighting (``c = 1``, as in the paper); κ = 0.8 global initialisation.
+        * The paper's inner loop (``inner_loop="adaptive"``, no measurement filter), no pitch-rate
+          bound to speak of (10 rad/s), the monitor armed at ``Tp`` and its relaxation unbounded.
 
         These values are **not** adjusted to the real elevator: with them the command saturates
         at once and the estimates run to their projection bounds (the projection box is widened
@@ -318,6 +289,7 @@ class PPCFTCConfig:
             delta2_rad_s=8.0 * DEG,
             theta_hat0=(0.0, 0.0, 0.05, 0.0), gamma_theta=(0.12, 0.05, 0.65, 0.01),
             varpi0_init=2.1, varpi1_init_rad=0.1 * DEG, gamma_varpi0=1.2, gamma_varpi1=1.0,
+            inner_loop="adaptive", max_rate_rad_s=10.0, arm_time_s=0.5, relax_max_eta=1e3,
         )  # fmt: skip
 
 
@@ -364,6 +336,7 @@ def virtual_control(e_star, theta_ref_dot, theta_ref_ddot, q, p, p_dot, p_ddot, 
     return alpha1, alpha1_dot
 
 
+
 _perf_jit = performance_function_jit
 _eta_rate_jit = boundary_rate_jit
 _advance_jit = fixed_time_advance_jit
@@ -374,48 +347,101 @@ _virtual_jit = numba.njit(cache=True, inline="always")(virtual_control)
 # the batched control law
 # ---------------------------------------------------------------------------------------------
 
-# float state columns of the first step, the boundaries and the monitor (the adaptive state
-# ϑ̂, ϖ̂ and the predicted surface position are in A, see ``adaptive_core``)
-X_ETA_UP, X_ETA_LO, X_CLOCK = 0, 1, 2
-X_RMIN, X_LAST_DET, X_SAT, X_SIGMA = 3, 4, 5, 6
-N_X = 7
-# integer counters
-C_EXC_E, C_EXC_Z2, C_DET, C_SAT = 0, 1, 2, 3
-N_C = 4
-# diagnostics (values at the last call)
-D_WAIT = N_D_COMMON  # after the common diagnostics columns of adaptive_core
-N_D = N_D_COMMON + 1
+# float state columns of the filter, the first step, the boundaries and the monitor (the
+# adaptive state ϑ̂, ϖ̂ and the modelled surface position are in A, see ``adaptive_core``)
+(X_ETA_UP, X_ETA_LO, X_RELAX_UP, X_RELAX_LO, X_CLOCK, X_RMIN, X_LAST_DET, X_SAT, X_SIGMA, X_THETA_HAT, X_Q_HAT,
+ X_ACCEL_HAT, X_ALPHA_F) = range(13)  # fmt: skip
+N_X = 13
+# integer counters: the adaptive family's (excursions of e*, of z2, saturated steps), then detections
+C_DET = N_C_COMMON
+N_C = N_C_COMMON + 1
+# diagnostics (values at the last call) after the common columns of adaptive_core
+D_WAIT, D_ACCEL_HAT = N_D_COMMON, N_D_COMMON + 1
+N_D = N_D_COMMON + 2
 
-# packed configuration of the first step, the boundaries and the monitor (the second step's
-# parameters are packed by ``adaptive_core.pack_core``)
-(K_K1, K_C, K_P0, K_PINF, K_TP, K_N, K_AU, K_AL, K_LAU, K_LBU, K_LAL, K_LBL, K_IA, K_IB, K_SATWAIT, K_DR, K_DM,
- K_DZ2, K_LEAK, K_COOL, K_RK, K_ROTHER, K_TAU_SIG, K_RMIN) = range(24)  # fmt: skip
-N_K = 24
+# the packed parameters of the first step, the monitor and the filter, by name: config fields
+# first, then values derived from the config and the plant (see ``PPCFTC._pack``)
+K_CONFIG_FIELDS = (
+    "k1", "lyapunov_weight", "p0_rad", "p_inf_rad", "tp_s", "p_order", "alpha_upper", "alpha_lower",
+    "lam_a_upper", "lam_b_upper", "lam_a_lower", "lam_b_lower", "iota_a", "iota_b", "max_rate_rad_s",
+    "sat_wait_ratio", "sat_wait_tau_s", "detect_ratio", "detect_margin", "detect_z2_ratio", "detect_leak_s",
+    "detect_cooldown_s", "arm_time_s", "relax_kappa", "relax_min_eta", "relax_max_eta", "relax_other_eta",
+)  # fmt: skip
+K_DERIVED = ("relax_lam_a", "relax_lam_b", "observer", "alpha_gain", "L00", "L01", "L10", "L11", "L20", "L21")
+K_NAMES = K_CONFIG_FIELDS + K_DERIVED
+(K_K1, K_C, K_P0, K_PINF, K_TP, K_N, K_AU, K_AL, K_LAU, K_LBU, K_LAL, K_LBL, K_IA, K_IB, K_RMAX, K_SATWAIT,
+ K_TAU_SIG, K_DR, K_DM, K_DZ2, K_LEAK, K_COOL, K_ARM, K_RK, K_RMIN, K_RMAXETA, K_ROTHER, K_RLA, K_RLB, K_OBS,
+ K_AGAIN, K_L00, K_L01, K_L10, K_L11, K_L20, K_L21) = range(len(K_NAMES))  # fmt: skip
+N_K = len(K_NAMES)
+
+
+# observation columns as plain ints (numba cannot read the IntEnum)
+O_V = int(ObsIndex.V)
+O_ALPHA = int(ObsIndex.ALPHA)
+O_THETA = int(ObsIndex.THETA)
+O_Q = int(ObsIndex.Q)
+O_THETA_REF = int(ObsIndex.THETA_REF)
+O_THETA_REF_DOT = int(ObsIndex.THETA_REF_DOT)
+O_THETA_REF_DDOT = int(ObsIndex.THETA_REF_DDOT)
+O_ERROR = int(ObsIndex.ERROR)
+O_TIME = int(ObsIndex.TIME)
 
 
 def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
     """One control step of aircraft ``i`` (see the module docstring for the numbered steps)."""
-    V = obs[i, 0]
-    al = obs[i, 1]
-    q = obs[i, 3]
-    thr_d = obs[i, 5]
-    thr_dd = obs[i, 6]
-    e = obs[i, 7]
-    t = obs[i, 10]
+    V = obs[i, O_V]
+    thr = obs[i, O_THETA_REF]
+    thr_d = obs[i, O_THETA_REF_DOT]
+    thr_dd = obs[i, O_THETA_REF_DDOT]
+    t = obs[i, O_TIME]
     dt = kc[KC_DT]
     eps = kc[KC_EPS]
     d2max = kc[KC_D2]
-    eta_u = X[i, X_ETA_UP]
-    eta_l = X[i, X_ETA_LO]
+    observer = k[K_OBS] != 0.0
+    # 0. measurement filter: predict with the nominal model and the modelled surface over the
+    # last step, correct with the measured θ and q (steady-state Kalman gain)
+    if observer:
+        X[i, X_ALPHA_F] += k[K_AGAIN] * (obs[i, O_ALPHA] - X[i, X_ALPHA_F])
+        al = X[i, X_ALPHA_F]
+        th_hat = X[i, X_THETA_HAT]
+        q_hat = X[i, X_Q_HAT]
+        d_hat = X[i, X_ACCEL_HAT]
+        v2 = V * V
+        f = v2 * (A[i, A_TH] * al + A[i, A_TH + 1] * al * al + A[i, A_TH + 2] + A[i, A_TH + 3] * q_hat)
+        acc = f + kc[KC_B] * v2 * A[i, A_POS] + d_hat
+        th_pred = th_hat + dt * q_hat + 0.5 * dt * dt * acc
+        q_pred = q_hat + dt * acc
+        r_th = obs[i, O_THETA] - th_pred
+        r_q = obs[i, O_Q] - q_pred
+        th_hat = th_pred + k[K_L00] * r_th + k[K_L01] * r_q
+        q_hat = q_pred + k[K_L10] * r_th + k[K_L11] * r_q
+        d_hat = d_hat + k[K_L20] * r_th + k[K_L21] * r_q
+        X[i, X_THETA_HAT] = th_hat
+        X[i, X_Q_HAT] = q_hat
+        X[i, X_ACCEL_HAT] = d_hat
+        q = q_hat
+        e = th_hat - thr
+    else:
+        al = obs[i, O_ALPHA]
+        q = obs[i, O_Q]
+        e = obs[i, O_ERROR]
+        d_hat = 0.0
     upper_side = e >= 0.0
-    # 1-2. performance function and boundary of the active side
+    # 1-2. performance function and boundary of the active side (nominal decay η + relaxation ρ)
     p, p1, p2 = _perf_jit(X[i, X_CLOCK], k[K_P0], k[K_PINF], k[K_TP], k[K_N])
     if upper_side:
-        delta = k[K_AU] + eta_u
-        rate, rate2 = _eta_rate_jit(eta_u, k[K_LAU], k[K_LBU], k[K_IA], k[K_IB])
+        eta = X[i, X_ETA_UP]
+        rho = X[i, X_RELAX_UP]
+        delta = k[K_AU] + eta + rho
+        rate, rate2 = _eta_rate_jit(eta, k[K_LAU], k[K_LBU], k[K_IA], k[K_IB])
     else:
-        delta = k[K_AL] + eta_l
-        rate, rate2 = _eta_rate_jit(eta_l, k[K_LAL], k[K_LBL], k[K_IA], k[K_IB])
+        eta = X[i, X_ETA_LO]
+        rho = X[i, X_RELAX_LO]
+        delta = k[K_AL] + eta + rho
+        rate, rate2 = _eta_rate_jit(eta, k[K_LAL], k[K_LBL], k[K_IA], k[K_IB])
+    r_rate, r_rate2 = _eta_rate_jit(rho, k[K_RLA], k[K_RLB], 1.5, 0.5)
+    rate += r_rate
+    rate2 += r_rate2
     es = e / p
     ratio = abs(es) / delta
     # 8. saturation-aware decay: the clock and the active side's decay run at the rate σ, which
@@ -440,12 +466,22 @@ def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
     z1 = es / den
     mu2 = (d2 + es * es) / (den * den)
     gamma1 = mu2 / p
-    # 4. virtual control and its exact derivative
+    # 4. virtual control, its exact derivative, and the smooth bound of the rate demand
     alpha1, alpha1_dot = _virtual_jit(es, thr_d, thr_dd, q, p, p_dot, p_ddot, delta, d_dot, d_ddot, k[K_K1])
-    # 5-7. barrier on z2, desired acceleration, fault-compensating command, adaptation with
-    # projection and anti-windup: the shared second step (adaptive_core)
-    z2, gamma3, v, u, uc, sat, clamped = second_step_jit(V, al, q, alpha1, alpha1_dot, k[K_C] * gamma1 * z1,
-                                                         A, box, kc, i)  # fmt: skip
+    sat_r = math.tanh((alpha1 - thr_d) / k[K_RMAX])
+    alpha1_dot = thr_dd + (1.0 - sat_r * sat_r) * (alpha1_dot - thr_dd)
+    alpha1 = thr_d + k[K_RMAX] * sat_r
+    cross = k[K_C] * gamma1 * z1
+    if observer:
+        # 5-6. barrier on z2, desired acceleration, compensation by the filter's estimate
+        z2, gamma3, clamped = z2_barrier_jit(q - alpha1, kc)
+        v = alpha1_dot - kc[KC_K2] * z2 - cross / gamma3 - f
+        u = (v - d_hat) / (kc[KC_B] * v2)
+        sat, uc = clip_command_jit(u, kc)
+        A[i, A_POS] = actuator_model_jit(A[i, A_POS], uc, kc)
+    else:
+        # 5-7. the paper's law: the shared second step (adaptive_core)
+        z2, gamma3, v, u, uc, sat, clamped = second_step_jit(V, al, q, alpha1, alpha1_dot, cross, A, box, kc, i)
     if clamped:
         CNT[i, C_EXC_Z2] += 1
     if sat:
@@ -453,42 +489,62 @@ def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
     # 9. monitoring function: detection from measured signals, relaxation of the own bounds
     r = abs(es) / delta
     rmin = X[i, X_RMIN]
-    armed = X[i, X_CLOCK] >= k[K_TP] and t - X[i, X_LAST_DET] >= k[K_COOL]
+    eta_u = X[i, X_ETA_UP]
+    eta_l = X[i, X_ETA_LO]
+    rho_u = X[i, X_RELAX_UP]
+    rho_l = X[i, X_RELAX_LO]
+    armed = t >= k[K_ARM] and t - X[i, X_LAST_DET] >= k[K_COOL]
     if armed and ((r > k[K_DR] and r > rmin + k[K_DM]) or abs(z2) > k[K_DZ2] * d2max):
         CNT[i, C_DET] += 1
         X[i, X_LAST_DET] = t
         if upper_side:
-            eta_u = max(eta_u, abs(es) / k[K_RK] - k[K_AU], k[K_RMIN])
-            eta_l = max(eta_l, k[K_ROTHER])
-            rmin = abs(es) / (k[K_AU] + eta_u)
+            rho_u = min(max(rho_u, abs(es) / k[K_RK] - k[K_AU] - eta_u, k[K_RMIN]), k[K_RMAXETA])
+            rho_l = max(rho_l, k[K_ROTHER])
+            rmin = abs(es) / (k[K_AU] + eta_u + rho_u)
         else:
-            eta_l = max(eta_l, abs(es) / k[K_RK] - k[K_AL], k[K_RMIN])
-            eta_u = max(eta_u, k[K_ROTHER])
-            rmin = abs(es) / (k[K_AL] + eta_l)
+            rho_l = min(max(rho_l, abs(es) / k[K_RK] - k[K_AL] - eta_l, k[K_RMIN]), k[K_RMAXETA])
+            rho_u = max(rho_u, k[K_ROTHER])
+            rmin = abs(es) / (k[K_AL] + eta_l + rho_l)
     elif r < rmin:
         rmin = r
     else:
         rmin += (r - rmin) * min(dt / k[K_LEAK], 1.0)
     X[i, X_RMIN] = rmin
     # advance the boundaries (the active side at the rate σ) and the clock over [t, t + dt]
-    if upper_side:
-        eta_u = _advance_jit(eta_u, dt * sig, k[K_LAU], k[K_LBU], k[K_IA], k[K_IB])
-        eta_l = _advance_jit(eta_l, dt, k[K_LAL], k[K_LBL], k[K_IA], k[K_IB])
-    else:
-        eta_u = _advance_jit(eta_u, dt, k[K_LAU], k[K_LBU], k[K_IA], k[K_IB])
-        eta_l = _advance_jit(eta_l, dt * sig, k[K_LAL], k[K_LBL], k[K_IA], k[K_IB])
-    X[i, X_ETA_UP] = eta_u
-    X[i, X_ETA_LO] = eta_l
+    s_up = sig if upper_side else 1.0
+    s_lo = 1.0 if upper_side else sig
+    X[i, X_ETA_UP] = _advance_jit(eta_u, dt * s_up, k[K_LAU], k[K_LBU], k[K_IA], k[K_IB])
+    X[i, X_ETA_LO] = _advance_jit(eta_l, dt * s_lo, k[K_LAL], k[K_LBL], k[K_IA], k[K_IB])
+    X[i, X_RELAX_UP] = _advance_jit(rho_u, dt * s_up, k[K_RLA], k[K_RLB], 1.5, 0.5)
+    X[i, X_RELAX_LO] = _advance_jit(rho_l, dt * s_lo, k[K_RLA], k[K_RLB], 1.5, 0.5)
     X[i, X_CLOCK] += dt * sig
     X[i, X_SIGMA] = target + (sig - target) * math.exp(-dt / k[K_TAU_SIG])
     X[i, X_SAT] = 1.0 if sat else 0.0
     # output: the same normalised command on both segments
     write_outputs_jit(out, D, i, uc, kc, z1, z2, alpha1, alpha1_dot, u, v, gamma1, gamma3)
     D[i, D_WAIT] = 1.0 - sig
+    D[i, D_ACCEL_HAT] = d_hat
 
 
 _step_jit = numba.njit(cache=True, inline="always")(_step_core)
 _control_kernel_serial, _control_kernel_parallel = make_kernels(_step_jit)
+
+
+def observer_gain(dt: float, accel_std: float, noise_std: tuple[float, float]) -> NDArray[np.float64]:
+    """Steady-state Kalman gain ``L`` (3×2) of the filter on ``[θ, q, d]`` (module step 0).
+
+    Discrete model over one step ``dt``: ``θ⁺ = θ + dt q + ½dt² a``, ``q⁺ = q + dt a`` with
+    ``a = (known acceleration) + d`` and ``d⁺ = d + w``, ``w ~ N(0, (accel_std·dt)²)``;
+    measurements ``θ, q`` with the standard deviations ``noise_std``.  scipy's discrete
+    algebraic Riccati solver gives the prior covariance ``P``; ``L = P Hᵀ (H P Hᵀ + R)⁻¹``.
+    """
+    F = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+    H = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    # a tiny process noise on θ and q keeps the Riccati problem well posed
+    Q = np.diag([1e-12, 1e-12, (accel_std * dt) ** 2])
+    R = np.diag(np.square(noise_std))
+    P = scipy.linalg.solve_discrete_are(F.T, H.T, Q, R)
+    return P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -520,11 +576,25 @@ class PPCFTC(AdaptiveBackstepping):
     saturated_steps : ndarray of int
         Steps whose command was clipped by the elevator travel.
     theta_hat, varpi_hat : ndarray
-        Current estimates ``ϑ̂`` (N, 4) and ``[ϖ̂0, ϖ̂1]`` (N, 2).
+        Current estimates ``ϑ̂`` (N, 4) and ``[ϖ̂0, ϖ̂1]`` (N, 2) of the adaptive inner loop
+        (with the observer, ``ϑ̂ = ϑ_nom``, ``ϖ̂0 = 1`` and ``ϖ̂1 = −d̂/(bV²)``).
+    accel_hat : ndarray
+        The filter's estimate ``d̂`` of the pitch acceleration the nominal model misses [rad/s²].
     diagnostics : dict of ndarray
         ``z1, z2, alpha1, alpha1_dot, u`` (unclipped command, rad), ``v``, ``gamma1``,
-        ``gamma3``, ``wait`` at the last call, and the controller's own bounds ``upper``,
-        ``lower`` [rad] for the next step.
+        ``gamma3``, ``wait``, ``accel_hat`` at the last call, and the controller's own bounds
+        ``upper``, ``lower`` [rad] for the next step.
+
+    Example
+    -------
+    >>> import gymnasium as gym, otter_gym
+    >>> from otter_gym.policies import PPCFTC
+    >>> env = gym.make("otter_gym/TwinOtterPitch-v0", scenario="stuck")
+    >>> policy = PPCFTC(env)
+    >>> obs, info = env.reset(seed=0)
+    >>> action, _ = policy.predict(obs)
+    >>> action.shape
+    (2,)
     """
 
     stateful = True
@@ -539,16 +609,26 @@ class PPCFTC(AdaptiveBackstepping):
         elif not isinstance(config, PPCFTCConfig):
             raise ValueError(f"config must be a PPCFTCConfig, got {type(config).__name__}")
         self.config = config
-        c = config
         # the second step (z2 barrier, compensation, adaptation): adaptive_core
         self._init_core(barrier=True)
-        self._k = np.array([
-            c.k1, c.lyapunov_weight, c.p0_rad, c.p_inf_rad, c.tp_s, float(c.p_order), c.alpha_upper,
-            c.alpha_lower, c.lam_a_upper, c.lam_b_upper, c.lam_a_lower, c.lam_b_lower, c.iota_a, c.iota_b,
-            c.sat_wait_ratio, c.detect_ratio, c.detect_margin, c.detect_z2_ratio, c.detect_leak_s,
-            c.detect_cooldown_s, c.relax_kappa, c.relax_other_eta, c.sat_wait_tau_s, c.relax_min_eta,
-        ], dtype=np.float64)  # fmt: skip
-        assert self._k.size == N_K
+        self._k = self._pack()
+
+    def _pack(self) -> NDArray[np.float64]:
+        c = self.config
+        dt = self.plant.dt
+        lam_a, lam_b = envelope_rates(c.relax_settle_s, c.relax_knee_rad)
+        gain = observer_gain(dt, c.observer_accel_std, (SENSOR_NOISE_STD[2], SENSOR_NOISE_STD[3]))
+        derived = {
+            # ρ is in units of p∞: ρ̇ = −λa√p∞ ρ^{3/2} − (λb/√p∞) ρ^{1/2} is the scored law in radians
+            "relax_lam_a": lam_a * math.sqrt(c.p_inf_rad),
+            "relax_lam_b": lam_b / math.sqrt(c.p_inf_rad),
+            "observer": 1.0 if c.inner_loop == "observer" else 0.0,
+            "alpha_gain": 1.0 - math.exp(-dt / c.alpha_filter_s),
+            **{f"L{r}{j}": gain[r, j] for r in range(3) for j in range(2)},
+        }
+        k = pack_fields(c, K_CONFIG_FIELDS, derived, K_DERIVED)
+        assert k.size == N_K
+        return k
 
     # -- state -------------------------------------------------------------------------------
     def _reset_state(self, n: int) -> None:
@@ -577,7 +657,16 @@ class PPCFTC(AdaptiveBackstepping):
         X[mask, X_RMIN] = np.abs(es0) / (np.where(up, c.alpha_upper, c.alpha_lower) + eta)
         X[mask, X_LAST_DET] = -np.inf
         X[mask, X_SIGMA] = 1.0
-        super()._reset_entries(mask, obs)  # ϑ̂(0), ϖ̂(0), predicted surface position
+        super()._reset_entries(mask, obs)  # ϑ̂(0), ϖ̂(0), modelled surface position
+        # the filter starts at the measurement; d̂(0) balances the nominal model at the first
+        # observation, so a trimmed aircraft starts with q̇̂ = 0 instead of a jump of d̂
+        V, al, q = obs[mask, ObsIndex.V], obs[mask, ObsIndex.ALPHA], obs[mask, ObsIndex.Q]
+        th = self.theta_hat0
+        f = V * V * (th[0] * al + th[1] * al * al + th[2] + th[3] * q)
+        X[mask, X_THETA_HAT] = obs[mask, ObsIndex.THETA]
+        X[mask, X_Q_HAT] = q
+        X[mask, X_ALPHA_F] = al
+        X[mask, X_ACCEL_HAT] = -(f + self.plant.params.b * V * V * self._A[mask, A_POS])
         self._CNT[mask] = 0
         self._D[mask] = 0.0
 
@@ -607,15 +696,23 @@ class PPCFTC(AdaptiveBackstepping):
     def detection_time(self) -> NDArray[np.float64]:
         return self._X[:, X_LAST_DET].copy()
 
+    @property
+    def accel_hat(self) -> NDArray[np.float64]:
+        """The filter's unknown-acceleration estimate ``d̂`` [rad/s²] (0 with the adaptive inner loop)."""
+        return self._X[:, X_ACCEL_HAT].copy() if self.config.inner_loop == "observer" else np.zeros(len(self._X))
+
     def own_bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The controller's own bounds ``(−p δ̲, p δ̄)`` [rad] for the next step."""
         c = self.config
-        p = np.array([_performance_core(s, c.p0_rad, c.p_inf_rad, c.tp_s, c.p_order)[0] for s in self._X[:, X_CLOCK]])
-        return -p * (c.alpha_lower + self._X[:, X_ETA_LO]), p * (c.alpha_upper + self._X[:, X_ETA_UP])
+        X = self._X
+        p = np.array([_performance_core(s, c.p0_rad, c.p_inf_rad, c.tp_s, c.p_order)[0] for s in X[:, X_CLOCK]])
+        lower = -p * (c.alpha_lower + X[:, X_ETA_LO] + X[:, X_RELAX_LO])
+        upper = p * (c.alpha_upper + X[:, X_ETA_UP] + X[:, X_RELAX_UP])
+        return lower, upper
 
     @property
     def diagnostics(self) -> dict[str, NDArray[np.float64]]:
-        names = ("z1", "z2", "alpha1", "alpha1_dot", "u", "v", "gamma1", "gamma3", "wait")
+        names = ("z1", "z2", "alpha1", "alpha1_dot", "u", "v", "gamma1", "gamma3", "wait", "accel_hat")
         out = {n: self._D[:, j].copy() for j, n in enumerate(names)}
         out["lower"], out["upper"] = self.own_bounds()
         return out
