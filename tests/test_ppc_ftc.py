@@ -161,7 +161,7 @@ def test_lyapunov_function_non_increasing_on_nominal_run():
     from otter_gym.dynamics import ActuatorParams
 
     env = gym.make("otter_gym/TwinOtterPitch-v0", scenario="paper", actuator=ActuatorParams(servo_time_constant_s=0.0))
-    pol = PPCFTC(env, config=PPCFTCConfig(inner_loop="adaptive"))
+    pol = PPCFTC(env, config=PPCFTCConfig(inner_loop="adaptive", integral_gain=0.0))
     cfg = pol.config
     run = _run(env, pol, {"initial_error_deg": 0.3, "faults": [], "duration_s": 10.0})
     assert run["loss"] is None and pol.saturated_steps[0] == 0

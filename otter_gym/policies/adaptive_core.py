@@ -80,11 +80,13 @@ class AdaptiveCoreConfig:
     """Gain of the first backstepping step [1/s] (as in the reference)."""
     k2: float = 10.0
     """Gain of the second step on ``z2 = q − α1`` [1/s] (as in the reference)."""
-    lyapunov_weight: float = 1.0e-4
+    lyapunov_weight: float = 3.0e-5
     """``c`` in ``V1 = ½ c z1²``: weight of the cross term ``c γ1 z1/γ3`` in ``v`` [units of z1⁻²·rad²/s²].
 
-    Each baseline sets its default so that its small-error loop has the reference's
-    stiffness (see the subclass)."""
+    The reference's value (docs/CONTROLLER.md §8): 10⁻⁴ gave a stiffer small-error loop that, with
+    a segment stuck and the other weakened, entered a rate-limited oscillation (compound tuning
+    seeds 100 000–100 999: success 0.988 at 10⁻⁴, 0.996 at 1–3·10⁻⁵).  Baselines whose first step
+    differs set their own (see the subclass)."""
     z2_barrier: bool = True
     """``True``: barrier Lyapunov function on ``z2`` (``V_b = (δ2² − z2²)^(−1/2)``, as the
     reference); ``False``: quadratic ``V2 = ½ z2²`` (classical adaptive backstepping)."""

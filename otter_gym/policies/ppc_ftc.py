@@ -231,6 +231,22 @@ class PPCFTCConfig(AdaptiveCoreConfig):
     filter [rad/s³] — its bandwidth.  On the tuning seeds (compound, 400 episodes): 2 → success
     0.980, command total variation 7.5 rad; 4 → 0.988, 9.7 rad; 5 → 0.988, 12.9 rad."""
     alpha_filter_s: float = 0.095
+    integral_gain: float = 4.0
+    """*departure*: gain ``k_i`` of the integral of the tracking error subtracted from α1 [1/s²].
+
+    The observer loop alone leaves a 0.0023° tracking error on the paper's sine (the servo lag it
+    does not invert: inverting it tripled the command's variation under noise); ``k_i = 4``
+    brings it to 0.0008°.  On the tuning seeds (1000 compound episodes) k_i = 0, 3, 4, 6 gave
+    success 0.996, 0.996, 0.996, 0.989.  Bands of 0.1°, 0.2°, 0.5° gave paper post-fault peaks of
+    0.019°, 0.033°, 0.070° with a hard band edge, 0.017° with the smooth weight (0.010° without the
+    integral)."""
+    integral_max_rad_s: float = 0.004
+    """*departure*: bound of that integral, ``|∫e dt| ≤`` this [rad·s]; it is frozen while the last
+    command saturated (anti-windup)."""
+    integral_band_rad: float = 0.1 * DEG
+    """*departure*: the integral runs only while ``|e|`` is below this (conditional integration: a
+    large initial or post-fault error would wind it up and overshoot as it unwinds) [rad]."""
+    """*departure*: fraction of the servo lag the observer loop inverts, in [0, 1] [-]."""
     """*departure*: time constant of the first-order filter of the measured α in ``φ`` [s]."""
 
     def _validate(self) -> None:
@@ -253,6 +269,9 @@ class PPCFTCConfig(AdaptiveCoreConfig):
             need(name, getattr(self, name) >= 0, ">= 0")
         need("relax_max_eta", self.relax_max_eta >= self.relax_min_eta, ">= relax_min_eta")
         need("inner_loop", self.inner_loop in INNER_LOOPS, f"one of {INNER_LOOPS}")
+        need("integral_gain", self.integral_gain >= 0, ">= 0")
+        need("integral_max_rad_s", self.integral_max_rad_s >= 0, ">= 0")
+        need("integral_band_rad", self.integral_band_rad > 0, "> 0")
 
     @classmethod
     def paper(cls) -> PPCFTCConfig:
@@ -289,7 +308,7 @@ class PPCFTCConfig(AdaptiveCoreConfig):
             delta2_rad_s=8.0 * DEG,
             theta_hat0=(0.0, 0.0, 0.05, 0.0), gamma_theta=(0.12, 0.05, 0.65, 0.01),
             varpi0_init=2.1, varpi1_init_rad=0.1 * DEG, gamma_varpi0=1.2, gamma_varpi1=1.0,
-            inner_loop="adaptive", max_rate_rad_s=10.0, arm_time_s=0.5, relax_max_eta=1e3,
+            inner_loop="adaptive", max_rate_rad_s=10.0, arm_time_s=0.5, relax_max_eta=1e3, integral_gain=0.0,
         )  # fmt: skip
 
 
@@ -350,8 +369,8 @@ _virtual_jit = numba.njit(cache=True, inline="always")(virtual_control)
 # float state columns of the filter, the first step, the boundaries and the monitor (the
 # adaptive state ϑ̂, ϖ̂ and the modelled surface position are in A, see ``adaptive_core``)
 (X_ETA_UP, X_ETA_LO, X_RELAX_UP, X_RELAX_LO, X_CLOCK, X_RMIN, X_LAST_DET, X_SAT, X_SIGMA, X_THETA_HAT, X_Q_HAT,
- X_ACCEL_HAT, X_ALPHA_F) = range(13)  # fmt: skip
-N_X = 13
+ X_ACCEL_HAT, X_ALPHA_F, X_INT) = range(14)  # fmt: skip
+N_X = 14
 # integer counters: the adaptive family's (excursions of e*, of z2, saturated steps), then detections
 C_DET = N_C_COMMON
 N_C = N_C_COMMON + 1
@@ -366,12 +385,13 @@ K_CONFIG_FIELDS = (
     "lam_a_upper", "lam_b_upper", "lam_a_lower", "lam_b_lower", "iota_a", "iota_b", "max_rate_rad_s",
     "sat_wait_ratio", "sat_wait_tau_s", "detect_ratio", "detect_margin", "detect_z2_ratio", "detect_leak_s",
     "detect_cooldown_s", "arm_time_s", "relax_kappa", "relax_min_eta", "relax_max_eta", "relax_other_eta",
+    "integral_gain", "integral_max_rad_s", "integral_band_rad",
 )  # fmt: skip
 K_DERIVED = ("relax_lam_a", "relax_lam_b", "observer", "alpha_gain", "L00", "L01", "L10", "L11", "L20", "L21")
 K_NAMES = K_CONFIG_FIELDS + K_DERIVED
 (K_K1, K_C, K_P0, K_PINF, K_TP, K_N, K_AU, K_AL, K_LAU, K_LBU, K_LAL, K_LBL, K_IA, K_IB, K_RMAX, K_SATWAIT,
- K_TAU_SIG, K_DR, K_DM, K_DZ2, K_LEAK, K_COOL, K_ARM, K_RK, K_RMIN, K_RMAXETA, K_ROTHER, K_RLA, K_RLB, K_OBS,
- K_AGAIN, K_L00, K_L01, K_L10, K_L11, K_L20, K_L21) = range(len(K_NAMES))  # fmt: skip
+ K_TAU_SIG, K_DR, K_DM, K_DZ2, K_LEAK, K_COOL, K_ARM, K_RK, K_RMIN, K_RMAXETA, K_ROTHER, K_KI, K_IMAX, K_IBAND,
+ K_RLA, K_RLB, K_OBS, K_AGAIN, K_L00, K_L01, K_L10, K_L11, K_L20, K_L21) = range(len(K_NAMES))  # fmt: skip
 N_K = len(K_NAMES)
 
 
@@ -471,6 +491,15 @@ def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
     sat_r = math.tanh((alpha1 - thr_d) / k[K_RMAX])
     alpha1_dot = thr_dd + (1.0 - sat_r * sat_r) * (alpha1_dot - thr_dd)
     alpha1 = thr_d + k[K_RMAX] * sat_r
+    # integral action on the tracking error, frozen while the last command saturated and at its
+    # bound (anti-windup); α̇1 gets the integral's actual rate, so it stays exact
+    integ = X[i, X_INT]
+    band = 1.0 - (e / k[K_IBAND]) ** 2  # weight 1 at e = 0, 0 at the band's edge: α̇1 stays continuous
+    integ_dot = e * band if (X[i, X_SAT] == 0.0 and band > 0.0
+                             and (abs(integ) < k[K_IMAX] or integ * e < 0.0)) else 0.0
+    alpha1 -= k[K_KI] * integ
+    alpha1_dot -= k[K_KI] * integ_dot
+    X[i, X_INT] = min(max(integ + dt * integ_dot, -k[K_IMAX]), k[K_IMAX])
     cross = k[K_C] * gamma1 * z1
     if observer:
         # 5-6. barrier on z2, desired acceleration, compensation by the filter's estimate
