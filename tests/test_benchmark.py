@@ -240,6 +240,8 @@ def test_readme_table_matches_a_fresh_run_of_its_command(tmp_path):
     (["--policies", "pid", "--workers", "-3"], "--workers must be >= 1"),
     (["--policies", "pid", "--out", ""], "empty"),
     (["--policies", "pid", "--readme", "no/such/README.md"], "no such file"),
+    (["--policies", "pid", "--seed-offset", "-1"], "--seed-offset must be >= 0"),
+    (["--policies", "pid", "--seed-offset", "7000000", "--readme", "README.md"], "not both"),
 ])  # fmt: skip
 def test_bad_benchmark_arguments_are_refused_before_any_job_runs(tmp_path, argv, match):
     from experiments.benchmark import main
@@ -247,6 +249,18 @@ def test_bad_benchmark_arguments_are_refused_before_any_job_runs(tmp_path, argv,
     with pytest.raises(ValueError, match=match):
         main([*argv, "--no-plots"] + ([] if "--out" in argv else ["--out", str(tmp_path / "b")]))
     assert not (tmp_path / "b" / "jobs").exists()
+
+
+def test_seed_offset_shifts_every_suite_but_the_papers():
+    from experiments.benchmark import TEST_SEEDS, BenchmarkConfig, plan_jobs
+
+    cfg = BenchmarkConfig(suites=("paper", "stuck"), episodes=150, block=100, seed_offset=7_000_000)
+    jobs = plan_jobs(cfg, ["pid"])
+    firsts = sorted({(j.suite, j.first_seed) for j in jobs})
+    assert firsts == [("paper", TEST_SEEDS["paper"]), ("stuck", TEST_SEEDS["stuck"] + 7_000_000),
+                      ("stuck", TEST_SEEDS["stuck"] + 7_000_100)]  # fmt: skip
+    published = plan_jobs(BenchmarkConfig(suites=("stuck",), episodes=150), ["pid"])
+    assert not {j.key for j in published} & {j.key for j in jobs}  # a fresh block is never read from the cache
 
 
 # --------------------------------------------------------------------------------------------
