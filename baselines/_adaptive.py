@@ -21,7 +21,14 @@ import dataclasses
 import numpy as np
 from numpy.typing import NDArray
 
-from otter_gym.policies.adaptive_core import AdaptiveBackstepping, AdaptiveCoreConfig
+from otter_gym.policies.adaptive_core import (
+    C_EXC_E,
+    C_EXC_Z2,
+    C_SAT,
+    N_C_COMMON,
+    AdaptiveBackstepping,
+    AdaptiveCoreConfig,
+)
 
 __all__ = ["AdaptiveBaseline", "AdaptiveCoreConfig"]
 
@@ -31,8 +38,8 @@ class AdaptiveBaseline(AdaptiveBackstepping):
     Subclasses define ``CONFIG`` (their config class), ``N_X`` (own float state columns),
     ``DIAG_NAMES`` (diagnostics columns), ``_KERNELS = (serial, parallel)`` with the signature
     ``kernel(obs, X, A, CNT, D, box, k, kc, out)``, :meth:`_pack` (their parameter vector ``k``)
-    and :meth:`_reset_own`.  Counters ``CNT`` columns: 0 excursions of the own bound (guard
-    clamp of the transformed error), 1 excursions of the ``z2`` barrier, 2 saturated steps.
+    and :meth:`_reset_own`.  Counters ``CNT``: the adaptive family's layout (``adaptive_core``'s
+    ``C_EXC_E``, ``C_EXC_Z2``, ``C_SAT``).
 
     Parameters
     ----------
@@ -74,7 +81,7 @@ class AdaptiveBaseline(AdaptiveBackstepping):
     def _reset_state(self, n: int) -> None:
         super()._reset_state(n)
         self._X = np.zeros((n, self.N_X))
-        self._CNT = np.zeros((n, 3), dtype=np.int64)
+        self._CNT = np.zeros((n, N_C_COMMON), dtype=np.int64)
         self._D = np.zeros((n, len(self.DIAG_NAMES)))
         self._out = np.zeros((n, 2))
         serial, parallel = self._KERNELS
@@ -96,17 +103,17 @@ class AdaptiveBaseline(AdaptiveBackstepping):
     @property
     def excursions_e(self) -> NDArray[np.int64]:
         """Steps at which the guard clamped the transformed error (the own bound was reached)."""
-        return self._CNT[:, 0].copy()
+        return self._CNT[:, C_EXC_E].copy()
 
     @property
     def excursions_z2(self) -> NDArray[np.int64]:
         """Steps at which the ``z2`` barrier guard clamped ``z2``."""
-        return self._CNT[:, 1].copy()
+        return self._CNT[:, C_EXC_Z2].copy()
 
     @property
     def saturated_steps(self) -> NDArray[np.int64]:
         """Steps whose command was clipped by the elevator travel."""
-        return self._CNT[:, 2].copy()
+        return self._CNT[:, C_SAT].copy()
 
     @property
     def diagnostics(self) -> dict[str, NDArray[np.float64]]:

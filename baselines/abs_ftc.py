@@ -39,7 +39,12 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from otter_gym.policies.adaptive_core import make_kernels, second_step_jit, write_outputs_jit
+from otter_gym.policies.adaptive_core import (
+    make_kernels,
+    read_observation_jit,
+    second_step_counted_jit,
+    write_outputs_jit,
+)
 
 from ._adaptive import AdaptiveBaseline, AdaptiveCoreConfig
 
@@ -63,20 +68,11 @@ N_K = 2
 
 
 def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
-    V = obs[i, 0]
-    al = obs[i, 1]
-    q = obs[i, 3]
-    thr_d = obs[i, 5]
-    thr_dd = obs[i, 6]
-    e = obs[i, 7]
+    V, al, q, thr_d, thr_dd, e, _ = read_observation_jit(obs, i)
     k1 = k[K_K1]
     alpha1 = thr_d - k1 * e
     alpha1_dot = thr_dd - k1 * (q - thr_d)
-    z2, gamma3, v, u, uc, sat, clamped = second_step_jit(V, al, q, alpha1, alpha1_dot, k[K_C] * e, A, box, kc, i)
-    if clamped:
-        CNT[i, 1] += 1
-    if sat:
-        CNT[i, 2] += 1
+    z2, gamma3, v, u, uc = second_step_counted_jit(V, al, q, alpha1, alpha1_dot, k[K_C] * e, A, box, kc, CNT, i)
     write_outputs_jit(out, D, i, uc, kc, e, z2, alpha1, alpha1_dot, u, v, 1.0, gamma3)
 
 

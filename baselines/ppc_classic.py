@@ -55,7 +55,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from otter_gym.observation import ObsIndex
-from otter_gym.policies.adaptive_core import KC_DT, KC_EPS, make_kernels, second_step_jit, write_outputs_jit
+from otter_gym.policies.adaptive_core import (
+    C_EXC_E,
+    KC_DT,
+    KC_EPS,
+    make_kernels,
+    read_observation_jit,
+    second_step_counted_jit,
+    write_outputs_jit,
+)
 
 from ._adaptive import AdaptiveBaseline, AdaptiveCoreConfig
 
@@ -123,13 +131,8 @@ def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
         out[i, 0] = X[i, X_HOLD1]
         out[i, 1] = X[i, X_HOLD2]
         return
-    V = obs[i, 0]
-    al = obs[i, 1]
-    q = obs[i, 3]
-    thr_d = obs[i, 5]
-    thr_dd = obs[i, 6]
-    e = obs[i, 7]
-    t = obs[i, 10] - X[i, X_T0]
+    V, al, q, thr_d, thr_dd, e, t = read_observation_jit(obs, i)
+    t -= X[i, X_T0]
     eps = kc[KC_EPS]
     lam = k[K_L]
     dp = k[K_P0] - k[K_PINF]
@@ -141,17 +144,13 @@ def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
     lim = 1.0 - eps
     if xi > lim:
         xi = lim
-        CNT[i, 0] += 1
+        CNT[i, C_EXC_E] += 1
     elif xi < -lim:
         xi = -lim
-        CNT[i, 0] += 1
+        CNT[i, C_EXC_E] += 1
     z1, gamma1, alpha1, alpha1_dot = _virtual_jit(xi, thr_d, thr_dd, q, p, p_dot, p_ddot, k[K_K1])
-    z2, gamma3, v, u, uc, sat, clamped = second_step_jit(V, al, q, alpha1, alpha1_dot, k[K_C] * gamma1 * z1,
-                                                         A, box, kc, i)  # fmt: skip
-    if clamped:
-        CNT[i, 1] += 1
-    if sat:
-        CNT[i, 2] += 1
+    z2, gamma3, v, u, uc = second_step_counted_jit(V, al, q, alpha1, alpha1_dot, k[K_C] * gamma1 * z1,
+                                                         A, box, kc, CNT, i)  # fmt: skip
     write_outputs_jit(out, D, i, uc, kc, z1, z2, alpha1, alpha1_dot, u, v, gamma1, gamma3)
 
 

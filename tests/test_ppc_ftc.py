@@ -351,3 +351,20 @@ def test_kernel_parameters_are_packed_by_name():
 def test_inner_loop_is_validated():
     with pytest.raises(ValueError, match="inner_loop"):
         PPCFTCConfig(inner_loop="pid")
+
+
+def test_the_adaptive_family_shares_one_core_config():
+    """PPCFTCConfig extends AdaptiveCoreConfig and re-declares none of its fields (one home for
+    the shared tuning); the PPC-family baselines subclass the same base policy."""
+    import baselines
+    from otter_gym.policies.adaptive_core import AdaptiveBackstepping, AdaptiveCoreConfig
+
+    core = {f.name for f in dataclasses.fields(AdaptiveCoreConfig)}
+    assert issubclass(PPCFTCConfig, AdaptiveCoreConfig)
+    assert not core & set(PPCFTCConfig.__annotations__)
+    assert {f.name: f.default for f in dataclasses.fields(PPCFTCConfig) if f.name in core} == {
+        f.name: f.default for f in dataclasses.fields(AdaptiveCoreConfig)}
+    env = gym.make("otter_gym/TwinOtterPitch-v0")
+    for name in ("ppc-ftc", "ppc-classic", "ppc-fixed-bound", "abs-ftc"):
+        pol = baselines.make(name, env)
+        assert isinstance(pol, AdaptiveBackstepping) and isinstance(pol.config, AdaptiveCoreConfig)

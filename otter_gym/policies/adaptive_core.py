@@ -25,10 +25,12 @@ here as :func:`second_step` (scalar numba code, inlined into each controller's b
    ϖ̂ steps rate-bounded.
 
 The adaptive state lives in its own array ``A`` (columns :data:`A_TH` … :data:`A_POS`), the
-packed parameters in ``kc`` (:func:`pack_core`), so each controller keeps its own state ``X``
-and parameters ``k`` for its first step.  Configuration objects are duck-typed: any object
-with the field names of :class:`~otter_gym.policies.PPCFTCConfig` listed in
-:data:`CORE_FIELDS` can be packed.
+packed parameters in ``kc`` (:func:`pack_core`, by name), so each controller keeps its own
+state ``X`` and parameters ``k`` for its first step.  The tuning of this shared part is
+:class:`AdaptiveCoreConfig`; :class:`~otter_gym.policies.PPCFTCConfig` and the baselines'
+configs extend it.  The family also shares the counter layout (:data:`C_EXC_E`,
+:data:`C_EXC_Z2`, :data:`C_SAT`), the observation reading (:func:`read_observation`) and the
+output tail (``write_outputs_jit``).
 """
 
 from __future__ import annotations
@@ -49,7 +51,6 @@ __all__ = [
     "A_TH",
     "A_W0",
     "A_W1",
-    "CORE_FIELDS",
     "N_A",
     "AdaptiveBackstepping",
     "AdaptiveCoreConfig",
@@ -203,15 +204,6 @@ KC_NAMES = KC_CONFIG_FIELDS + KC_DERIVED
  KC_G1, KC_G2, KC_G3, KC_B, KC_DMIN, KC_DMAX, KC_DT, KC_RATE, KC_LAG, KC_BARRIER) = range(len(KC_NAMES))  # fmt: skip
 N_KC = len(KC_NAMES)
 
-CORE_FIELDS = (
-    "k2", "delta2_rad_s", "guard_eps", "theta_hat0", "gamma_theta", "theta_box_rel", "theta_box_bias_rad_s2",
-    "varpi0_init", "varpi1_init_rad", "gamma_varpi0", "gamma_varpi1", "varpi0_rate_max", "varpi1_rate_max_rad_s",
-    "varpi0_max", "varpi1_max_rad", "freeze_adaptation_when_saturated", "adapt_tracking_tol_rad",
-)  # fmt: skip
-"""Configuration fields read by :func:`pack_core` / :func:`projection_box` (names and units as
-in :class:`AdaptiveCoreConfig`)."""
-
-
 def pack_core(cfg, plant, barrier: bool = True) -> NDArray[np.float64]:
     """The parameter vector ``kc`` of :func:`second_step` from a config and the plant knowledge."""
     act = plant.actuator
@@ -272,6 +264,18 @@ clip_command_jit = numba.njit(cache=True, inline="always")(clip_command)
 actuator_model_jit = numba.njit(cache=True, inline="always")(actuator_model)
 
 
+# observation columns as plain ints (numba cannot read the IntEnum)
+O_V, O_ALPHA, O_THETA, O_Q = int(ObsIndex.V), int(ObsIndex.ALPHA), int(ObsIndex.THETA), int(ObsIndex.Q)
+O_THETA_REF, O_THETA_REF_DOT = int(ObsIndex.THETA_REF), int(ObsIndex.THETA_REF_DOT)
+O_THETA_REF_DDOT, O_ERROR, O_TIME = int(ObsIndex.THETA_REF_DDOT), int(ObsIndex.ERROR), int(ObsIndex.TIME)
+
+
+def read_observation(obs, i):
+    """``(V, α, q, θ̇r, θ̈r, e, t)`` of entry ``i``: what every adaptive policy's steps read."""
+    return (obs[i, O_V], obs[i, O_ALPHA], obs[i, O_Q], obs[i, O_THETA_REF_DOT], obs[i, O_THETA_REF_DDOT],
+            obs[i, O_ERROR], obs[i, O_TIME])  # fmt: skip
+
+
 def second_step(V, al, q, alpha1, alpha1_dot, cross, A, box, kc, i):
     """Steps 1–5 of the module docstring for aircraft ``i``; updates ``A[i]`` in place.
 
@@ -320,12 +324,25 @@ def second_step(V, al, q, alpha1, alpha1_dot, cross, A, box, kc, i):
     return z2, gamma3, v, u, uc, sat, clamped
 
 
+def second_step_counted(V, al, q, alpha1, alpha1_dot, cross, A, box, kc, CNT, i):
+    """:func:`second_step`, counting a ``z2`` clamp and a saturated command in ``CNT[i]`` (the
+    family's counter layout, :data:`C_EXC_Z2`, :data:`C_SAT`)."""
+    z2, gamma3, v, u, uc, sat, clamped = second_step_jit(V, al, q, alpha1, alpha1_dot, cross, A, box, kc, i)
+    if clamped:
+        CNT[i, C_EXC_Z2] += 1
+    if sat:
+        CNT[i, C_SAT] += 1
+    return z2, gamma3, v, u, uc
+
+
 def to_action(uc, kc):
     """Normalised action of a (clipped) deflection ``uc`` [rad] (``ActuatorParams.to_action``)."""
     return uc / kc[KC_DMAX] if uc >= 0.0 else -uc / kc[KC_DMIN]
 
 
 second_step_jit = numba.njit(cache=True, inline="always")(second_step)
+second_step_counted_jit = numba.njit(cache=True, inline="always")(second_step_counted)
+read_observation_jit = numba.njit(cache=True, inline="always")(read_observation)
 to_action_jit = numba.njit(cache=True, inline="always")(to_action)
 
 # the counters every adaptive policy keeps (CNT[:, :N_C_COMMON]): excursions of the own bound
@@ -376,7 +393,7 @@ def make_kernels(step_jit):
 class AdaptiveBackstepping(Policy):
     """Base class of the adaptive backstepping policies: the shared adaptive state and read-outs.
 
-    Subclasses set ``self.config`` (with the :data:`CORE_FIELDS`) before calling
+    Subclasses set ``self.config`` (an :class:`AdaptiveCoreConfig`) before calling
     :meth:`_init_core`, allocate their own state in :meth:`_reset_state` (calling
     ``super()._reset_state(n)``) and reset it in :meth:`_reset_entries` (likewise).
     """

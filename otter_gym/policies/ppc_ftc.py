@@ -113,13 +113,16 @@ from .adaptive_core import (
     KC_K2,
     N_C_COMMON,
     N_D_COMMON,
+    O_THETA,
+    O_THETA_REF,
     AdaptiveBackstepping,
     AdaptiveCoreConfig,
     actuator_model_jit,
     clip_command_jit,
     make_kernels,
     pack_fields,
-    second_step_jit,
+    read_observation_jit,
+    second_step_counted_jit,
     write_outputs_jit,
     z2_barrier_jit,
 )
@@ -395,25 +398,10 @@ K_NAMES = K_CONFIG_FIELDS + K_DERIVED
 N_K = len(K_NAMES)
 
 
-# observation columns as plain ints (numba cannot read the IntEnum)
-O_V = int(ObsIndex.V)
-O_ALPHA = int(ObsIndex.ALPHA)
-O_THETA = int(ObsIndex.THETA)
-O_Q = int(ObsIndex.Q)
-O_THETA_REF = int(ObsIndex.THETA_REF)
-O_THETA_REF_DOT = int(ObsIndex.THETA_REF_DOT)
-O_THETA_REF_DDOT = int(ObsIndex.THETA_REF_DDOT)
-O_ERROR = int(ObsIndex.ERROR)
-O_TIME = int(ObsIndex.TIME)
-
-
 def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
     """One control step of aircraft ``i`` (see the module docstring for the numbered steps)."""
-    V = obs[i, O_V]
+    V, al, q, thr_d, thr_dd, e, t = read_observation_jit(obs, i)
     thr = obs[i, O_THETA_REF]
-    thr_d = obs[i, O_THETA_REF_DOT]
-    thr_dd = obs[i, O_THETA_REF_DDOT]
-    t = obs[i, O_TIME]
     dt = kc[KC_DT]
     eps = kc[KC_EPS]
     d2max = kc[KC_D2]
@@ -421,7 +409,7 @@ def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
     # 0. measurement filter: predict with the nominal model and the modelled surface over the
     # last step, correct with the measured θ and q (steady-state Kalman gain)
     if observer:
-        X[i, X_ALPHA_F] += k[K_AGAIN] * (obs[i, O_ALPHA] - X[i, X_ALPHA_F])
+        X[i, X_ALPHA_F] += k[K_AGAIN] * (al - X[i, X_ALPHA_F])
         al = X[i, X_ALPHA_F]
         th_hat = X[i, X_THETA_HAT]
         q_hat = X[i, X_Q_HAT]
@@ -432,7 +420,7 @@ def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
         th_pred = th_hat + dt * q_hat + 0.5 * dt * dt * acc
         q_pred = q_hat + dt * acc
         r_th = obs[i, O_THETA] - th_pred
-        r_q = obs[i, O_Q] - q_pred
+        r_q = q - q_pred
         th_hat = th_pred + k[K_L00] * r_th + k[K_L01] * r_q
         q_hat = q_pred + k[K_L10] * r_th + k[K_L11] * r_q
         d_hat = d_hat + k[K_L20] * r_th + k[K_L21] * r_q
@@ -441,10 +429,7 @@ def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
         X[i, X_ACCEL_HAT] = d_hat
         q = q_hat
         e = th_hat - thr
-    else:
-        al = obs[i, O_ALPHA]
-        q = obs[i, O_Q]
-        e = obs[i, O_ERROR]
+    else:  # the paper's law reads the measurements as they are
         d_hat = 0.0
     upper_side = e >= 0.0
     # 1-2. performance function and boundary of the active side (nominal decay η + relaxation ρ)
@@ -508,13 +493,14 @@ def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
         u = (v - d_hat) / (kc[KC_B] * v2)
         sat, uc = clip_command_jit(u, kc)
         A[i, A_POS] = actuator_model_jit(A[i, A_POS], uc, kc)
+        if clamped:
+            CNT[i, C_EXC_Z2] += 1
+        if sat:
+            CNT[i, C_SAT] += 1
     else:
         # 5-7. the paper's law: the shared second step (adaptive_core)
-        z2, gamma3, v, u, uc, sat, clamped = second_step_jit(V, al, q, alpha1, alpha1_dot, cross, A, box, kc, i)
-    if clamped:
-        CNT[i, C_EXC_Z2] += 1
-    if sat:
-        CNT[i, C_SAT] += 1
+        z2, gamma3, v, u, uc = second_step_counted_jit(V, al, q, alpha1, alpha1_dot, cross, A, box, kc, CNT, i)
+        sat = uc != u
     # 9. monitoring function: detection from measured signals, relaxation of the own bounds
     r = abs(es) / delta
     rmin = X[i, X_RMIN]
