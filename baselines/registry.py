@@ -28,6 +28,7 @@ REGISTRY: dict[str, str] = {
     "oracle": "baselines.oracle:Oracle",
     "ppo": "baselines.learned:PPOPolicy",
     "ppo-residual": "baselines.learned:PPOResidualPolicy",
+    "recurrent-ppo": "baselines.learned:RecurrentPPOPolicy",
 }
 """Name → ``"module:attribute"`` of the policy class (or factory ``f(env, **kwargs)``)."""
 

@@ -1,4 +1,4 @@
-"""``otter-gym train``: PPO from scratch or as a residual on the reference policy (SB3).
+"""``otter-gym train``: PPO from scratch, PPO as a residual on the reference policy, RecurrentPPO (SB3).
 
 Read top to bottom, as in cleanrl:
 
@@ -33,7 +33,7 @@ from .common import atomic_write_json, check_out_folder, provenance
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "baselines" / "configs"
 VALIDATION_SEED = 500_000
 """First seed of the validation episodes (training uses seeds < 1000, tests >= 1 000 000)."""
-ALGOS = ("ppo", "ppo-residual")
+ALGOS = ("ppo", "ppo-residual", "recurrent-ppo")
 
 
 @dataclass
@@ -41,7 +41,8 @@ class TrainConfig:
     """One training run."""
 
     algo: str = "ppo-residual"
-    """``ppo`` (from scratch) or ``ppo-residual`` (on top of PPCFTC)."""
+    """``ppo`` (from scratch), ``ppo-residual`` (on top of PPCFTC) or ``recurrent-ppo`` (sb3-contrib's
+    RecurrentPPO, an LSTM policy from scratch: memory of the command–response history)."""
     timesteps: int | None = None
     """Total environment steps; None takes ``n_timesteps`` from the YAML file."""
     seed: int = 0
@@ -160,11 +161,13 @@ def _vecnormalize(env):
 
 
 def make_eval_policy(algo: str, env, model, vecnorm, residual_scale: float):
-    from baselines.learned.policy import LearnedPolicy, ResidualLearnedPolicy, _Normalizer
+    from baselines.learned.policy import LearnedPolicy, RecurrentLearnedPolicy, ResidualLearnedPolicy, _Normalizer
 
     norm = _Normalizer.from_vecnormalize(vecnorm)
     if algo == "ppo":
         return LearnedPolicy(env, model=model, normalizer=norm)
+    if algo == "recurrent-ppo":
+        return RecurrentLearnedPolicy(env, model=model, normalizer=norm)
     return ResidualLearnedPolicy(env, model=model, normalizer=norm, scale=residual_scale)
 
 
@@ -289,8 +292,9 @@ def train(cfg: TrainConfig) -> Path:
     import zipfile
 
     import torch
-    from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
+
+    from baselines.learned import model_class
 
     torch.set_num_threads(cfg.torch_threads)
     out.mkdir(parents=True, exist_ok=True)
@@ -306,7 +310,7 @@ def train(cfg: TrainConfig) -> Path:
                                              f"({type(exc).__name__}: {exc})") from exc  # fmt: skip
         inner.obs_rms, inner.ret_rms = loaded.obs_rms, loaded.ret_rms
         try:
-            model = PPO.load(model_path, env=env, device="cpu", tensorboard_log=tb)
+            model = model_class(cfg.algo).load(model_path, env=env, device="cpu", tensorboard_log=tb)
         except (EOFError, pickle.UnpicklingError, zipfile.BadZipFile) as exc:  # (other errors: not the file's fault)
             raise _bad_checkpoint(out, ckpt, f"cannot be loaded ({type(exc).__name__}: {exc})") from exc
         print(f"resuming from {model_path} at {model.num_timesteps} steps")
@@ -314,8 +318,8 @@ def train(cfg: TrainConfig) -> Path:
         kw = {k: hp[k] for k in ("n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "gae_lambda",
                                  "clip_range", "ent_coef", "vf_coef", "max_grad_norm")}  # fmt: skip
         pk = dict(hp.get("policy_kwargs", {}))
-        model = PPO(hp["policy"], env, seed=cfg.seed, device="cpu", tensorboard_log=tb, policy_kwargs=pk,
-                    verbose=0, **kw)  # fmt: skip
+        model = model_class(cfg.algo)(hp["policy"], env, seed=cfg.seed, device="cpu", tensorboard_log=tb,
+                                      policy_kwargs=pk, verbose=0, **kw)  # fmt: skip
     start_steps = model.num_timesteps
     remaining = hp["n_timesteps"] - start_steps
     rollout = hp["n_steps"] * hp["n_envs"]
@@ -325,7 +329,7 @@ def train(cfg: TrainConfig) -> Path:
     t0 = time.perf_counter()
     if remaining > 0:
         model.learn(remaining, callback=_callbacks(cfg, hp, out), progress_bar=cfg.progress_bar,
-                    reset_num_timesteps=ckpt is None, tb_log_name="ppo")  # fmt: skip
+                    reset_num_timesteps=ckpt is None, tb_log_name=cfg.algo)  # fmt: skip
     wall = time.perf_counter() - t0
     model.save(out / "model.zip")  # SB3's own format, for --resume from this folder only
     _vecnormalize(env).save(str(out / "vecnormalize.pkl"))
@@ -343,7 +347,8 @@ def train(cfg: TrainConfig) -> Path:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="otter-gym train", description=__doc__.split("\n\n")[0])
     ap.add_argument("--algo", choices=ALGOS, default=TrainConfig.algo,
-                    help="PPO from scratch, or a residual on the reference PPCFTC (default: %(default)s)")
+                    help="PPO from scratch, a PPO residual on the reference PPCFTC, or RecurrentPPO (an LSTM "
+                         "policy from scratch; needs sb3-contrib) (default: %(default)s)")
     ap.add_argument("--timesteps", type=int, default=None,
                     help="environment steps (default: n_timesteps of the YAML file; rounded up to whole rollouts)")
     ap.add_argument("--seed", type=int, default=0,

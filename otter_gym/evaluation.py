@@ -34,8 +34,9 @@ def rollout(policy, env, seed: int | None = None, options: dict | None = None) -
     states, elev = [info["state"]], [info["elevator"]]
     episode_start = True
     loss = None
+    state = None  # a recurrent policy's state, threaded through as SB3 does
     while True:
-        action, _ = policy.predict(obs, episode_start=np.array([episode_start]), deterministic=True)
+        action, state = policy.predict(obs, state=state, episode_start=np.array([episode_start]), deterministic=True)
         episode_start = False
         a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
         obs, _, terminated, truncated, info = env.step(a)
@@ -108,8 +109,9 @@ def evaluate(
         length = np.zeros(n, dtype=np.int64)
         loss: list[str | None] = [None] * n
         episode_start = np.ones(n, dtype=np.bool_)
+        state = None  # a recurrent policy's state, threaded through as SB3 does
         for k in range(1, T):
-            a, _ = pol.predict(obs, episode_start=episode_start, deterministic=True)
+            a, state = pol.predict(obs, state=state, episode_start=episode_start, deterministic=True)
             episode_start[:] = False
             a = np.clip(np.asarray(a, dtype=np.float64), -1.0, 1.0)
             obs, _, term, trunc, info = env.step(a)

@@ -1,4 +1,4 @@
-"""Wrappers: a learned residual on top of an analytical base policy.
+"""Wrappers: a learned residual on top of an analytical base policy; a cost channel for safe RL.
 
 :class:`ResidualPolicyWrapper` (single env) and :class:`ResidualPolicyVectorWrapper` (the
 native vector env) turn the task into "correct the base controller":
@@ -13,7 +13,17 @@ native vector env) turn the task into "correct the base controller":
   |m| < 1 inside), 16 entries in all.
 
 The base policy sees the env's own observations and keeps its adaptive state per episode:
-it is told ``episode_start`` at every reset (and resets itself on ``time_s == 0``).
+it is told ``episode_start`` at every reset (and resets itself on ``time_s == 0``).  The
+shipped ``ppo-residual`` uses ``scale = 0.3`` (``baselines/configs/ppo-residual.yaml``).
+
+:class:`SafetyCost` gives the task in Safety-Gymnasium's convention for constrained RL:
+``step`` returns ``(obs, reward, cost, terminated, truncated, info)`` with the cost
+
+    ``cost = c + l · (steps the episode would still have run)``,
+
+``c = info["cost"]`` (1 outside the scored envelope, else 0) and ``l`` the loss-of-control
+indicator: a crash costs as much as flying the rest of the episode outside the envelope, so a
+cost budget cannot be met by ending the episode early.
 """
 
 from __future__ import annotations
@@ -28,7 +38,8 @@ from gymnasium.vector.utils import batch_space
 
 from .observation import OBSERVATION_NAMES, ObsIndex
 
-__all__ = ["RESIDUAL_OBSERVATION_NAMES", "ResidualPolicyVectorWrapper", "ResidualPolicyWrapper", "augment_observation"]
+__all__ = ["RESIDUAL_OBSERVATION_NAMES", "ResidualPolicyVectorWrapper", "ResidualPolicyWrapper", "SafetyCost",
+           "augment_observation"]
 
 RESIDUAL_OBSERVATION_NAMES = (*OBSERVATION_NAMES, "base_action_segment1", "base_action_segment2", "envelope_margin")
 _EXTRA_LOW = np.array([-1.0, -1.0, -2.0], dtype=np.float32)
@@ -153,3 +164,31 @@ class ResidualPolicyVectorWrapper(VectorWrapper):
         self._just_reset = np.zeros_like(done) if same_step else done
         info["applied_action"] = applied
         return augment_observation(obs, self._base), reward, terminated, truncated, info
+
+
+class SafetyCost(gym.Wrapper):
+    """The env in Safety-Gymnasium's convention: ``step`` → ``(obs, reward, cost, terminated, truncated, info)``.
+
+    ``cost`` is ``info["cost"]`` (1.0 while the true error is outside the scored envelope), and
+    at a loss of control additionally the number of steps the episode would still have run
+    (module docstring).  ``reward`` is the env's own.  ``reset`` is unchanged.
+
+    Example
+    -------
+    >>> import gymnasium as gym, otter_gym
+    >>> from otter_gym.wrappers import SafetyCost
+    >>> env = SafetyCost(gym.make("otter_gym/TwinOtterPitch-v0"))
+    >>> obs, info = env.reset(seed=0)
+    >>> obs, reward, cost, terminated, truncated, info = env.step(env.action_space.sample())
+    >>> cost in (0.0, 1.0) or terminated
+    True
+    """
+
+    def step(self, action):  # type: ignore[override]
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        cost = float(info["cost"])
+        if terminated:  # a loss of control: the rest of the episode counts as outside
+            base = self.env.unwrapped
+            remaining = round((base.episode.duration_s - float(info["time"])) / base.dt)
+            cost += max(remaining, 0)
+        return obs, reward, cost, terminated, truncated, info

@@ -14,6 +14,7 @@ from numpy.testing import assert_array_equal
 import otter_gym
 from otter_gym.dynamics import ActuatorParams
 from otter_gym.envs import TwinOtterPitchEnv, TwinOtterPitchVectorEnv
+from otter_gym.envs import kernel as K
 from otter_gym.envs.vector_env import LOSS_REASONS
 from otter_gym.scenarios import SUITES
 
@@ -463,23 +464,54 @@ def test_reward_formula_and_bounds():
     terminal_rewards = []
     for episode, noise in enumerate((0.3, 0.0)):
         env.reset(seed=4 + episode)
+        duration = env.unwrapped.episode.duration_s
         prev = env.unwrapped._batch.F[0, 6:8].copy()  # the trim action the episode starts from
         for _ in range(3000):
             a = np.clip(TRIM_HOLD + rng.normal(0, noise, 2), -1, 1) if noise else np.ones(2)  # 2nd: nose down
             _, r, te, tr, info = env.step(a)
             e, up, lo = info["error"], info["bound_upper"], info["bound_lower"]
             m = abs(e) / (up if e >= 0 else -lo)
-            expected = (1 - min(m, 2) / 2) * (1 - 0.5 * info["cost"]) - 0.1 * np.sum((a - prev) ** 2) / 8 - 1.0 * te
+            track = 1 - m / 2 if m <= 1 else 0.5 * math.exp(1 - m)
+            n_f = round((duration - info["time"]) / env.unwrapped.dt) + 1 if te else 0
+            expected = track * (1 - 0.5 * info["cost"]) - 0.1 * np.sum((a - prev) ** 2) / 8 - 1.0 * n_f
             assert math.isclose(r, expected, rel_tol=1e-12, abs_tol=1e-12)
-            assert -1.1 <= r <= 1.0
+            assert r <= 1.0 and (te or r >= -0.1)
             prev = a
             if te or tr:
                 if te:
                     terminal_rewards.append(r)
                 break
-    assert terminal_rewards and terminal_rewards[-1] < 0  # the loss-of-control penalty applied
+    assert terminal_rewards and terminal_rewards[-1] < -100  # a crash costs the steps not flown
     with pytest.raises(ValueError, match="reward_weights"):
         TwinOtterPitchEnv(reward_weights=(2.0, 0.1, 1.0))
+
+
+def test_tracking_reward_has_a_gradient_beyond_the_envelope_and_is_c1_at_its_edge():
+    env = TwinOtterPitchEnv()
+    env.reset(seed=0, options={"initial_error_deg": 0.0, "faults": []})
+    half = env.unwrapped._info[0, K.O_UPPER]
+    rewards = []
+    for m in (0.5, 0.999, 1.001, 2.0, 4.0):  # put the true θ at m envelope widths, hold the action
+        env.reset(seed=0, options={"initial_error_deg": 0.0, "faults": []})
+        env.unwrapped._batch.F[0, K.S_THETA] += m * half
+        rewards.append(env.step(np.full(2, TRIM_HOLD))[1])
+    assert rewards[0] > rewards[1] > rewards[2] > rewards[3] > rewards[4] > 0  # decreasing, never flat
+    assert rewards[1] - rewards[2] < 0.3  # no jump at the edge but the violation factor's
+
+
+def test_safety_cost_wrapper_follows_its_formula():
+    from otter_gym.wrappers import SafetyCost
+
+    env = SafetyCost(TwinOtterPitchEnv(scenario="compound"))
+    env.reset(seed=5)
+    duration, dt = env.unwrapped.episode.duration_s, env.unwrapped.dt
+    for _ in range(3000):
+        _, _, cost, te, tr, info = env.step(np.ones(2))  # full nose down: leaves the envelope, then crashes
+        expected = info["cost"] + (round((duration - info["time"]) / dt) if te else 0)
+        assert cost == expected
+        if te or tr:
+            break
+    assert te and cost > 100
 
 
 # -- bad input: a clear error for every class ----------------------------------------------------------

@@ -1,12 +1,15 @@
-"""Learned policies: SB3 PPO from scratch and as a residual on the reference policy."""
+"""Learned policies: SB3 PPO from scratch and as a residual on the reference policy; RecurrentPPO."""
 
 from .policy import (
+    LEARNED_ALGOS,
     MODELS_DIR,
     POLICY_FILES,
     LearnedPolicy,
+    RecurrentLearnedPolicy,
     ResidualLearnedPolicy,
     export_run,
     load_learned,
+    model_class,
     model_dir,
     save_policy,
     shipped_seeds,
@@ -16,6 +19,9 @@ PPOPolicy = LearnedPolicy
 """Registry entry ``ppo``."""
 PPOResidualPolicy = ResidualLearnedPolicy
 """Registry entry ``ppo-residual``."""
+RecurrentPPOPolicy = RecurrentLearnedPolicy
+"""Registry entry ``recurrent-ppo``."""
 
-__all__ = ["MODELS_DIR", "POLICY_FILES", "LearnedPolicy", "PPOPolicy", "PPOResidualPolicy", "ResidualLearnedPolicy",
-           "export_run", "load_learned", "model_dir", "save_policy", "shipped_seeds"]  # fmt: skip
+__all__ = ["LEARNED_ALGOS", "MODELS_DIR", "POLICY_FILES", "LearnedPolicy", "PPOPolicy", "PPOResidualPolicy",
+           "RecurrentLearnedPolicy", "RecurrentPPOPolicy", "ResidualLearnedPolicy", "export_run", "load_learned",
+           "model_class", "model_dir", "save_policy", "shipped_seeds"]  # fmt: skip

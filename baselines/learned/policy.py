@@ -1,7 +1,9 @@
-"""Learned policies (SB3 PPO) behind the common ``predict`` interface.
+"""Learned policies (SB3 PPO, sb3-contrib RecurrentPPO) behind the common ``predict`` interface.
 
 :class:`LearnedPolicy` runs a trained PPO actor on the env's observation, normalised with
-the statistics saved beside it.  :class:`ResidualLearnedPolicy` runs the reference controller
+the statistics saved beside it; :class:`RecurrentLearnedPolicy` runs a RecurrentPPO (LSTM)
+actor, keeping the LSTM state per batch entry (reset at each episode start) and returning it
+from ``predict`` as SB3 does.  :class:`ResidualLearnedPolicy` runs the reference controller
 ``PPCFTC`` and adds the PPO residual exactly as
 :class:`otter_gym.wrappers.ResidualPolicyWrapper` did in training.
 
@@ -10,7 +12,8 @@ the statistics saved beside it.  :class:`ResidualLearnedPolicy` runs the referen
 * ``policy.pt`` — the torch state dict of SB3's ``ActorCriticPolicy``, read with
   ``torch.load(weights_only=True)`` (tensors only);
 * ``policy.json`` — what rebuilds the network: spaces, ``net_arch``, activation (a name from
-  a fixed list), ``log_std_init``, the algorithm and its residual scale;
+  a fixed list), ``log_std_init``, the algorithm and its residual scale, and for a recurrent
+  policy its LSTM (``lstm_hidden_size``, ``n_lstm_layers``, ``shared_lstm``, ``enable_critic_lstm``);
 * ``normalization.json`` — the observation statistics of ``VecNormalize``;
 * ``config.json`` — the run (command, hyperparameters, seeds, versions).
 
@@ -31,8 +34,12 @@ from otter_gym.observation import check_observation
 from otter_gym.policies.base import Policy
 from otter_gym.wrappers import RESIDUAL_OBSERVATION_NAMES, augment_observation
 
-__all__ = ["MODELS_DIR", "POLICY_FILES", "LearnedPolicy", "ResidualLearnedPolicy", "export_run", "load_learned",
-           "model_dir", "save_policy", "shipped_seeds"]  # fmt: skip
+__all__ = ["LEARNED_ALGOS", "MODELS_DIR", "POLICY_FILES", "LearnedPolicy", "RecurrentLearnedPolicy",
+           "ResidualLearnedPolicy", "export_run", "load_learned", "model_class", "model_dir", "save_policy",
+           "shipped_seeds"]  # fmt: skip
+
+LEARNED_ALGOS = ("ppo", "ppo-residual", "recurrent-ppo")
+"""The learned policies ``load_learned`` builds (and ``otter-gym train --algo`` trains)."""
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 POLICY_FILES = ("policy.pt", "policy.json", "normalization.json", "config.json")
@@ -139,6 +146,10 @@ def save_policy(folder: str | Path, model, vecnormalize, algo: str, residual_sca
             "observation_low": obs.low.tolist(), "observation_high": obs.high.tolist(),
             "action_low": act_space.low.tolist(), "action_high": act_space.high.tolist(),
             "net_arch": pol.net_arch, "activation": act, "log_std_init": float(pol.log_std_init)}  # fmt: skip
+    if hasattr(pol, "lstm_actor"):  # sb3-contrib's RecurrentActorCriticPolicy
+        spec["recurrent"] = {"lstm_hidden_size": int(pol.lstm_output_dim),
+                             "n_lstm_layers": int(pol.lstm_actor.num_layers), "shared_lstm": bool(pol.shared_lstm),
+                             "enable_critic_lstm": bool(pol.enable_critic_lstm)}  # fmt: skip
     torch.save(pol.state_dict(), folder / "policy.pt")
     (folder / "policy.json").write_text(json.dumps(spec, indent=2) + "\n")
     (folder / "normalization.json").write_text(json.dumps(_Normalizer.to_dict(vecnormalize)) + "\n")
@@ -162,13 +173,41 @@ def _load_actor(folder: Path):
         return spaces.Box(np.array(spec[low], np.float32), np.array(spec[high], np.float32))
 
     obs_space, act_space = box("observation_low", "observation_high"), box("action_low", "action_high")
-    policy = ActorCriticPolicy(obs_space, act_space, lambda _: 0.0, net_arch=spec["net_arch"],
-                               activation_fn=getattr(torch.nn, spec["activation"]),
-                               log_std_init=spec["log_std_init"], ortho_init=False)  # fmt: skip
+    kwargs = {"net_arch": spec["net_arch"], "activation_fn": getattr(torch.nn, spec["activation"]),
+              "log_std_init": spec["log_std_init"], "ortho_init": False}  # fmt: skip
+    lstm = spec.get("recurrent")
+    if lstm is not None:
+        try:
+            from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
+        except ImportError:
+            raise ImportError(f"{folder} holds a recurrent policy, which needs sb3-contrib: "
+                              "pip install -e '.[rl]'") from None  # fmt: skip
+        keys = ("lstm_hidden_size", "n_lstm_layers", "shared_lstm", "enable_critic_lstm")
+        if not isinstance(lstm, dict) or sorted(lstm) != sorted(keys):
+            raise ValueError(f"{folder / 'policy.json'}: 'recurrent' must give exactly {keys}, got {lstm!r}")
+        policy = RecurrentActorCriticPolicy(obs_space, act_space, lambda _: 0.0, **kwargs, **lstm)
+    else:
+        policy = ActorCriticPolicy(obs_space, act_space, lambda _: 0.0, **kwargs)
     state = torch.load(folder / "policy.pt", map_location="cpu", weights_only=True)
     policy.load_state_dict(state, strict=True)
     policy.set_training_mode(False)
     return policy, spec
+
+
+def model_class(algo: str):
+    """The SB3 algorithm class that trains ``algo`` (PPO, or sb3-contrib's RecurrentPPO)."""
+    _require_sb3()
+    if algo not in LEARNED_ALGOS:
+        raise KeyError(f"unknown learned algorithm {algo!r}; known: {list(LEARNED_ALGOS)}")
+    if algo == "recurrent-ppo":
+        try:
+            from sb3_contrib import RecurrentPPO
+        except ImportError:
+            raise ImportError("recurrent-ppo needs sb3-contrib: pip install -e '.[rl]'") from None
+        return RecurrentPPO
+    from stable_baselines3 import PPO
+
+    return PPO
 
 
 def export_run(folder: str | Path, algo: str | None = None) -> Path:
@@ -176,14 +215,13 @@ def export_run(folder: str | Path, algo: str | None = None) -> Path:
     ``vecnormalize.pkl`` (for runs made before ``otter-gym train`` wrote them).  This *does*
     unpickle: use it only on folders you trained yourself."""
     _require_sb3()
-    from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
     folder = Path(folder)
     cfg = _read_json(folder / "config.json") if (folder / "config.json").exists() else \
         _read_json(folder.parent / "config.json")  # fmt: skip
     algo = algo or cfg["hyperparameters"]["algo"]
-    model = PPO.load(folder / "model.zip", device="cpu")
+    model = model_class(algo).load(folder / "model.zip", device="cpu")
     vn_path = folder / "vecnormalize.pkl"
     vn = None
     if vn_path.exists():
@@ -226,7 +264,7 @@ class LearnedPolicy(Policy):
         from otter_gym.observation import N_OBS
 
         super().__init__(env)
-        folder = Path(folder) if folder else model_dir("ppo", seed)
+        folder = Path(folder) if folder else model_dir(self.algo, seed)
         self.folder = folder
         if model is not None:  # in training: the live model and its VecNormalize statistics
             self.model, self.normalize = model, normalizer
@@ -236,6 +274,37 @@ class LearnedPolicy(Policy):
     def _act(self, obs: np.ndarray) -> np.ndarray:
         x = self.normalize(obs) if self.normalize else obs.astype(np.float32)
         action, _ = self.model.predict(x, deterministic=True)
+        return np.asarray(action, dtype=np.float64)
+
+
+class RecurrentLearnedPolicy(LearnedPolicy):
+    """A RecurrentPPO (LSTM) actor on the raw observation (deterministic: the mean action).
+
+    The LSTM state is kept per batch entry and zeroed at each episode start (``episode_start``,
+    ``time_s == 0``, the first call); ``predict`` returns it as its second value, and a state
+    passed back in replaces the kept one (SB3's convention), so both ways of driving it work.
+    """
+
+    algo = "recurrent-ppo"
+    stateful = True
+
+    def _reset_state(self, n: int) -> None:
+        self._lstm = None  # SB3 starts from zeros
+        self._starts = np.ones(n, dtype=np.bool_)
+
+    def _reset_entries(self, mask: np.ndarray, obs: np.ndarray) -> None:
+        self._starts[mask] = True
+
+    def _set_state(self, state) -> None:
+        self._lstm = state
+
+    def _state(self):
+        return self._lstm
+
+    def _act(self, obs: np.ndarray) -> np.ndarray:
+        x = self.normalize(obs) if self.normalize else obs.astype(np.float32)
+        action, self._lstm = self.model.predict(x, state=self._lstm, episode_start=self._starts, deterministic=True)
+        self._starts[:] = False
         return np.asarray(action, dtype=np.float64)
 
 
@@ -285,9 +354,11 @@ class ResidualLearnedPolicy(Policy):
 
 
 def load_learned(algo: str, env, seed: int = 0, folder: str | Path | None = None):
-    """``baselines.make`` entry point for ``ppo`` and ``ppo-residual``."""
+    """``baselines.make`` entry point for the :data:`LEARNED_ALGOS`."""
     if algo == "ppo":
         return LearnedPolicy(env, seed=seed, folder=folder)
     if algo == "ppo-residual":
         return ResidualLearnedPolicy(env, seed=seed, folder=folder)
-    raise KeyError(f"unknown learned policy {algo!r}; known: ['ppo', 'ppo-residual']")
+    if algo == "recurrent-ppo":
+        return RecurrentLearnedPolicy(env, seed=seed, folder=folder)
+    raise KeyError(f"unknown learned policy {algo!r}; known: {list(LEARNED_ALGOS)}")

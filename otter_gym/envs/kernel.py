@@ -245,14 +245,16 @@ def _make_step_kernel(parallel: bool):
             e, lower, upper = _observe(F, C, R, FA, I, NB, i, obs, info, obs_low, obs_high)
             info[i, O_ELEV1] = u1
             info[i, O_ELEV2] = u2
-            # reward (see the env docstring): in [-(w_chatter + w_loss), 1]; non-negative while
-            # flying steadily, so ending the episode early never pays
+            # reward (see the env docstring): tracking in (0, 1] with a gradient at every error
+            # (linear inside the envelope, exponential beyond, C¹ at its edge); a loss of control
+            # costs w_l per step the episode would still have run: the return it forfeits
             half = upper if e >= 0.0 else -lower
             margin = abs(e) / half
             outside = info[i, O_COST]
             chatter = ((a1 - prev1) * (a1 - prev1) + (a2 - prev2) * (a2 - prev2)) * 0.125
-            track = 1.0 - 0.5 * min(margin, 2.0)
-            reward[i] = track * (1.0 - weights[0] * outside) - weights[1] * chatter - weights[2] * (code != 0)
+            track = 1.0 - 0.5 * margin if margin <= 1.0 else 0.5 * math.exp(1.0 - margin)
+            forfeited = float(I[i, I_MAX_STEPS] - I[i, I_STEP] + 1) if code != 0 else 0.0
+            reward[i] = track * (1.0 - weights[0] * outside) - weights[1] * chatter - weights[2] * forfeited
             terminated[i] = code != 0
             truncated[i] = code == 0 and I[i, I_STEP] >= I[i, I_MAX_STEPS]
 

@@ -70,15 +70,21 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
     ## Rewards
 
     With the true error e, the envelope side h (upper for e ≥ 0, −lower otherwise), the
-    margin m = |e|/h, the violation indicator c = ``info["cost"]``, the action change Δa and
-    the loss-of-control indicator l (the terminating step only):
+    margin m = |e|/h, the violation indicator c = ``info["cost"]``, the action change Δa and,
+    at a loss of control, the number n_f of steps the episode would still have run (this one
+    included; 0 otherwise):
 
-    ``r = (1 − min(m, 2)/2)·(1 − w_v·c) − w_c·|Δa|²/8 − w_l·l``,
-    default ``(w_v, w_c, w_l) = (0.5, 0.1, 1.0)`` (``reward_weights=``),
+    ``track(m) = 1 − m/2`` for m ≤ 1, ``½·exp(1 − m)`` beyond;
+    ``r = track(m)·(1 − w_v·c) − w_c·|Δa|²/8 − w_l·n_f``,
+    default ``(w_v, w_c, w_l) = (0.5, 0.1, 1.0)`` (``reward_weights=``).
 
-    so r ∈ [−w_c − w_l, 1]: 1 for perfect tracking, 0.5 just inside the envelope, 0.25 just
-    outside, 0 at twice its width.  It never goes negative while the aircraft flies with a
-    steady command, so crashing early never pays; chatter and loss of control cost extra.
+    track is 1 for perfect tracking and 0.5 at the envelope's edge, and keeps a gradient
+    beyond it (C¹ at m = 1; 0.25·e⁻¹ ≈ 0.09 at twice the width with the violation factor), so
+    recovering from a post-fault excursion is rewarded step by step.  A loss of control costs
+    w_l per step not flown — with w_l = 1 at least what flying on could have earned — so
+    ending the episode never pays.  For constrained RL the cost is ``info["cost"]``;
+    :class:`otter_gym.wrappers.SafetyCost` returns it in Safety-Gymnasium's six-tuple, a crash
+    counting as the rest of the episode outside.
 
     ## Starting State
 

@@ -5,8 +5,9 @@ what a control designer may know: the control step, the *nominal* plant paramete
 actuator limits.  It never reads the episode, the scenario or the faults.
 
 ``predict(obs, state=None, episode_start=None, deterministic=True)`` takes one observation
-``(13,)`` or a batch ``(N, 13)`` and returns ``(action, None)`` with the action of the
-same leading shape, normalised to [−1, 1] like the env's action space.  Controllers with
+``(13,)`` or a batch ``(N, 13)`` and returns ``(action, state)``: the action of the same
+leading shape, normalised to [−1, 1] like the env's action space, and ``state``, ``None`` but
+for recurrent policies, which also take it back.  Controllers with
 internal (adaptive) state keep it per batch entry and reset it where ``episode_start`` is
 true, where the observation's ``time_s`` is 0 (a fresh episode), on the first call, and
 whenever the batch size changes.
@@ -67,6 +68,14 @@ class Policy:
         """Normalised actions ``(N, 2)`` for observations ``(N, 13)`` (float64)."""
         raise NotImplementedError
 
+    def _state(self) -> Any:
+        """The recurrent state ``predict`` returns (SB3's second value); ``None`` for every policy
+        that keeps its state inside (all the analytical ones)."""
+        return None
+
+    def _set_state(self, state: Any) -> None:
+        """Take a recurrent state handed back to ``predict`` (ignored unless overridden)."""
+
     # -- the SB3 interface ----------------------------------------------------------------------
     def predict(
         self,
@@ -75,7 +84,11 @@ class Policy:
         episode_start: NDArray | None = None,
         deterministic: bool = True,
     ) -> tuple[NDArray[np.float32], None]:
-        """SB3-compatible: ``(action, None)`` for one observation or a batch."""
+        """SB3-compatible: ``(action, state)`` for one observation or a batch.
+
+        ``state`` is ``None`` except for recurrent policies, which return their state and accept
+        it back (callers thread it through, as with SB3: ``a, state = p.predict(obs, state, ...)``).
+        """
         single = np.ndim(observation) == 1
         obs = check_observation(observation)
         n = obs.shape[0]
@@ -94,6 +107,8 @@ class Policy:
             fresh = fresh | es
         if self.stateful and fresh.any():
             self._reset_entries(fresh, obs)
+        if state is not None:
+            self._set_state(state)
         try:
             raw = self._act(obs)
         except (ZeroDivisionError, FloatingPointError, OverflowError) as exc:  # e.g. V = 0 in a compiled law
@@ -104,7 +119,7 @@ class Policy:
             raise ValueError(f"{type(self).__name__} produced a non-finite action for observation rows "
                              f"{rows[:10].tolist()}: {obs[rows[0]].tolist()}")  # fmt: skip
         action = np.clip(raw, -1.0, 1.0).astype(np.float32)
-        return (action[0] if single else action), None
+        return (action[0] if single else action), self._state()
 
     def reset(self) -> None:
         """Forget all internal state (the next call starts fresh episodes)."""
