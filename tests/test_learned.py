@@ -260,3 +260,56 @@ def test_training_with_the_default_progress_bar(tmp_path):
     # the README's install must cover SB3's progress bar (tqdm and rich), the default of `otter-gym train`
     out = train(TrainConfig(algo="ppo", seed=2, out=str(tmp_path / "run"), **{**FAST, "progress_bar": True}))
     assert (out / "policy.pt").is_file()
+
+
+# --- recurrent-ppo ------------------------------------------------------------------------------
+
+
+def test_recurrent_training_run_save_load_and_state_threading(tmp_path):
+    """A short RecurrentPPO run through `otter-gym train`'s code; the pickle-free folder rebuilds
+    the LSTM policy exactly, the state is kept per entry, returned by predict and taken back."""
+    from baselines.learned import RecurrentLearnedPolicy, model_class
+
+    out = train(TrainConfig(algo="recurrent-ppo", seed=0, out=str(tmp_path / "r"), **FAST))
+    spec = json.loads((out / "policy.json").read_text())
+    assert spec["algo"] == "recurrent-ppo" and spec["recurrent"]["lstm_hidden_size"] == 64
+    env = gym.make(otter_gym.ENV_ID)
+    loaded = RecurrentLearnedPolicy(env, folder=out)
+    live = make_eval_policy("recurrent-ppo", env, model_class("recurrent-ppo").load(out / "model.zip", device="cpu"),
+                            None, 0.1)  # fmt: skip
+    live.normalize = loaded.normalize
+    obs = _obs_batch(4)
+    obs[:, otter_gym.observation.ObsIndex.TIME] = 1.0  # mid-episode (time 0 would mean a fresh episode)
+    actions, states = [], []
+    state = None
+    for k in range(3):  # the same observations again: a policy with memory answers differently
+        a, state = loaded.predict(obs, state=state, episode_start=np.full(4, k == 0))
+        b, _ = live.predict(obs, episode_start=np.full(4, k == 0))
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-6)
+        actions.append(a)
+        states.append(state)
+    assert states[0][0].shape == (1, 4, 64)
+    assert not np.allclose(actions[0], actions[2])
+    # an episode start zeroes the state: the first answer comes back
+    a0, _ = loaded.predict(obs, episode_start=np.ones(4, dtype=bool))
+    np.testing.assert_allclose(a0, actions[0], atol=1e-6)
+
+
+def test_rl_zoo3_trains_with_the_shipped_file(tmp_path):
+    """`python -m rl_zoo3.train ... --conf-file baselines/configs/rl-zoo3/ppo.yml` runs, and the file
+    holds the same hyperparameters as `otter-gym train`'s ppo.yaml."""
+    pytest.importorskip("rl_zoo3")
+    import yaml
+
+    zoo = yaml.safe_load((ROOT / "baselines/configs/rl-zoo3/ppo.yml").read_text())[otter_gym.ENV_ID]
+    ours = yaml.safe_load((ROOT / "baselines/configs/ppo.yaml").read_text())
+    for key in ("n_envs", "policy", "n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "gae_lambda",
+                "clip_range", "ent_coef", "vf_coef", "max_grad_norm"):  # fmt: skip
+        assert zoo[key] == ours[key], key
+    assert float(zoo["n_timesteps"]) == ours["n_timesteps"] and zoo["env_kwargs"] == {"scenario": ours["scenario"]}
+    r = subprocess.run([sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", otter_gym.ENV_ID,
+                        "--gym-packages", "otter_gym", "--conf-file", str(ROOT / "baselines/configs/rl-zoo3/ppo.yml"),
+                        "-n", "8192", "--log-folder", str(tmp_path), "--seed", "0", "--vec-env", "dummy"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=900)  # fmt: skip
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert list(tmp_path.glob("ppo/otter_gym-TwinOtterPitch-v0_*/otter_gym-TwinOtterPitch-v0.zip"))
