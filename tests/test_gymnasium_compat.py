@@ -300,3 +300,67 @@ def test_dict_arguments_build_the_same_vector_env():
 def test_bad_dict_arguments_are_value_errors(kwargs, match):
     with pytest.raises(ValueError, match=match):
         TwinOtterPitchEnv(**kwargs)
+
+
+# --- video ----------------------------------------------------------------------------------------
+
+
+def test_record_video_of_a_20_s_episode_plays_in_20_s(tmp_path):
+    """RecordVideo at the env's render_fps (1/dt): 2 000 frames of a 20 s episode make a 20 s video.
+    (How long recording takes is measured by `otter-gym bench-speed`, not asserted here.)"""
+    pytest.importorskip("moviepy")
+    from gymnasium.wrappers import RecordVideo
+
+    from otter_gym.policies import PPCFTC
+
+    env = RecordVideo(gym.make(otter_gym.ENV_ID, scenario="stuck", render_mode="rgb_array"), str(tmp_path),
+                      episode_trigger=lambda k: True, disable_logger=True)  # fmt: skip
+    assert env.metadata["render_fps"] == 100 == round(1 / env.unwrapped.dt)
+    policy = PPCFTC(env)
+    obs, _ = env.reset(seed=3)
+    steps = 0
+    while True:
+        obs, _, term, trunc, _ = env.step(policy.predict(obs)[0])
+        steps += 1
+        if term or trunc:
+            break
+    env.close()
+    assert steps == 2000
+    videos = list(tmp_path.glob("*.mp4"))
+    assert len(videos) == 1
+    from moviepy import VideoFileClip
+
+    with VideoFileClip(str(videos[0])) as clip:
+        assert clip.fps == 100
+        assert abs(clip.duration - 20.0) < 0.05  # the simulated time, in real time
+
+
+def test_vector_env_renders_sub_env_0_since_its_last_reset():
+    env = TwinOtterPitchVectorEnv(3, scenario="stuck", render_mode="rgb_array", autoreset_mode=AutoresetMode.NEXT_STEP)
+    single = TwinOtterPitchEnv(scenario="stuck", render_mode="rgb_array")
+    env.reset(seed=7)
+    single.reset(seed=7)  # sub-env 0 of a vector env reset with seed s is the single env reset with s
+    for _ in range(40):
+        env.step(np.zeros((3, 2)))
+        single.step(np.zeros(2))
+    assert_array_equal(env.render(), single.render())
+    with pytest.raises(ValueError, match="render_mode"):
+        TwinOtterPitchVectorEnv(2, render_mode="human")
+
+
+def test_frames_drawn_step_by_step_equal_a_full_redraw():
+    """The fast renderer continues the previous frame's strip; that must give the same pixels."""
+    from otter_gym.envs.rendering import RasterRenderer
+
+    env = TwinOtterPitchEnv(scenario="compound", render_mode="rgb_array")
+    env.reset(seed=5)
+    rng = np.random.default_rng(0)
+    for k in range(600):
+        _, _, term, trunc, _ = env.step(np.clip(rng.normal(-0.1, 0.3, 2), -1, 1))
+        frame = env.render()
+        if k % 150 == 149 or term or trunc:
+            fresh = RasterRenderer(env.actuator).draw(np.asarray(env._history), env.episode)
+            assert_array_equal(frame, fresh)
+        if term or trunc:
+            break
+    assert frame.shape == (240, 560, 3) and frame.std() > 0

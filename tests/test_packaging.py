@@ -75,6 +75,6 @@ def test_imports_point_down(path, module):
 def test_readme_test_command_is_what_ci_runs():
     readme = (ROOT / "README.md").read_text()
     ci = (ROOT / ".ci" / "run").read_text()
-    cmd = 'pip install torch==2.13.0 && pip install -e ".[rl,ray,test]" && pytest'
+    cmd = 'pip install torch==2.13.0 && pip install -e ".[rl,ray,zoo,test]" && pytest'
     assert cmd in readme
     assert any(line.strip() == cmd for line in ci.splitlines())

@@ -118,9 +118,41 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
     the dict of their fields (``dataclasses.asdict``, nested for a ``Scenario``), the form
     ``env.spec.to_json()`` writes, so ``gym.make(EnvSpec.from_json(env.spec.to_json()))``
     rebuilds the same env.
+
+    ## Rendering
+
+    ``render_mode="rgb_array"``: a 560×240 frame (the aircraft at its attitude with both
+    elevator segments, and the error inside the scored envelope so far) drawn with numpy in
+    about 2 ms; ``metadata["render_fps"]`` is ``1/dt`` (100), one frame per step, so
+    ``gymnasium.wrappers.RecordVideo`` plays in real time (a 20 s episode records in about 10 s
+    here).  ``render_mode="human"``: the labelled matplotlib figure in a window, at most 25
+    frames per simulated second.  The vector env draws sub-environment 0 (``"rgb_array"``).
+
+    ## Example
+
+    >>> import gymnasium as gym, otter_gym
+    >>> env = gym.make("otter_gym/TwinOtterPitch-v0", scenario="stuck")
+    >>> obs, info = env.reset(seed=0)
+    >>> obs.shape, info["scenario"]["scenario"]
+    ((13,), 'stuck')
+    >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    >>> 0.0 < reward <= 1.0, info["cost"]
+    (True, 0.0)
+
+    ## Version History
+
+    * v0 (this release): the physical fault model (jams and floats at the rate limit), the
+      fault-blind observation, the post-fault hold of the scored envelope; the reward's tracking
+      term with a gradient beyond the envelope and a crash penalty worth the steps not flown;
+      ``info["scenario"]`` (was ``"episode"``); numeric vector-env info; ``render_fps = 1/dt``
+      and the fast frame.  Earlier development builds are not supported.
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 25}
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
+    """``render_fps`` is one frame per control step (set per instance to ``1/dt``), so a video
+    of every step plays in real time; ``"human"`` draws at most :data:`HUMAN_FPS` frames per
+    simulated second."""
+    HUMAN_FPS = 25
 
     def __init__(
         self,
@@ -156,7 +188,8 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
         self._faults: list[dict] = []
         self._renderer = None
         self._history: list[np.ndarray] = []
-        self._human_every = max(1, round(1.0 / (self.config.dt * self.metadata["render_fps"])))
+        self.metadata = {**type(self).metadata, "render_fps": round(1.0 / self.config.dt)}  # real time
+        self._human_every = max(1, round(1.0 / (self.config.dt * self.HUMAN_FPS)))
 
     # -- gymnasium API ------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -192,7 +225,7 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
             self._faults = active_faults(self.episode, self._info[0, K.O_TIME])
         self._record()
         if self.render_mode == "human" and len(self._history) % self._human_every == 0:
-            self.render()  # at most metadata["render_fps"] frames per simulated second
+            self.render()  # the matplotlib window: at most HUMAN_FPS frames per simulated second
         return self._obs[0].copy(), float(self._reward[0]), bool(self._term[0]), bool(self._trunc[0]), self._make_info()
 
     def _make_info(self) -> dict[str, Any]:
@@ -247,9 +280,10 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
         if self.episode is None:
             raise RuntimeError("call reset() before render()")
         if self._renderer is None:
-            from .rendering import PitchRenderer
+            from .rendering import PitchRenderer, RasterRenderer
 
-            self._renderer = PitchRenderer(self.render_mode, self.actuator)
+            self._renderer = (RasterRenderer(self.actuator) if self.render_mode == "rgb_array"
+                              else PitchRenderer(self.render_mode, self.actuator))  # fmt: skip
         return self._renderer.draw(np.asarray(self._history), self.episode)
 
     def close(self):

@@ -1,4 +1,10 @@
-"""Matplotlib rendering: an attitude sketch beside the error-in-envelope strip."""
+"""Rendering: an attitude sketch beside the error-in-envelope strip.
+
+:class:`RasterRenderer` draws ``render_mode="rgb_array"`` frames with numpy alone in a few
+milliseconds, so ``gymnasium.wrappers.RecordVideo`` records a 20 s episode (2 000 frames at the
+env's ``render_fps`` = 1/dt, i.e. real time) faster than it plays.  :class:`PitchRenderer` is the
+labelled matplotlib figure (``render_mode="human"``, or directly for a paper-quality frame).
+"""
 
 from __future__ import annotations
 
@@ -110,3 +116,181 @@ class PitchRenderer:
         if self.mode == "human":
             self._plt.close(self.fig)
         self.fig = None
+
+
+# --------------------------------------------------------------------------------------------------
+# the fast frame: a numpy rasteriser, a few milliseconds per frame (render_mode="rgb_array")
+# --------------------------------------------------------------------------------------------------
+
+_SKY, _GROUND = np.array([188, 215, 239], np.uint8), np.array([200, 169, 126], np.uint8)
+_BODY, _EDGE = np.array([244, 244, 244], np.uint8), np.array([51, 51, 51], np.uint8)
+_SEG = (np.array([214, 39, 40], np.uint8), np.array([31, 119, 180], np.uint8))
+_REF, _BAND = np.array([44, 160, 44], np.uint8), np.array([204, 230, 204], np.uint8)
+_TRACE, _OUT, _FAULT = np.array([0, 0, 0], np.uint8), np.array([220, 0, 0], np.uint8), np.array([139, 0, 0], np.uint8)
+
+
+def _fill_polygon(img, poly_px):
+    """Fill a polygon (pixel coordinates x, y) into ``img`` by the even-odd rule, within its bounding box."""
+    h, w = img.shape[:2]
+    x0, y0 = max(int(poly_px[:, 0].min()), 0), max(int(poly_px[:, 1].min()), 0)
+    x1, y1 = min(int(poly_px[:, 0].max()) + 1, w), min(int(poly_px[:, 1].max()) + 1, h)
+    if x1 <= x0 or y1 <= y0:
+        return np.zeros((0, 0), bool), (0, 0)
+    ys, xs = np.mgrid[y0:y1, x0:x1]
+    px, py = xs + 0.5, ys + 0.5
+    inside = np.zeros(px.shape, dtype=bool)
+    a, b = poly_px, np.roll(poly_px, -1, axis=0)
+    for (xa, ya), (xb, yb) in zip(a, b):
+        crosses = (ya > py) != (yb > py)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xint = xa + (py - ya) * (xb - xa) / (yb - ya)
+        inside ^= crosses & (px < xint)
+    return inside, (y0, x0)
+
+
+def _draw_line(img, p, q, color, width=1, dashed=False):
+    """A straight segment from ``p`` to ``q`` (pixels), ``width`` pixels wide, optionally dashed."""
+    n = int(max(abs(q[0] - p[0]), abs(q[1] - p[1]))) * 2 + 2
+    s = np.linspace(0.0, 1.0, n)
+    if dashed:
+        s = s[(np.arange(n) // 8) % 2 == 0]
+    x = p[0] + s * (q[0] - p[0])
+    y = p[1] + s * (q[1] - p[1])
+    _draw_points(img, x, y, color, width)
+
+
+def _draw_points(img, x, y, color, width=1):
+    h, w = img.shape[:2]
+    r = width // 2
+    for dx in range(-r, width - r):
+        for dy in range(-r, width - r):
+            xi = np.rint(x).astype(np.int64) + dx
+            yi = np.rint(y).astype(np.int64) + dy
+            ok = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
+            img[yi[ok], xi[ok]] = color
+
+
+def _polyline(img, x, y, color, width=1):
+    """Connect the points (pixels) densely enough that no pixel is skipped."""
+    if len(x) < 2:
+        _draw_points(img, x, y, color, width)
+        return
+    steps = np.maximum(np.ceil(np.hypot(np.diff(x), np.diff(y))).astype(np.int64), 1)
+    seg = np.repeat(np.arange(len(x) - 1), steps)
+    frac = (np.arange(steps.sum()) - np.repeat(np.cumsum(steps) - steps, steps)) / np.repeat(steps, steps)
+    xs = x[seg] + frac * (x[seg + 1] - x[seg])
+    ys = y[seg] + frac * (y[seg + 1] - y[seg])
+    _draw_points(img, np.append(xs, x[-1]), np.append(ys, y[-1]), color, width)
+
+
+class RasterRenderer:
+    """Frames for ``render_mode="rgb_array"`` drawn with numpy alone (a few ms per frame).
+
+    Left, the attitude: sky and ground, the aircraft pitched by θ with its two elevator segments
+    at their applied deflections (red: segment 1, blue: segment 2) and the reference attitude θr
+    dashed in green.  Right, the episode so far: the scored envelope (green band), the tracking
+    error e (black; red where outside the envelope) and the fault onsets (dark red lines), on a
+    fixed time axis of the episode's duration and an error axis of ±max(2°, 1.1·max|e|).  No
+    text: the matplotlib figure (:class:`PitchRenderer`, ``render_mode="human"``) has the labels.
+    """
+
+    def __init__(self, actuator, width_px: int = 560, height_px: int = 240):
+        self.actuator = actuator
+        self.w, self.h = int(width_px), int(height_px)
+        self.att = self.h  # the attitude panel is square
+        # the strip of the previous frame: (episode, error span, rows drawn, image); a new frame
+        # of the same episode and scale draws only the rows added since (a frame per step stays cheap)
+        self._strip_cache: tuple | None = None
+
+    def draw(self, history: np.ndarray, episode) -> np.ndarray:
+        img = np.empty((self.h, self.w, 3), dtype=np.uint8)
+        self._attitude(img[:, : self.att], history[-1])
+        self._strip(img[:, self.att :], history, episode)
+        return img
+
+    def _attitude(self, img, now):
+        n = img.shape[0]
+        scale = n / 24.0  # 24 m across the panel (the aircraft is 16 m long)
+        img[: n // 2] = _SKY
+        img[n // 2 :] = _GROUND
+
+        def px(pts):  # metres (x forward, z up) → pixels
+            return np.column_stack([n / 2 + pts[:, 0] * scale, n / 2 - pts[:, 1] * scale])
+
+        theta, ref = float(now[K.O_THETA]), float(now[K.O_REF])
+        c, s = math.cos(theta), math.sin(theta)
+        rot = np.array([[c, -s], [s, c]])
+        r = 9.5
+        _draw_line(img, px(np.array([[-r * math.cos(ref), -r * math.sin(ref)]]))[0],
+                   px(np.array([[r * math.cos(ref), r * math.sin(ref)]]))[0], _REF, 2, dashed=True)  # fmt: skip
+        for poly, color in ((_FUSELAGE, _BODY), (_WING, np.array([217, 217, 217], np.uint8))):
+            p = px(poly @ rot.T)
+            mask, (y0, x0) = _fill_polygon(img, p)
+            img[y0 : y0 + mask.shape[0], x0 : x0 + mask.shape[1]][mask] = color
+            _polyline(img, np.append(p[:, 0], p[0, 0]), np.append(p[:, 1], p[0, 1]), _EDGE)
+        stab = px(_STABILISER @ rot.T)
+        _draw_line(img, stab[0], stab[1], _EDGE, 3)
+        hinge = _HINGE @ rot.T
+        for j in range(2):
+            dj = float(now[K.O_ELEV1 + j])
+            tip = hinge + (1.5 - 0.3 * j) * np.array([-math.cos(theta + dj), -math.sin(theta + dj)])
+            p = px(np.array([hinge, tip]))
+            _draw_line(img, p[0], p[1], _SEG[j], 3 - j)
+
+    def _strip(self, img, history, episode):
+        n = len(history)
+        t = history[:, K.O_TIME]
+        duration = max(float(episode.duration_s), float(t[-1]), 1e-9)
+        span = max(2.0 * DEG, 1.1 * float(np.max(np.abs(history[:, K.O_ERROR]))))
+        cache = self._strip_cache
+        if cache is not None and cache[0] is episode and cache[1] == span and cache[2] <= n:
+            # continue: the band from the first incomplete column, the trace from a few pixels
+            # before it (what the band there painted over is drawn again)
+            col0 = cache[3]
+            w = img.shape[1]
+            start = max(int(np.searchsorted(t, (col0 - 3) / (w - 1) * duration)) - 1, 0)
+            img[:] = cache[4]
+        else:
+            start, col0 = 0, 0
+            img[:] = 255
+        cols = self._draw_strip(img, history, episode, start, col0, duration, span)
+        self._strip_cache = (episode, span, n, cols, img.copy())
+
+    def _draw_strip(self, img, history, episode, start, col0, duration, span) -> int:
+        """Draw rows ``start:`` of the history and the band's columns from ``col0``; returns the
+        number of columns whose band is complete."""
+        h, w = img.shape[:2]
+        pad = 6
+        t = history[:, K.O_TIME]
+
+        def ypx(v):
+            return (h - 1) / 2.0 - v / span * ((h - 1) / 2.0 - pad)
+
+        cols = np.arange(w)
+        tc = cols / (w - 1) * duration
+        done = int(np.count_nonzero(tc <= t[-1]))
+        drawn = cols[col0:done]
+        if len(drawn):  # the band: per pixel column, the rows between the envelope's sides
+            lo = ypx(np.interp(tc[drawn], t, history[:, K.O_LOWER]))
+            up = ypx(np.interp(tc[drawn], t, history[:, K.O_UPPER]))
+            rows = np.arange(h)[:, None]
+            band = (rows >= up[None, :]) & (rows <= lo[None, :])
+            sub = img[:, drawn]
+            sub[band] = _BAND
+            img[:, drawn] = sub
+        zero = round(ypx(0.0))
+        img[zero, drawn] = np.array([200, 200, 200], np.uint8)
+        for f in episode.faults:
+            if t[start] <= f.onset_s <= t[-1] or (start == 0 and f.onset_s <= t[-1]):
+                x = f.onset_s / duration * (w - 1)
+                _draw_line(img, (x, 0), (x, h - 1), _FAULT, 1, dashed=True)
+        x = t[start:] / duration * (w - 1)
+        y = ypx(history[start:, K.O_ERROR])
+        _polyline(img, x, y, _TRACE, 2)
+        out = history[start:, K.O_COST] > 0
+        if out.any():
+            _draw_points(img, x[out], y[out], _OUT, 3)
+        return done
+
+    def close(self):
+        pass

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
@@ -78,7 +79,7 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
     :class:`gymnasium.vector.SyncVectorEnv`.
     """
 
-    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 100, "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(
         self,
@@ -102,17 +103,19 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
             ) from None
         if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
             raise ValueError(f"autoreset_mode must be AutoresetMode.NEXT_STEP or SAME_STEP, got {mode!r}")
-        self.metadata = {**self.metadata, "autoreset_mode": mode}
+        self.metadata = {**self.metadata, "autoreset_mode": mode}  # render_fps (1/dt) is set below
         self.autoreset_mode = mode
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        if render_mode is not None:
-            raise ValueError(
-                f"the vector env does not render (got render_mode={render_mode!r}); render a single env instead"
-            )
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']} (the vector env "
+                             f"draws sub-environment 0), got {render_mode!r}")  # fmt: skip
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
         self.config = PlantConfig(scenario, dt, substeps, params, actuator, limits, reward_weights, max_duration_s)
+        self.metadata["render_fps"] = round(1.0 / self.config.dt)  # one frame per step: videos play in real time
+        self._renderer = None
+        self._history0: list[np.ndarray] = []  # sub-environment 0's info rows since its last reset (render)
         self.observation_names = K.OBSERVATION_NAMES
         self.single_observation_space = spaces.Box(K.OBS_LOW, K.OBS_HIGH, dtype=np.float32)
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
@@ -172,7 +175,28 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
         self._last_obs, self._last_info = obs, info
         infos = self._make_info(info, mask)
         self._add_episodes(infos, idx, episodes)
+        if mask[0]:
+            self._record0(info, restarted=True)
         return obs.copy(), infos
+
+    def _record0(self, info: np.ndarray, restarted: bool) -> None:
+        if self.render_mode is not None:
+            if restarted:
+                self._history0 = []
+            self._history0.append(info[0].copy())
+
+    def render(self):
+        """A frame of sub-environment 0 (uint8 H×W×3, :class:`~otter_gym.envs.rendering.RasterRenderer`)."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        if not self._history0:
+            raise RuntimeError("call reset() before render()")
+        if self._renderer is None:
+            from .rendering import RasterRenderer
+
+            self._renderer = RasterRenderer(self.config.actuator)
+        return self._renderer.draw(np.asarray(self._history0), self.episodes[0])
 
     def _reset_envs(self, idx, options) -> list[EpisodeSpec]:
         eps = []
@@ -251,8 +275,10 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
             infos["final_info"], infos["_final_info"] = final_info, done
             self._add_episodes(infos, idx, episodes)
             self._last_obs, self._last_info = obs, info  # fresh arrays every step: no copy needed
+            self._record0(info, restarted=bool(done[0]))
             return obs, reward, term, trunc, infos
         infos = self._make_info(info, self._true)
+        self._record0(info, restarted=bool(resetting[0]))
         if any_reset:
             self._add_episodes(infos, idx, episodes)
         if self.autoreset_mode is AutoresetMode.NEXT_STEP:
