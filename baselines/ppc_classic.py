@@ -70,6 +70,7 @@ from ._adaptive import AdaptiveBaseline, AdaptiveCoreConfig
 __all__ = ["PPCClassic", "PPCClassicConfig", "classic_virtual_control"]
 
 DEG = math.pi / 180.0
+_WARNED = [False]  # the infeasible-start warning has been shown in this process
 
 
 @dataclass(frozen=True)
@@ -198,7 +199,8 @@ class PPCClassic(AdaptiveBaseline):
         X[mask, X_INFEASIBLE] = bad.astype(np.float64)
         X[mask, X_HOLD1] = obs[mask, ObsIndex.LAST_ACTION_1]
         X[mask, X_HOLD2] = obs[mask, ObsIndex.LAST_ACTION_2]
-        if bad.any():
+        if bad.any() and not _WARNED[0]:  # once per process: the benchmark builds one per job
+            _WARNED[0] = True
             idx = np.flatnonzero(mask)[bad]
             shown = ", ".join(f"{i}: {e / DEG:+.2f}°" for i, e in zip(idx[:5], e0[bad][:5]))
             more = f" (+{len(idx) - 5} more)" if len(idx) > 5 else ""
@@ -206,7 +208,8 @@ class PPCClassic(AdaptiveBaseline):
                 f"PPCClassic: initial error outside the performance bound |e(0)| < p0 = "
                 f"{self.config.p0_rad / DEG:.2f}° "
                 f"for {len(idx)} entr{'y' if len(idx) == 1 else 'ies'} [{shown}{more}]; conventional PPC is not "
-                "defined there: these entries hold their initial action for the episode (see infeasible_start)",
+                "defined there: these entries hold their initial action for the episode (see infeasible_start; "
+                "this warning is shown once per process)",
                 UserWarning,
                 stacklevel=4,
             )

@@ -219,12 +219,13 @@ def report(res: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="otter-gym bench-speed", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--scenario", default=SpeedConfig.scenario)
-    ap.add_argument("--repeats", type=int, default=SpeedConfig.repeats)
+    ap.add_argument("--scenario", default=SpeedConfig.scenario, help="scenario suite to time (default: %(default)s)")
+    ap.add_argument("--repeats", type=int, default=SpeedConfig.repeats,
+                    help="timing repeats, the best is kept (default: %(default)s)")
     ap.add_argument("--quick", action="store_true", help="fewer steps and sizes (a smoke run)")
     ap.add_argument("--ppo", action="store_true", help="also time SB3 PPO against Pendulum-v1")
-    ap.add_argument("--no-closed-loop", action="store_true")
-    ap.add_argument("--output", default=SpeedConfig.output)
+    ap.add_argument("--no-closed-loop", action="store_true", help="skip the vector env + PPCFTC closed-loop timing")
+    ap.add_argument("--output", default=SpeedConfig.output, help="JSON file of the results (default: %(default)s)")
     args = ap.parse_args(argv)
     cfg = SpeedConfig(scenario=args.scenario, repeats=args.repeats, ppo=args.ppo,
                       closed_loop=not args.no_closed_loop, output=args.output)  # fmt: skip

@@ -950,19 +950,24 @@ def main(argv: list[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(prog="otter-gym benchmark", description=__doc__.split("\n\n")[0])
     ap.add_argument("--policies", nargs="*", default=None, help=f"default: all available of {baselines.KNOWN}")
-    ap.add_argument("--suites", nargs="*", default=list(SUITES))
+    ap.add_argument("--suites", nargs="*", default=list(SUITES), help=f"scenario suites (default: all of {SUITES})")
     ap.add_argument("--episodes", type=int, default=None,
                     help=f"per policy and suite (default {BenchmarkConfig.episodes})")  # fmt: skip
-    ap.add_argument("--block", type=int, default=BenchmarkConfig.block)
+    ap.add_argument("--block", type=int, default=BenchmarkConfig.block,
+                    help="episodes per job: the unit of parallelism, caching and resumption (default: %(default)s)")
     ap.add_argument("--seed-offset", type=int, default=0,
                     help="added to every suite's first test seed except the paper suite's: a fresh block of "
                          "episodes (default 0: the published test seeds; not with --readme)")  # fmt: skip
-    ap.add_argument("--workers", type=int, default=BenchmarkConfig.workers)
-    ap.add_argument("--backend", choices=("local", "ray"), default="local")
-    ap.add_argument("--ray-address", default=None)
-    ap.add_argument("--out", default=None)
+    ap.add_argument("--workers", type=int, default=BenchmarkConfig.workers,
+                    help="local worker processes (default: %(default)s)")
+    ap.add_argument("--backend", choices=("local", "ray"), default="local",
+                    help="run jobs in local processes or on Ray (default: %(default)s)")
+    ap.add_argument("--ray-address", default=None, help="ray.init(address=...); default: start a local Ray")
+    ap.add_argument("--out", default=None,
+                    help="output folder: jobs/ cache, tables, JSON, figures (default: results/benchmark; "
+                         "--quick: results/benchmark-quick)")
     ap.add_argument("--quick", action="store_true", help="a smoke run: 8 episodes per suite, no PPO, under a minute")
-    ap.add_argument("--no-plots", action="store_true")
+    ap.add_argument("--no-plots", action="store_true", help="tables only, no figures")
     ap.add_argument("--readme", default=None, help="also replace the table between the benchmark markers of this file")
     args = ap.parse_args(argv)
     policies = tuple(args.policies) if args.policies else tuple(baselines.available())

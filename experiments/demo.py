@@ -129,8 +129,10 @@ def plot_tracking(records, offsets, path: Path, title: str, actuator) -> Path:
     a1.plot(records[0].time, theta_r / DEG, "r--", lw=1.5, label="θr")
     a1.set_ylabel("pitch θ [deg]")
     a1.legend(fontsize=7, ncol=4)
-    a2.axhline(actuator.min_deflection_rad / DEG, color="gray", ls="--", lw=0.8)
-    a2.axhline(actuator.max_deflection_rad / DEG, color="gray", ls="--", lw=0.8)
+    lo, hi = actuator.min_deflection_rad / DEG, actuator.max_deflection_rad / DEG
+    a2.axhline(lo, color="gray", ls="--", lw=0.8, label=f"travel limits {lo:+.0f}° / {hi:+.0f}°")
+    a2.axhline(hi, color="gray", ls="--", lw=0.8)
+    a2.legend(fontsize=7, loc="lower right")
     a2.set_ylabel("commanded elevator [deg]")
     a2.set_xlabel("time [s]")
     for ax in (a1, a2):
@@ -144,10 +146,12 @@ def plot_tracking(records, offsets, path: Path, title: str, actuator) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="otter-gym demo", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--policy", default=DemoConfig.policy)
+    ap.add_argument("--policy", default=DemoConfig.policy,
+                    help="a registry name (baselines.KNOWN) or a run folder (default: %(default)s)")
     ap.add_argument("--preset", default=None, help="policy preset, e.g. 'paper'")
-    ap.add_argument("--out", default=DemoConfig.out)
-    ap.add_argument("--no-plots", action="store_true")
+    ap.add_argument("--out", default=DemoConfig.out,
+                    help="output folder: metrics table, figures, config.json of the run (default: %(default)s)")
+    ap.add_argument("--no-plots", action="store_true", help="print and write the table only, no figures")
     args = ap.parse_args(argv)
     cfg = DemoConfig(policy=args.policy, preset=args.preset, out=args.out)
     records, metrics = run_offsets(cfg)
@@ -169,7 +173,8 @@ def main(argv: list[str] | None = None) -> int:
         p2 = plot_tracking(records, cfg.offsets_deg, out / "tracking.png", f"{label}: pitch tracking and elevator",
                            ActuatorParams())  # fmt: skip
         print(f"\nfigures: {p1}, {p2}")
-    print(f"table: {out / 'metrics.md'}, {out / 'metrics.csv'}")
+    print(f"table: {out / 'metrics.md'}, {out / 'metrics.csv'}; run: {out / 'config.json'} (config, versions, "
+          "the episodes)")
     return 0
 
 

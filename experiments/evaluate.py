@@ -15,6 +15,7 @@ from otter_gym.evaluation import evaluate
 from otter_gym.scenarios import SUITES
 from otter_gym.scoring import summarize
 
+from .benchmark import TABLE_METRICS
 from .common import atomic_write_json, atomic_write_text, check_out_folder, csv_text, markdown_table, provenance
 
 SUITE_GROUPS = {
@@ -23,8 +24,8 @@ SUITE_GROUPS = {
 }
 """Names that stand for several suites on the command line."""
 
-SUMMARY_METRICS = ("success", "violation_fraction", "worst_margin", "iae_deg_s", "steady_state_error_deg",
-                   "post_fault_peak_deg", "chatter_seg1_rad", "saturation_fraction", "loss_of_control")  # fmt: skip
+SUMMARY_METRICS = tuple(m for m, _ in TABLE_METRICS)
+"""The benchmark's columns, with its labels (the README's names)."""
 
 
 @dataclass
@@ -155,9 +156,10 @@ def main(argv: list[str] | None = None) -> int:
         analyses.append(f"### {suite}\n\n{failure_breakdown(res)}\n")
         summ = summarize(res)
         rows.append([suite] + [f"{summ[m][0]:.3g} [{summ[m][1]:.3g}, {summ[m][2]:.3g}]" for m in SUMMARY_METRICS])
-    header = ["suite"] + [f"{m} (mean [95% CI])" for m in SUMMARY_METRICS]
+    header = ["suite"] + [label for _, label in TABLE_METRICS]
     md = markdown_table(header, rows)
-    print(f"{cfg.policy}: {cfg.episodes} episodes per suite, seeds {cfg.seed}..{cfg.seed + cfg.episodes - 1}\n")
+    print(f"{cfg.policy}: {cfg.episodes} episodes per suite, seeds {cfg.seed}..{cfg.seed + cfg.episodes - 1}; "
+          "mean [95 % CI] (Wilson for rates, Student-t otherwise)\n")
     print(md)
     out = Path(cfg.out) / label
     print("\n" + "\n".join(analyses))

@@ -700,7 +700,7 @@ def main(argv: list[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(prog="otter-gym feasibility", description=__doc__.split("\n\n")[0])
     ap.add_argument("--suite", required=True, help=f"one of {sorted(SUITES)}")
-    ap.add_argument("--seeds", type=int, nargs="+", required=True)
+    ap.add_argument("--seeds", type=int, nargs="+", required=True, help="episode seeds of the suite to examine")
     ap.add_argument("--start-s", type=float, default=None,
                     help="window start [s] (default: min(first onset - 0.2, oracle's first violation - 1), >= 0)")
     ap.add_argument("--horizon-s", type=float, default=2.0, help="window length [s]")

@@ -180,8 +180,10 @@ def figure_10(runs: list[dict], out: Path) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="otter-gym reproduce-paper", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--preset", default=PaperConfig.preset, choices=("default", "paper"))
-    ap.add_argument("--out", default=PaperConfig.out)
+    ap.add_argument("--preset", default=PaperConfig.preset, choices=("default", "paper"),
+                    help="PPCFTC preset: the SI tuning or the paper's Section 5 values (default: %(default)s)")
+    ap.add_argument("--out", default=PaperConfig.out,
+                    help="output folder for figures and tables (default: %(default)s)")
     args = ap.parse_args(argv)
     cfg = PaperConfig(preset=args.preset, out=args.out)
     out = Path(cfg.out)

@@ -174,6 +174,25 @@ def test_pp_baselines_succeed_from_the_small_paper_offsets(paper_env):
 # --- ppc-classic: the initial-error restriction ----------------------------------------------------
 
 
+@pytest.fixture(autouse=True)
+def _fresh_infeasible_start_warning(monkeypatch):
+    """PPCClassic warns once per process; each test starts as a fresh process would."""
+    import baselines.ppc_classic as classic
+
+    monkeypatch.setattr(classic, "_WARNED", [False])
+
+
+def test_classic_warns_once_per_process(paper_env):
+    obs, _ = paper_env.reset(seed=0, options={"initial_error_deg": -15.0})
+    with pytest.warns(UserWarning, match="once per process"):
+        PPCClassic(paper_env).predict(obs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        second = PPCClassic(paper_env)
+        second.predict(obs)  # a second policy (another benchmark job) stays quiet
+    assert second.infeasible_start[0]  # the flag still says so
+
+
 @pytest.mark.parametrize("e0", [-15.0, -7.0, 8.0])
 def test_classic_flags_infeasible_start(paper_env, e0):
     pol = PPCClassic(paper_env)
