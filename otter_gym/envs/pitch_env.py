@@ -8,6 +8,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from numpy.typing import ArrayLike, NDArray
 
 from ..scenarios import EpisodeSpec, LossOfControlLimits, Scenario
 from ..validation import check_real_array
@@ -17,7 +18,7 @@ from .common import DEFAULT_REWARD_WEIGHTS, PlantConfig, PlantInfo, active_fault
 DEG = math.pi / 180.0
 
 
-class TwinOtterPitchEnv(PlantInfo, gym.Env):
+class TwinOtterPitchEnv(PlantInfo, gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     r"""Pitch-attitude tracking for a Twin Otter with randomized elevator faults.
 
     ## Description
@@ -192,7 +193,9 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
         self._human_every = max(1, round(1.0 / (self.config.dt * self.HUMAN_FPS)))
 
     # -- gymnasium API ------------------------------------------------------------------------
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[NDArray[np.float32], dict[str, Any]]:
         super().reset(seed=seed)
         ep = self.config.draw_episode(self.np_random, options)
         self.config.load(self._batch, 0, ep, self.np_random)
@@ -208,7 +211,7 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
             self.render()
         return self._obs[0].copy(), info
 
-    def step(self, action):
+    def step(self, action: ArrayLike) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
         if self.episode is None:
             raise RuntimeError("call reset() before step()")
         if self._ended:
@@ -273,7 +276,7 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
         if self.render_mode is not None:
             self._history.append(self._info[0].copy())
 
-    def render(self):
+    def render(self) -> NDArray[np.uint8] | None:
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
             return None
@@ -286,7 +289,7 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env):
                               else PitchRenderer(self.render_mode, self.actuator))  # fmt: skip
         return self._renderer.draw(np.asarray(self._history), self.episode)
 
-    def close(self):
+    def close(self) -> None:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None

@@ -11,6 +11,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
+from numpy.typing import ArrayLike, NDArray
 
 from ..disturbances import TURBULENCE_LEVELS
 from ..dynamics import COEFFICIENT_NAMES
@@ -42,7 +43,7 @@ _INFO_SCALARS = {
 }
 
 
-class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
+class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv[NDArray[np.float32], NDArray[np.float32], Any]):
     """N Twin Otters advanced by one compiled call per step (numba, parallel over cores).
 
     Each sub-environment ``i`` has its own generator, seeded ``seed + i`` by
@@ -140,7 +141,9 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
         self._last_info = np.zeros((n, K.N_INFO))
 
     # -- gymnasium API ------------------------------------------------------------------------
-    def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[NDArray[np.float32], dict[str, Any]]:
         n = self.num_envs
         options = dict(options) if options else {}
         mask = options.pop("reset_mask", None)
@@ -185,7 +188,7 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
                 self._history0 = []
             self._history0.append(info[0].copy())
 
-    def render(self):
+    def render(self) -> NDArray[np.uint8] | None:
         """A frame of sub-environment 0 (uint8 H×W×3, :class:`~otter_gym.envs.rendering.RasterRenderer`)."""
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
@@ -234,7 +237,9 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv):
         i = self._index(i)
         return active_faults(self.episodes[i], float(self._last_info[i, K.O_TIME]))
 
-    def step(self, actions):
+    def step(
+        self, actions: ArrayLike
+    ) -> tuple[NDArray[np.float32], NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
         if not self._started:
             raise RuntimeError("call reset() before step()")
         n = self.num_envs
