@@ -55,7 +55,6 @@ class AdaptiveBaseline(AdaptiveBackstepping):
     CONFIG: type = AdaptiveCoreConfig
     N_X: int = 1
     DIAG_NAMES: tuple[str, ...] = ("z1", "z2", "alpha1", "alpha1_dot", "u", "v", "gamma1", "gamma3")
-    PARALLEL_THRESHOLD = 256
     _KERNELS: tuple = ()
 
     def __init__(self, env, config=None, **overrides):

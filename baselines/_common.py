@@ -15,9 +15,8 @@ from scipy.linalg import expm
 from otter_gym.dynamics import TwinOtterParams, linearize, trim
 from otter_gym.observation import ObsIndex
 from otter_gym.policies.base import Policy
+from otter_gym.units import DEG
 from otter_gym.validation import check_flag, check_real
-
-DEG = math.pi / 180.0
 
 #: θ grid of the tabulated nominal trim [rad].  Above ≈ 9.1° the nominal model has no trim
 #: with positive dynamic pressure (docs/MODEL.md: every trim is a shallow descent), so θr beyond the

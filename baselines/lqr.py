@@ -26,7 +26,7 @@ the acceptable deviations as keyword arguments (defaults are the tuned values):
 
 The ratios were picked by a grid search on the nonlinear benchmark (e ∈ 0.5…2°,
 q ∈ 0.5…8°/s, ξ ∈ 0.25…2°·s, Δα ∈ {4°, 90°}; 100 episodes each of nominal/loe/stuck/compound
-on the tuning seeds 100000…100099, disjoint from the reporting seeds 0…199).  The heavy
+on the tuning seeds 100000…100099, disjoint from the benchmark's test seeds 1 000 000 + k and up).  The heavy
 rate weight matters most: with q − θ̇r at 8°/s (K_q ≈ 1.2) large initial errors drive the
 rate-limited elevator into a pitch oscillation (success on nominal 0.22); at 1°/s the
 result sits on a plateau with the neighbouring weights.  ΔV and Δα weights barely matter

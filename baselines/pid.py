@@ -40,7 +40,7 @@ Design (``PID.design_report()`` recomputes all of this):
   Gains: among gains meeting ≥ 6 dB / 45° on this linear model, the ones with the best
   success on the nonlinear benchmark, by a grid search (kp ∈ 2…12, kd/kp ∈ 0.1…0.5,
   ki ∈ 1…16; 100 episodes each of nominal/loe/stuck/compound on the *tuning* seeds
-  100000…100099, disjoint from the reporting seeds 0…199).  Success rises with kp up to a
+  100000…100099, disjoint from the benchmark's test seeds 1 000 000 + k and up).  Success rises with kp up to a
   plateau at kp ≈ 8–12 with Td = kd/kp ≈ 0.4 s.  Conditional integration matters more than
   any gain: on the tuning seeds, success nominal / compound is 0.51 / 0.24 without it,
   0.98 / 0.76 with a 3° zone and 0.98 / 0.84 with a 1–2° zone (1.5° chosen; it removes the

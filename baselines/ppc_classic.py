@@ -64,12 +64,12 @@ from otter_gym.policies.adaptive_core import (
     second_step_counted_jit,
     write_outputs_jit,
 )
+from otter_gym.units import DEG
 
 from ._adaptive import AdaptiveBaseline, AdaptiveCoreConfig
 
 __all__ = ["PPCClassic", "PPCClassicConfig", "classic_virtual_control"]
 
-DEG = math.pi / 180.0
 _WARNED = [False]  # the infeasible-start warning has been shown in this process
 
 

@@ -62,12 +62,12 @@ from otter_gym.policies.adaptive_core import (
     second_step_counted_jit,
     write_outputs_jit,
 )
+from otter_gym.units import DEG
 
 from ._adaptive import AdaptiveBaseline, AdaptiveCoreConfig
 
 __all__ = ["PPCFixedBound", "PPCFixedBoundConfig", "fixed_bound_virtual_control", "rate_function"]
 
-DEG = math.pi / 180.0
 
 
 @dataclass(frozen=True)

@@ -49,6 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
+from otter_gym.scenarios import PAPER_OFFSETS_DEG
 from otter_gym.scoring import (
     BINARY_METRICS,
     METRICS,
@@ -59,6 +60,7 @@ from otter_gym.scoring import (
     metric_bounds,
     paired_difference,
 )
+from otter_gym.units import DEG
 
 from .common import (
     atomic_write_json,
@@ -71,12 +73,9 @@ from .common import (
     symlog_error_axis,
 )
 
-DEG = math.pi / 180.0
-
 SUITES = ("paper", "nominal", "loe", "stuck", "compound")
 TEST_SEEDS = {"paper": 0, "nominal": 1_000_000, "loe": 2_000_000, "stuck": 3_000_000, "compound": 4_000_000}
 """First seed of each suite's test episodes (published; disjoint from training/validation)."""
-PAPER_OFFSETS_DEG = (-15.0, -7.0, -3.0, 2.0, 5.0, 8.0)
 
 TABLE_METRICS = (
     ("success", "success rate"),

@@ -15,8 +15,6 @@ from typing import Any
 
 import otter_gym
 
-DEG = math.pi / 180.0
-
 
 def atomic_write_text(path: str | Path, text: str) -> Path:
     """Write ``text`` to ``path`` via a temporary file and a rename (never half-written)."""

@@ -8,7 +8,6 @@ with two figures and the exact configuration to ``--out`` (default ``results/dem
 from __future__ import annotations
 
 import argparse
-import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -17,13 +16,11 @@ import numpy as np
 
 import otter_gym
 from otter_gym.evaluation import rollout
-from otter_gym.scenarios import get_scenario
+from otter_gym.scenarios import PAPER_OFFSETS_DEG, get_scenario
 from otter_gym.scoring import score_episode
+from otter_gym.units import DEG
 
 from .common import atomic_write_json, atomic_write_text, csv_text, markdown_table, provenance, symlog_error_axis
-
-DEG = math.pi / 180.0
-PAPER_OFFSETS_DEG = (-15.0, -7.0, -3.0, 2.0, 5.0, 8.0)
 
 TABLE_COLUMNS = (
     ("success", "success"),

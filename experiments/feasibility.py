@@ -89,10 +89,10 @@ import otter_gym  # noqa: F401 (registers the env id)
 from otter_gym.envs import kernel as K
 from otter_gym.faults import F_KIND, F_SURFACE, KIND_CODE
 from otter_gym.scenarios import SUITES
+from otter_gym.units import DEG
 
 __all__ = ["FeasibilityResult", "certify", "main"]
 
-DEG = math.pi / 180.0
 ENV_ID = "otter_gym/TwinOtterPitch-v0"
 FAULT_LEAD_S = 0.2
 """Default start: this long before the first fault onset."""

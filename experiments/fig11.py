@@ -20,15 +20,16 @@ paper's fault (same segment and onset) to see where a fixed bound breaks.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import warnings
 from pathlib import Path
 
 import numpy as np
 
-DEG = math.pi / 180.0
-PAPER_OFFSETS = (-15.0, -7.0, -3.0, 2.0, 5.0, 8.0)
+from otter_gym.scenarios import PAPER_OFFSETS_DEG
+from otter_gym.units import DEG
+
+PAPER_OFFSETS = PAPER_OFFSETS_DEG
 ONSET_S = 3.0
 WINDOW_S = 3.0
 FAULTS = {

@@ -18,7 +18,6 @@ Figures are PNG files in ``--out`` (default ``results/paper``) with ``metrics.md
 from __future__ import annotations
 
 import argparse
-import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -28,12 +27,13 @@ import numpy as np
 
 import otter_gym
 from otter_gym.policies import PPCFTC
+from otter_gym.scenarios import PAPER_OFFSETS_DEG
 from otter_gym.scoring import EpisodeRecord, score_episode
+from otter_gym.units import DEG
 
 from .common import atomic_write_json, atomic_write_text, csv_text, markdown_table, provenance
 
-DEG = math.pi / 180.0
-SIX_OFFSETS_DEG = (-15.0, -7.0, -3.0, 2.0, 5.0, 8.0)
+SIX_OFFSETS_DEG = PAPER_OFFSETS_DEG
 
 
 @dataclass

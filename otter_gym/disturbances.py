@@ -33,6 +33,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import expm, solve_discrete_lyapunov
 
+from .units import DEG
+
 __all__ = [
     "ICING_COEFFICIENTS",
     "SENSOR_NOISE_STD",
@@ -42,7 +44,6 @@ __all__ = [
     "dryden_filter",
 ]
 
-DEG = math.pi / 180.0
 
 TURBULENCE_LEVELS: dict[str, float] = {"none": 0.0, "light": 1.5, "moderate": 3.0, "severe": 6.0}
 """Vertical gust intensity σ_w [m/s] per level."""

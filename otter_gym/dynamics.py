@@ -40,9 +40,21 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .units import DEG
+
+V_REF_MPS = 75.0
+"""The design airspeed [m/s]: the Dryden filter is discretised at it, and accelerations that scale
+with V² (the controllers' projection box) are quoted at it."""
+
+PARALLEL_THRESHOLD = 256
+"""Batch size from which the compiled kernels (the env's and the controllers') loop in parallel
+(``prange``); below it the threads cost more than they save.  Serial and parallel give the same numbers."""
+
 __all__ = [
     "COEFFICIENT_NAMES",
+    "PARALLEL_THRESHOLD",
     "PHYSICAL_NAMES",
+    "V_REF_MPS",
     "ActuatorParams",
     "Linearization",
     "Trim",
@@ -66,7 +78,6 @@ COEFFICIENT_NAMES: tuple[str, ...] = (
 PHYSICAL_NAMES: tuple[str, ...] = ("m", "S", "c", "Iy", "rho", "g", "Tx", "Tz")
 """Names of the 8 physical constants (paper Table 1), in kernel order."""
 
-DEG = math.pi / 180.0
 
 
 @dataclass(frozen=True)

@@ -8,16 +8,14 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from .envs.vector_env import LOSS_REASONS, TwinOtterPitchVectorEnv
 from .scoring import EpisodeRecord, score_episode
+from .units import DEG
 
 __all__ = ["evaluate", "rollout"]
 
-DEG = math.pi / 180.0
 
 
 def _final_width(episode) -> float:

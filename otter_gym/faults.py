@@ -34,11 +34,14 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from .units import DEG
 from .validation import check_name, check_real
 
-__all__ = ["FAULT_KINDS", "KIND_CODE", "FaultSpec", "fault_from_dict", "pack_faults"]
+__all__ = ["FAULT_KINDS", "KIND_CODE", "MAX_FAULTS", "FaultSpec", "fault_from_dict", "pack_faults"]
 
-DEG = math.pi / 180.0
+MAX_FAULTS = 4
+"""Faults per episode at most (the generator's limit and the kernel's fault table)."""
+
 FAULT_KINDS = ("loe", "stuck", "float")
 KIND_CODE = {"loe": 1, "stuck": 2, "float": 3}
 """Numeric code of each fault kind in the packed rows (0: empty slot)."""

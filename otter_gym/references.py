@@ -20,12 +20,12 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .units import DEG
 from .validation import check_name, check_real, check_real_array
 
 __all__ = ["MAX_ACCEL_RAD_S2", "MAX_RATE_RAD_S", "MAX_SINES", "MAX_STEPS", "REFERENCE_KINDS", "ReferenceSpec",
            "reference_from_dict"]  # fmt: skip
 
-DEG = math.pi / 180.0
 MAX_SINES = 4
 MAX_STEPS = 8
 REFERENCE_KINDS = ("constant", "sine", "steps", "random")

@@ -40,12 +40,14 @@ import numpy as np
 
 from .disturbances import ICING_COEFFICIENTS, TURBULENCE_LEVELS, IcingSpec
 from .dynamics import COEFFICIENT_NAMES, ActuatorParams, TwinOtterParams, trim_scaled
-from .faults import FaultSpec, fault_from_dict
+from .faults import MAX_FAULTS, FaultSpec, fault_from_dict
 from .references import ReferenceSpec, reference_from_dict
+from .units import DEG
 from .validation import check_flag, check_name, check_real, check_real_array
 
 __all__ = [
     "OPTION_KEYS",
+    "PAPER_OFFSETS_DEG",
     "SUITES",
     "EnvelopeSpec",
     "EpisodeSpec",
@@ -57,9 +59,7 @@ __all__ = [
     "stuck_reachable_range",
 ]
 
-DEG = math.pi / 180.0
 MAX_INITIAL_ERROR_DEG = 30.0
-MAX_FAULTS = 4
 MAX_FAULT_DRAWS = 1000
 """Draws (fault sets, initial errors) for one episode before the generator gives up: a
 scenario that cannot produce a flyable episode is a configuration error, raised as such."""
@@ -403,12 +403,14 @@ class Scenario:
 
 
 _PAPER_TRIM_DEG = -0.54  # the trim at α = 2.0° (docs/MODEL.md trim table)
+PAPER_OFFSETS_DEG: tuple[float, ...] = (-15.0, -7.0, -3.0, 2.0, 5.0, 8.0)
+"""The paper's six initial pitch errors x3(0) − θr(0) [deg] (minus signs restored, docs/CONTROLLER.md §8)."""
 
 SUITES: dict[str, Scenario] = {
     "paper": Scenario(
         name="paper",
         theta_trim_deg=(_PAPER_TRIM_DEG, _PAPER_TRIM_DEG),
-        initial_error_choices_deg=(-15.0, -7.0, -3.0, 2.0, 5.0, 8.0),
+        initial_error_choices_deg=PAPER_OFFSETS_DEG,
         fixed_reference=ReferenceSpec("sine", 0.0, ((1.2 * DEG, 0.5, 0.0),)),
         fixed_faults=(FaultSpec(0, "loe", 3.0, 0.7),),
     ),

@@ -24,6 +24,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .units import DEG
+
 __all__ = [
     "BINARY_METRICS",
     "METRICS",
@@ -37,7 +39,6 @@ __all__ = [
     "summarize",
 ]
 
-DEG = math.pi / 180.0
 POST_FAULT_WINDOW_S = 3.0
 STEADY_STATE_FRACTION = 0.2
 SATURATION_TOLERANCE = 1e-6

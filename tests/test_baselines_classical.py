@@ -15,10 +15,11 @@ from baselines.pid import PID
 from otter_gym.envs.vector_env import TwinOtterPitchVectorEnv
 from otter_gym.evaluation import evaluate, rollout
 from otter_gym.observation import N_OBS, ObsIndex
+from otter_gym.scenarios import PAPER_OFFSETS_DEG
 from otter_gym.scoring import score_episode
+from otter_gym.units import DEG
 
-DEG = math.pi / 180.0
-PAPER_OFFSETS = (-15.0, -7.0, -3.0, 2.0, 5.0, 8.0)
+PAPER_OFFSETS = PAPER_OFFSETS_DEG
 CLASSES = {"pid": PID, "lqr": LQR}
 
 
@@ -167,7 +168,8 @@ def _check_actions(records):
 
 @pytest.mark.parametrize("name", ["pid", "lqr"])
 def test_paper_six_offsets_run(name):
-    """All six paper offsets run to the end without loss of control and end inside ±0.5°."""
+    """All six paper offsets run to the end without loss of control, with the steady-state error
+    they achieve (PID 0.017°, LQR 0.019° on the paper's sine) and a 50 % margin."""
     for e0 in PAPER_OFFSETS:
         res, recs = evaluate(lambda e: baselines.make(name, e), "paper", episodes=1, seed=0, num_envs=1,
                              options={"initial_error_deg": e0}, progress=False, keep_records=True)  # fmt: skip
@@ -176,7 +178,7 @@ def test_paper_six_offsets_run(name):
         m = res[0]
         assert m["loss_of_control"] == 0.0, (name, e0, m["loss_reason"])
         assert m["duration_s"] == pytest.approx(20.0)
-        assert m["steady_state_error_deg"] < 0.5, (name, e0, m["steady_state_error_deg"])
+        assert m["steady_state_error_deg"] < 0.03, (name, e0, m["steady_state_error_deg"])
 
 
 @pytest.mark.parametrize("name", ["pid", "lqr"])

@@ -22,10 +22,11 @@ from baselines.ppc_classic import PPCClassic, PPCClassicConfig, classic_virtual_
 from baselines.ppc_fixed_bound import PPCFixedBound, PPCFixedBoundConfig, fixed_bound_virtual_control, rate_function
 from otter_gym.evaluation import evaluate, rollout
 from otter_gym.policies import PPCFTC
+from otter_gym.scenarios import PAPER_OFFSETS_DEG
 from otter_gym.scoring import score_episode
+from otter_gym.units import DEG
 
-DEG = math.pi / 180.0
-PAPER_OFFSETS = (-15.0, -7.0, -3.0, 2.0, 5.0, 8.0)
+PAPER_OFFSETS = PAPER_OFFSETS_DEG
 NAMES = {"ppc-classic": PPCClassic, "ppc-fixed-bound": PPCFixedBound, "abs-ftc": AdaptiveBacksteppingFTC}
 
 
@@ -275,13 +276,22 @@ def test_fixed_bound_is_infinite_at_start_and_never_relaxes(paper_env):
     assert up_hist[-1] == pytest.approx(c.alpha_upper * c.p_inf_rad / math.sqrt(1 - c.alpha_upper**2))
 
 
-def test_abs_ftc_has_no_bound(paper_env):
+def test_abs_ftc_has_no_bound_and_its_cross_term_is_linear(paper_env):
+    """abs-ftc's first step is plain backstepping: z1 = e, so its cross term is c·e and an error
+    far outside any prescribed bound changes the command smoothly, never through a guard clamp."""
     pol = AdaptiveBacksteppingFTC(paper_env)
-    obs, _ = paper_env.reset(seed=0, options={"initial_error_deg": 2.0})
-    pol.predict(obs)
+    assert pol.config.z2_barrier is False
+    commands = []
+    for e0 in (1.0, 10.0, 20.0):
+        obs, _ = paper_env.reset(seed=0, options={"initial_error_deg": e0})
+        pol.predict(obs, episode_start=np.array([True]))
+        d = pol.diagnostics
+        assert d["z1"][0] == pytest.approx(obs[7]) and d["gamma1"][0] == 1.0  # z1 = e, γ1 = 1
+        commands.append(d["u"][0])
+        assert pol.excursions_e[0] == 0
     lo, up = pol.own_bounds()
     assert np.isinf(lo).all() and np.isinf(up).all()
-    assert pol.config.z2_barrier is False
+    assert commands[0] < commands[1] < commands[2]  # nose above θr: more trailing edge down, monotone in e
 
 
 # --- batching ------------------------------------------------------------------------------------

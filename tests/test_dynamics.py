@@ -23,8 +23,8 @@ from otter_gym.dynamics import (
     trim,
     trim_scaled,
 )
+from otter_gym.units import DEG
 
-DEG = math.pi / 180
 P = TwinOtterParams()
 
 

@@ -17,8 +17,8 @@ from otter_gym.envs import TwinOtterPitchEnv, TwinOtterPitchVectorEnv
 from otter_gym.envs import kernel as K
 from otter_gym.envs.vector_env import LOSS_REASONS
 from otter_gym.scenarios import SUITES
+from otter_gym.units import DEG
 
-DEG = math.pi / 180
 ENV_ID = otter_gym.ENV_ID
 TRIM_HOLD = ActuatorParams().to_action(-1.37 * DEG)  # about the trim deflection of the paper case
 

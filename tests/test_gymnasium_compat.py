@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import gymnasium as gym
 import numpy as np
@@ -19,8 +18,8 @@ from otter_gym.envs.vector_env import FAULT_COLUMNS, LOSS_REASONS
 from otter_gym.faults import KIND_CODE, FaultSpec
 from otter_gym.references import ReferenceSpec
 from otter_gym.scenarios import EnvelopeSpec, LossOfControlLimits, Scenario
+from otter_gym.units import DEG
 
-DEG = math.pi / 180
 ENV_ID = otter_gym.ENV_ID
 N = 3
 # sub-env 1 (full nose-up from a pitched-up start) loses control after about 0.5 s, the others
@@ -114,7 +113,7 @@ def test_final_obs_is_an_object_array_like_sync_vector_env():
 
 
 def test_every_vector_info_array_converts_to_torch():
-    torch = pytest.importorskip("torch")
+    import torch  # the README's install has it: a missing one fails, it does not skip
     venv = TwinOtterPitchVectorEnv(N, scenario="nominal")
     for _out, info in _run(venv, 65):
         for path, key, value in _walk(info):
@@ -124,8 +123,8 @@ def test_every_vector_info_array_converts_to_torch():
 
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
 def test_numpy_to_torch_wrapper_on_the_vector_env(mode):
-    torch = pytest.importorskip("torch")
-    pytest.importorskip("array_api_compat", reason="gymnasium's NumpyToTorch needs array-api-compat (gymnasium[torch])")
+    import array_api_compat  # noqa: F401  (gymnasium's NumpyToTorch needs it; the test extra installs it)
+    import torch  # the README's install has it: a missing one fails, it does not skip
     from gymnasium.wrappers.vector import NumpyToTorch
 
     env = NumpyToTorch(TwinOtterPitchVectorEnv(N, scenario="compound", autoreset_mode=mode))
@@ -308,7 +307,7 @@ def test_bad_dict_arguments_are_value_errors(kwargs, match):
 def test_record_video_of_a_20_s_episode_plays_in_20_s(tmp_path):
     """RecordVideo at the env's render_fps (1/dt): 2 000 frames of a 20 s episode make a 20 s video.
     (How long recording takes is measured by `otter-gym bench-speed`, not asserted here.)"""
-    pytest.importorskip("moviepy")
+    import moviepy  # noqa: F401  (RecordVideo writes with it; the test extra installs it)
     from gymnasium.wrappers import RecordVideo
 
     from otter_gym.policies import PPCFTC

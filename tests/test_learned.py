@@ -298,7 +298,7 @@ def test_recurrent_training_run_save_load_and_state_threading(tmp_path):
 def test_rl_zoo3_trains_with_the_shipped_file(tmp_path):
     """`python -m rl_zoo3.train ... --conf-file baselines/configs/rl-zoo3/ppo.yml` runs, and the file
     holds the same hyperparameters as `otter-gym train`'s ppo.yaml."""
-    pytest.importorskip("rl_zoo3")
+    import rl_zoo3  # noqa: F401  (the README's install has the zoo extra: a missing one fails)
     import yaml
 
     zoo = yaml.safe_load((ROOT / "baselines/configs/rl-zoo3/ppo.yml").read_text())[otter_gym.ENV_ID]

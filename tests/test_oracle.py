@@ -19,8 +19,8 @@ from otter_gym.envs import TwinOtterPitchEnv, TwinOtterPitchVectorEnv
 from otter_gym.evaluation import evaluate, rollout
 from otter_gym.scenarios import SUITES, Scenario, elevator_authority
 from otter_gym.scoring import score_episode
+from otter_gym.units import DEG
 
-DEG = math.pi / 180
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import ast
 import dataclasses
-import math
 import pathlib
 import subprocess
 import sys
@@ -15,7 +14,7 @@ import pytest
 from _batching import assert_batch_equals_single
 
 import otter_gym  # noqa: F401  (registers the env)
-from otter_gym.observation import OBSERVATION_NAMES
+from otter_gym.observation import OBSERVATION_NAMES, ObsIndex
 from otter_gym.performance import (
     fixed_time_advance,
     fixed_time_advance_jit,
@@ -28,9 +27,10 @@ from otter_gym.performance import (
 )
 from otter_gym.policies import PPCFTC, PPCFTCConfig
 from otter_gym.policies import ppc_ftc as mod
+from otter_gym.scenarios import PAPER_OFFSETS_DEG
+from otter_gym.units import DEG
 
-DEG = math.pi / 180.0
-PAPER_OFFSETS = (-15.0, -7.0, -3.0, 2.0, 5.0, 8.0)
+PAPER_OFFSETS = PAPER_OFFSETS_DEG
 
 
 @pytest.fixture(scope="module")
@@ -238,13 +238,13 @@ def test_batch_equals_single_episodes():
 # --- the paper scenario -----------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("e0", [-15.0, -7.0, -3.0, 2.0, 5.0, 8.0])
+@pytest.mark.parametrize("e0", PAPER_OFFSETS_DEG)
 def test_paper_offsets_succeed(paper_env, e0):
     pol = PPCFTC(paper_env)
     run = _run(paper_env, pol, {"initial_error_deg": e0})
     assert run["loss"] is None
     ss = np.abs(run["e"][run["t"] >= 16.0 - 1e-9]).max() / DEG
-    assert ss <= 0.05
+    assert ss <= 0.001  # achieved: 0.0008° (the done-when of the reference's rebuild)
     assert np.all(np.isfinite(run["theta_hat"])) and np.all(np.isfinite(run["varpi_hat"]))
     assert run["cost"].max() == 0.0
 
@@ -276,12 +276,16 @@ def test_first_call_mid_episode_starts_inside_its_own_bound(paper_env):
         obs, *_ = paper_env.step(hold)
     pol = PPCFTC(paper_env)
     lo, up = None, None
+    obs_first = obs.copy()
     for _ in range(20):
         a, _ = pol.predict(obs)
         if lo is None:
             lo, up = pol.own_bounds()
         obs, *_ = paper_env.step(a)
-    assert lo[0] < 0 < up[0]
+    # the fresh controller puts e at the fraction κ of the bound on its side (global initialisation)
+    e0 = float(obs_first[ObsIndex.ERROR])
+    side = up[0] if e0 >= 0 else -lo[0]
+    assert abs(e0) / side == pytest.approx(pol.config.kappa, rel=0.05)
     assert pol.excursions_e[0] == 0  # never clamped at its own bound
 
 

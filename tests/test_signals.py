@@ -17,8 +17,7 @@ from otter_gym.performance import (
     settling_time_from,
 )
 from otter_gym.references import reference_from_dict
-
-DEG = math.pi / 180
+from otter_gym.units import DEG
 
 
 @pytest.mark.parametrize(

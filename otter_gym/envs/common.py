@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 import types
 import typing
 from collections.abc import Mapping
@@ -12,15 +11,11 @@ from collections.abc import Mapping
 import numpy as np
 
 from ..disturbances import TURBULENCE_LEVELS, dryden_filter
-from ..dynamics import ActuatorParams, TwinOtterParams
+from ..dynamics import V_REF_MPS, ActuatorParams, TwinOtterParams
 from ..observation import MAX_TIME_S
 from ..scenarios import SUITES, EpisodeSpec, LossOfControlLimits, Scenario, apply_options, get_scenario
 from ..validation import check_real, check_real_array
 from . import kernel as K
-
-DEG = math.pi / 180.0
-V_REF_MPS = 75.0
-"""Airspeed at which the Dryden filter is discretised (see otter_gym.disturbances)."""
 
 DEFAULT_REWARD_WEIGHTS = (0.5, 0.1, 1.0)
 """(violation factor, chatter penalty, loss-of-control penalty) of the reward; see the env docstring."""

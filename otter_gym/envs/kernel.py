@@ -30,13 +30,21 @@ import numpy as np
 from numba import prange
 
 from ..disturbances import ICING_COEFFICIENTS, SENSOR_NOISE_STD
-from ..dynamics import COEFFICIENT_NAMES, ActuatorParams, TwinOtterParams, rk4_jit
-from ..faults import F_KIND, F_ONSET, F_SEEN, FAULT_ROW, apply_faults_jit, pack_faults, segment_fault_map_jit
+from ..dynamics import COEFFICIENT_NAMES, PARALLEL_THRESHOLD, ActuatorParams, TwinOtterParams, rk4_jit
+from ..faults import (
+    F_KIND,
+    F_ONSET,
+    F_SEEN,
+    FAULT_ROW,
+    MAX_FAULTS,
+    apply_faults_jit,
+    pack_faults,
+    segment_fault_map_jit,
+)
 from ..observation import N_OBS, OBS_HIGH, OBS_LOW, OBSERVATION_NAMES  # noqa: F401 (re-exported)
 from ..performance import closed_form_jit, envelope_rates
 from ..references import REFERENCE_ROW, reference_jit
-
-DEG = math.pi / 180.0
+from ..units import DEG
 
 # --- float state columns --------------------------------------------------------------------
 S_V, S_ALPHA, S_THETA, S_Q = 0, 1, 2, 3
@@ -309,10 +317,10 @@ class PlantBatch:
         Fault slots per aircraft.
     """
 
-    PARALLEL_THRESHOLD = 256
+    PARALLEL_THRESHOLD = PARALLEL_THRESHOLD
 
     def __init__(self, n, params: TwinOtterParams, actuator: ActuatorParams, dt: float, substeps: int,
-                 limits, reward_weights, max_faults: int = 4):  # fmt: skip
+                 limits, reward_weights, max_faults: int = MAX_FAULTS):  # fmt: skip
         self.n = n
         self.params = params
         self.actuator = actuator

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import gymnasium as gym
@@ -14,8 +13,6 @@ from ..scenarios import EpisodeSpec, LossOfControlLimits, Scenario
 from ..validation import check_real_array
 from . import kernel as K
 from .common import DEFAULT_REWARD_WEIGHTS, PlantConfig, PlantInfo, active_faults, loss_reason
-
-DEG = math.pi / 180.0
 
 
 class TwinOtterPitchEnv(PlantInfo, gym.Env[NDArray[np.float32], NDArray[np.float32]]):

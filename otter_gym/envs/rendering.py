@@ -12,9 +12,8 @@ import math
 
 import numpy as np
 
+from ..units import DEG
 from . import kernel as K
-
-DEG = math.pi / 180.0
 
 # a side view of a high-wing twin (nose at +x, metres, body axes with z up for drawing)
 _FUSELAGE = np.array([[7.6, 0.0], [7.2, 0.45], [5.6, 0.85], [4.6, 1.05], [-4.5, 0.9], [-6.2, 0.85], [-7.5, 3.3],

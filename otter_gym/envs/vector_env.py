@@ -17,6 +17,7 @@ from ..disturbances import TURBULENCE_LEVELS
 from ..dynamics import COEFFICIENT_NAMES
 from ..faults import KIND_CODE, FaultSpec
 from ..scenarios import EpisodeSpec, LossOfControlLimits, Scenario
+from ..units import DEG
 from ..validation import check_real, check_real_array
 from . import kernel as K
 from .common import DEFAULT_REWARD_WEIGHTS, PlantConfig, PlantInfo, active_faults
@@ -24,7 +25,6 @@ from .kernel import LOSS_REASONS
 
 __all__ = ["FAULT_COLUMNS", "LOSS_REASONS", "TwinOtterPitchVectorEnv"]
 
-DEG = math.pi / 180.0
 
 FAULT_COLUMNS = ("segment", "kind", "onset_s", "health", "ramp_s", "angle_deg")
 """Columns of the packed fault rows ``info["faults"]`` and ``info["scenario"]["faults"]``

@@ -43,7 +43,9 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from ..dynamics import PARALLEL_THRESHOLD, V_REF_MPS
 from ..observation import ObsIndex
+from ..units import DEG
 from .base import Policy
 
 __all__ = [
@@ -62,7 +64,6 @@ __all__ = [
     "to_action_jit",
 ]
 
-DEG = math.pi / 180.0
 
 
 @dataclass(frozen=True)
@@ -223,11 +224,11 @@ def projection_box(cfg, theta_nominal: NDArray[np.float64]) -> tuple[NDArray[np.
     """``(ϑ̂(0), box)``: the initial estimate and the projection box (rows lower, upper) of ϑ̂.
 
     The box is ``ϑ_nom ± theta_box_rel·|ϑ_nom|``, the bias entry widened by
-    ``theta_box_bias_rad_s2 / (75 m/s)²``, and always contains ``ϑ̂(0)``.
+    ``theta_box_bias_rad_s2 / V_REF_MPS²``, and always contains ``ϑ̂(0)``.
     """
     theta_hat0 = theta_nominal.copy() if cfg.theta_hat0 is None else np.array(cfg.theta_hat0, float)
     half = cfg.theta_box_rel * np.abs(theta_nominal)
-    half[2] += cfg.theta_box_bias_rad_s2 / 75.0**2
+    half[2] += cfg.theta_box_bias_rad_s2 / V_REF_MPS**2
     lo = np.minimum(theta_nominal - half, theta_hat0)
     hi = np.maximum(theta_nominal + half, theta_hat0)
     return theta_hat0, np.ascontiguousarray(np.stack([lo, hi]))
@@ -399,6 +400,7 @@ class AdaptiveBackstepping(Policy):
     """
 
     stateful = True
+    PARALLEL_THRESHOLD = PARALLEL_THRESHOLD
 
     def _init_core(self, barrier: bool = True) -> None:
         cfg = self.config

@@ -100,6 +100,7 @@ from ..performance import (
     global_initial_eta,
     performance_function_jit,
 )
+from ..units import DEG
 from .adaptive_core import (
     A_POS,
     A_TH,
@@ -129,7 +130,6 @@ from .adaptive_core import (
 
 __all__ = ["PPCFTC", "PPCFTCConfig", "virtual_control"]
 
-DEG = math.pi / 180.0
 INNER_LOOPS = ("observer", "adaptive")
 
 
@@ -613,7 +613,6 @@ class PPCFTC(AdaptiveBackstepping):
     """
 
     stateful = True
-    PARALLEL_THRESHOLD = 256
 
     def __init__(self, env, preset: str = "default", config: PPCFTCConfig | None = None):
         super().__init__(env)
