@@ -76,7 +76,27 @@ def resolve(name: str):
 
 
 def make(name: str, env: Any, **kwargs: Any):
-    """Build the policy ``name`` for ``env`` (single or vector); ``kwargs`` go to its constructor."""
+    """Build the policy ``name`` for ``env`` (single or vector); ``kwargs`` go to its constructor.
+
+    Args:
+        name: one of :data:`KNOWN` (``KeyError`` names the known ones otherwise).
+        env: the env the policy will fly (only dt, the nominal parameters and the actuator are
+            read; the privileged ``oracle`` also reads the env's true state).
+        **kwargs: tuning, e.g. ``preset="paper"`` for ``ppc-ftc``, ``seed=k`` or ``folder=`` for
+            the learned policies.
+
+    Returns:
+        A policy with SB3's ``predict(obs, state=None, episode_start=None, deterministic=True)``.
+
+    Example:
+        >>> import gymnasium as gym, otter_gym, baselines
+        >>> env = gym.make("otter_gym/TwinOtterPitch-v0")
+        >>> policy = baselines.make("indi", env)
+        >>> obs, _ = env.reset(seed=0)
+        >>> action, state = policy.predict(obs)
+        >>> action.shape, state
+        ((2,), None)
+    """
     return resolve(name)(env, **kwargs)
 
 

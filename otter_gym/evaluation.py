@@ -77,10 +77,29 @@ def evaluate(
 ):
     """Score ``policy`` on ``episodes`` episodes of ``scenario``, batched in the vector env.
 
-    ``policy`` is either a policy object (``predict`` over a batch) or a callable
-    ``make_policy(env) -> policy`` (called once per batch with the vector env).  Episode
-    ``k`` is the one ``reset(seed=seed + k)`` gives, so results do not depend on
-    ``num_envs``.  Returns a list of metric dicts (and the records if ``keep_records``).
+    Args:
+        policy: a policy object (``predict`` over a batch) or a callable
+            ``make_policy(env) -> policy`` (called once per batch with the vector env).
+        scenario: a suite name (``otter_gym.scenarios.SUITES``) or a ``Scenario``.
+        episodes: how many; episode ``k`` is the one ``reset(seed=seed + k)`` gives, so the
+            results do not depend on ``num_envs``.
+        seed: the first episode's seed.
+        num_envs: episodes run together in one vector env.
+        options: ``reset`` options applied to every episode.
+        progress: show a progress bar.
+        keep_records: also return the per-step records.
+        env_kwargs: further arguments of the vector env.
+
+    Returns:
+        The list of per-episode metric dicts (``otter_gym.scoring.score_episode``, with
+        ``seed``), or ``(metrics, records)`` with ``keep_records``.
+
+    Example:
+        >>> from otter_gym.evaluation import evaluate
+        >>> from otter_gym.policies import PPCFTC
+        >>> results = evaluate(PPCFTC, "stuck", episodes=2, seed=3_000_000, progress=False)
+        >>> [r["seed"] for r in results], all(r["success"] == 1.0 for r in results)
+        ([3000000, 3000001], True)
     """
     from tqdm.auto import tqdm
 

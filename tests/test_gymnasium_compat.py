@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import gymnasium as gym
 import numpy as np
@@ -363,3 +364,33 @@ def test_frames_drawn_step_by_step_equal_a_full_redraw():
         if term or trunc:
             break
     assert frame.shape == (240, 560, 3) and frame.std() > 0
+
+
+def test_cleanrl_ppo_continuous_action_env_stack_and_logging_loop():
+    """CleanRL's ppo_continuous_action.py: its make_env wrapper stack in a SyncVectorEnv, and its
+    logging of the episodic return (gymnasium 1.x form: infos["episode"] with the "_episode" mask)."""
+
+    def make_env(gamma=0.99):
+        def thunk():
+            env = gym.make(otter_gym.ENV_ID, scenario="nominal")
+            env = gym.wrappers.FlattenObservation(env)
+            env = gym.wrappers.RecordEpisodeStatistics(env)
+            env = gym.wrappers.ClipAction(env)
+            env = gym.wrappers.NormalizeObservation(env)
+            env = gym.wrappers.TransformObservation(env, lambda obs: np.clip(obs, -10, 10), env.observation_space)
+            env = gym.wrappers.NormalizeReward(env, gamma=gamma)
+            return gym.wrappers.TransformReward(env, lambda reward: np.clip(reward, -10, 10))
+
+        return thunk
+
+    envs = gym.vector.SyncVectorEnv([make_env() for _ in range(2)])
+    obs, _ = envs.reset(seed=1, options={"duration_s": 0.2})
+    returns = []
+    for _ in range(25):
+        obs, reward, _, _, infos = envs.step(np.zeros((2, 2), dtype=np.float32))
+        assert np.isfinite(obs).all() and np.isfinite(reward).all()
+        if "episode" in infos:
+            for k in np.flatnonzero(infos["_episode"]):
+                returns.append(float(infos["episode"]["r"][k]))
+                assert infos["episode"]["l"][k] == 20
+    assert len(returns) == 2 and all(math.isfinite(r) and r > 0 for r in returns)

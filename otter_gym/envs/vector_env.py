@@ -77,7 +77,19 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv[NDArray[np.float32], NDArray[
     ``reset(options=...)`` applies the same options to every sub-environment, and accepts
     Gymnasium's ``reset_mask`` to reset only some (at least one, as SyncVectorEnv requires).
     ``np_random_seed`` and ``np_random`` are tuples over the sub-environments, as in
-    :class:`gymnasium.vector.SyncVectorEnv`.
+    :class:`gymnasium.vector.SyncVectorEnv`.  ``render_mode="rgb_array"`` draws sub-environment 0.
+
+    Example
+    -------
+    >>> import numpy as np
+    >>> from otter_gym.envs import TwinOtterPitchVectorEnv
+    >>> envs = TwinOtterPitchVectorEnv(num_envs=4, scenario="compound")
+    >>> obs, info = envs.reset(seed=100)
+    >>> obs.shape, envs.describe(0)["scenario"]
+    ((4, 13), 'compound')
+    >>> obs, reward, terminated, truncated, info = envs.step(np.zeros((4, 2)))
+    >>> reward.shape, info["loss_of_control"].dtype
+    ((4,), dtype('int64'))
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 100, "autoreset_mode": AutoresetMode.NEXT_STEP}
