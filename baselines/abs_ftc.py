@@ -40,7 +40,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from otter_gym.policies.adaptive_core import (
-    make_kernels,
     read_observation_jit,
     second_step_counted_jit,
     write_outputs_jit,
@@ -77,7 +76,20 @@ def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
 
 
 _step_jit = numba.njit(cache=True, inline="always")(_step_core)
-_kernel_serial, _kernel_parallel = make_kernels(_step_jit)
+# the batch loops, at module level: numba's disk cache keys a closure by its captured values,
+# which do not pickle the same in two processes, so a factory's loops were recompiled (~8 s) in
+# every process; these are cached.  Entries are independent: serial and parallel agree exactly.
+@numba.njit(cache=True)
+def _kernel_serial(obs, X, A, CNT, D, box, k, kc, out):
+    for i in range(obs.shape[0]):
+        _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
+
+
+@numba.njit(cache=True, parallel=True)
+def _kernel_parallel(obs, X, A, CNT, D, box, k, kc, out):
+    for i in numba.prange(obs.shape[0]):
+        _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
+
 
 
 class AdaptiveBacksteppingFTC(AdaptiveBaseline):

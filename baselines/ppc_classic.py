@@ -59,7 +59,6 @@ from otter_gym.policies.adaptive_core import (
     C_EXC_E,
     KC_DT,
     KC_EPS,
-    make_kernels,
     read_observation_jit,
     second_step_counted_jit,
     write_outputs_jit,
@@ -156,7 +155,20 @@ def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
 
 
 _step_jit = numba.njit(cache=True, inline="always")(_step_core)
-_kernel_serial, _kernel_parallel = make_kernels(_step_jit)
+# the batch loops, at module level: numba's disk cache keys a closure by its captured values,
+# which do not pickle the same in two processes, so a factory's loops were recompiled (~8 s) in
+# every process; these are cached.  Entries are independent: serial and parallel agree exactly.
+@numba.njit(cache=True)
+def _kernel_serial(obs, X, A, CNT, D, box, k, kc, out):
+    for i in range(obs.shape[0]):
+        _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
+
+
+@numba.njit(cache=True, parallel=True)
+def _kernel_parallel(obs, X, A, CNT, D, box, k, kc, out):
+    for i in numba.prange(obs.shape[0]):
+        _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
+
 
 
 class PPCClassic(AdaptiveBaseline):

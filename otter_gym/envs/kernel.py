@@ -269,8 +269,16 @@ def _make_step_kernel(parallel: bool):
     return step_kernel
 
 
-_step_serial = numba.njit(cache=True)(_make_step_kernel(False))
-_step_parallel = numba.njit(cache=True, parallel=True)(_make_step_kernel(True))
+def _named(fn, name: str):
+    """Give a closure its own qualified name: numba's on-disk cache is keyed by it, and the serial
+    and parallel kernels share one source (without this one of them was recompiled, ~7 s, in
+    every process)."""
+    fn.__qualname__ = fn.__name__ = name
+    return fn
+
+
+_step_serial = numba.njit(cache=True)(_named(_make_step_kernel(False), "step_kernel_serial"))
+_step_parallel = numba.njit(cache=True, parallel=True)(_named(_make_step_kernel(True), "step_kernel_parallel"))
 
 # Threading layer: numba's default choice (GNU OpenMP here) is the fastest on an idle machine
 # (N = 4096: 6.4-6.6 M steps/s against 4.0 for numba's "workqueue" layer, measured in one run).

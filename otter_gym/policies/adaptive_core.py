@@ -372,25 +372,6 @@ def write_outputs_jit(out, D, i, uc, kc, z1, z2, alpha1, alpha1_dot, u, v, gamma
     D[i, D_GAMMA3] = gamma3
 
 
-def make_kernels(step_jit):
-    """``(serial, parallel)`` batch kernels looping a policy's compiled per-entry ``step_jit``.
-
-    Every adaptive policy's per-entry step has the signature
-    ``step(obs, X, A, CNT, D, box, k, kc, out, i)``; entries are independent, so the parallel
-    kernel (``prange``) gives the same numbers as the serial one.
-    """
-
-    def serial(obs, X, A, CNT, D, box, k, kc, out):
-        for i in range(obs.shape[0]):
-            step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
-
-    def parallel(obs, X, A, CNT, D, box, k, kc, out):
-        for i in numba.prange(obs.shape[0]):
-            step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
-
-    return numba.njit(cache=True)(serial), numba.njit(cache=True, parallel=True)(parallel)
-
-
 class AdaptiveBackstepping(Policy):
     """Base class of the adaptive backstepping policies: the shared adaptive state and read-outs.
 

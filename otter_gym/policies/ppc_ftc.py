@@ -120,7 +120,6 @@ from .adaptive_core import (
     AdaptiveCoreConfig,
     actuator_model_jit,
     clip_command_jit,
-    make_kernels,
     pack_fields,
     read_observation_jit,
     second_step_counted_jit,
@@ -542,7 +541,20 @@ def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
 
 
 _step_jit = numba.njit(cache=True, inline="always")(_step_core)
-_control_kernel_serial, _control_kernel_parallel = make_kernels(_step_jit)
+# the batch loops, at module level: numba's disk cache keys a closure by its captured values,
+# which do not pickle the same in two processes, so a factory's loops were recompiled (~8 s) in
+# every process; these are cached.  Entries are independent: serial and parallel agree exactly.
+@numba.njit(cache=True)
+def _control_kernel_serial(obs, X, A, CNT, D, box, k, kc, out):
+    for i in range(obs.shape[0]):
+        _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
+
+
+@numba.njit(cache=True, parallel=True)
+def _control_kernel_parallel(obs, X, A, CNT, D, box, k, kc, out):
+    for i in numba.prange(obs.shape[0]):
+        _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
+
 
 
 def observer_gain(dt: float, accel_std: float, noise_std: tuple[float, float]) -> NDArray[np.float64]:
