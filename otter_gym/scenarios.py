@@ -265,20 +265,45 @@ class Scenario:
     turbulence: tuple[str, ...] = ("none",)
     sensor_noise: bool = False
     envelope: EnvelopeSpec = field(default_factory=EnvelopeSpec)
-    mixture: tuple[tuple[str, float], ...] = ()
-    """If given, each episode is drawn from one of these named scenarios with these weights
-    (with this scenario's ``duration_s`` and ``envelope``; its other fields are not used)."""
+    mixture: tuple[tuple[str | Scenario, float], ...] = ()
+    """If given, each episode is drawn from one of these scenarios with these weights (with this
+    scenario's ``duration_s`` and ``envelope``; its other fields are not used).  An entry is a
+    suite name (:data:`SUITES`) or a :class:`Scenario` of your own (the envs also take the dict
+    of its fields, as ``env.spec.to_json()`` writes it)."""
+
+    def __post_init__(self) -> None:
+        if not self.mixture:
+            return
+        if not isinstance(self.mixture, (tuple, list)):
+            raise ValueError(f"Scenario.mixture must be a tuple of (scenario, weight) pairs, got {self.mixture!r}")
+        entries = []
+        for k, pair in enumerate(self.mixture):
+            if not (isinstance(pair, (tuple, list)) and len(pair) == 2):
+                raise ValueError(f"Scenario.mixture[{k}] must be a (scenario, weight) pair, got {pair!r}")
+            sub, weight = pair
+            if isinstance(sub, str):
+                known = globals().get("SUITES")  # None while the module builds SUITES itself
+                if known is not None and sub not in known:
+                    raise KeyError(f"Scenario.mixture[{k}]: unknown suite {sub!r}; known: {sorted(known)}, "
+                                   "or give a Scenario")  # fmt: skip
+            elif not isinstance(sub, Scenario):
+                raise ValueError(f"Scenario.mixture[{k}] must name a suite or be a Scenario, got {sub!r}")
+            weight = check_real(f"Scenario.mixture[{k}] weight", weight, 0.0)
+            if weight <= 0:
+                raise ValueError(f"Scenario.mixture[{k}] weight must be > 0, got {weight}")
+            entries.append((sub, weight))
+        object.__setattr__(self, "mixture", tuple(entries))
 
     def sample(
         self, rng: np.random.Generator, params: TwinOtterParams, actuator: ActuatorParams
     ) -> EpisodeSpec:
         """Draw one episode with ``rng`` (the env's ``np_random``)."""
         if self.mixture:
-            names = [n for n, _ in self.mixture]
+            subs = [sub for sub, _ in self.mixture]
             w = np.array([w for _, w in self.mixture])
-            pick = names[int(rng.choice(len(names), p=w / w.sum()))]
+            pick = subs[int(rng.choice(len(subs), p=w / w.sum()))]
             # a mixture's own duration and envelope apply to every episode it draws
-            ep = SUITES[pick].sample(rng, params, actuator)
+            ep = (SUITES[pick] if isinstance(pick, str) else pick).sample(rng, params, actuator)
             return dataclasses.replace(ep, duration_s=self.duration_s, envelope=self.envelope)
         theta_trim = rng.uniform(*self.theta_trim_deg) * DEG
         reference = self.fixed_reference or self._sample_reference(rng)

@@ -394,3 +394,20 @@ def test_cleanrl_ppo_continuous_action_env_stack_and_logging_loop():
                 returns.append(float(infos["episode"]["r"][k]))
                 assert infos["episode"]["l"][k] == 20
     assert len(returns) == 2 and all(math.isfinite(r) and r > 0 for r in returns)
+
+
+def test_a_custom_mixture_of_custom_scenarios():
+    """A mixture may hold Scenarios of its own, not only suite names; the spec round-trips."""
+    calm = Scenario(name="calm", initial_error_deg=(-1.0, 1.0))
+    jammed = Scenario(name="jammed", fault_count=(1, 1), fault_kinds=("stuck",))
+    mix = Scenario(name="my-mix", mixture=((calm, 1.0), (jammed, 3.0), ("loe", 1.0)), duration_s=3.0)
+    env = gym.make(otter_gym.ENV_ID, scenario=mix)
+    drawn = [env.reset(seed=s)[1]["scenario"]["scenario"] for s in range(60)]
+    assert set(drawn) == {"calm", "jammed", "loe"} and drawn.count("jammed") > drawn.count("calm")
+    assert all(env.reset(seed=s)[1]["scenario"]["duration_s"] == 3.0 for s in range(3))
+    again = gym.make(EnvSpec.from_json(env.spec.to_json()))
+    assert again.unwrapped.config.scenario == env.unwrapped.config.scenario
+    with pytest.raises(KeyError, match="unknown suite"):
+        Scenario(name="bad", mixture=(("no-such-suite", 1.0),))
+    with pytest.raises(ValueError, match="weight"):
+        Scenario(name="bad", mixture=((calm, 0.0),))

@@ -61,7 +61,12 @@ def _from_plain(hint, value, what: str):
         if value is None and type(None) in args:
             return None
         options = [a for a in args if a is not type(None)]
-        return _from_plain(options[0], value, what) if len(options) == 1 else value
+        if len(options) == 1:
+            return _from_plain(options[0], value, what)
+        classes = [a for a in options if dataclasses.is_dataclass(a)]
+        if isinstance(value, Mapping) and len(classes) == 1:  # e.g. a mixture entry: a suite name or a Scenario
+            return dataclass_from_dict(classes[0], value, what)
+        return value
     if origin is tuple and args:
         if not isinstance(value, (list, tuple)):
             raise ValueError(f"{what} must be a list or tuple, got {value!r:.120}")
