@@ -22,9 +22,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from otter_gym.policies.adaptive_core import (
-    C_EXC_E,
-    C_EXC_Z2,
-    C_SAT,
     N_C_COMMON,
     AdaptiveBackstepping,
     AdaptiveCoreConfig,
@@ -93,27 +90,7 @@ class AdaptiveBaseline(AdaptiveBackstepping):
         self._D[mask] = 0.0
         self._reset_own(mask, obs)
 
-    def _act(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
-        obs = np.ascontiguousarray(obs, dtype=np.float64)
-        self._kernel(obs, self._X, self._A, self._CNT, self._D, self._box, self._k, self._kc, self._out)
-        return self._out
-
-    # -- read-outs -----------------------------------------------------------------------------------
-    @property
-    def excursions_e(self) -> NDArray[np.int64]:
-        """Steps at which the guard clamped the transformed error (the own bound was reached)."""
-        return self._CNT[:, C_EXC_E].copy()
-
-    @property
-    def excursions_z2(self) -> NDArray[np.int64]:
-        """Steps at which the ``z2`` barrier guard clamped ``z2``."""
-        return self._CNT[:, C_EXC_Z2].copy()
-
-    @property
-    def saturated_steps(self) -> NDArray[np.int64]:
-        """Steps whose command was clipped by the elevator travel."""
-        return self._CNT[:, C_SAT].copy()
-
+    # -- read-outs (the counters' are AdaptiveBackstepping's) ---------------------------------------
     @property
     def diagnostics(self) -> dict[str, NDArray[np.float64]]:
         """Values at the last call (``u`` is the unclipped command [rad]) and the own bounds."""

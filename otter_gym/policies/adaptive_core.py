@@ -401,6 +401,28 @@ class AdaptiveBackstepping(Policy):
         A[mask, A_W1] = cfg.varpi1_init_rad
         A[mask, A_POS] = self.plant.actuator.to_deflection(obs[mask, ObsIndex.LAST_ACTION_1])
 
+    def _act(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
+        """One compiled call for the batch: the subclass's ``self._kernel`` over its state arrays."""
+        obs = np.ascontiguousarray(obs, dtype=np.float64)
+        self._kernel(obs, self._X, self._A, self._CNT, self._D, self._box, self._k, self._kc, self._out)
+        return self._out
+
+    # -- read-outs of the family's counters (C_EXC_E, C_EXC_Z2, C_SAT), per batch entry ------------
+    @property
+    def excursions_e(self) -> NDArray[np.int64]:
+        """Steps at which the guard clamped the transformed error (the own bound was reached)."""
+        return self._CNT[:, C_EXC_E].copy()
+
+    @property
+    def excursions_z2(self) -> NDArray[np.int64]:
+        """Steps at which the ``z2`` barrier guard clamped ``z2``."""
+        return self._CNT[:, C_EXC_Z2].copy()
+
+    @property
+    def saturated_steps(self) -> NDArray[np.int64]:
+        """Steps whose command was clipped by the elevator travel."""
+        return self._CNT[:, C_SAT].copy()
+
     @property
     def theta_hat(self) -> NDArray[np.float64]:
         """Current estimates ``ϑ̂`` (N, 4)."""

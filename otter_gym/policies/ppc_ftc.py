@@ -696,27 +696,11 @@ class PPCFTC(AdaptiveBackstepping):
         self._CNT[mask] = 0
         self._D[mask] = 0.0
 
-    def _act(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
-        obs = np.ascontiguousarray(obs, dtype=np.float64)
-        self._kernel(obs, self._X, self._A, self._CNT, self._D, self._box, self._k, self._kc, self._out)
-        return self._out
-
-    # -- read-outs ---------------------------------------------------------------------------
-    @property
-    def excursions_e(self) -> NDArray[np.int64]:
-        return self._CNT[:, C_EXC_E].copy()
-
-    @property
-    def excursions_z2(self) -> NDArray[np.int64]:
-        return self._CNT[:, C_EXC_Z2].copy()
-
+    # -- read-outs (excursions_e, excursions_z2, saturated_steps: AdaptiveBackstepping's) ----------
     @property
     def fault_detections(self) -> NDArray[np.int64]:
+        """Faults declared by the monitoring function since the entry's episode start."""
         return self._CNT[:, C_DET].copy()
-
-    @property
-    def saturated_steps(self) -> NDArray[np.int64]:
-        return self._CNT[:, C_SAT].copy()
 
     @property
     def detection_time(self) -> NDArray[np.float64]:
