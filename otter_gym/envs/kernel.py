@@ -41,7 +41,7 @@ from ..faults import (
     pack_faults,
     segment_fault_map_jit,
 )
-from ..observation import N_OBS, OBS_HIGH, OBS_LOW, OBSERVATION_NAMES  # noqa: F401 (re-exported)
+from ..observation import N_OBS, OBS_HIGH, OBS_LOW, OBSERVATION_NAMES, ObsIndex  # noqa: F401 (re-exported)
 from ..performance import closed_form_jit, envelope_rates
 from ..references import REFERENCE_ROW, reference_jit
 from ..units import DEG
@@ -94,6 +94,14 @@ LOSS_REASONS = (
 
 
 
+OBS_WRITE_ORDER = ("V", "ALPHA", "THETA", "Q", "THETA_REF", "THETA_REF_DOT", "THETA_REF_DDOT", "ERROR",
+                   "BOUND_LOWER", "BOUND_UPPER", "TIME", "LAST_ACTION_1", "LAST_ACTION_2")
+"""The observation columns in the order ``_observe`` writes them; tied to :class:`ObsIndex` here, so
+a column added or moved in one place and not the other fails at import, not silently."""
+if tuple(int(getattr(ObsIndex, name)) for name in OBS_WRITE_ORDER) != tuple(range(N_OBS)):  # pragma: no cover
+    raise ImportError("otter_gym.envs.kernel writes the observation in another order than ObsIndex")
+
+
 @numba.njit(cache=True, inline="always")
 def _envelopes(C, FA, i, t):
     """Nominal and scored envelope of aircraft i at time t, and whether a fault began.
@@ -138,6 +146,7 @@ def _observe(F, C, R, FA, I, NB, i, obs, info, obs_low, obs_high):
         mth += C[i, C_NOISE + 2] * NB[i, row, 4]
         mq += C[i, C_NOISE + 3] * NB[i, row, 5]
         I[i, I_NOISE_IDX] = row + 1
+    # in the order of OBS_WRITE_ORDER (checked against ObsIndex at import)
     vals = (mV, ma, mth, mq, r, rd, rdd, mth - r, nom_lower, nom_upper, t, F[i, S_PREV1], F[i, S_PREV2])
     for j in range(len(vals)):
         v = vals[j]
