@@ -33,6 +33,9 @@ from .common import atomic_write_json, check_out_folder, provenance
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "baselines" / "configs"
 VALIDATION_SEED = 500_000
 """First seed of the validation episodes (training uses seeds < 1000, tests >= 1 000 000)."""
+VALIDATION_MIXTURE = (("loe", 0.25), ("stuck", 0.35), ("compound", 0.4))
+"""The validation episodes, weighted to the fault suites (where the learned policies and the
+reference differ); a model is selected by its paired difference from the reference on them."""
 ALGOS = ("ppo", "ppo-residual", "recurrent-ppo")
 
 
@@ -57,8 +60,9 @@ class TrainConfig:
     """Environment steps between checkpoints."""
     eval_every: int = 100_000
     """Environment steps between validation scorings (0 disables)."""
-    eval_episodes: int = 64
-    """Validation episodes per scoring (suite ``standard``, seeds from VALIDATION_SEED)."""
+    eval_episodes: int = 512
+    """Validation episodes per scoring (:data:`VALIDATION_MIXTURE`, seeds from VALIDATION_SEED); 64
+    episodes of the ``standard`` suite selected models whose lead did not transfer to fresh episodes."""
     hyperparameters: str | None = None
     """YAML file overriding ``baselines/configs/<algo>.yaml``."""
     progress_bar: bool = True
@@ -174,8 +178,11 @@ def make_eval_policy(algo: str, env, model, vecnorm, residual_scale: float):
 def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 
+    import baselines
     from baselines.learned import save_policy
     from otter_gym.evaluation import evaluate
+    from otter_gym.scenarios import Scenario
+    from otter_gym.scoring import paired_difference
 
     class EnvelopeEvalCallback(BaseCallback):
         """Scores the policy on the fixed validation set with the envelope metrics."""
@@ -184,10 +191,11 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
             super().__init__()
             self.best = (-np.inf, np.inf)
             self.last_eval = 0
+            self.reference = None  # the reference's success per validation episode (computed once)
             saved = out / "best" / "validation.json"
             if cfg.resume and saved.exists():  # a resumed run keeps its best model unless it beats it
                 v = json.loads(saved.read_text())
-                self.best = (float(v["success"]), float(v["iae_deg_s"]))
+                self.best = (float(v.get("delta_success_vs_reference", [v["success"]])[0]), float(v["iae_deg_s"]))
 
         def _on_training_start(self) -> None:
             self.last_eval = self.num_timesteps  # a resumed run does not re-score at once
@@ -197,22 +205,33 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
                 return True
             self.last_eval = self.num_timesteps
             vn = _vecnormalize(self.training_env)
+            suite = Scenario(name="validation", mixture=VALIDATION_MIXTURE)
             res = evaluate(lambda env: make_eval_policy(cfg.algo, env, self.model, vn, hp.get("residual_scale", 0.1)),
-                           "standard", cfg.eval_episodes, VALIDATION_SEED, num_envs=cfg.eval_episodes,
+                           suite, cfg.eval_episodes, VALIDATION_SEED, num_envs=min(cfg.eval_episodes, 512),
                            progress=False)  # fmt: skip
-            success = float(np.mean([r["success"] for r in res]))
+            if self.reference is None:
+                ref = evaluate(lambda env: baselines.make("ppc-ftc", env), suite, cfg.eval_episodes, VALIDATION_SEED,
+                               num_envs=min(cfg.eval_episodes, 512), progress=False)  # fmt: skip
+                self.reference = np.array([r["success"] for r in ref], dtype=np.float64)
+            mine = np.array([r["success"] for r in res], dtype=np.float64)
+            delta = paired_difference(mine, self.reference)  # (mean, low, high), matched by episode
+            success = float(mine.mean())
             iae = float(np.mean([r["iae_deg_s"] for r in res]))
+            self.logger.record("envelope/delta_success_vs_reference", delta[0])
             self.logger.record("envelope/success_rate", success)
             self.logger.record("envelope/violation_fraction", float(np.mean([r["violation_fraction"] for r in res])))
             self.logger.record("envelope/iae_deg_s", iae)
             self.logger.record("envelope/loss_of_control", float(np.mean([r["loss_of_control"] for r in res])))
-            if (success, -iae) > (self.best[0], -self.best[1]):
-                self.best = (success, iae)
+            if (delta[0], -iae) > (self.best[0], -self.best[1]):
+                self.best = (delta[0], iae)
                 best = out / "best"
                 save_policy(best, self.model, vn, cfg.algo, hp.get("residual_scale"))  # what users load
                 atomic_write_json(best / "config.json", _run_record(cfg, hp, self.num_timesteps))
-                atomic_write_json(best / "validation.json", {"timesteps": self.num_timesteps, "success": success,
-                                                             "iae_deg_s": iae})  # fmt: skip
+                atomic_write_json(best / "validation.json", {
+                    "timesteps": self.num_timesteps, "success": success, "iae_deg_s": iae,
+                    "delta_success_vs_reference": list(delta), "reference": "ppc-ftc",
+                    "episodes": cfg.eval_episodes, "first_seed": VALIDATION_SEED,
+                    "mixture": [list(m) for m in VALIDATION_MIXTURE]})  # fmt: skip
             return True
 
     every = max(cfg.checkpoint_every // hp["n_envs"], 1)

@@ -41,6 +41,10 @@ def test_cli_training_writes_a_loadable_model(tmp_path):
     for folder in (out, out / "best"):  # both are loadable, pickle-free policy folders with their config
         assert all((folder / name).is_file() for name in POLICY_FILES), sorted(p.name for p in folder.iterdir())
     assert json.loads((out / "best" / "config.json").read_text())["hyperparameters"]["algo"] == "ppo"
+    v = json.loads((out / "best" / "validation.json").read_text())  # selected against the reference
+    mean, low, high = v["delta_success_vs_reference"]
+    assert v["reference"] == "ppc-ftc" and v["episodes"] == 4 and low <= mean <= high
+    assert -1.0 <= mean <= 1.0 and {m for m, _ in v["mixture"]} == {"loe", "stuck", "compound"}
     assert (out / "model.zip").exists() and list((out / "checkpoints").glob("model_*_steps.zip"))  # for --resume
     LearnedPolicy(gym.make(otter_gym.ENV_ID), folder=out / "best")
     env = gym.make(otter_gym.ENV_ID)
