@@ -107,13 +107,15 @@ def evaluate(
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     results: list[dict] = []
     records: list[EpisodeRecord] = []
-    bar = tqdm(total=episodes, desc=f"evaluate {scenario if isinstance(scenario, str) else scenario.name}",
-               disable=not progress, unit="ep")  # fmt: skip
+    bar = None  # made once the first policy is built, so a policy that fails does not leave a bar behind
     start = 0
     while start < episodes:
         n = min(num_envs, episodes - start)
         env = TwinOtterPitchVectorEnv(num_envs=n, scenario=scenario, **(env_kwargs or {}))
         pol = policy(env) if isinstance(policy, type) or not hasattr(policy, "predict") else policy
+        if bar is None:
+            bar = tqdm(total=episodes, desc=f"evaluate {scenario if isinstance(scenario, str) else scenario.name}",
+                       disable=not progress, unit="ep")  # fmt: skip
         obs, info = env.reset(seed=seed + start, options=options)
         eps = list(env.episodes)
         max_steps = max(round(ep.duration_s / env.dt) for ep in eps)
