@@ -380,7 +380,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--eval-every", type=int, default=TrainConfig.eval_every,
                     help="steps between validation scorings; 0 disables (default: %(default)s)")
     ap.add_argument("--eval-episodes", type=int, default=TrainConfig.eval_episodes,
-                    help=f"validation episodes (suite standard, seeds from {VALIDATION_SEED}) (default: %(default)s)")
+                    help=f"validation episodes, weighted to the fault suites {dict(VALIDATION_MIXTURE)}, seeds from "
+                         f"{VALIDATION_SEED}; the checkpoint with the best paired success difference from ppc-ftc "
+                         "is kept (default: %(default)s)")
     ap.add_argument("--hyperparameters", default=None, help="YAML file (default: baselines/configs/<algo>.yaml)")
     ap.add_argument("--no-progress-bar", action="store_true", help="no SB3 progress bar")
     ap.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard logs in --out/tb")  # fmt: skip
