@@ -155,6 +155,8 @@ def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
 
 
 _step_jit = numba.njit(cache=True, inline="always")(_step_core)
+
+
 # the batch loops, at module level: numba's disk cache keys a closure by its captured values,
 # which do not pickle the same in two processes, so a factory's loops were recompiled (~8 s) in
 # every process; these are cached.  Entries are independent: serial and parallel agree exactly.
@@ -168,7 +170,6 @@ def _kernel_serial(obs, X, A, CNT, D, box, k, kc, out):
 def _kernel_parallel(obs, X, A, CNT, D, box, k, kc, out):
     for i in numba.prange(obs.shape[0]):
         _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
-
 
 
 class PPCClassic(AdaptiveBaseline):

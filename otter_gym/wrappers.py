@@ -19,7 +19,7 @@ shipped ``ppo-residual`` uses ``scale = 0.3`` (``baselines/configs/ppo-residual.
 :class:`SafetyCost` gives the task in Safety-Gymnasium's convention for constrained RL:
 ``step`` returns ``(obs, reward, cost, terminated, truncated, info)`` with the cost
 
-    ``cost = c + l · (steps the episode would still have run)``,
+    ``cost = c + l · (steps the episode would still have run after this one)``,
 
 ``c = info["cost"]`` (1 outside the scored envelope, else 0) and ``l`` the loss-of-control
 indicator: a crash costs as much as flying the rest of the episode outside the envelope, so a

@@ -312,8 +312,8 @@ def test_fault_at_two_seconds_is_detected_and_the_error_reconverges():
 
 
 def test_filter_estimate_settles_to_zero_on_the_exact_nominal_model():
-    """No noise, no fault, the exact nominal plant: the unknown acceleration d̂ stays near 0 and
-    the filtered pitch rate equals the true one; a stuck segment makes d̂ match its moment."""
+    """No noise, no fault, the exact nominal plant without servo lag: the unknown acceleration d̂
+    the filter estimates stays near 0 once the start transient has passed."""
     from otter_gym.dynamics import ActuatorParams
 
     env = gym.make("otter_gym/TwinOtterPitch-v0", scenario="paper", actuator=ActuatorParams(servo_time_constant_s=0.0))

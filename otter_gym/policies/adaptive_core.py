@@ -65,7 +65,6 @@ __all__ = [
 ]
 
 
-
 @dataclass(frozen=True)
 class AdaptiveCoreConfig:
     """The tuning of the shared second step (SI units, radians): the fields every adaptive controller has.
@@ -170,7 +169,6 @@ class AdaptiveCoreConfig:
                    "in [-varpi1_max_rad, varpi1_max_rad]")  # fmt: skip
 
 
-
 # columns of the adaptive state A
 A_TH = 0  # 0..3: ϑ̂
 A_W0, A_W1 = 4, 5  # ϖ̂0, ϖ̂1
@@ -204,6 +202,7 @@ KC_NAMES = KC_CONFIG_FIELDS + KC_DERIVED
 (KC_K2, KC_D2, KC_EPS, KC_GW0, KC_GW1, KC_W0MAX, KC_W1MAX, KC_FREEZE, KC_TOL, KC_W0RATE, KC_W1RATE, KC_G0,
  KC_G1, KC_G2, KC_G3, KC_B, KC_DMIN, KC_DMAX, KC_DT, KC_RATE, KC_LAG, KC_BARRIER) = range(len(KC_NAMES))  # fmt: skip
 N_KC = len(KC_NAMES)
+
 
 def pack_core(cfg, plant, barrier: bool = True) -> NDArray[np.float64]:
     """The parameter vector ``kc`` of :func:`second_step` from a config and the plant knowledge."""

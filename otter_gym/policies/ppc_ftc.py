@@ -357,7 +357,6 @@ def virtual_control(e_star, theta_ref_dot, theta_ref_ddot, q, p, p_dot, p_ddot, 
     return alpha1, alpha1_dot
 
 
-
 _perf_jit = performance_function_jit
 _eta_rate_jit = boundary_rate_jit
 _advance_jit = fixed_time_advance_jit
@@ -541,6 +540,8 @@ def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
 
 
 _step_jit = numba.njit(cache=True, inline="always")(_step_core)
+
+
 # the batch loops, at module level: numba's disk cache keys a closure by its captured values,
 # which do not pickle the same in two processes, so a factory's loops were recompiled (~8 s) in
 # every process; these are cached.  Entries are independent: serial and parallel agree exactly.
@@ -554,7 +555,6 @@ def _control_kernel_serial(obs, X, A, CNT, D, box, k, kc, out):
 def _control_kernel_parallel(obs, X, A, CNT, D, box, k, kc, out):
     for i in numba.prange(obs.shape[0]):
         _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
-
 
 
 def observer_gain(dt: float, accel_std: float, noise_std: tuple[float, float]) -> NDArray[np.float64]:
