@@ -8,18 +8,16 @@
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 
 from .envs.vector_env import LOSS_REASONS, TwinOtterPitchVectorEnv
 from .scoring import EpisodeRecord, score_episode
 from .units import DEG
 
-__all__ = ["evaluate", "rollout"]
+__all__ = ["evaluate", "evaluate_records", "rollout"]
 
-
-
-def _final_width(episode) -> float:
-    return episode.envelope.final_half_width_deg * DEG
 
 
 def rollout(policy, env, seed: int | None = None, options: dict | None = None) -> EpisodeRecord:
@@ -48,19 +46,25 @@ def rollout(policy, env, seed: int | None = None, options: dict | None = None) -
         if terminated or truncated:
             loss = info["loss_of_control"]
             break
-    act = np.asarray(acts)
+    return _record(np.asarray(times), np.asarray(errs), np.asarray(los), np.asarray(ups), np.asarray(acts),
+                   actuator, episode, loss, state=np.asarray(states), elevator=np.asarray(elev))  # fmt: skip
+
+
+def _record(time, error, lower, upper, action, actuator, episode, loss, **extras) -> EpisodeRecord:
+    """The one builder of an episode's record (single env and batch alike); ``extras`` gains
+    ``"episode"``, the :class:`~otter_gym.scenarios.EpisodeSpec` itself."""
     return EpisodeRecord(
-        time=np.asarray(times),
-        error=np.asarray(errs),
-        bound_lower=np.asarray(los),
-        bound_upper=np.asarray(ups),
-        action=act,
-        deflection_cmd=actuator.to_deflection(act),
-        final_half_width=_final_width(episode),
+        time=time,
+        error=error,
+        bound_lower=lower,
+        bound_upper=upper,
+        action=action,
+        deflection_cmd=actuator.to_deflection(action),
+        final_half_width=episode.envelope.final_half_width_deg * DEG,
         fault_onsets=tuple(sorted(f.onset_s for f in episode.faults)),
         duration_s=episode.duration_s,
         loss_of_control=loss,
-        extras={"state": np.asarray(states), "elevator": np.asarray(elev), "episode": episode},
+        extras={**extras, "episode": episode},
     )
 
 
@@ -72,9 +76,8 @@ def evaluate(
     num_envs: int = 512,
     options: dict | None = None,
     progress: bool = True,
-    keep_records: bool = False,
     env_kwargs: dict | None = None,
-):
+) -> list[dict]:
     """Score ``policy`` on ``episodes`` episodes of ``scenario``, batched in the vector env.
 
     Args:
@@ -87,12 +90,12 @@ def evaluate(
         num_envs: episodes run together in one vector env.
         options: ``reset`` options applied to every episode.
         progress: show a progress bar.
-        keep_records: also return the per-step records.
         env_kwargs: further arguments of the vector env.
 
     Returns:
         The list of per-episode metric dicts (``otter_gym.scoring.score_episode``, with
-        ``seed``), or ``(metrics, records)`` with ``keep_records``.
+        ``seed`` and a short ``episode`` summary); :func:`evaluate_records` also gives the
+        per-step records.
 
     Example:
         >>> from otter_gym.evaluation import evaluate
@@ -101,6 +104,25 @@ def evaluate(
         >>> [r["seed"] for r in results], all(r["success"] == 1.0 for r in results)
         ([3000000, 3000001], True)
     """
+    return _evaluate(policy, scenario, episodes, seed, num_envs, options, progress, env_kwargs, keep_records=False)[0]
+
+
+def evaluate_records(policy, scenario="standard", **kwargs) -> tuple[list[dict], list[EpisodeRecord]]:
+    """:func:`evaluate` (the same arguments) and each episode's per-step :class:`EpisodeRecord`.
+
+    Example:
+        >>> from otter_gym.evaluation import evaluate_records
+        >>> from otter_gym.policies import PPCFTC
+        >>> metrics, records = evaluate_records(PPCFTC, "paper", episodes=1, progress=False)
+        >>> len(records[0].time) == len(records[0].action) + 1, records[0].extras["episode"].scenario
+        (True, 'paper')
+    """
+    arguments = inspect.signature(evaluate).bind(policy, scenario, **kwargs)  # a TypeError names a bad one
+    arguments.apply_defaults()
+    return _evaluate(**arguments.arguments, keep_records=True)
+
+
+def _evaluate(policy, scenario, episodes, seed, num_envs, options, progress, env_kwargs, keep_records):
     from tqdm.auto import tqdm
 
     if episodes < 1:
@@ -150,12 +172,8 @@ def evaluate(
         env.close()
         for i in range(n):
             L = length[i]
-            rec = EpisodeRecord(
-                time=time[: L + 1, i], error=err[: L + 1, i], bound_lower=lo[: L + 1, i],
-                bound_upper=up[: L + 1, i], action=act[:L, i], deflection_cmd=env.actuator.to_deflection(act[:L, i]),
-                final_half_width=_final_width(eps[i]), fault_onsets=tuple(sorted(f.onset_s for f in eps[i].faults)),
-                duration_s=eps[i].duration_s, loss_of_control=loss[i], extras={"episode": eps[i].describe()},
-            )  # fmt: skip
+            rec = _record(time[: L + 1, i], err[: L + 1, i], lo[: L + 1, i], up[: L + 1, i], act[:L, i],
+                          env.actuator, eps[i], loss[i])  # fmt: skip
             m = score_episode(rec)
             m["seed"] = seed + start + i
             m["episode"] = {"initial_error_deg": eps[i].initial_error_rad / DEG,
@@ -167,4 +185,4 @@ def evaluate(
         bar.update(n)
         start += n
     bar.close()
-    return (results, records) if keep_records else results
+    return results, records

@@ -40,7 +40,7 @@ import numpy as np
 
 from .disturbances import ICING_COEFFICIENTS, TURBULENCE_LEVELS, IcingSpec
 from .dynamics import COEFFICIENT_NAMES, ActuatorParams, TwinOtterParams, trim_scaled
-from .faults import MAX_FAULTS, FaultSpec, fault_from_dict
+from .faults import FAULT_KINDS, MAX_FAULTS, FaultSpec, fault_from_dict
 from .references import ReferenceSpec, reference_from_dict
 from .units import DEG
 from .validation import check_flag, check_name, check_real, check_real_array
@@ -242,12 +242,31 @@ class Scenario:
     reference_kinds: tuple[str, ...] = ("constant", "sine", "steps", "random")
     reference_amplitude_deg: Range = (0.5, 3.0)
     reference_frequency_rad_s: Range = (0.2, 1.0)
+    reference_step_period_s: Range = (6.0, 10.0)
+    """Time between the ``steps`` reference's jumps: at least twice the longest rise, so each
+    jump is complete and held before the next begins."""
+    reference_step_rise_s: Range = (1.5, 3.0)
+    """The ``steps`` reference's rise time.  1.5–3 s keeps |θ̈r| ≤ 5.8·Δ/τ² ≈ 15°/s² for the largest
+    6° jumps; a 0.5 s rise would demand ~140°/s², beyond what the rate-limited elevator can follow
+    inside a ±0.5° envelope (every controller failed those episodes)."""
     fixed_reference: ReferenceSpec | None = None
     fault_count: tuple[int, int] = (0, 0)
     fault_kinds: tuple[str, ...] = ("loe",)
+    """The kinds a fault is drawn from (:data:`~otter_gym.faults.FAULT_KINDS`), each once."""
+    fault_kind_weights: tuple[int, ...] = ()
+    """Relative weights of :attr:`fault_kinds`, whole numbers (empty: equal).  A kind is drawn as
+    one integer in ``[0, Σ weights)``, so weights ``(3, 1)`` draw exactly the episodes that
+    listing the first kind three times would."""
     fault_onset_s: Range = (2.0, 10.0)
     loe_health: Range = (0.3, 0.9)
     stuck_hold_probability: float = 0.5
+    """A drawn jam holds where the surface was at the onset with this probability; otherwise it
+    jams at an angle drawn from what :attr:`stuck_angle_margin_deg` allows."""
+    stuck_angle_margin_deg: float = 4.0
+    """A jam's drawn angle leaves the healthy segment this much travel beyond the trim on both
+    sides (:func:`stuck_reachable_range`), at the trim of the episode's start; it is larger than
+    :attr:`min_elevator_margin_deg` because the trims the reference and icing later need are
+    checked against that one."""
     min_elevator_margin_deg: float = 2.0
     """Drawn fault sets must leave the effective elevator this much room beyond every trim
     the episode needs (over the reference's range, icing at its worst), on both sides;
@@ -272,6 +291,7 @@ class Scenario:
     of its fields, as ``env.spec.to_json()`` writes it)."""
 
     def __post_init__(self) -> None:
+        self._check_fault_kinds()
         if not self.mixture:
             return
         if not isinstance(self.mixture, (tuple, list)):
@@ -293,6 +313,34 @@ class Scenario:
                 raise ValueError(f"Scenario.mixture[{k}] weight must be > 0, got {weight}")
             entries.append((sub, weight))
         object.__setattr__(self, "mixture", tuple(entries))
+
+    def _check_fault_kinds(self) -> None:
+        kinds, weights = tuple(self.fault_kinds), tuple(self.fault_kind_weights)
+        for kind in kinds:
+            check_name(f"Scenario {self.name!r} fault_kinds entry", kind, FAULT_KINDS)
+        if len(set(kinds)) != len(kinds):
+            raise ValueError(f"Scenario {self.name!r}: fault_kinds {kinds} repeats a kind; "
+                             "give fault_kind_weights instead")  # fmt: skip
+        if weights and len(weights) != len(kinds):
+            raise ValueError(f"Scenario {self.name!r}: fault_kind_weights {weights} must have one whole "
+                             f"number per fault kind {kinds}")  # fmt: skip
+        for w in weights:
+            if isinstance(w, bool) or not isinstance(w, (int, np.integer)) or w < 1:
+                raise ValueError(f"Scenario {self.name!r}: fault_kind_weights must be whole numbers >= 1, "
+                                 f"got {weights}")  # fmt: skip
+        object.__setattr__(self, "fault_kinds", kinds)
+        object.__setattr__(self, "fault_kind_weights", tuple(int(w) for w in weights))
+
+    def _draw_fault_kind(self, rng: np.random.Generator, structural_allowed: bool) -> str:
+        """One fault kind by :attr:`fault_kind_weights`; only ``loe`` once a jam or float is drawn."""
+        weights = self.fault_kind_weights or (1,) * len(self.fault_kinds)
+        pairs = [(k, w) for k, w in zip(self.fault_kinds, weights, strict=True) if k == "loe" or structural_allowed]
+        draw = int(rng.integers(sum(w for _, w in pairs)))
+        for kind, w in pairs:
+            if draw < w:
+                return kind
+            draw -= w
+        raise AssertionError("unreachable: the draw is below the weights' sum")
 
     def sample(
         self, rng: np.random.Generator, params: TwinOtterParams, actuator: ActuatorParams
@@ -394,11 +442,8 @@ class Scenario:
             d = {"kind": "sine", "amplitude_deg": amp, "frequency_rad_s": freq,
                  "phase_rad": float(rng.uniform(0, 2 * math.pi))}  # fmt: skip
         elif kind == "steps":
-            # rise times of 1.5-3 s keep |θ̈r| <= 5.8·Δ/τ² ≈ 15°/s² for the largest 6° jumps: a
-            # 0.5 s rise would demand ~140°/s², beyond what the rate-limited elevator can follow
-            # inside a ±0.5° envelope (every controller failed those episodes)
-            d = {"kind": "steps", "amplitude_deg": amp, "period_s": float(rng.uniform(6.0, 10.0)),
-                 "rise_time_s": float(rng.uniform(1.5, 3.0))}  # fmt: skip
+            d = {"kind": "steps", "amplitude_deg": amp, "period_s": float(rng.uniform(*self.reference_step_period_s)),
+                 "rise_time_s": float(rng.uniform(*self.reference_step_rise_s))}  # fmt: skip
         else:
             d = {"kind": "random", "amplitude_deg": amp, "max_frequency_rad_s": freq, "components": 3}
         return reference_from_dict(d, rng)
@@ -409,8 +454,7 @@ class Scenario:
         faults: list[FaultSpec] = []
         structural = False  # at most one stuck/float per episode: the other surface must remain usable
         for seg in segments:
-            kinds = [k for k in self.fault_kinds if k == "loe" or not structural]
-            kind = kinds[int(rng.integers(len(kinds)))]
+            kind = self._draw_fault_kind(rng, structural_allowed=not structural)
             onset = float(rng.uniform(*self.fault_onset_s))
             if kind == "loe":
                 faults.append(FaultSpec(int(seg), "loe", onset, float(rng.uniform(*self.loe_health))))
@@ -419,7 +463,8 @@ class Scenario:
                 if rng.uniform() < self.stuck_hold_probability:
                     faults.append(FaultSpec(int(seg), "stuck", onset, angle_rad=None))
                 else:
-                    lo, hi = stuck_reachable_range(int(seg), delta_trim, params.d, actuator, 4.0 * DEG)
+                    lo, hi = stuck_reachable_range(int(seg), delta_trim, params.d, actuator,
+                                                    self.stuck_angle_margin_deg * DEG)
                     faults.append(FaultSpec(int(seg), "stuck", onset, angle_rad=float(rng.uniform(lo, hi))))
             else:
                 structural = True
@@ -441,7 +486,8 @@ SUITES: dict[str, Scenario] = {
     ),
     "nominal": Scenario(name="nominal"),
     "loe": Scenario(name="loe", fault_count=(1, 2), fault_kinds=("loe",)),
-    "stuck": Scenario(name="stuck", fault_count=(1, 1), fault_kinds=("stuck", "stuck", "stuck", "float")),
+    "stuck": Scenario(name="stuck", fault_count=(1, 1), fault_kinds=("stuck", "float"),
+                      fault_kind_weights=(3, 1)),
     "compound": Scenario(
         name="compound",
         initial_error_deg=(-20.0, 20.0),

@@ -13,7 +13,7 @@ import otter_gym  # noqa: F401  (registers the env)
 from baselines.lqr import LQR, lqr_design
 from baselines.pid import PID
 from otter_gym.envs.vector_env import TwinOtterPitchVectorEnv
-from otter_gym.evaluation import evaluate, rollout
+from otter_gym.evaluation import evaluate, evaluate_records, rollout
 from otter_gym.observation import N_OBS, ObsIndex
 from otter_gym.scenarios import PAPER_OFFSETS_DEG
 from otter_gym.scoring import score_episode
@@ -171,8 +171,8 @@ def test_paper_six_offsets_run(name):
     """All six paper offsets run to the end without loss of control, with the steady-state error
     they achieve (PID 0.017°, LQR 0.019° on the paper's sine) and a 50 % margin."""
     for e0 in PAPER_OFFSETS:
-        res, recs = evaluate(lambda e: baselines.make(name, e), "paper", episodes=1, seed=0, num_envs=1,
-                             options={"initial_error_deg": e0}, progress=False, keep_records=True)  # fmt: skip
+        res, recs = evaluate_records(lambda e: baselines.make(name, e), "paper", episodes=1, seed=0, num_envs=1,
+                             options={"initial_error_deg": e0}, progress=False)  # fmt: skip
         _check_actions(recs)
         assert recs[0].error[0] == pytest.approx(e0 * DEG, abs=1e-6)
         m = res[0]
@@ -184,8 +184,8 @@ def test_paper_six_offsets_run(name):
 @pytest.mark.parametrize("name", ["pid", "lqr"])
 @pytest.mark.parametrize("suite", ["loe", "stuck", "compound"])
 def test_fault_suites_run(name, suite):
-    res, recs = evaluate(lambda e: baselines.make(name, e), suite, episodes=6, seed=7, num_envs=6,
-                         progress=False, keep_records=True)  # fmt: skip
+    res, recs = evaluate_records(lambda e: baselines.make(name, e), suite, episodes=6, seed=7, num_envs=6,
+                         progress=False)  # fmt: skip
     assert len(res) == 6
     _check_actions(recs)
     for m in res:
@@ -298,7 +298,6 @@ def test_indi_batch_equals_single():
 
 
 def test_indi_flies_the_paper_cases_and_a_runaway_without_knowing_the_fault(env):
-    from otter_gym.evaluation import evaluate
 
     res = evaluate(lambda e: baselines.make("indi", e), "paper", 6, 0, num_envs=6, progress=False)
     assert all(r["success"] == 1.0 for r in res)

@@ -20,7 +20,7 @@ import otter_gym  # noqa: F401  (registers the env)
 from baselines.abs_ftc import AdaptiveBacksteppingFTC, AdaptiveBacksteppingFTCConfig
 from baselines.ppc_classic import PPCClassic, PPCClassicConfig, classic_virtual_control
 from baselines.ppc_fixed_bound import PPCFixedBound, PPCFixedBoundConfig, fixed_bound_virtual_control, rate_function
-from otter_gym.evaluation import evaluate, rollout
+from otter_gym.evaluation import evaluate_records, rollout
 from otter_gym.policies import PPCFTC
 from otter_gym.scenarios import PAPER_OFFSETS_DEG
 from otter_gym.scoring import score_episode
@@ -151,13 +151,13 @@ def test_runs_paper_offsets_and_fault_suites(name):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # ppc-classic's infeasible-start notice
         for e0 in PAPER_OFFSETS:
-            res, recs = evaluate(lambda env: baselines.make(name, env), "paper", episodes=1, seed=0, num_envs=1,
-                                 options={"initial_error_deg": e0}, progress=False, keep_records=True)  # fmt: skip
+            res, recs = evaluate_records(lambda env: baselines.make(name, env), "paper", episodes=1, seed=0, num_envs=1,
+                                 options={"initial_error_deg": e0}, progress=False)  # fmt: skip
             _check_records(recs)
             assert np.isfinite(res[0]["worst_margin"])
         for suite in ("loe", "stuck", "compound"):
-            res, recs = evaluate(lambda env: baselines.make(name, env), suite, episodes=6, seed=20_000, num_envs=6,
-                                 progress=False, keep_records=True)  # fmt: skip
+            res, recs = evaluate_records(lambda env: baselines.make(name, env), suite, episodes=6, seed=20_000,
+                                 num_envs=6, progress=False)  # fmt: skip
             _check_records(recs)
             assert len(res) == 6
 

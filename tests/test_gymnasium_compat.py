@@ -411,3 +411,26 @@ def test_a_custom_mixture_of_custom_scenarios():
         Scenario(name="bad", mixture=(("no-such-suite", 1.0),))
     with pytest.raises(ValueError, match="weight"):
         Scenario(name="bad", mixture=((calm, 0.0),))
+
+
+def test_fault_kind_weights_draw_as_repetition_would():
+    """Weights (3, 1) draw the kind a list with the first kind three times would, draw for draw
+    (the suites' episodes did not change when repetition gave way to weights); bad weights refused."""
+    weighted = Scenario(name="w", fault_count=(1, 1), fault_kinds=("stuck", "float"), fault_kind_weights=(3, 1))
+    repeated = ("stuck", "stuck", "stuck", "float")
+    rng_a, rng_b = np.random.default_rng(7), np.random.default_rng(7)
+    drawn = [weighted._draw_fault_kind(rng_a, structural_allowed=True) for _ in range(400)]
+    assert drawn == [repeated[int(rng_b.integers(4))] for _ in range(400)]
+    assert 0.65 < drawn.count("stuck") / len(drawn) < 0.85
+    only_loe = Scenario(name="l", fault_kinds=("loe", "stuck"), fault_kind_weights=(1, 5))
+    assert {only_loe._draw_fault_kind(rng_a, structural_allowed=False) for _ in range(50)} == {"loe"}
+    again = gym.make(EnvSpec.from_json(gym.make(otter_gym.ENV_ID, scenario=weighted).spec.to_json()))
+    assert again.unwrapped.config.scenario == weighted
+    with pytest.raises(ValueError, match="repeats a kind"):
+        Scenario(name="bad", fault_kinds=("stuck", "stuck"))
+    with pytest.raises(ValueError, match="one whole number per fault kind"):
+        Scenario(name="bad", fault_kinds=("stuck", "float"), fault_kind_weights=(1,))
+    with pytest.raises(ValueError, match="whole numbers >= 1"):
+        Scenario(name="bad", fault_kinds=("stuck",), fault_kind_weights=(0.5,))
+    with pytest.raises(ValueError, match="must be one of"):
+        Scenario(name="bad", fault_kinds=("jam",))
