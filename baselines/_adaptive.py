@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from otter_gym.policies.adaptive_core import (
-    N_C_COMMON,
+    N_CNT_COMMON,
     AdaptiveBackstepping,
     AdaptiveCoreConfig,
 )
@@ -34,9 +34,9 @@ class AdaptiveBaseline(AdaptiveBackstepping):
 
     Subclasses define ``CONFIG`` (their config class), ``N_X`` (own float state columns),
     ``DIAG_NAMES`` (diagnostics columns), ``_KERNELS = (serial, parallel)`` with the signature
-    ``kernel(obs, X, A, CNT, D, box, k, kc, out)``, :meth:`_pack` (their parameter vector ``k``)
+    ``kernel(obs, own_state, adaptive, counters, diag, box, k, kc, out)``, :meth:`_pack` (their parameter vector ``k``)
     and :meth:`_reset_own`.  Counters ``CNT``: the adaptive family's layout (``adaptive_core``'s
-    ``C_EXC_E``, ``C_EXC_Z2``, ``C_SAT``).
+    ``CNT_EXC_E``, ``CNT_EXC_Z2``, ``CNT_SAT``).
 
     Parameters
     ----------
@@ -71,34 +71,34 @@ class AdaptiveBaseline(AdaptiveBackstepping):
         raise NotImplementedError
 
     def _reset_own(self, mask: NDArray[np.bool_], obs: NDArray[np.float64]) -> None:
-        """Initialise the own state ``self._X[mask]`` (already zeroed) from the first observation."""
+        """Initialise the own state ``self._own_state[mask]`` (already zeroed) from the first observation."""
 
     # -- Policy hooks --------------------------------------------------------------------------------
     def _reset_state(self, n: int) -> None:
         super()._reset_state(n)
-        self._X = np.zeros((n, self.N_X))
-        self._CNT = np.zeros((n, N_C_COMMON), dtype=np.int64)
-        self._D = np.zeros((n, len(self.DIAG_NAMES)))
+        self._own_state = np.zeros((n, self.N_X))
+        self._counters = np.zeros((n, N_CNT_COMMON), dtype=np.int64)
+        self._diag = np.zeros((n, len(self.DIAG_NAMES)))
         self._out = np.zeros((n, 2))
         serial, parallel = self._KERNELS
         self._kernel = parallel if n >= self.PARALLEL_THRESHOLD else serial
 
     def _reset_entries(self, mask: NDArray[np.bool_], obs: NDArray[np.float64]) -> None:
         super()._reset_entries(mask, obs)
-        self._X[mask] = 0.0
-        self._CNT[mask] = 0
-        self._D[mask] = 0.0
+        self._own_state[mask] = 0.0
+        self._counters[mask] = 0
+        self._diag[mask] = 0.0
         self._reset_own(mask, obs)
 
     # -- read-outs (the counters' are AdaptiveBackstepping's) ---------------------------------------
     @property
     def diagnostics(self) -> dict[str, NDArray[np.float64]]:
         """Values at the last call (``u`` is the unclipped command [rad]) and the own bounds."""
-        out = {n: self._D[:, j].copy() for j, n in enumerate(self.DIAG_NAMES)}
+        out = {n: self._diag[:, j].copy() for j, n in enumerate(self.DIAG_NAMES)}
         out["lower"], out["upper"] = self.own_bounds()
         return out
 
     def own_bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The controller's own bounds ``(lower, upper)`` on ``e`` [rad] for the next step."""
-        n = self._X.shape[0] if hasattr(self, "_X") else 0
+        n = self._own_state.shape[0] if hasattr(self, "_X") else 0
         return np.full(n, -np.inf), np.full(n, np.inf)

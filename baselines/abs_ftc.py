@@ -35,14 +35,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
 
 from otter_gym.policies.adaptive_core import (
+    batch_loops,
     read_observation_jit,
-    second_step_counted_jit,
-    write_outputs_jit,
+    second_step_and_outputs_jit,
 )
 
 from ._adaptive import AdaptiveBaseline, AdaptiveCoreConfig
@@ -66,31 +65,16 @@ K_K1, K_C = range(2)
 N_K = 2
 
 
-def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
+def _step_core(obs, own_state, adaptive, counters, diag, box, k, kc, out, i):
     V, al, q, thr_d, thr_dd, e, _ = read_observation_jit(obs, i)
     k1 = k[K_K1]
     alpha1 = thr_d - k1 * e
     alpha1_dot = thr_dd - k1 * (q - thr_d)
-    z2, gamma3, v, u, uc = second_step_counted_jit(V, al, q, alpha1, alpha1_dot, k[K_C] * e, A, box, kc, CNT, i)
-    write_outputs_jit(out, D, i, uc, kc, e, z2, alpha1, alpha1_dot, u, v, 1.0, gamma3)
+    second_step_and_outputs_jit(V, al, q, e, 1.0, alpha1, alpha1_dot, k[K_C] * e, adaptive, box, kc, counters, diag,
+                                out, i)  # fmt: skip
 
 
-_step_jit = numba.njit(cache=True, inline="always")(_step_core)
-
-
-# the batch loops, at module level: numba's disk cache keys a closure by its captured values,
-# which do not pickle the same in two processes, so a factory's loops were recompiled (~8 s) in
-# every process; these are cached.  Entries are independent: serial and parallel agree exactly.
-@numba.njit(cache=True)
-def _kernel_serial(obs, X, A, CNT, D, box, k, kc, out):
-    for i in range(obs.shape[0]):
-        _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
-
-
-@numba.njit(cache=True, parallel=True)
-def _kernel_parallel(obs, X, A, CNT, D, box, k, kc, out):
-    for i in numba.prange(obs.shape[0]):
-        _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
+_kernel_serial, _kernel_parallel = batch_loops(_step_core, __name__)
 
 
 class AdaptiveBacksteppingFTC(AdaptiveBaseline):

@@ -56,12 +56,12 @@ from numpy.typing import NDArray
 
 from otter_gym.observation import ObsIndex
 from otter_gym.policies.adaptive_core import (
-    C_EXC_E,
     KC_DT,
     KC_EPS,
+    batch_loops,
+    clamp_counted_jit,
     read_observation_jit,
-    second_step_counted_jit,
-    write_outputs_jit,
+    second_step_and_outputs_jit,
 )
 from otter_gym.units import DEG
 
@@ -126,13 +126,13 @@ N_K = 5
 # diagnostics
 
 
-def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
-    if X[i, X_INFEASIBLE] != 0.0:  # the documented fallback: hold the action of the episode start
-        out[i, 0] = X[i, X_HOLD1]
-        out[i, 1] = X[i, X_HOLD2]
+def _step_core(obs, own_state, adaptive, counters, diag, box, k, kc, out, i):
+    if own_state[i, X_INFEASIBLE] != 0.0:  # the documented fallback: hold the action of the episode start
+        out[i, 0] = own_state[i, X_HOLD1]
+        out[i, 1] = own_state[i, X_HOLD2]
         return
     V, al, q, thr_d, thr_dd, e, t = read_observation_jit(obs, i)
-    t -= X[i, X_T0]
+    t -= own_state[i, X_T0]
     eps = kc[KC_EPS]
     lam = k[K_L]
     dp = k[K_P0] - k[K_PINF]
@@ -140,36 +140,13 @@ def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
     p = dp * ex + k[K_PINF]
     p_dot = -lam * dp * ex
     p_ddot = lam * lam * dp * ex
-    xi = e / p
-    lim = 1.0 - eps
-    if xi > lim:
-        xi = lim
-        CNT[i, C_EXC_E] += 1
-    elif xi < -lim:
-        xi = -lim
-        CNT[i, C_EXC_E] += 1
+    xi = clamp_counted_jit(e / p, 1.0 - eps, counters, i)
     z1, gamma1, alpha1, alpha1_dot = _virtual_jit(xi, thr_d, thr_dd, q, p, p_dot, p_ddot, k[K_K1])
-    z2, gamma3, v, u, uc = second_step_counted_jit(V, al, q, alpha1, alpha1_dot, k[K_C] * gamma1 * z1,
-                                                         A, box, kc, CNT, i)  # fmt: skip
-    write_outputs_jit(out, D, i, uc, kc, z1, z2, alpha1, alpha1_dot, u, v, gamma1, gamma3)
+    second_step_and_outputs_jit(V, al, q, z1, gamma1, alpha1, alpha1_dot, k[K_C] * gamma1 * z1, adaptive, box, kc,
+                                counters, diag, out, i)  # fmt: skip
 
 
-_step_jit = numba.njit(cache=True, inline="always")(_step_core)
-
-
-# the batch loops, at module level: numba's disk cache keys a closure by its captured values,
-# which do not pickle the same in two processes, so a factory's loops were recompiled (~8 s) in
-# every process; these are cached.  Entries are independent: serial and parallel agree exactly.
-@numba.njit(cache=True)
-def _kernel_serial(obs, X, A, CNT, D, box, k, kc, out):
-    for i in range(obs.shape[0]):
-        _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
-
-
-@numba.njit(cache=True, parallel=True)
-def _kernel_parallel(obs, X, A, CNT, D, box, k, kc, out):
-    for i in numba.prange(obs.shape[0]):
-        _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
+_kernel_serial, _kernel_parallel = batch_loops(_step_core, __name__)
 
 
 class PPCClassic(AdaptiveBaseline):
@@ -205,13 +182,13 @@ class PPCClassic(AdaptiveBaseline):
         return k
 
     def _reset_own(self, mask: NDArray[np.bool_], obs: NDArray[np.float64]) -> None:
-        X = self._X
-        X[mask, X_T0] = obs[mask, ObsIndex.TIME]
+        own_state = self._own_state
+        own_state[mask, X_T0] = obs[mask, ObsIndex.TIME]
         e0 = obs[mask, ObsIndex.ERROR]
         bad = np.abs(e0) >= self.config.p0_rad
-        X[mask, X_INFEASIBLE] = bad.astype(np.float64)
-        X[mask, X_HOLD1] = obs[mask, ObsIndex.LAST_ACTION_1]
-        X[mask, X_HOLD2] = obs[mask, ObsIndex.LAST_ACTION_2]
+        own_state[mask, X_INFEASIBLE] = bad.astype(np.float64)
+        own_state[mask, X_HOLD1] = obs[mask, ObsIndex.LAST_ACTION_1]
+        own_state[mask, X_HOLD2] = obs[mask, ObsIndex.LAST_ACTION_2]
         if bad.any() and not _WARNED[0]:  # once per process: the benchmark builds one per job
             _WARNED[0] = True
             idx = np.flatnonzero(mask)[bad]
@@ -230,13 +207,13 @@ class PPCClassic(AdaptiveBaseline):
     @property
     def infeasible_start(self) -> NDArray[np.bool_]:
         """Per entry: the episode started with ``|e(0)| ≥ p0`` (the law is not run)."""
-        return self._X[:, X_INFEASIBLE] != 0.0
+        return self._own_state[:, X_INFEASIBLE] != 0.0
 
     @property
     def status(self) -> NDArray[np.str_]:
         """Per entry: ``"infeasible-start"``, ``"bound-left"`` (ξ was clamped at least once) or ``"ok"``."""
-        out = np.full(self._X.shape[0], "ok", dtype="<U16")
-        out[self._CNT[:, 0] > 0] = "bound-left"
+        out = np.full(self._own_state.shape[0], "ok", dtype="<U16")
+        out[self._counters[:, 0] > 0] = "bound-left"
         out[self.infeasible_start] = "infeasible-start"
         return out
 
@@ -253,5 +230,5 @@ class PPCClassic(AdaptiveBaseline):
         return -p, p
 
     def _act(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
-        self._last_t = obs[:, ObsIndex.TIME] - self._X[:, X_T0]
+        self._last_t = obs[:, ObsIndex.TIME] - self._own_state[:, X_T0]
         return super()._act(obs)

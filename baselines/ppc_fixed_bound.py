@@ -54,12 +54,12 @@ from numpy.typing import NDArray
 
 from otter_gym.observation import ObsIndex
 from otter_gym.policies.adaptive_core import (
-    C_EXC_E,
     KC_DT,
     KC_EPS,
+    batch_loops,
+    clamp_counted_jit,
     read_observation_jit,
-    second_step_counted_jit,
-    write_outputs_jit,
+    second_step_and_outputs_jit,
 )
 from otter_gym.units import DEG
 
@@ -154,43 +154,25 @@ K_K1, K_C, K_PINF, K_T, K_AU, K_AL, K_RMAX = range(7)
 N_K = 7
 
 
-def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
+def _step_core(obs, own_state, adaptive, counters, diag, box, k, kc, out, i):
     V, al, q, thr_d, thr_dd, e, t = read_observation_jit(obs, i)
-    t -= X[i, X_T0]
+    t -= own_state[i, X_T0]
     eps = kc[KC_EPS]
     kappa, kappa_dot, r_s, r_s_dot = _rate_jit(t, k[K_T], k[K_PINF], k[K_RMAX])
     delta = k[K_AU] if e >= 0.0 else k[K_AL]
     # Remark-4 guard on ζ (only possible once κ > 0: ζ = 0 at κ = 0)
     s = kappa * e
     zeta = s / math.sqrt(1.0 + s * s)
-    lim = (1.0 - eps) * delta
-    if abs(zeta) > lim:
-        zeta = lim if zeta > 0.0 else -lim
-        e = zeta / math.sqrt(1.0 - zeta * zeta) / kappa
-        CNT[i, C_EXC_E] += 1
+    clamped = clamp_counted_jit(zeta, (1.0 - eps) * delta, counters, i)
+    if clamped != zeta:
+        e = clamped / math.sqrt(1.0 - clamped * clamped) / kappa
     z1, gamma1, alpha1, alpha1_dot = _virtual_jit(e, thr_d, thr_dd, q, kappa, kappa_dot, r_s, r_s_dot, delta,
                                                   k[K_K1])  # fmt: skip
-    z2, gamma3, v, u, uc = second_step_counted_jit(V, al, q, alpha1, alpha1_dot, k[K_C] * gamma1 * z1,
-                                                         A, box, kc, CNT, i)  # fmt: skip
-    write_outputs_jit(out, D, i, uc, kc, z1, z2, alpha1, alpha1_dot, u, v, gamma1, gamma3)
+    second_step_and_outputs_jit(V, al, q, z1, gamma1, alpha1, alpha1_dot, k[K_C] * gamma1 * z1, adaptive, box, kc,
+                                counters, diag, out, i)  # fmt: skip
 
 
-_step_jit = numba.njit(cache=True, inline="always")(_step_core)
-
-
-# the batch loops, at module level: numba's disk cache keys a closure by its captured values,
-# which do not pickle the same in two processes, so a factory's loops were recompiled (~8 s) in
-# every process; these are cached.  Entries are independent: serial and parallel agree exactly.
-@numba.njit(cache=True)
-def _kernel_serial(obs, X, A, CNT, D, box, k, kc, out):
-    for i in range(obs.shape[0]):
-        _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
-
-
-@numba.njit(cache=True, parallel=True)
-def _kernel_parallel(obs, X, A, CNT, D, box, k, kc, out):
-    for i in numba.prange(obs.shape[0]):
-        _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
+_kernel_serial, _kernel_parallel = batch_loops(_step_core, __name__)
 
 
 class PPCFixedBound(AdaptiveBaseline):
@@ -224,10 +206,10 @@ class PPCFixedBound(AdaptiveBaseline):
         return k
 
     def _reset_own(self, mask: NDArray[np.bool_], obs: NDArray[np.float64]) -> None:
-        self._X[mask, X_T0] = obs[mask, ObsIndex.TIME]
+        self._own_state[mask, X_T0] = obs[mask, ObsIndex.TIME]
 
     def _act(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
-        self._last_t = obs[:, ObsIndex.TIME] - self._X[:, X_T0]
+        self._last_t = obs[:, ObsIndex.TIME] - self._own_state[:, X_T0]
         return super()._act(obs)
 
     def bounds_at(self, t) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

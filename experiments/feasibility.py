@@ -237,7 +237,7 @@ def _margin(e, lower, upper):
 def _default_start(env0, dt: float) -> float:
     """The earlier of (first onset − 0.2 s) and (the oracle's first violation − 1 s), ≥ 0."""
     env = copy.deepcopy(env0)
-    steps = int(env._batch.I[0, K.I_MAX_STEPS])
+    steps = int(env._batch.int_state[0, K.I_MAX_STEPS])
     _, infos, _ = _fly_oracle(env, steps)
     candidates = [f.onset_s - FAULT_LEAD_S for f in env0.episode.faults]
     margin = _margin([i["error"] for i in infos], [i["bound_lower"] for i in infos], [i["bound_upper"] for i in infos])
@@ -280,8 +280,8 @@ class Plant:
         self.dmin, self.dmax, rate, tau = (float(v) for v in b.act)
         self.max_move = rate * b.dt
         self.lag = 1.0 - math.exp(-b.dt / tau) if tau > 0 else 1.0
-        self.p0 = b.F[0, K.S_POS1:K.S_POS2 + 1].copy()
-        kinds = b.FA[0, :, F_KIND]
+        self.p0 = b.state[0, K.S_POS1:K.S_POS2 + 1].copy()
+        kinds = b.fault_table[0, :, F_KIND]
         self.slots = np.flatnonzero((kinds == KIND_CODE["stuck"]) | (kinds == KIND_CODE["float"]))
         self.nz = 4 + len(self.slots)
         self._fd = None
@@ -294,22 +294,22 @@ class Plant:
         env = copy.deepcopy(self.env)
         b = env._batch
         n = len(positions)
-        rows = {"F": np.empty((n, K.N_STATE)), "FA": np.empty((n, *b.FA.shape[1:])),
+        rows = {"F": np.empty((n, K.N_STATE)), "FA": np.empty((n, *b.fault_table.shape[1:])),
                 "I": np.empty((n, K.N_INT), dtype=np.int64), "NB": np.empty((n, K.NOISE_CHANNELS), dtype=np.float32),
-                "CN": np.empty((n, b.CN.shape[1]))}  # fmt: skip
+                "CN": np.empty((n, b.coef_now.shape[1]))}  # fmt: skip
         reached, acts = np.empty((n, 2)), np.empty((n, 2))
         err, lo, up = np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)
         lost = False
         for k in range(n):
-            if b.I[0, K.I_NOISE_IDX] >= K.NOISE_CHUNK:
+            if b.int_state[0, K.I_NOISE_IDX] >= K.NOISE_CHUNK:
                 b.refill(0, env.np_random)  # what env.step would do first; then it does not
-            rows["F"][k], rows["FA"][k], rows["I"][k] = b.F[0], b.FA[0], b.I[0]
-            rows["NB"][k], rows["CN"][k] = b.NB[0, b.I[0, K.I_NOISE_IDX]], b.CN[0]
-            p = b.F[0, K.S_POS1:K.S_POS2 + 1]
+            rows["F"][k], rows["FA"][k], rows["I"][k] = b.state[0], b.fault_table[0], b.int_state[0]
+            rows["NB"][k], rows["CN"][k] = b.noise[0, b.int_state[0, K.I_NOISE_IDX]], b.coef_now[0]
+            p = b.state[0, K.S_POS1:K.S_POS2 + 1]
             c = np.clip(p + (positions[k] - p) / self.lag, self.dmin, self.dmax)
             acts[k] = self.to_action(c)
             _, _, term, _, info = env.step(acts[k])
-            reached[k] = b.F[0, K.S_POS1:K.S_POS2 + 1]
+            reached[k] = b.state[0, K.S_POS1:K.S_POS2 + 1]
             err[k], lo[k], up[k] = info["error"], info["bound_lower"], info["bound_upper"]
             if term:
                 lost = True
@@ -328,9 +328,9 @@ class Plant:
             n = 2 * self.steps * nc
             batch = self.env.config.make_batch(n)
             src = self.env._batch
-            batch.C[:] = src.C[0]
-            batch.R[:] = src.R[0]
-            batch.NB = np.zeros((n, 1, K.NOISE_CHANNELS), dtype=np.float32)  # one noise row per step
+            batch.config[:] = src.config[0]
+            batch.ref_params[:] = src.ref_params[0]
+            batch.noise = np.zeros((n, 1, K.NOISE_CHANNELS), dtype=np.float32)  # one noise row per step
             flags = np.zeros(n, dtype=np.bool_)
             bufs = (np.ones(n, dtype=np.bool_), np.zeros((n, 2)), np.zeros((n, K.N_OBS), dtype=np.float32),
                     np.zeros((n, K.N_INFO)), np.zeros(n), flags, flags.copy())  # fmt: skip
@@ -366,12 +366,13 @@ class Plant:
         # the servo already holds the new position and is commanded to it: it lands exactly there
         F[..., K.S_POS1:K.S_POS2 + 1] = pos
         n = F.shape[0] * nc * 2
-        batch.F[:], batch.FA[:], batch.I[:] = F.reshape(n, -1), FA.reshape(n, *FA.shape[3:]), I.reshape(n, -1)
-        batch.NB[:, 0], batch.CN[:] = NB.reshape(n, -1), CN.reshape(n, -1)
+        batch.state[:], batch.fault_table[:] = F.reshape(n, -1), FA.reshape(n, *FA.shape[3:])
+        batch.int_state[:] = I.reshape(n, -1)
+        batch.noise[:, 0], batch.coef_now[:] = NB.reshape(n, -1), CN.reshape(n, -1)
         active, action, obs, info, reward, term, trunc = bufs
         action[:] = self.to_action(pos.reshape(n, 2))
         batch.step(active, action, obs, info, reward, term, trunc)
-        post = np.concatenate([batch.F[:, K.S_V:K.S_Q + 1], batch.FA[:, self.slots, F_SURFACE]], axis=1)
+        post = np.concatenate([batch.state[:, K.S_V:K.S_Q + 1], batch.fault_table[:, self.slots, F_SURFACE]], axis=1)
         post = post.reshape(Kn, nc, 2, nz)
         J = (post[:, :, 1] - post[:, :, 0]) / width[None, :, None]  # (K, nc, nz): d z[k+1] / d col
         J = np.nan_to_num(J, nan=0.0, posinf=0.0, neginf=0.0)
@@ -520,7 +521,7 @@ def certify(
     env0 = gym.make(ENV_ID, scenario=scenario).unwrapped
     env0.reset(seed=seed, options=options)
     dt = env0.dt
-    total = int(env0._batch.I[0, K.I_MAX_STEPS])
+    total = int(env0._batch.int_state[0, K.I_MAX_STEPS])
     if start_s is None:
         start_s = _default_start(env0, dt)
     k0 = math.floor(start_s / dt + 1e-9)
@@ -541,7 +542,7 @@ def certify(
         got = replay.step(a)[4]
         if got["error"] != ref["error"] or not np.array_equal(got["state"], ref["state"]):
             raise RuntimeError("two copies of the env stepped with the same actions disagree; cannot certify")
-        oracle_positions.append(replay._batch.F[0, K.S_POS1:K.S_POS2 + 1].copy())
+        oracle_positions.append(replay._batch.state[0, K.S_POS1:K.S_POS2 + 1].copy())
     plant = Plant(start, steps)
     base = dict(scenario=scenario, seed=seed, start_s=k0 * dt, horizon_s=steps * dt)
 

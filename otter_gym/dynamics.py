@@ -57,6 +57,7 @@ __all__ = [
     "V_REF_MPS",
     "ActuatorParams",
     "Linearization",
+    "PlantKnowledge",
     "Trim",
     "TwinOtterParams",
     "control_design_terms",
@@ -225,6 +226,38 @@ class ActuatorParams:
         """Inverse of :meth:`to_deflection` (deflections beyond the travel map beyond ±1)."""
         d = np.asarray(deflection_rad, dtype=np.float64)
         return np.where(d >= 0.0, d / self.max_deflection_rad, -d / self.min_deflection_rad)
+
+
+@dataclass(frozen=True)
+class PlantKnowledge:
+    """What a controller's designer knows of the plant: the control step, the *nominal*
+    parameters and the actuator (never the drawn coefficient errors, faults or disturbances).
+
+    Both envs carry one (``env.unwrapped.plant_knowledge``, with ``dt``, ``params`` and
+    ``actuator`` as attributes of the env too); every policy builds from it.
+    """
+
+    dt: float
+    """Control step [s]."""
+    params: TwinOtterParams
+    """The nominal aircraft."""
+    actuator: ActuatorParams
+    """Travel, rate limit and lag of each elevator segment."""
+
+    @classmethod
+    def from_env(cls, env: object) -> PlantKnowledge:
+        """Read it from a (possibly wrapped, possibly vector) otter_gym env."""
+        base = getattr(env, "unwrapped", env)
+        known = getattr(base, "plant_knowledge", None)
+        if isinstance(known, cls):
+            return known
+        for name in ("dt", "params", "actuator"):
+            if not hasattr(base, name):
+                raise ValueError(
+                    f"{type(env).__name__} has no attribute {name!r}: build policies from an otter_gym env "
+                    "(gym.make('otter_gym/TwinOtterPitch-v0') or its vector env)"
+                )
+        return cls(float(base.dt), base.params, base.actuator)
 
 
 # -------------------------------------------------------------------------------------------

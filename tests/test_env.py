@@ -465,7 +465,7 @@ def test_reward_formula_and_bounds():
     for episode, noise in enumerate((0.3, 0.0)):
         env.reset(seed=4 + episode)
         duration = env.unwrapped.episode.duration_s
-        prev = env.unwrapped._batch.F[0, 6:8].copy()  # the trim action the episode starts from
+        prev = env.unwrapped._batch.state[0, 6:8].copy()  # the trim action the episode starts from
         for _ in range(3000):
             a = np.clip(TRIM_HOLD + rng.normal(0, noise, 2), -1, 1) if noise else np.ones(2)  # 2nd: nose down
             _, r, te, tr, info = env.step(a)
@@ -493,7 +493,7 @@ def test_tracking_reward_has_a_gradient_beyond_the_envelope_and_is_c1_at_its_edg
     rewards = []
     for m in (0.5, 0.999, 1.001, 2.0, 4.0):  # put the true θ at m envelope widths, hold the action
         env.reset(seed=0, options={"initial_error_deg": 0.0, "faults": []})
-        env.unwrapped._batch.F[0, K.S_THETA] += m * half
+        env.unwrapped._batch.state[0, K.S_THETA] += m * half
         rewards.append(env.step(np.full(2, TRIM_HOLD))[1])
     assert rewards[0] > rewards[1] > rewards[2] > rewards[3] > rewards[4] > 0  # decreasing, never flat
     assert rewards[1] - rewards[2] < 0.3  # no jump at the edge but the violation factor's

@@ -372,3 +372,24 @@ def test_the_adaptive_family_shares_one_core_config():
     for name in ("ppc-ftc", "ppc-classic", "ppc-fixed-bound", "abs-ftc"):
         pol = baselines.make(name, env)
         assert isinstance(pol, AdaptiveBackstepping) and isinstance(pol.config, AdaptiveCoreConfig)
+
+
+def test_each_laws_batch_loops_call_its_own_step_and_cache_beside_it():
+    """``batch_loops`` copies one loop per law: the copy must call that law's step (a shared copy
+    would run one law's code for all) and keep its disk cache beside the law's module, named by
+    it (two laws under one cache name would load each other's machine code)."""
+    import importlib
+    import os
+
+    names = set()
+    for module in ("otter_gym.policies.ppc_ftc", "baselines.abs_ftc", "baselines.ppc_classic",
+                   "baselines.ppc_fixed_bound"):  # fmt: skip
+        law = importlib.import_module(module)
+        loops = [v for k, v in vars(law).items() if k.endswith(("_serial", "_parallel")) and hasattr(v, "py_func")]
+        assert len(loops) == 2, module
+        for loop in loops:
+            assert loop.py_func.__globals__["_step"].py_func is law._step_core
+            assert loop.py_func.__module__ == module
+            assert os.path.samefile(loop._cache._cache_path, pathlib.Path(law.__file__).parent / "__pycache__")
+            names.add(loop._cache._impl._filename_base)
+    assert len(names) == 8

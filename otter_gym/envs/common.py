@@ -11,7 +11,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from ..disturbances import TURBULENCE_LEVELS, dryden_filter
-from ..dynamics import V_REF_MPS, ActuatorParams, TwinOtterParams
+from ..dynamics import V_REF_MPS, ActuatorParams, PlantKnowledge, TwinOtterParams
 from ..observation import MAX_TIME_S
 from ..scenarios import SUITES, EpisodeSpec, LossOfControlLimits, Scenario, apply_options, get_scenario
 from ..validation import check_real, check_real_array
@@ -132,10 +132,16 @@ class PlantConfig:
         batch.load_episode(i, ep, rng, dryden)
 
 
-class PlantInfo:
-    """What a controller may read from either env: dt, the nominal model, the actuator."""
+class PlantKnowledgeAttributes:
+    """Gives both envs what a controller may read (:class:`~otter_gym.dynamics.PlantKnowledge`):
+    ``plant_knowledge`` and, as attributes, its ``dt``, nominal ``params`` and ``actuator``."""
 
     config: PlantConfig
+
+    @property
+    def plant_knowledge(self) -> PlantKnowledge:
+        """dt, the nominal parameters and the actuator, as one frozen object."""
+        return PlantKnowledge(self.config.dt, self.config.params, self.config.actuator)
 
     @property
     def dt(self) -> float:

@@ -103,7 +103,7 @@ if tuple(int(getattr(ObsIndex, name)) for name in OBS_WRITE_ORDER) != tuple(rang
 
 
 @numba.njit(cache=True, inline="always")
-def _envelopes(C, FA, i, t):
+def _envelopes(config, fault_table, i, t):
     """Nominal and scored envelope of aircraft i at time t, and whether a fault began.
 
     Nominal (observed): the initial boundary, held for C_HOLD, then the fixed-time decay;
@@ -111,59 +111,60 @@ def _envelopes(C, FA, i, t):
     one and, for each fault with onset t_f ≤ t, the relaxation η_f held until t_f + hold
     and then decaying, so it returns to w within fault_settle_s of t_f whatever came before.
     """
-    w = C[i, C_WIDTH]
-    tau = max(t - C[i, C_HOLD], 0.0)
-    eta_up = closed_form_jit(C[i, C_ETA0_UP], tau, C[i, C_LAM_A], C[i, C_LAM_B])
-    eta_lo = closed_form_jit(C[i, C_ETA0_LO], tau, C[i, C_LAM_A], C[i, C_LAM_B])
+    w = config[i, C_WIDTH]
+    tau = max(t - config[i, C_HOLD], 0.0)
+    eta_up = closed_form_jit(config[i, C_ETA0_UP], tau, config[i, C_LAM_A], config[i, C_LAM_B])
+    eta_lo = closed_form_jit(config[i, C_ETA0_LO], tau, config[i, C_LAM_A], config[i, C_LAM_B])
     relax = 0.0
     event = 0.0
-    for k in range(FA.shape[1]):
-        if FA[i, k, F_KIND] == 0.0 or FA[i, k, F_ONSET] > t:
+    for k in range(fault_table.shape[1]):
+        if fault_table[i, k, F_KIND] == 0.0 or fault_table[i, k, F_ONSET] > t:
             continue
-        if FA[i, k, F_SEEN] == 0.0:
-            FA[i, k, F_SEEN] = 1.0
+        if fault_table[i, k, F_SEEN] == 0.0:
+            fault_table[i, k, F_SEEN] = 1.0
             event = 1.0
-        tau_f = max(t - FA[i, k, F_ONSET] - C[i, C_FAULT_HOLD], 0.0)
-        relax = max(relax, closed_form_jit(C[i, C_FAULT_ETA], tau_f, C[i, C_FAULT_LAM_A], C[i, C_FAULT_LAM_B]))
+        tau_f = max(t - fault_table[i, k, F_ONSET] - config[i, C_FAULT_HOLD], 0.0)
+        relax = max(relax, closed_form_jit(config[i, C_FAULT_ETA], tau_f, config[i, C_FAULT_LAM_A],
+                                           config[i, C_FAULT_LAM_B]))  # fmt: skip
     return -(w + eta_lo), w + eta_up, -(w + max(eta_lo, relax)), w + max(eta_up, relax), event
 
 
 @numba.njit(cache=True, inline="always")
-def _observe(F, C, R, FA, I, NB, i, obs, info, obs_low, obs_high):
+def _observe(state, config, ref_params, fault_table, int_state, noise, i, obs, info, obs_low, obs_high):
     """Write observation and info for aircraft i at its current time (noise: next buffer row)."""
-    t = F[i, S_TIME]
-    r, rd, rdd = reference_jit(t, R[i])
-    nom_lower, nom_upper, lower, upper, event = _envelopes(C, FA, i, t)
-    e = F[i, S_THETA] - r
-    mV = F[i, S_V]
-    ma = F[i, S_ALPHA]
-    mth = F[i, S_THETA]
-    mq = F[i, S_Q]
-    if I[i, I_USES_NOISE] != 0:
-        row = I[i, I_NOISE_IDX]
-        mV += C[i, C_NOISE + 0] * NB[i, row, 2]
-        ma += C[i, C_NOISE + 1] * NB[i, row, 3]
-        mth += C[i, C_NOISE + 2] * NB[i, row, 4]
-        mq += C[i, C_NOISE + 3] * NB[i, row, 5]
-        I[i, I_NOISE_IDX] = row + 1
+    t = state[i, S_TIME]
+    r, rd, rdd = reference_jit(t, ref_params[i])
+    nom_lower, nom_upper, lower, upper, event = _envelopes(config, fault_table, i, t)
+    e = state[i, S_THETA] - r
+    mV = state[i, S_V]
+    ma = state[i, S_ALPHA]
+    mth = state[i, S_THETA]
+    mq = state[i, S_Q]
+    if int_state[i, I_USES_NOISE] != 0:
+        row = int_state[i, I_NOISE_IDX]
+        mV += config[i, C_NOISE + 0] * noise[i, row, 2]
+        ma += config[i, C_NOISE + 1] * noise[i, row, 3]
+        mth += config[i, C_NOISE + 2] * noise[i, row, 4]
+        mq += config[i, C_NOISE + 3] * noise[i, row, 5]
+        int_state[i, I_NOISE_IDX] = row + 1
     # in the order of OBS_WRITE_ORDER (checked against ObsIndex at import)
-    vals = (mV, ma, mth, mq, r, rd, rdd, mth - r, nom_lower, nom_upper, t, F[i, S_PREV1], F[i, S_PREV2])
+    vals = (mV, ma, mth, mq, r, rd, rdd, mth - r, nom_lower, nom_upper, t, state[i, S_PREV1], state[i, S_PREV2])
     for j in range(len(vals)):
         v = vals[j]
         lo = obs_low[j]
         hi = obs_high[j]
         obs[i, j] = lo if v < lo else (hi if v > hi else v)
-    info[i, O_V] = F[i, S_V]
-    info[i, O_ALPHA] = F[i, S_ALPHA]
-    info[i, O_THETA] = F[i, S_THETA]
-    info[i, O_Q] = F[i, S_Q]
+    info[i, O_V] = state[i, S_V]
+    info[i, O_ALPHA] = state[i, S_ALPHA]
+    info[i, O_THETA] = state[i, S_THETA]
+    info[i, O_Q] = state[i, S_Q]
     info[i, O_TIME] = t
     info[i, O_REF] = r
     info[i, O_ERROR] = e
     info[i, O_LOWER] = lower
     info[i, O_UPPER] = upper
     info[i, O_COST] = 1.0 if (e >= upper or e <= lower) else 0.0
-    info[i, O_LOSS] = I[i, I_LOSS]
+    info[i, O_LOSS] = int_state[i, I_LOSS]
     info[i, O_FAULT_EVENT] = event
     return e, lower, upper
 
@@ -171,9 +172,10 @@ def _observe(F, C, R, FA, I, NB, i, obs, info, obs_low, obs_high):
 def _make_step_kernel(parallel: bool):
     loop = prange if parallel else range
 
-    def step_kernel(active, action, F, C, CN, R, FA, I, NB, phys, d, act, dt, substeps, limits,
-                    weights, obs_low, obs_high, obs, info, reward, terminated, truncated):  # fmt: skip
-        n = F.shape[0]
+    def step_kernel(active, action, state, config, coef_now, ref_params, fault_table, int_state, noise, phys, d,
+                    act, dt, substeps, limits, weights, obs_low, obs_high, obs, info, reward, terminated,
+                    truncated):  # fmt: skip
+        n = state.shape[0]
         h = dt / substeps
         dmin, dmax, rate, tau = act[0], act[1], act[2], act[3]
         lag = 1.0 - math.exp(-h / tau) if tau > 0.0 else 1.0
@@ -185,31 +187,32 @@ def _make_step_kernel(parallel: bool):
             a2 = min(max(action[i, 1], -1.0), 1.0)
             c1 = a1 * dmax if a1 >= 0.0 else -a1 * dmin
             c2 = a2 * dmax if a2 >= 0.0 else -a2 * dmin
-            V = F[i, S_V]
-            al = F[i, S_ALPHA]
-            th = F[i, S_THETA]
-            q = F[i, S_Q]
-            p1 = F[i, S_POS1]
-            p2 = F[i, S_POS2]
-            t0 = F[i, S_TIME]
+            V = state[i, S_V]
+            al = state[i, S_ALPHA]
+            th = state[i, S_THETA]
+            q = state[i, S_Q]
+            p1 = state[i, S_POS1]
+            p2 = state[i, S_POS2]
+            t0 = state[i, S_TIME]
             # Dryden gust, held over the control step
             wg = 0.0
-            if I[i, I_USES_NOISE] != 0:
-                row = I[i, I_NOISE_IDX]
-                if C[i, C_TURB] != 0.0:
-                    s1 = F[i, S_GUST1]
-                    s2 = F[i, S_GUST2]
-                    x1 = NB[i, row, 0]
-                    x2 = NB[i, row, 1]
-                    n1 = C[i, C_AD + 0] * s1 + C[i, C_AD + 1] * s2 + C[i, C_LD + 0] * x1 + C[i, C_LD + 1] * x2
-                    n2 = C[i, C_AD + 2] * s1 + C[i, C_AD + 3] * s2 + C[i, C_LD + 2] * x1 + C[i, C_LD + 3] * x2
-                    F[i, S_GUST1] = n1
-                    F[i, S_GUST2] = n2
-                    wg = C[i, C_CW + 0] * n1 + C[i, C_CW + 1] * n2
+            if int_state[i, I_USES_NOISE] != 0:
+                row = int_state[i, I_NOISE_IDX]
+                if config[i, C_TURB] != 0.0:
+                    s1 = state[i, S_GUST1]
+                    s2 = state[i, S_GUST2]
+                    x1 = noise[i, row, 0]
+                    x2 = noise[i, row, 1]
+                    cfg = config[i]
+                    n1 = cfg[C_AD + 0] * s1 + cfg[C_AD + 1] * s2 + cfg[C_LD + 0] * x1 + cfg[C_LD + 1] * x2
+                    n2 = cfg[C_AD + 2] * s1 + cfg[C_AD + 3] * s2 + cfg[C_LD + 2] * x1 + cfg[C_LD + 3] * x2
+                    state[i, S_GUST1] = n1
+                    state[i, S_GUST2] = n2
+                    wg = config[i, C_CW + 0] * n1 + config[i, C_CW + 1] * n2
             u1 = 0.0
             u2 = 0.0
-            coef = CN[i]
-            sev = C[i, C_ICE_SEV]
+            coef = coef_now[i]
+            sev = config[i, C_ICE_SEV]
             for s in range(substeps):
                 t = t0 + s * h
                 # servo: exact first-order lag over h, then rate and travel limits
@@ -221,21 +224,21 @@ def _make_step_kernel(parallel: bool):
                 # otherwise decay into subnormal numbers (slow arithmetic, odd-looking infos)
                 p1 = c1 if abs(c1 - p1 - m1) < 1e-12 else max(dmin, min(dmax, p1 + m1))
                 p2 = c2 if abs(c2 - p2 - m2) < 1e-12 else max(dmin, min(dmax, p2 + m2))
-                u1 = apply_faults_jit(t, p1, 0.0, FA[i], max_move, True)
-                u2 = apply_faults_jit(t, p2, 1.0, FA[i], max_move, True)
+                u1 = apply_faults_jit(t, p1, 0.0, fault_table[i], max_move, True)
+                u2 = apply_faults_jit(t, p2, 1.0, fault_table[i], max_move, True)
                 if sev != 0.0:
-                    f = 1.0 - sev * min(t / C[i, C_ICE_RAMP], 1.0)
+                    f = 1.0 - sev * min(t / config[i, C_ICE_RAMP], 1.0)
                     for k in _ICING_IDX:
-                        coef[k] = C[i, C_COEF0 + k] * f
+                        coef[k] = config[i, C_COEF0 + k] * f
                 V, al, th, q = rk4_jit(V, al, th, q, d[0] * u1 + d[1] * u2, wg / V, phys, coef, h)
             # loss of control on the true state; never hand back a non-finite state
             code = 0
             if not (math.isfinite(V) and math.isfinite(al) and math.isfinite(th) and math.isfinite(q)):
                 code = 6
-                V = F[i, S_V]
-                al = F[i, S_ALPHA]
-                th = F[i, S_THETA]
-                q = F[i, S_Q]
+                V = state[i, S_V]
+                al = state[i, S_ALPHA]
+                th = state[i, S_THETA]
+                q = state[i, S_Q]
             elif V < limits[0]:
                 code = 1
             elif V > limits[1]:
@@ -246,20 +249,21 @@ def _make_step_kernel(parallel: bool):
                 code = 4
             elif abs(th) > limits[4]:
                 code = 5
-            F[i, S_V] = V
-            F[i, S_ALPHA] = al
-            F[i, S_THETA] = th
-            F[i, S_Q] = q
-            F[i, S_POS1] = p1
-            F[i, S_POS2] = p2
-            prev1 = F[i, S_PREV1]
-            prev2 = F[i, S_PREV2]
-            F[i, S_PREV1] = a1
-            F[i, S_PREV2] = a2
-            I[i, I_STEP] += 1
-            F[i, S_TIME] = I[i, I_STEP] * dt  # exact multiples of dt, no accumulated round-off
-            I[i, I_LOSS] = code
-            e, lower, upper = _observe(F, C, R, FA, I, NB, i, obs, info, obs_low, obs_high)
+            state[i, S_V] = V
+            state[i, S_ALPHA] = al
+            state[i, S_THETA] = th
+            state[i, S_Q] = q
+            state[i, S_POS1] = p1
+            state[i, S_POS2] = p2
+            prev1 = state[i, S_PREV1]
+            prev2 = state[i, S_PREV2]
+            state[i, S_PREV1] = a1
+            state[i, S_PREV2] = a2
+            int_state[i, I_STEP] += 1
+            state[i, S_TIME] = int_state[i, I_STEP] * dt  # exact multiples of dt, no accumulated round-off
+            int_state[i, I_LOSS] = code
+            e, lower, upper = _observe(state, config, ref_params, fault_table, int_state, noise, i, obs, info, obs_low,
+                                       obs_high)  # fmt: skip
             info[i, O_ELEV1] = u1
             info[i, O_ELEV2] = u2
             # reward (see the env docstring): tracking in (0, 1] with a gradient at every error
@@ -270,10 +274,10 @@ def _make_step_kernel(parallel: bool):
             outside = info[i, O_COST]
             chatter = ((a1 - prev1) * (a1 - prev1) + (a2 - prev2) * (a2 - prev2)) * 0.125
             track = 1.0 - 0.5 * margin if margin <= 1.0 else 0.5 * math.exp(1.0 - margin)
-            forfeited = float(I[i, I_MAX_STEPS] - I[i, I_STEP] + 1) if code != 0 else 0.0
+            forfeited = float(int_state[i, I_MAX_STEPS] - int_state[i, I_STEP] + 1) if code != 0 else 0.0
             reward[i] = track * (1.0 - weights[0] * outside) - weights[1] * chatter - weights[2] * forfeited
             terminated[i] = code != 0
-            truncated[i] = code == 0 and I[i, I_STEP] >= I[i, I_MAX_STEPS]
+            truncated[i] = code == 0 and int_state[i, I_STEP] >= int_state[i, I_MAX_STEPS]
 
     return step_kernel
 
@@ -300,23 +304,23 @@ _PARALLEL_LOCK = threading.Lock()
 
 
 @numba.njit(cache=True)
-def _observe_kernel(mask, F, C, R, FA, I, NB, obs_low, obs_high, obs, info):
-    for i in range(F.shape[0]):
+def _observe_kernel(mask, state, config, ref_params, fault_table, int_state, noise, obs_low, obs_high, obs, info):
+    for i in range(state.shape[0]):
         if mask[i]:
-            _observe(F, C, R, FA, I, NB, i, obs, info, obs_low, obs_high)
+            _observe(state, config, ref_params, fault_table, int_state, noise, i, obs, info, obs_low, obs_high)
             # applied deflections after the faults active at this time (docs/API.md: info["elevator"])
-            t = F[i, S_TIME]
-            info[i, O_ELEV1] = apply_faults_jit(t, F[i, S_POS1], 0.0, FA[i], 0.0, False)
-            info[i, O_ELEV2] = apply_faults_jit(t, F[i, S_POS2], 1.0, FA[i], 0.0, False)
+            t = state[i, S_TIME]
+            info[i, O_ELEV1] = apply_faults_jit(t, state[i, S_POS1], 0.0, fault_table[i], 0.0, False)
+            info[i, O_ELEV2] = apply_faults_jit(t, state[i, S_POS2], 1.0, fault_table[i], 0.0, False)
 
 
 @numba.njit(cache=True)
-def _fault_maps_kernel(F, FA, max_move, gain, offset):
+def _fault_maps_kernel(state, fault_table, max_move, gain, offset):
     """Per aircraft and segment, the next applied deflection as ``gain·p + offset``."""
-    for i in range(F.shape[0]):
-        t = F[i, S_TIME]
+    for i in range(state.shape[0]):
+        t = state[i, S_TIME]
         for j in range(2):
-            gain[i, j], offset[i, j] = segment_fault_map_jit(t, float(j), FA[i], max_move)
+            gain[i, j], offset[i, j] = segment_fault_map_jit(t, float(j), fault_table[i], max_move)
 
 
 class PlantBatch:
@@ -343,13 +347,13 @@ class PlantBatch:
         self.actuator = actuator
         self.dt = float(dt)
         self.substeps = int(substeps)
-        self.F = np.zeros((n, N_STATE))
-        self.C = np.zeros((n, N_CONFIG))
-        self.CN = np.zeros((n, len(COEFFICIENT_NAMES)))
-        self.R = np.zeros((n, REFERENCE_ROW))
-        self.FA = np.zeros((n, max_faults, FAULT_ROW))
-        self.I = np.zeros((n, N_INT), dtype=np.int64)
-        self.NB = np.zeros((n, NOISE_CHUNK, NOISE_CHANNELS), dtype=np.float32)
+        self.state = np.zeros((n, N_STATE))
+        self.config = np.zeros((n, N_CONFIG))
+        self.coef_now = np.zeros((n, len(COEFFICIENT_NAMES)))
+        self.ref_params = np.zeros((n, REFERENCE_ROW))
+        self.fault_table = np.zeros((n, max_faults, FAULT_ROW))
+        self.int_state = np.zeros((n, N_INT), dtype=np.int64)
+        self.noise = np.zeros((n, NOISE_CHUNK, NOISE_CHANNELS), dtype=np.float32)
         self.phys = params.physical_array()
         self.d = np.array(params.d, dtype=np.float64)
         self.act = np.array([actuator.min_deflection_rad, actuator.max_deflection_rad,
@@ -363,65 +367,69 @@ class PlantBatch:
     # -- episode set-up (python, per aircraft) -------------------------------------------------
     def load_episode(self, i: int, ep, rng: np.random.Generator, dryden) -> None:
         """Write episode ``ep`` (an :class:`~otter_gym.scenarios.EpisodeSpec`) into row ``i``."""
-        F, C = self.F[i], self.C[i]
-        F[:] = 0.0
-        F[S_V:S_Q + 1] = ep.initial_state
-        F[S_POS1] = F[S_POS2] = ep.trim_deflection_rad
-        F[S_PREV1:S_PREV2 + 1] = np.clip(self.actuator.to_action(ep.trim_deflection_rad), -1.0, 1.0)
+        state, config = self.state[i], self.config[i]
+        state[:] = 0.0
+        state[S_V:S_Q + 1] = ep.initial_state
+        state[S_POS1] = state[S_POS2] = ep.trim_deflection_rad
+        state[S_PREV1:S_PREV2 + 1] = np.clip(self.actuator.to_action(ep.trim_deflection_rad), -1.0, 1.0)
         env = ep.envelope
         w = env.final_half_width_deg * DEG
         e0 = ep.initial_error_rad
         side = max(abs(e0) / env.initial_fraction, w)
         other = max(env.initial_other_side_deg * DEG, w)
         knee = env.knee_deg * DEG
-        C[:] = 0.0
-        C[C_WIDTH] = w
-        C[C_ETA0_UP] = (side if e0 >= 0 else other) - w
-        C[C_ETA0_LO] = (other if e0 >= 0 else side) - w
+        config[:] = 0.0
+        config[C_WIDTH] = w
+        config[C_ETA0_UP] = (side if e0 >= 0 else other) - w
+        config[C_ETA0_LO] = (other if e0 >= 0 else side) - w
         # each boundary holds for its hold time, then converges within its settle time − hold
-        C[C_HOLD] = env.initial_hold_s
-        C[C_LAM_A], C[C_LAM_B] = envelope_rates(env.settle_s - env.initial_hold_s, knee)
-        C[C_FAULT_ETA] = max(env.fault_half_width_deg * DEG - w, 0.0)
-        C[C_FAULT_HOLD] = env.fault_hold_s
-        C[C_FAULT_LAM_A], C[C_FAULT_LAM_B] = envelope_rates(env.fault_settle_s - env.fault_hold_s, knee)
-        C[C_ICE_SEV] = ep.icing.severity
-        C[C_ICE_RAMP] = ep.icing.ramp_s
+        config[C_HOLD] = env.initial_hold_s
+        config[C_LAM_A], config[C_LAM_B] = envelope_rates(env.settle_s - env.initial_hold_s, knee)
+        config[C_FAULT_ETA] = max(env.fault_half_width_deg * DEG - w, 0.0)
+        config[C_FAULT_HOLD] = env.fault_hold_s
+        config[C_FAULT_LAM_A], config[C_FAULT_LAM_B] = envelope_rates(env.fault_settle_s - env.fault_hold_s, knee)
+        config[C_ICE_SEV] = ep.icing.severity
+        config[C_ICE_RAMP] = ep.icing.ramp_s
         if ep.sensor_noise:
-            C[C_NOISE:C_NOISE + 4] = SENSOR_NOISE_STD
+            config[C_NOISE:C_NOISE + 4] = SENSOR_NOISE_STD
         coef0 = self._coef_nominal * np.asarray(ep.parameter_scale)
-        C[C_COEF0:C_COEF0 + coef0.size] = coef0
-        self.CN[i] = coef0
-        self.R[i] = ep.reference.pack(ep.theta_trim_rad)
-        self.FA[i] = pack_faults(ep.faults, self.FA.shape[1])
-        self.I[i] = 0
-        self.I[i, I_MAX_STEPS] = round(ep.duration_s / self.dt)
+        config[C_COEF0:C_COEF0 + coef0.size] = coef0
+        self.coef_now[i] = coef0
+        self.ref_params[i] = ep.reference.pack(ep.theta_trim_rad)
+        self.fault_table[i] = pack_faults(ep.faults, self.fault_table.shape[1])
+        self.int_state[i] = 0
+        self.int_state[i, I_MAX_STEPS] = round(ep.duration_s / self.dt)
         turbulent = dryden is not None
         uses_noise = turbulent or ep.sensor_noise
-        self.I[i, I_USES_NOISE] = int(uses_noise)
+        self.int_state[i, I_USES_NOISE] = int(uses_noise)
         if turbulent:
-            C[C_TURB] = 1.0
-            C[C_AD:C_AD + 4] = dryden.Ad.ravel()
-            C[C_LD:C_LD + 4] = dryden.Ld.ravel()
-            C[C_CW:C_CW + 2] = dryden.C
-            F[S_GUST1:S_GUST2 + 1] = np.linalg.cholesky(dryden.P0) @ rng.standard_normal(2)
+            config[C_TURB] = 1.0
+            config[C_AD:C_AD + 4] = dryden.Ad.ravel()
+            config[C_LD:C_LD + 4] = dryden.Ld.ravel()
+            config[C_CW:C_CW + 2] = dryden.C
+            state[S_GUST1:S_GUST2 + 1] = np.linalg.cholesky(dryden.P0) @ rng.standard_normal(2)
         if uses_noise:
             self.refill(i, rng)
 
     def refill(self, i: int, rng: np.random.Generator) -> None:
         """Draw the next chunk of standard normals for aircraft ``i`` from its generator."""
-        rng.standard_normal(dtype=np.float32, out=self.NB[i])
-        self.I[i, I_NOISE_IDX] = 0
+        rng.standard_normal(dtype=np.float32, out=self.noise[i])
+        self.int_state[i, I_NOISE_IDX] = 0
 
     def needs_refill(self) -> np.ndarray:
         """Indices of aircraft whose noise buffer is used up (checked before every step)."""
-        return np.flatnonzero(self.I[:, I_NOISE_IDX] >= NOISE_CHUNK)
+        return np.flatnonzero(self.int_state[:, I_NOISE_IDX] >= NOISE_CHUNK)
+
+    @property
+    def _arrays(self) -> tuple[np.ndarray, ...]:
+        """The per-aircraft arrays, in the kernels' argument order."""
+        return (self.state, self.config, self.coef_now, self.ref_params, self.fault_table, self.int_state, self.noise)
 
     # -- the transition ----------------------------------------------------------------------
     def step(self, active, action, obs, info, reward, terminated, truncated) -> None:
         """Advance the ``active`` aircraft by one control step with normalised ``action``."""
-        args = (active, action, self.F, self.C, self.CN, self.R, self.FA, self.I, self.NB, self.phys, self.d,
-                self.act, self.dt, self.substeps, self.limits, self.weights, OBS_LOW, OBS_HIGH, obs, info, reward,
-                terminated, truncated)  # fmt: skip
+        args = (active, action, *self._arrays, self.phys, self.d, self.act, self.dt, self.substeps, self.limits,
+                self.weights, OBS_LOW, OBS_HIGH, obs, info, reward, terminated, truncated)  # fmt: skip
         if self._step is _step_parallel:
             with _PARALLEL_LOCK:
                 self._step(*args)
@@ -435,9 +443,9 @@ class PlantBatch:
 
         if self._step is _step_parallel:
             return lambda: self.step(active, action, obs, info, reward, terminated, truncated)
-        return functools.partial(self._step, active, action, self.F, self.C, self.CN, self.R, self.FA, self.I,
-                                 self.NB, self.phys, self.d, self.act, self.dt, self.substeps, self.limits,
-                                 self.weights, OBS_LOW, OBS_HIGH, obs, info, reward, terminated, truncated)  # fmt: skip
+        return functools.partial(self._step, active, action, *self._arrays, self.phys, self.d, self.act, self.dt,
+                                 self.substeps, self.limits, self.weights, OBS_LOW, OBS_HIGH, obs, info, reward,
+                                 terminated, truncated)  # fmt: skip
 
     def privileged(self, info) -> dict[str, np.ndarray]:
         """The true plant behind the observation (for the privileged oracle only; see
@@ -447,23 +455,24 @@ class PlantBatch:
         gain = np.empty((n, 2))
         offset = np.empty((n, 2))
         # one control step of rate-limited motion (the kernel moves per substep; same total)
-        _fault_maps_kernel(self.F, self.FA, self.act[2] * self.dt, gain, offset)
-        gust_state = self.F[:, S_GUST1:S_GUST2 + 1]
-        ad = self.C[:, C_AD:C_AD + 4].reshape(n, 2, 2)
+        _fault_maps_kernel(self.state, self.fault_table, self.act[2] * self.dt, gain, offset)
+        gust_state = self.state[:, S_GUST1:S_GUST2 + 1]
+        ad = self.config[:, C_AD:C_AD + 4].reshape(n, 2, 2)
         expected_state = np.einsum("nij,nj->ni", ad, gust_state)
-        gust = np.where(self.C[:, C_TURB] != 0.0, np.einsum("ni,ni->n", self.C[:, C_CW:C_CW + 2], expected_state),
-                        0.0)  # fmt: skip
+        gust = np.where(self.config[:, C_TURB] != 0.0,
+                        np.einsum("ni,ni->n", self.config[:, C_CW:C_CW + 2], expected_state), 0.0)  # fmt: skip
         return {
-            "time": self.F[:, S_TIME].copy(),
-            "state": self.F[:, S_V:S_Q + 1].copy(),
-            "actuator_position": self.F[:, S_POS1:S_POS2 + 1].copy(),
+            "time": self.state[:, S_TIME].copy(),
+            "state": self.state[:, S_V:S_Q + 1].copy(),
+            "actuator_position": self.state[:, S_POS1:S_POS2 + 1].copy(),
             "applied_deflection": info[:, O_ELEV1:O_ELEV2 + 1].copy(),
             "effectiveness_next": gain,
             "offset_next": offset,
-            "coefficients": self.CN.copy(),
+            "coefficients": self.coef_now.copy(),
             "expected_gust_mps": gust,
         }
 
     def observe(self, mask, obs, info) -> None:
         """Observation and info of the masked aircraft at their current time (after a reset)."""
-        _observe_kernel(mask, self.F, self.C, self.R, self.FA, self.I, self.NB, OBS_LOW, OBS_HIGH, obs, info)
+        state, config, _, ref_params, fault_table, int_state, noise = self._arrays
+        _observe_kernel(mask, state, config, ref_params, fault_table, int_state, noise, OBS_LOW, OBS_HIGH, obs, info)

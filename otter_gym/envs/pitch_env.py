@@ -12,10 +12,10 @@ from numpy.typing import ArrayLike, NDArray
 from ..scenarios import EpisodeSpec, LossOfControlLimits, Scenario
 from ..validation import check_real_array
 from . import kernel as K
-from .common import DEFAULT_REWARD_WEIGHTS, PlantConfig, PlantInfo, active_faults, loss_reason
+from .common import DEFAULT_REWARD_WEIGHTS, PlantConfig, PlantKnowledgeAttributes, active_faults, loss_reason
 
 
-class TwinOtterPitchEnv(PlantInfo, gym.Env[NDArray[np.float32], NDArray[np.float32]]):
+class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     r"""Pitch-attitude tracking for a Twin Otter with randomized elevator faults.
 
     ## Description
@@ -217,7 +217,7 @@ class TwinOtterPitchEnv(PlantInfo, gym.Env[NDArray[np.float32], NDArray[np.float
             raise RuntimeError("the episode has ended (terminated or truncated); call reset() before step()")
         a = check_real_array("action (one command per elevator segment)", action, shape=(2,))
         self._action[0] = a  # the kernel clips to [-1, 1]
-        if self._batch.I[0, K.I_NOISE_IDX] >= K.NOISE_CHUNK:
+        if self._batch.int_state[0, K.I_NOISE_IDX] >= K.NOISE_CHUNK:
             self._batch.refill(0, self.np_random)
         self._step()
         self._ended = bool(self._term[0] or self._trunc[0])

@@ -20,7 +20,7 @@ from ..scenarios import EpisodeSpec, LossOfControlLimits, Scenario
 from ..units import DEG
 from ..validation import check_real, check_real_array
 from . import kernel as K
-from .common import DEFAULT_REWARD_WEIGHTS, PlantConfig, PlantInfo, active_faults
+from .common import DEFAULT_REWARD_WEIGHTS, PlantConfig, PlantKnowledgeAttributes, active_faults
 from .kernel import LOSS_REASONS
 
 __all__ = ["FAULT_COLUMNS", "LOSS_REASONS", "TwinOtterPitchVectorEnv"]
@@ -43,7 +43,7 @@ _INFO_SCALARS = {
 }
 
 
-class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv[NDArray[np.float32], NDArray[np.float32], Any]):
+class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.float32], NDArray[np.float32], Any]):
     """N Twin Otters advanced by one compiled call per step (numba, parallel over cores).
 
     Each sub-environment ``i`` has its own generator, seeded ``seed + i`` by
@@ -143,12 +143,12 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv[NDArray[np.float32], NDArray[
             self._rngs.append(rng)
             self._seeds.append(int(s))
         self.episodes: list[EpisodeSpec | None] = [None] * n
-        self._slots = self._batch.FA.shape[1]
+        self._slots = self._batch.fault_table.shape[1]
         self._faults = np.zeros((n, self._slots, len(FAULT_COLUMNS)))  # active faults, packed
         self._n_faults = np.zeros(n, dtype=np.int64)
         self._autoreset = np.zeros(n, dtype=np.bool_)
         self._started = False
-        self._true = np.ones(n, dtype=np.bool_)
+        self._all_rows = np.ones(n, dtype=np.bool_)
         self._last_obs = np.zeros((n, K.N_OBS), dtype=np.float32)
         self._last_info = np.zeros((n, K.N_INFO))
 
@@ -262,7 +262,7 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv[NDArray[np.float32], NDArray[
         for i in batch.needs_refill():
             if not resetting[i]:  # a resetting row draws its fresh buffer with its new episode
                 batch.refill(int(i), self._rngs[i])
-        active = ~resetting if any_reset else self._true
+        active = ~resetting if any_reset else self._all_rows
         obs = np.empty((n, K.N_OBS), dtype=np.float32)
         info = np.empty((n, K.N_INFO))
         reward = np.zeros(n)
@@ -287,14 +287,14 @@ class TwinOtterPitchVectorEnv(PlantInfo, VectorEnv[NDArray[np.float32], NDArray[
             final_info = self._make_info(info.copy(), done)
             episodes = self._reset_envs(idx, None)
             batch.observe(done, obs, info)
-            infos = self._make_info(info, self._true)
+            infos = self._make_info(info, self._all_rows)
             infos["final_obs"], infos["_final_obs"] = final_obs, done
             infos["final_info"], infos["_final_info"] = final_info, done
             self._add_episodes(infos, idx, episodes)
             self._last_obs, self._last_info = obs, info  # fresh arrays every step: no copy needed
             self._record0(info, restarted=bool(done[0]))
             return obs, reward, term, trunc, infos
-        infos = self._make_info(info, self._true)
+        infos = self._make_info(info, self._all_rows)
         self._record0(info, restarted=bool(resetting[0]))
         if any_reset:
             self._add_episodes(infos, idx, episodes)

@@ -28,8 +28,8 @@ The adaptive state lives in its own array ``A`` (columns :data:`A_TH` … :data:
 packed parameters in ``kc`` (:func:`pack_core`, by name), so each controller keeps its own
 state ``X`` and parameters ``k`` for its first step.  The tuning of this shared part is
 :class:`AdaptiveCoreConfig`; :class:`~otter_gym.policies.PPCFTCConfig` and the baselines'
-configs extend it.  The family also shares the counter layout (:data:`C_EXC_E`,
-:data:`C_EXC_Z2`, :data:`C_SAT`), the observation reading (:func:`read_observation`) and the
+configs extend it.  The family also shares the counter layout (:data:`CNT_EXC_E`,
+:data:`CNT_EXC_Z2`, :data:`CNT_SAT`), the observation reading (:func:`read_observation`) and the
 output tail (``write_outputs_jit``).
 """
 
@@ -37,6 +37,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
+import types
 from dataclasses import dataclass
 
 import numba
@@ -56,9 +58,12 @@ __all__ = [
     "N_A",
     "AdaptiveBackstepping",
     "AdaptiveCoreConfig",
+    "batch_loops",
+    "clamp_counted_jit",
     "pack_core",
     "projection_box",
     "second_step",
+    "second_step_and_outputs_jit",
     "second_step_jit",
     "to_action",
     "to_action_jit",
@@ -276,8 +281,8 @@ def read_observation(obs, i):
             obs[i, O_ERROR], obs[i, O_TIME])  # fmt: skip
 
 
-def second_step(V, al, q, alpha1, alpha1_dot, cross, A, box, kc, i):
-    """Steps 1–5 of the module docstring for aircraft ``i``; updates ``A[i]`` in place.
+def second_step(V, al, q, alpha1, alpha1_dot, cross, adaptive, box, kc, i):
+    """Steps 1–5 of the module docstring for aircraft ``i``; updates ``adaptive[i]`` in place.
 
     ``cross`` is ``c·γ1·z1`` of the first step.  Returns
     ``(z2, γ3, v, u, u_clipped, saturated, z2_clamped)``: ``z2`` after the Remark-4 clamp,
@@ -295,43 +300,43 @@ def second_step(V, al, q, alpha1, alpha1_dot, cross, A, box, kc, i):
     f1 = v2 * al * al
     f2 = v2
     f3 = v2 * q
-    th0 = A[i, A_TH + 0]
-    th1 = A[i, A_TH + 1]
-    th2 = A[i, A_TH + 2]
-    th3 = A[i, A_TH + 3]
+    th0 = adaptive[i, A_TH + 0]
+    th1 = adaptive[i, A_TH + 1]
+    th2 = adaptive[i, A_TH + 2]
+    th3 = adaptive[i, A_TH + 3]
     v = -(f0 * th0 + f1 * th1 + f2 * th2 + f3 * th3) + alpha1_dot - kc[KC_K2] * z2
     v -= cross / gamma3
     bv2 = kc[KC_B] * v2
-    w0 = A[i, A_W0]
-    w1 = A[i, A_W1]
+    w0 = adaptive[i, A_W0]
+    w1 = adaptive[i, A_W1]
     u = w0 * v / bv2 + w1
     sat, uc = clip_command_jit(u, kc)
     # 4. the known actuator model (lag, rate limit, travel; no faults): can the surface follow?
-    pos = actuator_model_jit(A[i, A_POS], uc, kc)
-    A[i, A_POS] = pos
+    pos = actuator_model_jit(adaptive[i, A_POS], uc, kc)
+    adaptive[i, A_POS] = pos
     lagging = abs(uc - pos) > kc[KC_TOL]
     # 5. adaptation with projection, frozen while saturated or not followed (anti-windup)
     if not ((sat or lagging) and kc[KC_FREEZE] != 0.0):
         s3 = gamma3 * z2 * dt
-        A[i, A_TH + 0] = min(max(th0 + kc[KC_G0] * f0 * s3, box[0, 0]), box[1, 0])
-        A[i, A_TH + 1] = min(max(th1 + kc[KC_G1] * f1 * s3, box[0, 1]), box[1, 1])
-        A[i, A_TH + 2] = min(max(th2 + kc[KC_G2] * f2 * s3, box[0, 2]), box[1, 2])
-        A[i, A_TH + 3] = min(max(th3 + kc[KC_G3] * f3 * s3, box[0, 3]), box[1, 3])
+        adaptive[i, A_TH + 0] = min(max(th0 + kc[KC_G0] * f0 * s3, box[0, 0]), box[1, 0])
+        adaptive[i, A_TH + 1] = min(max(th1 + kc[KC_G1] * f1 * s3, box[0, 1]), box[1, 1])
+        adaptive[i, A_TH + 2] = min(max(th2 + kc[KC_G2] * f2 * s3, box[0, 2]), box[1, 2])
+        adaptive[i, A_TH + 3] = min(max(th3 + kc[KC_G3] * f3 * s3, box[0, 3]), box[1, 3])
         dw0 = min(max(-kc[KC_GW0] * s3 * v, -kc[KC_W0RATE] * dt), kc[KC_W0RATE] * dt)
         dw1 = min(max(-kc[KC_GW1] * s3 * bv2, -kc[KC_W1RATE] * dt), kc[KC_W1RATE] * dt)
-        A[i, A_W0] = min(max(w0 + dw0, 1.0), kc[KC_W0MAX])
-        A[i, A_W1] = min(max(w1 + dw1, -kc[KC_W1MAX]), kc[KC_W1MAX])
+        adaptive[i, A_W0] = min(max(w0 + dw0, 1.0), kc[KC_W0MAX])
+        adaptive[i, A_W1] = min(max(w1 + dw1, -kc[KC_W1MAX]), kc[KC_W1MAX])
     return z2, gamma3, v, u, uc, sat, clamped
 
 
-def second_step_counted(V, al, q, alpha1, alpha1_dot, cross, A, box, kc, CNT, i):
-    """:func:`second_step`, counting a ``z2`` clamp and a saturated command in ``CNT[i]`` (the
-    family's counter layout, :data:`C_EXC_Z2`, :data:`C_SAT`)."""
-    z2, gamma3, v, u, uc, sat, clamped = second_step_jit(V, al, q, alpha1, alpha1_dot, cross, A, box, kc, i)
+def second_step_counted(V, al, q, alpha1, alpha1_dot, cross, adaptive, box, kc, counters, i):
+    """:func:`second_step`, counting a ``z2`` clamp and a saturated command in ``counters[i]`` (the
+    family's counter layout, :data:`CNT_EXC_Z2`, :data:`CNT_SAT`)."""
+    z2, gamma3, v, u, uc, sat, clamped = second_step_jit(V, al, q, alpha1, alpha1_dot, cross, adaptive, box, kc, i)
     if clamped:
-        CNT[i, C_EXC_Z2] += 1
+        counters[i, CNT_EXC_Z2] += 1
     if sat:
-        CNT[i, C_SAT] += 1
+        counters[i, CNT_SAT] += 1
     return z2, gamma3, v, u, uc
 
 
@@ -345,30 +350,87 @@ second_step_counted_jit = numba.njit(cache=True, inline="always")(second_step_co
 read_observation_jit = numba.njit(cache=True, inline="always")(read_observation)
 to_action_jit = numba.njit(cache=True, inline="always")(to_action)
 
-# the counters every adaptive policy keeps (CNT[:, :N_C_COMMON]): excursions of the own bound
+# the counters every adaptive policy keeps (counters[:, :N_CNT_COMMON]): excursions of the own bound
 # (guard clamp of the transformed error), of the z2 barrier, and saturated steps
-C_EXC_E, C_EXC_Z2, C_SAT = 0, 1, 2
-N_C_COMMON = 3
+CNT_EXC_E, CNT_EXC_Z2, CNT_SAT = 0, 1, 2
+N_CNT_COMMON = 3
 
-# the diagnostics columns every adaptive backstepping policy writes (D[:, :N_D_COMMON])
+# the diagnostics columns every adaptive backstepping policy writes (diag[:, :N_D_COMMON])
 D_Z1, D_Z2, D_ALPHA1, D_ALPHA1_DOT, D_U, D_V, D_GAMMA1, D_GAMMA3 = range(8)
 N_D_COMMON = 8
 
 
 @numba.njit(cache=True, inline="always")
-def write_outputs_jit(out, D, i, uc, kc, z1, z2, alpha1, alpha1_dot, u, v, gamma1, gamma3):
+def write_outputs_jit(out, diag, i, uc, kc, z1, z2, alpha1, alpha1_dot, u, v, gamma1, gamma3):
     """The same normalised command on both segments, and the common diagnostics of entry ``i``."""
     a = to_action_jit(uc, kc)
     out[i, 0] = a
     out[i, 1] = a
-    D[i, D_Z1] = z1
-    D[i, D_Z2] = z2
-    D[i, D_ALPHA1] = alpha1
-    D[i, D_ALPHA1_DOT] = alpha1_dot
-    D[i, D_U] = u
-    D[i, D_V] = v
-    D[i, D_GAMMA1] = gamma1
-    D[i, D_GAMMA3] = gamma3
+    diag[i, D_Z1] = z1
+    diag[i, D_Z2] = z2
+    diag[i, D_ALPHA1] = alpha1
+    diag[i, D_ALPHA1_DOT] = alpha1_dot
+    diag[i, D_U] = u
+    diag[i, D_V] = v
+    diag[i, D_GAMMA1] = gamma1
+    diag[i, D_GAMMA3] = gamma3
+
+
+@numba.njit(cache=True, inline="always")
+def second_step_and_outputs_jit(V, al, q, z1, gamma1, alpha1, alpha1_dot, cross, adaptive, box, kc, counters, diag,
+                                out, i):  # fmt: skip
+    """The tail of a law with nothing between its second step and its output: the counted second
+    step (eqs. 38-42) and the outputs of entry ``i``."""
+    z2, gamma3, v, u, uc = second_step_counted_jit(V, al, q, alpha1, alpha1_dot, cross, adaptive, box, kc, counters, i)
+    write_outputs_jit(out, diag, i, uc, kc, z1, z2, alpha1, alpha1_dot, u, v, gamma1, gamma3)
+
+
+def _serial_loop(obs, own_state, adaptive, counters, diag, box, k, kc, out):
+    for i in range(obs.shape[0]):
+        _step(obs, own_state, adaptive, counters, diag, box, k, kc, out, i)  # noqa: F821 (bound per law by batch_loops)
+
+
+def _parallel_loop(obs, own_state, adaptive, counters, diag, box, k, kc, out):
+    for i in numba.prange(obs.shape[0]):
+        _step(obs, own_state, adaptive, counters, diag, box, k, kc, out, i)  # noqa: F821 (bound per law by batch_loops)
+
+
+def batch_loops(step, module: str) -> tuple:
+    """The serial and the parallel loop over a batch that call ``step(obs, own_state, adaptive,
+    counters, diag, box, k, kc, out, i)`` (a law's plain Python step, compiled here inline) for
+    every entry ``i``, compiled and cached on disk as functions of ``module``.
+
+    Each law's loops are copies of :func:`_serial_loop` and :func:`_parallel_loop` with the
+    compiled step bound as the *global* ``_step`` and the file and name of ``module``.  Why not a closure or a
+    function argument: numba's disk cache keys a closure by its pickled captured values and a
+    jitted argument by its type, and a dispatcher pickles differently in every process, so
+    those loops were recompiled (~8 s) in every new process.  With the owner's file the cache
+    sits in the owner's ``__pycache__`` and is invalidated when the owner's source changes (or
+    these loops' code).  Entries are independent: serial and parallel agree exactly.
+    """
+    owner = sys.modules[module]
+    step_jit = numba.njit(cache=True, inline="always")(step)
+    loops = []
+    for template, flags in ((_serial_loop, {}), (_parallel_loop, {"parallel": True})):
+        name = f"batch{template.__name__}"
+        code = template.__code__.replace(co_filename=owner.__file__, co_name=name)
+        fn = types.FunctionType(code, {"numba": numba, "_step": step_jit}, name)
+        fn.__module__, fn.__qualname__ = module, name
+        loops.append(numba.njit(cache=True, **flags)(fn))
+    return tuple(loops)
+
+
+@numba.njit(cache=True, inline="always")
+def clamp_counted_jit(x, lim, counters, i):
+    """``x`` clamped to ``[−lim, lim]`` (the Remark-4 guard of a transformed error); a clamp counts
+    as an excursion of the own bound (``counters[i, CNT_EXC_E]``)."""
+    if x > lim:
+        counters[i, CNT_EXC_E] += 1
+        return lim
+    if x < -lim:
+        counters[i, CNT_EXC_E] += 1
+        return -lim
+    return x
 
 
 class AdaptiveBackstepping(Policy):
@@ -389,48 +451,49 @@ class AdaptiveBackstepping(Policy):
         self._kc = pack_core(cfg, self.plant, barrier)
 
     def _reset_state(self, n: int) -> None:
-        self._A = np.zeros((n, N_A))
+        self._adaptive = np.zeros((n, N_A))
 
     def _reset_entries(self, mask: NDArray[np.bool_], obs: NDArray[np.float64]) -> None:
         cfg = self.config
-        A = self._A
-        A[mask] = 0.0
-        A[mask, A_TH:A_TH + 4] = self.theta_hat0
-        A[mask, A_W0] = cfg.varpi0_init
-        A[mask, A_W1] = cfg.varpi1_init_rad
-        A[mask, A_POS] = self.plant.actuator.to_deflection(obs[mask, ObsIndex.LAST_ACTION_1])
+        adaptive = self._adaptive
+        adaptive[mask] = 0.0
+        adaptive[mask, A_TH:A_TH + 4] = self.theta_hat0
+        adaptive[mask, A_W0] = cfg.varpi0_init
+        adaptive[mask, A_W1] = cfg.varpi1_init_rad
+        adaptive[mask, A_POS] = self.plant.actuator.to_deflection(obs[mask, ObsIndex.LAST_ACTION_1])
 
     def _act(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
         """One compiled call for the batch: the subclass's ``self._kernel`` over its state arrays."""
         obs = np.ascontiguousarray(obs, dtype=np.float64)
-        self._kernel(obs, self._X, self._A, self._CNT, self._D, self._box, self._k, self._kc, self._out)
+        self._kernel(obs, self._own_state, self._adaptive, self._counters, self._diag, self._box, self._k, self._kc,
+                     self._out)  # fmt: skip
         return self._out
 
-    # -- read-outs of the family's counters (C_EXC_E, C_EXC_Z2, C_SAT), per batch entry ------------
+    # -- read-outs of the family's counters (CNT_EXC_E, CNT_EXC_Z2, CNT_SAT), per batch entry ------------
     @property
     def excursions_e(self) -> NDArray[np.int64]:
         """Steps at which the guard clamped the transformed error (the own bound was reached)."""
-        return self._CNT[:, C_EXC_E].copy()
+        return self._counters[:, CNT_EXC_E].copy()
 
     @property
     def excursions_z2(self) -> NDArray[np.int64]:
         """Steps at which the ``z2`` barrier guard clamped ``z2``."""
-        return self._CNT[:, C_EXC_Z2].copy()
+        return self._counters[:, CNT_EXC_Z2].copy()
 
     @property
     def saturated_steps(self) -> NDArray[np.int64]:
         """Steps whose command was clipped by the elevator travel."""
-        return self._CNT[:, C_SAT].copy()
+        return self._counters[:, CNT_SAT].copy()
 
     @property
     def theta_hat(self) -> NDArray[np.float64]:
         """Current estimates ``ϑ̂`` (N, 4)."""
-        return self._A[:, A_TH:A_TH + 4].copy()
+        return self._adaptive[:, A_TH:A_TH + 4].copy()
 
     @property
     def varpi_hat(self) -> NDArray[np.float64]:
         """Current estimates ``[ϖ̂0, ϖ̂1]`` (N, 2)."""
-        return self._A[:, A_W0:A_W1 + 1].copy()
+        return self._adaptive[:, A_W0:A_W1 + 1].copy()
 
     @property
     def theta_box(self) -> NDArray[np.float64]:

@@ -20,31 +20,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..dynamics import ActuatorParams, TwinOtterParams
+from ..dynamics import PlantKnowledge
 from ..observation import ObsIndex, check_observation
 
 __all__ = ["PlantKnowledge", "Policy"]
-
-
-class PlantKnowledge:
-    """What a designer knows about the plant: dt, nominal parameters, actuator limits."""
-
-    def __init__(self, dt: float, params: TwinOtterParams, actuator: ActuatorParams):
-        self.dt = float(dt)
-        self.params = params
-        self.actuator = actuator
-
-    @classmethod
-    def from_env(cls, env: Any) -> PlantKnowledge:
-        """Read dt, nominal params and actuator from a (possibly wrapped, possibly vector) env."""
-        base = getattr(env, "unwrapped", env)
-        for name in ("dt", "params", "actuator"):
-            if not hasattr(base, name):
-                raise ValueError(
-                    f"{type(env).__name__} has no attribute {name!r}: build policies from an otter_gym env "
-                    "(gym.make('otter_gym/TwinOtterPitch-v0') or its vector env)"
-                )
-        return cls(base.dt, base.params, base.actuator)
 
 
 class Policy:

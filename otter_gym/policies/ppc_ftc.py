@@ -104,21 +104,22 @@ from ..units import DEG
 from .adaptive_core import (
     A_POS,
     A_TH,
-    C_EXC_E,
-    C_EXC_Z2,
-    C_SAT,
+    CNT_EXC_Z2,
+    CNT_SAT,
     KC_B,
     KC_D2,
     KC_DT,
     KC_EPS,
     KC_K2,
-    N_C_COMMON,
+    N_CNT_COMMON,
     N_D_COMMON,
     O_THETA,
     O_THETA_REF,
     AdaptiveBackstepping,
     AdaptiveCoreConfig,
     actuator_model_jit,
+    batch_loops,
+    clamp_counted_jit,
     clip_command_jit,
     pack_fields,
     read_observation_jit,
@@ -368,13 +369,13 @@ _virtual_jit = numba.njit(cache=True, inline="always")(virtual_control)
 # ---------------------------------------------------------------------------------------------
 
 # float state columns of the filter, the first step, the boundaries and the monitor (the
-# adaptive state ϑ̂, ϖ̂ and the modelled surface position are in A, see ``adaptive_core``)
+# adaptive state ϑ̂, ϖ̂ and the modelled surface position are in ``adaptive``, see ``adaptive_core``)
 (X_ETA_UP, X_ETA_LO, X_RELAX_UP, X_RELAX_LO, X_CLOCK, X_RMIN, X_LAST_DET, X_SAT, X_SIGMA, X_THETA_HAT, X_Q_HAT,
  X_ACCEL_HAT, X_ALPHA_F, X_INT) = range(14)  # fmt: skip
 N_X = 14
 # integer counters: the adaptive family's (excursions of e*, of z2, saturated steps), then detections
-C_DET = N_C_COMMON
-N_C = N_C_COMMON + 1
+CNT_DET = N_CNT_COMMON
+N_CNT = N_CNT_COMMON + 1
 # diagnostics (values at the last call) after the common columns of adaptive_core
 D_WAIT, D_ACCEL_HAT = N_D_COMMON, N_D_COMMON + 1
 N_D = N_D_COMMON + 2
@@ -396,7 +397,7 @@ K_NAMES = K_CONFIG_FIELDS + K_DERIVED
 N_K = len(K_NAMES)
 
 
-def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
+def _step_core(obs, own_state, adaptive, counters, diag, box, k, kc, out, i):
     """One control step of aircraft ``i`` (see the module docstring for the numbered steps)."""
     V, al, q, thr_d, thr_dd, e, t = read_observation_jit(obs, i)
     thr = obs[i, O_THETA_REF]
@@ -407,14 +408,15 @@ def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
     # 0. measurement filter: predict with the nominal model and the modelled surface over the
     # last step, correct with the measured θ and q (steady-state Kalman gain)
     if observer:
-        X[i, X_ALPHA_F] += k[K_AGAIN] * (al - X[i, X_ALPHA_F])
-        al = X[i, X_ALPHA_F]
-        th_hat = X[i, X_THETA_HAT]
-        q_hat = X[i, X_Q_HAT]
-        d_hat = X[i, X_ACCEL_HAT]
+        own_state[i, X_ALPHA_F] += k[K_AGAIN] * (al - own_state[i, X_ALPHA_F])
+        al = own_state[i, X_ALPHA_F]
+        th_hat = own_state[i, X_THETA_HAT]
+        q_hat = own_state[i, X_Q_HAT]
+        d_hat = own_state[i, X_ACCEL_HAT]
         v2 = V * V
-        f = v2 * (A[i, A_TH] * al + A[i, A_TH + 1] * al * al + A[i, A_TH + 2] + A[i, A_TH + 3] * q_hat)
-        acc = f + kc[KC_B] * v2 * A[i, A_POS] + d_hat
+        th = adaptive[i]
+        f = v2 * (th[A_TH] * al + th[A_TH + 1] * al * al + th[A_TH + 2] + th[A_TH + 3] * q_hat)
+        acc = f + kc[KC_B] * v2 * adaptive[i, A_POS] + d_hat
         th_pred = th_hat + dt * q_hat + 0.5 * dt * dt * acc
         q_pred = q_hat + dt * acc
         r_th = obs[i, O_THETA] - th_pred
@@ -422,24 +424,24 @@ def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
         th_hat = th_pred + k[K_L00] * r_th + k[K_L01] * r_q
         q_hat = q_pred + k[K_L10] * r_th + k[K_L11] * r_q
         d_hat = d_hat + k[K_L20] * r_th + k[K_L21] * r_q
-        X[i, X_THETA_HAT] = th_hat
-        X[i, X_Q_HAT] = q_hat
-        X[i, X_ACCEL_HAT] = d_hat
+        own_state[i, X_THETA_HAT] = th_hat
+        own_state[i, X_Q_HAT] = q_hat
+        own_state[i, X_ACCEL_HAT] = d_hat
         q = q_hat
         e = th_hat - thr
     else:  # the paper's law reads the measurements as they are
         d_hat = 0.0
     upper_side = e >= 0.0
     # 1-2. performance function and boundary of the active side (nominal decay η + relaxation ρ)
-    p, p1, p2 = _perf_jit(X[i, X_CLOCK], k[K_P0], k[K_PINF], k[K_TP], k[K_N])
+    p, p1, p2 = _perf_jit(own_state[i, X_CLOCK], k[K_P0], k[K_PINF], k[K_TP], k[K_N])
     if upper_side:
-        eta = X[i, X_ETA_UP]
-        rho = X[i, X_RELAX_UP]
+        eta = own_state[i, X_ETA_UP]
+        rho = own_state[i, X_RELAX_UP]
         delta = k[K_AU] + eta + rho
         rate, rate2 = _eta_rate_jit(eta, k[K_LAU], k[K_LBU], k[K_IA], k[K_IB])
     else:
-        eta = X[i, X_ETA_LO]
-        rho = X[i, X_RELAX_LO]
+        eta = own_state[i, X_ETA_LO]
+        rho = own_state[i, X_RELAX_LO]
         delta = k[K_AL] + eta + rho
         rate, rate2 = _eta_rate_jit(eta, k[K_LAL], k[K_LBL], k[K_IA], k[K_IB])
     r_rate, r_rate2 = _eta_rate_jit(rho, k[K_RLA], k[K_RLB], 1.5, 0.5)
@@ -449,21 +451,15 @@ def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
     ratio = abs(es) / delta
     # 8. saturation-aware decay: the clock and the active side's decay run at the rate σ, which
     # relaxes towards 0 while the last command saturated with e* near its boundary, else to 1
-    sig = X[i, X_SIGMA]
-    target = 0.0 if (X[i, X_SAT] != 0.0 and ratio > k[K_SATWAIT]) else 1.0
+    sig = own_state[i, X_SIGMA]
+    target = 0.0 if (own_state[i, X_SAT] != 0.0 and ratio > k[K_SATWAIT]) else 1.0
     sig_dot = (target - sig) / k[K_TAU_SIG]
     p_dot = p1 * sig
     p_ddot = p2 * sig * sig + p1 * sig_dot
     d_dot = rate * sig
     d_ddot = rate2 * sig * sig + rate * sig_dot
     # 3. transformation with the Remark-4 guard
-    lim = (1.0 - eps) * delta
-    if es > lim:
-        es = lim
-        CNT[i, C_EXC_E] += 1
-    elif es < -lim:
-        es = -lim
-        CNT[i, C_EXC_E] += 1
+    es = clamp_counted_jit(es, (1.0 - eps) * delta, counters, i)
     d2 = delta * delta
     den = d2 - es * es
     z1 = es / den
@@ -476,13 +472,13 @@ def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
     alpha1 = thr_d + k[K_RMAX] * sat_r
     # integral action on the tracking error, frozen while the last command saturated and at its
     # bound (anti-windup); α̇1 gets the integral's actual rate, so it stays exact
-    integ = X[i, X_INT]
+    integ = own_state[i, X_INT]
     band = 1.0 - (e / k[K_IBAND]) ** 2  # weight 1 at e = 0, 0 at the band's edge: α̇1 stays continuous
-    integ_dot = e * band if (X[i, X_SAT] == 0.0 and band > 0.0
+    integ_dot = e * band if (own_state[i, X_SAT] == 0.0 and band > 0.0
                              and (abs(integ) < k[K_IMAX] or integ * e < 0.0)) else 0.0
     alpha1 -= k[K_KI] * integ
     alpha1_dot -= k[K_KI] * integ_dot
-    X[i, X_INT] = min(max(integ + dt * integ_dot, -k[K_IMAX]), k[K_IMAX])
+    own_state[i, X_INT] = min(max(integ + dt * integ_dot, -k[K_IMAX]), k[K_IMAX])
     cross = k[K_C] * gamma1 * z1
     if observer:
         # 5-6. barrier on z2, desired acceleration, compensation by the filter's estimate
@@ -490,26 +486,27 @@ def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
         v = alpha1_dot - kc[KC_K2] * z2 - cross / gamma3 - f
         u = (v - d_hat) / (kc[KC_B] * v2)
         sat, uc = clip_command_jit(u, kc)
-        A[i, A_POS] = actuator_model_jit(A[i, A_POS], uc, kc)
+        adaptive[i, A_POS] = actuator_model_jit(adaptive[i, A_POS], uc, kc)
         if clamped:
-            CNT[i, C_EXC_Z2] += 1
+            counters[i, CNT_EXC_Z2] += 1
         if sat:
-            CNT[i, C_SAT] += 1
+            counters[i, CNT_SAT] += 1
     else:
         # 5-7. the paper's law: the shared second step (adaptive_core)
-        z2, gamma3, v, u, uc = second_step_counted_jit(V, al, q, alpha1, alpha1_dot, cross, A, box, kc, CNT, i)
+        z2, gamma3, v, u, uc = second_step_counted_jit(V, al, q, alpha1, alpha1_dot, cross, adaptive, box, kc,
+                                                       counters, i)  # fmt: skip
         sat = uc != u
     # 9. monitoring function: detection from measured signals, relaxation of the own bounds
     r = abs(es) / delta
-    rmin = X[i, X_RMIN]
-    eta_u = X[i, X_ETA_UP]
-    eta_l = X[i, X_ETA_LO]
-    rho_u = X[i, X_RELAX_UP]
-    rho_l = X[i, X_RELAX_LO]
-    armed = t >= k[K_ARM] and t - X[i, X_LAST_DET] >= k[K_COOL]
+    rmin = own_state[i, X_RMIN]
+    eta_u = own_state[i, X_ETA_UP]
+    eta_l = own_state[i, X_ETA_LO]
+    rho_u = own_state[i, X_RELAX_UP]
+    rho_l = own_state[i, X_RELAX_LO]
+    armed = t >= k[K_ARM] and t - own_state[i, X_LAST_DET] >= k[K_COOL]
     if armed and ((r > k[K_DR] and r > rmin + k[K_DM]) or abs(z2) > k[K_DZ2] * d2max):
-        CNT[i, C_DET] += 1
-        X[i, X_LAST_DET] = t
+        counters[i, CNT_DET] += 1
+        own_state[i, X_LAST_DET] = t
         if upper_side:
             rho_u = min(max(rho_u, abs(es) / k[K_RK] - k[K_AU] - eta_u, k[K_RMIN]), k[K_RMAXETA])
             rho_l = max(rho_l, k[K_ROTHER])
@@ -522,39 +519,24 @@ def _step_core(obs, X, A, CNT, D, box, k, kc, out, i):
         rmin = r
     else:
         rmin += (r - rmin) * min(dt / k[K_LEAK], 1.0)
-    X[i, X_RMIN] = rmin
+    own_state[i, X_RMIN] = rmin
     # advance the boundaries (the active side at the rate σ) and the clock over [t, t + dt]
     s_up = sig if upper_side else 1.0
     s_lo = 1.0 if upper_side else sig
-    X[i, X_ETA_UP] = _advance_jit(eta_u, dt * s_up, k[K_LAU], k[K_LBU], k[K_IA], k[K_IB])
-    X[i, X_ETA_LO] = _advance_jit(eta_l, dt * s_lo, k[K_LAL], k[K_LBL], k[K_IA], k[K_IB])
-    X[i, X_RELAX_UP] = _advance_jit(rho_u, dt * s_up, k[K_RLA], k[K_RLB], 1.5, 0.5)
-    X[i, X_RELAX_LO] = _advance_jit(rho_l, dt * s_lo, k[K_RLA], k[K_RLB], 1.5, 0.5)
-    X[i, X_CLOCK] += dt * sig
-    X[i, X_SIGMA] = target + (sig - target) * math.exp(-dt / k[K_TAU_SIG])
-    X[i, X_SAT] = 1.0 if sat else 0.0
+    own_state[i, X_ETA_UP] = _advance_jit(eta_u, dt * s_up, k[K_LAU], k[K_LBU], k[K_IA], k[K_IB])
+    own_state[i, X_ETA_LO] = _advance_jit(eta_l, dt * s_lo, k[K_LAL], k[K_LBL], k[K_IA], k[K_IB])
+    own_state[i, X_RELAX_UP] = _advance_jit(rho_u, dt * s_up, k[K_RLA], k[K_RLB], 1.5, 0.5)
+    own_state[i, X_RELAX_LO] = _advance_jit(rho_l, dt * s_lo, k[K_RLA], k[K_RLB], 1.5, 0.5)
+    own_state[i, X_CLOCK] += dt * sig
+    own_state[i, X_SIGMA] = target + (sig - target) * math.exp(-dt / k[K_TAU_SIG])
+    own_state[i, X_SAT] = 1.0 if sat else 0.0
     # output: the same normalised command on both segments
-    write_outputs_jit(out, D, i, uc, kc, z1, z2, alpha1, alpha1_dot, u, v, gamma1, gamma3)
-    D[i, D_WAIT] = 1.0 - sig
-    D[i, D_ACCEL_HAT] = d_hat
+    write_outputs_jit(out, diag, i, uc, kc, z1, z2, alpha1, alpha1_dot, u, v, gamma1, gamma3)
+    diag[i, D_WAIT] = 1.0 - sig
+    diag[i, D_ACCEL_HAT] = d_hat
 
 
-_step_jit = numba.njit(cache=True, inline="always")(_step_core)
-
-
-# the batch loops, at module level: numba's disk cache keys a closure by its captured values,
-# which do not pickle the same in two processes, so a factory's loops were recompiled (~8 s) in
-# every process; these are cached.  Entries are independent: serial and parallel agree exactly.
-@numba.njit(cache=True)
-def _control_kernel_serial(obs, X, A, CNT, D, box, k, kc, out):
-    for i in range(obs.shape[0]):
-        _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
-
-
-@numba.njit(cache=True, parallel=True)
-def _control_kernel_parallel(obs, X, A, CNT, D, box, k, kc, out):
-    for i in numba.prange(obs.shape[0]):
-        _step_jit(obs, X, A, CNT, D, box, k, kc, out, i)
+_control_kernel_serial, _control_kernel_parallel = batch_loops(_step_core, __name__)
 
 
 def observer_gain(dt: float, accel_std: float, noise_std: tuple[float, float]) -> NDArray[np.float64]:
@@ -659,9 +641,9 @@ class PPCFTC(AdaptiveBackstepping):
     # -- state -------------------------------------------------------------------------------
     def _reset_state(self, n: int) -> None:
         super()._reset_state(n)
-        self._X = np.zeros((n, N_X))
-        self._CNT = np.zeros((n, N_C), dtype=np.int64)
-        self._D = np.zeros((n, N_D))
+        self._own_state = np.zeros((n, N_X))
+        self._counters = np.zeros((n, N_CNT), dtype=np.int64)
+        self._diag = np.zeros((n, N_D))
         self._out = np.zeros((n, 2))
         self._kernel = _control_kernel_parallel if n >= self.PARALLEL_THRESHOLD else _control_kernel_serial
 
@@ -675,54 +657,56 @@ class PPCFTC(AdaptiveBackstepping):
         es0 = e0 / p_start
         up = e0 >= 0
         eta = global_initial_eta(es0, np.where(up, c.alpha_upper, c.alpha_lower), c.kappa)
-        X = self._X
-        X[mask] = 0.0
-        X[mask, X_ETA_UP] = np.where(up, eta, 0.0)
-        X[mask, X_ETA_LO] = np.where(up, 0.0, eta)
-        X[mask, X_CLOCK] = obs[mask, ObsIndex.TIME]
-        X[mask, X_RMIN] = np.abs(es0) / (np.where(up, c.alpha_upper, c.alpha_lower) + eta)
-        X[mask, X_LAST_DET] = -np.inf
-        X[mask, X_SIGMA] = 1.0
+        own_state = self._own_state
+        own_state[mask] = 0.0
+        own_state[mask, X_ETA_UP] = np.where(up, eta, 0.0)
+        own_state[mask, X_ETA_LO] = np.where(up, 0.0, eta)
+        own_state[mask, X_CLOCK] = obs[mask, ObsIndex.TIME]
+        own_state[mask, X_RMIN] = np.abs(es0) / (np.where(up, c.alpha_upper, c.alpha_lower) + eta)
+        own_state[mask, X_LAST_DET] = -np.inf
+        own_state[mask, X_SIGMA] = 1.0
         super()._reset_entries(mask, obs)  # ϑ̂(0), ϖ̂(0), modelled surface position
         # the filter starts at the measurement; d̂(0) balances the nominal model at the first
         # observation, so a trimmed aircraft starts with q̇̂ = 0 instead of a jump of d̂
         V, al, q = obs[mask, ObsIndex.V], obs[mask, ObsIndex.ALPHA], obs[mask, ObsIndex.Q]
         th = self.theta_hat0
         f = V * V * (th[0] * al + th[1] * al * al + th[2] + th[3] * q)
-        X[mask, X_THETA_HAT] = obs[mask, ObsIndex.THETA]
-        X[mask, X_Q_HAT] = q
-        X[mask, X_ALPHA_F] = al
-        X[mask, X_ACCEL_HAT] = -(f + self.plant.params.b * V * V * self._A[mask, A_POS])
-        self._CNT[mask] = 0
-        self._D[mask] = 0.0
+        own_state[mask, X_THETA_HAT] = obs[mask, ObsIndex.THETA]
+        own_state[mask, X_Q_HAT] = q
+        own_state[mask, X_ALPHA_F] = al
+        own_state[mask, X_ACCEL_HAT] = -(f + self.plant.params.b * V * V * self._adaptive[mask, A_POS])
+        self._counters[mask] = 0
+        self._diag[mask] = 0.0
 
     # -- read-outs (excursions_e, excursions_z2, saturated_steps: AdaptiveBackstepping's) ----------
     @property
     def fault_detections(self) -> NDArray[np.int64]:
         """Faults declared by the monitoring function since the entry's episode start."""
-        return self._CNT[:, C_DET].copy()
+        return self._counters[:, CNT_DET].copy()
 
     @property
     def detection_time(self) -> NDArray[np.float64]:
-        return self._X[:, X_LAST_DET].copy()
+        return self._own_state[:, X_LAST_DET].copy()
 
     @property
     def accel_hat(self) -> NDArray[np.float64]:
         """The filter's unknown-acceleration estimate ``d̂`` [rad/s²] (0 with the adaptive inner loop)."""
-        return self._X[:, X_ACCEL_HAT].copy() if self.config.inner_loop == "observer" else np.zeros(len(self._X))
+        if self.config.inner_loop != "observer":
+            return np.zeros(len(self._own_state))
+        return self._own_state[:, X_ACCEL_HAT].copy()
 
     def own_bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The controller's own bounds ``(−p δ̲, p δ̄)`` [rad] for the next step."""
         c = self.config
-        X = self._X
-        p = np.array([_performance_core(s, c.p0_rad, c.p_inf_rad, c.tp_s, c.p_order)[0] for s in X[:, X_CLOCK]])
-        lower = -p * (c.alpha_lower + X[:, X_ETA_LO] + X[:, X_RELAX_LO])
-        upper = p * (c.alpha_upper + X[:, X_ETA_UP] + X[:, X_RELAX_UP])
+        own_state = self._own_state
+        p = np.array([_performance_core(s, c.p0_rad, c.p_inf_rad, c.tp_s, c.p_order)[0] for s in own_state[:, X_CLOCK]])
+        lower = -p * (c.alpha_lower + own_state[:, X_ETA_LO] + own_state[:, X_RELAX_LO])
+        upper = p * (c.alpha_upper + own_state[:, X_ETA_UP] + own_state[:, X_RELAX_UP])
         return lower, upper
 
     @property
     def diagnostics(self) -> dict[str, NDArray[np.float64]]:
         names = ("z1", "z2", "alpha1", "alpha1_dot", "u", "v", "gamma1", "gamma3", "wait", "accel_hat")
-        out = {n: self._D[:, j].copy() for j, n in enumerate(names)}
+        out = {n: self._diag[:, j].copy() for j, n in enumerate(names)}
         out["lower"], out["upper"] = self.own_bounds()
         return out
