@@ -74,18 +74,11 @@ def _step_core(obs, own_state, adaptive, counters, diag, box, k, kc, out, i):
                                 out, i)  # fmt: skip
 
 
-_kernel_serial, _kernel_parallel = batch_loops(_step_core, __name__)
-
-
 class AdaptiveBacksteppingFTC(AdaptiveBaseline):
     """Adaptive backstepping failure compensation (Tang, Tao & Joshi 2003 family), no performance bound.
 
-    Parameters
-    ----------
-    env :
-        An otter_gym env (single or vector); only dt, the nominal parameters and the actuator are read.
-    config : AdaptiveBacksteppingFTCConfig, optional
-        Tuning (default :class:`AdaptiveBacksteppingFTCConfig()`); keyword arguments override its fields.
+    Built like every adaptive baseline (``env``, ``config`` = a :class:`AdaptiveBacksteppingFTCConfig`, field
+    overrides as keywords: :class:`~baselines._adaptive.AdaptiveBaseline`).
 
     Attributes: ``theta_hat``, ``varpi_hat``, ``saturated_steps``, ``excursions_z2`` (barrier mode
     only), ``diagnostics`` — as for the other adaptive policies.
@@ -93,7 +86,7 @@ class AdaptiveBacksteppingFTC(AdaptiveBaseline):
 
     CONFIG = AdaptiveBacksteppingFTCConfig
     N_X = 1
-    _KERNELS = (_kernel_serial, _kernel_parallel)
+    _KERNELS = batch_loops(_step_core, __name__)
 
     def _pack(self) -> NDArray[np.float64]:
         c = self.config

@@ -71,17 +71,8 @@ from scipy.linalg import solve_discrete_are
 
 from otter_gym.observation import ObsIndex
 
-from ._common import (
-    DEG,
-    TrimIntegralPolicy,
-    check_bool,
-    check_number,
-    discrete_margins,
-    elevator_model,
-    theta_at_alpha,
-    with_servo,
-    zoh,
-)
+from ._common import DEG, TrimIntegralPolicy, check_bool, check_number, theta_at_alpha
+from ._linear import discrete_margins, elevator_model, with_servo, zoh
 
 __all__ = ["LQR", "lqr_design"]
 
@@ -129,7 +120,6 @@ class LQR(TrimIntegralPolicy):
     tracking_time_s : float, default 0.5, in (0, 100]   (back-calculation Tt)
     integral_zone_deg : float, default 3.0, in (0, 90]
     """
-
 
     def __init__(
         self,

@@ -73,17 +73,8 @@ from numpy.typing import NDArray
 
 from otter_gym.observation import ObsIndex
 
-from ._common import (
-    DEG,
-    TrimIntegralPolicy,
-    check_bool,
-    check_number,
-    discrete_margins,
-    elevator_model,
-    theta_at_alpha,
-    with_servo,
-    zoh,
-)
+from ._common import DEG, TrimIntegralPolicy, check_bool, check_number, theta_at_alpha
+from ._linear import discrete_margins, elevator_model, with_servo, zoh
 
 __all__ = ["PID"]
 
@@ -112,7 +103,6 @@ class PID(TrimIntegralPolicy):
     design_alpha_deg : float, default 2.0, in the nominal trim range
         Trim angle of attack of the design point (sets V0 and the report's linear model).
     """
-
 
     def __init__(
         self,

@@ -146,18 +146,11 @@ def _step_core(obs, own_state, adaptive, counters, diag, box, k, kc, out, i):
                                 counters, diag, out, i)  # fmt: skip
 
 
-_kernel_serial, _kernel_parallel = batch_loops(_step_core, __name__)
-
-
 class PPCClassic(AdaptiveBaseline):
     """Conventional PPC (Bechlioulis & Rovithakis 2008) + the reference's adaptive compensation.
 
-    Parameters
-    ----------
-    env :
-        An otter_gym env (single or vector); only dt, the nominal parameters and the actuator are read.
-    config : PPCClassicConfig, optional
-        Tuning (default :class:`PPCClassicConfig()`); keyword arguments override its fields.
+    Built like every adaptive baseline (``env``, ``config`` = a :class:`PPCClassicConfig`, field
+    overrides as keywords: :class:`~baselines._adaptive.AdaptiveBaseline`).
 
     Attributes (per batch entry, since its episode start)
     ----------
@@ -173,7 +166,7 @@ class PPCClassic(AdaptiveBaseline):
 
     CONFIG = PPCClassicConfig
     N_X = N_X
-    _KERNELS = (_kernel_serial, _kernel_parallel)
+    _KERNELS = batch_loops(_step_core, __name__)
 
     def _pack(self) -> NDArray[np.float64]:
         c = self.config

@@ -172,18 +172,11 @@ def _step_core(obs, own_state, adaptive, counters, diag, box, k, kc, out, i):
                                 counters, diag, out, i)  # fmt: skip
 
 
-_kernel_serial, _kernel_parallel = batch_loops(_step_core, __name__)
-
-
 class PPCFixedBound(AdaptiveBaseline):
     """Fixed-bound global PPC (the paper's Fig. 11a comparison) + the reference's adaptive compensation.
 
-    Parameters
-    ----------
-    env :
-        An otter_gym env (single or vector); only dt, the nominal parameters and the actuator are read.
-    config : PPCFixedBoundConfig, optional
-        Tuning (default :class:`PPCFixedBoundConfig()`); keyword arguments override its fields.
+    Built like every adaptive baseline (``env``, ``config`` = a :class:`PPCFixedBoundConfig`, field
+    overrides as keywords: :class:`~baselines._adaptive.AdaptiveBaseline`).
 
     Attributes (per batch entry, since its episode start)
     ----------
@@ -197,7 +190,7 @@ class PPCFixedBound(AdaptiveBaseline):
 
     CONFIG = PPCFixedBoundConfig
     N_X = N_X
-    _KERNELS = (_kernel_serial, _kernel_parallel)
+    _KERNELS = batch_loops(_step_core, __name__)
 
     def _pack(self) -> NDArray[np.float64]:
         c = self.config

@@ -80,7 +80,6 @@ PHYSICAL_NAMES: tuple[str, ...] = ("m", "S", "c", "Iy", "rho", "g", "Tx", "Tz")
 """Names of the 8 physical constants (paper Table 1), in kernel order."""
 
 
-
 @dataclass(frozen=True)
 class TwinOtterParams:
     """Physical and aerodynamic parameters of the Twin Otter (paper Tables 1 and 2).

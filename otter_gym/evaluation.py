@@ -19,7 +19,6 @@ from .units import DEG
 __all__ = ["evaluate", "evaluate_records", "rollout"]
 
 
-
 def rollout(policy, env, seed: int | None = None, options: dict | None = None) -> EpisodeRecord:
     """Run one episode of ``policy`` (``predict`` interface) in a single ``env``."""
     obs, info = env.reset(seed=seed, options=options)

@@ -382,11 +382,13 @@ def test_each_laws_batch_loops_call_its_own_step_and_cache_beside_it():
     import os
 
     names = set()
-    for module in ("otter_gym.policies.ppc_ftc", "baselines.abs_ftc", "baselines.ppc_classic",
-                   "baselines.ppc_fixed_bound"):  # fmt: skip
+    laws = {"otter_gym.policies.ppc_ftc": lambda m: (m._control_kernel_serial, m._control_kernel_parallel),
+            "baselines.abs_ftc": lambda m: m.AdaptiveBacksteppingFTC._KERNELS,
+            "baselines.ppc_classic": lambda m: m.PPCClassic._KERNELS,
+            "baselines.ppc_fixed_bound": lambda m: m.PPCFixedBound._KERNELS}  # fmt: skip
+    for module, loops_of in laws.items():
         law = importlib.import_module(module)
-        loops = [v for k, v in vars(law).items() if k.endswith(("_serial", "_parallel")) and hasattr(v, "py_func")]
-        assert len(loops) == 2, module
+        loops = loops_of(law)
         for loop in loops:
             assert loop.py_func.__globals__["_step"].py_func is law._step_core
             assert loop.py_func.__module__ == module

@@ -312,6 +312,7 @@ class ResidualLearnedPolicy(Policy):
     """``clip(a_PPCFTC + scale · a_PPO(obs, a_PPCFTC, margin), −1, 1)``."""
 
     algo = "ppo-residual"
+
     @classmethod
     def is_available(cls) -> bool:
         return _sb3_installed() and bool(shipped_seeds(cls.algo))

@@ -93,7 +93,6 @@ LOSS_REASONS = (
 )
 
 
-
 OBS_WRITE_ORDER = ("V", "ALPHA", "THETA", "Q", "THETA_REF", "THETA_REF_DOT", "THETA_REF_DDOT", "ERROR",
                    "BOUND_LOWER", "BOUND_UPPER", "TIME", "LAST_ACTION_1", "LAST_ACTION_2")
 """The observation columns in the order ``_observe`` writes them; tied to :class:`ObsIndex` here, so

@@ -366,14 +366,9 @@ def write_outputs_jit(out, diag, i, uc, kc, z1, z2, alpha1, alpha1_dot, u, v, ga
     a = to_action_jit(uc, kc)
     out[i, 0] = a
     out[i, 1] = a
-    diag[i, D_Z1] = z1
-    diag[i, D_Z2] = z2
-    diag[i, D_ALPHA1] = alpha1
-    diag[i, D_ALPHA1_DOT] = alpha1_dot
-    diag[i, D_U] = u
-    diag[i, D_V] = v
-    diag[i, D_GAMMA1] = gamma1
-    diag[i, D_GAMMA3] = gamma3
+    common = (z1, z2, alpha1, alpha1_dot, u, v, gamma1, gamma3)  # the columns D_Z1 ... D_GAMMA3, in order
+    for j in range(N_D_COMMON):
+        diag[i, j] = common[j]
 
 
 @numba.njit(cache=True, inline="always")
