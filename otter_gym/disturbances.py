@@ -25,6 +25,7 @@ the source of time-varying parameters): ``C(t) = C0 (1 − severity·min(t/ramp_
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from functools import lru_cache
@@ -66,7 +67,9 @@ class DrydenFilter:
     Ld: NDArray[np.float64]
     C: NDArray[np.float64]
     P0: NDArray[np.float64]
-    """Stationary covariance of ``s`` (initial draws use its Cholesky factor)."""
+    """Stationary covariance of ``s``."""
+    P0_chol: NDArray[np.float64]
+    """Its lower Cholesky factor: an episode's initial gust state is ``P0_chol @ ξ``."""
     sigma: float
 
     def stationary_std(self) -> float:
@@ -75,6 +78,7 @@ class DrydenFilter:
 
 
 @lru_cache(maxsize=64)
+@functools.lru_cache(maxsize=64)
 def dryden_filter(sigma_w: float, dt: float, v_ref: float, scale_length: float = DRYDEN_SCALE_LENGTH_M) -> DrydenFilter:
     """The exact discretisation of the Dryden vertical-gust filter at step ``dt``.
 
@@ -99,7 +103,11 @@ def dryden_filter(sigma_w: float, dt: float, v_ref: float, scale_length: float =
     Qd = 0.5 * (Qd + Qd.T)
     Ld = np.linalg.cholesky(Qd + 1e-300 * np.eye(2))
     P0 = solve_discrete_lyapunov(Ad, Qd)
-    return DrydenFilter(Ad, Ld, C, 0.5 * (P0 + P0.T), float(sigma_w))
+    P0 = 0.5 * (P0 + P0.T)
+    arrays = (Ad, Ld, C, P0, np.linalg.cholesky(P0))
+    for a in arrays:
+        a.flags.writeable = False
+    return DrydenFilter(*arrays, float(sigma_w))
 
 
 @dataclass(frozen=True)

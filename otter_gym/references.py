@@ -82,6 +82,14 @@ def _reference_core(t, row):
 reference_jit = numba.njit(cache=True)(_reference_core)
 
 
+@numba.njit(cache=True)
+def _evaluate_times_jit(ts, row):
+    out = np.empty((ts.size, 3))
+    for k in range(ts.size):
+        out[k, 0], out[k, 1], out[k, 2] = reference_jit(ts[k], row)
+    return out
+
+
 @dataclass(frozen=True)
 class ReferenceSpec:
     """A concrete reference (angles in rad, relative to the trim pitch unless ``base``)."""
@@ -107,9 +115,8 @@ class ReferenceSpec:
 
     def evaluate(self, t: ArrayLike, theta_trim: float = 0.0) -> tuple[NDArray, NDArray, NDArray]:
         """``(θr, θ̇r, θ̈r)`` at the times ``t`` (any shape), around ``theta_trim``."""
-        row = self.pack(theta_trim)
         ts = np.asarray(t, dtype=np.float64)
-        out = np.array([_reference_core(float(ti), row) for ti in ts.ravel()]).reshape((*ts.shape, 3))
+        out = _evaluate_times_jit(np.ascontiguousarray(ts.ravel()), self.pack(theta_trim)).reshape((*ts.shape, 3))
         return out[..., 0], out[..., 1], out[..., 2]
 
     def max_rates(self) -> tuple[float, float]:

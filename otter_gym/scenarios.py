@@ -66,6 +66,7 @@ scenario that cannot produce a flyable episode is a configuration error, raised 
 INITIAL_RESPONSE_S = 0.2
 """Time the aircraft, starting at rest with a rate-limited elevator, needs before its pitch
 rate follows a command (q̇ ≈ 10 rad/s² per rad of elevator at 40°/s: ~2°/s after 0.2 s)."""
+_INITIAL_RESPONSE_TIMES = np.linspace(0.0, INITIAL_RESPONSE_S, 9)  # where the drift is checked
 
 
 _HOLD_FIELDS = ("initial_hold_s", "fault_hold_s")  # the only EnvelopeSpec fields that may be 0
@@ -405,8 +406,8 @@ class Scenario:
         that side within that time (e(t) = e(0) − (θr(t) − θr(0)) with θ held) cannot be met
         by any controller (seen: e(0) = −0.69°, θ̇r(0) = 2.3°/s), so it is drawn again.
         """
-        t = np.linspace(0.0, INITIAL_RESPONSE_S, 9)
-        drift = reference.evaluate(t)[0] - reference.evaluate(0.0)[0].item()
+        r = reference.evaluate(_INITIAL_RESPONSE_TIMES)[0]
+        drift = r - r[0]
         kappa = self.envelope.initial_fraction
         w = self.envelope.final_half_width_deg * DEG
         for rejected in range(MAX_FAULT_DRAWS):

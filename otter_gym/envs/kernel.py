@@ -406,7 +406,7 @@ class PlantBatch:
             config[C_AD:C_AD + 4] = dryden.Ad.ravel()
             config[C_LD:C_LD + 4] = dryden.Ld.ravel()
             config[C_CW:C_CW + 2] = dryden.C
-            state[S_GUST1:S_GUST2 + 1] = np.linalg.cholesky(dryden.P0) @ rng.standard_normal(2)
+            state[S_GUST1:S_GUST2 + 1] = dryden.P0_chol @ rng.standard_normal(2)
         if uses_noise:
             self.refill(i, rng)
 
