@@ -6,8 +6,10 @@ Run ``otter-gym bench-speed`` (or ``python -m experiments.bench_speed``).  It me
    Gymnasium's wrappers) against ``CartPole-v1``'s step through ``gym.make``;
 2. the native vector env's throughput over N against Gymnasium's native CartPole vector env
    and ``SyncVectorEnv`` of our single env;
-3. the closed loop (vector env + the reference policy ``PPCFTC``) at N = 4096;
-4. optionally (``--ppo``) SB3 PPO training frames per second on this env against ``Pendulum-v1``.
+3. a full reset of the native vector env at N = 4096 (``reset()`` of every sub-environment,
+   no seeds: what an autoreset costs per row) against CartPole's native vector env;
+4. the closed loop (vector env + the reference policy ``PPCFTC``) at N = 4096;
+5. optionally (``--ppo``) SB3 PPO training frames per second on this env against ``Pendulum-v1``.
 
 Machines are noisy: each timing is the best of ``--repeats`` runs.  Results go to
 ``results/bench_speed.json`` beside the exact configuration.
@@ -27,8 +29,7 @@ import numpy as np
 
 import otter_gym
 from otter_gym.dynamics import ActuatorParams
-
-DEG = np.pi / 180
+from otter_gym.units import DEG
 
 
 @dataclass
@@ -51,6 +52,8 @@ class SpeedConfig:
     """Also time SB3 PPO training frames/s against Pendulum-v1 (slow: about a minute)."""
     ppo_steps: int = 16_384
     """PPO timesteps per PPO measurement."""
+    reset_scenario: str = "compound"
+    """Scenario suite of the full-reset timing (the dearest to draw)."""
     output: str = "results/bench_speed.json"
     """Where to write the figures."""
     results: dict = field(default_factory=dict)
@@ -119,6 +122,25 @@ def bench_vector(cfg: SpeedConfig) -> dict:
     return out
 
 
+def bench_reset(cfg: SpeedConfig, n: int = 4096) -> dict:
+    from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
+
+    ours = gym.make_vec(otter_gym.ENV_ID, num_envs=n, vectorization_mode="vector_entry_point",
+                        scenario=cfg.reset_scenario)  # fmt: skip
+    cart = CartPoleVectorEnv(num_envs=n)
+    ours.reset(seed=0)
+    cart.reset(seed=0)
+
+    def once(env) -> float:
+        t0 = time.perf_counter()
+        env.reset()
+        return time.perf_counter() - t0
+
+    t_ours, t_cart = _best(lambda: once(ours), cfg.repeats), _best(lambda: once(cart), cfg.repeats)
+    return {"num_envs": n, "scenario": cfg.reset_scenario, "otter_reset_us_per_env": t_ours / n * 1e6,
+            "cartpole_native_reset_us_per_env": t_cart / n * 1e6, "ratio_otter_over_cartpole": t_ours / t_cart}
+
+
 def bench_closed_loop(cfg: SpeedConfig, n: int = 4096) -> dict:
     try:
         from otter_gym.policies import PPCFTC
@@ -163,16 +185,21 @@ def bench_ppo(cfg: SpeedConfig) -> dict:
         return Sb3VecEnv(TwinOtterPitchVectorEnv(8, scenario=cfg.scenario, autoreset_mode=AutoresetMode.SAME_STEP))
 
     # same SB3 settings and the same DummyVecEnv of 8 single envs for both; then our native batch
-    ours = _best(lambda: fps(make_vec_env(otter_gym.ENV_ID, n_envs=8, seed=0, env_kwargs={"scenario": cfg.scenario})),
-                 cfg.repeats)  # fmt: skip
+    def dummy(light: bool):
+        return make_vec_env(otter_gym.ENV_ID, n_envs=8, seed=0, env_kwargs={"scenario": cfg.scenario,
+                                                                          "light_info": light})  # fmt: skip
+
+    ours = _best(lambda: fps(dummy(True)), cfg.repeats)
+    ours_full = _best(lambda: fps(dummy(False)), cfg.repeats)
     pend = _best(lambda: fps(make_vec_env("Pendulum-v1", n_envs=8, seed=0)), cfg.repeats)
     ours_native = _best(lambda: fps(native()), cfg.repeats)
     return {"otter_fps": ours, "pendulum_fps": pend, "ratio_otter_over_pendulum": ours / pend,
+            "otter_full_info_fps": ours_full, "ratio_full_info_over_pendulum": ours_full / pend,
             "otter_native_vector_fps": ours_native, "ratio_native_over_pendulum": ours_native / pend}  # fmt: skip
 
 
 def run(cfg: SpeedConfig) -> dict:
-    res = {"single": bench_single(cfg), "vector": bench_vector(cfg)}
+    res = {"single": bench_single(cfg), "vector": bench_vector(cfg), "reset": bench_reset(cfg)}
     if cfg.closed_loop:
         res["closed_loop"] = bench_closed_loop(cfg)
     if cfg.ppo:
@@ -203,14 +230,20 @@ def report(res: dict) -> str:
             )
     sync = res["vector"]["sync_vector_64_msteps_per_s"]
     lines.append(f"| SyncVectorEnv of our env, N=64, M steps/s | {sync:.3f} | | |")
+    r = res["reset"]
+    lines.append(f"| full reset, N={r['num_envs']} {r['scenario']} episodes, µs per sub-environment | "
+                 f"{r['otter_reset_us_per_env']:.1f} | CartPole native {r['cartpole_native_reset_us_per_env']:.2f} | "
+                 f"{r['ratio_otter_over_cartpole']:.0f}× CartPole's time |")  # fmt: skip
     cl = res.get("closed_loop", {})
     if "closed_loop_msteps_per_s" in cl:
         lines.append(f"| closed loop vector env + PPCFTC, N={cl['num_envs']}, M steps/s | "
                      f"{cl['closed_loop_msteps_per_s']:.2f} | | |")  # fmt: skip
     if "ppo" in res:
         p = res["ppo"]
-        lines.append(f"| SB3 PPO training, frames/s (DummyVecEnv × 8) | {p['otter_fps']:.0f} | Pendulum-v1 "
-                     f"{p['pendulum_fps']:.0f} | {p['ratio_otter_over_pendulum']:.2f}× Pendulum's rate |")  # fmt: skip
+        lines.append(f"| SB3 PPO training, frames/s (DummyVecEnv × 8, light_info) | {p['otter_fps']:.0f} | "
+                     f"Pendulum-v1 {p['pendulum_fps']:.0f} | {p['ratio_otter_over_pendulum']:.2f}× Pendulum's rate |")
+        lines.append(f"| the same with the full info | {p['otter_full_info_fps']:.0f} | | "
+                     f"{p['ratio_full_info_over_pendulum']:.2f}× Pendulum's rate |")  # fmt: skip
         lines.append(f"| share of that PPO loop spent in our env's steps | {p['env_share_of_dummy_loop']:.1%} | | |")
         lines.append(f"| SB3 PPO training, frames/s (native vector env × 8) | {p['otter_native_vector_fps']:.0f} | "
                      f"Pendulum-v1 {p['pendulum_fps']:.0f} | {p['ratio_native_over_pendulum']:.2f}× Pendulum's rate |")

@@ -686,3 +686,28 @@ def test_bad_envelope_spec(field, value, match):
 
     with pytest.raises(ValueError, match=match):
         EnvelopeSpec(**{field: value})
+
+
+def test_light_info_keeps_the_scalars_and_the_trajectory():
+    """``light_info=True`` drops the arrays and the fault list from each step's info, keeps the
+    scalars with the same values, and changes nothing else (observations, rewards)."""
+    full = gym.make(otter_gym.ENV_ID, scenario="compound")
+    light = gym.make(otter_gym.ENV_ID, scenario="compound", light_info=True)
+    o1, i1 = full.reset(seed=5)
+    o2, i2 = light.reset(seed=5)
+    assert i2["scenario"] == i1["scenario"]
+    a = np.array([-0.1, -0.1], dtype=np.float32)
+    for _ in range(50):
+        o1, r1, *_, i1 = full.step(a)
+        o2, r2, *_, i2 = light.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        assert r1 == r2
+    scalars = {"time", "reference", "error", "bound_lower", "bound_upper", "cost", "loss_of_control"}
+    assert set(i2) == scalars and all(i2[k] == i1[k] for k in scalars)
+    assert set(i1) == scalars | {"state", "elevator", "faults"}
+    venv = TwinOtterPitchVectorEnv(num_envs=3, scenario="compound", light_info=True)
+    venv.reset(seed=5)
+    info = venv.step(np.zeros((3, 2)))[-1]
+    assert "state" not in info and "faults" not in info and info["error"].shape == (3,)
+    with pytest.raises(ValueError, match="light_info must be True or False"):
+        gym.make(otter_gym.ENV_ID, light_info="yes")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import gymnasium as gym
@@ -10,9 +11,11 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
 from ..scenarios import EpisodeSpec, LossOfControlLimits, Scenario
-from ..validation import check_real_array
+from ..validation import check_flag, check_real_array
 from . import kernel as K
 from .common import DEFAULT_REWARD_WEIGHTS, PlantConfig, PlantKnowledgeAttributes, active_faults, loss_reason
+
+ACTION_WHAT = "action (one command per elevator segment)"
 
 
 class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], NDArray[np.float32]]):
@@ -108,11 +111,16 @@ class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], N
     ``loss_of_control`` (None or the reason), and ``scenario`` (the drawn episode, on reset).
     The key ``"episode"`` is left to Gymnasium's and SB3's episode statistics.
 
+    ``light_info=True`` keeps only the scalars (``time``, ``reference``, ``error``,
+    ``bound_lower``, ``bound_upper``, ``cost``, ``loss_of_control``; ``scenario`` on reset): for
+    training loops that copy every info, as SB3's ``DummyVecEnv`` deep-copies each one every
+    step (the arrays and the fault list made that copy ~5× dearer).
+
     ## Arguments
 
     ``gym.make("otter_gym/TwinOtterPitch-v0", scenario="standard", render_mode=None,
     dt=0.01, substeps=1, params=None, actuator=None, limits=None, reward_weights=(0.5, 0.1, 1.0),
-    max_duration_s=120.0)``.  ``scenario``, ``params``, ``actuator`` and ``limits`` also take
+    max_duration_s=120.0, light_info=False)``.  ``scenario``, ``params``, ``actuator`` and ``limits`` also take
     the dict of their fields (``dataclasses.asdict``, nested for a ``Scenario``), the form
     ``env.spec.to_json()`` writes, so ``gym.make(EnvSpec.from_json(env.spec.to_json()))``
     rebuilds the same env.
@@ -163,10 +171,12 @@ class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], N
         limits: LossOfControlLimits | None = None,
         reward_weights: tuple[float, float, float] = DEFAULT_REWARD_WEIGHTS,
         max_duration_s: float = 120.0,
+        light_info: bool = False,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.config = PlantConfig(scenario, dt, substeps, params, actuator, limits, reward_weights, max_duration_s)
+        self.light_info = check_flag("light_info", light_info)
         self.render_mode = render_mode
         self.observation_names = K.OBSERVATION_NAMES
         self.observation_space = spaces.Box(K.OBS_LOW, K.OBS_HIGH, dtype=np.float32)
@@ -215,8 +225,16 @@ class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], N
             # stepping on would integrate a lost aircraft (the state diverges) or run past the
             # scenario's duration: neither is an episode of this env
             raise RuntimeError("the episode has ended (terminated or truncated); call reset() before step()")
-        a = check_real_array("action (one command per elevator segment)", action, shape=(2,))
-        self._action[0] = a  # the kernel clips to [-1, 1]
+        if type(action) is np.ndarray and action.shape == (2,) and action.dtype.kind == "f":
+            # the usual action, checked without the general validator's copies (a third of the
+            # step's Python time): a non-finite entry falls through to its error message
+            a0, a1 = float(action[0]), float(action[1])
+            if not (math.isfinite(a0) and math.isfinite(a1)):
+                check_real_array(ACTION_WHAT, action, shape=(2,))
+            self._action[0, 0], self._action[0, 1] = a0, a1
+        else:
+            self._action[0] = check_real_array(ACTION_WHAT, action, shape=(2,))
+        # (the kernel clips to [-1, 1])
         if self._batch.int_state[0, K.I_NOISE_IDX] >= K.NOISE_CHUNK:
             self._batch.refill(0, self.np_random)
         self._step()
@@ -230,18 +248,21 @@ class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], N
 
     def _make_info(self) -> dict[str, Any]:
         row = self._info[0]
-        return {
-            "state": row[K.O_V:K.O_Q + 1].copy(),
-            "time": float(row[K.O_TIME]),
-            "reference": float(row[K.O_REF]),
-            "error": float(row[K.O_ERROR]),
-            "bound_lower": float(row[K.O_LOWER]),
-            "bound_upper": float(row[K.O_UPPER]),
-            "cost": float(row[K.O_COST]),
-            "elevator": row[K.O_ELEV1:K.O_ELEV2 + 1].copy(),
-            "faults": list(self._faults),
-            "loss_of_control": loss_reason(row[K.O_LOSS]),
+        values = row.tolist()  # Python floats in one call
+        info = {
+            "time": values[K.O_TIME],
+            "reference": values[K.O_REF],
+            "error": values[K.O_ERROR],
+            "bound_lower": values[K.O_LOWER],
+            "bound_upper": values[K.O_UPPER],
+            "cost": values[K.O_COST],
+            "loss_of_control": loss_reason(values[K.O_LOSS]),
         }
+        if not self.light_info:
+            info["state"] = row[K.O_V:K.O_Q + 1].copy()
+            info["elevator"] = row[K.O_ELEV1:K.O_ELEV2 + 1].copy()
+            info["faults"] = list(self._faults)
+        return info
 
     # -- privileged interface (the oracle's only) -----------------------------------------------
     def privileged_state(self) -> dict[str, np.ndarray]:

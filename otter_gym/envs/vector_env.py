@@ -18,7 +18,7 @@ from ..dynamics import COEFFICIENT_NAMES
 from ..faults import KIND_CODE, FaultSpec
 from ..scenarios import EpisodeSpec, LossOfControlLimits, Scenario
 from ..units import DEG
-from ..validation import check_real, check_real_array
+from ..validation import check_flag, check_real, check_real_array
 from . import kernel as K
 from .common import DEFAULT_REWARD_WEIGHTS, PlantConfig, PlantKnowledgeAttributes, active_faults
 from .kernel import LOSS_REASONS
@@ -71,8 +71,10 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
     ``turbulence_sigma_mps`` (N,) float64, ``initial_state`` (N, 4), ``parameter_scale``
     (N, 14) float64, ``sensor_noise`` (N,) bool, ``n_faults``, ``rejected_fault_draws``,
     ``rejected_initial_errors`` (N,) int64 and ``faults`` (N, 4, 6), all of the episode's
-    faults.  The readable forms of the single env are :meth:`describe` (the episode dict,
-    ``EpisodeSpec.describe()``) and :meth:`active_faults` (the fault dicts).
+    faults.  ``light_info=True`` leaves out ``state``, ``elevator``, ``faults`` and
+    ``n_faults_active`` at every step, as the single env's option does.  The readable forms
+    of the single env are :meth:`describe` (the episode dict, ``EpisodeSpec.describe()``) and
+    :meth:`active_faults` (the fault dicts).
 
     ``reset(options=...)`` applies the same options to every sub-environment, and accepts
     Gymnasium's ``reset_mask`` to reset only some (at least one, as SyncVectorEnv requires).
@@ -107,6 +109,7 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         reward_weights: tuple[float, float, float] = DEFAULT_REWARD_WEIGHTS,
         max_duration_s: float = 120.0,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        light_info: bool = False,
     ):
         try:
             mode = AutoresetMode(autoreset_mode)
@@ -126,6 +129,7 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
         self.config = PlantConfig(scenario, dt, substeps, params, actuator, limits, reward_weights, max_duration_s)
+        self.light_info = check_flag("light_info", light_info)
         self.metadata["render_fps"] = round(1.0 / self.config.dt)  # one frame per step: videos play in real time
         self._renderer = None
         self._history0: list[np.ndarray] = []  # sub-environment 0's info rows since its last reset (render)
@@ -311,18 +315,17 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         return self._batch.privileged(self._last_info)
 
     def _make_info(self, info: np.ndarray, mask: np.ndarray) -> dict[str, Any]:
-        out: dict[str, Any] = {"state": info[:, K.O_V:K.O_Q + 1], "_state": mask}
+        out: dict[str, Any] = {}
         for key, col in _INFO_SCALARS.items():
             out[key] = info[:, col]
             out["_" + key] = mask
-        out["elevator"] = info[:, K.O_ELEV1:K.O_ELEV2 + 1]
-        out["_elevator"] = mask
-        out["faults"] = self._faults.copy()
-        out["_faults"] = mask
-        out["n_faults_active"] = self._n_faults.copy()
-        out["_n_faults_active"] = mask
         out["loss_of_control"] = info[:, K.O_LOSS].astype(np.int64)  # LOSS_REASONS[code]
         out["_loss_of_control"] = mask
+        if not self.light_info:
+            out["state"], out["_state"] = info[:, K.O_V:K.O_Q + 1], mask
+            out["elevator"], out["_elevator"] = info[:, K.O_ELEV1:K.O_ELEV2 + 1], mask
+            out["faults"], out["_faults"] = self._faults.copy(), mask
+            out["n_faults_active"], out["_n_faults_active"] = self._n_faults.copy(), mask
         return out
 
     def _add_episodes(self, infos: dict, idx, episodes) -> None:
