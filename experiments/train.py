@@ -76,8 +76,10 @@ class TrainConfig:
 REQUIRED_HYPERPARAMETERS = ("algo", "scenario", "n_envs", "n_timesteps", "policy", "n_steps", "batch_size",
                             "n_epochs", "learning_rate", "gamma", "gae_lambda", "clip_range", "ent_coef", "vf_coef",
                             "max_grad_norm", "normalize_obs", "normalize_reward")  # fmt: skip
-"""Keys every hyperparameter file needs (``ppo-residual`` also ``residual_scale``; ``policy_kwargs``
-is optional); ``n_envs`` and ``n_timesteps`` may come from ``--n-envs`` and ``--timesteps``."""
+"""Keys every hyperparameter file needs (``ppo-residual`` also ``residual_scale``); ``n_envs`` and
+``n_timesteps`` may come from ``--n-envs`` and ``--timesteps``.  Optional: ``policy_kwargs``, and
+``reward_weights`` ``[w_v, w_c, w_l]``, the training env's reward weights (default: the env's,
+``otter_gym.envs.common.DEFAULT_REWARD_WEIGHTS``; scoring never uses the reward)."""
 
 
 def required_hyperparameters(algo: str) -> tuple[str, ...]:
@@ -140,8 +142,13 @@ def make_training_env(hp: dict, seed: int, algo: str):
 
     from baselines.learned.vec_adapter import Sb3VecEnv
     from otter_gym.envs import TwinOtterPitchVectorEnv
+    from otter_gym.envs.common import DEFAULT_REWARD_WEIGHTS
 
-    venv = TwinOtterPitchVectorEnv(hp["n_envs"], scenario=hp["scenario"], autoreset_mode=AutoresetMode.SAME_STEP)
+    weights = hp.get("reward_weights", DEFAULT_REWARD_WEIGHTS)
+    if not isinstance(weights, (list, tuple)) or len(weights) != 3:
+        raise ValueError(f"hyperparameter reward_weights must be a list [w_v, w_c, w_l], got {weights!r}")
+    venv = TwinOtterPitchVectorEnv(hp["n_envs"], scenario=hp["scenario"], autoreset_mode=AutoresetMode.SAME_STEP,
+                                   reward_weights=tuple(weights))  # fmt: skip
     if algo == "ppo-residual":
         from otter_gym.policies import PPCFTC
         from otter_gym.wrappers import ResidualPolicyVectorWrapper
