@@ -30,6 +30,7 @@ import math
 
 import numba
 import numpy as np
+from numba.extending import register_jitable
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import gamma
 
@@ -192,14 +193,34 @@ def fixed_time_advance(
     return np.vectorize(_advance_core, otypes=[float])(np.asarray(eta, float), dt, lam_a, lam_b, iota_a, iota_b)
 
 
-def _closed_form_core(eta0, t, lam_a, lam_b):
+@register_jitable  # plain Python for numpy callers, and callable from compiled code
+def _closed_form_phase(eta0, lam_a, lam_b):
+    """``(φ0, ω, r)`` of the closed form ``η(t) = (r·tan(max(φ0 − ω t, 0)))²``: ``r = √(λb/λa)``,
+    ``φ0 = atan(√η0 / r)``, ``ω = ½√(λa λb)``; constant over an episode, so the env's kernel
+    computes them once per boundary at reset."""
     ratio = math.sqrt(lam_b / lam_a)
-    phase = np.arctan(np.sqrt(eta0) / ratio) - 0.5 * math.sqrt(lam_a * lam_b) * t
-    y = ratio * np.tan(np.maximum(phase, 0.0))
+    return np.arctan(np.sqrt(eta0) / ratio), 0.5 * math.sqrt(lam_a * lam_b), ratio
+
+
+def _closed_form_core(eta0, t, lam_a, lam_b):
+    phase0, omega, ratio = _closed_form_phase(eta0, lam_a, lam_b)
+    y = ratio * np.tan(np.maximum(phase0 - omega * t, 0.0))
     return y * y
 
 
 closed_form_jit = numba.njit(cache=True)(_closed_form_core)
+closed_form_phase_jit = numba.njit(cache=True)(_closed_form_phase)
+
+
+@numba.njit(cache=True, inline="always")
+def closed_form_from_phase_jit(phase0, omega, ratio, t):
+    """:func:`_closed_form_core` from its :func:`_closed_form_phase` constants (scalars), exactly;
+    0 without a ``tan`` once the boundary has converged (``φ0 − ω t ≤ 0``)."""
+    phase = phase0 - omega * t
+    if phase <= 0.0:
+        return 0.0
+    y = ratio * math.tan(phase)
+    return y * y
 
 
 def fixed_time_decay_closed_form(eta0: ArrayLike, t: ArrayLike, lam_a: float, lam_b: float) -> NDArray:

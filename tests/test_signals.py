@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from numpy.testing import assert_allclose
+from numpy.testing import assert_allclose, assert_array_equal
 
 from otter_gym.disturbances import TURBULENCE_LEVELS, dryden_filter
 from otter_gym.performance import (
@@ -85,3 +85,20 @@ def test_envelope_closed_form_solves_its_ode_and_meets_the_bound():
     for _ in range(300):
         e = fixed_time_advance(e, 0.01, lam_a, lam_b, 1.5, 0.5)
     assert_allclose(e, fixed_time_decay_closed_form(eta0, 3.0, lam_a, lam_b), rtol=1e-6)
+
+
+def test_the_kernels_closed_form_from_its_constants_is_the_closed_form_exactly():
+    """The env's kernel evaluates the boundary from constants computed once per episode and skips
+    the ``tan`` once converged: bit for bit the compiled closed form it used to call for every
+    step (the episodes did not change), and numpy's array form to round-off."""
+    from otter_gym.performance import closed_form_from_phase_jit, closed_form_jit, closed_form_phase_jit
+
+    lam_a, lam_b = envelope_rates(7.5, 1.5 * DEG)
+    for eta0 in (0.0, 1e-6, 0.02, 0.3, 2.0):
+        phase0, omega, ratio = closed_form_phase_jit(eta0, lam_a, lam_b)
+        t = np.linspace(0.0, 12.0, 241)
+        expected = fixed_time_decay_closed_form(eta0, t, lam_a, lam_b)
+        got = np.array([closed_form_from_phase_jit(phase0, omega, ratio, ti) for ti in t])
+        assert_array_equal(got, [closed_form_jit(eta0, ti, lam_a, lam_b) for ti in t])
+        assert_allclose(got, expected, rtol=1e-13, atol=0.0)
+        assert expected[-1] == 0.0 and (eta0 == 0.0 or expected[0] > 0.0)

@@ -42,7 +42,7 @@ from ..faults import (
     segment_fault_map_jit,
 )
 from ..observation import N_OBS, OBS_HIGH, OBS_LOW, OBSERVATION_NAMES, ObsIndex  # noqa: F401 (re-exported)
-from ..performance import closed_form_jit, envelope_rates
+from ..performance import closed_form_from_phase_jit, closed_form_phase_jit, envelope_rates
 from ..references import REFERENCE_ROW, reference_jit
 from ..units import DEG
 
@@ -55,10 +55,11 @@ S_TIME = 10
 N_STATE = 11
 
 # --- per-episode configuration columns --------------------------------------------------------
-# envelope: final width w; the initial boundary's η̄(0), η̲(0), hold and decay rates; each
-# fault's relaxation η_f(0), hold and decay rates (EnvelopeSpec)
-C_WIDTH, C_ETA0_UP, C_ETA0_LO, C_HOLD, C_LAM_A, C_LAM_B = 0, 1, 2, 3, 4, 5
-C_FAULT_ETA, C_FAULT_HOLD, C_FAULT_LAM_A, C_FAULT_LAM_B = 6, 7, 8, 9
+# envelope: final width w; the initial boundary's hold, its closed form's constants
+# (otter_gym.performance._closed_form_phase: φ0 of the upper and the lower side, ω, r); each
+# fault's relaxation hold and closed-form constants (EnvelopeSpec)
+C_WIDTH, C_HOLD, C_PHASE0_UP, C_PHASE0_LO, C_OMEGA, C_RATIO = 0, 1, 2, 3, 4, 5
+C_FAULT_HOLD, C_FAULT_PHASE0, C_FAULT_OMEGA, C_FAULT_RATIO = 6, 7, 8, 9
 C_ICE_SEV, C_ICE_RAMP = 10, 11
 C_NOISE = 12  # 12..15 sensor noise std V, alpha, theta, q
 C_AD = 16  # 16..19 Dryden Ad (row major)
@@ -110,10 +111,11 @@ def _envelopes(config, fault_table, i, t):
     one and, for each fault with onset t_f ≤ t, the relaxation η_f held until t_f + hold
     and then decaying, so it returns to w within fault_settle_s of t_f whatever came before.
     """
-    w = config[i, C_WIDTH]
-    tau = max(t - config[i, C_HOLD], 0.0)
-    eta_up = closed_form_jit(config[i, C_ETA0_UP], tau, config[i, C_LAM_A], config[i, C_LAM_B])
-    eta_lo = closed_form_jit(config[i, C_ETA0_LO], tau, config[i, C_LAM_A], config[i, C_LAM_B])
+    cfg = config[i]
+    w = cfg[C_WIDTH]
+    tau = max(t - cfg[C_HOLD], 0.0)
+    eta_up = closed_form_from_phase_jit(cfg[C_PHASE0_UP], cfg[C_OMEGA], cfg[C_RATIO], tau)
+    eta_lo = closed_form_from_phase_jit(cfg[C_PHASE0_LO], cfg[C_OMEGA], cfg[C_RATIO], tau)
     relax = 0.0
     event = 0.0
     for k in range(fault_table.shape[1]):
@@ -122,9 +124,9 @@ def _envelopes(config, fault_table, i, t):
         if fault_table[i, k, F_SEEN] == 0.0:
             fault_table[i, k, F_SEEN] = 1.0
             event = 1.0
-        tau_f = max(t - fault_table[i, k, F_ONSET] - config[i, C_FAULT_HOLD], 0.0)
-        relax = max(relax, closed_form_jit(config[i, C_FAULT_ETA], tau_f, config[i, C_FAULT_LAM_A],
-                                           config[i, C_FAULT_LAM_B]))  # fmt: skip
+        tau_f = max(t - fault_table[i, k, F_ONSET] - cfg[C_FAULT_HOLD], 0.0)
+        relax = max(relax, closed_form_from_phase_jit(cfg[C_FAULT_PHASE0], cfg[C_FAULT_OMEGA], cfg[C_FAULT_RATIO],
+                                                      tau_f))  # fmt: skip
     return -(w + eta_lo), w + eta_up, -(w + max(eta_lo, relax)), w + max(eta_up, relax), event
 
 
@@ -379,14 +381,16 @@ class PlantBatch:
         knee = env.knee_deg * DEG
         config[:] = 0.0
         config[C_WIDTH] = w
-        config[C_ETA0_UP] = (side if e0 >= 0 else other) - w
-        config[C_ETA0_LO] = (other if e0 >= 0 else side) - w
         # each boundary holds for its hold time, then converges within its settle time − hold
         config[C_HOLD] = env.initial_hold_s
-        config[C_LAM_A], config[C_LAM_B] = envelope_rates(env.settle_s - env.initial_hold_s, knee)
-        config[C_FAULT_ETA] = max(env.fault_half_width_deg * DEG - w, 0.0)
+        lam_a, lam_b = envelope_rates(env.settle_s - env.initial_hold_s, knee)
+        config[C_PHASE0_UP], config[C_OMEGA], config[C_RATIO] = closed_form_phase_jit(
+            (side if e0 >= 0 else other) - w, lam_a, lam_b)
+        config[C_PHASE0_LO] = closed_form_phase_jit((other if e0 >= 0 else side) - w, lam_a, lam_b)[0]
         config[C_FAULT_HOLD] = env.fault_hold_s
-        config[C_FAULT_LAM_A], config[C_FAULT_LAM_B] = envelope_rates(env.fault_settle_s - env.fault_hold_s, knee)
+        lam_a, lam_b = envelope_rates(env.fault_settle_s - env.fault_hold_s, knee)
+        config[C_FAULT_PHASE0], config[C_FAULT_OMEGA], config[C_FAULT_RATIO] = closed_form_phase_jit(
+            max(env.fault_half_width_deg * DEG - w, 0.0), lam_a, lam_b)
         config[C_ICE_SEV] = ep.icing.severity
         config[C_ICE_RAMP] = ep.icing.ramp_s
         if ep.sensor_noise:
