@@ -154,11 +154,26 @@ def make_training_env(hp: dict, seed: int, algo: str):
         from otter_gym.wrappers import ResidualPolicyVectorWrapper
 
         venv = ResidualPolicyVectorWrapper(venv, PPCFTC(venv), scale=hp["residual_scale"])
+    elif history_steps(hp):
+        from otter_gym.wrappers import CommandHistoryVector
+
+        venv = CommandHistoryVector(venv, steps=history_steps(hp))
     sb3 = Sb3VecEnv(venv)
     sb3.seed(seed)
     sb3 = VecMonitor(sb3, info_keywords=("episode_cost",))
     sb3 = VecNormalize(sb3, norm_obs=hp["normalize_obs"], norm_reward=hp["normalize_reward"], gamma=hp["gamma"])
     return VecCheckNan(sb3, raise_exception=True)
+
+
+def history_steps(hp: dict) -> int:
+    """The ``history_steps`` hyperparameter: past steps of commands and pitch accelerations added
+    to the observation (:class:`otter_gym.wrappers.CommandHistoryVector`; 0 = none, the default)."""
+    k = hp.get("history_steps", 0)
+    if isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= 100:
+        raise ValueError(f"hyperparameter history_steps must be an integer in [0, 100], got {k!r}")
+    if k and hp["algo"] == "ppo-residual":
+        raise ValueError("history_steps is for ppo and recurrent-ppo; ppo-residual's observation is its own")
+    return k
 
 
 def _vecnormalize(env):
@@ -171,14 +186,14 @@ def _vecnormalize(env):
     return None
 
 
-def make_eval_policy(algo: str, env, model, vecnorm, residual_scale: float):
+def make_eval_policy(algo: str, env, model, vecnorm, residual_scale: float, history: int = 0):
     from baselines.learned.policy import LearnedPolicy, RecurrentLearnedPolicy, ResidualLearnedPolicy, _Normalizer
 
     norm = _Normalizer.from_vecnormalize(vecnorm)
     if algo == "ppo":
-        return LearnedPolicy(env, model=model, normalizer=norm)
+        return LearnedPolicy(env, model=model, normalizer=norm, history_steps=history)
     if algo == "recurrent-ppo":
-        return RecurrentLearnedPolicy(env, model=model, normalizer=norm)
+        return RecurrentLearnedPolicy(env, model=model, normalizer=norm, history_steps=history)
     return ResidualLearnedPolicy(env, model=model, normalizer=norm, scale=residual_scale)
 
 
@@ -213,7 +228,8 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
             self.last_eval = self.num_timesteps
             vn = _vecnormalize(self.training_env)
             suite = Scenario(name="validation", mixture=VALIDATION_MIXTURE)
-            res = evaluate(lambda env: make_eval_policy(cfg.algo, env, self.model, vn, hp.get("residual_scale", 0.1)),
+            res = evaluate(lambda env: make_eval_policy(cfg.algo, env, self.model, vn, hp.get("residual_scale", 0.1),
+                                                        history_steps(hp)),
                            suite, cfg.eval_episodes, VALIDATION_SEED, num_envs=min(cfg.eval_episodes, 512),
                            progress=False)  # fmt: skip
             if self.reference is None:
@@ -232,7 +248,7 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
             if (delta[0], -iae) > (self.best[0], -self.best[1]):
                 self.best = (delta[0], iae)
                 best = out / "best"
-                save_policy(best, self.model, vn, cfg.algo, hp.get("residual_scale"))  # what users load
+                save_policy(best, self.model, vn, cfg.algo, hp.get("residual_scale"), history_steps(hp))  # users load
                 atomic_write_json(best / "config.json", _run_record(cfg, hp, self.num_timesteps))
                 atomic_write_json(best / "validation.json", {
                     "timesteps": self.num_timesteps, "success": success, "iae_deg_s": iae,
@@ -361,7 +377,7 @@ def train(cfg: TrainConfig) -> Path:
     _vecnormalize(env).save(str(out / "vecnormalize.pkl"))
     from baselines.learned import save_policy
 
-    save_policy(out, model, _vecnormalize(env), cfg.algo, hp.get("residual_scale"))  # what users load
+    save_policy(out, model, _vecnormalize(env), cfg.algo, hp.get("residual_scale"), history_steps(hp))  # users load
     atomic_write_json(out / "config.json", _run_record(
         cfg, hp, model.num_timesteps, wall_time_s_this_invocation=wall,
         fps_this_invocation=(model.num_timesteps - start_steps) / wall if remaining > 0 else None,

@@ -16,6 +16,14 @@ The base policy sees the env's own observations and keeps its adaptive state per
 it is told ``episode_start`` at every reset (and resets itself on ``time_s == 0``).  The
 shipped ``ppo-residual`` uses ``scale = 0.3`` (``baselines/configs/ppo-residual.yaml``).
 
+:class:`CommandHistory` (single env) and :class:`CommandHistoryVector` (the native vector env)
+give a memoryless agent what identifying a fault needs — the commands and how the aircraft
+answered them: the observation gains, for each of the last ``steps`` control steps, the two
+commanded segment actions and the measured pitch acceleration ``(q_k − q_{k−1})/dt`` (clipped to
+±:data:`MAX_PITCH_ACCEL_RAD_S2`), oldest first; at an episode start the history holds the
+starting action and zero acceleration.  :class:`HistoryBuffer` computes them, for the wrappers
+and for a learned policy that was trained with them.
+
 :class:`SafetyCost` gives the task in Safety-Gymnasium's convention for constrained RL:
 ``step`` returns ``(obs, reward, cost, terminated, truncated, info)`` with the cost
 
@@ -38,8 +46,9 @@ from gymnasium.vector.utils import batch_space
 
 from .observation import OBSERVATION_NAMES, ObsIndex
 
-__all__ = ["RESIDUAL_OBSERVATION_NAMES", "ResidualPolicyVectorWrapper", "ResidualPolicyWrapper", "SafetyCost",
-           "augment_observation"]
+__all__ = ["HISTORY_CHANNELS", "MAX_PITCH_ACCEL_RAD_S2", "RESIDUAL_OBSERVATION_NAMES", "CommandHistory",
+           "CommandHistoryVector", "HistoryBuffer", "ResidualPolicyVectorWrapper", "ResidualPolicyWrapper",
+           "SafetyCost", "augment_observation", "history_observation_names"]
 
 RESIDUAL_OBSERVATION_NAMES = (*OBSERVATION_NAMES, "base_action_segment1", "base_action_segment2", "envelope_margin")
 _EXTRA_LOW = np.array([-1.0, -1.0, -2.0], dtype=np.float32)
@@ -164,6 +173,132 @@ class ResidualPolicyVectorWrapper(VectorWrapper):
         self._just_reset = np.zeros_like(done) if same_step else done
         info["applied_action"] = applied
         return augment_observation(obs, self._base), reward, terminated, truncated, info
+
+
+HISTORY_CHANNELS = ("command_segment1", "command_segment2", "pitch_accel")
+"""What each past step of :class:`HistoryBuffer` holds (normalised actions; rad/s²)."""
+MAX_PITCH_ACCEL_RAD_S2 = 20.0
+"""Clip of the measured pitch acceleration feature: ~5× what full elevator gives at cruise, so
+only sensor-noise spikes at the finest time steps reach it."""
+MAX_HISTORY_STEPS = 100
+
+
+def history_observation_names(steps: int) -> tuple[str, ...]:
+    """The env's observation names, then ``<channel>_t-<k>`` for k = steps … 1 (oldest first)."""
+    return (*OBSERVATION_NAMES, *(f"{c}_t-{k}" for k in range(steps, 0, -1) for c in HISTORY_CHANNELS))
+
+
+class HistoryBuffer:
+    """The last ``steps`` (command, command, measured pitch acceleration) triples of N episodes.
+
+    Parameters
+    ----------
+    n : int
+        Batch size.
+    steps : int
+        Past control steps kept, in [1, 100].
+    dt : float
+        Control step [s] (the env's ``dt``).
+    """
+
+    def __init__(self, n: int, steps: int, dt: float):
+        if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or not 1 <= steps <= MAX_HISTORY_STEPS:
+            raise ValueError(f"history steps must be an integer in [1, {MAX_HISTORY_STEPS}], got {steps!r}")
+        self.steps, self.dt = int(steps), float(dt)
+        self.buffer = np.zeros((n, self.steps, len(HISTORY_CHANNELS)))
+        self.q_prev = np.zeros(n)
+
+    def reset(self, rows: np.ndarray, obs: np.ndarray) -> None:
+        """Start the episodes of ``rows`` (bool mask) from their first observations ``obs[rows]``."""
+        self.buffer[rows] = 0.0
+        self.buffer[rows, :, 0] = obs[rows, ObsIndex.LAST_ACTION_1, None]
+        self.buffer[rows, :, 1] = obs[rows, ObsIndex.LAST_ACTION_2, None]
+        self.q_prev[rows] = obs[rows, ObsIndex.Q]
+
+    def push(self, rows: np.ndarray, obs: np.ndarray) -> None:
+        """Append the step that led to ``obs[rows]`` (its command is the observation's last action)."""
+        q = obs[rows, ObsIndex.Q].astype(np.float64)
+        accel = np.clip((q - self.q_prev[rows]) / self.dt, -MAX_PITCH_ACCEL_RAD_S2, MAX_PITCH_ACCEL_RAD_S2)
+        b = self.buffer[rows]
+        b[:, :-1] = b[:, 1:]
+        b[:, -1] = np.stack([obs[rows, ObsIndex.LAST_ACTION_1], obs[rows, ObsIndex.LAST_ACTION_2], accel], axis=-1)
+        self.buffer[rows] = b
+        self.q_prev[rows] = q
+
+    def observe(self, obs: np.ndarray) -> np.ndarray:
+        """``obs`` with the history appended (float32, ``(N, 13 + 3·steps)``)."""
+        return np.concatenate([obs, self.buffer.reshape(len(obs), -1)], axis=-1).astype(np.float32)
+
+    def space(self, single: spaces.Box) -> spaces.Box:
+        """The observation space of one env with the history appended."""
+        lo = np.tile([-1.0, -1.0, -MAX_PITCH_ACCEL_RAD_S2], self.steps)
+        return spaces.Box(np.concatenate([single.low, lo]).astype(np.float32),
+                          np.concatenate([single.high, -lo]).astype(np.float32), dtype=np.float32)  # fmt: skip
+
+
+class CommandHistory(gym.Wrapper):
+    """Single env: the observation with the last ``steps`` commands and pitch accelerations
+    (module docstring).
+
+    Example
+    -------
+    >>> import gymnasium as gym, otter_gym
+    >>> from otter_gym.wrappers import CommandHistory
+    >>> env = CommandHistory(gym.make(otter_gym.ENV_ID, scenario="stuck"), steps=8)
+    >>> env.reset(seed=0)[0].shape, env.observation_names[-1]
+    ((37,), 'pitch_accel_t-1')
+    """
+
+    def __init__(self, env: gym.Env, steps: int = 8):
+        super().__init__(env)
+        self.history = HistoryBuffer(1, steps, env.unwrapped.dt)
+        self.observation_space = self.history.space(env.observation_space)
+        self.observation_names = history_observation_names(self.history.steps)
+        self._one = np.ones(1, dtype=np.bool_)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.history.reset(self._one, obs[None])
+        return self.history.observe(obs[None])[0], info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.history.push(self._one, obs[None])
+        return self.history.observe(obs[None])[0], reward, terminated, truncated, info
+
+
+class CommandHistoryVector(VectorWrapper):
+    """The same for the native vector env, either autoreset mode: a row whose observation is an
+    episode's first (``time_s == 0``) starts a fresh history; in ``SAME_STEP`` mode
+    ``info["final_obs"]`` gets the ended episode's history appended too."""
+
+    def __init__(self, env, steps: int = 8):
+        super().__init__(env)
+        self.history = HistoryBuffer(self.num_envs, steps, env.unwrapped.dt)
+        self.single_observation_space = self.history.space(env.single_observation_space)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.observation_names = history_observation_names(self.history.steps)
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        mask = None if not options else options.get("reset_mask")
+        self.history.reset(np.ones(self.num_envs, dtype=np.bool_) if mask is None else mask, obs)
+        return self.history.observe(obs), info
+
+    def step(self, actions):
+        obs, reward, terminated, truncated, info = self.env.step(actions)
+        started = obs[:, ObsIndex.TIME] == 0.0
+        if "final_obs" in info:  # SAME_STEP: the ended episodes' last observations, with their history
+            final = info["final_obs"].copy()
+            for i in np.flatnonzero(info["_final_obs"]):
+                last = HistoryBuffer(1, self.history.steps, self.history.dt)
+                last.buffer[0], last.q_prev[0] = self.history.buffer[i], self.history.q_prev[i]
+                last.push(np.ones(1, dtype=np.bool_), final[i][None])
+                final[i] = last.observe(final[i][None])[0]
+            info["final_obs"] = final
+        self.history.push(~started, obs)
+        self.history.reset(started, obs)
+        return self.history.observe(obs), reward, terminated, truncated, info
 
 
 class SafetyCost(gym.Wrapper):

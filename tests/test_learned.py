@@ -317,3 +317,97 @@ def test_rl_zoo3_trains_with_the_shipped_file(tmp_path):
                        cwd=ROOT, capture_output=True, text=True, timeout=900)  # fmt: skip
     assert r.returncode == 0, r.stderr[-2000:]
     assert list(tmp_path.glob("ppo/otter_gym-TwinOtterPitch-v0_*/otter_gym-TwinOtterPitch-v0.zip"))
+
+
+def test_command_history_single_and_vector_agree_and_hold_the_measured_response():
+    """The single-env and vector wrappers give the same features, across an autoreset; the
+    newest entry is the applied command and (q_k − q_{k−1})/dt; an episode starts from its trim."""
+    from otter_gym.envs import TwinOtterPitchVectorEnv
+    from otter_gym.observation import ObsIndex
+    from otter_gym.wrappers import CommandHistory, CommandHistoryVector
+
+    n, steps, opts = 3, 4, {"duration_s": 0.1}  # 10-step episodes: the autoreset is inside the run
+    vec = CommandHistoryVector(TwinOtterPitchVectorEnv(num_envs=n, scenario="compound"), steps=steps)
+    singles = [CommandHistory(gym.make(otter_gym.ENV_ID, scenario="compound"), steps=steps) for _ in range(n)]
+    obs_v, _ = vec.reset(seed=11, options=opts)
+    obs_s = [env.reset(seed=11 + i, options=opts)[0] for i, env in enumerate(singles)]
+    np.testing.assert_array_equal(obs_v, np.stack(obs_s))
+    assert obs_v.shape == (n, 13 + 3 * steps) and vec.observation_space.shape == (n, 13 + 3 * steps)
+    hist = obs_v[:, 13:].reshape(n, steps, 3)
+    np.testing.assert_array_equal(hist[:, :, 0], np.repeat(obs_v[:, ObsIndex.LAST_ACTION_1, None], steps, axis=1))
+    assert (hist[:, :, 2] == 0).all()
+    rng = np.random.default_rng(0)
+    ended = np.zeros(n, dtype=bool)
+    for _ in range(25):
+        a = rng.uniform(-0.3, 0.1, (n, 2)).astype(np.float32)
+        prev = obs_v
+        obs_v, _, term, trunc, _ = vec.step(a)
+        for i, env in enumerate(singles):
+            if ended[i]:  # NEXT_STEP: this step started sub-env i's next episode (drawn without options)
+                o = env.reset()[0]
+            else:
+                o, *_ = env.step(a[i])
+            np.testing.assert_array_equal(obs_v[i], o)
+            if not ended[i]:
+                newest = obs_v[i, -3:]
+                np.testing.assert_allclose(newest[:2], np.clip(a[i], -1, 1), rtol=1e-6)
+                dq = (np.float64(obs_v[i, ObsIndex.Q]) - np.float64(prev[i, ObsIndex.Q])) / 0.01
+                assert newest[2] == pytest.approx(np.clip(dq, -20, 20), rel=1e-5, abs=1e-4)
+        ended = term | trunc
+
+
+def test_history_training_writes_a_policy_that_rebuilds_its_features(tmp_path):
+    """``history_steps`` in the hyperparameters trains on CommandHistoryVector observations; the
+    saved policy rebuilds the same features itself: its actions on the plain env equal the
+    trained network's on the wrapped env, step for step."""
+    import yaml
+
+    from otter_gym.envs import TwinOtterPitchVectorEnv
+    from otter_gym.wrappers import CommandHistoryVector
+
+    hp = yaml.safe_load((ROOT / "baselines/configs/ppo.yaml").read_text()) | {"history_steps": 4}
+    path = tmp_path / "ppo-history.yaml"
+    path.write_text(yaml.safe_dump(hp))
+    out = train(TrainConfig(algo="ppo", seed=0, out=str(tmp_path / "h"), hyperparameters=str(path), **FAST))
+    policy = LearnedPolicy(gym.make(otter_gym.ENV_ID), folder=out)
+    assert policy.history_steps == 4 and json.loads((out / "policy.json").read_text())["history_steps"] == 4
+    plain = TwinOtterPitchVectorEnv(num_envs=4, scenario="stuck")
+    wrapped = CommandHistoryVector(TwinOtterPitchVectorEnv(num_envs=4, scenario="stuck"), steps=4)
+    obs, _ = plain.reset(seed=3)
+    feats, _ = wrapped.reset(seed=3)
+    for _ in range(30):
+        a, _ = policy.predict(obs)
+        b, _ = policy.model.predict(policy.normalize(feats), deterministic=True)
+        np.testing.assert_array_equal(a, np.clip(b, -1, 1).astype(np.float32))
+        obs, *_ = plain.step(a)
+        feats, *_ = wrapped.step(a)
+    with pytest.raises(ValueError, match="history_steps must be an integer"):
+        path.write_text(yaml.safe_dump(hp | {"history_steps": -1}))
+        train(TrainConfig(algo="ppo", seed=0, out=str(tmp_path / "bad"), hyperparameters=str(path), **FAST))
+
+
+def test_command_history_same_step_final_observations_carry_the_ended_history():
+    """SAME_STEP autoreset: ``final_obs`` is the ended episode's last observation with its history
+    (what NEXT_STEP returns at that step), and the returned row starts the next episode fresh."""
+    from gymnasium.vector import AutoresetMode
+
+    from otter_gym.envs import TwinOtterPitchVectorEnv
+    from otter_gym.wrappers import CommandHistoryVector
+
+    opts = {"duration_s": 0.1}
+    nxt = CommandHistoryVector(TwinOtterPitchVectorEnv(num_envs=2, scenario="stuck"), steps=3)
+    same = CommandHistoryVector(TwinOtterPitchVectorEnv(num_envs=2, scenario="stuck",
+                                                        autoreset_mode=AutoresetMode.SAME_STEP), steps=3)  # fmt: skip
+    nxt.reset(seed=4, options=opts)
+    same.reset(seed=4, options=opts)
+    a = np.full((2, 2), -0.1, dtype=np.float32)
+    for _ in range(9):
+        nxt.step(a)
+        same.step(a)
+    o_next = nxt.step(a)[0]
+    o_same, _, term, trunc, info = same.step(a)
+    assert (term | trunc).all() and info["_final_obs"].all()
+    for i in range(2):
+        np.testing.assert_array_equal(info["final_obs"][i], o_next[i])
+    first, *_ = nxt.step(a)  # NEXT_STEP's reset step: the same new episodes
+    np.testing.assert_array_equal(o_same, first)

@@ -32,7 +32,7 @@ import numpy as np
 
 from otter_gym.observation import check_observation
 from otter_gym.policies.base import Policy
-from otter_gym.wrappers import RESIDUAL_OBSERVATION_NAMES, augment_observation
+from otter_gym.wrappers import HISTORY_CHANNELS, RESIDUAL_OBSERVATION_NAMES, HistoryBuffer, augment_observation
 
 __all__ = ["LEARNED_ALGOS", "MODELS_DIR", "POLICY_FILES", "LearnedPolicy", "RecurrentLearnedPolicy",
            "ResidualLearnedPolicy", "export_run", "load_learned", "model_class", "model_dir", "save_policy",
@@ -132,8 +132,11 @@ def _require_sb3() -> None:
         )
 
 
-def save_policy(folder: str | Path, model, vecnormalize, algo: str, residual_scale: float | None = None) -> Path:
-    """Write the pickle-free policy files (``policy.pt``, ``policy.json``, ``normalization.json``)."""
+def save_policy(folder: str | Path, model, vecnormalize, algo: str, residual_scale: float | None = None,
+                history_steps: int = 0) -> Path:
+    """Write the pickle-free policy files (``policy.pt``, ``policy.json``, ``normalization.json``);
+    ``history_steps`` > 0: the policy was trained on :class:`otter_gym.wrappers.CommandHistoryVector`
+    observations and rebuilds them when loaded."""
     import torch
 
     folder = Path(folder)
@@ -145,7 +148,8 @@ def save_policy(folder: str | Path, model, vecnormalize, algo: str, residual_sca
     spec = {"format": POLICY_FORMAT, "algo": algo, "residual_scale": residual_scale,
             "observation_low": obs.low.tolist(), "observation_high": obs.high.tolist(),
             "action_low": act_space.low.tolist(), "action_high": act_space.high.tolist(),
-            "net_arch": pol.net_arch, "activation": act, "log_std_init": float(pol.log_std_init)}  # fmt: skip
+            "net_arch": pol.net_arch, "activation": act, "log_std_init": float(pol.log_std_init),
+            "history_steps": int(history_steps)}  # fmt: skip
     if hasattr(pol, "lstm_actor"):  # sb3-contrib's RecurrentActorCriticPolicy
         spec["recurrent"] = {"lstm_hidden_size": int(pol.lstm_output_dim),
                              "n_lstm_layers": int(pol.lstm_actor.num_layers), "shared_lstm": bool(pol.shared_lstm),
@@ -260,19 +264,47 @@ class LearnedPolicy(Policy):
         """True when Stable-Baselines3 is installed and a shipped model exists (``baselines.available()``)."""
         return _sb3_installed() and bool(shipped_seeds(cls.algo))
 
-    def __init__(self, env, seed: int = 0, folder: str | Path | None = None, model=None, normalizer=None):
+    def __init__(self, env, seed: int = 0, folder: str | Path | None = None, model=None, normalizer=None,
+                 history_steps: int | None = None):  # fmt: skip
         from otter_gym.observation import N_OBS
 
         super().__init__(env)
         folder = Path(folder) if folder else model_dir(self.algo, seed)
         self.folder = folder
-        if model is not None:  # in training: the live model and its VecNormalize statistics
+        if model is not None:  # in training: the live model, its VecNormalize statistics and history
             self.model, self.normalize = model, normalizer
+            self.history_steps = int(history_steps or 0)
         else:
-            self.model, self.normalize, _ = _load_folder(folder, self.algo, N_OBS)
+            spec = _read_json(folder / "policy.json") if (folder / "policy.json").is_file() else {}
+            self.history_steps = int(spec.get("history_steps", 0))
+            size = N_OBS + len(HISTORY_CHANNELS) * self.history_steps
+            self.model, self.normalize, _ = _load_folder(folder, self.algo, size)
+        # with history features the policy keeps them per batch entry, as the training wrapper did
+        self.stateful = type(self).stateful or self.history_steps > 0
+        self._history: HistoryBuffer | None = None
+        self._fresh: np.ndarray | None = None
+
+    def _reset_state(self, n: int) -> None:
+        if self.history_steps:
+            self._history = HistoryBuffer(n, self.history_steps, self.plant.dt)
+            self._fresh = np.ones(n, dtype=np.bool_)
+
+    def _reset_entries(self, mask: np.ndarray, obs: np.ndarray) -> None:
+        if self.history_steps:
+            self._history.reset(mask, obs)
+            self._fresh[mask] = True
+
+    def _features(self, obs: np.ndarray) -> np.ndarray:
+        """The network's input before normalisation: ``obs``, with its history if trained with one."""
+        if not self.history_steps:
+            return obs.astype(np.float32)
+        self._history.push(~self._fresh, obs)
+        self._fresh[:] = False
+        return self._history.observe(obs)
 
     def _act(self, obs: np.ndarray) -> np.ndarray:
-        x = self.normalize(obs) if self.normalize else obs.astype(np.float32)
+        x = self._features(obs)
+        x = self.normalize(x) if self.normalize else x
         action, _ = self.model.predict(x, deterministic=True)
         return np.asarray(action, dtype=np.float64)
 
@@ -289,10 +321,12 @@ class RecurrentLearnedPolicy(LearnedPolicy):
     stateful = True
 
     def _reset_state(self, n: int) -> None:
+        super()._reset_state(n)
         self._lstm = None  # SB3 starts from zeros
         self._starts = np.ones(n, dtype=np.bool_)
 
     def _reset_entries(self, mask: np.ndarray, obs: np.ndarray) -> None:
+        super()._reset_entries(mask, obs)
         self._starts[mask] = True
 
     def _set_state(self, state) -> None:
@@ -302,7 +336,8 @@ class RecurrentLearnedPolicy(LearnedPolicy):
         return self._lstm
 
     def _act(self, obs: np.ndarray) -> np.ndarray:
-        x = self.normalize(obs) if self.normalize else obs.astype(np.float32)
+        x = self._features(obs)
+        x = self.normalize(x) if self.normalize else x
         action, self._lstm = self.model.predict(x, state=self._lstm, episode_start=self._starts, deterministic=True)
         self._starts[:] = False
         return np.asarray(action, dtype=np.float64)
