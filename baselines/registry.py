@@ -29,6 +29,7 @@ REGISTRY: dict[str, str] = {
     "ppo": "baselines.learned:PPOPolicy",
     "ppo-residual": "baselines.learned:PPOResidualPolicy",
     "recurrent-ppo": "baselines.learned:RecurrentPPOPolicy",
+    "rl-ftc": "baselines.learned:RLFTCPolicy",
 }
 """Name → ``"module:attribute"`` of the policy class (or factory ``f(env, **kwargs)``)."""
 

@@ -36,7 +36,7 @@ VALIDATION_SEED = 500_000
 VALIDATION_MIXTURE = (("loe", 0.25), ("stuck", 0.35), ("compound", 0.4))
 """The validation episodes, weighted to the fault suites (where the learned policies and the
 reference differ); a model is selected by its paired difference from the reference on them."""
-ALGOS = ("ppo", "ppo-residual", "recurrent-ppo")
+ALGOS = ("ppo", "ppo-residual", "recurrent-ppo", "rl-ftc")
 
 
 @dataclass
@@ -83,7 +83,10 @@ REQUIRED_HYPERPARAMETERS = ("algo", "scenario", "n_envs", "n_timesteps", "policy
 
 
 def required_hyperparameters(algo: str) -> tuple[str, ...]:
-    return REQUIRED_HYPERPARAMETERS + (("residual_scale",) if algo == "ppo-residual" else ())
+    from experiments.distill import DISTILL_KEYS
+
+    extra = {"ppo-residual": ("residual_scale",), "rl-ftc": DISTILL_KEYS}.get(algo, ())
+    return REQUIRED_HYPERPARAMETERS + extra
 
 
 def _read_yaml_mapping(path: Path, what: str) -> dict:
@@ -173,6 +176,8 @@ def history_steps(hp: dict) -> int:
         raise ValueError(f"hyperparameter history_steps must be an integer in [0, 100], got {k!r}")
     if k and hp["algo"] == "ppo-residual":
         raise ValueError("history_steps is for ppo and recurrent-ppo; ppo-residual's observation is its own")
+    if not k and hp["algo"] == "rl-ftc":
+        raise ValueError("rl-ftc's student needs its command-response history: history_steps >= 1")
     return k
 
 
@@ -187,13 +192,21 @@ def _vecnormalize(env):
 
 
 def make_eval_policy(algo: str, env, model, vecnorm, residual_scale: float, history: int = 0):
-    from baselines.learned.policy import LearnedPolicy, RecurrentLearnedPolicy, ResidualLearnedPolicy, _Normalizer
+    from baselines.learned.policy import (
+        LearnedPolicy,
+        RecurrentLearnedPolicy,
+        ResidualLearnedPolicy,
+        RLFTCPolicy,
+        _Normalizer,
+    )
 
     norm = _Normalizer.from_vecnormalize(vecnorm)
     if algo == "ppo":
         return LearnedPolicy(env, model=model, normalizer=norm, history_steps=history)
     if algo == "recurrent-ppo":
         return RecurrentLearnedPolicy(env, model=model, normalizer=norm, history_steps=history)
+    if algo == "rl-ftc":
+        return RLFTCPolicy(env, model=model, normalizer=norm, history_steps=history)
     return ResidualLearnedPolicy(env, model=model, normalizer=norm, scale=residual_scale)
 
 
@@ -221,11 +234,17 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
 
         def _on_training_start(self) -> None:
             self.last_eval = self.num_timesteps  # a resumed run does not re-score at once
+            if cfg.algo == "rl-ftc" and cfg.eval_every > 0 and not cfg.resume:
+                self._score()  # the distilled student is a candidate before any fine-tuning
 
         def _on_step(self) -> bool:
             if cfg.eval_every <= 0 or self.num_timesteps - self.last_eval < cfg.eval_every:
                 return True
             self.last_eval = self.num_timesteps
+            self._score()
+            return True
+
+        def _score(self) -> None:
             vn = _vecnormalize(self.training_env)
             suite = Scenario(name="validation", mixture=VALIDATION_MIXTURE)
             res = evaluate(lambda env: make_eval_policy(cfg.algo, env, self.model, vn, hp.get("residual_scale", 0.1),
@@ -255,7 +274,6 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
                     "delta_success_vs_reference": list(delta), "reference": "ppc-ftc",
                     "episodes": cfg.eval_episodes, "first_seed": VALIDATION_SEED,
                     "mixture": [list(m) for m in VALIDATION_MIXTURE]})  # fmt: skip
-            return True
 
     every = max(cfg.checkpoint_every // hp["n_envs"], 1)
     ckpt = CheckpointCallback(every, str(out / "checkpoints"), name_prefix="model", save_vecnormalize=True)
@@ -362,6 +380,14 @@ def train(cfg: TrainConfig) -> Path:
         pk = dict(hp.get("policy_kwargs", {}))
         model = model_class(cfg.algo)(hp["policy"], env, seed=cfg.seed, device="cpu", tensorboard_log=tb,
                                       policy_kwargs=pk, verbose=0, **kw)  # fmt: skip
+        if cfg.algo == "rl-ftc":  # the student starts as the reference's clone, then the oracle's (DAgger)
+            from experiments.distill import distill
+
+            norm = distill(model.policy, hp, cfg.seed)
+            vn = _vecnormalize(env)
+            vn.obs_rms.mean, vn.obs_rms.var = norm.mean.copy(), norm.var.copy()
+            vn.obs_rms.count = 1e7  # the fine-tuning's running statistics move these only slowly
+            vn.epsilon, vn.clip_obs = norm.epsilon, norm.clip_obs
     start_steps = model.num_timesteps
     remaining = hp["n_timesteps"] - start_steps
     rollout = hp["n_steps"] * hp["n_envs"]

@@ -411,3 +411,54 @@ def test_command_history_same_step_final_observations_carry_the_ended_history():
         np.testing.assert_array_equal(info["final_obs"][i], o_next[i])
     first, *_ = nxt.step(a)  # NEXT_STEP's reset step: the same new episodes
     np.testing.assert_array_equal(o_same, first)
+
+
+def _small_rl_ftc_hyperparameters(tmp_path) -> Path:
+    import yaml
+
+    hp = yaml.safe_load((ROOT / "baselines/configs/rl-ftc.yaml").read_text())
+    hp.update(distill_envs=16, bc_steps=200, dagger_iterations=2, dagger_steps=200, fit_steps=300, fit_batch_size=256)
+    path = tmp_path / "rl-ftc-small.yaml"
+    path.write_text(yaml.safe_dump(hp))
+    return path
+
+
+def test_distillation_learns_the_oracle_from_the_observation_history(tmp_path):
+    """The distilled student predicts the privileged oracle's actions on states it has not seen
+    from the observation and its history alone: R² > 0.3 on this small budget (measured 0.43)."""
+    import torch
+    import yaml
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    import baselines
+    from experiments.distill import _rollout, distill
+    from otter_gym.envs import TwinOtterPitchVectorEnv
+    from otter_gym.wrappers import CommandHistoryVector
+
+    hp = yaml.safe_load(_small_rl_ftc_hyperparameters(tmp_path).read_text())
+    probe = CommandHistoryVector(TwinOtterPitchVectorEnv(16, scenario="standard"), steps=hp["history_steps"])
+    policy = ActorCriticPolicy(probe.single_observation_space, probe.single_action_space, lambda _: 1e-3,
+                               net_arch=hp["policy_kwargs"]["net_arch"])  # fmt: skip
+    norm = distill(policy, hp, seed=0, log=lambda _: None)
+    oracle = baselines.make("oracle", probe.unwrapped)
+    x, _ = probe.reset(seed=77_000)  # episodes the distillation never saw
+    X, Y, _ = _rollout(probe, x, None, lambda o: oracle.predict(o)[0].astype(np.float64), 300, 1.0,
+                       np.random.default_rng(0))  # fmt: skip
+    with torch.no_grad():
+        latent = policy.mlp_extractor.forward_actor(policy.extract_features(torch.as_tensor(norm(X))))
+        pred = np.clip(policy.action_net(latent).numpy(), -1, 1)
+    r2 = 1.0 - np.mean((pred - Y) ** 2) / np.mean((Y - Y.mean(axis=0)) ** 2)
+    assert r2 > 0.3, r2
+
+
+def test_rl_ftc_training_run_writes_a_loadable_student(tmp_path):
+    import baselines
+
+    out = train(TrainConfig(algo="rl-ftc", seed=0, out=str(tmp_path / "rl"),
+                            hyperparameters=str(_small_rl_ftc_hyperparameters(tmp_path)), **FAST))  # fmt: skip
+    env = gym.make(otter_gym.ENV_ID, scenario="stuck")
+    policy = baselines.make("rl-ftc", env, folder=out)
+    assert policy.history_steps == 16
+    obs, _ = env.reset(seed=0)
+    a, _ = policy.predict(obs)
+    assert a.shape == (2,) and np.isfinite(a).all()

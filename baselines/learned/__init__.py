@@ -1,4 +1,4 @@
-"""Learned policies: SB3 PPO from scratch and as a residual on the reference policy; RecurrentPPO."""
+"""Learned policies: SB3 PPO from scratch and as a residual on the reference policy; RecurrentPPO; rl-ftc."""
 
 from .policy import (
     LEARNED_ALGOS,
@@ -7,6 +7,7 @@ from .policy import (
     LearnedPolicy,
     RecurrentLearnedPolicy,
     ResidualLearnedPolicy,
+    RLFTCPolicy,
     export_run,
     load_learned,
     model_class,
@@ -23,5 +24,5 @@ RecurrentPPOPolicy = RecurrentLearnedPolicy
 """Registry entry ``recurrent-ppo``."""
 
 __all__ = ["LEARNED_ALGOS", "MODELS_DIR", "POLICY_FILES", "LearnedPolicy", "PPOPolicy", "PPOResidualPolicy",
-           "RecurrentLearnedPolicy", "RecurrentPPOPolicy", "ResidualLearnedPolicy", "export_run", "load_learned",
-           "model_class", "model_dir", "save_policy", "shipped_seeds"]  # fmt: skip
+           "RLFTCPolicy", "RecurrentLearnedPolicy", "RecurrentPPOPolicy", "ResidualLearnedPolicy", "export_run",
+           "load_learned", "model_class", "model_dir", "save_policy", "shipped_seeds"]  # fmt: skip

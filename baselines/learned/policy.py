@@ -34,11 +34,11 @@ from otter_gym.observation import check_observation
 from otter_gym.policies.base import Policy
 from otter_gym.wrappers import HISTORY_CHANNELS, RESIDUAL_OBSERVATION_NAMES, HistoryBuffer, augment_observation
 
-__all__ = ["LEARNED_ALGOS", "MODELS_DIR", "POLICY_FILES", "LearnedPolicy", "RecurrentLearnedPolicy",
+__all__ = ["LEARNED_ALGOS", "MODELS_DIR", "POLICY_FILES", "LearnedPolicy", "RLFTCPolicy", "RecurrentLearnedPolicy",
            "ResidualLearnedPolicy", "export_run", "load_learned", "model_class", "model_dir", "save_policy",
            "shipped_seeds"]  # fmt: skip
 
-LEARNED_ALGOS = ("ppo", "ppo-residual", "recurrent-ppo")
+LEARNED_ALGOS = ("ppo", "ppo-residual", "recurrent-ppo", "rl-ftc")
 """The learned policies ``load_learned`` builds (and ``otter-gym train --algo`` trains)."""
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
@@ -343,6 +343,15 @@ class RecurrentLearnedPolicy(LearnedPolicy):
         return np.asarray(action, dtype=np.float64)
 
 
+class RLFTCPolicy(LearnedPolicy):
+    """``rl-ftc``: the student of ``otter-gym train --algo rl-ftc`` (experiments/distill.py) — a
+    PPO actor on the observation and its command–response history, cloned from ``ppc-ftc``,
+    taught by the privileged oracle (DAgger), fine-tuned with PPO.  At run time it reads only
+    the observation (the history it rebuilds itself)."""
+
+    algo = "rl-ftc"
+
+
 class ResidualLearnedPolicy(Policy):
     """``clip(a_PPCFTC + scale · a_PPO(obs, a_PPCFTC, margin), −1, 1)``."""
 
@@ -397,4 +406,6 @@ def load_learned(algo: str, env, seed: int = 0, folder: str | Path | None = None
         return ResidualLearnedPolicy(env, seed=seed, folder=folder)
     if algo == "recurrent-ppo":
         return RecurrentLearnedPolicy(env, seed=seed, folder=folder)
+    if algo == "rl-ftc":
+        return RLFTCPolicy(env, seed=seed, folder=folder)
     raise KeyError(f"unknown learned policy {algo!r}; known: {list(LEARNED_ALGOS)}")

@@ -1,0 +1,136 @@
+"""``rl-ftc``'s first phases: clone the reference, then learn from the privileged oracle (DAgger).
+
+``otter-gym train --algo rl-ftc`` runs :func:`distill` on the PPO policy it is about to
+fine-tune (``experiments/train.py``), then PPO fine-tunes it on the env's reward.  Read top to
+bottom:
+
+1. **The student** is the PPO actor on what every controller sees: the observation with its
+   command–response history (:class:`otter_gym.wrappers.CommandHistoryVector`,
+   ``history_steps``), normalised like ``VecNormalize`` with statistics of the first data set.
+2. **Behaviour cloning of the reference**: ``ppc-ftc`` flies ``bc_steps`` steps of the training
+   mix in a batch of ``distill_envs`` aircraft; the student regresses its actions (MSE on the
+   action mean).  It starts where the reference is.
+3. **DAgger with the oracle as teacher**: for ``dagger_iterations`` rounds the batch is flown
+   by the student, or, per episode with probability β (from ``dagger_beta`` down to 0), by the
+   oracle; every visited state is labelled with the action of the privileged oracle (which
+   reads the true faults through the env's privileged interface, ``baselines/oracle.py`` — the
+   student never does), the labels are added to the data set and the student regresses all
+   of it.  The student learns to act as if it knew the fault from what its history shows.
+
+Nothing here runs at evaluation time: the shipped policy is the student alone.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+DISTILL_KEYS = ("history_steps", "distill_envs", "bc_steps", "dagger_iterations", "dagger_steps", "dagger_beta",
+                "fit_steps", "fit_batch_size", "fit_learning_rate")  # fmt: skip
+"""Hyperparameters of the distillation phases (``baselines/configs/rl-ftc.yaml``)."""
+
+
+@dataclass
+class Normalisation:
+    """``VecNormalize``'s observation statistics, fixed from the cloning data."""
+
+    mean: np.ndarray
+    var: np.ndarray
+    clip_obs: float = 10.0
+    epsilon: float = 1e-8
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return np.clip((x - self.mean) / np.sqrt(self.var + self.epsilon), -self.clip_obs, self.clip_obs).astype(
+            np.float32)
+
+
+def _rollout(env, x, student, labeller, steps: int, beta: float, rng: np.random.Generator):
+    """``steps`` steps of ``env`` (a CommandHistoryVector) from its current features ``x``.
+
+    Every visited state is labelled with ``labeller(obs)``; a row is flown by the labeller
+    when its episode drew it (probability ``beta`` at every episode start; ``beta = 1``: always)
+    and by ``student(features)`` otherwise.  Returns the features, the labels and the features
+    the env is left at.
+    """
+    n = env.num_envs
+    feats, labels = [], []
+    by_teacher = rng.uniform(size=n) < beta
+    for _ in range(steps):
+        label = labeller(x[:, :13].astype(np.float64))  # the env's own observation comes first
+        feats.append(x)
+        labels.append(label)
+        action = label if by_teacher.all() else np.where(by_teacher[:, None], label, student(x))
+        x, _, term, trunc, _ = env.step(action)
+        done = term | trunc
+        if done.any():
+            by_teacher[done] = rng.uniform(size=int(done.sum())) < beta
+    return np.concatenate(feats), np.concatenate(labels).astype(np.float32), x
+
+
+def _fit(policy, norm: Normalisation, X: np.ndarray, Y: np.ndarray, hp: dict, rng: np.random.Generator) -> float:
+    """``fit_steps`` Adam steps of MSE between the student's action mean and the labels."""
+    import torch
+
+    opt = torch.optim.Adam([p for n, p in policy.named_parameters() if not n.startswith(("value_net",))],
+                           lr=hp["fit_learning_rate"])  # fmt: skip
+    Xn = torch.as_tensor(norm(X))
+    Yt = torch.as_tensor(Y)
+    loss = torch.tensor(0.0)
+    for _ in range(hp["fit_steps"]):
+        idx = torch.as_tensor(rng.integers(0, len(Xn), size=hp["fit_batch_size"]))
+        latent = policy.mlp_extractor.forward_actor(policy.extract_features(Xn[idx]))
+        loss = torch.mean((policy.action_net(latent) - Yt[idx]) ** 2)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    return float(loss.detach())
+
+
+def distill(policy, hp: dict, seed: int, log=print) -> Normalisation:
+    """Clone ``ppc-ftc`` into ``policy`` (an SB3 ``ActorCriticPolicy`` on history features), then
+    DAgger from the oracle; returns the observation normalisation it was trained with."""
+    import torch
+
+    import baselines
+    from otter_gym.envs import TwinOtterPitchVectorEnv
+    from otter_gym.wrappers import CommandHistoryVector
+
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    env = CommandHistoryVector(TwinOtterPitchVectorEnv(hp["distill_envs"], scenario=hp["scenario"]),
+                               steps=hp["history_steps"])  # fmt: skip
+    x, _ = env.reset(seed=10_000 + 1000 * seed)  # training seeds: below the validation and test blocks
+    reference = baselines.make("ppc-ftc", env.unwrapped)
+    oracle = baselines.make("oracle", env.unwrapped)  # reads the env's privileged interface
+
+    def ref_action(obs):
+        return reference.predict(obs)[0].astype(np.float64)
+
+    def oracle_action(obs):
+        return oracle.predict(obs)[0].astype(np.float64)
+
+    t0 = time.perf_counter()
+    X, Y, x = _rollout(env, x, None, ref_action, hp["bc_steps"], 1.0, rng)
+    norm = Normalisation(X.mean(axis=0).astype(np.float64), X.var(axis=0).astype(np.float64) + 1e-12)
+    loss = _fit(policy, norm, X, Y, hp, rng)
+    log(f"distill: behaviour cloning of ppc-ftc on {len(X)} steps, MSE {loss:.2e} ({time.perf_counter() - t0:.0f} s)")
+
+    def student(features):
+        with torch.no_grad():
+            latent = policy.mlp_extractor.forward_actor(policy.extract_features(torch.as_tensor(norm(features))))
+            return np.clip(policy.action_net(latent).numpy().astype(np.float64), -1.0, 1.0)
+
+    Xs, Ys = [], []  # DAgger's data set: the oracle's labels only (the reference's were a warm start)
+    rounds = hp["dagger_iterations"]
+    for k in range(rounds):
+        beta = hp["dagger_beta"] * (1.0 - k / max(rounds - 1, 1))
+        Xk, Yk, x = _rollout(env, x, student, oracle_action, hp["dagger_steps"], beta, rng)
+        Xs.append(Xk)
+        Ys.append(Yk)
+        loss = _fit(policy, norm, np.concatenate(Xs), np.concatenate(Ys), hp, rng)
+        log(f"distill: DAgger {k + 1}/{rounds} (beta {beta:.2f}), {sum(len(a) for a in Xs)} oracle labels, "
+            f"MSE {loss:.2e} ({time.perf_counter() - t0:.0f} s)")  # fmt: skip
+    env.close()
+    return norm
