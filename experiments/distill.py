@@ -27,6 +27,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+DISTILL_SEED = 30_000_000
+"""Seeds of the distillation's aircraft: ``DISTILL_SEED + 1000·K + i`` for training seed K (a block
+of their own, disjoint from tuning, validation and test episodes; README "Seeds")."""
 DISTILL_KEYS = ("history_steps", "distill_envs", "bc_steps", "dagger_iterations", "dagger_steps", "dagger_beta",
                 "fit_steps", "fit_batch_size", "fit_learning_rate")  # fmt: skip
 """Hyperparameters of the distillation phases (``baselines/configs/rl-ftc.yaml``)."""
@@ -101,7 +104,7 @@ def distill(policy, hp: dict, seed: int, log=print) -> Normalisation:
     rng = np.random.default_rng(seed)
     env = CommandHistoryVector(TwinOtterPitchVectorEnv(hp["distill_envs"], scenario=hp["scenario"]),
                                steps=hp["history_steps"])  # fmt: skip
-    x, _ = env.reset(seed=10_000 + 1000 * seed)  # training seeds: below the validation and test blocks
+    x, _ = env.reset(seed=DISTILL_SEED + 1000 * seed)
     reference = baselines.make("ppc-ftc", env.unwrapped)
     oracle = baselines.make("oracle", env.unwrapped)  # reads the env's privileged interface
 
