@@ -9,8 +9,8 @@ bc_steps: 1000              # steps of ppc-ftc flying them: 256 000 cloning labe
 dagger_iterations: 8
 dagger_steps: 1000          # steps per DAgger round: 256 000 oracle labels each
 dagger_beta: 0.5            # first round: half the episodes flown by the oracle, down to 0
-fit_steps: 1500             # Adam steps per fit, over all labels so far
-fit_batch_size: 2048
+fit_steps: 400              # Adam steps per fit, over all labels so far (~10 ms each here)
+fit_batch_size: 1024
 fit_learning_rate: 1.0e-3
 # -- PPO fine-tuning of the student (the same settings as ppo.yaml but gentler)
 n_envs: 32
