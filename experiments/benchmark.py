@@ -965,7 +965,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=None,
                     help="output folder: jobs/ cache, tables, JSON, figures (default: results/benchmark; "
                          "--quick: results/benchmark-quick)")
-    ap.add_argument("--quick", action="store_true", help="a smoke run: 8 episodes per suite, no PPO, under a minute")
+    ap.add_argument("--quick", action="store_true",
+                    help="a smoke run: 8 episodes per suite, no learned policies, under a minute")
     ap.add_argument("--no-plots", action="store_true", help="tables only, no figures")
     ap.add_argument("--readme", default=None, help="also replace the table between the benchmark markers of this file")
     args = ap.parse_args(argv)
@@ -999,7 +1000,9 @@ def main(argv: list[str] | None = None) -> int:
                           seed_offset=args.seed_offset)  # fmt: skip
     if args.quick:
         cfg.episodes, cfg.block = 8, 8
-        cfg.policies = tuple(p for p in policies if not p.startswith("ppo")) if not args.policies else policies
+        from baselines.learned.policy import LEARNED_ALGOS  # (imports no torch)
+
+        cfg.policies = tuple(p for p in policies if p not in LEARNED_ALGOS) if not args.policies else policies
         cfg.out = args.out or "results/benchmark-quick"
     with out_lock(cfg.out):  # one benchmark at a time on a folder, until its tables and figures are written
         return _run_and_report(cfg, argv, args.readme)
