@@ -174,9 +174,9 @@ def history_steps(hp: dict) -> int:
     k = hp.get("history_steps", 0)
     if isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= 100:
         raise ValueError(f"hyperparameter history_steps must be an integer in [0, 100], got {k!r}")
-    if k and hp["algo"] == "ppo-residual":
+    if k and hp.get("algo") == "ppo-residual":
         raise ValueError("history_steps is for ppo and recurrent-ppo; ppo-residual's observation is its own")
-    if not k and hp["algo"] == "rl-ftc":
+    if not k and hp.get("algo") == "rl-ftc":
         raise ValueError("rl-ftc's student needs its command-response history: history_steps >= 1")
     return k
 
