@@ -1,13 +1,16 @@
-"""``otter-gym train``: PPO from scratch, PPO as a residual on the reference policy, RecurrentPPO (SB3).
+"""``otter-gym train``: PPO from scratch, PPO as a residual on the reference policy, RecurrentPPO (SB3), rl-ftc.
 
 Read top to bottom, as in cleanrl:
 
 1. :class:`TrainConfig` — the run (algorithm, seed, budget, folders); the algorithm's
    hyperparameters come from ``baselines/configs/<algo>.yaml`` (rl-zoo3 style).
 2. :func:`make_training_env` — the native vector env with ``SAME_STEP`` autoreset (optionally
-   under the residual wrapper around ``PPCFTC``), seen by SB3 through
+   under the residual wrapper around ``PPCFTC``, or the command–response history wrapper with
+   ``history_steps``), seen by SB3 through
    :class:`baselines.learned.vec_adapter.Sb3VecEnv`, then ``VecMonitor`` → ``VecNormalize``
    → ``VecCheckNan(raise_exception=True)``: a NaN anywhere stops training at once.
+   For ``rl-ftc`` the PPO policy is first distilled (:func:`experiments.distill.distill`: a
+   clone of ``PPCFTC``, then DAgger from the privileged oracle), then fine-tuned.
 3. :class:`EnvelopeEvalCallback` — every ``eval_every`` steps, the current policy is scored
    with the envelope metrics on a fixed validation set (seeds disjoint from the benchmark's
    test seeds), logged to TensorBoard; the best model is kept.
@@ -415,8 +418,9 @@ def train(cfg: TrainConfig) -> Path:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="otter-gym train", description=__doc__.split("\n\n")[0])
     ap.add_argument("--algo", choices=ALGOS, default=TrainConfig.algo,
-                    help="PPO from scratch, a PPO residual on the reference PPCFTC, or RecurrentPPO (an LSTM "
-                         "policy from scratch; needs sb3-contrib) (default: %(default)s)")
+                    help="PPO from scratch, a PPO residual on the reference PPCFTC, RecurrentPPO (an LSTM "
+                         "policy from scratch; needs sb3-contrib), or rl-ftc (a student with memory cloned from "
+                         "PPCFTC, taught by the privileged oracle, PPO fine-tuned) (default: %(default)s)")
     ap.add_argument("--timesteps", type=int, default=None,
                     help="environment steps (default: n_timesteps of the YAML file; rounded up to whole rollouts)")
     ap.add_argument("--seed", type=int, default=0,
