@@ -785,6 +785,15 @@ def tables(cfg: BenchmarkConfig, agg: dict) -> tuple[str, str]:
     return md, csv_text(csv_header, rows_csv)
 
 
+def policy_colors(policies: list[str]) -> dict[str, tuple]:
+    """One colour per policy, the same in every figure (tab20: ten hues, light and dark)."""
+    import matplotlib
+
+    cmap = matplotlib.colormaps["tab20"]
+    order = [2 * i for i in range(10)] + [2 * i + 1 for i in range(10)]  # the dark shades first
+    return {p: cmap(order[k % 20]) for k, p in enumerate(policies)}
+
+
 def make_plots(cfg: BenchmarkConfig, agg: dict) -> list[Path]:
     import matplotlib
 
@@ -795,8 +804,9 @@ def make_plots(cfg: BenchmarkConfig, agg: dict) -> list[Path]:
     policies = list(agg["summary"])
     suites = [s for s in cfg.suites if any(s in agg["summary"][p] for p in policies)]
     paths = []
+    colors = policy_colors(policies)
     # success and violation share per suite
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.4))
     width = 0.8 / max(len(policies), 1)
     x = np.arange(len(suites))
     for k, p in enumerate(policies):
@@ -804,14 +814,17 @@ def make_plots(cfg: BenchmarkConfig, agg: dict) -> list[Path]:
             cells = [agg["summary"][p].get(s, {}).get(metric, (np.nan, np.nan, np.nan)) for s in suites]
             means = np.array([c[0] for c in cells])
             errs = np.array([[c[0] - c[1] for c in cells], [c[2] - c[0] for c in cells]])
-            ax.bar(x + k * width, means, width, yerr=np.nan_to_num(errs), capsize=2, label=policy_label(p))
+            ax.bar(x + k * width, means, width, yerr=np.nan_to_num(errs), capsize=2, label=policy_label(p),
+                   color=colors[p])  # fmt: skip
     for ax, title in zip(axes, ("success rate (95 % CI)", "share of steps outside the envelope"), strict=True):
         ax.set_xticks(x + width * (len(policies) - 1) / 2, suites)
         ax.set_title(title)
         ax.grid(axis="y", alpha=0.3)
     handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=len(policies), fontsize=8, frameon=False)
-    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    ncol = min(len(policies), 7)
+    fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
+    rows = -(-len(policies) // ncol)
+    fig.tight_layout(rect=(0, 0.05 * rows + 0.02, 1, 1))
     paths.append(out / "success_violation.png")
     fig.savefig(paths[-1], dpi=110)
     plt.close(fig)
@@ -851,12 +864,13 @@ def plot_trajectories(cfg: BenchmarkConfig, policies: list[str]) -> Path:
     cases = [("paper", TEST_SEEDS["paper"], {"initial_error_deg": -15.0}),
              ("compound", TEST_SEEDS["compound"], None)]  # fmt: skip
     fig, axes = plt.subplots(1, len(cases), figsize=(12, 4), squeeze=False)
+    colors = policy_colors(policies)
     for ax, (suite, seed, opts) in zip(axes[0], cases, strict=True):
         env = gym.make(otter_gym.ENV_ID, scenario=suite)
         rec = None
         for p in policies:
             rec = rollout(baselines.make(p, env), env, seed=seed, options=opts)
-            ax.plot(rec.time, rec.error / DEG, lw=1, label=policy_label(p))
+            ax.plot(rec.time, rec.error / DEG, lw=1, label=policy_label(p), color=colors[p])
         ax.fill_between(rec.time, rec.bound_lower / DEG, rec.bound_upper / DEG, color="tab:green", alpha=0.15,
                         label="scored envelope")  # fmt: skip
         for tf in rec.fault_onsets:
@@ -867,7 +881,7 @@ def plot_trajectories(cfg: BenchmarkConfig, policies: list[str]) -> Path:
         ax.set_ylabel("e [deg] (symlog)")
         ax.grid(alpha=0.3)
         env.close()
-    axes[0, 0].legend(fontsize=7)
+    axes[0, 0].legend(fontsize=7, ncol=2)
     fig.tight_layout()
     path = Path(cfg.out) / "trajectories.png"
     fig.savefig(path, dpi=110)
