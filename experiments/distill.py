@@ -23,9 +23,10 @@ Nothing here runs at evaluation time: the shipped policy is the student alone.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import numpy as np
+
+from otter_gym.observation import N_OBS
 
 DISTILL_SEED = 30_000_000
 """Seeds of the distillation's aircraft: ``DISTILL_SEED + 1000·K + i`` for training seed K (a block
@@ -33,20 +34,6 @@ of their own, disjoint from tuning, validation and test episodes; README "Seeds"
 DISTILL_KEYS = ("history_steps", "distill_envs", "bc_steps", "dagger_iterations", "dagger_steps", "dagger_beta",
                 "fit_steps", "fit_batch_size", "fit_learning_rate")  # fmt: skip
 """Hyperparameters of the distillation phases (``baselines/configs/rl-ftc.yaml``)."""
-
-
-@dataclass
-class Normalisation:
-    """``VecNormalize``'s observation statistics, fixed from the cloning data."""
-
-    mean: np.ndarray
-    var: np.ndarray
-    clip_obs: float = 10.0
-    epsilon: float = 1e-8
-
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        return np.clip((x - self.mean) / np.sqrt(self.var + self.epsilon), -self.clip_obs, self.clip_obs).astype(
-            np.float32)
 
 
 def _rollout(env, x, student, labeller, steps: int, beta: float, rng: np.random.Generator):
@@ -61,7 +48,7 @@ def _rollout(env, x, student, labeller, steps: int, beta: float, rng: np.random.
     feats, labels = [], []
     by_teacher = rng.uniform(size=n) < beta
     for _ in range(steps):
-        label = labeller(x[:, :13].astype(np.float64))  # the env's own observation comes first
+        label = labeller(x[:, :N_OBS].astype(np.float64))  # the env's own observation comes first
         feats.append(x)
         labels.append(label)
         action = label if by_teacher.all() else np.where(by_teacher[:, None], label, student(x))
@@ -72,7 +59,7 @@ def _rollout(env, x, student, labeller, steps: int, beta: float, rng: np.random.
     return np.concatenate(feats), np.concatenate(labels).astype(np.float32), x
 
 
-def _fit(policy, norm: Normalisation, X: np.ndarray, Y: np.ndarray, hp: dict, rng: np.random.Generator) -> float:
+def _fit(policy, norm, X: np.ndarray, Y: np.ndarray, hp: dict, rng: np.random.Generator) -> float:
     """``fit_steps`` Adam steps of MSE between the student's action mean and the labels."""
     import torch
 
@@ -91,12 +78,14 @@ def _fit(policy, norm: Normalisation, X: np.ndarray, Y: np.ndarray, hp: dict, rn
     return float(loss.detach())
 
 
-def distill(policy, hp: dict, seed: int, log=print) -> Normalisation:
+def distill(policy, hp: dict, seed: int, log=print):
     """Clone ``ppc-ftc`` into ``policy`` (an SB3 ``ActorCriticPolicy`` on history features), then
-    DAgger from the oracle; returns the observation normalisation it was trained with."""
+    DAgger from the oracle; returns the observation normalisation it was trained with (a
+    ``VecNormalize``-style normaliser, :class:`baselines.learned.policy._Normalizer`)."""
     import torch
 
     import baselines
+    from baselines.learned.policy import _Normalizer
     from otter_gym.envs import TwinOtterPitchVectorEnv
     from otter_gym.wrappers import CommandHistoryVector
 
@@ -116,7 +105,7 @@ def distill(policy, hp: dict, seed: int, log=print) -> Normalisation:
 
     t0 = time.perf_counter()
     X, Y, x = _rollout(env, x, None, ref_action, hp["bc_steps"], 1.0, rng)
-    norm = Normalisation(X.mean(axis=0).astype(np.float64), X.var(axis=0).astype(np.float64) + 1e-12)
+    norm = _Normalizer(X.mean(axis=0).astype(np.float64), X.var(axis=0).astype(np.float64) + 1e-12)
     loss = _fit(policy, norm, X, Y, hp, rng)
     log(f"distill: behaviour cloning of ppc-ftc on {len(X)} steps, MSE {loss:.2e} ({time.perf_counter() - t0:.0f} s)")
 

@@ -390,7 +390,7 @@ def train(cfg: TrainConfig) -> Path:
             vn = _vecnormalize(env)
             vn.obs_rms.mean, vn.obs_rms.var = norm.mean.copy(), norm.var.copy()
             vn.obs_rms.count = 1e7  # the fine-tuning's running statistics move these only slowly
-            vn.epsilon, vn.clip_obs = norm.epsilon, norm.clip_obs
+            vn.epsilon, vn.clip_obs = norm.epsilon, norm.clip
     start_steps = model.num_timesteps
     remaining = hp["n_timesteps"] - start_steps
     rollout = hp["n_steps"] * hp["n_envs"]

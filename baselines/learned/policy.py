@@ -82,10 +82,11 @@ def check_policy_folder(folder: Path) -> None:
 class _Normalizer:
     """The observation part of SB3's VecNormalize, applied to raw observations."""
 
-    def __init__(self, mean, var, clip_obs: float, epsilon: float):
+    def __init__(self, mean, var, clip_obs: float = 10.0, epsilon: float = 1e-8):
         self.mean = np.asarray(mean, dtype=np.float64)
-        self.std = np.sqrt(np.asarray(var, dtype=np.float64) + epsilon)
-        self.clip = float(clip_obs)
+        self.var = np.asarray(var, dtype=np.float64)
+        self.std = np.sqrt(self.var + epsilon)
+        self.clip, self.epsilon = float(clip_obs), float(epsilon)
 
     @classmethod
     def from_vecnormalize(cls, vn) -> _Normalizer | None:
