@@ -174,11 +174,13 @@ def make_training_env(hp: dict, seed: int, algo: str):
 def history_steps(hp: dict) -> int:
     """The ``history_steps`` hyperparameter: past steps of commands and pitch accelerations added
     to the observation (:class:`otter_gym.wrappers.CommandHistoryVector`; 0 = none, the default)."""
+    from otter_gym.wrappers import MAX_HISTORY_STEPS
+
     k = hp.get("history_steps", 0)
-    if isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= 100:
-        raise ValueError(f"hyperparameter history_steps must be an integer in [0, 100], got {k!r}")
+    if isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= MAX_HISTORY_STEPS:
+        raise ValueError(f"hyperparameter history_steps must be an integer in [0, {MAX_HISTORY_STEPS}], got {k!r}")
     if k and hp.get("algo") == "ppo-residual":
-        raise ValueError("history_steps is for ppo and recurrent-ppo; ppo-residual's observation is its own")
+        raise ValueError("history_steps is for ppo, recurrent-ppo and rl-ftc; ppo-residual's observation is its own")
     if not k and hp.get("algo") == "rl-ftc":
         raise ValueError("rl-ftc's student needs its command-response history: history_steps >= 1")
     return k

@@ -288,13 +288,15 @@ class CommandHistoryVector(VectorWrapper):
     def step(self, actions):
         obs, reward, terminated, truncated, info = self.env.step(actions)
         started = obs[:, ObsIndex.TIME] == 0.0
-        if "final_obs" in info:  # SAME_STEP: the ended episodes' last observations, with their history
+        if "final_obs" in info:  # SAME_STEP: the ended episodes' last step, pushed before they restart
+            ended = info["_final_obs"]
+            last = obs.copy()
+            last[ended] = np.stack(info["final_obs"][ended])
+            self.history.push(ended, last)
+            features = self.history.observe(last)
             final = info["final_obs"].copy()
-            for i in np.flatnonzero(info["_final_obs"]):
-                last = HistoryBuffer(1, self.history.steps, self.history.dt)
-                last.buffer[0], last.q_prev[0] = self.history.buffer[i], self.history.q_prev[i]
-                last.push(np.ones(1, dtype=np.bool_), final[i][None])
-                final[i] = last.observe(final[i][None])[0]
+            for i in np.flatnonzero(ended):
+                final[i] = features[i]
             info["final_obs"] = final
         self.history.push(~started, obs)
         self.history.reset(started, obs)

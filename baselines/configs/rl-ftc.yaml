@@ -14,7 +14,7 @@ fit_batch_size: 1024
 fit_learning_rate: 1.0e-3
 # -- PPO fine-tuning of the student (the same settings as ppo.yaml but gentler)
 n_envs: 32
-n_timesteps: 1000000
+n_timesteps: 250000        # the shipped seeds; in seeds 0 and 1, 1 M steps never beat the distilled student
 policy: MlpPolicy
 n_steps: 256
 batch_size: 1024

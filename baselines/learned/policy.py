@@ -241,11 +241,14 @@ def export_run(folder: str | Path, algo: str | None = None) -> Path:
     return save_policy(folder, model, vn, algo, cfg["hyperparameters"].get("residual_scale"))
 
 
-def _load_folder(folder: Path, algo: str, size: int):
+def _load_folder(folder: Path, algo: str, base_size: int):
+    """Actor, normaliser and spec of a policy folder; its input is ``base_size`` entries plus the
+    history features its ``policy.json`` names (``history_steps``)."""
     check_policy_folder(folder)
     actor, spec = _load_actor(folder)
     if spec.get("algo") != algo:
         raise ValueError(f"{folder} holds a {spec.get('algo')!r} policy, not {algo!r}")
+    size = base_size + len(HISTORY_CHANNELS) * int(spec.get("history_steps", 0))
     if actor.observation_space.shape != (size,):
         raise ValueError(f"{folder}: the policy takes {actor.observation_space.shape} observations, expected ({size},)")
     return actor, _Normalizer.from_json(folder / "normalization.json", size), spec
@@ -276,10 +279,8 @@ class LearnedPolicy(Policy):
             self.model, self.normalize = model, normalizer
             self.history_steps = int(history_steps or 0)
         else:
-            spec = _read_json(folder / "policy.json") if (folder / "policy.json").is_file() else {}
+            self.model, self.normalize, spec = _load_folder(folder, self.algo, N_OBS)
             self.history_steps = int(spec.get("history_steps", 0))
-            size = N_OBS + len(HISTORY_CHANNELS) * self.history_steps
-            self.model, self.normalize, _ = _load_folder(folder, self.algo, size)
         # with history features the policy keeps them per batch entry, as the training wrapper did
         self.stateful = type(self).stateful or self.history_steps > 0
         self._history: HistoryBuffer | None = None
