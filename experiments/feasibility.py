@@ -265,7 +265,7 @@ class Trajectory:
     upper: np.ndarray
     margin: np.ndarray  # (K,)
     worst: float  # max margin; inf if control was lost
-    rows: dict  # pre-step kernel rows of every step (F, FA, I, NB row, CN)
+    rows: dict  # pre-step kernel rows of every step (F, FA, I, CN) and the noise tuple it drew (NB)
 
 
 class Plant:
@@ -301,14 +301,13 @@ class Plant:
         err, lo, up = np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)
         lost = False
         for k in range(n):
-            if b.int_state[0, K.I_NOISE_IDX] >= K.NOISE_CHUNK:
-                b.refill(0, env.np_random)  # what env.step would do first; then it does not
             rows["F"][k], rows["FA"][k], rows["I"][k] = b.state[0], b.fault_table[0], b.int_state[0]
-            rows["NB"][k], rows["CN"][k] = b.noise[0, b.int_state[0, K.I_NOISE_IDX]], b.coef_now[0]
+            rows["CN"][k] = b.coef_now[0]
             p = b.state[0, K.S_POS1:K.S_POS2 + 1]
             c = np.clip(p + (positions[k] - p) / self.lag, self.dmin, self.dmax)
             acts[k] = self.to_action(c)
             _, _, term, _, info = env.step(acts[k])
+            rows["NB"][k] = b.noise[0]  # the noise tuple this step drew
             reached[k] = b.state[0, K.S_POS1:K.S_POS2 + 1]
             err[k], lo[k], up[k] = info["error"], info["bound_lower"], info["bound_upper"]
             if term:
@@ -330,7 +329,6 @@ class Plant:
             src = self.env._batch
             batch.config[:] = src.config[0]
             batch.ref_params[:] = src.ref_params[0]
-            batch.noise = np.zeros((n, 1, K.NOISE_CHANNELS), dtype=np.float32)  # one noise row per step
             flags = np.zeros(n, dtype=np.bool_)
             bufs = (np.ones(n, dtype=np.bool_), np.zeros((n, 2)), np.zeros((n, K.N_OBS), dtype=np.float32),
                     np.zeros((n, K.N_INFO)), np.zeros(n), flags, flags.copy())  # fmt: skip
@@ -345,7 +343,7 @@ class Plant:
         F = np.broadcast_to(tr.rows["F"][:, None, None], (*shape, K.N_STATE)).copy()
         FA = np.broadcast_to(tr.rows["FA"][:, None, None], (*shape, *tr.rows["FA"].shape[1:])).copy()
         I = np.broadcast_to(tr.rows["I"][:, None, None], (*shape, K.N_INT)).copy()
-        I[..., K.I_NOISE_IDX] = 0
+        I[..., K.I_NOISE_GIVEN] = 1  # the kernel uses the recorded noise tuples, draws none
         NB = np.broadcast_to(tr.rows["NB"][:, None, None], (*shape, K.NOISE_CHANNELS)).copy()
         CN = np.broadcast_to(tr.rows["CN"][:, None, None], (*shape, tr.rows["CN"].shape[1])).copy()
         pos = np.broadcast_to(tr.positions[:, None, None], (*shape, 2)).copy()
@@ -368,7 +366,7 @@ class Plant:
         n = F.shape[0] * nc * 2
         batch.state[:], batch.fault_table[:] = F.reshape(n, -1), FA.reshape(n, *FA.shape[3:])
         batch.int_state[:] = I.reshape(n, -1)
-        batch.noise[:, 0], batch.coef_now[:] = NB.reshape(n, -1), CN.reshape(n, -1)
+        batch.noise[:], batch.coef_now[:] = NB.reshape(n, -1), CN.reshape(n, -1)
         active, action, obs, info, reward, term, trunc = bufs
         action[:] = self.to_action(pos.reshape(n, 2))
         batch.step(active, action, obs, info, reward, term, trunc)

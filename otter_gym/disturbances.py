@@ -28,12 +28,12 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import expm, solve_discrete_lyapunov
 
+from .dynamics import COEFFICIENT_NAMES
 from .units import DEG
 
 __all__ = [
@@ -57,6 +57,9 @@ SENSOR_NOISE_STD: tuple[float, float, float, float] = (0.3, 0.1 * DEG, 0.05 * DE
 
 ICING_COEFFICIENTS: tuple[str, ...] = ("Cz1", "Cm1", "Cm4")
 """Coefficients that icing degrades: lift slope, pitch stiffness, elevator power."""
+ICING_INDEX = np.array([COEFFICIENT_NAMES.index(name) for name in ICING_COEFFICIENTS])
+"""Their positions in :data:`otter_gym.dynamics.COEFFICIENT_NAMES` (compiled code's form)."""
+ICING_INDEX.flags.writeable = False
 
 
 @dataclass(frozen=True)
@@ -77,7 +80,6 @@ class DrydenFilter:
         return float(np.sqrt(self.C @ self.P0 @ self.C))
 
 
-@lru_cache(maxsize=64)
 @functools.lru_cache(maxsize=64)
 def dryden_filter(sigma_w: float, dt: float, v_ref: float, scale_length: float = DRYDEN_SCALE_LENGTH_M) -> DrydenFilter:
     """The exact discretisation of the Dryden vertical-gust filter at step ``dt``.

@@ -37,7 +37,8 @@ from numpy.typing import NDArray
 from .units import DEG
 from .validation import check_name, check_real
 
-__all__ = ["FAULT_KINDS", "KIND_CODE", "MAX_FAULTS", "FaultSpec", "fault_from_dict", "pack_faults"]
+__all__ = ["FAULT_FIELDS", "FAULT_KINDS", "KIND_CODE", "MAX_FAULTS", "FaultSpec", "fault_from_dict",
+           "fault_from_fields", "pack_fault_fields_jit"]  # fmt: skip
 
 MAX_FAULTS = 4
 """Faults per episode at most (the generator's limit and the kernel's fault table)."""
@@ -65,6 +66,11 @@ class FaultSpec:
     health: float = 1.0
     angle_rad: float | None = None
     ramp_s: float = 0.0
+
+    def fields(self) -> NDArray[np.float64]:
+        """This fault as numbers (the ``FS_*`` layout; :func:`fault_from_fields` inverts it)."""
+        angle = math.nan if self.angle_rad is None else self.angle_rad
+        return np.array([self.segment, KIND_CODE[self.kind], self.onset_s, self.health, self.ramp_s, angle])
 
     def to_dict(self) -> dict:
         """The ``reset(options={"faults": [...]})`` form (degrees at the edge)."""
@@ -111,21 +117,41 @@ def fault_from_dict(d: dict, travel_rad: tuple[float, float]) -> FaultSpec:
     return FaultSpec(int(seg), kind, onset, health, angle, ramp)
 
 
-def pack_faults(faults: tuple[FaultSpec, ...], slots: int) -> NDArray[np.float64]:
-    """Kernel rows ``(slots, FAULT_ROW)`` sorted by onset; unused slots have kind 0."""
-    if len(faults) > slots:
-        raise ValueError(f"at most {slots} faults per episode, got {len(faults)}")
-    rows = np.zeros((slots, FAULT_ROW))
+# an episode's fault as numbers (FaultSpec.fields, fault_from_fields): the form compiled code
+# draws and EpisodeSpec rows store; the angle is NaN for a jam that holds its position at onset
+FS_SEGMENT, FS_KIND, FS_ONSET, FS_HEALTH, FS_RAMP, FS_ANGLE = range(6)  # the vector env's FAULT_COLUMNS
+FAULT_FIELDS = 6
+_KIND_NAMES = {code: kind for kind, code in KIND_CODE.items()}
+
+
+def fault_from_fields(f: NDArray[np.float64]) -> FaultSpec:
+    """The :class:`FaultSpec` whose :meth:`~FaultSpec.fields` are ``f``."""
+    angle = float(f[FS_ANGLE])
+    return FaultSpec(int(f[FS_SEGMENT]), _KIND_NAMES[int(f[FS_KIND])], float(f[FS_ONSET]), float(f[FS_HEALTH]),
+                     None if math.isnan(angle) else angle, float(f[FS_RAMP]))  # fmt: skip
+
+
+@numba.njit(cache=True)
+def pack_fault_fields_jit(fields, n, rows):
+    """Kernel rows ``(slots, FAULT_ROW)`` of the first ``n`` fault ``fields``, sorted by onset
+    (stably, as ``sorted(faults, key=onset)``); unused slots have kind 0."""
+    order = np.arange(n)
+    for a in range(1, n):
+        b = a
+        while b > 0 and fields[order[b - 1], FS_ONSET] > fields[order[b], FS_ONSET]:
+            order[b - 1], order[b] = order[b], order[b - 1]
+            b -= 1
+    rows[:] = 0.0
     rows[:, F_ONSET] = np.inf
     rows[:, F_SURFACE] = np.nan
-    for k, f in enumerate(sorted(faults, key=lambda f: f.onset_s)):
-        rows[k, F_SEGMENT] = f.segment
-        rows[k, F_KIND] = KIND_CODE[f.kind]
-        rows[k, F_ONSET] = f.onset_s
-        rows[k, F_HEALTH] = f.health
-        rows[k, F_RAMP] = f.ramp_s
-        rows[k, F_ANGLE] = np.nan if f.angle_rad is None else f.angle_rad
-    return rows
+    for k in range(n):
+        f = fields[order[k]]
+        rows[k, F_SEGMENT] = f[FS_SEGMENT]
+        rows[k, F_KIND] = f[FS_KIND]
+        rows[k, F_ONSET] = f[FS_ONSET]
+        rows[k, F_HEALTH] = f[FS_HEALTH]
+        rows[k, F_RAMP] = f[FS_RAMP]
+        rows[k, F_ANGLE] = f[FS_ANGLE]
 
 
 @numba.njit(cache=True, inline="always")

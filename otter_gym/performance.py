@@ -241,6 +241,12 @@ def envelope_rates(settle_s: float, knee: float) -> tuple[float, float]:
     """
     if not (settle_s > 0 and knee > 0):
         raise ValueError(f"settle_s and knee must be > 0, got {settle_s}, {knee}")
+    return envelope_rates_core(settle_s, knee)
+
+
+@register_jitable
+def envelope_rates_core(settle_s, knee):
+    """:func:`envelope_rates` without its checks (compiled code calls it with a valid EnvelopeSpec's values)."""
     lam_a = math.pi / (settle_s * math.sqrt(knee))
     return lam_a, lam_a * knee
 

@@ -23,8 +23,8 @@ from numpy.typing import ArrayLike, NDArray
 from .units import DEG
 from .validation import check_name, check_real, check_real_array
 
-__all__ = ["MAX_ACCEL_RAD_S2", "MAX_RATE_RAD_S", "MAX_SINES", "MAX_STEPS", "REFERENCE_KINDS", "ReferenceSpec",
-           "reference_from_dict"]  # fmt: skip
+__all__ = ["MAX_ACCEL_RAD_S2", "MAX_RATE_RAD_S", "MAX_SINES", "MAX_STEPS", "REFERENCE_FIELDS", "REFERENCE_KINDS",
+           "ReferenceSpec", "reference_from_dict", "reference_from_fields"]  # fmt: skip
 
 MAX_SINES = 4
 MAX_STEPS = 8
@@ -39,7 +39,7 @@ MAX_ACCEL_RAD_S2 = 100.0
 _STEP_PEAK_RATE = 1.875  # max of 30 x²(1−x)² at x = 1/2
 _STEP_PEAK_ACCEL = 60.0 * (3 - math.sqrt(3)) / 6 * (3 + math.sqrt(3)) / 6 * math.sqrt(3) / 3  # at x = (3−√3)/6
 
-# packed row layout
+# packed row layout (what the kernel evaluates)
 _BASE = 0
 _AMP = 1
 _FREQ = _AMP + MAX_SINES
@@ -48,6 +48,15 @@ _RISE = _PHASE + MAX_SINES
 _STEP_T = _RISE + 1
 _STEP_D = _STEP_T + MAX_STEPS
 REFERENCE_ROW = _STEP_D + MAX_STEPS
+
+# field layout: a ReferenceSpec as numbers (ReferenceSpec.fields, reference_from_fields), the
+# form compiled code draws and stores; unlike the packed row it keeps the kind and the offset
+R_KIND, R_OFFSET, R_N_SINES = 0, 1, 2
+R_SINES = 3  # (amplitude, frequency, phase) per component
+R_N_STEPS = R_SINES + 3 * MAX_SINES
+R_STEPS = R_N_STEPS + 1  # (time, increment) per step
+R_RISE = R_STEPS + 2 * MAX_STEPS
+REFERENCE_FIELDS = R_RISE + 1
 
 
 def _reference_core(t, row):
@@ -83,6 +92,48 @@ reference_jit = numba.njit(cache=True)(_reference_core)
 
 
 @numba.njit(cache=True)
+def pack_fields_jit(fields, theta_trim, row):
+    """Write the kernel row of the reference ``fields`` around ``theta_trim`` [rad] into ``row``."""
+    row[:] = 0.0
+    row[_BASE] = theta_trim + fields[R_OFFSET]
+    for k in range(int(fields[R_N_SINES])):
+        row[_AMP + k] = fields[R_SINES + 3 * k]
+        row[_FREQ + k] = fields[R_SINES + 3 * k + 1]
+        row[_PHASE + k] = fields[R_SINES + 3 * k + 2]
+    row[_RISE] = fields[R_RISE]
+    for j in range(int(fields[R_N_STEPS])):
+        row[_STEP_T + j] = fields[R_STEPS + 2 * j]
+        row[_STEP_D + j] = fields[R_STEPS + 2 * j + 1]
+
+
+@numba.njit(cache=True)
+def max_excursion_jit(fields):
+    """An upper bound of |θr − θ_trim| over all time (:meth:`ReferenceSpec.max_excursion_rad`):
+    |offset| + Σ|A_k| + the largest |level| the steps reach, taken in order of time."""
+    amplitudes = 0.0
+    for k in range(int(fields[R_N_SINES])):
+        amplitudes += abs(fields[R_SINES + 3 * k])
+    bound = abs(fields[R_OFFSET]) + amplitudes
+    n = int(fields[R_N_STEPS])
+    order = np.arange(n)
+    for a in range(1, n):  # insertion sort by (time, increment), as sorted() of the step tuples
+        b = a
+        while b > 0:
+            t0, d0 = fields[R_STEPS + 2 * order[b - 1]], fields[R_STEPS + 2 * order[b - 1] + 1]
+            t1, d1 = fields[R_STEPS + 2 * order[b]], fields[R_STEPS + 2 * order[b] + 1]
+            if not (t0 > t1 or (t0 == t1 and d0 > d1)):
+                break
+            order[b - 1], order[b] = order[b], order[b - 1]
+            b -= 1
+    level = 0.0
+    worst = 0.0
+    for j in range(n):
+        level += fields[R_STEPS + 2 * order[j] + 1]
+        worst = max(worst, abs(level))
+    return bound + worst
+
+
+@numba.njit(cache=True)
 def _evaluate_times_jit(ts, row):
     out = np.empty((ts.size, 3))
     for k in range(ts.size):
@@ -102,15 +153,30 @@ class ReferenceSpec:
     """(time [s], increment [rad]) per smoothed step."""
     rise_time_s: float = 1.0
 
+    def __post_init__(self) -> None:
+        check_name("ReferenceSpec.kind", self.kind, REFERENCE_KINDS)
+        if len(self.sines) > MAX_SINES or len(self.steps) > MAX_STEPS:
+            raise ValueError(f"a reference has at most {MAX_SINES} sines and {MAX_STEPS} steps, "
+                             f"got {len(self.sines)} and {len(self.steps)}")  # fmt: skip
+
+    def fields(self) -> NDArray[np.float64]:
+        """This reference as numbers (the ``R_*`` layout; :func:`reference_from_fields` inverts it)."""
+        f = np.zeros(REFERENCE_FIELDS)
+        f[R_KIND] = REFERENCE_KINDS.index(self.kind)
+        f[R_OFFSET] = self.offset_rad
+        f[R_N_SINES] = len(self.sines)
+        for k, sine in enumerate(self.sines):
+            f[R_SINES + 3 * k:R_SINES + 3 * k + 3] = sine
+        f[R_N_STEPS] = len(self.steps)
+        for j, step in enumerate(self.steps):
+            f[R_STEPS + 2 * j:R_STEPS + 2 * j + 2] = step
+        f[R_RISE] = self.rise_time_s
+        return f
+
     def pack(self, theta_trim: float) -> NDArray[np.float64]:
         """The kernel row for this reference around ``theta_trim`` [rad]."""
-        row = np.zeros(REFERENCE_ROW)
-        row[_BASE] = theta_trim + self.offset_rad
-        for k, (a, w, ph) in enumerate(self.sines):
-            row[_AMP + k], row[_FREQ + k], row[_PHASE + k] = a, w, ph
-        row[_RISE] = self.rise_time_s
-        for j, (tj, dj) in enumerate(self.steps):
-            row[_STEP_T + j], row[_STEP_D + j] = tj, dj
+        row = np.empty(REFERENCE_ROW)
+        pack_fields_jit(self.fields(), float(theta_trim), row)
         return row
 
     def evaluate(self, t: ArrayLike, theta_trim: float = 0.0) -> tuple[NDArray, NDArray, NDArray]:
@@ -134,12 +200,15 @@ class ReferenceSpec:
 
     def max_excursion_rad(self) -> float:
         """An upper bound of |θr − θ_trim| over all time."""
-        bound = abs(self.offset_rad) + sum(abs(a) for a, _, _ in self.sines)
-        level, worst = 0.0, 0.0
-        for _, d in sorted(self.steps):
-            level += d
-            worst = max(worst, abs(level))
-        return bound + worst
+        return float(max_excursion_jit(self.fields()))
+
+
+def reference_from_fields(f: NDArray[np.float64]) -> ReferenceSpec:
+    """The :class:`ReferenceSpec` whose :meth:`~ReferenceSpec.fields` are ``f``."""
+    n_sines, n_steps = int(f[R_N_SINES]), int(f[R_N_STEPS])
+    sines = tuple(tuple(float(v) for v in f[R_SINES + 3 * k:R_SINES + 3 * k + 3]) for k in range(n_sines))
+    steps = tuple(tuple(float(v) for v in f[R_STEPS + 2 * j:R_STEPS + 2 * j + 2]) for j in range(n_steps))
+    return ReferenceSpec(REFERENCE_KINDS[int(f[R_KIND])], float(f[R_OFFSET]), sines, steps, float(f[R_RISE]))
 
 
 _ALLOWED_KEYS = {

@@ -33,15 +33,27 @@ Suites (:data:`SUITES`):
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .disturbances import ICING_COEFFICIENTS, TURBULENCE_LEVELS, IcingSpec
+from . import sampling as S
+from .disturbances import TURBULENCE_LEVELS, IcingSpec
 from .dynamics import COEFFICIENT_NAMES, ActuatorParams, TwinOtterParams, trim_scaled
-from .faults import FAULT_KINDS, MAX_FAULTS, FaultSpec, fault_from_dict
-from .references import ReferenceSpec, reference_from_dict
+from .faults import FAULT_FIELDS, FAULT_KINDS, KIND_CODE, MAX_FAULTS, FaultSpec, fault_from_dict, fault_from_fields
+from .references import (
+    MAX_ACCEL_RAD_S2,
+    MAX_EXCURSION_DEG,
+    MAX_RATE_RAD_S,
+    REFERENCE_FIELDS,
+    REFERENCE_KINDS,
+    ReferenceSpec,
+    reference_from_dict,
+    reference_from_fields,
+)
+from .sampling import INITIAL_RESPONSE_S, MAX_FAULT_DRAWS  # noqa: F401 (documented here)
 from .units import DEG
 from .validation import check_flag, check_name, check_real, check_real_array
 
@@ -60,13 +72,7 @@ __all__ = [
 ]
 
 MAX_INITIAL_ERROR_DEG = 30.0
-MAX_FAULT_DRAWS = 1000
-"""Draws (fault sets, initial errors) for one episode before the generator gives up: a
-scenario that cannot produce a flyable episode is a configuration error, raised as such."""
-INITIAL_RESPONSE_S = 0.2
-"""Time the aircraft, starting at rest with a rate-limited elevator, needs before its pitch
-rate follows a command (q̇ ≈ 10 rad/s² per rad of elevator at 40°/s: ~2°/s after 0.2 s)."""
-_INITIAL_RESPONSE_TIMES = np.linspace(0.0, INITIAL_RESPONSE_S, 9)  # where the drift is checked
+_TURBULENCE_NAMES = tuple(TURBULENCE_LEVELS)  # a level's code in tables and episode rows is its index
 
 
 _HOLD_FIELDS = ("initial_hold_s", "fault_hold_s")  # the only EnvelopeSpec fields that may be 0
@@ -195,10 +201,8 @@ def stuck_reachable_range(
 ) -> tuple[float, float]:
     """Stuck angles of ``segment`` for which the other segment still reaches the trim
     ``delta_trim`` (effective, rad) with ``margin_rad`` of travel to spare on both sides."""
-    dj, do = d[segment], d[1 - segment]
-    lo = (delta_trim * sum(d) - do * (act.max_deflection_rad - margin_rad)) / dj
-    hi = (delta_trim * sum(d) - do * (act.min_deflection_rad + margin_rad)) / dj
-    return max(lo, act.min_deflection_rad), min(hi, act.max_deflection_rad)
+    return S.stuck_range_jit(segment, delta_trim, d[0], d[1], act.min_deflection_rad, act.max_deflection_rad,
+                             margin_rad)  # fmt: skip
 
 
 def elevator_authority(
@@ -210,21 +214,9 @@ def elevator_authority(
     loss-of-effectiveness healths) or, once jammed or floating, ``d_j`` times its fixed
     position (a jam without an angle holds where it was: ``hold_position_rad``, the trim).
     """
-    lo = hi = 0.0
-    for seg in (0, 1):
-        gain, fixed = 1.0, None
-        for f in sorted((f for f in faults if f.segment == seg), key=lambda f: f.onset_s):
-            if f.kind == "loe":
-                gain *= f.health
-                fixed = None if fixed is None else fixed * f.health
-            elif f.kind == "stuck":
-                gain, fixed = 0.0, hold_position_rad if f.angle_rad is None else f.angle_rad
-            else:
-                gain, fixed = 0.0, 0.0
-        base = fixed if fixed is not None else 0.0
-        lo += d[seg] * (base + gain * act.min_deflection_rad)
-        hi += d[seg] * (base + gain * act.max_deflection_rad)
-    return lo, hi
+    fields = np.array([f.fields() for f in faults]).reshape(len(faults), FAULT_FIELDS)
+    return S.authority_jit(fields, len(faults), hold_position_rad, d[0], d[1], act.min_deflection_rad,
+                           act.max_deflection_rad)  # fmt: skip
 
 
 Range = tuple[float, float]
@@ -346,131 +338,238 @@ class Scenario:
     def sample(
         self, rng: np.random.Generator, params: TwinOtterParams, actuator: ActuatorParams
     ) -> EpisodeSpec:
-        """Draw one episode with ``rng`` (the env's ``np_random``)."""
-        if self.mixture:
-            subs = [sub for sub, _ in self.mixture]
-            w = np.array([w for _, w in self.mixture])
-            pick = subs[int(rng.choice(len(subs), p=w / w.sum()))]
-            # a mixture's own duration and envelope apply to every episode it draws
-            ep = (SUITES[pick] if isinstance(pick, str) else pick).sample(rng, params, actuator)
-            return dataclasses.replace(ep, duration_s=self.duration_s, envelope=self.envelope)
-        theta_trim = rng.uniform(*self.theta_trim_deg) * DEG
-        reference = self.fixed_reference or self._sample_reference(rng)
-        e0, rejected_e0 = self._sample_initial_error(rng, reference)
-        scale = np.ones(len(COEFFICIENT_NAMES))
-        if self.parameter_spread > 0:
-            scale = rng.uniform(1 - self.parameter_spread, 1 + self.parameter_spread, size=scale.size)
-        icing = IcingSpec(float(rng.uniform(*self.icing_severity)), self.icing_ramp_s)
-        turbulence = str(self.turbulence[int(rng.integers(len(self.turbulence)))])
-        tr = trim_scaled(theta_trim, params, scale)
-        rejected = 0
-        if self.fixed_faults:
-            faults = list(self.fixed_faults)
+        """Draw one episode with ``rng`` (the env's ``np_random``); the draw is compiled
+        (:func:`otter_gym.sampling.draw_episode_jit`, which lists the order of the draws)."""
+        tables, names = self.table()
+        row = np.empty(S.EPISODE_ROW)
+        code, table_row = S.draw_episode_jit(rng, tables, plant_array(params, actuator), row)
+        raise_draw_error(code, names[table_row])
+        return episode_from_row(row, names)
+
+    def table(self) -> tuple[np.ndarray, tuple[str, ...]]:
+        """This scenario as the rows of numbers compiled code draws from (:mod:`otter_gym.sampling`),
+        and the name of each row's scenario; row 0 is this one, a mixture's entries follow."""
+        return _scenario_table(self)
+
+
+@functools.lru_cache(maxsize=256)
+def plant_array(params: TwinOtterParams, actuator: ActuatorParams) -> np.ndarray:
+    """The plant facts an episode draw needs, in the layout of :mod:`otter_gym.sampling` (``P_*``)."""
+    out = np.concatenate([params.physical_array(), params.coefficient_array(), np.asarray(params.d, dtype=float),
+                          [actuator.min_deflection_rad, actuator.max_deflection_rad]])  # fmt: skip
+    if out.size != S.PLANT_FIELDS:  # pragma: no cover (a parameter added without the layout)
+        raise ImportError("otter_gym.sampling's plant layout does not match TwinOtterParams")
+    out.flags.writeable = False
+    return out
+
+
+_DRAW_ERRORS = {
+    S.NO_FAULT_SET: f"no fault set in {MAX_FAULT_DRAWS} draws leaves min_elevator_margin_deg of elevator "
+                    "authority; widen its fault ranges",
+    S.NO_INITIAL_ERROR: f"no initial error in {MAX_FAULT_DRAWS} draws suits its reference",
+    S.NO_TRIM: "a drawn operating point or coefficient scale has no trim with positive dynamic pressure; narrow "
+               "theta_trim_deg, parameter_spread or the reference amplitude",
+    S.NO_FAULT_KIND: "a second fault must be a loss of effectiveness (at most one jam or float per episode), but "
+                     "fault_kinds has no 'loe'; lower fault_count or add 'loe'",
+}  # fmt: skip
+
+
+def raise_draw_error(code: int, scenario_name: str) -> None:
+    """Raise the ``ValueError`` for a failed draw (code from :func:`otter_gym.sampling.draw_episode_jit`)."""
+    if code != S.OK:
+        raise ValueError(f"scenario {scenario_name!r}: {_DRAW_ERRORS[int(code)]}")
+
+
+def _pair(sc: Scenario, name: str, low: float = -math.inf, high: float = math.inf) -> tuple[float, float]:
+    value = getattr(sc, name)
+    if not (isinstance(value, (tuple, list)) and len(value) == 2):
+        raise ValueError(f"Scenario {sc.name!r}: {name} must be a (low, high) pair, got {value!r}")
+    lo = check_real(f"Scenario {sc.name!r} {name}[0]", value[0], low, high)
+    hi = check_real(f"Scenario {sc.name!r} {name}[1]", value[1], low, high)
+    if lo > hi:
+        raise ValueError(f"Scenario {sc.name!r}: {name} must have low <= high, got {value!r}")
+    return lo, hi
+
+
+def _check_reference_ranges(sc: Scenario, amp: tuple[float, float], freq: tuple[float, float]) -> None:
+    """Refuse reference ranges whose extremes reference_from_dict would refuse (when built, not when drawn)."""
+    a = amp[1] * DEG
+    what = f"Scenario {sc.name!r}"
+    kinds = set(sc.reference_kinds)
+    rate = accel = 0.0
+    if kinds & {"sine", "random"}:
+        low = 0.01 if "random" in kinds else 0.0
+        _pair(sc, "reference_frequency_rad_s", low, 5.0)
+        rate, accel = a * freq[1], a * freq[1] ** 2
+    if "steps" in kinds:
+        rise = _pair(sc, "reference_step_rise_s", 0.05, 10.0)
+        period = _pair(sc, "reference_step_period_s", 0.0, 1e3)
+        if period[0] < 2 * rise[1]:
+            raise ValueError(f"{what}: reference_step_period_s {period} must be at least twice the longest "
+                             f"reference_step_rise_s {rise}")  # fmt: skip
+        from .references import _STEP_PEAK_ACCEL, _STEP_PEAK_RATE
+
+        rate = max(rate, _STEP_PEAK_RATE * 2 * a / rise[0])
+        accel = max(accel, _STEP_PEAK_ACCEL * 2 * a / rise[0] ** 2)
+    if rate > MAX_RATE_RAD_S or accel > MAX_ACCEL_RAD_S2:
+        raise ValueError(f"{what}: its references can reach |θ̇r| {rate:.3g} rad/s and |θ̈r| {accel:.3g} rad/s²; at "
+                         f"most {MAX_RATE_RAD_S:g} and {MAX_ACCEL_RAD_S2:g} (lower the amplitude or frequency, or "
+                         "lengthen the rise)")  # fmt: skip
+
+
+def _table_row(sc: Scenario) -> np.ndarray:
+    """One scenario's row of the table (mixture entries not filled in: :func:`_scenario_table` does)."""
+    t = np.zeros(S.TABLE_ROW)
+    what = f"Scenario {sc.name!r}"
+    t[S.T_DURATION] = check_real(f"{what} duration_s", sc.duration_s, 0.0, low_open=True)
+    t[S.T_TRIM:S.T_TRIM + 2] = _pair(sc, "theta_trim_deg")
+    t[S.T_E0:S.T_E0 + 2] = _pair(sc, "initial_error_deg", -MAX_INITIAL_ERROR_DEG, MAX_INITIAL_ERROR_DEG)
+    choices = tuple(sc.initial_error_choices_deg)
+    if len(choices) > S.MAX_CHOICES:
+        raise ValueError(f"{what}: initial_error_choices_deg has {len(choices)} entries; at most {S.MAX_CHOICES}")
+    for k, c in enumerate(choices):
+        t[S.T_CHOICES + k] = check_real(f"{what} initial_error_choices_deg[{k}]", c, -MAX_INITIAL_ERROR_DEG,
+                                        MAX_INITIAL_ERROR_DEG)  # fmt: skip
+    t[S.T_N_CHOICES] = len(choices)
+    kinds = tuple(sc.reference_kinds)
+    if not 1 <= len(kinds) <= S.MAX_LIST:
+        raise ValueError(f"{what}: reference_kinds needs 1 to {S.MAX_LIST} entries, got {kinds!r}")
+    for k, kind in enumerate(kinds):
+        t[S.T_REF_KINDS + k] = REFERENCE_KINDS.index(check_name(f"{what} reference_kinds entry", kind,
+                                                                REFERENCE_KINDS))  # fmt: skip
+    t[S.T_N_REF_KINDS] = len(kinds)
+    amp = _pair(sc, "reference_amplitude_deg", 0.0, MAX_EXCURSION_DEG)
+    freq = _pair(sc, "reference_frequency_rad_s", 0.0, 5.0)
+    t[S.T_AMP:S.T_AMP + 2], t[S.T_FREQ:S.T_FREQ + 2] = amp, freq
+    t[S.T_PERIOD:S.T_PERIOD + 2] = _pair(sc, "reference_step_period_s")
+    t[S.T_RISE:S.T_RISE + 2] = _pair(sc, "reference_step_rise_s")
+    if sc.fixed_reference is not None:
+        if not isinstance(sc.fixed_reference, ReferenceSpec):
+            raise ValueError(f"{what}: fixed_reference must be a ReferenceSpec, got {sc.fixed_reference!r}")
+        t[S.T_FIXED_REF] = 1.0
+        t[S.T_REF:S.T_REF + REFERENCE_FIELDS] = sc.fixed_reference.fields()
+    else:
+        _check_reference_ranges(sc, amp, freq)
+    counts = sc.fault_count
+    if not (isinstance(counts, (tuple, list)) and len(counts) == 2
+            and all(isinstance(c, (int, np.integer)) and not isinstance(c, bool) for c in counts)
+            and 0 <= counts[0] <= counts[1]):  # fmt: skip
+        raise ValueError(f"{what}: fault_count must be whole numbers (low, high) with 0 <= low <= high, got {counts!r}")
+    t[S.T_FAULT_COUNT:S.T_FAULT_COUNT + 2] = counts
+    weights = sc.fault_kind_weights or (1,) * len(sc.fault_kinds)
+    t[S.T_N_KINDS] = len(sc.fault_kinds)
+    for k, (kind, w) in enumerate(zip(sc.fault_kinds, weights, strict=True)):
+        t[S.T_KINDS + k], t[S.T_KIND_WEIGHTS + k] = KIND_CODE[kind], w
+    t[S.T_ONSET:S.T_ONSET + 2] = _pair(sc, "fault_onset_s", 0.0)
+    t[S.T_HEALTH:S.T_HEALTH + 2] = _pair(sc, "loe_health", 0.0, 1.0)
+    if sc.loe_health[0] <= 0.0:
+        raise ValueError(f"{what}: loe_health must lie in (0, 1], got {sc.loe_health!r}")
+    t[S.T_HOLD_P] = check_real(f"{what} stuck_hold_probability", sc.stuck_hold_probability, 0.0, 1.0)
+    t[S.T_STUCK_MARGIN] = check_real(f"{what} stuck_angle_margin_deg", sc.stuck_angle_margin_deg, 0.0)
+    t[S.T_MIN_MARGIN] = check_real(f"{what} min_elevator_margin_deg", sc.min_elevator_margin_deg)
+    fixed = tuple(sc.fixed_faults)
+    if len(fixed) > MAX_FAULTS or not all(isinstance(f, FaultSpec) for f in fixed):
+        raise ValueError(f"{what}: fixed_faults must be at most {MAX_FAULTS} FaultSpec, got {fixed!r}")
+    for k, f in enumerate(fixed):
+        t[S.T_FIXED_FAULTS + FAULT_FIELDS * k:S.T_FIXED_FAULTS + FAULT_FIELDS * (k + 1)] = f.fields()
+    t[S.T_N_FIXED_FAULTS] = len(fixed)
+    t[S.T_SPREAD] = check_real(f"{what} parameter_spread", sc.parameter_spread, 0.0, 1.0, high_open=True)
+    t[S.T_ICING:S.T_ICING + 2] = _pair(sc, "icing_severity", 0.0, 0.5)
+    t[S.T_ICING_RAMP] = check_real(f"{what} icing_ramp_s", sc.icing_ramp_s, 0.0, low_open=True)
+    levels = tuple(sc.turbulence)
+    if not 1 <= len(levels) <= S.MAX_LIST:
+        raise ValueError(f"{what}: turbulence needs 1 to {S.MAX_LIST} levels, got {levels!r}")
+    for k, level in enumerate(levels):
+        t[S.T_TURB + k] = _TURBULENCE_NAMES.index(check_name(f"{what} turbulence entry", level, _TURBULENCE_NAMES))
+    t[S.T_N_TURB] = len(levels)
+    t[S.T_SENSOR] = check_flag(f"{what} sensor_noise", sc.sensor_noise)
+    t[S.T_ENVELOPE:S.T_ENVELOPE + S.ENVELOPE_FIELDS] = _envelope_values(sc.envelope)
+    return t
+
+
+def _envelope_values(env: EnvelopeSpec) -> tuple[float, ...]:
+    return tuple(getattr(env, f.name) for f in dataclasses.fields(EnvelopeSpec))
+
+
+@functools.lru_cache(maxsize=64)
+def _envelope_from_values(values: tuple[float, ...]) -> EnvelopeSpec:
+    return EnvelopeSpec(**dict(zip((f.name for f in dataclasses.fields(EnvelopeSpec)), values, strict=True)))
+
+
+@functools.lru_cache(maxsize=256)
+def _scenario_table(top: Scenario) -> tuple[np.ndarray, tuple[str, ...]]:
+    scenarios: list[Scenario] = [top]
+    rows: list[np.ndarray] = []
+    k = 0
+    while k < len(scenarios):
+        sc = scenarios[k]
+        if sc.mixture:
+            if len(sc.mixture) > S.MAX_MIXTURE:
+                raise ValueError(f"Scenario {sc.name!r}: a mixture has at most {S.MAX_MIXTURE} entries")
+            t = np.zeros(S.TABLE_ROW)
+            t[S.T_DURATION] = check_real(f"Scenario {sc.name!r} duration_s", sc.duration_s, 0.0, low_open=True)
+            t[S.T_ENVELOPE:S.T_ENVELOPE + S.ENVELOPE_FIELDS] = _envelope_values(sc.envelope)
+            w = np.array([w for _, w in sc.mixture])
+            cdf = (w / w.sum()).cumsum()  # as numpy's Generator.choice(p=...) builds it
+            cdf /= cdf[-1]
+            t[S.T_N_SUBS] = len(sc.mixture)
+            for j, (sub, _) in enumerate(sc.mixture):
+                t[S.T_SUBS + j] = len(scenarios)
+                t[S.T_SUB_CDF + j] = cdf[j]
+                scenarios.append(SUITES[sub] if isinstance(sub, str) else sub)
         else:
-            needed = self._trim_range(theta_trim, reference, icing, params, scale)
-            margin = self.min_elevator_margin_deg * DEG
-            for rejected in range(MAX_FAULT_DRAWS):  # noqa: B007 (the count is reported)
-                faults = self._sample_faults(rng, params, actuator, tr.delta)
-                lo, hi = elevator_authority(tuple(faults), tr.delta, params.d, actuator)
-                if lo + margin <= needed[0] and needed[1] <= hi - margin:
-                    break
-            else:
-                raise ValueError(
-                    f"scenario {self.name!r}: no fault set in {MAX_FAULT_DRAWS} draws leaves "
-                    f"{self.min_elevator_margin_deg}° of elevator authority; widen its fault ranges"
-                )
-        theta0 = reference.evaluate(0.0, theta_trim)[0].item() + e0
-        return EpisodeSpec(
-            scenario=self.name,
-            theta_trim_rad=float(theta_trim),
-            initial_state=(tr.V, tr.alpha, float(theta0), 0.0),
-            trim_deflection_rad=tr.delta,
-            reference=reference,
-            faults=tuple(faults),
-            parameter_scale=tuple(float(s) for s in scale),
-            icing=icing,
-            turbulence=turbulence,
-            sensor_noise=self.sensor_noise,
-            duration_s=self.duration_s,
-            envelope=self.envelope,
-            rejected_fault_draws=rejected,
-            rejected_initial_errors=rejected_e0,
-        )
+            t = _table_row(sc)
+        rows.append(t)
+        k += 1
+    table = np.stack(rows)
+    table.flags.writeable = False
+    return table, tuple(sc.name for sc in scenarios)
 
-    def _sample_initial_error(self, rng: np.random.Generator, reference: ReferenceSpec) -> tuple[float, int]:
-        """e(0) [rad] and how many draws were rejected.
 
-        The aircraft starts at rest (q = 0) and its rate-limited elevator needs about
-        :data:`INITIAL_RESPONSE_S` to build up a pitch rate, while the envelope's initial
-        side is only |e(0)|/κ.  A draw whose error the reference alone would carry beyond
-        that side within that time (e(t) = e(0) − (θr(t) − θr(0)) with θ held) cannot be met
-        by any controller (seen: e(0) = −0.69°, θ̇r(0) = 2.3°/s), so it is drawn again.
-        """
-        r = reference.evaluate(_INITIAL_RESPONSE_TIMES)[0]
-        drift = r - r[0]
-        kappa = self.envelope.initial_fraction
-        w = self.envelope.final_half_width_deg * DEG
-        for rejected in range(MAX_FAULT_DRAWS):
-            if self.initial_error_choices_deg:
-                e0 = float(rng.choice(self.initial_error_choices_deg)) * DEG
-            else:
-                e0 = float(rng.uniform(*self.initial_error_deg)) * DEG
-            side = max(abs(e0) / kappa, w)
-            held = e0 - drift  # the error if the aircraft could not respond at all
-            if not np.any(np.sign(e0 or 1.0) * held >= side):
-                return e0, rejected
-        raise ValueError(f"scenario {self.name!r}: no initial error in {MAX_FAULT_DRAWS} draws suits its reference")
+def episode_from_row(row: np.ndarray, names: tuple[str, ...]) -> EpisodeSpec:
+    """The :class:`EpisodeSpec` of an episode row (:mod:`otter_gym.sampling`'s ``E_*`` layout)."""
+    n_faults = int(row[S.E_N_FAULTS])
+    faults = tuple(fault_from_fields(row[S.E_FAULTS + FAULT_FIELDS * k:S.E_FAULTS + FAULT_FIELDS * (k + 1)])
+                   for k in range(n_faults))  # fmt: skip
+    return EpisodeSpec(
+        scenario=names[int(row[S.E_SCENARIO])],
+        theta_trim_rad=float(row[S.E_THETA_TRIM]),
+        initial_state=tuple(float(v) for v in row[S.E_STATE:S.E_STATE + 4]),
+        trim_deflection_rad=float(row[S.E_TRIM_DELTA]),
+        reference=reference_from_fields(row[S.E_REF:S.E_REF + REFERENCE_FIELDS]),
+        faults=faults,
+        parameter_scale=tuple(float(v) for v in row[S.E_SCALE:S.E_SCALE + len(COEFFICIENT_NAMES)]),
+        icing=IcingSpec(float(row[S.E_ICE_SEV]), float(row[S.E_ICE_RAMP])),
+        turbulence=_TURBULENCE_NAMES[int(row[S.E_TURB])],
+        sensor_noise=bool(row[S.E_SENSOR]),
+        duration_s=float(row[S.E_DURATION]),
+        envelope=_envelope_from_values(tuple(float(v) for v in row[S.E_ENVELOPE:S.E_ENVELOPE + S.ENVELOPE_FIELDS])),
+        rejected_fault_draws=int(row[S.E_REJECTED_FAULTS]),
+        rejected_initial_errors=int(row[S.E_REJECTED_E0]),
+    )
 
-    def _trim_range(self, theta_trim, reference, icing, params, scale) -> tuple[float, float]:
-        """Lowest and highest trim deflection [rad] over the reference's pitch range, with
-        and without the icing reached at the end of the episode (trim is monotone in θ)."""
-        excursion = reference.max_excursion_rad()
-        iced = scale.copy()
-        loss = icing.severity * min(self.duration_s / icing.ramp_s, 1.0)
-        for name in ICING_COEFFICIENTS:
-            iced[COEFFICIENT_NAMES.index(name)] *= 1.0 - loss
-        deltas = [trim_scaled(theta_trim + side * excursion, params, coef).delta
-                  for side in (-1.0, 1.0) for coef in (scale, iced)]  # fmt: skip
-        return min(deltas), max(deltas)
 
-    def _sample_reference(self, rng: np.random.Generator) -> ReferenceSpec:
-        kind = self.reference_kinds[int(rng.integers(len(self.reference_kinds)))]
-        amp = float(rng.uniform(*self.reference_amplitude_deg))
-        freq = float(rng.uniform(*self.reference_frequency_rad_s))
-        if kind == "constant":
-            d = {"kind": "constant", "offset_deg": float(rng.uniform(-amp, amp))}
-        elif kind == "sine":
-            d = {"kind": "sine", "amplitude_deg": amp, "frequency_rad_s": freq,
-                 "phase_rad": float(rng.uniform(0, 2 * math.pi))}  # fmt: skip
-        elif kind == "steps":
-            d = {"kind": "steps", "amplitude_deg": amp, "period_s": float(rng.uniform(*self.reference_step_period_s)),
-                 "rise_time_s": float(rng.uniform(*self.reference_step_rise_s))}  # fmt: skip
-        else:
-            d = {"kind": "random", "amplitude_deg": amp, "max_frequency_rad_s": freq, "components": 3}
-        return reference_from_dict(d, rng)
-
-    def _sample_faults(self, rng, params, actuator, delta_trim) -> list[FaultSpec]:
-        n = int(rng.integers(self.fault_count[0], self.fault_count[1] + 1))
-        segments = rng.permutation(2)[: min(n, 2)]
-        faults: list[FaultSpec] = []
-        structural = False  # at most one stuck/float per episode: the other surface must remain usable
-        for seg in segments:
-            kind = self._draw_fault_kind(rng, structural_allowed=not structural)
-            onset = float(rng.uniform(*self.fault_onset_s))
-            if kind == "loe":
-                faults.append(FaultSpec(int(seg), "loe", onset, float(rng.uniform(*self.loe_health))))
-            elif kind == "stuck":
-                structural = True
-                if rng.uniform() < self.stuck_hold_probability:
-                    faults.append(FaultSpec(int(seg), "stuck", onset, angle_rad=None))
-                else:
-                    lo, hi = stuck_reachable_range(int(seg), delta_trim, params.d, actuator,
-                                                    self.stuck_angle_margin_deg * DEG)
-                    faults.append(FaultSpec(int(seg), "stuck", onset, angle_rad=float(rng.uniform(lo, hi))))
-            else:
-                structural = True
-                faults.append(FaultSpec(int(seg), "float", onset))
-        return faults
+def episode_to_row(ep: EpisodeSpec, scenario_index: int, out: np.ndarray) -> None:
+    """Write ``ep`` into the episode row ``out`` (the inverse of :func:`episode_from_row`)."""
+    out[:] = 0.0
+    out[S.E_SCENARIO] = scenario_index
+    out[S.E_THETA_TRIM] = ep.theta_trim_rad
+    out[S.E_STATE:S.E_STATE + 4] = ep.initial_state
+    out[S.E_TRIM_DELTA] = ep.trim_deflection_rad
+    out[S.E_INITIAL_ERROR] = ep.initial_error_rad
+    out[S.E_REF:S.E_REF + REFERENCE_FIELDS] = ep.reference.fields()
+    if len(ep.faults) > MAX_FAULTS:
+        raise ValueError(f"at most {MAX_FAULTS} faults per episode, got {len(ep.faults)}")
+    out[S.E_N_FAULTS] = len(ep.faults)
+    for k, f in enumerate(ep.faults):
+        out[S.E_FAULTS + FAULT_FIELDS * k:S.E_FAULTS + FAULT_FIELDS * (k + 1)] = f.fields()
+    out[S.E_SCALE:S.E_SCALE + len(COEFFICIENT_NAMES)] = ep.parameter_scale
+    out[S.E_ICE_SEV], out[S.E_ICE_RAMP] = ep.icing.severity, ep.icing.ramp_s
+    out[S.E_TURB] = _TURBULENCE_NAMES.index(ep.turbulence)
+    out[S.E_SENSOR] = ep.sensor_noise
+    out[S.E_DURATION] = ep.duration_s
+    out[S.E_ENVELOPE:S.E_ENVELOPE + S.ENVELOPE_FIELDS] = _envelope_values(ep.envelope)
+    out[S.E_REJECTED_FAULTS], out[S.E_REJECTED_E0] = ep.rejected_fault_draws, ep.rejected_initial_errors
 
 
 _PAPER_TRIM_DEG = -0.54  # the trim at α = 2.0° (docs/MODEL.md trim table)

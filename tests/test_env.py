@@ -203,20 +203,24 @@ def test_vector_env_reset_mask_and_seed_list():
     assert np.isfinite(o2).all() and v.single_observation_space.contains(o2[0])
 
 
-def test_vector_env_equals_single_envs_when_an_episode_ends_with_its_noise_buffer():
-    """An episode of exactly one noise chunk: the autoreset must not draw an extra chunk."""
-    from otter_gym.envs.kernel import NOISE_CHUNK
+def test_vector_env_equals_single_envs_across_autoresets_with_noise():
+    """Short noisy episodes: each autoreset draws the next episode right after the noise the last
+    one used, in the native env as in SyncVectorEnv's single envs."""
     from otter_gym.scenarios import Scenario
 
-    sc = Scenario(name="noisy", duration_s=(NOISE_CHUNK - 1) * 0.01, sensor_noise=True, turbulence=("light",))
+    sc = Scenario(name="noisy", duration_s=0.5, sensor_noise=True, turbulence=("light",), fault_count=(1, 2),
+                  fault_kinds=("loe", "stuck"))  # fmt: skip
     native = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="vector_entry_point", scenario=sc)
     sync = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="sync", scenario=sc)
     assert_array_equal(native.reset(seed=5)[0], sync.reset(seed=5)[0])
     a = np.full((2, 2), TRIM_HOLD, dtype=np.float32)
-    for _ in range(3 * NOISE_CHUNK):
+    ends = 0
+    for _ in range(4 * 51):
         r1, r2 = native.step(a), sync.step(a)
         assert_array_equal(r1[0], r2[0])
         assert_array_equal(r1[1], r2[1])
+        ends += int(r1[3].sum())
+    assert ends >= 6  # several episodes each
 
 
 # -- the scored envelope ---------------------------------------------------------------------------

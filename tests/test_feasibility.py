@@ -13,7 +13,6 @@ import pytest
 import otter_gym  # noqa: F401
 from experiments import cli
 from experiments import feasibility as FZ
-from otter_gym.envs import kernel as K
 
 BOTH_LOST = {"faults": [{"segment": 0, "kind": "float", "onset_s": 0.5},
                         {"segment": 1, "kind": "stuck", "onset_s": 0.5, "angle_deg": 12.0}],
@@ -33,12 +32,12 @@ def _replay_margin(scenario, seed, actions, options=None):
 
 
 def test_env_copies_step_identically():
-    # turbulence and sensor noise: the noise buffer is refilled from the env's generator
+    # turbulence and sensor noise: each copy draws its noise from its own copy of the generator
     env = gym.make(FZ.ENV_ID, scenario="compound").unwrapped
     env.reset(seed=7)
     a_env, b_env = copy.deepcopy(env), copy.deepcopy(env)
     rng = np.random.default_rng(0)
-    for _ in range(K.NOISE_CHUNK + 20):
+    for _ in range(300):
         a = rng.uniform(-0.3, 0.1, size=2)
         ia, ib = a_env.step(a)[4], b_env.step(a)[4]
         assert ia["error"] == ib["error"] and np.array_equal(ia["state"], ib["state"])

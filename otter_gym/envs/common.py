@@ -10,10 +10,21 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from ..disturbances import TURBULENCE_LEVELS, dryden_filter
-from ..dynamics import V_REF_MPS, ActuatorParams, PlantKnowledge, TwinOtterParams
+from ..dynamics import ActuatorParams, PlantKnowledge, TwinOtterParams
 from ..observation import MAX_TIME_S
-from ..scenarios import SUITES, EpisodeSpec, LossOfControlLimits, Scenario, apply_options, get_scenario
+from ..sampling import E_SCENARIO, draw_rows_jit
+from ..scenarios import (
+    SUITES,
+    EpisodeSpec,
+    LossOfControlLimits,
+    Scenario,
+    apply_options,
+    episode_from_row,
+    episode_to_row,
+    get_scenario,
+    plant_array,
+    raise_draw_error,
+)
 from ..validation import check_real, check_real_array
 from . import kernel as K
 
@@ -117,19 +128,38 @@ class PlantConfig:
             raise ValueError(
                 f"scenario duration {self.scenario.duration_s} s exceeds max_duration_s {self.max_duration_s}"
             )
+        self.scenario.table()  # a scenario that cannot be drawn from is refused here, not at the first reset
 
     def make_batch(self, n: int) -> K.PlantBatch:
         return K.PlantBatch(n, self.params, self.actuator, self.dt, self.substeps, self.limits, self.reward_weights)
 
-    def draw_episode(self, rng: np.random.Generator, options: dict | None) -> EpisodeSpec:
-        """Sample the scenario with ``rng``, then apply ``reset`` options (docs/API.md)."""
-        ep = self.scenario.sample(rng, self.params, self.actuator)
-        return apply_options(ep, options, rng, self.params, self.actuator, self.limits, self.max_duration_s)
+    def reset_rows(self, batch: K.PlantBatch, rows: np.ndarray, options: dict | None) -> None:
+        """Draw and start a fresh episode for each aircraft in ``rows`` with its own generator.
 
-    def load(self, batch: K.PlantBatch, i: int, ep: EpisodeSpec, rng: np.random.Generator) -> None:
-        sigma = TURBULENCE_LEVELS[ep.turbulence]
-        dryden = dryden_filter(sigma, self.dt, V_REF_MPS) if sigma > 0 else None
-        batch.load_episode(i, ep, rng, dryden)
+        Without options one compiled call does it all; with ``reset`` options (docs/API.md) each
+        drawn episode is read back as an :class:`EpisodeSpec`, the options applied, and written
+        again before it starts (options are applied after the draw, so the random stream is the
+        same with or without them).
+        """
+        rows = np.asarray(rows, dtype=np.int64)
+        tables, names = self.scenario.table()
+        plant = plant_array(self.params, self.actuator)
+        if options is None:
+            code, _, row = batch.draw_and_load(rows, tables, plant)
+            raise_draw_error(code, names[row])
+            return
+        for i in rows:
+            code, _, row = draw_rows_jit(batch.generators.pointers, np.array([i]), tables, plant, batch.episodes)
+            raise_draw_error(code, names[row])
+            ep = episode_from_row(batch.episodes[i], names)
+            ep = apply_options(ep, options, batch.generators.generators[i], self.params, self.actuator, self.limits,
+                               self.max_duration_s)  # fmt: skip
+            episode_to_row(ep, int(batch.episodes[i, E_SCENARIO]), batch.episodes[i])
+        batch.load(rows)
+
+    def episode(self, batch: K.PlantBatch, i: int) -> EpisodeSpec:
+        """Aircraft ``i``'s current episode, readable."""
+        return episode_from_row(batch.episodes[i], self.scenario.table()[1])
 
 
 class PlantKnowledgeAttributes:

@@ -16,8 +16,13 @@ Per control step and aircraft (all inside the kernel):
 5. reference, the nominal envelope (observed) and the scored one (nominal, widened at each
    fault onset; reported in ``info`` only), measurement noise, reward, cost.
 
-Random numbers are drawn by numpy from each aircraft's own generator into a per-aircraft
-buffer (:attr:`PlantBatch.noise`), refilled in chunks; the kernel only reads them.
+Random numbers come from each aircraft's own numpy generator, drawn inside the compiled code
+(:mod:`otter_gym.generators`): at each control step an aircraft with turbulence or sensor
+noise draws one tuple of :data:`NOISE_CHANNELS` float32 standard normals (two for the gust
+filter, four for the sensors) into :attr:`PlantBatch.noise`; the reset's observation draws the
+first tuple (its gust pair unused: the initial gust state is drawn from the stationary
+distribution).  A reset draws its episode (:mod:`otter_gym.sampling`) and loads it
+(:func:`load_rows_jit`) in the same compiled pass.
 """
 
 from __future__ import annotations
@@ -29,21 +34,55 @@ import numba
 import numpy as np
 from numba import prange
 
-from ..disturbances import ICING_COEFFICIENTS, SENSOR_NOISE_STD
-from ..dynamics import COEFFICIENT_NAMES, PARALLEL_THRESHOLD, ActuatorParams, TwinOtterParams, rk4_jit
+from ..disturbances import ICING_INDEX, SENSOR_NOISE_STD, TURBULENCE_LEVELS, dryden_filter
+from ..dynamics import COEFFICIENT_NAMES, PARALLEL_THRESHOLD, V_REF_MPS, ActuatorParams, TwinOtterParams, rk4_jit
 from ..faults import (
+    F_ANGLE,
+    F_HEALTH,
     F_KIND,
     F_ONSET,
+    F_RAMP,
     F_SEEN,
+    F_SEGMENT,
+    FAULT_FIELDS,
     FAULT_ROW,
     MAX_FAULTS,
     apply_faults_jit,
-    pack_faults,
+    pack_fault_fields_jit,
     segment_fault_map_jit,
 )
+from ..generators import GeneratorTable, generator_from_pointers
 from ..observation import N_OBS, OBS_HIGH, OBS_LOW, OBSERVATION_NAMES, ObsIndex  # noqa: F401 (re-exported)
-from ..performance import closed_form_from_phase_jit, closed_form_phase_jit, envelope_rates
-from ..references import REFERENCE_ROW, reference_jit
+from ..performance import _closed_form_phase, closed_form_from_phase_jit, envelope_rates_core
+from ..references import REFERENCE_FIELDS, REFERENCE_ROW, pack_fields_jit, reference_jit
+from ..sampling import (
+    E_DURATION,
+    E_ENVELOPE,
+    E_FAULTS,
+    E_ICE_RAMP,
+    E_ICE_SEV,
+    E_INITIAL_ERROR,
+    E_N_FAULTS,
+    E_REF,
+    E_SCALE,
+    E_SENSOR,
+    E_STATE,
+    E_THETA_TRIM,
+    E_TRIM_DELTA,
+    E_TURB,
+    ENVELOPE_FIELDS,
+    EPISODE_ROW,
+    EV_FAULT_HOLD,
+    EV_FAULT_SETTLE,
+    EV_FAULT_WIDTH,
+    EV_FRACTION,
+    EV_INITIAL_HOLD,
+    EV_KNEE,
+    EV_OTHER_SIDE,
+    EV_SETTLE,
+    EV_WIDTH,
+    draw_rows_jit,
+)
 from ..units import DEG
 
 # --- float state columns --------------------------------------------------------------------
@@ -70,8 +109,10 @@ C_COEF0 = 27  # 27..40 coefficients at t = 0
 N_CONFIG = C_COEF0 + len(COEFFICIENT_NAMES)
 
 # --- integer state columns --------------------------------------------------------------------
-I_STEP, I_MAX_STEPS, I_NOISE_IDX, I_LOSS, I_USES_NOISE = 0, 1, 2, 3, 4
+I_STEP, I_MAX_STEPS, I_NOISE_GIVEN, I_LOSS, I_USES_NOISE = 0, 1, 2, 3, 4
 N_INT = 5
+# I_NOISE_GIVEN = 1: the caller writes each step's noise tuple into PlantBatch.noise and the kernel
+# draws none (experiments/feasibility.py replays recorded noise through it)
 
 # --- info columns -----------------------------------------------------------------------------
 O_V, O_ALPHA, O_THETA, O_Q, O_TIME, O_REF, O_ERROR, O_LOWER, O_UPPER, O_COST = range(10)
@@ -79,9 +120,7 @@ O_ELEV1, O_ELEV2, O_LOSS, O_FAULT_EVENT = 10, 11, 12, 13
 N_INFO = 14
 
 NOISE_CHANNELS = 6  # 2 gust + 4 sensors
-NOISE_CHUNK = 256
 
-_ICING_IDX = np.array([COEFFICIENT_NAMES.index(n) for n in ICING_COEFFICIENTS])
 
 LOSS_REASONS = (
     None,
@@ -131,8 +170,17 @@ def _envelopes(config, fault_table, i, t):
 
 
 @numba.njit(cache=True, inline="always")
+def _draw_noise(pointers, int_state, noise, i):
+    """This step's noise tuple of aircraft i from its own generator (unless the caller gives it)."""
+    if int_state[i, I_USES_NOISE] != 0 and int_state[i, I_NOISE_GIVEN] == 0:
+        rng = generator_from_pointers(pointers[i])
+        for c in range(NOISE_CHANNELS):
+            noise[i, c] = rng.standard_normal(dtype=np.float32)
+
+
+@numba.njit(cache=True, inline="always")
 def _observe(state, config, ref_params, fault_table, int_state, noise, i, obs, info, obs_low, obs_high):
-    """Write observation and info for aircraft i at its current time (noise: next buffer row)."""
+    """Write observation and info for aircraft i at its current time (sensor noise: this step's tuple)."""
     t = state[i, S_TIME]
     r, rd, rdd = reference_jit(t, ref_params[i])
     nom_lower, nom_upper, lower, upper, event = _envelopes(config, fault_table, i, t)
@@ -142,12 +190,10 @@ def _observe(state, config, ref_params, fault_table, int_state, noise, i, obs, i
     mth = state[i, S_THETA]
     mq = state[i, S_Q]
     if int_state[i, I_USES_NOISE] != 0:
-        row = int_state[i, I_NOISE_IDX]
-        mV += config[i, C_NOISE + 0] * noise[i, row, 2]
-        ma += config[i, C_NOISE + 1] * noise[i, row, 3]
-        mth += config[i, C_NOISE + 2] * noise[i, row, 4]
-        mq += config[i, C_NOISE + 3] * noise[i, row, 5]
-        int_state[i, I_NOISE_IDX] = row + 1
+        mV += config[i, C_NOISE + 0] * noise[i, 2]
+        ma += config[i, C_NOISE + 1] * noise[i, 3]
+        mth += config[i, C_NOISE + 2] * noise[i, 4]
+        mq += config[i, C_NOISE + 3] * noise[i, 5]
     # in the order of OBS_WRITE_ORDER (checked against ObsIndex at import)
     vals = (mV, ma, mth, mq, r, rd, rdd, mth - r, nom_lower, nom_upper, t, state[i, S_PREV1], state[i, S_PREV2])
     for j in range(len(vals)):
@@ -173,8 +219,8 @@ def _observe(state, config, ref_params, fault_table, int_state, noise, i, obs, i
 def _make_step_kernel(parallel: bool):
     loop = prange if parallel else range
 
-    def step_kernel(active, action, state, config, coef_now, ref_params, fault_table, int_state, noise, phys, d,
-                    act, dt, substeps, limits, weights, obs_low, obs_high, obs, info, reward, terminated,
+    def step_kernel(active, action, state, config, coef_now, ref_params, fault_table, int_state, noise, pointers, phys,
+                    d, act, dt, substeps, limits, weights, obs_low, obs_high, obs, info, reward, terminated,
                     truncated):  # fmt: skip
         n = state.shape[0]
         h = dt / substeps
@@ -198,12 +244,12 @@ def _make_step_kernel(parallel: bool):
             # Dryden gust, held over the control step
             wg = 0.0
             if int_state[i, I_USES_NOISE] != 0:
-                row = int_state[i, I_NOISE_IDX]
+                _draw_noise(pointers, int_state, noise, i)
                 if config[i, C_TURB] != 0.0:
                     s1 = state[i, S_GUST1]
                     s2 = state[i, S_GUST2]
-                    x1 = noise[i, row, 0]
-                    x2 = noise[i, row, 1]
+                    x1 = noise[i, 0]
+                    x2 = noise[i, 1]
                     cfg = config[i]
                     n1 = cfg[C_AD + 0] * s1 + cfg[C_AD + 1] * s2 + cfg[C_LD + 0] * x1 + cfg[C_LD + 1] * x2
                     n2 = cfg[C_AD + 2] * s1 + cfg[C_AD + 3] * s2 + cfg[C_LD + 2] * x1 + cfg[C_LD + 3] * x2
@@ -229,7 +275,7 @@ def _make_step_kernel(parallel: bool):
                 u2 = apply_faults_jit(t, p2, 1.0, fault_table[i], max_move, True)
                 if sev != 0.0:
                     f = 1.0 - sev * min(t / config[i, C_ICE_RAMP], 1.0)
-                    for k in _ICING_IDX:
+                    for k in ICING_INDEX:
                         coef[k] = config[i, C_COEF0 + k] * f
                 V, al, th, q = rk4_jit(V, al, th, q, d[0] * u1 + d[1] * u2, wg / V, phys, coef, h)
             # loss of control on the true state; never hand back a non-finite state
@@ -305,9 +351,11 @@ _PARALLEL_LOCK = threading.Lock()
 
 
 @numba.njit(cache=True)
-def _observe_kernel(mask, state, config, ref_params, fault_table, int_state, noise, obs_low, obs_high, obs, info):
+def _observe_kernel(mask, state, config, ref_params, fault_table, int_state, noise, pointers, obs_low, obs_high, obs,
+                    info):  # fmt: skip
     for i in range(state.shape[0]):
         if mask[i]:
+            _draw_noise(pointers, int_state, noise, i)  # the first tuple: its gust pair goes unused
             _observe(state, config, ref_params, fault_table, int_state, noise, i, obs, info, obs_low, obs_high)
             # applied deflections after the faults active at this time (docs/API.md: info["elevator"])
             t = state[i, S_TIME]
@@ -322,6 +370,115 @@ def _fault_maps_kernel(state, fault_table, max_move, gain, offset):
         t = state[i, S_TIME]
         for j in range(2):
             gain[i, j], offset[i, j] = segment_fault_map_jit(t, float(j), fault_table[i], max_move)
+
+
+# Dryden filter table: one row per turbulence level (index of TURBULENCE_LEVELS), built by PlantBatch
+DR_AD, DR_LD, DR_CW, DR_P0, DR_SIGMA = 0, 4, 8, 10, 14
+DRYDEN_ROW = 15
+
+
+@numba.njit(cache=True)
+def load_rows_jit(rows, episodes, pointers, state, config, coef_now, ref_params, fault_table, int_state,
+                  coef_nominal, act, dt, dryden, sensor_std):  # fmt: skip
+    """Start the episodes ``episodes[i]`` (rows of :mod:`otter_gym.sampling`) of the aircraft ``rows``.
+
+    Trimmed state and surfaces, the envelope's closed-form constants (docs/SCORING.md), icing,
+    sensor noise, the true coefficients, the packed reference and faults, and, with
+    turbulence, the Dryden filter and its initial state drawn from the stationary distribution
+    (two normals from the aircraft's generator).
+    """
+    for i in rows:
+        ep = episodes[i]
+        env = ep[E_ENVELOPE:E_ENVELOPE + ENVELOPE_FIELDS]
+        delta = ep[E_TRIM_DELTA]
+        state[i, :] = 0.0
+        state[i, S_V:S_Q + 1] = ep[E_STATE:E_STATE + 4]
+        state[i, S_POS1] = delta
+        state[i, S_POS2] = delta
+        a = delta / act[1] if delta >= 0.0 else -delta / act[0]
+        a = min(max(a, -1.0), 1.0)
+        state[i, S_PREV1] = a
+        state[i, S_PREV2] = a
+        w = env[EV_WIDTH] * DEG
+        e0 = ep[E_INITIAL_ERROR]
+        side = max(abs(e0) / env[EV_FRACTION], w)
+        other = max(env[EV_OTHER_SIDE] * DEG, w)
+        knee = env[EV_KNEE] * DEG
+        cfg = config[i]
+        cfg[:] = 0.0
+        cfg[C_WIDTH] = w
+        # each boundary holds for its hold time, then converges within its settle time − hold
+        cfg[C_HOLD] = env[EV_INITIAL_HOLD]
+        lam_a, lam_b = envelope_rates_core(env[EV_SETTLE] - env[EV_INITIAL_HOLD], knee)
+        cfg[C_PHASE0_UP], cfg[C_OMEGA], cfg[C_RATIO] = _closed_form_phase(
+            (side if e0 >= 0 else other) - w, lam_a, lam_b)
+        cfg[C_PHASE0_LO] = _closed_form_phase((other if e0 >= 0 else side) - w, lam_a, lam_b)[0]
+        cfg[C_FAULT_HOLD] = env[EV_FAULT_HOLD]
+        lam_a, lam_b = envelope_rates_core(env[EV_FAULT_SETTLE] - env[EV_FAULT_HOLD], knee)
+        cfg[C_FAULT_PHASE0], cfg[C_FAULT_OMEGA], cfg[C_FAULT_RATIO] = _closed_form_phase(
+            max(env[EV_FAULT_WIDTH] * DEG - w, 0.0), lam_a, lam_b)
+        cfg[C_ICE_SEV] = ep[E_ICE_SEV]
+        cfg[C_ICE_RAMP] = ep[E_ICE_RAMP]
+        sensor = ep[E_SENSOR] != 0.0
+        if sensor:
+            cfg[C_NOISE:C_NOISE + 4] = sensor_std
+        ncoef = coef_nominal.size
+        for k in range(ncoef):
+            c = coef_nominal[k] * ep[E_SCALE + k]
+            cfg[C_COEF0 + k] = c
+            coef_now[i, k] = c
+        pack_fields_jit(ep[E_REF:E_REF + REFERENCE_FIELDS], ep[E_THETA_TRIM], ref_params[i])
+        n_faults = int(ep[E_N_FAULTS])
+        fields = ep[E_FAULTS:E_FAULTS + MAX_FAULTS * FAULT_FIELDS].reshape(MAX_FAULTS, FAULT_FIELDS)
+        pack_fault_fields_jit(fields, n_faults, fault_table[i])
+        int_state[i, :] = 0
+        int_state[i, I_MAX_STEPS] = int(np.rint(ep[E_DURATION] / dt))
+        filt = dryden[int(ep[E_TURB])]
+        turbulent = filt[DR_SIGMA] > 0.0
+        int_state[i, I_USES_NOISE] = 1 if (turbulent or sensor) else 0
+        if turbulent:
+            cfg[C_TURB] = 1.0
+            cfg[C_AD:C_AD + 4] = filt[DR_AD:DR_AD + 4]
+            cfg[C_LD:C_LD + 4] = filt[DR_LD:DR_LD + 4]
+            cfg[C_CW:C_CW + 2] = filt[DR_CW:DR_CW + 2]
+            rng = generator_from_pointers(pointers[i])
+            x = rng.standard_normal(2)
+            state[i, S_GUST1] = filt[DR_P0 + 0] * x[0] + filt[DR_P0 + 1] * x[1]
+            state[i, S_GUST2] = filt[DR_P0 + 2] * x[0] + filt[DR_P0 + 3] * x[1]
+
+
+@numba.njit(cache=True)
+def draw_and_load_jit(rows, pointers, tables, plant, episodes, state, config, coef_now, ref_params,
+                      fault_table, int_state, coef_nominal, act, dt, dryden, sensor_std):  # fmt: skip
+    """A reset of the aircraft ``rows`` in one pass: draw each episode (:func:`otter_gym.sampling.draw_rows_jit`),
+    then load it (:func:`load_rows_jit`); returns the first failed draw's (code, aircraft, table row)."""
+    code, i, row = draw_rows_jit(pointers, rows, tables, plant, episodes)
+    if code != 0:
+        return code, i, row
+    load_rows_jit(rows, episodes, pointers, state, config, coef_now, ref_params, fault_table, int_state, coef_nominal,
+                  act, dt, dryden, sensor_std)  # fmt: skip
+    return code, i, row
+
+
+@numba.njit(cache=True)
+def active_fault_rows_jit(rows, fault_table, t, out, counts):
+    """For each aircraft in ``rows``: its faults with onset <= ``t`` (``t[i]``), in order of onset, as the
+    vector env's FAULT_COLUMNS rows (angle in degrees, NaN for a jam holding its position) into ``out[i]``,
+    and their number into ``counts[i]``."""
+    for i in rows:
+        out[i, :, :] = 0.0
+        k = 0
+        for j in range(fault_table.shape[1]):
+            f = fault_table[i, j]
+            if f[F_KIND] != 0.0 and f[F_ONSET] <= t[i]:
+                out[i, k, 0] = f[F_SEGMENT]
+                out[i, k, 1] = f[F_KIND]
+                out[i, k, 2] = f[F_ONSET]
+                out[i, k, 3] = f[F_HEALTH]
+                out[i, k, 4] = f[F_RAMP]
+                out[i, k, 5] = f[F_ANGLE] / DEG
+                k += 1
+        counts[i] = k
 
 
 class PlantBatch:
@@ -354,7 +511,9 @@ class PlantBatch:
         self.ref_params = np.zeros((n, REFERENCE_ROW))
         self.fault_table = np.zeros((n, max_faults, FAULT_ROW))
         self.int_state = np.zeros((n, N_INT), dtype=np.int64)
-        self.noise = np.zeros((n, NOISE_CHUNK, NOISE_CHANNELS), dtype=np.float32)
+        self.noise = np.zeros((n, NOISE_CHANNELS), dtype=np.float32)  # this step's noise tuple
+        self.generators = GeneratorTable(n)
+        self.episodes = np.zeros((n, EPISODE_ROW))  # the episode each aircraft flies (otter_gym.sampling)
         self.phys = params.physical_array()
         self.d = np.array(params.d, dtype=np.float64)
         self.act = np.array([actuator.min_deflection_rad, actuator.max_deflection_rad,
@@ -365,68 +524,43 @@ class PlantBatch:
         self._step = _step_parallel if n >= self.PARALLEL_THRESHOLD else _step_serial
         self._coef_nominal = params.coefficient_array()
 
-    # -- episode set-up (python, per aircraft) -------------------------------------------------
-    def load_episode(self, i: int, ep, rng: np.random.Generator, dryden) -> None:
-        """Write episode ``ep`` (an :class:`~otter_gym.scenarios.EpisodeSpec`) into row ``i``."""
-        state, config = self.state[i], self.config[i]
-        state[:] = 0.0
-        state[S_V:S_Q + 1] = ep.initial_state
-        state[S_POS1] = state[S_POS2] = ep.trim_deflection_rad
-        state[S_PREV1:S_PREV2 + 1] = np.clip(self.actuator.to_action(ep.trim_deflection_rad), -1.0, 1.0)
-        env = ep.envelope
-        w = env.final_half_width_deg * DEG
-        e0 = ep.initial_error_rad
-        side = max(abs(e0) / env.initial_fraction, w)
-        other = max(env.initial_other_side_deg * DEG, w)
-        knee = env.knee_deg * DEG
-        config[:] = 0.0
-        config[C_WIDTH] = w
-        # each boundary holds for its hold time, then converges within its settle time − hold
-        config[C_HOLD] = env.initial_hold_s
-        lam_a, lam_b = envelope_rates(env.settle_s - env.initial_hold_s, knee)
-        config[C_PHASE0_UP], config[C_OMEGA], config[C_RATIO] = closed_form_phase_jit(
-            (side if e0 >= 0 else other) - w, lam_a, lam_b)
-        config[C_PHASE0_LO] = closed_form_phase_jit((other if e0 >= 0 else side) - w, lam_a, lam_b)[0]
-        config[C_FAULT_HOLD] = env.fault_hold_s
-        lam_a, lam_b = envelope_rates(env.fault_settle_s - env.fault_hold_s, knee)
-        config[C_FAULT_PHASE0], config[C_FAULT_OMEGA], config[C_FAULT_RATIO] = closed_form_phase_jit(
-            max(env.fault_half_width_deg * DEG - w, 0.0), lam_a, lam_b)
-        config[C_ICE_SEV] = ep.icing.severity
-        config[C_ICE_RAMP] = ep.icing.ramp_s
-        if ep.sensor_noise:
-            config[C_NOISE:C_NOISE + 4] = SENSOR_NOISE_STD
-        coef0 = self._coef_nominal * np.asarray(ep.parameter_scale)
-        config[C_COEF0:C_COEF0 + coef0.size] = coef0
-        self.coef_now[i] = coef0
-        self.ref_params[i] = ep.reference.pack(ep.theta_trim_rad)
-        self.fault_table[i] = pack_faults(ep.faults, self.fault_table.shape[1])
-        self.int_state[i] = 0
-        self.int_state[i, I_MAX_STEPS] = round(ep.duration_s / self.dt)
-        turbulent = dryden is not None
-        uses_noise = turbulent or ep.sensor_noise
-        self.int_state[i, I_USES_NOISE] = int(uses_noise)
-        if turbulent:
-            config[C_TURB] = 1.0
-            config[C_AD:C_AD + 4] = dryden.Ad.ravel()
-            config[C_LD:C_LD + 4] = dryden.Ld.ravel()
-            config[C_CW:C_CW + 2] = dryden.C
-            state[S_GUST1:S_GUST2 + 1] = dryden.P0_chol @ rng.standard_normal(2)
-        if uses_noise:
-            self.refill(i, rng)
+        self.dryden = np.zeros((len(TURBULENCE_LEVELS), DRYDEN_ROW))
+        for level, sigma in enumerate(TURBULENCE_LEVELS.values()):
+            if sigma > 0:
+                f = dryden_filter(sigma, self.dt, V_REF_MPS)
+                self.dryden[level, DR_AD:DR_AD + 4] = f.Ad.ravel()
+                self.dryden[level, DR_LD:DR_LD + 4] = f.Ld.ravel()
+                self.dryden[level, DR_CW:DR_CW + 2] = f.C
+                self.dryden[level, DR_P0:DR_P0 + 4] = f.P0_chol.ravel()
+                self.dryden[level, DR_SIGMA] = sigma
+        self._sensor_std = np.array(SENSOR_NOISE_STD)
 
-    def refill(self, i: int, rng: np.random.Generator) -> None:
-        """Draw the next chunk of standard normals for aircraft ``i`` from its generator."""
-        rng.standard_normal(dtype=np.float32, out=self.noise[i])
-        self.int_state[i, I_NOISE_IDX] = 0
+    # -- episode set-up (compiled, all resetting aircraft at once) -------------------------------
+    def draw_and_load(self, rows: np.ndarray, tables: np.ndarray, plant: np.ndarray) -> tuple[int, int, int]:
+        """Draw a fresh episode for each aircraft in ``rows`` from the scenario ``tables`` with its own
+        generator and start it; returns the first failed draw's (code, aircraft, table row), code 0 if none."""
+        code, i, row = draw_and_load_jit(rows, self.generators.pointers, tables, plant, self.episodes,
+                                         self.state, self.config, self.coef_now, self.ref_params, self.fault_table,
+                                         self.int_state, self._coef_nominal, self.act, self.dt, self.dryden,
+                                         self._sensor_std)  # fmt: skip
+        return int(code), int(i), int(row)
 
-    def needs_refill(self) -> np.ndarray:
-        """Indices of aircraft whose noise buffer is used up (checked before every step)."""
-        return np.flatnonzero(self.int_state[:, I_NOISE_IDX] >= NOISE_CHUNK)
+    def load(self, rows: np.ndarray) -> None:
+        """Start the episodes already written into :attr:`episodes` for the aircraft ``rows``."""
+        load_rows_jit(rows, self.episodes, self.generators.pointers, self.state, self.config, self.coef_now,
+                      self.ref_params, self.fault_table, self.int_state, self._coef_nominal, self.act, self.dt,
+                      self.dryden, self._sensor_std)  # fmt: skip
+
+    def active_faults(self, rows: np.ndarray, t: np.ndarray, out: np.ndarray, counts: np.ndarray) -> None:
+        """The faults with onset <= ``t[i]`` of each aircraft in ``rows``, packed by the vector env's
+        FAULT_COLUMNS into ``out[i]`` (their number in ``counts[i]``)."""
+        active_fault_rows_jit(rows, self.fault_table, t, out, counts)
 
     @property
     def _arrays(self) -> tuple[np.ndarray, ...]:
         """The per-aircraft arrays, in the kernels' argument order."""
-        return (self.state, self.config, self.coef_now, self.ref_params, self.fault_table, self.int_state, self.noise)
+        return (self.state, self.config, self.coef_now, self.ref_params, self.fault_table, self.int_state, self.noise,
+                self.generators.pointers)  # fmt: skip
 
     # -- the transition ----------------------------------------------------------------------
     def step(self, active, action, obs, info, reward, terminated, truncated) -> None:
@@ -477,5 +611,6 @@ class PlantBatch:
 
     def observe(self, mask, obs, info) -> None:
         """Observation and info of the masked aircraft at their current time (after a reset)."""
-        state, config, _, ref_params, fault_table, int_state, noise = self._arrays
-        _observe_kernel(mask, state, config, ref_params, fault_table, int_state, noise, OBS_LOW, OBS_HIGH, obs, info)
+        state, config, _, ref_params, fault_table, int_state, noise, pointers = self._arrays
+        _observe_kernel(mask, state, config, ref_params, fault_table, int_state, noise, pointers, OBS_LOW, OBS_HIGH,
+                        obs, info)  # fmt: skip

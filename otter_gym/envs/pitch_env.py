@@ -151,7 +151,12 @@ class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], N
       fault-blind observation, the post-fault hold of the scored envelope; the reward's tracking
       term with a gradient beyond the envelope and a crash penalty worth the steps not flown;
       ``info["scenario"]`` (was ``"episode"``); numeric vector-env info; ``render_fps = 1/dt``
-      and the fast frame.  Earlier development builds are not supported.
+      and the fast frame.  Earlier development builds are not supported.  Within v0: episodes are
+      drawn by compiled code (``otter_gym.sampling``; every episode of every seed is the one the
+      Python draw gave, checked on 3 600 episodes of nine scenarios) and the noise is drawn per
+      step, not in chunks of 256 steps: an episode started by ``reset(seed=...)`` is unchanged,
+      but an autoreset now continues the generator right after the noise the last episode used,
+      so the second and later episodes of an unseeded stream differ from earlier builds.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
@@ -183,6 +188,7 @@ class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], N
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self._batch = self.config.make_batch(1)
         self._active = np.ones(1, dtype=np.bool_)
+        self._row0 = np.zeros(1, dtype=np.int64)
         self._obs = np.zeros((1, K.N_OBS), dtype=np.float32)
         self._info = np.zeros((1, K.N_INFO))
         self._reward = np.zeros(1)
@@ -204,9 +210,9 @@ class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], N
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:
         super().reset(seed=seed)
-        ep = self.config.draw_episode(self.np_random, options)
-        self.config.load(self._batch, 0, ep, self.np_random)
-        self.episode = ep
+        self._batch.generators.set(0, self.np_random)
+        self.config.reset_rows(self._batch, self._row0, options)
+        ep = self.episode = self.config.episode(self._batch, 0)
         self._ended = False
         self._batch.observe(self._active, self._obs, self._info)
         self._faults = active_faults(ep, 0.0)
@@ -234,10 +240,7 @@ class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], N
             self._action[0, 0], self._action[0, 1] = a0, a1
         else:
             self._action[0] = check_real_array(ACTION_WHAT, action, shape=(2,))
-        # (the kernel clips to [-1, 1])
-        if self._batch.int_state[0, K.I_NOISE_IDX] >= K.NOISE_CHUNK:
-            self._batch.refill(0, self.np_random)
-        self._step()
+        self._step()  # (the kernel clips to [-1, 1])
         self._ended = bool(self._term[0] or self._trunc[0])
         if self._info[0, K.O_FAULT_EVENT]:
             self._faults = active_faults(self.episode, self._info[0, K.O_TIME])

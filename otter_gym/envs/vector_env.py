@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import gymnasium as gym
@@ -13,9 +12,9 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import ArrayLike, NDArray
 
+from .. import sampling as S
 from ..disturbances import TURBULENCE_LEVELS
 from ..dynamics import COEFFICIENT_NAMES
-from ..faults import KIND_CODE, FaultSpec
 from ..scenarios import EpisodeSpec, LossOfControlLimits, Scenario
 from ..units import DEG
 from ..validation import check_flag, check_real, check_real_array
@@ -140,13 +139,12 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         n = self.num_envs
         self._batch = self.config.make_batch(n)
-        self._rngs: list[np.random.Generator] = []
         self._seeds: list[int] = []
-        for _ in range(n):
+        for i in range(n):
             rng, s = seeding.np_random(None)
-            self._rngs.append(rng)
+            self._batch.generators.set(i, rng)
             self._seeds.append(int(s))
-        self.episodes: list[EpisodeSpec | None] = [None] * n
+        self._episode_cache: dict[int, EpisodeSpec] = {}  # readable episodes, decoded on demand
         self._slots = self._batch.fault_table.shape[1]
         self._faults = np.zeros((n, self._slots, len(FAULT_COLUMNS)))  # active faults, packed
         self._n_faults = np.zeros(n, dtype=np.int64)
@@ -182,9 +180,10 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         idx = np.flatnonzero(mask)
         for i in idx:
             if seeds[i] is not None:
-                self._rngs[i], seed_i = seeding.np_random(seeds[i])
+                rng, seed_i = seeding.np_random(seeds[i])
+                self._batch.generators.set(int(i), rng)
                 self._seeds[i] = int(seed_i)
-        episodes = self._reset_envs(idx, options or None)
+        self._reset_envs(idx, options or None)
         self._started = True
         self._autoreset[idx] = False
         # rows not in reset_mask keep their last observation and info (as SyncVectorEnv does)
@@ -193,7 +192,7 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         self._batch.observe(mask, obs, info)
         self._last_obs, self._last_info = obs, info
         infos = self._make_info(info, mask)
-        self._add_episodes(infos, idx, episodes)
+        self._add_episodes(infos, idx)
         if mask[0]:
             self._record0(info, restarted=True)
         return obs.copy(), infos
@@ -215,18 +214,31 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
             from .rendering import RasterRenderer
 
             self._renderer = RasterRenderer(self.config.actuator)
-        return self._renderer.draw(np.asarray(self._history0), self.episodes[0])
+        return self._renderer.draw(np.asarray(self._history0), self.episode(0))
 
-    def _reset_envs(self, idx, options) -> list[EpisodeSpec]:
-        eps = []
+    def _reset_envs(self, idx: np.ndarray, options: dict | None) -> None:
+        self.config.reset_rows(self._batch, idx, options)
         for i in idx:
-            rng = self._rngs[i]
-            ep = self.config.draw_episode(rng, options)
-            self.config.load(self._batch, int(i), ep, rng)
-            self.episodes[i] = ep
-            self._n_faults[i] = _pack_faults(ep.faults, 0.0, self._faults[i])
-            eps.append(ep)
-        return eps
+            self._episode_cache.pop(int(i), None)
+        self._batch.active_faults(idx, np.zeros(self.num_envs), self._faults, self._n_faults)
+
+    @property
+    def episodes(self) -> tuple[EpisodeSpec | None, ...]:
+        """Each sub-environment's current episode (``EpisodeSpec``; None before the first reset).
+
+        Episodes are drawn and kept as rows of numbers; this builds the readable form of each
+        (cached until the sub-environment resets), so ask for ``episodes[i]`` through
+        :meth:`episode` when only one is needed.
+        """
+        return tuple(self.episode(i) if self._started else None for i in range(self.num_envs))
+
+    def episode(self, i: int) -> EpisodeSpec:
+        """Sub-environment ``i``'s current episode."""
+        i = self._index(i)
+        ep = self._episode_cache.get(i)
+        if ep is None:
+            ep = self._episode_cache[i] = self.config.episode(self._batch, i)
+        return ep
 
     @property
     def np_random_seed(self) -> tuple[int, ...]:
@@ -236,7 +248,7 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
     @property
     def np_random(self) -> tuple[np.random.Generator, ...]:
         """The sub-environments' generators (as ``SyncVectorEnv.np_random``)."""
-        return tuple(self._rngs)
+        return tuple(self._batch.generators.generators)
 
     def _index(self, i) -> int:
         if not self._started:
@@ -246,12 +258,12 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
     def describe(self, i: int) -> dict:
         """Sub-environment ``i``'s current episode as a dict (``EpisodeSpec.describe()``, the
         single env's ``info["scenario"]``)."""
-        return self.episodes[self._index(i)].describe()
+        return self.episode(i).describe()
 
     def active_faults(self, i: int) -> list[dict]:
         """Sub-environment ``i``'s active faults as the single env's ``info["faults"]`` (fault dicts)."""
         i = self._index(i)
-        return active_faults(self.episodes[i], float(self._last_info[i, K.O_TIME]))
+        return active_faults(self.episode(i), float(self._last_info[i, K.O_TIME]))
 
     def step(
         self, actions: ArrayLike
@@ -263,9 +275,6 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         batch = self._batch  # (the kernel clips out-of-range actions to [-1, 1])
         resetting = self._autoreset
         any_reset = bool(resetting.any())
-        for i in batch.needs_refill():
-            if not resetting[i]:  # a resetting row draws its fresh buffer with its new episode
-                batch.refill(int(i), self._rngs[i])
         active = ~resetting if any_reset else self._all_rows
         obs = np.empty((n, K.N_OBS), dtype=np.float32)
         info = np.empty((n, K.N_INFO))
@@ -273,13 +282,12 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         term = np.zeros(n, dtype=np.bool_)
         trunc = np.zeros(n, dtype=np.bool_)
         batch.step(active, a, obs, info, reward, term, trunc)
-        events = np.flatnonzero(info[:, K.O_FAULT_EVENT] != 0.0)
-        for i in events:
-            if active[i]:
-                self._n_faults[i] = _pack_faults(self.episodes[i].faults, info[i, K.O_TIME], self._faults[i])
+        events = np.flatnonzero((info[:, K.O_FAULT_EVENT] != 0.0) & active)
+        if events.size:
+            batch.active_faults(events, info[:, K.O_TIME], self._faults, self._n_faults)
         if any_reset:
             idx = np.flatnonzero(resetting)
-            episodes = self._reset_envs(idx, None)
+            self._reset_envs(idx, None)
             batch.observe(resetting, obs, info)
         done = term | trunc
         if self.autoreset_mode is AutoresetMode.SAME_STEP and done.any():
@@ -289,19 +297,19 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
             for i in idx:
                 final_obs[i] = obs[i].copy()
             final_info = self._make_info(info.copy(), done)
-            episodes = self._reset_envs(idx, None)
+            self._reset_envs(idx, None)
             batch.observe(done, obs, info)
             infos = self._make_info(info, self._all_rows)
             infos["final_obs"], infos["_final_obs"] = final_obs, done
             infos["final_info"], infos["_final_info"] = final_info, done
-            self._add_episodes(infos, idx, episodes)
+            self._add_episodes(infos, idx)
             self._last_obs, self._last_info = obs, info  # fresh arrays every step: no copy needed
             self._record0(info, restarted=bool(done[0]))
             return obs, reward, term, trunc, infos
         infos = self._make_info(info, self._all_rows)
         self._record0(info, restarted=bool(resetting[0]))
         if any_reset:
-            self._add_episodes(infos, idx, episodes)
+            self._add_episodes(infos, idx)
         if self.autoreset_mode is AutoresetMode.NEXT_STEP:
             self._autoreset = done
         self._last_obs, self._last_info = obs, info  # fresh arrays every step: no copy needed
@@ -328,53 +336,45 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
             out["n_faults_active"], out["_n_faults_active"] = self._n_faults.copy(), mask
         return out
 
-    def _add_episodes(self, infos: dict, idx, episodes) -> None:
+    def _add_episodes(self, infos: dict, idx: np.ndarray) -> None:
         n = self.num_envs
         m = np.zeros(n, dtype=np.bool_)
+        m[idx] = True
+        rows = self._batch.episodes
+        faults = np.zeros((n, self._slots, len(FAULT_COLUMNS)))
+        n_faults = np.zeros(n, dtype=np.int64)
+        self._batch.active_faults(idx, np.full(n, np.inf), faults, n_faults)
+
+        def column(col: int, dtype=np.float64, scale: float = 1.0) -> np.ndarray:
+            out = np.zeros(n, dtype=dtype)
+            out[idx] = rows[idx, col] / scale if scale != 1.0 else rows[idx, col]
+            return out
+
+        def block(col: int, width: int) -> np.ndarray:
+            out = np.zeros((n, width))
+            out[idx] = rows[idx, col:col + width]
+            return out
+
+        sigma = np.array(list(TURBULENCE_LEVELS.values()))
+        turbulence = np.zeros(n)
+        turbulence[idx] = sigma[rows[idx, S.E_TURB].astype(np.int64)]
         d: dict[str, np.ndarray] = {
-            "theta_trim_deg": np.zeros(n),
-            "initial_error_deg": np.zeros(n),
-            "initial_state": np.zeros((n, 4)),
-            "n_faults": np.zeros(n, dtype=np.int64),
-            "faults": np.zeros((n, self._slots, len(FAULT_COLUMNS))),
-            "parameter_scale": np.zeros((n, len(COEFFICIENT_NAMES))),
-            "icing_severity": np.zeros(n),
-            "icing_ramp_s": np.zeros(n),
-            "turbulence_sigma_mps": np.zeros(n),
-            "sensor_noise": np.zeros(n, dtype=np.bool_),
-            "duration_s": np.zeros(n),
-            "rejected_fault_draws": np.zeros(n, dtype=np.int64),
-            "rejected_initial_errors": np.zeros(n, dtype=np.int64),
+            "theta_trim_deg": column(S.E_THETA_TRIM, scale=DEG),
+            "initial_error_deg": column(S.E_INITIAL_ERROR, scale=DEG),
+            "initial_state": block(S.E_STATE, 4),
+            "n_faults": n_faults,
+            "faults": faults,
+            "parameter_scale": block(S.E_SCALE, len(COEFFICIENT_NAMES)),
+            "icing_severity": column(S.E_ICE_SEV),
+            "icing_ramp_s": column(S.E_ICE_RAMP),
+            "turbulence_sigma_mps": turbulence,
+            "sensor_noise": column(S.E_SENSOR, np.bool_),
+            "duration_s": column(S.E_DURATION),
+            "rejected_fault_draws": column(S.E_REJECTED_FAULTS, np.int64),
+            "rejected_initial_errors": column(S.E_REJECTED_E0, np.int64),
         }
-        for i, ep in zip(idx, episodes, strict=True):
-            m[i] = True
-            d["theta_trim_deg"][i] = ep.theta_trim_rad / DEG
-            d["initial_error_deg"][i] = ep.initial_error_rad / DEG
-            d["initial_state"][i] = ep.initial_state
-            d["n_faults"][i] = _pack_faults(ep.faults, math.inf, d["faults"][i])
-            d["parameter_scale"][i] = ep.parameter_scale
-            d["icing_severity"][i] = ep.icing.severity
-            d["icing_ramp_s"][i] = ep.icing.ramp_s
-            d["turbulence_sigma_mps"][i] = TURBULENCE_LEVELS[ep.turbulence]
-            d["sensor_noise"][i] = ep.sensor_noise
-            d["duration_s"][i] = ep.duration_s
-            d["rejected_fault_draws"][i] = ep.rejected_fault_draws
-            d["rejected_initial_errors"][i] = ep.rejected_initial_errors
         for key in list(d):
             d["_" + key] = m
         # not "episode": that key is Gymnasium's episode statistics; the readable dict is describe(i)
         infos["scenario"] = d
         infos["_scenario"] = m
-
-
-def _pack_faults(faults: tuple[FaultSpec, ...], t: float, out: np.ndarray) -> int:
-    """Write the faults with onset <= ``t`` into ``out`` (rows by :data:`FAULT_COLUMNS`, in order
-    of onset, the rest zero); return how many."""
-    out[:] = 0.0
-    k = 0
-    for f in sorted(faults, key=lambda f: f.onset_s):  # the order of active_faults and the kernel
-        if f.onset_s <= t:
-            angle = math.nan if f.angle_rad is None else f.angle_rad / DEG
-            out[k] = (f.segment, KIND_CODE[f.kind], f.onset_s, f.health, f.ramp_s, angle)
-            k += 1
-    return k
