@@ -134,7 +134,8 @@ def fault_from_fields(f: NDArray[np.float64]) -> FaultSpec:
 @numba.njit(cache=True)
 def pack_fault_fields_jit(fields, n, rows):
     """Kernel rows ``(slots, FAULT_ROW)`` of the first ``n`` fault ``fields``, sorted by onset
-    (stably, as ``sorted(faults, key=onset)``); unused slots have kind 0."""
+    (stably, as ``sorted(faults, key=onset)``); unused slots have kind 0 and come last.  The
+    kernels rely on that order: they stop at the first row not yet begun."""
     order = np.arange(n)
     for a in range(1, n):
         b = a
@@ -193,7 +194,9 @@ def apply_faults_jit(t, position, segment, rows, max_move, advance):
     out = position
     for k in range(rows.shape[0]):
         kind = rows[k, F_KIND]
-        if kind == 0.0 or rows[k, F_SEGMENT] != segment or t < rows[k, F_ONSET]:
+        if kind == 0.0 or t < rows[k, F_ONSET]:
+            break  # the rows are sorted by onset, unused ones last (pack_fault_fields_jit)
+        if rows[k, F_SEGMENT] != segment:
             continue
         if kind == _LOE:
             out = _loe_health(t, rows, k) * out
@@ -223,7 +226,9 @@ def segment_fault_map_jit(t, segment, rows, max_move):
     offset = 0.0
     for k in range(rows.shape[0]):
         kind = rows[k, F_KIND]
-        if kind == 0.0 or rows[k, F_SEGMENT] != segment or t < rows[k, F_ONSET]:
+        if kind == 0.0 or t < rows[k, F_ONSET]:
+            break  # the rows are sorted by onset, unused ones last (pack_fault_fields_jit)
+        if rows[k, F_SEGMENT] != segment:
             continue
         if kind == _LOE:
             h = _loe_health(t, rows, k)

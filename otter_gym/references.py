@@ -75,6 +75,8 @@ def _reference_core(t, row):
             rdd -= a * w * w * s
     tau = row[_RISE]
     for j in range(MAX_STEPS):
+        if t <= row[_STEP_T + j]:
+            break  # steps are packed in order of time (pack_fields_jit): the later ones have not begun
         d = row[_STEP_D + j]
         if d != 0.0:
             x = (t - row[_STEP_T + j]) / tau
@@ -101,9 +103,18 @@ def pack_fields_jit(fields, theta_trim, row):
         row[_FREQ + k] = fields[R_SINES + 3 * k + 1]
         row[_PHASE + k] = fields[R_SINES + 3 * k + 2]
     row[_RISE] = fields[R_RISE]
-    for j in range(int(fields[R_N_STEPS])):
-        row[_STEP_T + j] = fields[R_STEPS + 2 * j]
-        row[_STEP_D + j] = fields[R_STEPS + 2 * j + 1]
+    n = int(fields[R_N_STEPS])
+    order = np.arange(n)
+    for a in range(1, n):  # by time, stably: reference_jit stops at the first step not begun
+        b = a
+        while b > 0 and fields[R_STEPS + 2 * order[b - 1]] > fields[R_STEPS + 2 * order[b]]:
+            order[b - 1], order[b] = order[b], order[b - 1]
+            b -= 1
+    for j in range(MAX_STEPS):
+        row[_STEP_T + j] = math.inf  # unused steps never begin
+    for j in range(n):
+        row[_STEP_T + j] = fields[R_STEPS + 2 * order[j]]
+        row[_STEP_D + j] = fields[R_STEPS + 2 * order[j] + 1]
 
 
 @numba.njit(cache=True)

@@ -710,8 +710,14 @@ def test_light_info_keeps_the_scalars_and_the_trajectory():
     assert set(i2) == scalars and all(i2[k] == i1[k] for k in scalars)
     assert set(i1) == scalars | {"state", "elevator", "faults"}
     venv = TwinOtterPitchVectorEnv(num_envs=3, scenario="compound", light_info=True)
-    venv.reset(seed=5)
+    full_venv = TwinOtterPitchVectorEnv(num_envs=3, scenario="compound")
+    scen, full_scen = venv.reset(seed=5)[1]["scenario"], full_venv.reset(seed=5)[1]["scenario"]
+    blocks = {"initial_state", "parameter_scale", "faults"}
+    assert set(full_scen) - set(scen) == blocks | {"_" + k for k in blocks}
+    assert all(np.array_equal(scen[k], full_scen[k]) for k in scen)
     info = venv.step(np.zeros((3, 2)))[-1]
     assert "state" not in info and "faults" not in info and info["error"].shape == (3,)
+    full_info = full_venv.step(np.zeros((3, 2)))[-1]  # the full info's fault arrays are read-only snapshots
+    assert not full_info["faults"].flags.writeable and not full_info["n_faults_active"].flags.writeable
     with pytest.raises(ValueError, match="light_info must be True or False"):
         gym.make(otter_gym.ENV_ID, light_info="yes")

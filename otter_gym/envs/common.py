@@ -128,7 +128,11 @@ class PlantConfig:
             raise ValueError(
                 f"scenario duration {self.scenario.duration_s} s exceeds max_duration_s {self.max_duration_s}"
             )
-        self.scenario.table()  # a scenario that cannot be drawn from is refused here, not at the first reset
+        # the scenario as numbers (a scenario that cannot be drawn from is refused here, not at the
+        # first reset) and the plant facts the draw needs, looked up once: hashing them costs more
+        # than drawing an episode
+        self._tables, self._names = self.scenario.table()
+        self._plant = plant_array(self.params, self.actuator)
 
     def make_batch(self, n: int) -> K.PlantBatch:
         return K.PlantBatch(n, self.params, self.actuator, self.dt, self.substeps, self.limits, self.reward_weights)
@@ -142,8 +146,7 @@ class PlantConfig:
         same with or without them).
         """
         rows = np.asarray(rows, dtype=np.int64)
-        tables, names = self.scenario.table()
-        plant = plant_array(self.params, self.actuator)
+        tables, names, plant = self._tables, self._names, self._plant
         if options is None:
             code, _, row = batch.draw_and_load(rows, tables, plant)
             raise_draw_error(code, names[row])
@@ -159,7 +162,7 @@ class PlantConfig:
 
     def episode(self, batch: K.PlantBatch, i: int) -> EpisodeSpec:
         """Aircraft ``i``'s current episode, readable."""
-        return episode_from_row(batch.episodes[i], self.scenario.table()[1])
+        return episode_from_row(batch.episodes[i], self._names)
 
 
 class PlantKnowledgeAttributes:

@@ -159,7 +159,7 @@ def _envelopes(config, fault_table, i, t):
     event = 0.0
     for k in range(fault_table.shape[1]):
         if fault_table[i, k, F_KIND] == 0.0 or fault_table[i, k, F_ONSET] > t:
-            continue
+            break  # sorted by onset, unused rows last
         if fault_table[i, k, F_SEEN] == 0.0:
             fault_table[i, k, F_SEEN] = 1.0
             event = 1.0

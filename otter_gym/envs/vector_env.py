@@ -70,8 +70,9 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
     ``turbulence_sigma_mps`` (N,) float64, ``initial_state`` (N, 4), ``parameter_scale``
     (N, 14) float64, ``sensor_noise`` (N,) bool, ``n_faults``, ``rejected_fault_draws``,
     ``rejected_initial_errors`` (N,) int64 and ``faults`` (N, 4, 6), all of the episode's
-    faults.  ``light_info=True`` leaves out ``state``, ``elevator``, ``faults`` and
-    ``n_faults_active`` at every step, as the single env's option does.  The readable forms
+    faults.  ``light_info=True`` (the training path) leaves out ``state``, ``elevator``,
+    ``faults`` and ``n_faults_active`` at every step, as the single env's option does, and the
+    ``scenario`` blocks ``initial_state``, ``parameter_scale`` and ``faults`` at resets.  The readable forms
     of the single env are :meth:`describe` (the episode dict, ``EpisodeSpec.describe()``) and
     :meth:`active_faults` (the fault dicts).
 
@@ -148,6 +149,7 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         self._slots = self._batch.fault_table.shape[1]
         self._faults = np.zeros((n, self._slots, len(FAULT_COLUMNS)))  # active faults, packed
         self._n_faults = np.zeros(n, dtype=np.int64)
+        self._published: tuple[np.ndarray, np.ndarray] | None = None  # read-only copies info hands out
         self._autoreset = np.zeros(n, dtype=np.bool_)
         self._started = False
         self._all_rows = np.ones(n, dtype=np.bool_)
@@ -221,6 +223,7 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         for i in idx:
             self._episode_cache.pop(int(i), None)
         self._batch.active_faults(idx, np.zeros(self.num_envs), self._faults, self._n_faults)
+        self._published = None
 
     @property
     def episodes(self) -> tuple[EpisodeSpec | None, ...]:
@@ -285,6 +288,7 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         events = np.flatnonzero((info[:, K.O_FAULT_EVENT] != 0.0) & active)
         if events.size:
             batch.active_faults(events, info[:, K.O_TIME], self._faults, self._n_faults)
+            self._published = None
         if any_reset:
             idx = np.flatnonzero(resetting)
             self._reset_envs(idx, None)
@@ -332,8 +336,12 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         if not self.light_info:
             out["state"], out["_state"] = info[:, K.O_V:K.O_Q + 1], mask
             out["elevator"], out["_elevator"] = info[:, K.O_ELEV1:K.O_ELEV2 + 1], mask
-            out["faults"], out["_faults"] = self._faults.copy(), mask
-            out["n_faults_active"], out["_n_faults_active"] = self._n_faults.copy(), mask
+            if self._published is None:  # copied only when they change (a reset, a fault onset)
+                self._published = (self._faults.copy(), self._n_faults.copy())
+                for a in self._published:
+                    a.flags.writeable = False
+            out["faults"], out["_faults"] = self._published[0], mask
+            out["n_faults_active"], out["_n_faults_active"] = self._published[1], mask
         return out
 
     def _add_episodes(self, infos: dict, idx: np.ndarray) -> None:
@@ -341,9 +349,6 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         m = np.zeros(n, dtype=np.bool_)
         m[idx] = True
         rows = self._batch.episodes
-        faults = np.zeros((n, self._slots, len(FAULT_COLUMNS)))
-        n_faults = np.zeros(n, dtype=np.int64)
-        self._batch.active_faults(idx, np.full(n, np.inf), faults, n_faults)
 
         def column(col: int, dtype=np.float64, scale: float = 1.0) -> np.ndarray:
             out = np.zeros(n, dtype=dtype)
@@ -361,10 +366,7 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         d: dict[str, np.ndarray] = {
             "theta_trim_deg": column(S.E_THETA_TRIM, scale=DEG),
             "initial_error_deg": column(S.E_INITIAL_ERROR, scale=DEG),
-            "initial_state": block(S.E_STATE, 4),
-            "n_faults": n_faults,
-            "faults": faults,
-            "parameter_scale": block(S.E_SCALE, len(COEFFICIENT_NAMES)),
+            "n_faults": column(S.E_N_FAULTS, np.int64),
             "icing_severity": column(S.E_ICE_SEV),
             "icing_ramp_s": column(S.E_ICE_RAMP),
             "turbulence_sigma_mps": turbulence,
@@ -373,6 +375,12 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
             "rejected_fault_draws": column(S.E_REJECTED_FAULTS, np.int64),
             "rejected_initial_errors": column(S.E_REJECTED_E0, np.int64),
         }
+        if not self.light_info:  # the (N, ...) blocks: most of the memory an autoreset step writes
+            faults = np.zeros((n, self._slots, len(FAULT_COLUMNS)))
+            self._batch.active_faults(idx, np.full(n, np.inf), faults, np.zeros(n, dtype=np.int64))
+            d["initial_state"] = block(S.E_STATE, 4)
+            d["faults"] = faults
+            d["parameter_scale"] = block(S.E_SCALE, len(COEFFICIENT_NAMES))
         for key in list(d):
             d["_" + key] = m
         # not "episode": that key is Gymnasium's episode statistics; the readable dict is describe(i)
