@@ -9,7 +9,8 @@ Run ``otter-gym bench-speed`` (or ``python -m experiments.bench_speed``).  It me
 3. a full reset of the native vector env at N = 4096 (``reset()`` of every sub-environment,
    no seeds: what an autoreset costs per row) against CartPole's native vector env;
 4. the closed loop (vector env + the reference policy ``PPCFTC``) at N = 4096;
-5. optionally (``--ppo``) SB3 PPO training frames per second on this env against ``Pendulum-v1``.
+5. the start-up of a fresh process (import, env, ``PPCFTC``'s first action) and of ``otter-gym demo``;
+6. optionally (``--ppo``) SB3 PPO training frames per second on this env against ``Pendulum-v1``.
 
 Machines are noisy: each timing is the best of ``--repeats`` runs.  Results go to
 ``results/bench_speed.json`` beside the exact configuration.
@@ -116,6 +117,17 @@ def bench_vector(cfg: SpeedConfig) -> dict:
             "ratio_otter_over_cartpole_native": t_cp / t,
         }
         v.close()
+    # the training path's info (light_info=True) at the largest N: same actions, same references
+    n = max(cfg.vector_sizes)
+    v = gym.make_vec(otter_gym.ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", scenario=cfg.scenario,
+                     light_info=True)  # fmt: skip
+    t = _best(lambda: _time_vector(v, np.full((n, 2), hold), cfg.vector_steps), cfg.repeats)
+    random_actions = np.random.default_rng(0).uniform(-1, 1, (n, 2))
+    t_rand = _best(lambda: _time_vector(v, random_actions, cfg.vector_steps), cfg.repeats)
+    out["light_info"] = {"num_envs": n, "otter_msteps_per_s": n / t / 1e6,
+                         "otter_random_actions_msteps_per_s": n / t_rand / 1e6,
+                         "ratio_otter_over_cartpole_native": (n / t / 1e6) / out[n]["cartpole_native_msteps_per_s"]}
+    v.close()
     sync = gym.make_vec(otter_gym.ENV_ID, num_envs=64, vectorization_mode="sync", scenario=cfg.scenario)
     t_sync = _best(lambda: _time_vector(sync, np.full((64, 2), hold, dtype=np.float32), 50), cfg.repeats)
     out["sync_vector_64_msteps_per_s"] = 64 / t_sync / 1e6
@@ -139,6 +151,38 @@ def bench_reset(cfg: SpeedConfig, n: int = 4096) -> dict:
     t_ours, t_cart = _best(lambda: once(ours), cfg.repeats), _best(lambda: once(cart), cfg.repeats)
     return {"num_envs": n, "scenario": cfg.reset_scenario, "otter_reset_us_per_env": t_ours / n * 1e6,
             "cartpole_native_reset_us_per_env": t_cart / n * 1e6, "ratio_otter_over_cartpole": t_ours / t_cart}
+
+
+_WARM_START = """
+import time
+t0 = time.perf_counter()
+import gymnasium as gym, otter_gym
+from otter_gym.policies import PPCFTC
+env = gym.make(otter_gym.ENV_ID, scenario="compound")
+obs, _ = env.reset(seed=0)
+PPCFTC(env).predict(obs)
+print(time.perf_counter() - t0)
+"""
+
+
+def bench_start_up(cfg: SpeedConfig) -> dict:
+    """Seconds of a fresh process: import + env + reset + PPCFTC's first action; ``otter-gym demo``.
+    The first run warms numba's on-disk cache if needed; the best of the next ``repeats`` counts."""
+    import subprocess
+    import sys
+
+    def warm() -> float:
+        out = subprocess.run([sys.executable, "-c", _WARM_START], capture_output=True, text=True, check=True)
+        return float(out.stdout.strip().splitlines()[-1])
+
+    def demo() -> float:
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "experiments.cli", "demo"], capture_output=True, check=True,
+                       env={**__import__("os").environ, "MPLBACKEND": "Agg"})  # fmt: skip
+        return time.perf_counter() - t0
+
+    warm()
+    return {"import_env_ppcftc_predict_s": _best(warm, cfg.repeats), "demo_s": _best(demo, cfg.repeats)}
 
 
 def bench_closed_loop(cfg: SpeedConfig, n: int = 4096) -> dict:
@@ -199,7 +243,8 @@ def bench_ppo(cfg: SpeedConfig) -> dict:
 
 
 def run(cfg: SpeedConfig) -> dict:
-    res = {"single": bench_single(cfg), "vector": bench_vector(cfg), "reset": bench_reset(cfg)}
+    res = {"single": bench_single(cfg), "vector": bench_vector(cfg), "reset": bench_reset(cfg),
+           "start_up": bench_start_up(cfg)}  # fmt: skip
     if cfg.closed_loop:
         res["closed_loop"] = bench_closed_loop(cfg)
     if cfg.ppo:
@@ -221,19 +266,30 @@ def report(res: dict) -> str:
         f"{s['cartpole_step_us']:.1f} | {s['ratio_otter_over_cartpole']:.2f}× CartPole's time |",
     ]
     for n, v in res["vector"].items():
-        if isinstance(v, dict):
+        if isinstance(n, int):
             lines.append(
                 f"| vector env N={n}, M steps/s (trim-hold / random actions) | {v['otter_msteps_per_s']:.2f} / "
                 f"{v['otter_random_actions_msteps_per_s']:.2f} | CartPole native "
                 f"{v['cartpole_native_msteps_per_s']:.2f} | "
                 f"{v['ratio_otter_over_cartpole_native']:.2f}× CartPole's rate |"
             )
+    li = res["vector"]["light_info"]
+    lines.append(f"| the same, N={li['num_envs']}, light_info=True (the training path) | "
+                 f"{li['otter_msteps_per_s']:.2f} / {li['otter_random_actions_msteps_per_s']:.2f} | | "
+                 f"{li['ratio_otter_over_cartpole_native']:.2f}× CartPole's rate |")  # fmt: skip
+    for key, v in (("full info", res["vector"][li["num_envs"]]), ("light_info", li)):
+        lines.append(f"| random actions against trim-hold, N={li['num_envs']}, {key} | "
+                     f"{v['otter_random_actions_msteps_per_s'] / v['otter_msteps_per_s']:.2f}× | | |")
     sync = res["vector"]["sync_vector_64_msteps_per_s"]
     lines.append(f"| SyncVectorEnv of our env, N=64, M steps/s | {sync:.3f} | | |")
     r = res["reset"]
     lines.append(f"| full reset, N={r['num_envs']} {r['scenario']} episodes, µs per sub-environment | "
                  f"{r['otter_reset_us_per_env']:.1f} | CartPole native {r['cartpole_native_reset_us_per_env']:.2f} | "
                  f"{r['ratio_otter_over_cartpole']:.0f}× CartPole's time |")  # fmt: skip
+    su = res["start_up"]
+    lines.append("| a fresh process: import, env, reset, `PPCFTC` first action, s | "
+                 f"{su['import_env_ppcftc_predict_s']:.2f} | | |")
+    lines.append(f"| `otter-gym demo`, s | {su['demo_s']:.2f} | | |")
     cl = res.get("closed_loop", {})
     if "closed_loop_msteps_per_s" in cl:
         lines.append(f"| closed loop vector env + PPCFTC, N={cl['num_envs']}, M steps/s | "

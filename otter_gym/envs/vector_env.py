@@ -32,6 +32,15 @@ FAULT_COLUMNS = ("segment", "kind", "onset_s", "health", "ramp_s", "angle_deg")
 ``health`` is 1.0 for a stuck or floating segment, ``angle_deg`` NaN except for a jam at a
 given angle (a stuck fault holding its position at onset has NaN, like ``None`` in its dict)."""
 
+_SCENARIO_FLOATS = (("theta_trim_deg", S.E_THETA_TRIM, DEG), ("initial_error_deg", S.E_INITIAL_ERROR, DEG),
+                    ("icing_severity", S.E_ICE_SEV, 1.0), ("icing_ramp_s", S.E_ICE_RAMP, 1.0),
+                    ("turbulence_sigma_mps", S.E_TURB, 1.0), ("duration_s", S.E_DURATION, 1.0))  # fmt: skip
+"""The float entries of ``info["scenario"]``: (name, episode-row column, divisor to its unit)."""
+_SIGMA_ROW = [name for name, _, _ in _SCENARIO_FLOATS].index("turbulence_sigma_mps")  # σ, not the code
+_TURBULENCE_SIGMA = np.array(list(TURBULENCE_LEVELS.values()))
+_SCENARIO_INTS = {"n_faults": S.E_N_FAULTS, "rejected_fault_draws": S.E_REJECTED_FAULTS,
+                  "rejected_initial_errors": S.E_REJECTED_E0}  # fmt: skip
+
 _INFO_SCALARS = {
     "time": K.O_TIME,
     "reference": K.O_REF,
@@ -348,33 +357,26 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         n = self.num_envs
         m = np.zeros(n, dtype=np.bool_)
         m[idx] = True
+        rows = self._batch.episodes[idx]
+        # the per-row numbers, one (k, N) array per dtype (each entry a contiguous row of it): an
+        # autoreset step builds this dict, so it is cheap to build
+        floats = np.zeros((len(_SCENARIO_FLOATS), n))
+        floats[:, idx] = (rows[:, [c for _, c, _ in _SCENARIO_FLOATS]] / [s for _, _, s in _SCENARIO_FLOATS]).T
+        floats[_SIGMA_ROW, idx] = _TURBULENCE_SIGMA[rows[:, S.E_TURB].astype(np.int64)]
+        ints = np.zeros((len(_SCENARIO_INTS), n), dtype=np.int64)
+        ints[:, idx] = rows[:, list(_SCENARIO_INTS.values())].T
+        sensor = np.zeros(n, dtype=np.bool_)
+        sensor[idx] = rows[:, S.E_SENSOR] != 0.0
+        d: dict[str, np.ndarray] = {name: floats[k] for k, (name, _, _) in enumerate(_SCENARIO_FLOATS)}
+        d.update({name: ints[k] for k, name in enumerate(_SCENARIO_INTS)})
+        d["sensor_noise"] = sensor
         rows = self._batch.episodes
-
-        def column(col: int, dtype=np.float64, scale: float = 1.0) -> np.ndarray:
-            out = np.zeros(n, dtype=dtype)
-            out[idx] = rows[idx, col] / scale if scale != 1.0 else rows[idx, col]
-            return out
 
         def block(col: int, width: int) -> np.ndarray:
             out = np.zeros((n, width))
             out[idx] = rows[idx, col:col + width]
             return out
 
-        sigma = np.array(list(TURBULENCE_LEVELS.values()))
-        turbulence = np.zeros(n)
-        turbulence[idx] = sigma[rows[idx, S.E_TURB].astype(np.int64)]
-        d: dict[str, np.ndarray] = {
-            "theta_trim_deg": column(S.E_THETA_TRIM, scale=DEG),
-            "initial_error_deg": column(S.E_INITIAL_ERROR, scale=DEG),
-            "n_faults": column(S.E_N_FAULTS, np.int64),
-            "icing_severity": column(S.E_ICE_SEV),
-            "icing_ramp_s": column(S.E_ICE_RAMP),
-            "turbulence_sigma_mps": turbulence,
-            "sensor_noise": column(S.E_SENSOR, np.bool_),
-            "duration_s": column(S.E_DURATION),
-            "rejected_fault_draws": column(S.E_REJECTED_FAULTS, np.int64),
-            "rejected_initial_errors": column(S.E_REJECTED_E0, np.int64),
-        }
         if not self.light_info:  # the (N, ...) blocks: most of the memory an autoreset step writes
             faults = np.zeros((n, self._slots, len(FAULT_COLUMNS)))
             self._batch.active_faults(idx, np.full(n, np.inf), faults, np.zeros(n, dtype=np.int64))
