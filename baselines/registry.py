@@ -30,6 +30,7 @@ REGISTRY: dict[str, str] = {
     "ppo-residual": "baselines.learned:PPOResidualPolicy",
     "recurrent-ppo": "baselines.learned:RecurrentPPOPolicy",
     "rl-ftc": "baselines.learned:RLFTCPolicy",
+    "sac": "baselines.learned:SACLearnedPolicy",
 }
 """Name → ``"module:attribute"`` of the policy class (or factory ``f(env, **kwargs)``)."""
 

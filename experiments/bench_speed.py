@@ -233,13 +233,26 @@ def bench_ppo(cfg: SpeedConfig) -> dict:
         return make_vec_env(otter_gym.ENV_ID, n_envs=8, seed=0, env_kwargs={"scenario": cfg.scenario,
                                                                           "light_info": light})  # fmt: skip
 
+    def stepping(venv, action_dim: int, steps: int = 2000) -> float:
+        """Seconds per frame of the DummyVecEnv alone (random actions, no learning)."""
+        venv.reset()
+        act = np.zeros((venv.num_envs, action_dim), dtype=np.float32)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            venv.step(act)
+        return (time.perf_counter() - t0) / (steps * venv.num_envs)
+
+    step_ours = _best(lambda: stepping(dummy(True), 2), cfg.repeats)
+    step_pend = _best(lambda: stepping(make_vec_env("Pendulum-v1", n_envs=8, seed=0), 1), cfg.repeats)
     ours = _best(lambda: fps(dummy(True)), cfg.repeats)
     ours_full = _best(lambda: fps(dummy(False)), cfg.repeats)
     pend = _best(lambda: fps(make_vec_env("Pendulum-v1", n_envs=8, seed=0)), cfg.repeats)
     ours_native = _best(lambda: fps(native()), cfg.repeats)
     return {"otter_fps": ours, "pendulum_fps": pend, "ratio_otter_over_pendulum": ours / pend,
             "otter_full_info_fps": ours_full, "ratio_full_info_over_pendulum": ours_full / pend,
-            "otter_native_vector_fps": ours_native, "ratio_native_over_pendulum": ours_native / pend}  # fmt: skip
+            "otter_native_vector_fps": ours_native, "ratio_native_over_pendulum": ours_native / pend,
+            "dummy_step_us_per_frame": step_ours * 1e6, "pendulum_dummy_step_us_per_frame": step_pend * 1e6,
+            "ratio_dummy_step_rate_over_pendulum": step_pend / step_ours}  # fmt: skip
 
 
 def run(cfg: SpeedConfig) -> dict:
@@ -301,6 +314,9 @@ def report(res: dict) -> str:
         lines.append(f"| the same with the full info | {p['otter_full_info_fps']:.0f} | | "
                      f"{p['ratio_full_info_over_pendulum']:.2f}× Pendulum's rate |")  # fmt: skip
         lines.append(f"| share of that PPO loop spent in our env's steps | {p['env_share_of_dummy_loop']:.1%} | | |")
+        lines.append(f"| the DummyVecEnv × 8 (light_info) stepping alone, µs per frame | "
+                     f"{p['dummy_step_us_per_frame']:.1f} | Pendulum-v1 {p['pendulum_dummy_step_us_per_frame']:.1f} | "
+                     f"{p['ratio_dummy_step_rate_over_pendulum']:.2f}× Pendulum's rate |")  # fmt: skip
         lines.append(f"| SB3 PPO training, frames/s (native vector env × 8) | {p['otter_native_vector_fps']:.0f} | "
                      f"Pendulum-v1 {p['pendulum_fps']:.0f} | {p['ratio_native_over_pendulum']:.2f}× Pendulum's rate |")
     return "\n".join(lines)

@@ -1,4 +1,4 @@
-"""``otter-gym train``: PPO from scratch, PPO as a residual on the reference policy, RecurrentPPO (SB3), rl-ftc.
+"""``otter-gym train``: PPO from scratch, PPO as a residual on the reference policy, RecurrentPPO, rl-ftc, SAC.
 
 Read top to bottom, as in cleanrl:
 
@@ -10,7 +10,8 @@ Read top to bottom, as in cleanrl:
    :class:`baselines.learned.vec_adapter.Sb3VecEnv`, then ``VecMonitor`` → ``VecNormalize``
    → ``VecCheckNan(raise_exception=True)``: a NaN anywhere stops training at once.
    For ``rl-ftc`` the PPO policy is first distilled (:func:`experiments.distill.distill`: a
-   clone of ``PPCFTC``, then DAgger from the privileged oracle), then fine-tuned.
+   clone of ``PPCFTC``, then DAgger from the privileged oracle), then fine-tuned.  ``sac`` is
+   off-policy (SB3's SAC, a replay buffer, one update per transition collected by default).
 3. :class:`EnvelopeEvalCallback` — every ``eval_every`` steps, the current policy is scored
    with the envelope metrics on a fixed validation set (seeds disjoint from the benchmark's
    test seeds), logged to TensorBoard; the best model is kept.
@@ -39,7 +40,13 @@ VALIDATION_SEED = 500_000
 VALIDATION_MIXTURE = (("loe", 0.25), ("stuck", 0.35), ("compound", 0.4))
 """The validation episodes, weighted to the fault suites (where the learned policies and the
 reference differ); a model is selected by its paired difference from the reference on them."""
-ALGOS = ("ppo", "ppo-residual", "recurrent-ppo", "rl-ftc")
+ALGOS = ("ppo", "ppo-residual", "recurrent-ppo", "rl-ftc", "sac")
+ON_POLICY_KEYS = ("n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "gae_lambda", "clip_range", "ent_coef",
+                  "vf_coef", "max_grad_norm")  # fmt: skip
+"""PPO's (and RecurrentPPO's) own hyperparameters, passed to the algorithm as they are."""
+OFF_POLICY_KEYS = ("learning_rate", "buffer_size", "learning_starts", "batch_size", "tau", "gamma", "train_freq",
+                   "gradient_steps", "ent_coef")  # fmt: skip
+"""SAC's own hyperparameters, passed to the algorithm as they are."""
 
 
 @dataclass
@@ -47,8 +54,9 @@ class TrainConfig:
     """One training run."""
 
     algo: str = "ppo-residual"
-    """``ppo`` (from scratch), ``ppo-residual`` (on top of PPCFTC) or ``recurrent-ppo`` (sb3-contrib's
-    RecurrentPPO, an LSTM policy from scratch: memory of the command–response history)."""
+    """``ppo`` (from scratch), ``ppo-residual`` (on top of PPCFTC), ``recurrent-ppo`` (sb3-contrib's
+    RecurrentPPO, an LSTM policy from scratch: memory of the command–response history), ``rl-ftc``
+    (distilled from the reference and the oracle, then PPO) or ``sac`` (SB3's SAC from scratch)."""
     timesteps: int | None = None
     """Total environment steps; None takes ``n_timesteps`` from the YAML file."""
     seed: int = 0
@@ -76,11 +84,11 @@ class TrainConfig:
     """torch intra-op threads (1 is fastest for these small networks on 2 cores)."""
 
 
-REQUIRED_HYPERPARAMETERS = ("algo", "scenario", "n_envs", "n_timesteps", "policy", "n_steps", "batch_size",
-                            "n_epochs", "learning_rate", "gamma", "gae_lambda", "clip_range", "ent_coef", "vf_coef",
-                            "max_grad_norm", "normalize_obs", "normalize_reward")  # fmt: skip
-"""Keys every hyperparameter file needs (``ppo-residual`` also ``residual_scale``); ``n_envs`` and
-``n_timesteps`` may come from ``--n-envs`` and ``--timesteps``.  Optional: ``policy_kwargs``, and
+REQUIRED_HYPERPARAMETERS = ("algo", "scenario", "n_envs", "n_timesteps", "policy", *ON_POLICY_KEYS,
+                            "normalize_obs", "normalize_reward")  # fmt: skip
+"""Keys every hyperparameter file needs (``ppo-residual`` also ``residual_scale``; ``sac`` has
+:data:`OFF_POLICY_KEYS` instead of the on-policy ones); ``n_envs`` and ``n_timesteps`` may come
+from ``--n-envs`` and ``--timesteps``.  Optional: ``policy_kwargs``, and
 ``reward_weights`` ``[w_v, w_c, w_l]``, the training env's reward weights (default: the env's,
 ``otter_gym.envs.common.DEFAULT_REWARD_WEIGHTS``; scoring never uses the reward)."""
 
@@ -88,6 +96,9 @@ REQUIRED_HYPERPARAMETERS = ("algo", "scenario", "n_envs", "n_timesteps", "policy
 def required_hyperparameters(algo: str) -> tuple[str, ...]:
     from experiments.distill import DISTILL_KEYS
 
+    if algo == "sac":
+        return ("algo", "scenario", "n_envs", "n_timesteps", "policy", *OFF_POLICY_KEYS, "normalize_obs",
+                "normalize_reward")  # fmt: skip
     extra = {"ppo-residual": ("residual_scale",), "rl-ftc": DISTILL_KEYS}.get(algo, ())
     return REQUIRED_HYPERPARAMETERS + extra
 
@@ -180,7 +191,8 @@ def history_steps(hp: dict) -> int:
     if isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= MAX_HISTORY_STEPS:
         raise ValueError(f"hyperparameter history_steps must be an integer in [0, {MAX_HISTORY_STEPS}], got {k!r}")
     if k and hp.get("algo") == "ppo-residual":
-        raise ValueError("history_steps is for ppo, recurrent-ppo and rl-ftc; ppo-residual's observation is its own")
+        raise ValueError("history_steps is for ppo, recurrent-ppo, rl-ftc and sac; ppo-residual's observation is "
+                         "its own")  # fmt: skip
     if not k and hp.get("algo") == "rl-ftc":
         raise ValueError("rl-ftc's student needs its command-response history: history_steps >= 1")
     return k
@@ -202,6 +214,7 @@ def make_eval_policy(algo: str, env, model, vecnorm, residual_scale: float, hist
         RecurrentLearnedPolicy,
         ResidualLearnedPolicy,
         RLFTCPolicy,
+        SACLearnedPolicy,
         _Normalizer,
     )
 
@@ -212,6 +225,8 @@ def make_eval_policy(algo: str, env, model, vecnorm, residual_scale: float, hist
         return RecurrentLearnedPolicy(env, model=model, normalizer=norm, history_steps=history)
     if algo == "rl-ftc":
         return RLFTCPolicy(env, model=model, normalizer=norm, history_steps=history)
+    if algo == "sac":
+        return SACLearnedPolicy(env, model=model, normalizer=norm, history_steps=history)
     return ResidualLearnedPolicy(env, model=model, normalizer=norm, scale=residual_scale)
 
 
@@ -379,9 +394,12 @@ def train(cfg: TrainConfig) -> Path:
         except (EOFError, pickle.UnpicklingError, zipfile.BadZipFile) as exc:  # (other errors: not the file's fault)
             raise _bad_checkpoint(out, ckpt, f"cannot be loaded ({type(exc).__name__}: {exc})") from exc
         print(f"resuming from {model_path} at {model.num_timesteps} steps")
+        if cfg.algo == "sac":  # checkpoints hold no replay buffer (tens of MB each): it refills first
+            model.learning_starts = model.num_timesteps + hp["learning_starts"]
+            print(f"note: SAC resumes with an empty replay buffer; it collects {hp['learning_starts']} steps "
+                  "before updating again")  # fmt: skip
     else:
-        kw = {k: hp[k] for k in ("n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "gae_lambda",
-                                 "clip_range", "ent_coef", "vf_coef", "max_grad_norm")}  # fmt: skip
+        kw = {k: hp[k] for k in (OFF_POLICY_KEYS if cfg.algo == "sac" else ON_POLICY_KEYS)}
         pk = dict(hp.get("policy_kwargs", {}))
         model = model_class(cfg.algo)(hp["policy"], env, seed=cfg.seed, device="cpu", tensorboard_log=tb,
                                       policy_kwargs=pk, verbose=0, **kw)  # fmt: skip
@@ -395,8 +413,8 @@ def train(cfg: TrainConfig) -> Path:
             vn.epsilon, vn.clip_obs = norm.epsilon, norm.clip
     start_steps = model.num_timesteps
     remaining = hp["n_timesteps"] - start_steps
-    rollout = hp["n_steps"] * hp["n_envs"]
-    if remaining > 0 and remaining % rollout:
+    rollout = hp.get("n_steps", 1) * hp["n_envs"]
+    if cfg.algo != "sac" and remaining > 0 and remaining % rollout:
         print(f"note: PPO collects whole rollouts of n_steps x n_envs = {rollout} steps, so the budget of "
               f"{hp['n_timesteps']} steps runs to {start_steps + -(-remaining // rollout) * rollout}")  # fmt: skip
     t0 = time.perf_counter()
@@ -422,7 +440,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--algo", choices=ALGOS, default=TrainConfig.algo,
                     help="PPO from scratch, a PPO residual on the reference PPCFTC, RecurrentPPO (an LSTM "
                          "policy from scratch; needs sb3-contrib), or rl-ftc (a student with memory cloned from "
-                         "PPCFTC, taught by the privileged oracle, PPO fine-tuned) (default: %(default)s)")
+                         "PPCFTC, taught by the privileged oracle, PPO fine-tuned), or SAC from scratch "
+                         "(off-policy) (default: %(default)s)")
     ap.add_argument("--timesteps", type=int, default=None,
                     help="environment steps (default: n_timesteps of the YAML file; rounded up to whole rollouts)")
     ap.add_argument("--seed", type=int, default=0,

@@ -4,8 +4,10 @@ A :class:`Scenario` describes how episodes are drawn (operating point, initial t
 error, reference, faults, parameter uncertainty and drift, turbulence, sensor noise) and the
 scored envelope (:class:`EnvelopeSpec`, ``docs/SCORING.md``).  ``Scenario.sample``
 turns it into a concrete :class:`EpisodeSpec` using only the generator it is given (the env's
-``np_random``), and :func:`apply_options` overrides fields of that episode from the
-``reset(options=...)`` dict of ``docs/API.md``.
+``np_random``): the draw itself is compiled (:mod:`otter_gym.sampling`) from the scenario packed
+as numbers (:meth:`Scenario.table`), and the episode row it writes becomes an
+:class:`EpisodeSpec` here (:func:`episode_from_row`).  :func:`apply_options` overrides fields of
+that episode from the ``reset(options=...)`` dict of ``docs/API.md``.
 
 Suites (:data:`SUITES`):
 
@@ -67,7 +69,10 @@ __all__ = [
     "Scenario",
     "apply_options",
     "elevator_authority",
+    "episode_from_row",
+    "episode_to_row",
     "get_scenario",
+    "plant_array",
     "stuck_reachable_range",
 ]
 

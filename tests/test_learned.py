@@ -462,3 +462,52 @@ def test_rl_ftc_training_run_writes_a_loadable_student(tmp_path):
     obs, _ = env.reset(seed=0)
     a, _ = policy.predict(obs)
     assert a.shape == (2,) and np.isfinite(a).all()
+
+
+def _small_sac_yaml(tmp_path) -> Path:
+    """The shipped sac.yaml with a buffer and a warm-up that fit a test's budget."""
+    import yaml
+
+    hp = yaml.safe_load((ROOT / "baselines/configs/sac.yaml").read_text())
+    hp.update(buffer_size=5000, learning_starts=256, n_envs=8, history_steps=4)
+    path = tmp_path / "sac.yaml"
+    path.write_text(yaml.safe_dump(hp))
+    return path
+
+
+def test_sac_training_run_resume_and_pickle_free_reload(tmp_path):
+    """`otter-gym train --algo sac` on a small budget: it updates, checkpoints, resumes (with an empty
+    replay buffer, waiting learning_starts again), and its pickle-free folder rebuilds the actor exactly."""
+    from baselines.learned import SACLearnedPolicy, model_class
+
+    hp = str(_small_sac_yaml(tmp_path))
+    fast = {**FAST, "timesteps": 1024, "checkpoint_every": 512}
+    out = train(TrainConfig(algo="sac", seed=0, out=str(tmp_path / "s"), hyperparameters=hp, **fast))
+    spec = json.loads((out / "policy.json").read_text())
+    assert spec["algo"] == "sac" and spec["off_policy"] == {"n_critics": 2, "share_features_extractor": False}
+    model = model_class("sac").load(out / "model.zip", device="cpu")
+    assert model.num_timesteps == 1024 and model._n_updates > 0  # it learned, not only collected
+    env = gym.make(otter_gym.ENV_ID)
+    loaded = SACLearnedPolicy(env, folder=out)
+    live = make_eval_policy("sac", env, model, None, 0.1, history=4)
+    live.normalize = loaded.normalize
+    obs = _obs_batch(4)
+    np.testing.assert_array_equal(loaded.predict(obs)[0], live.predict(obs)[0])
+    resumed = train(TrainConfig(algo="sac", seed=0, out=str(out), hyperparameters=hp, resume=True,
+                                **{**fast, "timesteps": 1536}))  # fmt: skip
+    assert json.loads((resumed / "config.json").read_text())["resumed_from_steps"] == 1024
+    bad = tmp_path / "bad.yaml"
+    bad.write_text((ROOT / "baselines/configs/sac.yaml").read_text().replace("buffer_size", "buffer"))
+    with pytest.raises(ValueError, match=r"lacks the required key.*buffer_size"):
+        train(TrainConfig(algo="sac", out=str(tmp_path / "bad"), hyperparameters=str(bad), **FAST))
+
+
+def test_rl_zoo3_sac_file_matches_the_shipped_settings():
+    import yaml
+
+    zoo = yaml.safe_load((ROOT / "baselines/configs/rl-zoo3/sac.yml").read_text())[otter_gym.ENV_ID]
+    ours = yaml.safe_load((ROOT / "baselines/configs/sac.yaml").read_text())
+    for key in ("n_envs", "policy", "learning_rate", "buffer_size", "learning_starts", "batch_size", "tau", "gamma",
+                "train_freq", "gradient_steps", "ent_coef"):  # fmt: skip
+        assert zoo[key] == ours[key], key
+    assert float(zoo["n_timesteps"]) == ours["n_timesteps"] and zoo["env_kwargs"] == {"scenario": ours["scenario"]}

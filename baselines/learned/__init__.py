@@ -1,4 +1,4 @@
-"""Learned policies: SB3 PPO from scratch and as a residual on the reference policy; RecurrentPPO; rl-ftc."""
+"""Learned policies: SB3 PPO from scratch and as a residual on the reference policy; RecurrentPPO; rl-ftc; SAC."""
 
 from .policy import (
     LEARNED_ALGOS,
@@ -8,6 +8,7 @@ from .policy import (
     RecurrentLearnedPolicy,
     ResidualLearnedPolicy,
     RLFTCPolicy,
+    SACLearnedPolicy,
     export_run,
     load_learned,
     model_class,
@@ -24,5 +25,6 @@ RecurrentPPOPolicy = RecurrentLearnedPolicy
 """Registry entry ``recurrent-ppo``."""
 
 __all__ = ["LEARNED_ALGOS", "MODELS_DIR", "POLICY_FILES", "LearnedPolicy", "PPOPolicy", "PPOResidualPolicy",
-           "RLFTCPolicy", "RecurrentLearnedPolicy", "RecurrentPPOPolicy", "ResidualLearnedPolicy", "export_run",
+           "RLFTCPolicy", "RecurrentLearnedPolicy", "RecurrentPPOPolicy", "ResidualLearnedPolicy", "SACLearnedPolicy",
+           "export_run",
            "load_learned", "model_class", "model_dir", "save_policy", "shipped_seeds"]  # fmt: skip

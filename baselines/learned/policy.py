@@ -1,4 +1,4 @@
-"""Learned policies (SB3 PPO, sb3-contrib RecurrentPPO) behind the common ``predict`` interface.
+"""Learned policies (SB3 PPO and SAC, sb3-contrib RecurrentPPO) behind the common ``predict`` interface.
 
 :class:`LearnedPolicy` runs a trained PPO actor on the env's observation, normalised with
 the statistics saved beside it; :class:`RecurrentLearnedPolicy` runs a RecurrentPPO (LSTM)
@@ -9,11 +9,12 @@ from ``predict`` as SB3 does.  :class:`ResidualLearnedPolicy` runs the reference
 
 **Loading runs no code from the files.**  A policy folder holds (:func:`save_policy`):
 
-* ``policy.pt`` — the torch state dict of SB3's ``ActorCriticPolicy``, read with
-  ``torch.load(weights_only=True)`` (tensors only);
+* ``policy.pt`` — the torch state dict of SB3's ``ActorCriticPolicy`` (SAC: its ``SACPolicy``,
+  actor and critics), read with ``torch.load(weights_only=True)`` (tensors only);
 * ``policy.json`` — what rebuilds the network: spaces, ``net_arch``, activation (a name from
   a fixed list), ``log_std_init``, the algorithm and its residual scale, and for a recurrent
-  policy its LSTM (``lstm_hidden_size``, ``n_lstm_layers``, ``shared_lstm``, ``enable_critic_lstm``);
+  policy its LSTM (``lstm_hidden_size``, ``n_lstm_layers``, ``shared_lstm``, ``enable_critic_lstm``),
+  for SAC its critics (``n_critics``, ``share_features_extractor``);
 * ``normalization.json`` — the observation statistics of ``VecNormalize``;
 * ``config.json`` — the run (command, hyperparameters, seeds, versions).
 
@@ -35,10 +36,10 @@ from otter_gym.policies.base import Policy
 from otter_gym.wrappers import HISTORY_CHANNELS, RESIDUAL_OBSERVATION_NAMES, HistoryBuffer, augment_observation
 
 __all__ = ["LEARNED_ALGOS", "MODELS_DIR", "POLICY_FILES", "LearnedPolicy", "RLFTCPolicy", "RecurrentLearnedPolicy",
-           "ResidualLearnedPolicy", "export_run", "load_learned", "model_class", "model_dir", "save_policy",
-           "shipped_seeds"]  # fmt: skip
+           "ResidualLearnedPolicy", "SACLearnedPolicy", "export_run", "load_learned", "model_class", "model_dir",
+           "save_policy", "shipped_seeds"]  # fmt: skip
 
-LEARNED_ALGOS = ("ppo", "ppo-residual", "recurrent-ppo", "rl-ftc")
+LEARNED_ALGOS = ("ppo", "ppo-residual", "recurrent-ppo", "rl-ftc", "sac")
 """The learned policies ``load_learned`` builds (and ``otter-gym train --algo`` trains)."""
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
@@ -146,11 +147,16 @@ def save_policy(folder: str | Path, model, vecnormalize, algo: str, residual_sca
     act = type(pol.activation_fn).__name__ if isinstance(pol.activation_fn, torch.nn.Module) else \
         pol.activation_fn.__name__  # fmt: skip
     obs, act_space = pol.observation_space, pol.action_space
+    off_policy = hasattr(pol, "critic_target")  # SB3's SACPolicy: actor, critics and their targets
+    log_std_init = pol.actor_kwargs["log_std_init"] if off_policy else pol.log_std_init
     spec = {"format": POLICY_FORMAT, "algo": algo, "residual_scale": residual_scale,
             "observation_low": obs.low.tolist(), "observation_high": obs.high.tolist(),
             "action_low": act_space.low.tolist(), "action_high": act_space.high.tolist(),
-            "net_arch": pol.net_arch, "activation": act, "log_std_init": float(pol.log_std_init),
+            "net_arch": pol.net_arch, "activation": act, "log_std_init": float(log_std_init),
             "history_steps": int(history_steps)}  # fmt: skip
+    if off_policy:
+        spec["off_policy"] = {"n_critics": int(pol.critic_kwargs["n_critics"]),
+                              "share_features_extractor": bool(pol.share_features_extractor)}  # fmt: skip
     if hasattr(pol, "lstm_actor"):  # sb3-contrib's RecurrentActorCriticPolicy
         spec["recurrent"] = {"lstm_hidden_size": int(pol.lstm_output_dim),
                              "n_lstm_layers": int(pol.lstm_actor.num_layers), "shared_lstm": bool(pol.shared_lstm),
@@ -181,7 +187,16 @@ def _load_actor(folder: Path):
     kwargs = {"net_arch": spec["net_arch"], "activation_fn": getattr(torch.nn, spec["activation"]),
               "log_std_init": spec["log_std_init"], "ortho_init": False}  # fmt: skip
     lstm = spec.get("recurrent")
-    if lstm is not None:
+    off_policy = spec.get("off_policy")
+    if off_policy is not None:
+        from stable_baselines3.sac.policies import SACPolicy
+
+        keys = ("n_critics", "share_features_extractor")
+        if not isinstance(off_policy, dict) or sorted(off_policy) != sorted(keys):
+            raise ValueError(f"{folder / 'policy.json'}: 'off_policy' must give exactly {keys}, got {off_policy!r}")
+        del kwargs["ortho_init"]  # (an on-policy option)
+        policy = SACPolicy(obs_space, act_space, lambda _: 0.0, **kwargs, **off_policy)
+    elif lstm is not None:
         try:
             from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
         except ImportError:
@@ -200,7 +215,7 @@ def _load_actor(folder: Path):
 
 
 def model_class(algo: str):
-    """The SB3 algorithm class that trains ``algo`` (PPO, or sb3-contrib's RecurrentPPO)."""
+    """The SB3 algorithm class that trains ``algo`` (PPO, SAC, or sb3-contrib's RecurrentPPO)."""
     _require_sb3()
     if algo not in LEARNED_ALGOS:
         raise KeyError(f"unknown learned algorithm {algo!r}; known: {list(LEARNED_ALGOS)}")
@@ -210,6 +225,10 @@ def model_class(algo: str):
         except ImportError:
             raise ImportError("recurrent-ppo needs sb3-contrib: pip install -e '.[rl]'") from None
         return RecurrentPPO
+    if algo == "sac":
+        from stable_baselines3 import SAC
+
+        return SAC
     from stable_baselines3 import PPO
 
     return PPO
@@ -354,6 +373,14 @@ class RLFTCPolicy(LearnedPolicy):
     algo = "rl-ftc"
 
 
+class SACLearnedPolicy(LearnedPolicy):
+    """A SAC actor (SB3) on the observation, or on its command–response history if trained with one
+    (deterministic: the squashed mean action).  Off-policy, trained from scratch by
+    ``otter-gym train --algo sac``."""
+
+    algo = "sac"
+
+
 class ResidualLearnedPolicy(Policy):
     """``clip(a_PPCFTC + scale · a_PPO(obs, a_PPCFTC, margin), −1, 1)``."""
 
@@ -410,4 +437,6 @@ def load_learned(algo: str, env, seed: int = 0, folder: str | Path | None = None
         return RecurrentLearnedPolicy(env, seed=seed, folder=folder)
     if algo == "rl-ftc":
         return RLFTCPolicy(env, seed=seed, folder=folder)
+    if algo == "sac":
+        return SACLearnedPolicy(env, seed=seed, folder=folder)
     raise KeyError(f"unknown learned policy {algo!r}; known: {list(LEARNED_ALGOS)}")
