@@ -493,6 +493,8 @@ def test_sac_training_run_resume_and_pickle_free_reload(tmp_path):
     live.normalize = loaded.normalize
     obs = _obs_batch(4)
     np.testing.assert_array_equal(loaded.predict(obs)[0], live.predict(obs)[0])
+    with pytest.raises(FileNotFoundError, match=r"no shipped sac model of training seed 7.*--algo sac --seed 7"):
+        SACLearnedPolicy(env, seed=7)
     resumed = train(TrainConfig(algo="sac", seed=0, out=str(out), hyperparameters=hp, resume=True,
                                 **{**fast, "timesteps": 1536}))  # fmt: skip
     assert json.loads((resumed / "config.json").read_text())["resumed_from_steps"] == 1024

@@ -292,6 +292,13 @@ class LearnedPolicy(Policy):
         from otter_gym.observation import N_OBS
 
         super().__init__(env)
+        if folder is None and model is None and not (model_dir(self.algo, seed) / "policy.pt").is_file():
+            shipped = shipped_seeds(self.algo)
+            raise FileNotFoundError(
+                f"no shipped {self.algo} model of training seed {seed} (shipped seeds: {shipped or 'none'}); train "
+                f"one with `otter-gym train --algo {self.algo} --seed {seed}` and load it with folder='runs/"
+                f"{self.algo}/seed{seed}'"
+            )
         folder = Path(folder) if folder else model_dir(self.algo, seed)
         self.folder = folder
         if model is not None:  # in training: the live model, its VecNormalize statistics and history
