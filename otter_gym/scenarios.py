@@ -345,6 +345,9 @@ class Scenario:
     ) -> EpisodeSpec:
         """Draw one episode with ``rng`` (the env's ``np_random``); the draw is compiled
         (:func:`otter_gym.sampling.draw_episode_jit`, which lists the order of the draws)."""
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError(f"Scenario.sample needs a numpy.random.Generator (the env's np_random), got "
+                             f"{type(rng).__name__}")  # fmt: skip
         tables, names = self.table()
         row = np.empty(S.EPISODE_ROW)
         code, table_row = S.draw_episode_jit(rng, tables, plant_array(params, actuator), row)

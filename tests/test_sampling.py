@@ -170,6 +170,11 @@ def test_a_scenario_that_cannot_be_drawn_names_the_reason():
         TwinOtterPitchEnv(scenario=no_room).reset(seed=0)
 
 
+def test_sample_refuses_what_is_not_a_generator():
+    with pytest.raises(ValueError, match=r"needs a numpy\.random\.Generator.*RandomState"):
+        RICH.sample(np.random.RandomState(0), P, A)
+
+
 def test_fixed_faults_keep_their_order_and_values():
     faults = (FaultSpec(1, "stuck", 2.0, angle_rad=0.05), FaultSpec(0, "loe", 1.0, 0.5, ramp_s=2.0))
     ep = Scenario(name="fixed", fixed_faults=faults).sample(np.random.default_rng(0), P, A)
