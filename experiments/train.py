@@ -396,8 +396,8 @@ def train(cfg: TrainConfig) -> Path:
         print(f"resuming from {model_path} at {model.num_timesteps} steps")
         if cfg.algo == "sac":  # checkpoints hold no replay buffer (tens of MB each): it refills first
             model.learning_starts = model.num_timesteps + hp["learning_starts"]
-            print(f"note: SAC resumes with an empty replay buffer; it collects {hp['learning_starts']} steps "
-                  "before updating again")  # fmt: skip
+            print(f"note: SAC resumes with an empty replay buffer; it collects {hp['learning_starts']} steps of "
+                  "uniform random actions before updating again")  # fmt: skip
     else:
         kw = {k: hp[k] for k in (OFF_POLICY_KEYS if cfg.algo == "sac" else ON_POLICY_KEYS)}
         pk = dict(hp.get("policy_kwargs", {}))

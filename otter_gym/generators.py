@@ -11,6 +11,8 @@ those integers inside compiled code (:func:`generator_from_pointers`), at no cos
 Whoever stores the pointers must keep the generator object alive as long as they are used
 (:class:`GeneratorTable` does both); after a pickle round trip or a deep copy the pointers
 belong to the old objects and must be read again (:meth:`GeneratorTable.__setstate__`).
+Compiled draws do not take numpy's ``bit_generator.lock``: a generator drawn from in compiled
+code must not be drawn from by another thread at the same time (each env owns its generators).
 """
 
 from __future__ import annotations
@@ -96,7 +98,7 @@ class GeneratorTable:
         return {"generators": self.generators}  # pointers are addresses in this process only
 
     def __setstate__(self, state: dict) -> None:
-        self.generators = state["generators"]
+        self.generators = list(state["generators"])  # (a shallow copy must not share the list)
         self.pointers = np.zeros((len(self.generators), N_POINTERS), dtype=np.uint64)
         for i, g in enumerate(self.generators):  # (a deep copy keeps shared generators shared)
             self.pointers[i] = generator_pointers(g)

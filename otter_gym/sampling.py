@@ -5,7 +5,7 @@ draws from it.  ``Scenario.table()`` packs the scenario (and, for a mixture, eve
 can pick) into the rows of a float64 table (the ``T_*`` columns); :func:`draw_episode_jit`
 draws one episode from it into a float64 row (the ``E_*`` columns) with the env's own numpy
 generator, inside compiled code, so a batch of resets is one compiled call
-(:func:`draw_rows_jit`, with the generators of :mod:`otter_gym.generators`).  The draws are
+(``otter_gym.envs.kernel.draw_and_load_jit``, with the generators of :mod:`otter_gym.generators`).  The draws are
 numpy's, in the order the docstrings of :class:`~otter_gym.scenarios.Scenario` describe; the
 readable :class:`~otter_gym.scenarios.EpisodeSpec` is built from the row on demand
 (``scenarios.episode_from_row``).
@@ -25,9 +25,7 @@ import numpy as np
 from .disturbances import ICING_INDEX
 from .dynamics import COEFFICIENT_NAMES, trim_jit
 from .faults import FAULT_FIELDS, FS_ANGLE, FS_HEALTH, FS_KIND, FS_ONSET, FS_SEGMENT, KIND_CODE, MAX_FAULTS
-from .generators import generator_from_pointers
 from .references import (
-    MAX_SINES,
     MAX_STEPS,
     R_KIND,
     R_N_SINES,
@@ -418,18 +416,4 @@ def draw_episode_jit(rng, tables, plant, out):
     return OK, row
 
 
-@numba.njit(cache=True)
-def draw_rows_jit(pointers, rows, tables, plant, out):
-    """:func:`draw_episode_jit` for each aircraft in ``rows``, with its generator (``pointers``, from
-    :class:`~otter_gym.generators.GeneratorTable`) into ``out[i]``; returns (code, aircraft, table row)
-    of the first failure, or (OK, -1, -1)."""
-    for i in rows:
-        rng = generator_from_pointers(pointers[i])
-        code, row = draw_episode_jit(rng, tables, plant, out[i])
-        if code != OK:
-            return code, i, row
-    return OK, -1, -1
-
-
-__all__ = ["EPISODE_ROW", "MAX_FAULT_DRAWS", "TABLE_ROW", "draw_episode_jit", "draw_rows_jit"]
-_ = MAX_SINES  # (the reference's layout bounds the table's REF block)
+__all__ = ["EPISODE_ROW", "MAX_FAULT_DRAWS", "TABLE_ROW", "draw_episode_jit"]

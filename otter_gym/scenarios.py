@@ -356,8 +356,16 @@ class Scenario:
 
     def table(self) -> tuple[np.ndarray, tuple[str, ...]]:
         """This scenario as the rows of numbers compiled code draws from (:mod:`otter_gym.sampling`),
-        and the name of each row's scenario; row 0 is this one, a mixture's entries follow."""
-        return _scenario_table(self)
+        and the name of each row's scenario; row 0 is this one, a mixture's entries follow.
+
+        Only what the draw uses is checked (a range of a kind of reference or fault the scenario
+        never draws is not), and ``ValueError`` names the field.  Built once per object.
+        """
+        cached = self.__dict__.get("_table")
+        if cached is None:
+            cached = _scenario_table(self)
+            object.__setattr__(self, "_table", cached)  # not a field: equality and asdict ignore it
+        return cached
 
 
 @functools.lru_cache(maxsize=256)
@@ -431,8 +439,9 @@ def _table_row(sc: Scenario) -> np.ndarray:
     what = f"Scenario {sc.name!r}"
     t[S.T_DURATION] = check_real(f"{what} duration_s", sc.duration_s, 0.0, low_open=True)
     t[S.T_TRIM:S.T_TRIM + 2] = _pair(sc, "theta_trim_deg")
-    t[S.T_E0:S.T_E0 + 2] = _pair(sc, "initial_error_deg", -MAX_INITIAL_ERROR_DEG, MAX_INITIAL_ERROR_DEG)
     choices = tuple(sc.initial_error_choices_deg)
+    if not choices:  # (with choices the range is not drawn from)
+        t[S.T_E0:S.T_E0 + 2] = _pair(sc, "initial_error_deg", -MAX_INITIAL_ERROR_DEG, MAX_INITIAL_ERROR_DEG)
     if len(choices) > S.MAX_CHOICES:
         raise ValueError(f"{what}: initial_error_choices_deg has {len(choices)} entries; at most {S.MAX_CHOICES}")
     for k, c in enumerate(choices):
@@ -446,17 +455,18 @@ def _table_row(sc: Scenario) -> np.ndarray:
         t[S.T_REF_KINDS + k] = REFERENCE_KINDS.index(check_name(f"{what} reference_kinds entry", kind,
                                                                 REFERENCE_KINDS))  # fmt: skip
     t[S.T_N_REF_KINDS] = len(kinds)
-    amp = _pair(sc, "reference_amplitude_deg", 0.0, MAX_EXCURSION_DEG)
-    freq = _pair(sc, "reference_frequency_rad_s", 0.0, 5.0)
-    t[S.T_AMP:S.T_AMP + 2], t[S.T_FREQ:S.T_FREQ + 2] = amp, freq
-    t[S.T_PERIOD:S.T_PERIOD + 2] = _pair(sc, "reference_step_period_s")
-    t[S.T_RISE:S.T_RISE + 2] = _pair(sc, "reference_step_rise_s")
-    if sc.fixed_reference is not None:
+    if sc.fixed_reference is not None:  # (then no reference range is drawn from)
         if not isinstance(sc.fixed_reference, ReferenceSpec):
             raise ValueError(f"{what}: fixed_reference must be a ReferenceSpec, got {sc.fixed_reference!r}")
         t[S.T_FIXED_REF] = 1.0
         t[S.T_REF:S.T_REF + REFERENCE_FIELDS] = sc.fixed_reference.fields()
-    else:
+    else:  # amplitude and frequency are drawn for every kind; the frequency is used by sines only
+        amp = _pair(sc, "reference_amplitude_deg", 0.0, MAX_EXCURSION_DEG)
+        freq = _pair(sc, "reference_frequency_rad_s", *((0.0, 5.0) if {"sine", "random"} & set(kinds) else ()))
+        t[S.T_AMP:S.T_AMP + 2], t[S.T_FREQ:S.T_FREQ + 2] = amp, freq
+        if "steps" in kinds:
+            t[S.T_PERIOD:S.T_PERIOD + 2] = _pair(sc, "reference_step_period_s")
+            t[S.T_RISE:S.T_RISE + 2] = _pair(sc, "reference_step_rise_s")
         _check_reference_ranges(sc, amp, freq)
     counts = sc.fault_count
     if not (isinstance(counts, (tuple, list)) and len(counts) == 2
@@ -468,14 +478,19 @@ def _table_row(sc: Scenario) -> np.ndarray:
     t[S.T_N_KINDS] = len(sc.fault_kinds)
     for k, (kind, w) in enumerate(zip(sc.fault_kinds, weights, strict=True)):
         t[S.T_KINDS + k], t[S.T_KIND_WEIGHTS + k] = KIND_CODE[kind], w
-    t[S.T_ONSET:S.T_ONSET + 2] = _pair(sc, "fault_onset_s", 0.0)
-    t[S.T_HEALTH:S.T_HEALTH + 2] = _pair(sc, "loe_health", 0.0, 1.0)
-    if sc.loe_health[0] <= 0.0:
-        raise ValueError(f"{what}: loe_health must lie in (0, 1], got {sc.loe_health!r}")
-    t[S.T_HOLD_P] = check_real(f"{what} stuck_hold_probability", sc.stuck_hold_probability, 0.0, 1.0)
-    t[S.T_STUCK_MARGIN] = check_real(f"{what} stuck_angle_margin_deg", sc.stuck_angle_margin_deg, 0.0)
-    t[S.T_MIN_MARGIN] = check_real(f"{what} min_elevator_margin_deg", sc.min_elevator_margin_deg)
     fixed = tuple(sc.fixed_faults)
+    drawn = not fixed and counts[1] > 0  # faults are drawn (else the ranges below are never used)
+    if not fixed:  # (checked against the starting authority even without faults)
+        t[S.T_MIN_MARGIN] = check_real(f"{what} min_elevator_margin_deg", sc.min_elevator_margin_deg)
+    if drawn:
+        t[S.T_ONSET:S.T_ONSET + 2] = _pair(sc, "fault_onset_s", 0.0)
+    if drawn and "loe" in sc.fault_kinds:
+        t[S.T_HEALTH:S.T_HEALTH + 2] = _pair(sc, "loe_health", 0.0, 1.0)
+        if t[S.T_HEALTH] <= 0.0:
+            raise ValueError(f"{what}: loe_health must lie in (0, 1], got {sc.loe_health!r}")
+    if drawn and "stuck" in sc.fault_kinds:
+        t[S.T_HOLD_P] = check_real(f"{what} stuck_hold_probability", sc.stuck_hold_probability, 0.0, 1.0)
+        t[S.T_STUCK_MARGIN] = check_real(f"{what} stuck_angle_margin_deg", sc.stuck_angle_margin_deg, 0.0)
     if len(fixed) > MAX_FAULTS or not all(isinstance(f, FaultSpec) for f in fixed):
         raise ValueError(f"{what}: fixed_faults must be at most {MAX_FAULTS} FaultSpec, got {fixed!r}")
     for k, f in enumerate(fixed):
@@ -504,7 +519,6 @@ def _envelope_from_values(values: tuple[float, ...]) -> EnvelopeSpec:
     return EnvelopeSpec(**dict(zip((f.name for f in dataclasses.fields(EnvelopeSpec)), values, strict=True)))
 
 
-@functools.lru_cache(maxsize=256)
 def _scenario_table(top: Scenario) -> tuple[np.ndarray, tuple[str, ...]]:
     scenarios: list[Scenario] = [top]
     rows: list[np.ndarray] = []

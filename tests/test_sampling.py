@@ -150,10 +150,10 @@ def test_the_env_and_sample_draw_the_same_episode():
     ({"initial_error_choices_deg": tuple(range(40))}, "at most 32"),
     ({"initial_error_deg": (-40.0, 0.0)}, "initial_error_deg"),
     ({"fault_count": (2, 1)}, "fault_count"),
-    ({"loe_health": (0.0, 0.5)}, "loe_health"),
+    ({"loe_health": (0.0, 0.5), "fault_count": (1, 1)}, "loe_health"),
     ({"icing_severity": (0.0, 0.9)}, "icing_severity"),
     ({"turbulence": ()}, "turbulence needs 1 to 16"),
-    ({"stuck_hold_probability": 1.5}, "stuck_hold_probability"),
+    ({"stuck_hold_probability": 1.5, "fault_count": (1, 1), "fault_kinds": ("stuck",)}, "stuck_hold_probability"),
 ])  # fmt: skip
 def test_bad_scenarios_are_refused_when_the_env_is_built(changes, match):
     with pytest.raises(ValueError, match=match):
@@ -179,3 +179,53 @@ def test_fixed_faults_keep_their_order_and_values():
     faults = (FaultSpec(1, "stuck", 2.0, angle_rad=0.05), FaultSpec(0, "loe", 1.0, 0.5, ramp_s=2.0))
     ep = Scenario(name="fixed", fixed_faults=faults).sample(np.random.default_rng(0), P, A)
     assert ep.faults == faults and ep.rejected_fault_draws == 0
+
+
+def test_a_failed_reset_changes_no_sub_environment():
+    """Half the draws of this scenario cannot be completed: a reset that fails leaves every
+    sub-environment's episode, plant state and readable episode as they were."""
+    bad = Scenario(name="half", fault_kinds=("stuck",), fault_count=(1, 2))
+    env = TwinOtterPitchVectorEnv(num_envs=3, scenario=bad)
+    outcomes = {}
+    for seed in range(0, 200, 3):
+        try:
+            env.reset(seed=seed)
+            outcomes.setdefault("ok", seed)
+        except ValueError as e:
+            assert "at most one jam or float" in str(e)
+            outcomes.setdefault("failed", seed)
+    assert {"ok", "failed"} <= set(outcomes)
+    env.reset(seed=outcomes["ok"])
+    env.step(np.zeros((3, 2)))
+    before = (env._batch.episodes.copy(), env._batch.state.copy(), env.episodes)
+    with pytest.raises(ValueError, match="at most one jam or float"):
+        env.reset(seed=outcomes["failed"])
+    assert_array_equal(env._batch.episodes, before[0])
+    assert_array_equal(env._batch.state, before[1])
+    assert env.episodes == before[2]
+    with pytest.raises(KeyError, match="unknown reset option"):  # the options path too
+        env.reset(seed=outcomes["ok"], options={"bogus": 1})
+    assert_array_equal(env._batch.episodes, before[0])
+
+
+def test_scenarios_are_checked_only_where_they_are_drawn_from():
+    accepted = [
+        {"theta_trim_deg": [-0.5, 2.0]},  # a list, as JSON gives it
+        {"reference_kinds": ("constant",), "reference_frequency_rad_s": (0.2, 6.0)},  # frequency unused
+        {"initial_error_choices_deg": (1.0, 2.0), "initial_error_deg": (-40.0, 40.0)},  # range unused
+        {"loe_health": (0.0, 0.9), "fault_count": (0, 0)},  # no faults drawn
+        {"reference_kinds": ("sine",), "reference_step_period_s": (6.0, 2.0)},  # no steps drawn
+    ]
+    for changes in accepted:
+        TwinOtterPitchEnv(scenario=Scenario(name="ok", **changes)).reset(seed=0)
+    with pytest.raises(ValueError, match="sensor_noise must be True or False"):
+        TwinOtterPitchEnv(scenario=Scenario(name="y", sensor_noise=1))
+
+
+def test_a_shallow_copy_of_a_generator_table_keeps_its_own_generators():
+    table = GeneratorTable(2)
+    table.set(0, np.random.default_rng(1))
+    other = copy.copy(table)
+    other.set(0, np.random.default_rng(2))
+    assert other.generators is not table.generators
+    assert table.generators[0].bit_generator.state == np.random.default_rng(1).bit_generator.state

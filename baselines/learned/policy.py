@@ -148,6 +148,9 @@ def save_policy(folder: str | Path, model, vecnormalize, algo: str, residual_sca
         pol.activation_fn.__name__  # fmt: skip
     obs, act_space = pol.observation_space, pol.action_space
     off_policy = hasattr(pol, "critic_target")  # SB3's SACPolicy: actor, critics and their targets
+    if off_policy and pol.actor_kwargs.get("use_sde"):
+        raise ValueError("saving a SAC policy trained with use_sde is not supported (its noise layers are not "
+                         "rebuilt); train without it")  # fmt: skip
     log_std_init = pol.actor_kwargs["log_std_init"] if off_policy else pol.log_std_init
     spec = {"format": POLICY_FORMAT, "algo": algo, "residual_scale": residual_scale,
             "observation_low": obs.low.tolist(), "observation_high": obs.high.tolist(),
@@ -257,7 +260,8 @@ def export_run(folder: str | Path, algo: str | None = None) -> Path:
             raise ValueError(f"{vn_path} does not hold VecNormalize statistics")
     if not (folder / "config.json").exists():
         (folder / "config.json").write_text(json.dumps(cfg, indent=2) + "\n")
-    return save_policy(folder, model, vn, algo, cfg["hyperparameters"].get("residual_scale"))
+    hp = cfg["hyperparameters"]
+    return save_policy(folder, model, vn, algo, hp.get("residual_scale"), int(hp.get("history_steps", 0)))
 
 
 def _load_folder(folder: Path, algo: str, base_size: int):

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..dynamics import ActuatorParams, PlantKnowledge, TwinOtterParams
 from ..observation import MAX_TIME_S
-from ..sampling import E_SCENARIO, draw_rows_jit
+from ..sampling import E_SCENARIO, draw_episode_jit
 from ..scenarios import (
     SUITES,
     EpisodeSpec,
@@ -151,13 +151,15 @@ class PlantConfig:
             code, _, row = batch.draw_and_load(rows, tables, plant)
             raise_draw_error(code, names[row])
             return
-        for i in rows:
-            code, _, row = draw_rows_jit(batch.generators.pointers, np.array([i]), tables, plant, batch.episodes)
+        fresh = np.empty((rows.size, batch.episodes.shape[1]))  # written to the batch once all succeed
+        for k, i in enumerate(rows):
+            code, row = draw_episode_jit(batch.generators.generators[i], tables, plant, fresh[k])
             raise_draw_error(code, names[row])
-            ep = episode_from_row(batch.episodes[i], names)
+            ep = episode_from_row(fresh[k], names)
             ep = apply_options(ep, options, batch.generators.generators[i], self.params, self.actuator, self.limits,
                                self.max_duration_s)  # fmt: skip
-            episode_to_row(ep, int(batch.episodes[i, E_SCENARIO]), batch.episodes[i])
+            episode_to_row(ep, int(fresh[k, E_SCENARIO]), fresh[k])
+        batch.episodes[rows] = fresh
         batch.load(rows)
 
     def episode(self, batch: K.PlantBatch, i: int) -> EpisodeSpec:

@@ -81,7 +81,7 @@ from ..sampling import (
     EV_OTHER_SIDE,
     EV_SETTLE,
     EV_WIDTH,
-    draw_rows_jit,
+    draw_episode_jit,
 )
 from ..units import DEG
 
@@ -450,14 +450,20 @@ def load_rows_jit(rows, episodes, pointers, state, config, coef_now, ref_params,
 @numba.njit(cache=True)
 def draw_and_load_jit(rows, pointers, tables, plant, episodes, state, config, coef_now, ref_params,
                       fault_table, int_state, coef_nominal, act, dt, dryden, sensor_std):  # fmt: skip
-    """A reset of the aircraft ``rows`` in one pass: draw each episode (:func:`otter_gym.sampling.draw_rows_jit`),
-    then load it (:func:`load_rows_jit`); returns the first failed draw's (code, aircraft, table row)."""
-    code, i, row = draw_rows_jit(pointers, rows, tables, plant, episodes)
-    if code != 0:
-        return code, i, row
+    """A reset of the aircraft ``rows`` in one pass: draw each episode (:func:`otter_gym.sampling.draw_episode_jit`),
+    then load it (:func:`load_rows_jit`); returns the first failed draw's (code, aircraft, table row).  A
+    failed draw changes no aircraft: the episodes are written only once every one of them is drawn."""
+    fresh = np.empty((rows.size, episodes.shape[1]))
+    for k in range(rows.size):
+        rng = generator_from_pointers(pointers[rows[k]])
+        code, row = draw_episode_jit(rng, tables, plant, fresh[k])
+        if code != 0:
+            return code, rows[k], row
+    for k in range(rows.size):
+        episodes[rows[k]] = fresh[k]
     load_rows_jit(rows, episodes, pointers, state, config, coef_now, ref_params, fault_table, int_state, coef_nominal,
                   act, dt, dryden, sensor_std)  # fmt: skip
-    return code, i, row
+    return 0, -1, -1
 
 
 @numba.njit(cache=True)
