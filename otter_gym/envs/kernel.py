@@ -337,7 +337,11 @@ def _named(fn, name: str):
     return fn
 
 
-_step_serial = numba.njit(cache=True)(_named(_make_step_kernel(False), "step_kernel_serial"))
+# The serial kernel is compiled with parallel=True too although it has no prange: numba's parallel
+# pipeline optimises the loop body better (measured, one core, N = 1024: 290 against 400 ns per
+# aircraft and step, results bit-identical); it runs on the calling thread all the same.  That
+# pipeline warns that it found nothing to parallelise: _compile_serial_quietly silences it.
+_step_serial = numba.njit(cache=True, parallel=True)(_named(_make_step_kernel(False), "step_kernel_serial"))
 _step_parallel = numba.njit(cache=True, parallel=True)(_named(_make_step_kernel(True), "step_kernel_parallel"))
 
 # Threading layer: numba's default choice (GNU OpenMP here) is the fastest on an idle machine
@@ -529,6 +533,8 @@ class PlantBatch:
         self.weights = np.array(reward_weights, dtype=np.float64)
         self._step = _step_parallel if n >= self.PARALLEL_THRESHOLD else _step_serial
         self._coef_nominal = params.coefficient_array()
+        if self._step is _step_serial and not _step_serial.signatures:
+            self._compile_serial_quietly()
 
         self.dryden = np.zeros((len(TURBULENCE_LEVELS), DRYDEN_ROW))
         for level, sigma in enumerate(TURBULENCE_LEVELS.values()):
@@ -567,6 +573,17 @@ class PlantBatch:
         """The per-aircraft arrays, in the kernels' argument order."""
         return (self.state, self.config, self.coef_now, self.ref_params, self.fault_table, self.int_state, self.noise,
                 self.generators.pointers)  # fmt: skip
+
+    def _compile_serial_quietly(self) -> None:
+        """Compile (or load from the cache) the serial kernel with no aircraft active, without numba's
+        "no transformation for parallel execution was possible" warning (see ``_step_serial``)."""
+        import warnings
+
+        n = self.n
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", numba.NumbaPerformanceWarning)
+            self.step(np.zeros(n, dtype=np.bool_), np.zeros((n, 2)), np.empty((n, N_OBS), dtype=np.float32),
+                      np.empty((n, N_INFO)), np.empty(n), np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_))
 
     # -- the transition ----------------------------------------------------------------------
     def step(self, active, action, obs, info, reward, terminated, truncated) -> None:
