@@ -446,7 +446,16 @@ class Terminated(SystemExit):
     """Raised in the benchmark's main thread on SIGTERM: the workers are stopped, then it exits 128 + 15."""
 
 
+_SIGTERM_DEFERRED: dict[str, bool] = {"deferring": False, "pending": False}
+"""While the pool starts its workers a SIGTERM is held back: raised in the middle of writing a
+spawned worker's start-up data, it left that worker reading a closed pipe (an EOFError traceback
+on stderr, and a worker the pool did not know yet to stop)."""
+
+
 def _on_sigterm(signum, frame):
+    if _SIGTERM_DEFERRED["deferring"]:
+        _SIGTERM_DEFERRED["pending"] = True
+        return
     raise Terminated(128 + signum)
 
 
@@ -478,7 +487,13 @@ def _run_pool(cfg: BenchmarkConfig, todo: list[Job], bar) -> None:
         pool = ProcessPoolExecutor(cfg.workers, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),))
         futures = []
         try:
-            futures = [pool.submit(run_job, j, cfg) for j in todo]
+            _SIGTERM_DEFERRED.update(deferring=in_main, pending=False)
+            try:
+                futures = [pool.submit(run_job, j, cfg) for j in todo]  # (the first submit starts the workers)
+            finally:
+                _SIGTERM_DEFERRED["deferring"] = False
+            if _SIGTERM_DEFERRED["pending"]:
+                raise Terminated(128 + signal.SIGTERM)
             for f in as_completed(futures):
                 f.result()
                 bar.update(1)
