@@ -168,6 +168,7 @@ print(time.perf_counter() - t0)
 def bench_start_up(cfg: SpeedConfig) -> dict:
     """Seconds of a fresh process: import + env + reset + PPCFTC's first action; ``otter-gym demo``.
     The first run warms numba's on-disk cache if needed; the best of the next ``repeats`` counts."""
+    import os
     import subprocess
     import sys
 
@@ -178,7 +179,7 @@ def bench_start_up(cfg: SpeedConfig) -> dict:
     def demo() -> float:
         t0 = time.perf_counter()
         subprocess.run([sys.executable, "-m", "experiments.cli", "demo"], capture_output=True, check=True,
-                       env={**__import__("os").environ, "MPLBACKEND": "Agg"})  # fmt: skip
+                       env={**os.environ, "MPLBACKEND": "Agg"})  # fmt: skip
         return time.perf_counter() - t0
 
     warm()

@@ -413,8 +413,8 @@ def train(cfg: TrainConfig) -> Path:
             vn.epsilon, vn.clip_obs = norm.epsilon, norm.clip
     start_steps = model.num_timesteps
     remaining = hp["n_timesteps"] - start_steps
-    rollout = hp.get("n_steps", 1) * hp["n_envs"]
-    if cfg.algo != "sac" and remaining > 0 and remaining % rollout:
+    rollout = hp["n_steps"] * hp["n_envs"] if cfg.algo != "sac" else 1  # (PPO's whole rollouts)
+    if remaining % rollout and remaining > 0:
         print(f"note: PPO collects whole rollouts of n_steps x n_envs = {rollout} steps, so the budget of "
               f"{hp['n_timesteps']} steps runs to {start_steps + -(-remaining // rollout) * rollout}")  # fmt: skip
     t0 = time.perf_counter()

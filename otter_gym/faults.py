@@ -34,6 +34,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from .jit_utils import stable_argsort_jit
 from .units import DEG
 from .validation import check_name, check_real
 
@@ -136,12 +137,7 @@ def pack_fault_fields_jit(fields, n, rows):
     """Kernel rows ``(slots, FAULT_ROW)`` of the first ``n`` fault ``fields``, sorted by onset
     (stably, as ``sorted(faults, key=onset)``); unused slots have kind 0 and come last.  The
     kernels rely on that order: they stop at the first row not yet begun."""
-    order = np.arange(n)
-    for a in range(1, n):
-        b = a
-        while b > 0 and fields[order[b - 1], FS_ONSET] > fields[order[b], FS_ONSET]:
-            order[b - 1], order[b] = order[b], order[b - 1]
-            b -= 1
+    order = stable_argsort_jit(fields[:n, FS_ONSET])
     rows[:] = 0.0
     rows[:, F_ONSET] = np.inf
     rows[:, F_SURFACE] = np.nan

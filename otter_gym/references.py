@@ -20,6 +20,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .jit_utils import stable_argsort_jit
 from .units import DEG
 from .validation import check_name, check_real, check_real_array
 
@@ -36,8 +37,10 @@ MAX_RATE_RAD_S = 10.0
 """Largest |θ̇r| a reference may have: the observation's range for it (573°/s, far beyond flight)."""
 MAX_ACCEL_RAD_S2 = 100.0
 """Largest |θ̈r| a reference may have: the observation's range for it."""
-_STEP_PEAK_RATE = 1.875  # max of 30 x²(1−x)² at x = 1/2
-_STEP_PEAK_ACCEL = 60.0 * (3 - math.sqrt(3)) / 6 * (3 + math.sqrt(3)) / 6 * math.sqrt(3) / 3  # at x = (3−√3)/6
+STEP_PEAK_RATE = 1.875
+"""Peak of the smoothed step's rate per unit step and 1/τ: max of 30 x²(1−x)² at x = 1/2."""
+STEP_PEAK_ACCEL = 60.0 * (3 - math.sqrt(3)) / 6 * (3 + math.sqrt(3)) / 6 * math.sqrt(3) / 3
+"""Peak of its acceleration per unit step and 1/τ², at x = (3−√3)/6."""
 
 # packed row layout (what the kernel evaluates)
 _BASE = 0
@@ -104,12 +107,8 @@ def pack_fields_jit(fields, theta_trim, row):
         row[_PHASE + k] = fields[R_SINES + 3 * k + 2]
     row[_RISE] = fields[R_RISE]
     n = int(fields[R_N_STEPS])
-    order = np.arange(n)
-    for a in range(1, n):  # by time, stably: reference_jit stops at the first step not begun
-        b = a
-        while b > 0 and fields[R_STEPS + 2 * order[b - 1]] > fields[R_STEPS + 2 * order[b]]:
-            order[b - 1], order[b] = order[b], order[b - 1]
-            b -= 1
+    times = fields[R_STEPS:R_STEPS + 2 * n:2]
+    order = stable_argsort_jit(times)  # by time, stably: reference_jit stops at the first not begun
     for j in range(MAX_STEPS):
         row[_STEP_T + j] = math.inf  # unused steps never begin
     for j in range(n):
@@ -126,22 +125,49 @@ def max_excursion_jit(fields):
         amplitudes += abs(fields[R_SINES + 3 * k])
     bound = abs(fields[R_OFFSET]) + amplitudes
     n = int(fields[R_N_STEPS])
-    order = np.arange(n)
-    for a in range(1, n):  # insertion sort by (time, increment), as sorted() of the step tuples
-        b = a
-        while b > 0:
-            t0, d0 = fields[R_STEPS + 2 * order[b - 1]], fields[R_STEPS + 2 * order[b - 1] + 1]
-            t1, d1 = fields[R_STEPS + 2 * order[b]], fields[R_STEPS + 2 * order[b] + 1]
-            if not (t0 > t1 or (t0 == t1 and d0 > d1)):
-                break
-            order[b - 1], order[b] = order[b], order[b - 1]
-            b -= 1
+    times = fields[R_STEPS:R_STEPS + 2 * n:2]
+    increments = fields[R_STEPS + 1:R_STEPS + 2 * n:2]
+    # by (time, increment), as sorted() of the step tuples: stable sorts, the secondary key first
+    order = stable_argsort_jit(increments)
+    order = order[stable_argsort_jit(times[order])]
     level = 0.0
     worst = 0.0
     for j in range(n):
         level += fields[R_STEPS + 2 * order[j] + 1]
         worst = max(worst, abs(level))
     return bound + worst
+
+
+@numba.njit(cache=True)
+def periodic_steps_jit(amplitude_rad, period_s, rise_s, fields):
+    """The ``steps`` reference without explicit times into ``fields``: +A after one period, then
+    alternating −A, +A, … (jumps of 2A) every period, :data:`MAX_STEPS` of them."""
+    fields[R_RISE] = rise_s
+    fields[R_N_STEPS] = MAX_STEPS
+    for j in range(MAX_STEPS):
+        fields[R_STEPS + 2 * j] = period_s * (j + 1)
+        fields[R_STEPS + 2 * j + 1] = (amplitude_rad if j == 0 else 2 * amplitude_rad) * (1.0 if j % 2 == 0 else -1.0)
+
+
+@numba.njit(cache=True)
+def random_sines_jit(rng, amplitude_rad, max_frequency, components, fields):
+    """The ``random`` reference into ``fields``: ``components`` sines whose amplitudes split
+    ``amplitude_rad`` by Dirichlet(1, …, 1) weights (numpy's: unit gammas over their sum), so the
+    peak never exceeds it, frequencies U(0.1·max, max) and phases U(0, 2π), drawn in that order."""
+    n = components
+    weights = np.empty(n)
+    total = 0.0
+    for k in range(n):
+        weights[k] = rng.standard_gamma(1.0)
+        total = total + weights[k]
+    inverse = 1.0 / total
+    freqs = rng.uniform(0.1 * max_frequency, max_frequency, n)
+    phases = rng.uniform(0.0, 2 * math.pi, n)
+    fields[R_N_SINES] = n
+    for k in range(n):
+        fields[R_SINES + 3 * k] = amplitude_rad * (weights[k] * inverse)
+        fields[R_SINES + 3 * k + 1] = freqs[k]
+        fields[R_SINES + 3 * k + 2] = phases[k]
 
 
 @numba.njit(cache=True)
@@ -207,7 +233,7 @@ class ReferenceSpec:
         accel = sum(abs(a) * w * w for a, w, _ in self.sines)
         worst = max((abs(d) for _, d in self.steps), default=0.0)
         tau = self.rise_time_s
-        return rate + _STEP_PEAK_RATE * worst / tau, accel + _STEP_PEAK_ACCEL * worst / (tau * tau)
+        return rate + STEP_PEAK_RATE * worst / tau, accel + STEP_PEAK_ACCEL * worst / (tau * tau)
 
     def max_excursion_rad(self) -> float:
         """An upper bound of |θr − θ_trim| over all time."""
@@ -286,21 +312,17 @@ def reference_from_dict(d: dict, rng: np.random.Generator) -> ReferenceSpec:
         else:
             a = _number(d, "amplitude_deg", 2.0, 0.0, lim, "an amplitude in degrees") * DEG
             period = _number(d, "period_s", 5.0, 2 * rise, 1e3, "a period in s, at least 2 rise times")
-            steps = tuple(
-                (period * (j + 1), (a if j == 0 else 2 * a) * (1 if j % 2 == 0 else -1))
-                for j in range(MAX_STEPS)
-            )
+            f = np.zeros(REFERENCE_FIELDS)
+            periodic_steps_jit(a, period, rise, f)
+            steps = reference_from_fields(f).steps
         spec = ReferenceSpec("steps", offset, (), steps, rise)
     else:
         a = _number(d, "amplitude_deg", 2.0, 0.0, lim, "an amplitude in degrees") * DEG
         wmax = _number(d, "max_frequency_rad_s", 1.0, 0.01, 5.0, "a frequency in rad/s")
         n = int(check_real("reference 'components'", d.get("components", 3), 1, MAX_SINES, integer=True))
-        weights = rng.dirichlet(np.ones(n))
-        freqs = rng.uniform(0.1 * wmax, wmax, size=n)
-        phases = rng.uniform(0.0, 2 * math.pi, size=n)
-        # amplitudes split so that the peak never exceeds `a`; phases chosen so θr(0) is arbitrary
-        sines = tuple((a * float(wt), float(w), float(p)) for wt, w, p in zip(weights, freqs, phases, strict=True))
-        spec = ReferenceSpec("random", offset, sines)
+        f = np.zeros(REFERENCE_FIELDS)
+        random_sines_jit(rng, a, wmax, n, f)
+        spec = ReferenceSpec("random", offset, reference_from_fields(f).sines)
     rate, accel = spec.max_rates()
     if rate > MAX_RATE_RAD_S or accel > MAX_ACCEL_RAD_S2:
         # the observation could not carry it (it would clip silently): refuse instead

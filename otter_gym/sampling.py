@@ -25,20 +25,20 @@ import numpy as np
 from .disturbances import ICING_INDEX
 from .dynamics import COEFFICIENT_NAMES, trim_jit
 from .faults import FAULT_FIELDS, FS_ANGLE, FS_HEALTH, FS_KIND, FS_ONSET, FS_SEGMENT, KIND_CODE, MAX_FAULTS
+from .jit_utils import stable_argsort_jit
 from .references import (
-    MAX_STEPS,
     R_KIND,
     R_N_SINES,
-    R_N_STEPS,
     R_OFFSET,
     R_RISE,
     R_SINES,
-    R_STEPS,
     REFERENCE_FIELDS,
     REFERENCE_KINDS,
     REFERENCE_ROW,
     max_excursion_jit,
     pack_fields_jit,
+    periodic_steps_jit,
+    random_sines_jit,
     reference_jit,
 )
 from .units import DEG
@@ -147,22 +147,14 @@ def authority_jit(faults, n, hold_position, d0, d1, dmin, dmax):
     without an angle), a float fixes it at 0."""
     lo = 0.0
     hi = 0.0
+    order = stable_argsort_jit(faults[:n, FS_ONSET])  # stable by onset
     for seg in range(2):
-        order = np.empty(n, dtype=np.int64)
-        m = 0
-        for k in range(n):
-            if faults[k, FS_SEGMENT] == seg:
-                order[m] = k
-                m += 1
-        for a in range(1, m):  # stable by onset
-            b = a
-            while b > 0 and faults[order[b - 1], FS_ONSET] > faults[order[b], FS_ONSET]:
-                order[b - 1], order[b] = order[b], order[b - 1]
-                b -= 1
         gain = 1.0
         fixed = math.nan  # NaN: the surface is not fixed
-        for j in range(m):
-            f = faults[order[j]]
+        for j in order:
+            f = faults[j]
+            if f[FS_SEGMENT] != seg:
+                continue
             kind = f[FS_KIND]
             if kind == _LOE:
                 gain *= f[FS_HEALTH]
@@ -200,28 +192,9 @@ def _draw_reference(rng, tab, ref):
         ref[R_SINES + 2] = rng.uniform(0.0, 2 * math.pi)
     elif kind == _STEPS:
         period = rng.uniform(tab[T_PERIOD], tab[T_PERIOD + 1])
-        ref[R_RISE] = rng.uniform(tab[T_RISE], tab[T_RISE + 1])
-        a = amp * DEG
-        ref[R_N_STEPS] = MAX_STEPS
-        for j in range(MAX_STEPS):
-            ref[R_STEPS + 2 * j] = period * (j + 1)
-            ref[R_STEPS + 2 * j + 1] = (a if j == 0 else 2 * a) * (1.0 if j % 2 == 0 else -1.0)
+        periodic_steps_jit(amp * DEG, period, rng.uniform(tab[T_RISE], tab[T_RISE + 1]), ref)
     else:
-        a = amp * DEG
-        n = 3
-        weights = np.empty(n)
-        total = 0.0
-        for k in range(n):  # numpy's Dirichlet(1, 1, 1): unit gammas over their sum
-            weights[k] = rng.standard_gamma(1.0)
-            total = total + weights[k]
-        inverse = 1.0 / total
-        freqs = rng.uniform(0.1 * freq, freq, n)
-        phases = rng.uniform(0.0, 2 * math.pi, n)
-        ref[R_N_SINES] = n
-        for k in range(n):
-            ref[R_SINES + 3 * k] = a * (weights[k] * inverse)
-            ref[R_SINES + 3 * k + 1] = freqs[k]
-            ref[R_SINES + 3 * k + 2] = phases[k]
+        random_sines_jit(rng, amp * DEG, freq, 3, ref)
 
 
 @numba.njit(cache=True)

@@ -51,6 +51,8 @@ from .references import (
     MAX_RATE_RAD_S,
     REFERENCE_FIELDS,
     REFERENCE_KINDS,
+    STEP_PEAK_ACCEL,
+    STEP_PEAK_RATE,
     ReferenceSpec,
     reference_from_dict,
     reference_from_fields,
@@ -407,30 +409,21 @@ def _pair(sc: Scenario, name: str, low: float = -math.inf, high: float = math.in
     return lo, hi
 
 
-def _check_reference_ranges(sc: Scenario, amp: tuple[float, float], freq: tuple[float, float]) -> None:
-    """Refuse reference ranges whose extremes reference_from_dict would refuse (when built, not when drawn)."""
-    a = amp[1] * DEG
-    what = f"Scenario {sc.name!r}"
-    kinds = set(sc.reference_kinds)
+def _check_reference_rates(sc: Scenario, amp_deg: float, freq: float | None, rise_s: float | None) -> None:
+    """Refuse reference ranges whose extremes reach rates the observation could not carry (as
+    reference_from_dict refuses a single reference), when the env is built, not when drawn:
+    ``freq`` is the highest frequency if sines are drawn, ``rise_s`` the shortest rise if steps."""
+    a = amp_deg * DEG
     rate = accel = 0.0
-    if kinds & {"sine", "random"}:
-        low = 0.01 if "random" in kinds else 0.0
-        _pair(sc, "reference_frequency_rad_s", low, 5.0)
-        rate, accel = a * freq[1], a * freq[1] ** 2
-    if "steps" in kinds:
-        rise = _pair(sc, "reference_step_rise_s", 0.05, 10.0)
-        period = _pair(sc, "reference_step_period_s", 0.0, 1e3)
-        if period[0] < 2 * rise[1]:
-            raise ValueError(f"{what}: reference_step_period_s {period} must be at least twice the longest "
-                             f"reference_step_rise_s {rise}")  # fmt: skip
-        from .references import _STEP_PEAK_ACCEL, _STEP_PEAK_RATE
-
-        rate = max(rate, _STEP_PEAK_RATE * 2 * a / rise[0])
-        accel = max(accel, _STEP_PEAK_ACCEL * 2 * a / rise[0] ** 2)
+    if freq is not None:
+        rate, accel = a * freq, a * freq**2
+    if rise_s is not None:  # the largest jump is 2A
+        rate = max(rate, STEP_PEAK_RATE * 2 * a / rise_s)
+        accel = max(accel, STEP_PEAK_ACCEL * 2 * a / rise_s**2)
     if rate > MAX_RATE_RAD_S or accel > MAX_ACCEL_RAD_S2:
-        raise ValueError(f"{what}: its references can reach |θ̇r| {rate:.3g} rad/s and |θ̈r| {accel:.3g} rad/s²; at "
-                         f"most {MAX_RATE_RAD_S:g} and {MAX_ACCEL_RAD_S2:g} (lower the amplitude or frequency, or "
-                         "lengthen the rise)")  # fmt: skip
+        raise ValueError(f"Scenario {sc.name!r}: its references can reach |θ̇r| {rate:.3g} rad/s and |θ̈r| {accel:.3g} "
+                         f"rad/s²; at most {MAX_RATE_RAD_S:g} and {MAX_ACCEL_RAD_S2:g} (lower the amplitude or "
+                         "frequency, or lengthen the rise)")  # fmt: skip
 
 
 def _table_row(sc: Scenario) -> np.ndarray:
@@ -461,13 +454,19 @@ def _table_row(sc: Scenario) -> np.ndarray:
         t[S.T_FIXED_REF] = 1.0
         t[S.T_REF:S.T_REF + REFERENCE_FIELDS] = sc.fixed_reference.fields()
     else:  # amplitude and frequency are drawn for every kind; the frequency is used by sines only
+        sines, steps = bool({"sine", "random"} & set(kinds)), "steps" in kinds
         amp = _pair(sc, "reference_amplitude_deg", 0.0, MAX_EXCURSION_DEG)
-        freq = _pair(sc, "reference_frequency_rad_s", *((0.0, 5.0) if {"sine", "random"} & set(kinds) else ()))
+        freq = _pair(sc, "reference_frequency_rad_s", *((0.01 if "random" in kinds else 0.0, 5.0) if sines else ()))
         t[S.T_AMP:S.T_AMP + 2], t[S.T_FREQ:S.T_FREQ + 2] = amp, freq
-        if "steps" in kinds:
-            t[S.T_PERIOD:S.T_PERIOD + 2] = _pair(sc, "reference_step_period_s")
-            t[S.T_RISE:S.T_RISE + 2] = _pair(sc, "reference_step_rise_s")
-        _check_reference_ranges(sc, amp, freq)
+        rise = None
+        if steps:
+            rise = _pair(sc, "reference_step_rise_s", 0.05, 10.0)
+            period = _pair(sc, "reference_step_period_s", 0.0, 1e3)
+            if period[0] < 2 * rise[1]:
+                raise ValueError(f"{what}: reference_step_period_s {period} must be at least twice the longest "
+                                 f"reference_step_rise_s {rise}")  # fmt: skip
+            t[S.T_PERIOD:S.T_PERIOD + 2], t[S.T_RISE:S.T_RISE + 2] = period, rise
+        _check_reference_rates(sc, amp[1], freq[1] if sines else None, rise[0] if steps else None)
     counts = sc.fault_count
     if not (isinstance(counts, (tuple, list)) and len(counts) == 2
             and all(isinstance(c, (int, np.integer)) and not isinstance(c, bool) for c in counts)

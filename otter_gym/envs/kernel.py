@@ -533,9 +533,6 @@ class PlantBatch:
         self.weights = np.array(reward_weights, dtype=np.float64)
         self._step = _step_parallel if n >= self.PARALLEL_THRESHOLD else _step_serial
         self._coef_nominal = params.coefficient_array()
-        if self._step is _step_serial and not _step_serial.signatures:
-            self._compile_serial_quietly()
-
         self.dryden = np.zeros((len(TURBULENCE_LEVELS), DRYDEN_ROW))
         for level, sigma in enumerate(TURBULENCE_LEVELS.values()):
             if sigma > 0:
@@ -546,6 +543,8 @@ class PlantBatch:
                 self.dryden[level, DR_P0:DR_P0 + 4] = f.P0_chol.ravel()
                 self.dryden[level, DR_SIGMA] = sigma
         self._sensor_std = np.array(SENSOR_NOISE_STD)
+        if self._step is _step_serial and not _step_serial.signatures:
+            self._compile_serial_quietly()
 
     # -- episode set-up (compiled, all resetting aircraft at once) -------------------------------
     def draw_and_load(self, rows: np.ndarray, tables: np.ndarray, plant: np.ndarray) -> tuple[int, int, int]:
