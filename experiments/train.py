@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import atomic_write_json, check_out_folder, provenance
+from .common import atomic_path, atomic_write_json, check_out_folder, provenance
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "baselines" / "configs"
 VALIDATION_SEED = 500_000
@@ -295,8 +295,21 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
                     "episodes": cfg.eval_episodes, "first_seed": VALIDATION_SEED,
                     "mixture": [list(m) for m in VALIDATION_MIXTURE]})  # fmt: skip
 
+    class AtomicCheckpointCallback(CheckpointCallback):
+        """SB3's checkpoints, each file written under a hidden name and renamed, the statistics
+        before the model: a ``model_<steps>_steps.zip`` exists only complete and with its
+        ``VecNormalize`` statistics beside it, so a run killed at any moment can be resumed."""
+
+        def _on_step(self) -> bool:
+            if self.n_calls % self.save_freq == 0:
+                with atomic_path(self._checkpoint_path("vecnormalize_", extension="pkl")) as tmp:
+                    self.model.get_vec_normalize_env().save(str(tmp))
+                with atomic_path(self._checkpoint_path(extension="zip")) as tmp:
+                    self.model.save(tmp)
+            return True
+
     every = max(cfg.checkpoint_every // hp["n_envs"], 1)
-    ckpt = CheckpointCallback(every, str(out / "checkpoints"), name_prefix="model", save_vecnormalize=True)
+    ckpt = AtomicCheckpointCallback(every, str(out / "checkpoints"), name_prefix="model")
     return CallbackList([ckpt, EnvelopeEvalCallback()])
 
 
@@ -422,8 +435,10 @@ def train(cfg: TrainConfig) -> Path:
         model.learn(remaining, callback=_callbacks(cfg, hp, out), progress_bar=cfg.progress_bar,
                     reset_num_timesteps=ckpt is None, tb_log_name=cfg.algo)  # fmt: skip
     wall = time.perf_counter() - t0
-    model.save(out / "model.zip")  # SB3's own format, for --resume from this folder only
-    _vecnormalize(env).save(str(out / "vecnormalize.pkl"))
+    with atomic_path(out / "vecnormalize.pkl") as tmp:
+        _vecnormalize(env).save(str(tmp))
+    with atomic_path(out / "model.zip") as tmp:
+        model.save(tmp)  # SB3's own format, for --resume from this folder only
     from baselines.learned import save_policy
 
     save_policy(out, model, _vecnormalize(env), cfg.algo, hp.get("residual_scale"), history_steps(hp))  # users load

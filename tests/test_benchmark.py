@@ -512,3 +512,18 @@ def test_killing_the_benchmark_ends_its_workers_at_once(tmp_path, sig):
         except ProcessLookupError:
             pass
         proc.wait()
+
+
+def test_an_interrupted_atomic_write_leaves_the_old_file_and_no_temporary(tmp_path):
+    from experiments.common import atomic_path, atomic_write_text
+
+    target = atomic_write_text(tmp_path / "result.json", "old\n")
+    with pytest.raises(KeyboardInterrupt), atomic_path(target) as tmp:
+        tmp.write_text("half a new fi")
+        raise KeyboardInterrupt
+    assert target.read_text() == "old\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["result.json"]
+    with atomic_path(tmp_path / "model.zip") as tmp:
+        assert tmp.suffix == ".zip" and tmp.name.startswith(".")  # SB3's save keeps a name ending in .zip
+        tmp.write_bytes(b"new")
+    assert (tmp_path / "model.zip").read_bytes() == b"new"

@@ -140,13 +140,17 @@ def test_resume_after_kill_continues_the_step_count(tmp_path):
                             stderr=subprocess.DEVNULL)  # fmt: skip
     ckpts = out / "checkpoints"
     deadline = time.time() + 300
-    while time.time() < deadline and not (ckpts / "model_vecnormalize_4096_steps.pkl").exists():
+    while time.time() < deadline and not (ckpts / "model_4096_steps.zip").exists():
         assert proc.poll() is None, "training ended before it could be interrupted"
         time.sleep(0.1)
-    time.sleep(0.2)
+    time.sleep(0.2)  # checkpoints every 128 batch steps: the kill often lands while one is written
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    saved = max(int(p.stem.split("_")[1]) for p in ckpts.glob("model_*_steps.zip"))
+    from experiments.train import check_checkpoint, checkpoints
+
+    for ckpt in checkpoints(out):  # every visible checkpoint is whole, its statistics beside it
+        check_checkpoint(out, ckpt)
+    saved = checkpoints(out)[-1][2]
     assert saved >= 4096 and not (out / "model.zip").exists()
     r = subprocess.run([*cmd, "--timesteps", str(saved + 2048), "--resume"], cwd=ROOT, capture_output=True,
                        text=True, timeout=600)  # fmt: skip

@@ -27,6 +27,7 @@ refused with the name of what is missing; nothing falls back to a default.
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -164,9 +165,14 @@ def save_policy(folder: str | Path, model, vecnormalize, algo: str, residual_sca
         spec["recurrent"] = {"lstm_hidden_size": int(pol.lstm_output_dim),
                              "n_lstm_layers": int(pol.lstm_actor.num_layers), "shared_lstm": bool(pol.shared_lstm),
                              "enable_critic_lstm": bool(pol.enable_critic_lstm)}  # fmt: skip
-    torch.save(pol.state_dict(), folder / "policy.pt")
-    (folder / "policy.json").write_text(json.dumps(spec, indent=2) + "\n")
-    (folder / "normalization.json").write_text(json.dumps(_Normalizer.to_dict(vecnormalize)) + "\n")
+    # Written under hidden names first, then renamed: a run killed while saving (its best model is
+    # saved during training) leaves the previous policy whole, never new weights beside old statistics.
+    tmp = {name: folder / f".{name}.{os.getpid()}.tmp" for name in ("policy.pt", "policy.json", "normalization.json")}
+    torch.save(pol.state_dict(), tmp["policy.pt"])
+    tmp["policy.json"].write_text(json.dumps(spec, indent=2) + "\n")
+    tmp["normalization.json"].write_text(json.dumps(_Normalizer.to_dict(vecnormalize)) + "\n")
+    for name, path in tmp.items():
+        os.replace(path, folder / name)
     return folder
 
 
