@@ -167,12 +167,17 @@ def save_policy(folder: str | Path, model, vecnormalize, algo: str, residual_sca
                              "enable_critic_lstm": bool(pol.enable_critic_lstm)}  # fmt: skip
     # Written under hidden names first, then renamed: a run killed while saving (its best model is
     # saved during training) leaves the previous policy whole, never new weights beside old statistics.
+    # (experiments.common.atomic_path does this for one file; baselines may not import experiments)
     tmp = {name: folder / f".{name}.{os.getpid()}.tmp" for name in ("policy.pt", "policy.json", "normalization.json")}
-    torch.save(pol.state_dict(), tmp["policy.pt"])
-    tmp["policy.json"].write_text(json.dumps(spec, indent=2) + "\n")
-    tmp["normalization.json"].write_text(json.dumps(_Normalizer.to_dict(vecnormalize)) + "\n")
-    for name, path in tmp.items():
-        os.replace(path, folder / name)
+    try:
+        torch.save(pol.state_dict(), tmp["policy.pt"])
+        tmp["policy.json"].write_text(json.dumps(spec, indent=2) + "\n")
+        tmp["normalization.json"].write_text(json.dumps(_Normalizer.to_dict(vecnormalize)) + "\n")
+        for name, path in tmp.items():
+            os.replace(path, folder / name)
+    finally:  # a write that failed (a full disk) leaves no hidden files behind
+        for path in tmp.values():
+            path.unlink(missing_ok=True)
     return folder
 
 
