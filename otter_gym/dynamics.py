@@ -38,6 +38,7 @@ from typing import NamedTuple
 
 import numba
 import numpy as np
+from numba.extending import register_jitable
 from numpy.typing import ArrayLike, NDArray
 
 from .units import DEG
@@ -265,6 +266,7 @@ class PlantKnowledge:
 # -------------------------------------------------------------------------------------------
 
 
+@register_jitable  # callable from compiled code by name (see rk4_jit), still a plain function here
 def _xdot(V, alpha, theta, q, delta, alpha_gust, phys, coef):
     """State derivative for effective elevator ``delta``; see the module docstring."""
     m = phys[0]
@@ -288,26 +290,23 @@ def _xdot(V, alpha, theta, q, delta, alpha_gust, phys, coef):
     return v_dot, alpha_dot, q, q_dot
 
 
-def _make_rk4(xdot):
-    def rk4(V, alpha, theta, q, delta, alpha_gust, phys, coef, h):
-        """One classical RK4 step of length ``h`` with ``delta`` and the gust held (ZOH)."""
-        k1 = xdot(V, alpha, theta, q, delta, alpha_gust, phys, coef)
-        hh = 0.5 * h
-        k2 = xdot(V + hh * k1[0], alpha + hh * k1[1], theta + hh * k1[2], q + hh * k1[3],
-                  delta, alpha_gust, phys, coef)  # fmt: skip
-        k3 = xdot(V + hh * k2[0], alpha + hh * k2[1], theta + hh * k2[2], q + hh * k2[3],
-                  delta, alpha_gust, phys, coef)  # fmt: skip
-        k4 = xdot(V + h * k3[0], alpha + h * k3[1], theta + h * k3[2], q + h * k3[3],
-                  delta, alpha_gust, phys, coef)  # fmt: skip
-        s = h / 6.0
-        return (
-            V + s * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
-            alpha + s * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
-            theta + s * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
-            q + s * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
-        )
-
-    return rk4
+def _rk4(V, alpha, theta, q, delta, alpha_gust, phys, coef, h):
+    """One classical RK4 step of length ``h`` with ``delta`` and the gust held (ZOH)."""
+    k1 = _xdot(V, alpha, theta, q, delta, alpha_gust, phys, coef)
+    hh = 0.5 * h
+    k2 = _xdot(V + hh * k1[0], alpha + hh * k1[1], theta + hh * k1[2], q + hh * k1[3],
+               delta, alpha_gust, phys, coef)  # fmt: skip
+    k3 = _xdot(V + hh * k2[0], alpha + hh * k2[1], theta + hh * k2[2], q + hh * k2[3],
+               delta, alpha_gust, phys, coef)  # fmt: skip
+    k4 = _xdot(V + h * k3[0], alpha + h * k3[1], theta + h * k3[2], q + h * k3[3],
+               delta, alpha_gust, phys, coef)  # fmt: skip
+    s = h / 6.0
+    return (
+        V + s * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+        alpha + s * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+        theta + s * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+        q + s * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
+    )
 
 
 def _trim_core(theta, phys, coef, d_sum):
@@ -360,11 +359,15 @@ def _trim_core(theta, phys, coef, d_sum):
     return V, alpha, delta / d_sum, True
 
 
-_rk4_numpy = _make_rk4(_xdot)
+_rk4_numpy = _rk4
 
-# numba twins of the same functions (used by the vector kernel in otter_gym.envs.kernel)
+# numba twins of the same functions (used by the vector kernel in otter_gym.envs.kernel).  _rk4 is
+# a module-level function that calls _xdot by name, which numba compiles through the overload
+# registered above: no closure, so the on-disk cache is keyed by the source alone (a closure over
+# a compiled _xdot was keyed by its pickled dispatcher, which differs per process: every process
+# compiled rk4 again and left another cache file behind).
 xdot_jit = numba.njit(cache=True, fastmath=False)(_xdot)
-rk4_jit = numba.njit(cache=True, fastmath=False)(_make_rk4(xdot_jit))
+rk4_jit = numba.njit(cache=True, fastmath=False)(_rk4)
 
 
 # -------------------------------------------------------------------------------------------

@@ -211,3 +211,26 @@ def test_actuator_mapping_round_trip_and_validation():
         ActuatorParams(rate_limit_rad_s=0.0)
     with pytest.raises(ValueError, match="travel"):
         ActuatorParams(min_deflection_rad=0.1)
+
+
+def test_a_second_process_reuses_the_compiled_integrator(tmp_path):
+    """numba keys the disk cache of a closure by its pickled captured values; a captured compiled
+    function pickles differently in every process, so such a function was compiled again, and left
+    one more cache file, in every new process.  Two processes: the second adds no cache file."""
+    import os
+    import subprocess
+    import sys
+
+    script = ("import numpy as np\n"
+              "from otter_gym.dynamics import TwinOtterParams, rk4_jit\n"
+              "P = TwinOtterParams()\n"
+              "print(rk4_jit(70.0, 0.05, 0.02, -0.03, -0.05, 0.0, P.physical_array(), P.coefficient_array(), 0.01))\n")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    outputs, counts = [], []
+    for _ in range(2):
+        run = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True)
+        outputs.append(run.stdout)
+        counts.append(len(list(tmp_path.rglob("*.nbc"))))
+    assert counts[0] >= 1  # the cache is in use at all
+    assert counts[1] == counts[0]
+    assert outputs[0] == outputs[1]
