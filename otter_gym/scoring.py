@@ -16,6 +16,7 @@ as ``info["bound_lower"]``/``info["bound_upper"]``), never the controller's own 
 
 from __future__ import annotations
 
+import collections
 import math
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass, field
@@ -368,10 +369,11 @@ def _align(keys_a: Sequence[Hashable], keys_b: Sequence[Hashable], n_a: int, n_b
         if len(keys) != n:
             raise ValueError(f"{name} has {n} episodes but {len(keys)} episode keys")
         if len(set(keys)) != len(keys):
-            dup = sorted({k for k in keys if keys.count(k) > 1}, key=repr)[:5]
+            dup = sorted((k for k, c in collections.Counter(keys).items() if c > 1), key=repr)[:5]
             raise ValueError(f"episode keys of {name} repeat (e.g. {dup}): each episode must appear once")
-    only_a = [k for k in keys_a if k not in set(keys_b)]
-    only_b = [k for k in keys_b if k not in set(keys_a)]
+    set_a, set_b = set(keys_a), set(keys_b)  # once: built per element, this was O(n²) (minutes at 20 000)
+    only_a = [k for k in keys_a if k not in set_b]
+    only_b = [k for k in keys_b if k not in set_a]
     if only_a or only_b:
         raise ValueError(
             "paired differences need the same episodes for both policies: "
