@@ -359,14 +359,11 @@ def _trim_core(theta, phys, coef, d_sum):
     return V, alpha, delta / d_sum, True
 
 
-_rk4_numpy = _rk4
-
-# numba twins of the same functions (used by the vector kernel in otter_gym.envs.kernel).  _rk4 is
-# a module-level function that calls _xdot by name, which numba compiles through the overload
-# registered above: no closure, so the on-disk cache is keyed by the source alone (a closure over
-# a compiled _xdot was keyed by its pickled dispatcher, which differs per process: every process
-# compiled rk4 again and left another cache file behind).
-xdot_jit = numba.njit(cache=True, fastmath=False)(_xdot)
+# The numba twin of _rk4 (used by the vector kernel in otter_gym.envs.kernel).  _rk4 is a
+# module-level function that calls _xdot by name, which numba compiles through the overload
+# registered on _xdot: no closure, so the on-disk cache is keyed by the source alone (a closure
+# over a compiled _xdot was keyed by its pickled dispatcher, which differs per process: every
+# process compiled rk4 again and left another cache file behind).
 rk4_jit = numba.njit(cache=True, fastmath=False)(_rk4)
 
 
@@ -421,8 +418,8 @@ def rk4_step(
     p = p or TwinOtterParams()
     x, u = _split_state(x, u)
     delta = p.d[0] * u[..., 0] + p.d[1] * u[..., 1]
-    out = _rk4_numpy(x[..., 0], x[..., 1], x[..., 2], x[..., 3], delta, np.asarray(alpha_gust, float),
-                     p.physical_array(), p.coefficient_array(), h)  # fmt: skip
+    out = _rk4(x[..., 0], x[..., 1], x[..., 2], x[..., 3], delta, np.asarray(alpha_gust, float),
+               p.physical_array(), p.coefficient_array(), h)  # fmt: skip
     return np.stack(np.broadcast_arrays(*out), axis=-1)
 
 

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -217,10 +220,6 @@ def test_a_second_process_reuses_the_compiled_integrator(tmp_path):
     """numba keys the disk cache of a closure by its pickled captured values; a captured compiled
     function pickles differently in every process, so such a function was compiled again, and left
     one more cache file, in every new process.  Two processes: the second adds no cache file."""
-    import os
-    import subprocess
-    import sys
-
     script = ("import numpy as np\n"
               "from otter_gym.dynamics import TwinOtterParams, rk4_jit\n"
               "P = TwinOtterParams()\n"
