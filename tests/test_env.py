@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 import pickle
 import warnings
@@ -690,6 +691,47 @@ def test_bad_envelope_spec(field, value, match):
 
     with pytest.raises(ValueError, match=match):
         EnvelopeSpec(**{field: value})
+
+
+def _assert_equal_vector_infos(a, b, where="info"):
+    assert a.keys() == b.keys(), where
+    for key in a:
+        if isinstance(a[key], dict):
+            _assert_equal_vector_infos(a[key], b[key], f"{where}[{key!r}]")
+        elif a[key].dtype == object:  # final_obs: arrays of rows or None
+            assert all((x is None and y is None) or np.array_equal(x, y) for x, y in zip(a[key], b[key])), where
+        else:
+            assert_array_equal(a[key], b[key], err_msg=f"{where}[{key!r}]")
+
+
+@pytest.mark.parametrize("light", [False, True])
+@pytest.mark.parametrize("mode", ["next", "same"])
+def test_vector_infos_never_change_once_handed_out_and_recycling_gives_the_same_infos(light, mode):
+    """The vector env reuses an info's arrays once nothing else refers to them: an info that is kept
+    never changes afterwards, and a caller who drops each info gets the same infos as one who keeps them."""
+    from gymnasium.vector import AutoresetMode
+
+    kw = {"num_envs": 16, "scenario": "compound", "light_info": light,
+          "autoreset_mode": AutoresetMode.NEXT_STEP if mode == "next" else AutoresetMode.SAME_STEP}  # fmt: skip
+    keeper, dropper = TwinOtterPitchVectorEnv(**kw), TwinOtterPitchVectorEnv(**kw)
+    actions = np.random.default_rng(0).uniform(-1.0, 1.0, (16, 2))  # a fixed action per row: frequent losses
+    kept, snapshots, autoresets = [keeper.reset(seed=1)[1]], [], 0
+    dropper.reset(seed=1)
+    snapshots.append(copy.deepcopy(kept[0]))
+    for _ in range(500):
+        info = keeper.step(actions)[4]
+        dropped = dropper.step(actions)[4]
+        _assert_equal_vector_infos(info, dropped)
+        del dropped
+        autoresets += "scenario" in info
+        kept.append(info)
+        snapshots.append(copy.deepcopy(info))
+    for k, (info, snapshot) in enumerate(zip(kept, snapshots)):
+        _assert_equal_vector_infos(info, snapshot, f"info {k}")
+    assert autoresets >= 10
+    # the dropping caller's arrays were reused (a set or two in circulation), the keeping caller's never
+    assert len(dropper._scenario_sets._sets) <= 2 and len(keeper._scenario_sets._sets) >= autoresets
+    assert light or len(dropper._published_sets._sets) <= 2 < len(keeper._published_sets._sets)
 
 
 def test_light_info_keeps_the_scalars_and_the_trajectory():

@@ -227,6 +227,7 @@ def _make_step_kernel(parallel: bool):
         dmin, dmax, rate, tau = act[0], act[1], act[2], act[3]
         lag = 1.0 - math.exp(-h / tau) if tau > 0.0 else 1.0
         max_move = rate * h
+        onsets = 0  # aircraft with a fault onset this step: the caller scans info for them only if any
         for i in loop(n):
             if not active[i]:
                 continue
@@ -313,6 +314,7 @@ def _make_step_kernel(parallel: bool):
                                        obs_high)  # fmt: skip
             info[i, O_ELEV1] = u1
             info[i, O_ELEV2] = u2
+            onsets += 1 if info[i, O_FAULT_EVENT] != 0.0 else 0
             # reward (see the env docstring): tracking in (0, 1] with a gradient at every error
             # (linear inside the envelope, exponential beyond, C¹ at its edge); a loss of control
             # costs w_l per step the episode would still have run: the return it forfeits
@@ -325,6 +327,7 @@ def _make_step_kernel(parallel: bool):
             reward[i] = track * (1.0 - weights[0] * outside) - weights[1] * chatter - weights[2] * forfeited
             terminated[i] = code != 0
             truncated[i] = code == 0 and int_state[i, I_STEP] >= int_state[i, I_MAX_STEPS]
+        return onsets
 
     return step_kernel
 
@@ -491,6 +494,44 @@ def active_fault_rows_jit(rows, fault_table, t, out, counts):
         counts[i] = k
 
 
+@numba.njit(cache=True)
+def scenario_rows_jit(rows, last, episodes, fault_table, float_columns, float_divisors, sigma_row, turbulence_sigma,
+                      int_columns, mask, floats, ints, sensor, faults=None, initial_state=None,
+                      scale=None):  # fmt: skip
+    """The vector env's ``info["scenario"]`` arrays (its ``_scenario_arrays``) for the episodes the
+    aircraft ``rows`` start, after setting the rows ``last`` (written at the arrays' last use) back to 0.
+
+    ``floats[k, i]`` is episode column ``float_columns[k]`` over ``float_divisors[k]`` (row
+    ``sigma_row`` the turbulence σ rather than its level), ``ints[k, i]`` column ``int_columns[k]``;
+    with the full info also the faults (:func:`active_fault_rows_jit` at t = ∞), the initial
+    state and the parameter scales.
+    """
+    for i in last:
+        mask[i] = False
+        floats[:, i] = 0.0
+        ints[:, i] = 0
+        sensor[i] = False
+        if faults is not None:
+            faults[i] = 0.0
+            initial_state[i] = 0.0
+            scale[i] = 0.0
+    for i in rows:
+        ep = episodes[i]
+        mask[i] = True
+        for k in range(float_columns.size):
+            floats[k, i] = ep[float_columns[k]] / float_divisors[k]
+        floats[sigma_row, i] = turbulence_sigma[int(ep[E_TURB])]
+        for k in range(int_columns.size):
+            ints[k, i] = int(ep[int_columns[k]])
+        sensor[i] = ep[E_SENSOR] != 0.0
+        if faults is not None:
+            initial_state[i] = ep[E_STATE:E_STATE + 4]
+            scale[i] = ep[E_SCALE:E_SCALE + scale.shape[1]]
+    if faults is not None:
+        n = episodes.shape[0]
+        active_fault_rows_jit(rows, fault_table, np.full(n, np.inf), faults, np.empty(n, np.int64))
+
+
 class PlantBatch:
     """State of N aircraft and the compiled transition that advances them.
 
@@ -585,15 +626,15 @@ class PlantBatch:
                       np.empty((n, N_INFO)), np.empty(n), np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_))
 
     # -- the transition ----------------------------------------------------------------------
-    def step(self, active, action, obs, info, reward, terminated, truncated) -> None:
-        """Advance the ``active`` aircraft by one control step with normalised ``action``."""
+    def step(self, active, action, obs, info, reward, terminated, truncated) -> int:
+        """Advance the ``active`` aircraft by one control step with normalised ``action``; returns how
+        many of them had a fault onset in this step (``info[:, O_FAULT_EVENT]`` marks which)."""
         args = (active, action, *self._arrays, self.phys, self.d, self.act, self.dt, self.substeps, self.limits,
                 self.weights, OBS_LOW, OBS_HIGH, obs, info, reward, terminated, truncated)  # fmt: skip
         if self._step is _step_parallel:
             with _PARALLEL_LOCK:
-                self._step(*args)
-        else:
-            self._step(*args)
+                return self._step(*args)
+        return self._step(*args)
 
     def stepper(self, active, action, obs, info, reward, terminated, truncated):
         """A zero-argument :meth:`step` over fixed buffers (the single env's hot path: binding the

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
@@ -40,6 +42,9 @@ _SIGMA_ROW = [name for name, _, _ in _SCENARIO_FLOATS].index("turbulence_sigma_m
 _TURBULENCE_SIGMA = np.array(list(TURBULENCE_LEVELS.values()))
 _SCENARIO_INTS = {"n_faults": S.E_N_FAULTS, "rejected_fault_draws": S.E_REJECTED_FAULTS,
                   "rejected_initial_errors": S.E_REJECTED_E0}  # fmt: skip
+_SCENARIO_FLOAT_COLUMNS = np.array([c for _, c, _ in _SCENARIO_FLOATS], dtype=np.int64)
+_SCENARIO_FLOAT_DIVISORS = np.array([s for _, _, s in _SCENARIO_FLOATS])
+_SCENARIO_INT_COLUMNS = np.array(list(_SCENARIO_INTS.values()), dtype=np.int64)
 
 _INFO_SCALARS = {
     "time": K.O_TIME,
@@ -49,6 +54,55 @@ _INFO_SCALARS = {
     "bound_upper": K.O_UPPER,
     "cost": K.O_COST,
 }
+
+
+class _Recycled:
+    """Sets of arrays for the infos, reused once no caller holds any of them.
+
+    An autoreset step's info holds ``(num_envs, ...)`` arrays in which only the resetting rows
+    mean anything (Gymnasium's array-plus-mask convention, the rest 0), and a fault onset or a
+    reset publishes a fresh copy of the ``(num_envs, 4, 6)`` fault table.  Allocating and
+    filling them anew cost more than the step's physics when a few rows reset every step
+    (page faults and copies of ~2 MB).  A set is reused only when nothing but this object
+    refers to any of its arrays (CPython's reference count: no info dict, no view, no wrapper
+    still holds one), so an array once handed out never changes.  Each set keeps the rows in
+    which it may differ from what the caller wants now (:meth:`stale_after`, :meth:`touch`),
+    so bringing a reused set up to date costs those rows only.
+    """
+
+    _OWN_REFERENCES = 3  # the set's tuple, the generator's loop variable and getrefcount's argument
+
+    def __init__(self, make: Callable[[], tuple[np.ndarray, ...]], n: int, new_is_stale: bool) -> None:
+        self._make = make
+        self._n = n
+        self._new_is_stale = new_is_stale
+        self._sets: list[tuple[np.ndarray, ...]] = []
+        self._stale: list[np.ndarray] = []
+        self._last = -1
+
+    def take(self) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
+        """A free set (writeable) and the rows in which it may be out of date; it is then up to date."""
+        free = (k for k, arrays in enumerate(self._sets)
+                if all(sys.getrefcount(a) <= self._OWN_REFERENCES for a in arrays))  # fmt: skip
+        k = next(free, len(self._sets))
+        if k == len(self._sets):
+            self._sets.append(self._make())
+            self._stale.append(np.full(self._n, self._new_is_stale))
+        for a in self._sets[k]:
+            a.flags.writeable = True
+        stale = np.flatnonzero(self._stale[k])
+        self._stale[k][stale] = False
+        self._last = k
+        return self._sets[k], stale
+
+    def stale_after(self, rows: np.ndarray) -> None:
+        """The set last taken will be out of date in ``rows`` at its next use."""
+        self._stale[self._last][rows] = True
+
+    def touch(self, rows: np.ndarray) -> None:
+        """What the sets hold changed in ``rows``: every set is out of date there."""
+        for stale in self._stale:
+            stale[rows] = True
 
 
 class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.float32], NDArray[np.float32], Any]):
@@ -159,6 +213,9 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         self._faults = np.zeros((n, self._slots, len(FAULT_COLUMNS)))  # active faults, packed
         self._n_faults = np.zeros(n, dtype=np.int64)
         self._published: tuple[np.ndarray, np.ndarray] | None = None  # read-only copies info hands out
+        # the sets of arrays infos hand out: copies of the two above, and the arrays of info["scenario"]
+        self._published_sets = _Recycled(self._published_arrays, n, new_is_stale=True)
+        self._scenario_sets = _Recycled(self._scenario_arrays, n, new_is_stale=False)
         self._autoreset = np.zeros(n, dtype=np.bool_)
         self._started = False
         self._all_rows = np.ones(n, dtype=np.bool_)
@@ -232,6 +289,7 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         for i in idx:
             self._episode_cache.pop(int(i), None)
         self._batch.active_faults(idx, np.zeros(self.num_envs), self._faults, self._n_faults)
+        self._published_sets.touch(idx)
         self._published = None
 
     @property
@@ -293,10 +351,10 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         reward = np.zeros(n)
         term = np.zeros(n, dtype=np.bool_)
         trunc = np.zeros(n, dtype=np.bool_)
-        batch.step(active, a, obs, info, reward, term, trunc)
-        events = np.flatnonzero((info[:, K.O_FAULT_EVENT] != 0.0) & active)
-        if events.size:
+        if batch.step(active, a, obs, info, reward, term, trunc):  # the number of fault onsets
+            events = np.flatnonzero((info[:, K.O_FAULT_EVENT] != 0.0) & active)
             batch.active_faults(events, info[:, K.O_TIME], self._faults, self._n_faults)
+            self._published_sets.touch(events)
             self._published = None
         if any_reset:
             idx = np.flatnonzero(resetting)
@@ -346,43 +404,45 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
             out["state"], out["_state"] = info[:, K.O_V:K.O_Q + 1], mask
             out["elevator"], out["_elevator"] = info[:, K.O_ELEV1:K.O_ELEV2 + 1], mask
             if self._published is None:  # copied only when they change (a reset, a fault onset)
-                self._published = (self._faults.copy(), self._n_faults.copy())
-                for a in self._published:
+                self._published, stale = self._published_sets.take()
+                for a, now in zip(self._published, (self._faults, self._n_faults)):
+                    a[stale] = now[stale]
                     a.flags.writeable = False
             out["faults"], out["_faults"] = self._published[0], mask
             out["n_faults_active"], out["_n_faults_active"] = self._published[1], mask
         return out
 
-    def _add_episodes(self, infos: dict, idx: np.ndarray) -> None:
+    def _published_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """A set of arrays for ``info["faults"]`` and ``info["n_faults_active"]`` (copied in whole at first use)."""
+        return np.zeros_like(self._faults), np.zeros_like(self._n_faults)
+
+    def _scenario_arrays(self) -> tuple[np.ndarray, ...]:
+        """A zeroed set of the arrays behind ``info["scenario"]``: the mask, the float and int
+        entries as ``(k, N)`` (each entry a contiguous row), the sensor flags and, with the full
+        info, the ``(N, ...)`` fault, initial-state and parameter-scale blocks."""
         n = self.num_envs
-        m = np.zeros(n, dtype=np.bool_)
-        m[idx] = True
-        rows = self._batch.episodes[idx]
-        # the per-row numbers, one (k, N) array per dtype (each entry a contiguous row of it): an
-        # autoreset step builds this dict, so it is cheap to build
-        floats = np.zeros((len(_SCENARIO_FLOATS), n))
-        floats[:, idx] = (rows[:, [c for _, c, _ in _SCENARIO_FLOATS]] / [s for _, _, s in _SCENARIO_FLOATS]).T
-        floats[_SIGMA_ROW, idx] = _TURBULENCE_SIGMA[rows[:, S.E_TURB].astype(np.int64)]
-        ints = np.zeros((len(_SCENARIO_INTS), n), dtype=np.int64)
-        ints[:, idx] = rows[:, list(_SCENARIO_INTS.values())].T
-        sensor = np.zeros(n, dtype=np.bool_)
-        sensor[idx] = rows[:, S.E_SENSOR] != 0.0
+        arrays = (np.zeros(n, dtype=np.bool_), np.zeros((len(_SCENARIO_FLOATS), n)),
+                  np.zeros((len(_SCENARIO_INTS), n), dtype=np.int64), np.zeros(n, dtype=np.bool_))  # fmt: skip
+        if self.light_info:
+            return arrays
+        return (*arrays, np.zeros((n, self._slots, len(FAULT_COLUMNS))), np.zeros((n, 4)),
+                np.zeros((n, len(COEFFICIENT_NAMES))))  # fmt: skip
+
+    def _add_episodes(self, infos: dict, idx: np.ndarray) -> None:
+        """``info["scenario"]``: the episodes the rows ``idx`` start, in (N, ...) arrays masked to them."""
+        arrays, last = self._scenario_sets.take()  # 0 but in the rows `last`, which it set back to 0
+        m, floats, ints, sensor, *blocks = arrays
+        K.scenario_rows_jit(idx, last, self._batch.episodes, self._batch.fault_table, _SCENARIO_FLOAT_COLUMNS,
+                            _SCENARIO_FLOAT_DIVISORS, _SIGMA_ROW, _TURBULENCE_SIGMA, _SCENARIO_INT_COLUMNS, *arrays)
+        self._scenario_sets.stale_after(idx)
         d: dict[str, np.ndarray] = {name: floats[k] for k, (name, _, _) in enumerate(_SCENARIO_FLOATS)}
         d.update({name: ints[k] for k, name in enumerate(_SCENARIO_INTS)})
         d["sensor_noise"] = sensor
-        rows = self._batch.episodes
-
-        def block(col: int, width: int) -> np.ndarray:
-            out = np.zeros((n, width))
-            out[idx] = rows[idx, col:col + width]
-            return out
-
-        if not self.light_info:  # the (N, ...) blocks: most of the memory an autoreset step writes
-            faults = np.zeros((n, self._slots, len(FAULT_COLUMNS)))
-            self._batch.active_faults(idx, np.full(n, np.inf), faults, np.zeros(n, dtype=np.int64))
-            d["initial_state"] = block(S.E_STATE, 4)
+        if blocks:  # the full info: (N, ...) blocks, most of the memory an autoreset step writes
+            faults, initial_state, scale = blocks
+            d["initial_state"] = initial_state
             d["faults"] = faults
-            d["parameter_scale"] = block(S.E_SCALE, len(COEFFICIENT_NAMES))
+            d["parameter_scale"] = scale
         for key in list(d):
             d["_" + key] = m
         # not "episode": that key is Gymnasium's episode statistics; the readable dict is describe(i)
