@@ -272,8 +272,14 @@ def _make_step_kernel(parallel: bool):
                 # otherwise decay into subnormal numbers (slow arithmetic, odd-looking infos)
                 p1 = c1 if abs(c1 - p1 - m1) < 1e-12 else max(dmin, min(dmax, p1 + m1))
                 p2 = c2 if abs(c2 - p2 - m2) < 1e-12 else max(dmin, min(dmax, p2 + m2))
-                u1 = apply_faults_jit(t, p1, 0.0, fault_table[i], max_move, True)
-                u2 = apply_faults_jit(t, p2, 1.0, fault_table[i], max_move, True)
+                # faults: rows sorted by onset, so the first one tells whether any has begun (a
+                # shortcut, same numbers: apply_faults_jit would return the positions unchanged)
+                if fault_table[i, 0, F_KIND] != 0.0 and fault_table[i, 0, F_ONSET] <= t:
+                    u1 = apply_faults_jit(t, p1, 0.0, fault_table[i], max_move, True)
+                    u2 = apply_faults_jit(t, p2, 1.0, fault_table[i], max_move, True)
+                else:
+                    u1 = p1
+                    u2 = p2
                 if sev != 0.0:
                     f = 1.0 - sev * min(t / config[i, C_ICE_RAMP], 1.0)
                     for k in ICING_INDEX:
