@@ -729,6 +729,8 @@ def test_vector_infos_never_change_once_handed_out_and_recycling_gives_the_same_
     for k, (info, snapshot) in enumerate(zip(kept, snapshots)):
         _assert_equal_vector_infos(info, snapshot, f"info {k}")
     assert autoresets >= 10
+    with pytest.raises(ValueError, match="read-only"):  # a reused set must come back as it was handed out
+        next(i for i in kept[::-1] if "scenario" in i)["scenario"]["duration_s"][0] = 1.0
     # the dropping caller's arrays were reused (a set or two in circulation), the keeping caller's never
     assert len(dropper._scenario_sets._sets) <= 2 and len(keeper._scenario_sets._sets) >= autoresets
     assert light or len(dropper._published_sets._sets) <= 2 < len(keeper._published_sets._sets)

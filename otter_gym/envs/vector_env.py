@@ -65,7 +65,8 @@ class _Recycled:
     filling them anew cost more than the step's physics when a few rows reset every step
     (page faults and copies of ~2 MB).  A set is reused only when nothing but this object
     refers to any of its arrays (CPython's reference count: no info dict, no view, no wrapper
-    still holds one), so an array once handed out never changes.  Each set keeps the rows in
+    still holds one), so an array once handed out never changes; they are handed out read-only,
+    so that a set comes back holding what it was given out with.  Each set keeps the rows in
     which it may differ from what the caller wants now (:meth:`stale_after`, :meth:`touch`),
     so bringing a reused set up to date costs those rows only.
     """
@@ -435,6 +436,8 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         K.scenario_rows_jit(idx, last, self._batch.episodes, self._batch.fault_table, _SCENARIO_FLOAT_COLUMNS,
                             _SCENARIO_FLOAT_DIVISORS, _SIGMA_ROW, _TURBULENCE_SIGMA, _SCENARIO_INT_COLUMNS, *arrays)
         self._scenario_sets.stale_after(idx)
+        for a in arrays:  # read-only, as the fault table: a reused set must hold 0 outside the rows it wrote
+            a.flags.writeable = False
         d: dict[str, np.ndarray] = {name: floats[k] for k, (name, _, _) in enumerate(_SCENARIO_FLOATS)}
         d.update({name: ints[k] for k, name in enumerate(_SCENARIO_INTS)})
         d["sensor_noise"] = sensor
