@@ -71,9 +71,10 @@ class _Recycled:
     so bringing a reused set up to date costs those rows only.
     """
 
-    _OWN_REFERENCES = 3  # the set's tuple, the generator's loop variable and getrefcount's argument
-
     def __init__(self, make: Callable[[], tuple[np.ndarray, ...]], n: int, new_is_stale: bool) -> None:
+        # what the count shows for an array held by nothing but a set's tuple, read through the same
+        # code as the sets' (interpreters differ in which references they count, e.g. borrowed ones)
+        self._unreferenced = self._references((np.empty(0),))[0]
         self._make = make
         self._n = n
         self._new_is_stale = new_is_stale
@@ -82,9 +83,13 @@ class _Recycled:
         self._last = -1
 
     def take(self) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
-        """A free set (writeable) and the rows in which it may be out of date; it is then up to date."""
+        """A free set (writeable) and the rows in which it may be out of date; it is then up to date.
+
+        Only references to the arrays count: holding the returned tuple does not keep the set
+        from being taken again (the env holds it only while it is current, and hands out the arrays).
+        """
         free = (k for k, arrays in enumerate(self._sets)
-                if all(sys.getrefcount(a) <= self._OWN_REFERENCES for a in arrays))  # fmt: skip
+                if max(self._references(arrays)) <= self._unreferenced)  # fmt: skip
         k = next(free, len(self._sets))
         if k == len(self._sets):
             self._sets.append(self._make())
@@ -95,6 +100,10 @@ class _Recycled:
         self._stale[k][stale] = False
         self._last = k
         return self._sets[k], stale
+
+    @staticmethod
+    def _references(arrays: tuple[np.ndarray, ...]) -> list[int]:
+        return [sys.getrefcount(a) for a in arrays]
 
     def stale_after(self, rows: np.ndarray) -> None:
         """The set last taken will be out of date in ``rows`` at its next use."""
