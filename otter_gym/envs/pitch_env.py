@@ -156,7 +156,10 @@ class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], N
       Python draw gave, checked on 3 600 episodes of nine scenarios) and the noise is drawn per
       step, not in chunks of 256 steps: an episode started by ``reset(seed=...)`` is unchanged,
       but an autoreset now continues the generator right after the noise the last episode used,
-      so the second and later episodes of an unseeded stream differ from earlier builds.
+      so the second and later episodes of an unseeded stream differ from earlier builds.  Also
+      within v0: the vector env's ``info["faults"]``, ``info["n_faults_active"]`` and
+      ``info["scenario"]`` arrays are read-only and reused once nothing refers to them (an info
+      that is kept never changes; copy an array to write to it).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
