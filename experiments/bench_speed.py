@@ -10,7 +10,9 @@ Run ``otter-gym bench-speed`` (or ``python -m experiments.bench_speed``).  It me
    no seeds: what an autoreset costs per row) against CartPole's native vector env;
 4. the closed loop (vector env + the reference policy ``PPCFTC``) at N = 4096;
 5. the start-up of a fresh process (import, env, ``PPCFTC``'s first action) and of ``otter-gym demo``;
-6. optionally (``--ppo``) SB3 PPO training frames per second on this env against ``Pendulum-v1``.
+6. optionally (``--ppo``) SB3 PPO training frames per second on this env against ``Pendulum-v1``;
+7. optionally (``--kernel-parts``) the step kernel's cost per aircraft, whole and part by part
+   (:mod:`experiments.kernel_parts`).
 
 Machines are noisy: each timing is the best of ``--repeats`` runs.  Results go to
 ``results/bench_speed.json`` beside the exact configuration.
@@ -53,6 +55,8 @@ class SpeedConfig:
     """Also time SB3 PPO training frames/s against Pendulum-v1 (slow: about a minute)."""
     ppo_steps: int = 16_384
     """PPO timesteps per PPO measurement."""
+    kernel_parts: bool = False
+    """Also time the step kernel with each part removed (:mod:`experiments.kernel_parts`; about a minute)."""
     reset_scenario: str = "compound"
     """Scenario suite of the full-reset timing (the dearest to draw)."""
     output: str = "results/bench_speed.json"
@@ -265,6 +269,10 @@ def run(cfg: SpeedConfig) -> dict:
         res["ppo"] = bench_ppo(cfg)
         # how much of the DummyVecEnv PPO loop our env's steps take (the rest is SB3 and torch)
         res["ppo"]["env_share_of_dummy_loop"] = res["ppo"]["otter_fps"] * res["single"]["otter_step_us"] * 1e-6
+    if cfg.kernel_parts:
+        from experiments.kernel_parts import time_parts
+
+        res["kernel_parts"] = time_parts(cfg.scenario, n=max(cfg.vector_sizes), repeats=max(cfg.repeats, 5))
     res["machine"] = {"python": platform.python_version(), "processor": platform.processor(),
                       "numpy": np.__version__, "gymnasium": gym.__version__}  # fmt: skip
     cfg.results = res
@@ -320,6 +328,10 @@ def report(res: dict) -> str:
                      f"{p['ratio_dummy_step_rate_over_pendulum']:.2f}× Pendulum's rate |")  # fmt: skip
         lines.append(f"| SB3 PPO training, frames/s (native vector env × 8) | {p['otter_native_vector_fps']:.0f} | "
                      f"Pendulum-v1 {p['pendulum_fps']:.0f} | {p['ratio_native_over_pendulum']:.2f}× Pendulum's rate |")
+    if "kernel_parts" in res:
+        from experiments.kernel_parts import report as parts_report
+
+        lines.append(parts_report(res["kernel_parts"]))
     return "\n".join(lines)
 
 
@@ -330,10 +342,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="timing repeats, the best is kept (default: %(default)s)")
     ap.add_argument("--quick", action="store_true", help="fewer steps and sizes (a smoke run)")
     ap.add_argument("--ppo", action="store_true", help="also time SB3 PPO against Pendulum-v1")
+    ap.add_argument("--kernel-parts", action="store_true",
+                    help="also time the step kernel with each part removed (one core; about a minute)")
     ap.add_argument("--no-closed-loop", action="store_true", help="skip the vector env + PPCFTC closed-loop timing")
     ap.add_argument("--output", default=SpeedConfig.output, help="JSON file of the results (default: %(default)s)")
     args = ap.parse_args(argv)
-    cfg = SpeedConfig(scenario=args.scenario, repeats=args.repeats, ppo=args.ppo,
+    cfg = SpeedConfig(scenario=args.scenario, repeats=args.repeats, ppo=args.ppo, kernel_parts=args.kernel_parts,
                       closed_loop=not args.no_closed_loop, output=args.output)  # fmt: skip
     if args.quick:
         cfg.single_steps, cfg.vector_sizes, cfg.vector_steps, cfg.repeats = 2000, (1, 256), 20, 1
