@@ -15,9 +15,10 @@ to bottom:
    its variant's, per aircraft and step.
 
 The parts interact: removing the integrator leaves the aircraft where they are, and the work
-after it then differs. So the costs need not add up to the whole, and a run on a busy machine
-moves them by ±10 %. :func:`check_parts` fails loudly, naming the part, when an edit no longer
-applies to the kernel's source (the kernel changed; update the edit here).
+after it then differs. So the costs need not add up to the whole, and from run to run the smaller
+ones move by 10 ns or more (three quiet runs: envelopes 14–32 ns, faults 1–19 ns).
+:func:`check_parts` fails loudly, naming the part, when an edit no longer applies to the
+kernel's source (the kernel changed; update the edit here).
 """
 
 from __future__ import annotations
@@ -69,6 +70,9 @@ def _kernel_source() -> str:
     from otter_gym.envs import kernel
 
     src = inspect.getsource(kernel)
+    if src.count(_START) != 1 or _END not in src:
+        raise ValueError("otter_gym/envs/kernel.py no longer has _observe (its decorator as in "
+                         "experiments/kernel_parts._START) before _named: update experiments/kernel_parts")  # fmt: skip
     return src[src.index(_START):src.index(_END)]
 
 
@@ -112,6 +116,7 @@ def time_parts(scenario: str = "standard", n: int = 4096, steps: int = 20, repea
         ['faults']
     """
     import gymnasium as gym
+    import numba
 
     import otter_gym
     from otter_gym.dynamics import ActuatorParams
@@ -145,8 +150,6 @@ def time_parts(scenario: str = "standard", n: int = 4096, steps: int = 20, repea
                           K.OBS_LOW, K.OBS_HIGH, *outs)  # fmt: skip
             best = min(best, (time.perf_counter() - t0) / steps)
         return best / n * 1e9
-
-    import numba
 
     with warnings.catch_warnings():  # compiling: the serial kernel has no prange (as kernel._step_serial)
         warnings.simplefilter("ignore", numba.NumbaPerformanceWarning)
