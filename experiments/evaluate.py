@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 from dataclasses import asdict, dataclass
-from pathlib import Path
+from pathlib import Path, PurePath
 
 from otter_gym.evaluation import evaluate
 from otter_gym.scenarios import SUITES
@@ -96,6 +96,12 @@ def failure_breakdown(results: list[dict], settle_s: float = 8.0, fault_window_s
     return "\n".join(lines)
 
 
+def folder_label(resolved: PurePath) -> str:
+    """The results' subfolder for a policy folder: its last (up to) three names joined by ``-``,
+    never its root (``/-tmp-run`` would make ``Path(out) / label`` a path outside ``--out``)."""
+    return "-".join(resolved.parts[1:][-3:] if resolved.anchor else resolved.parts[-3:])
+
+
 def policy_factory(policy: str):
     """``(make_policy(env), label)`` for a registry name or a run folder of ``otter-gym train``.
 
@@ -111,7 +117,7 @@ def policy_factory(policy: str):
         check_policy_folder(folder)
         algo = json.loads((folder / "policy.json").read_text()).get("algo")
         baselines.registry_entry(algo)
-        label = "-".join(p for p in folder.resolve().parts[-3:] if p) or algo
+        label = folder_label(folder.resolve()) or algo
         return (lambda env: baselines.make(algo, env, folder=folder)), label
     if "/" in policy or policy.startswith("."):
         raise ValueError(f"--policy {policy}: no such folder (a registry name, or a folder of `otter-gym train`)")

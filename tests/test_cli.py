@@ -132,3 +132,16 @@ def test_train_refuses_an_out_that_is_a_file(capsys, tmp_path):
     (tmp_path / "afile").write_text("")
     line = _error(capsys, ["train", *FAST_TRAIN, "--out", str(tmp_path / "afile")])
     assert "exists and is not a folder" in line
+
+
+@pytest.mark.parametrize(("folder", "label"), [
+    ("/run", "run"), ("/tmp/run", "tmp-run"), ("/a/b/c/d", "b-c-d"), ("runs/ppo/seed0/best", "ppo-seed0-best"),
+])  # fmt: skip
+def test_a_run_folders_results_stay_inside_out_however_shallow_its_path(folder, label):
+    """evaluate writes into --out / label: a label carrying the root "/" would put them at the filesystem's root."""
+    from pathlib import PurePosixPath
+
+    from experiments.evaluate import folder_label
+
+    got = folder_label(PurePosixPath(folder))
+    assert got == label and (PurePosixPath("/results") / got).is_relative_to("/results")
