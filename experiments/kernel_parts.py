@@ -31,8 +31,9 @@ import numpy as np
 
 PARTS: dict[str, tuple[tuple[str, str], ...]] = {
     "RK4 integration": (
-        ("V, al, th, q = rk4_jit(V, al, th, q, d[0] * u1 + d[1] * u2, wg / V, phys, coef, h)",
-         "V = V + 1e-12 * (u1 + u2 + wg)"),
+        ("""                _integrate_block(w[W_V], w[W_ALPHA], w[W_THETA], w[W_Q], w[N_WORK_ROWS + 2 * s],
+                                 w[N_WORK_ROWS + 2 * s + 1], w[W_GUST], w[W_COEF:N_WORK_ROWS], active[lo:lo + width],
+                                 plant, h)  # fmt: skip""", "                w[W_V, 0] += 1e-12 * lo"),
     ),
     "faults": (
         ("u1 = apply_faults_jit(t, p1, 0.0, fault_table[i], max_move, True)", "u1 = p1"),

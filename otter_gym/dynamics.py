@@ -41,6 +41,7 @@ import numpy as np
 from numba.extending import register_jitable
 from numpy.typing import ArrayLike, NDArray
 
+from .jit_utils import sincos as _sincos
 from .units import DEG
 
 V_REF_MPS = 75.0
@@ -266,7 +267,7 @@ class PlantKnowledge:
 # -------------------------------------------------------------------------------------------
 
 
-@register_jitable  # callable from compiled code by name (see rk4_jit), still a plain function here
+@register_jitable(inline="always")  # callable from compiled code by name (see rk4_jit), still a plain function here
 def _xdot(V, alpha, theta, q, delta, alpha_gust, phys, coef):
     """State derivative for effective elevator ``delta``; see the module docstring."""
     m = phys[0]
@@ -280,10 +281,10 @@ def _xdot(V, alpha, theta, q, delta, alpha_gust, phys, coef):
     cx = coef[0] * a + coef[1] * a * a + coef[2] + coef[3] * delta
     cz = coef[4] * a + coef[5] * a * a + coef[6] + coef[7] * delta + coef[8] * q
     cm = coef[9] * a + coef[10] * a * a + coef[11] + coef[12] * delta + coef[13] * q
-    fx = qbar_s * cx + phys[6] - m * g * np.sin(theta)
-    fz = qbar_s * cz + phys[7] + m * g * np.cos(theta)
-    ca = np.cos(alpha)
-    sa = np.sin(alpha)
+    st, ct = _sincos(theta)
+    sa, ca = _sincos(alpha)
+    fx = qbar_s * cx + phys[6] - m * g * st
+    fz = qbar_s * cz + phys[7] + m * g * ct
     v_dot = (fx * ca + fz * sa) / m
     alpha_dot = q + (fz * ca - fx * sa) / (m * V)
     q_dot = qbar_s * c * cm / Iy
@@ -364,7 +365,10 @@ def _trim_core(theta, phys, coef, d_sum):
 # registered on _xdot: no closure, so the on-disk cache is keyed by the source alone (a closure
 # over a compiled _xdot was keyed by its pickled dispatcher, which differs per process: every
 # process compiled rk4 again and left another cache file behind).
-rk4_jit = numba.njit(cache=True, fastmath=False)(_rk4)
+# inline="always": inlined into the vector kernel's RK4 loop, which LLVM then vectorises (it is
+# arithmetic only, with _sincos); error_model="numpy": a float division is not checked for a zero
+# divisor (that check is a branch to a Python exception, and it alone kept the loop scalar).
+rk4_jit = numba.njit(cache=True, inline="always", error_model="numpy")(_rk4)
 
 
 # -------------------------------------------------------------------------------------------

@@ -177,7 +177,7 @@ def _run_toward(s, target, max_move):
     return s + max(-max_move, min(max_move, target - s))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def apply_faults_jit(t, position, segment, rows, max_move, advance):
     """Applied deflection of ``segment`` at time ``t`` from the actuator ``position`` [rad].
 

@@ -93,7 +93,7 @@ def _reference_core(t, row):
     return r, rd, rdd
 
 
-reference_jit = numba.njit(cache=True)(_reference_core)
+reference_jit = numba.njit(cache=True, error_model="numpy")(_reference_core)
 
 
 @numba.njit(cache=True)

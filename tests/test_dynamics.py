@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -16,6 +18,7 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import root
 
 from otter_gym.dynamics import (
+    COEFFICIENT_NAMES,
     ActuatorParams,
     TwinOtterParams,
     control_design_terms,
@@ -233,3 +236,73 @@ def test_a_second_process_reuses_the_compiled_integrator(tmp_path):
     assert counts[0] >= 1  # the cache is in use at all
     assert counts[1] == counts[0]
     assert outputs[0] == outputs[1]
+
+
+def test_sincos_is_within_one_ulp_of_libm_and_propagates_non_finite_input():
+    """The kernel's arithmetic-only sin/cos (vectorisable, unlike a libm call) against numpy's libm."""
+    from otter_gym.jit_utils import SINCOS_RANGE_RAD, sincos
+
+    rng = np.random.default_rng(11)
+    x = np.concatenate([np.linspace(-7.0, 7.0, 200_001),  # every quadrant boundary the plant's angles reach
+                        np.arange(-64, 65) * (np.pi / 4),  # the reduction's switch points themselves
+                        rng.uniform(-SINCOS_RANGE_RAD, SINCOS_RANGE_RAD, 100_000), [0.0, -0.0, 1e-300, -1e-300]])
+    s, c = sincos(x)
+    ulp_s = np.spacing(np.abs(np.sin(x)).clip(np.finfo(float).tiny))
+    ulp_c = np.spacing(np.abs(np.cos(x)).clip(np.finfo(float).tiny))
+    # within 1 ulp of the value, or a few ulp of 1 where the result is near 0 (absolute accuracy)
+    assert np.all(np.abs(s - np.sin(x)) <= np.maximum(ulp_s, 4 * np.spacing(1.0))), np.max(np.abs(s - np.sin(x)))
+    assert np.all(np.abs(c - np.cos(x)) <= np.maximum(ulp_c, 4 * np.spacing(1.0))), np.max(np.abs(c - np.cos(x)))
+    assert np.all(np.abs(s) <= 1.0) and np.all(np.abs(c) <= 1.0)
+    # scalars (the compiled code's path) give the same numbers as arrays
+    for v in (0.3, -2.9, 1234.5):
+        assert sincos(v) == (sincos(np.array([v]))[0][0], sincos(np.array([v]))[1][0])
+    with np.errstate(invalid="ignore"):
+        bad = sincos(np.array([np.nan, np.inf, -np.inf]))
+    assert np.isnan(bad[0]).all() and np.isnan(bad[1]).all()
+
+
+def test_the_batched_rk4_block_equals_rk4_step_and_leaves_inactive_aircraft_alone():
+    """otter_gym.envs.kernel._integrate_block (the vector env's vectorised integrator) against the
+    numpy rk4_step, aircraft by aircraft, bit for bit; an inactive aircraft's row is not touched."""
+    from otter_gym.envs import kernel as K
+
+    rng = np.random.default_rng(5)
+    n = 37  # not a multiple of the vector width: the loop's remainder is exercised too
+    x = np.column_stack([rng.uniform(55, 90, n), rng.uniform(-0.1, 0.2, n), rng.uniform(-0.3, 0.3, n),
+                         rng.uniform(-0.3, 0.3, n)])  # fmt: skip
+    u = rng.uniform(-0.3, 0.2, (n, 2))
+    gust = rng.normal(0.0, 2.0, n)
+    ice = np.where(rng.random(n) < 0.5, 1.0, rng.uniform(0.7, 1.0, n))
+    scale = rng.uniform(0.8, 1.2, (n, len(P.coefficient_array())))
+    coef = P.coefficient_array()[None, :] * scale
+    active = rng.random(n) < 0.8
+    work = [x[:, k].copy() for k in range(4)]
+    delta = P.d[0] * u[:, 0] + P.d[1] * u[:, 1]
+    K._integrate_block(*work, delta, ice, gust, np.ascontiguousarray(coef.T), active,
+                       tuple(float(v) for v in P.physical_array()), 0.01)  # fmt: skip
+    got = np.column_stack(work)
+    iced = np.array(K._ICED)
+    for i in range(n):
+        if not active[i]:
+            assert np.array_equal(got[i], x[i])
+            continue
+        c = np.where(iced, coef[i] * ice[i], coef[i])
+        p = dataclasses.replace(P, **dict(zip(COEFFICIENT_NAMES, c)))
+        assert np.array_equal(got[i], rk4_step(x[i], u[i], 0.01, p, alpha_gust=gust[i] / x[i, 0])), i
+
+
+def test_the_batched_rk4_loop_compiles_to_vector_instructions():
+    """The reason for otter_gym.jit_utils.sincos and the work rows' layout: LLVM vectorises the RK4
+    loop (4 aircraft per instruction).  A libm call, a checked division or a second array view of
+    the same rows in that loop would silently make it scalar again, about 4× slower."""
+    import numba
+
+    from otter_gym.envs import kernel as K
+
+    fresh = numba.njit(error_model="numpy")(K._integrate_block.py_func)  # the disk cache can't be inspected
+    row = np.zeros(8)
+    fresh(row, row.copy(), row.copy(), row.copy(), row.copy(), row.copy(), row.copy(), np.zeros((14, 8)),
+          np.zeros(8, dtype=np.bool_), tuple(float(v) for v in P.physical_array()), 0.01)  # fmt: skip
+    ir = fresh.inspect_llvm(fresh.signatures[0])
+    assert re.search(r"<\d+ x double>", ir), "the RK4 loop was not vectorised"
+    assert "@llvm.sin.f64" not in ir and "@llvm.cos.f64" not in ir

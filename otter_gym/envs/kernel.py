@@ -216,29 +216,84 @@ def _observe(state, config, ref_params, fault_table, int_state, noise, i, obs, i
     return e, lower, upper
 
 
+# --- work rows: the RK4 loop's struct-of-arrays, by blocks of aircraft (PlantBatch.work, shape
+# (blocks, N_WORK_ROWS + 2·substeps, width + WORK_PAD)): aircraft i is column i % width of block i // width
+W_V, W_ALPHA, W_THETA, W_Q = 0, 1, 2, 3  # the state the integrator advances
+W_GUST = 4  # vertical gust w_g [m/s], held over the control step
+W_COEF = 5  # 5..18 the episode's coefficients at t = 0 (config[:, C_COEF0:])
+N_WORK_ROWS = W_COEF + len(COEFFICIENT_NAMES)
+# then, per substep s: the effective elevator δ (row N_WORK_ROWS + 2 s) and the icing factor (+ 1)
+
+_ICED = tuple(k in set(ICING_INDEX.tolist()) for k in range(len(COEFFICIENT_NAMES)))
+"""Per coefficient, whether icing scales it (a tuple of constants: compiled code folds the choice)."""
+if len(_ICED) != 14:  # pragma: no cover
+    raise ImportError("otter_gym.envs.kernel._integrate_block lists 14 coefficients; COEFFICIENT_NAMES has "
+                      f"{len(_ICED)}")
+
+
+WORK_BLOCK = 256
+"""Aircraft per block of the work rows (fewer in a smaller batch: the next power of two ≥ N)."""
+WORK_PAD = 8
+"""Doubles of padding after each work row: rows 2 KB apart would share L1 cache sets (4 KB aliasing)."""
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _integrate_block(V, alpha, theta, q, delta, ice, gust, coef, active, plant, h):
+    """One RK4 substep of length ``h`` for a block of aircraft, in place on work rows (1-D views).
+
+    Arithmetic only (``rk4_jit`` is inlined, its sin/cos are :func:`otter_gym.dynamics._sincos`,
+    ``plant`` is a tuple of the 8 constants), so LLVM vectorises the loop: 4 aircraft per
+    instruction.  What that needs, measured: separate 1-D arrays (rows of one 2-D array alias as
+    far as LLVM can tell), a loop from 0 (an offset start defeats it), and the inactive aircraft
+    integrated too, their result dropped by a select rather than a branch.
+    """
+    iced = _ICED
+    for i in range(active.shape[0]):
+        v = V[i]
+        f = ice[i]
+        # the 14 coefficients as a tuple (an array would be allocated), the iced ones times f; written
+        # out: through an inlined helper LLVM vectorised the loop or not depending on compile order
+        c = (coef[0, i] * f if iced[0] else coef[0, i], coef[1, i] * f if iced[1] else coef[1, i],
+             coef[2, i] * f if iced[2] else coef[2, i], coef[3, i] * f if iced[3] else coef[3, i],
+             coef[4, i] * f if iced[4] else coef[4, i], coef[5, i] * f if iced[5] else coef[5, i],
+             coef[6, i] * f if iced[6] else coef[6, i], coef[7, i] * f if iced[7] else coef[7, i],
+             coef[8, i] * f if iced[8] else coef[8, i], coef[9, i] * f if iced[9] else coef[9, i],
+             coef[10, i] * f if iced[10] else coef[10, i], coef[11, i] * f if iced[11] else coef[11, i],
+             coef[12, i] * f if iced[12] else coef[12, i], coef[13, i] * f if iced[13] else coef[13, i])
+        v1, a1, t1, q1 = rk4_jit(v, alpha[i], theta[i], q[i], delta[i], gust[i] / v, plant, c, h)
+        live = active[i]
+        V[i] = v1 if live else v
+        alpha[i] = a1 if live else alpha[i]
+        theta[i] = t1 if live else theta[i]
+        q[i] = q1 if live else q[i]
+
+
 def _make_step_kernel(parallel: bool):
     loop = prange if parallel else range
 
-    def step_kernel(active, action, state, config, coef_now, ref_params, fault_table, int_state, noise, pointers, phys,
-                    d, act, dt, substeps, limits, weights, obs_low, obs_high, obs, info, reward, terminated,
+    def step_kernel(active, action, state, config, coef_now, ref_params, fault_table, int_state, noise, pointers, work,
+                    phys, d, act, dt, substeps, limits, weights, obs_low, obs_high, obs, info, reward, terminated,
                     truncated):  # fmt: skip
         n = state.shape[0]
         h = dt / substeps
         dmin, dmax, rate, tau = act[0], act[1], act[2], act[3]
         lag = 1.0 - math.exp(-h / tau) if tau > 0.0 else 1.0
         max_move = rate * h
-        onsets = 0  # aircraft with a fault onset this step: the caller scans info for them only if any
+        width = work.shape[2] - WORK_PAD  # a power of two: block and column by shift and mask
+        shift = 0
+        while (1 << shift) < width:
+            shift += 1
+        # 1. per aircraft: actuators, faults, gust and icing for every substep, into the work rows
+        # (none of it depends on the aircraft's state, so it can all come before the integration)
         for i in loop(n):
             if not active[i]:
                 continue
+            w = work[i >> shift]
+            j = i & (width - 1)
             a1 = min(max(action[i, 0], -1.0), 1.0)  # out-of-range finite actions are clipped
             a2 = min(max(action[i, 1], -1.0), 1.0)
             c1 = a1 * dmax if a1 >= 0.0 else -a1 * dmin
             c2 = a2 * dmax if a2 >= 0.0 else -a2 * dmin
-            V = state[i, S_V]
-            al = state[i, S_ALPHA]
-            th = state[i, S_THETA]
-            q = state[i, S_Q]
             p1 = state[i, S_POS1]
             p2 = state[i, S_POS2]
             t0 = state[i, S_TIME]
@@ -259,7 +314,6 @@ def _make_step_kernel(parallel: bool):
                     wg = config[i, C_CW + 0] * n1 + config[i, C_CW + 1] * n2
             u1 = 0.0
             u2 = 0.0
-            coef = coef_now[i]
             sev = config[i, C_ICE_SEV]
             for s in range(substeps):
                 t = t0 + s * h
@@ -280,11 +334,46 @@ def _make_step_kernel(parallel: bool):
                 else:
                     u1 = p1
                     u2 = p2
+                w[N_WORK_ROWS + 2 * s, j] = d[0] * u1 + d[1] * u2
+                ice = 1.0
                 if sev != 0.0:
-                    f = 1.0 - sev * min(t / config[i, C_ICE_RAMP], 1.0)
+                    ice = 1.0 - sev * min(t / config[i, C_ICE_RAMP], 1.0)
                     for k in ICING_INDEX:
-                        coef[k] = config[i, C_COEF0 + k] * f
-                V, al, th, q = rk4_jit(V, al, th, q, d[0] * u1 + d[1] * u2, wg / V, phys, coef, h)
+                        coef_now[i, k] = config[i, C_COEF0 + k] * ice
+                w[N_WORK_ROWS + 2 * s + 1, j] = ice
+            state[i, S_POS1] = p1
+            state[i, S_POS2] = p2
+            info[i, O_ELEV1] = u1
+            info[i, O_ELEV2] = u2
+            w[W_V, j] = state[i, S_V]
+            w[W_ALPHA, j] = state[i, S_ALPHA]
+            w[W_THETA, j] = state[i, S_THETA]
+            w[W_Q, j] = state[i, S_Q]
+            w[W_GUST, j] = wg
+            for k in range(N_WORK_ROWS - W_COEF):
+                w[W_COEF + k, j] = config[i, C_COEF0 + k]
+        # 2. RK4 of every aircraft, substep by substep, block by block (the blocks shared out among threads)
+        plant = (phys[0], phys[1], phys[2], phys[3], phys[4], phys[5], phys[6], phys[7])
+        for s in range(substeps):
+            for b in loop(work.shape[0]):
+                w = work[b]
+                lo = b * width
+                _integrate_block(w[W_V], w[W_ALPHA], w[W_THETA], w[W_Q], w[N_WORK_ROWS + 2 * s],
+                                 w[N_WORK_ROWS + 2 * s + 1], w[W_GUST], w[W_COEF:N_WORK_ROWS], active[lo:lo + width],
+                                 plant, h)  # fmt: skip
+        # 3. per aircraft: loss of control, the new state, observation, reward
+        onsets = 0  # aircraft with a fault onset this step: the caller scans info for them only if any
+        for i in loop(n):
+            if not active[i]:
+                continue
+            w = work[i >> shift]
+            j = i & (width - 1)
+            V = w[W_V, j]
+            al = w[W_ALPHA, j]
+            th = w[W_THETA, j]
+            q = w[W_Q, j]
+            a1 = min(max(action[i, 0], -1.0), 1.0)
+            a2 = min(max(action[i, 1], -1.0), 1.0)
             # loss of control on the true state; never hand back a non-finite state
             code = 0
             if not (math.isfinite(V) and math.isfinite(al) and math.isfinite(th) and math.isfinite(q)):
@@ -307,8 +396,6 @@ def _make_step_kernel(parallel: bool):
             state[i, S_ALPHA] = al
             state[i, S_THETA] = th
             state[i, S_Q] = q
-            state[i, S_POS1] = p1
-            state[i, S_POS2] = p2
             prev1 = state[i, S_PREV1]
             prev2 = state[i, S_PREV2]
             state[i, S_PREV1] = a1
@@ -318,8 +405,6 @@ def _make_step_kernel(parallel: bool):
             int_state[i, I_LOSS] = code
             e, lower, upper = _observe(state, config, ref_params, fault_table, int_state, noise, i, obs, info, obs_low,
                                        obs_high)  # fmt: skip
-            info[i, O_ELEV1] = u1
-            info[i, O_ELEV2] = u2
             onsets += 1 if info[i, O_FAULT_EVENT] != 0.0 else 0
             # reward (see the env docstring): tracking in (0, 1] with a gradient at every error
             # (linear inside the envelope, exponential beyond, C¹ at its edge); a loss of control
@@ -350,8 +435,10 @@ def _named(fn, name: str):
 # pipeline optimises the loop body better (measured, one core, N = 1024: 290 against 400 ns per
 # aircraft and step, results bit-identical); it runs on the calling thread all the same.  That
 # pipeline warns that it found nothing to parallelise: _compile_serial_quietly silences it.
-_step_serial = numba.njit(cache=True, parallel=True)(_named(_make_step_kernel(False), "step_kernel_serial"))
-_step_parallel = numba.njit(cache=True, parallel=True)(_named(_make_step_kernel(True), "step_kernel_parallel"))
+# error_model="numpy": no zero-divisor checks (branches to a Python exception); no divisor here can be 0.
+_KERNEL_OPTIONS = dict(cache=True, parallel=True, error_model="numpy")
+_step_serial = numba.njit(**_KERNEL_OPTIONS)(_named(_make_step_kernel(False), "step_kernel_serial"))
+_step_parallel = numba.njit(**_KERNEL_OPTIONS)(_named(_make_step_kernel(True), "step_kernel_parallel"))
 
 # Threading layer: numba's default choice (GNU OpenMP here) is the fastest on an idle machine
 # (N = 4096: 6.4-6.6 M steps/s against 4.0 for numba's "workqueue" layer, measured in one run).
@@ -571,6 +658,10 @@ class PlantBatch:
         self.noise = np.zeros((n, NOISE_CHANNELS), dtype=np.float32)  # this step's noise tuple
         self.generators = GeneratorTable(n)
         self.episodes = np.zeros((n, EPISODE_ROW))  # the episode each aircraft flies (otter_gym.sampling)
+        # the RK4 loop's struct-of-arrays (see W_V); finite from the start, as inactive rows are integrated too
+        width = min(WORK_BLOCK, 1 << max(n - 1, 0).bit_length())
+        self.work = np.zeros((-(-n // width), N_WORK_ROWS + 2 * self.substeps, width + WORK_PAD))
+        self.work[:, W_V] = V_REF_MPS
         self.phys = params.physical_array()
         self.d = np.array(params.d, dtype=np.float64)
         self.act = np.array([actuator.min_deflection_rad, actuator.max_deflection_rad,
@@ -618,7 +709,7 @@ class PlantBatch:
     def _arrays(self) -> tuple[np.ndarray, ...]:
         """The per-aircraft arrays, in the kernels' argument order."""
         return (self.state, self.config, self.coef_now, self.ref_params, self.fault_table, self.int_state, self.noise,
-                self.generators.pointers)  # fmt: skip
+                self.generators.pointers, self.work)  # fmt: skip
 
     def _compile_serial_quietly(self) -> None:
         """Compile (or load from the cache) the serial kernel with no aircraft active, without numba's
@@ -644,7 +735,7 @@ class PlantBatch:
 
     def stepper(self, active, action, obs, info, reward, terminated, truncated):
         """A zero-argument :meth:`step` over fixed buffers (the single env's hot path: binding the
-        23 kernel arguments once saves a third of its Python overhead)."""
+        25 kernel arguments once saves a third of its Python overhead)."""
         import functools
 
         if self._step is _step_parallel:
@@ -680,6 +771,6 @@ class PlantBatch:
 
     def observe(self, mask, obs, info) -> None:
         """Observation and info of the masked aircraft at their current time (after a reset)."""
-        state, config, _, ref_params, fault_table, int_state, noise, pointers = self._arrays
+        state, config, _, ref_params, fault_table, int_state, noise, pointers, _ = self._arrays
         _observe_kernel(mask, state, config, ref_params, fault_table, int_state, noise, pointers, OBS_LOW, OBS_HIGH,
                         obs, info)  # fmt: skip
