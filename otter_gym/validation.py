@@ -68,17 +68,20 @@ def check_flag(name: str, value: Any) -> bool:
     return bool(value)
 
 
-def check_real_array(name: str, value: Any, shape: Sequence[int] | None = None) -> NDArray[np.float64]:
+def check_real_array(
+    name: str, value: Any, shape: Sequence[int] | None = None, copy: bool = True
+) -> NDArray[np.float64]:
     """A finite float64 array of real numbers (ints and floats, no bools, strings or complex).
 
-    ``shape`` (if given) must match exactly; ``ValueError`` otherwise.
+    ``shape`` (if given) must match exactly; ``ValueError`` otherwise.  With ``copy=False`` a
+    float64 ``value`` is returned as it is (for a caller that only reads it before returning).
     """
     arr = np.asarray(value) if not isinstance(value, (dict, set, str, bytes)) else np.asarray(None, dtype=object)
     if arr.dtype.kind not in "iuf":
         raise ValueError(f"{name} must hold real numbers, got {value!r:.120} (dtype {arr.dtype})")
     if shape is not None and arr.shape != tuple(shape):
         raise ValueError(f"{name} must have shape {tuple(shape)}, got {arr.shape}")
-    out = arr.astype(np.float64)
+    out = arr.astype(np.float64, copy=copy)
     if not np.isfinite(out).all():
         raise ValueError(f"{name} must be finite, got {value!r:.120}")
     return out

@@ -542,6 +542,18 @@ def test_bad_vector_actions():
         v.step(np.zeros((3, 2)))
     with pytest.raises(ValueError, match="finite"):
         v.step(np.array([[0, 0], [0, np.nan], [0, 0], [0, 0]]))
+    with pytest.raises(ValueError, match="finite"):
+        v.step(np.array([[0, 0], [0, 0], [-np.inf, 0], [0, 0]]))
+    # huge finite actions whose sum overflows are still finite actions: clipped to the stops, no error
+    obs, *_ = v.step(np.full((4, 2), 1e308))
+    assert np.isfinite(obs).all()
+    assert np.all(v.unwrapped._batch.state[:, K.S_PREV1:K.S_PREV2 + 1] == 1.0)
+    # the env does not keep the caller's array: changing it afterwards changes nothing
+    a = np.zeros((4, 2))
+    v.step(a)
+    before = v.unwrapped._batch.state.copy()
+    a[:] = np.nan
+    assert np.array_equal(v.unwrapped._batch.state, before)
 
 
 @pytest.mark.parametrize(

@@ -272,8 +272,8 @@ def _make_step_kernel(parallel: bool):
     loop = prange if parallel else range
 
     def step_kernel(active, action, state, config, coef_now, ref_params, fault_table, int_state, noise, pointers, work,
-                    phys, d, act, dt, substeps, limits, weights, obs_low, obs_high, obs, info, reward, terminated,
-                    truncated):  # fmt: skip
+                    onset, phys, d, act, dt, substeps, limits, weights, obs_low, obs_high, obs, info, reward,
+                    terminated, truncated):  # fmt: skip
         n = state.shape[0]
         h = dt / substeps
         dmin, dmax, rate, tau = act[0], act[1], act[2], act[3]
@@ -405,7 +405,8 @@ def _make_step_kernel(parallel: bool):
             int_state[i, I_LOSS] = code
             e, lower, upper = _observe(state, config, ref_params, fault_table, int_state, noise, i, obs, info, obs_low,
                                        obs_high)  # fmt: skip
-            onsets += 1 if info[i, O_FAULT_EVENT] != 0.0 else 0
+            onset[i] = info[i, O_FAULT_EVENT] != 0.0
+            onsets += 1 if onset[i] else 0
             # reward (see the env docstring): tracking in (0, 1] with a gradient at every error
             # (linear inside the envelope, exponential beyond, C¹ at its edge); a loss of control
             # costs w_l per step the episode would still have run: the return it forfeits
@@ -662,6 +663,9 @@ class PlantBatch:
         width = min(WORK_BLOCK, 1 << max(n - 1, 0).bit_length())
         self.work = np.zeros((-(-n // width), N_WORK_ROWS + 2 * self.substeps, width + WORK_PAD))
         self.work[:, W_V] = V_REF_MPS
+        # which active aircraft had a fault onset in the last step: a contiguous flag per aircraft, so
+        # finding them reads 1 byte an aircraft, not a strided column of the info the other threads wrote
+        self.onset = np.zeros(n, dtype=np.bool_)
         self.phys = params.physical_array()
         self.d = np.array(params.d, dtype=np.float64)
         self.act = np.array([actuator.min_deflection_rad, actuator.max_deflection_rad,
@@ -709,7 +713,7 @@ class PlantBatch:
     def _arrays(self) -> tuple[np.ndarray, ...]:
         """The per-aircraft arrays, in the kernels' argument order."""
         return (self.state, self.config, self.coef_now, self.ref_params, self.fault_table, self.int_state, self.noise,
-                self.generators.pointers, self.work)  # fmt: skip
+                self.generators.pointers, self.work, self.onset)  # fmt: skip
 
     def _compile_serial_quietly(self) -> None:
         """Compile (or load from the cache) the serial kernel with no aircraft active, without numba's
@@ -725,7 +729,8 @@ class PlantBatch:
     # -- the transition ----------------------------------------------------------------------
     def step(self, active, action, obs, info, reward, terminated, truncated) -> int:
         """Advance the ``active`` aircraft by one control step with normalised ``action``; returns how
-        many of them had a fault onset in this step (``info[:, O_FAULT_EVENT]`` marks which)."""
+        many of them had a fault onset in this step (``info[:, O_FAULT_EVENT]`` marks which, and so does
+        :attr:`onset` among the active ones)."""
         args = (active, action, *self._arrays, self.phys, self.d, self.act, self.dt, self.substeps, self.limits,
                 self.weights, OBS_LOW, OBS_HIGH, obs, info, reward, terminated, truncated)  # fmt: skip
         if self._step is _step_parallel:
@@ -735,7 +740,7 @@ class PlantBatch:
 
     def stepper(self, active, action, obs, info, reward, terminated, truncated):
         """A zero-argument :meth:`step` over fixed buffers (the single env's hot path: binding the
-        25 kernel arguments once saves a third of its Python overhead)."""
+        26 kernel arguments once saves a third of its Python overhead)."""
         import functools
 
         if self._step is _step_parallel:
@@ -771,6 +776,6 @@ class PlantBatch:
 
     def observe(self, mask, obs, info) -> None:
         """Observation and info of the masked aircraft at their current time (after a reset)."""
-        state, config, _, ref_params, fault_table, int_state, noise, pointers, _ = self._arrays
+        state, config, _, ref_params, fault_table, int_state, noise, pointers, _, _ = self._arrays
         _observe_kernel(mask, state, config, ref_params, fault_table, int_state, noise, pointers, OBS_LOW, OBS_HIGH,
                         obs, info)  # fmt: skip

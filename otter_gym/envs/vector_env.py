@@ -351,7 +351,7 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         if not self._started:
             raise RuntimeError("call reset() before step()")
         n = self.num_envs
-        a = check_real_array(f"actions (num_envs={n} x elevator segments)", actions, shape=(n, 2))
+        a = check_real_array(f"actions (num_envs={n} x elevator segments)", actions, shape=(n, 2), copy=False)
         batch = self._batch  # (the kernel clips out-of-range actions to [-1, 1])
         resetting = self._autoreset
         any_reset = bool(resetting.any())
@@ -362,7 +362,7 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         term = np.zeros(n, dtype=np.bool_)
         trunc = np.zeros(n, dtype=np.bool_)
         if batch.step(active, a, obs, info, reward, term, trunc):  # the number of fault onsets
-            events = np.flatnonzero((info[:, K.O_FAULT_EVENT] != 0.0) & active)
+            events = np.flatnonzero(batch.onset & active)
             batch.active_faults(events, info[:, K.O_TIME], self._faults, self._n_faults)
             self._published_sets.touch(events)
             self._published = None
