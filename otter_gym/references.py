@@ -20,7 +20,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .jit_utils import stable_argsort_jit
+from .jit_utils import sincos, stable_argsort_jit
 from .units import DEG
 from .validation import check_name, check_real, check_real_array
 
@@ -71,10 +71,9 @@ def _reference_core(t, row):
         a = row[_AMP + k]
         if a != 0.0:
             w = row[_FREQ + k]
-            arg = w * t + row[_PHASE + k]
-            s = math.sin(arg)
+            s, c = sincos(w * t + row[_PHASE + k])
             r += a * s
-            rd += a * w * math.cos(arg)
+            rd += a * w * c
             rdd -= a * w * w * s
     tau = row[_RISE]
     for j in range(MAX_STEPS):
