@@ -147,8 +147,7 @@ def time_parts(scenario: str = "standard", n: int = 4096, steps: int = 20, repea
                 a[...] = a0
             t0 = time.perf_counter()
             for _ in range(steps):
-                kernel_fn(active, hold, *b._arrays, b.phys, b.d, b.act, b.dt, b.substeps, b.limits, b.weights,
-                          K.OBS_LOW, K.OBS_HIGH, *outs)  # fmt: skip
+                kernel_fn(active, hold, *b._arrays, b.constants, b.dt, b.substeps, *outs)
             best = min(best, (time.perf_counter() - t0) / steps)
         return best / n * 1e9
 

@@ -121,6 +121,17 @@ N_INFO = 14
 
 NOISE_CHANNELS = 6  # 2 gust + 4 sensors
 
+# --- the step kernel's constants, one float64 array (PlantBatch.constants): every array argument
+# costs the single env's step about 0.2 µs in numba's dispatch, so the 7 small ones travel as one
+K_PHYS = 0  # 8 physical constants (otter_gym.dynamics.PHYSICAL_NAMES)
+K_D = 8  # 2 segment weights d1, d2
+K_ACT = 10  # 4: travel min, max [rad], rate limit [rad/s], servo time constant [s]
+K_LIMITS = 14  # 5: V min, max [m/s], α min, max [rad], |θ| max [rad]
+K_WEIGHTS = 19  # 3 reward weights (w_v, w_c, w_l)
+K_OBS_LOW = 22  # N_OBS: the observation space's bounds
+K_OBS_HIGH = K_OBS_LOW + N_OBS
+N_CONSTANTS = K_OBS_HIGH + N_OBS
+
 
 LOSS_REASONS = (
     None,
@@ -272,11 +283,14 @@ def _make_step_kernel(parallel: bool):
     loop = prange if parallel else range
 
     def step_kernel(active, action, state, config, coef_now, ref_params, fault_table, int_state, noise, pointers, work,
-                    onset, phys, d, act, dt, substeps, limits, weights, obs_low, obs_high, obs, info, reward,
-                    terminated, truncated):  # fmt: skip
+                    onset, constants, dt, substeps, obs, info, reward, terminated, truncated):  # fmt: skip
         n = state.shape[0]
         h = dt / substeps
-        dmin, dmax, rate, tau = act[0], act[1], act[2], act[3]
+        dmin, dmax = constants[K_ACT + 0], constants[K_ACT + 1]
+        rate, tau = constants[K_ACT + 2], constants[K_ACT + 3]
+        d1, d2 = constants[K_D + 0], constants[K_D + 1]
+        obs_low = constants[K_OBS_LOW:K_OBS_LOW + N_OBS]
+        obs_high = constants[K_OBS_HIGH:K_OBS_HIGH + N_OBS]
         lag = 1.0 - math.exp(-h / tau) if tau > 0.0 else 1.0
         max_move = rate * h
         width = work.shape[2] - WORK_PAD  # a power of two: block and column by shift and mask
@@ -334,7 +348,7 @@ def _make_step_kernel(parallel: bool):
                 else:
                     u1 = p1
                     u2 = p2
-                w[N_WORK_ROWS + 2 * s, j] = d[0] * u1 + d[1] * u2
+                w[N_WORK_ROWS + 2 * s, j] = d1 * u1 + d2 * u2
                 ice = 1.0
                 if sev != 0.0:
                     ice = 1.0 - sev * min(t / config[i, C_ICE_RAMP], 1.0)
@@ -353,7 +367,9 @@ def _make_step_kernel(parallel: bool):
             for k in range(N_WORK_ROWS - W_COEF):
                 w[W_COEF + k, j] = config[i, C_COEF0 + k]
         # 2. RK4 of every aircraft, substep by substep, block by block (the blocks shared out among threads)
-        plant = (phys[0], phys[1], phys[2], phys[3], phys[4], phys[5], phys[6], phys[7])
+        c = K_PHYS
+        plant = (constants[c], constants[c + 1], constants[c + 2], constants[c + 3], constants[c + 4],
+                 constants[c + 5], constants[c + 6], constants[c + 7])  # fmt: skip
         for s in range(substeps):
             for b in loop(work.shape[0]):
                 w = work[b]
@@ -382,15 +398,15 @@ def _make_step_kernel(parallel: bool):
                 al = state[i, S_ALPHA]
                 th = state[i, S_THETA]
                 q = state[i, S_Q]
-            elif V < limits[0]:
+            elif V < constants[K_LIMITS + 0]:
                 code = 1
-            elif V > limits[1]:
+            elif V > constants[K_LIMITS + 1]:
                 code = 2
-            elif al < limits[2]:
+            elif al < constants[K_LIMITS + 2]:
                 code = 3
-            elif al > limits[3]:
+            elif al > constants[K_LIMITS + 3]:
                 code = 4
-            elif abs(th) > limits[4]:
+            elif abs(th) > constants[K_LIMITS + 4]:
                 code = 5
             state[i, S_V] = V
             state[i, S_ALPHA] = al
@@ -416,7 +432,8 @@ def _make_step_kernel(parallel: bool):
             chatter = ((a1 - prev1) * (a1 - prev1) + (a2 - prev2) * (a2 - prev2)) * 0.125
             track = 1.0 - 0.5 * margin if margin <= 1.0 else 0.5 * math.exp(1.0 - margin)
             forfeited = float(int_state[i, I_MAX_STEPS] - int_state[i, I_STEP] + 1) if code != 0 else 0.0
-            reward[i] = track * (1.0 - weights[0] * outside) - weights[1] * chatter - weights[2] * forfeited
+            reward[i] = (track * (1.0 - constants[K_WEIGHTS + 0] * outside) - constants[K_WEIGHTS + 1] * chatter
+                         - constants[K_WEIGHTS + 2] * forfeited)
             terminated[i] = code != 0
             truncated[i] = code == 0 and int_state[i, I_STEP] >= int_state[i, I_MAX_STEPS]
         return onsets
@@ -673,6 +690,9 @@ class PlantBatch:
         self.limits = np.array([limits.min_airspeed_mps, limits.max_airspeed_mps, limits.min_alpha_deg * DEG,
                                 limits.max_alpha_deg * DEG, limits.max_abs_pitch_deg * DEG])  # fmt: skip
         self.weights = np.array(reward_weights, dtype=np.float64)
+        self.constants = np.concatenate([self.phys, self.d, self.act, self.limits, self.weights, OBS_LOW, OBS_HIGH])
+        if self.constants.shape != (N_CONSTANTS,):  # pragma: no cover
+            raise ValueError(f"kernel constants: {self.constants.shape[0]} values, the layout K_* has {N_CONSTANTS}")
         self._step = _step_parallel if n >= self.PARALLEL_THRESHOLD else _step_serial
         self._coef_nominal = params.coefficient_array()
         self.dryden = np.zeros((len(TURBULENCE_LEVELS), DRYDEN_ROW))
@@ -731,8 +751,8 @@ class PlantBatch:
         """Advance the ``active`` aircraft by one control step with normalised ``action``; returns how
         many of them had a fault onset in this step (``info[:, O_FAULT_EVENT]`` marks which, and so does
         :attr:`onset` among the active ones)."""
-        args = (active, action, *self._arrays, self.phys, self.d, self.act, self.dt, self.substeps, self.limits,
-                self.weights, OBS_LOW, OBS_HIGH, obs, info, reward, terminated, truncated)  # fmt: skip
+        args = (active, action, *self._arrays, self.constants, self.dt, self.substeps, obs, info, reward, terminated,
+                truncated)  # fmt: skip
         if self._step is _step_parallel:
             with _PARALLEL_LOCK:
                 return self._step(*args)
@@ -740,14 +760,13 @@ class PlantBatch:
 
     def stepper(self, active, action, obs, info, reward, terminated, truncated):
         """A zero-argument :meth:`step` over fixed buffers (the single env's hot path: binding the
-        26 kernel arguments once saves a third of its Python overhead)."""
+        20 kernel arguments once saves a third of its Python overhead)."""
         import functools
 
         if self._step is _step_parallel:
             return lambda: self.step(active, action, obs, info, reward, terminated, truncated)
-        return functools.partial(self._step, active, action, *self._arrays, self.phys, self.d, self.act, self.dt,
-                                 self.substeps, self.limits, self.weights, OBS_LOW, OBS_HIGH, obs, info, reward,
-                                 terminated, truncated)  # fmt: skip
+        return functools.partial(self._step, active, action, *self._arrays, self.constants, self.dt, self.substeps,
+                                 obs, info, reward, terminated, truncated)  # fmt: skip
 
     def privileged(self, info) -> dict[str, np.ndarray]:
         """The true plant behind the observation (for the privileged oracle only; see
