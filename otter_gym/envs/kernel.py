@@ -16,6 +16,13 @@ Per control step and aircraft (all inside the kernel):
 5. reference, the nominal envelope (observed) and the scored one (nominal, widened at each
    fault onset; reported in ``info`` only), measurement noise, reward, cost.
 
+Step 3 runs as two passes, the same numbers since nothing in the servo, the faults or the icing
+depends on the state: per aircraft, the effective elevator and the icing factor of every substep
+into :attr:`PlantBatch.work` (struct-of-arrays rows, by blocks of aircraft); then the RK4 of a
+whole block per substep (:func:`_integrate_block`), a loop LLVM compiles to vector instructions
+(its sin/cos are :func:`otter_gym.jit_utils.sincos`, not libm calls).  Steps 1–2 are the first
+pass, 4–5 a third.
+
 Random numbers come from each aircraft's own numpy generator, drawn inside the compiled code
 (:mod:`otter_gym.generators`): at each control step an aircraft with turbulence or sensor
 noise draws one tuple of :data:`NOISE_CHANNELS` float32 standard normals (two for the gust

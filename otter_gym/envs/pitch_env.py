@@ -159,7 +159,11 @@ class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], N
       so the second and later episodes of an unseeded stream differ from earlier builds.  Also
       within v0: the vector env's ``info["faults"]``, ``info["n_faults_active"]`` and
       ``info["scenario"]`` arrays are read-only and reused once nothing refers to them (an info
-      that is kept never changes; copy an array to write to it).
+      that is kept never changes; copy an array to write to it).  Also within v0: the sin and cos
+      of the equations of motion and of the reference's sines are computed in arithmetic within
+      1 ulp of the C library's (``otter_gym.jit_utils.sincos``), so that the vector env's RK4 runs
+      vectorised; trajectories agree with earlier builds to rounding (about 1e-15), and every
+      scored table of the README came out the same.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
