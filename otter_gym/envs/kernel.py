@@ -259,7 +259,7 @@ WORK_PAD = 8
 def _integrate_block(V, alpha, theta, q, delta, ice, gust, coef, active, plant, h):
     """One RK4 substep of length ``h`` for a block of aircraft, in place on work rows (1-D views).
 
-    Arithmetic only (``rk4_jit`` is inlined, its sin/cos are :func:`otter_gym.dynamics._sincos`,
+    Arithmetic only (``rk4_jit`` is inlined, its sin/cos are :func:`otter_gym.jit_utils.sincos`,
     ``plant`` is a tuple of the 8 constants), so LLVM vectorises the loop: 4 aircraft per
     instruction.  What that needs, measured: separate 1-D arrays (rows of one 2-D array alias as
     far as LLVM can tell), a loop from 0 (an offset start defeats it), and the inactive aircraft
@@ -663,6 +663,10 @@ class PlantBatch:
         Control step [s]; ``substeps`` RK4 steps of ``dt/substeps`` are taken per control step.
     max_faults : int
         Fault slots per aircraft.
+
+    Besides the per-aircraft state the batch holds the kernel's scratch: :attr:`work` (the RK4's
+    struct-of-arrays rows, see ``W_V``), :attr:`onset` (which aircraft had a fault onset in the
+    last step) and :attr:`constants` (the small constant arrays as one, see ``K_PHYS``).
     """
 
     PARALLEL_THRESHOLD = PARALLEL_THRESHOLD
