@@ -14,8 +14,10 @@ Run ``otter-gym bench-speed`` (or ``python -m experiments.bench_speed``).  It me
 7. optionally (``--kernel-parts``) the step kernel's cost per aircraft, whole and part by part
    (:mod:`experiments.kernel_parts`).
 
-Machines are noisy: each timing is the best of ``--repeats`` runs.  Results go to
-``results/bench_speed.json`` beside the exact configuration.
+Machines are noisy: each timing is the best of ``--repeats`` runs, and the runs of a figure and
+of its reference alternate (ours, reference, ours, reference, ...), so that a slow spell of the
+machine slows both rather than one side of a ratio.  Results go to ``results/bench_speed.json``
+beside the exact configuration.
 """
 
 from __future__ import annotations
@@ -68,6 +70,12 @@ def _best(fn, repeats: int) -> float:
     return min(fn() for _ in range(repeats))
 
 
+def _best_interleaved(*fns, repeats: int) -> tuple[float, ...]:
+    """The best of ``repeats`` runs of each of ``fns``, their runs taken in turn (a, b, a, b, ...)."""
+    runs = [[fn() for fn in fns] for _ in range(repeats)]
+    return tuple(min(r[k] for r in runs) for k in range(len(fns)))
+
+
 def _time_single(env, action_fn, steps: int) -> float:
     env.reset(seed=0)
     for _ in range(100):
@@ -96,8 +104,8 @@ def bench_single(cfg: SpeedConfig) -> dict:
     hold = ActuatorParams().to_action(-1.5 * DEG) * np.ones(2, dtype=np.float32)
     ours = gym.make(otter_gym.ENV_ID, scenario=cfg.scenario)
     cart = gym.make("CartPole-v1")
-    t_ours = _best(lambda: _time_single(ours, lambda: hold, cfg.single_steps), cfg.repeats)
-    t_cart = _best(lambda: _time_single(cart, lambda: 1, cfg.single_steps), cfg.repeats)
+    t_ours, t_cart = _best_interleaved(lambda: _time_single(ours, lambda: hold, cfg.single_steps),
+                                       lambda: _time_single(cart, lambda: 1, cfg.single_steps), repeats=cfg.repeats)
     return {"otter_step_us": t_ours * 1e6, "cartpole_step_us": t_cart * 1e6,
             "ratio_otter_over_cartpole": t_ours / t_cart}  # fmt: skip
 
@@ -109,11 +117,12 @@ def bench_vector(cfg: SpeedConfig) -> dict:
     hold = float(ActuatorParams().to_action(-1.5 * DEG))
     for n in cfg.vector_sizes:
         v = gym.make_vec(otter_gym.ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", scenario=cfg.scenario)
-        t = _best(lambda v=v, n=n: _time_vector(v, np.full((n, 2), hold), cfg.vector_steps), cfg.repeats)
         random_actions = np.random.default_rng(0).uniform(-1, 1, (n, 2))
-        t_rand = _best(lambda v=v, a=random_actions: _time_vector(v, a, cfg.vector_steps), cfg.repeats)
         cp = CartPoleVectorEnv(num_envs=n)
-        t_cp = _best(lambda cp=cp, n=n: _time_vector(cp, np.ones(n, dtype=np.int64), cfg.vector_steps), cfg.repeats)
+        t, t_rand, t_cp = _best_interleaved(
+            lambda v=v, n=n: _time_vector(v, np.full((n, 2), hold), cfg.vector_steps),
+            lambda v=v, a=random_actions: _time_vector(v, a, cfg.vector_steps),
+            lambda cp=cp, n=n: _time_vector(cp, np.ones(n, dtype=np.int64), cfg.vector_steps), repeats=cfg.repeats)
         out[n] = {
             "otter_msteps_per_s": n / t / 1e6,
             "otter_random_actions_msteps_per_s": n / t_rand / 1e6,
@@ -125,12 +134,15 @@ def bench_vector(cfg: SpeedConfig) -> dict:
     n = max(cfg.vector_sizes)
     v = gym.make_vec(otter_gym.ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", scenario=cfg.scenario,
                      light_info=True)  # fmt: skip
-    t = _best(lambda: _time_vector(v, np.full((n, 2), hold), cfg.vector_steps), cfg.repeats)
     random_actions = np.random.default_rng(0).uniform(-1, 1, (n, 2))
-    t_rand = _best(lambda: _time_vector(v, random_actions, cfg.vector_steps), cfg.repeats)
+    cp = CartPoleVectorEnv(num_envs=n)
+    t, t_rand, t_cp = _best_interleaved(
+        lambda: _time_vector(v, np.full((n, 2), hold), cfg.vector_steps),
+        lambda: _time_vector(v, random_actions, cfg.vector_steps),
+        lambda: _time_vector(cp, np.ones(n, dtype=np.int64), cfg.vector_steps), repeats=cfg.repeats)
     out["light_info"] = {"num_envs": n, "otter_msteps_per_s": n / t / 1e6,
                          "otter_random_actions_msteps_per_s": n / t_rand / 1e6,
-                         "ratio_otter_over_cartpole_native": (n / t / 1e6) / out[n]["cartpole_native_msteps_per_s"]}
+                         "cartpole_native_msteps_per_s": n / t_cp / 1e6, "ratio_otter_over_cartpole_native": t_cp / t}
     v.close()
     sync = gym.make_vec(otter_gym.ENV_ID, num_envs=64, vectorization_mode="sync", scenario=cfg.scenario)
     t_sync = _best(lambda: _time_vector(sync, np.full((64, 2), hold, dtype=np.float32), 50), cfg.repeats)
@@ -152,7 +164,7 @@ def bench_reset(cfg: SpeedConfig, n: int = 4096) -> dict:
         env.reset()
         return time.perf_counter() - t0
 
-    t_ours, t_cart = _best(lambda: once(ours), cfg.repeats), _best(lambda: once(cart), cfg.repeats)
+    t_ours, t_cart = _best_interleaved(lambda: once(ours), lambda: once(cart), repeats=cfg.repeats)
     return {"num_envs": n, "scenario": cfg.reset_scenario, "otter_reset_us_per_env": t_ours / n * 1e6,
             "cartpole_native_reset_us_per_env": t_cart / n * 1e6, "ratio_otter_over_cartpole": t_ours / t_cart}
 
@@ -247,12 +259,14 @@ def bench_ppo(cfg: SpeedConfig) -> dict:
             venv.step(act)
         return (time.perf_counter() - t0) / (steps * venv.num_envs)
 
-    step_ours = _best(lambda: stepping(dummy(True), 2), cfg.repeats)
-    step_pend = _best(lambda: stepping(make_vec_env("Pendulum-v1", n_envs=8, seed=0), 1), cfg.repeats)
-    ours = _best(lambda: fps(dummy(True)), cfg.repeats)
-    ours_full = _best(lambda: fps(dummy(False)), cfg.repeats)
-    pend = _best(lambda: fps(make_vec_env("Pendulum-v1", n_envs=8, seed=0)), cfg.repeats)
-    ours_native = _best(lambda: fps(native()), cfg.repeats)
+    step_ours, step_pend = _best_interleaved(lambda: stepping(dummy(True), 2),
+                                             lambda: stepping(make_vec_env("Pendulum-v1", n_envs=8, seed=0), 1),
+                                             repeats=cfg.repeats)  # fmt: skip
+    # frames/s: the best is the largest, so time the reciprocal
+    inv = _best_interleaved(lambda: 1 / fps(dummy(True)), lambda: 1 / fps(dummy(False)),
+                            lambda: 1 / fps(make_vec_env("Pendulum-v1", n_envs=8, seed=0)), lambda: 1 / fps(native()),
+                            repeats=cfg.repeats)  # fmt: skip
+    ours, ours_full, pend, ours_native = (1 / x for x in inv)
     return {"otter_fps": ours, "pendulum_fps": pend, "ratio_otter_over_pendulum": ours / pend,
             "otter_full_info_fps": ours_full, "ratio_full_info_over_pendulum": ours_full / pend,
             "otter_native_vector_fps": ours_native, "ratio_native_over_pendulum": ours_native / pend,
