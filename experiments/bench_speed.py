@@ -66,14 +66,14 @@ class SpeedConfig:
     results: dict = field(default_factory=dict)
 
 
-def _best(fn, repeats: int) -> float:
-    return min(fn() for _ in range(repeats))
-
-
 def _best_interleaved(*fns, repeats: int) -> tuple[float, ...]:
-    """The best of ``repeats`` runs of each of ``fns``, their runs taken in turn (a, b, a, b, ...)."""
+    """The least of ``repeats`` runs of each of ``fns`` (for times, the best), taken in turn (a, b, a, b, ...)."""
     runs = [[fn() for fn in fns] for _ in range(repeats)]
     return tuple(min(r[k] for r in runs) for k in range(len(fns)))
+
+
+def _best(fn, repeats: int) -> float:
+    return _best_interleaved(fn, repeats=repeats)[0]
 
 
 def _time_single(env, action_fn, steps: int) -> float:

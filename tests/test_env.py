@@ -548,12 +548,11 @@ def test_bad_vector_actions():
     obs, *_ = v.step(np.full((4, 2), 1e308))
     assert np.isfinite(obs).all()
     assert np.all(v.unwrapped._batch.state[:, K.S_PREV1:K.S_PREV2 + 1] == 1.0)
-    # the env does not keep the caller's array: changing it afterwards changes nothing
+    # the actions are read without a copy: nothing the step returns may be a view of the caller's array
     a = np.zeros((4, 2))
-    v.step(a)
-    before = v.unwrapped._batch.state.copy()
-    a[:] = np.nan
-    assert np.array_equal(v.unwrapped._batch.state, before)
+    obs, reward, term, trunc, info = v.step(a)
+    returned = [obs, reward, term, trunc, *(x for x in info.values() if isinstance(x, np.ndarray))]
+    assert not any(np.shares_memory(a, x) for x in returned)
 
 
 @pytest.mark.parametrize(

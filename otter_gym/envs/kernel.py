@@ -188,6 +188,12 @@ def _envelopes(config, fault_table, i, t):
 
 
 @numba.njit(cache=True, inline="always")
+def _clipped_action(action, i):
+    """Aircraft i's normalised action, clipped to [−1, 1] (out-of-range finite actions are clipped)."""
+    return min(max(action[i, 0], -1.0), 1.0), min(max(action[i, 1], -1.0), 1.0)
+
+
+@numba.njit(cache=True, inline="always")
 def _draw_noise(pointers, int_state, noise, i):
     """This step's noise tuple of aircraft i from its own generator (unless the caller gives it)."""
     if int_state[i, I_USES_NOISE] != 0 and int_state[i, I_NOISE_GIVEN] == 0:
@@ -311,8 +317,7 @@ def _make_step_kernel(parallel: bool):
                 continue
             w = work[i >> shift]
             j = i & (width - 1)
-            a1 = min(max(action[i, 0], -1.0), 1.0)  # out-of-range finite actions are clipped
-            a2 = min(max(action[i, 1], -1.0), 1.0)
+            a1, a2 = _clipped_action(action, i)
             c1 = a1 * dmax if a1 >= 0.0 else -a1 * dmin
             c2 = a2 * dmax if a2 >= 0.0 else -a2 * dmin
             p1 = state[i, S_POS1]
@@ -385,7 +390,7 @@ def _make_step_kernel(parallel: bool):
                                  w[N_WORK_ROWS + 2 * s + 1], w[W_GUST], w[W_COEF:N_WORK_ROWS], active[lo:lo + width],
                                  plant, h)  # fmt: skip
         # 3. per aircraft: loss of control, the new state, observation, reward
-        onsets = 0  # aircraft with a fault onset this step: the caller scans info for them only if any
+        onsets = 0  # aircraft with a fault onset this step: the caller looks them up (onset) only if any
         for i in loop(n):
             if not active[i]:
                 continue
@@ -395,8 +400,7 @@ def _make_step_kernel(parallel: bool):
             al = w[W_ALPHA, j]
             th = w[W_THETA, j]
             q = w[W_Q, j]
-            a1 = min(max(action[i, 0], -1.0), 1.0)
-            a2 = min(max(action[i, 1], -1.0), 1.0)
+            a1, a2 = _clipped_action(action, i)  # (again: cheaper than carrying it over in the work rows)
             # loss of control on the true state; never hand back a non-finite state
             code = 0
             if not (math.isfinite(V) and math.isfinite(al) and math.isfinite(th) and math.isfinite(q)):
