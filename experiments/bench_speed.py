@@ -49,8 +49,11 @@ class SpeedConfig:
     """Batch sizes N of the vector-env sweep."""
     vector_steps: int = 200
     """Steps timed per vector-env measurement."""
-    repeats: int = 3
-    """Each timing is the best of this many runs."""
+    repeats: int = 5
+    """Each timing is the best of this many runs (the vector env's: ``vector_repeats``)."""
+    vector_repeats: int = 15
+    """Runs of each vector-env timing (each ~0.1 s: on a noisy host more of them catch a quiet spell
+    for both sides of a ratio; with 3, the N = 4096 ratio ranged over 0.36–0.53 in three runs in a row)."""
     closed_loop: bool = True
     """Also time the vector env with the reference policy in the loop (N = 4096)."""
     ppo: bool = False
@@ -122,7 +125,8 @@ def bench_vector(cfg: SpeedConfig) -> dict:
         t, t_rand, t_cp = _best_interleaved(
             lambda v=v, n=n: _time_vector(v, np.full((n, 2), hold), cfg.vector_steps),
             lambda v=v, a=random_actions: _time_vector(v, a, cfg.vector_steps),
-            lambda cp=cp, n=n: _time_vector(cp, np.ones(n, dtype=np.int64), cfg.vector_steps), repeats=cfg.repeats)
+            lambda cp=cp, n=n: _time_vector(cp, np.ones(n, dtype=np.int64), cfg.vector_steps),
+            repeats=cfg.vector_repeats)
         out[n] = {
             "otter_msteps_per_s": n / t / 1e6,
             "otter_random_actions_msteps_per_s": n / t_rand / 1e6,
@@ -139,13 +143,13 @@ def bench_vector(cfg: SpeedConfig) -> dict:
     t, t_rand, t_cp = _best_interleaved(
         lambda: _time_vector(v, np.full((n, 2), hold), cfg.vector_steps),
         lambda: _time_vector(v, random_actions, cfg.vector_steps),
-        lambda: _time_vector(cp, np.ones(n, dtype=np.int64), cfg.vector_steps), repeats=cfg.repeats)
+        lambda: _time_vector(cp, np.ones(n, dtype=np.int64), cfg.vector_steps), repeats=cfg.vector_repeats)
     out["light_info"] = {"num_envs": n, "otter_msteps_per_s": n / t / 1e6,
                          "otter_random_actions_msteps_per_s": n / t_rand / 1e6,
                          "cartpole_native_msteps_per_s": n / t_cp / 1e6, "ratio_otter_over_cartpole_native": t_cp / t}
     v.close()
     sync = gym.make_vec(otter_gym.ENV_ID, num_envs=64, vectorization_mode="sync", scenario=cfg.scenario)
-    t_sync = _best(lambda: _time_vector(sync, np.full((64, 2), hold, dtype=np.float32), 50), cfg.repeats)
+    t_sync = _best(lambda: _time_vector(sync, np.full((64, 2), hold, dtype=np.float32), 50), cfg.vector_repeats)
     out["sync_vector_64_msteps_per_s"] = 64 / t_sync / 1e6
     return out
 
@@ -219,7 +223,7 @@ def bench_closed_loop(cfg: SpeedConfig, n: int = 4096) -> dict:
             obs, *_ = v.step(policy.predict(obs)[0])
         return (time.perf_counter() - t0) / cfg.vector_steps
 
-    t = _best(run, cfg.repeats)
+    t = _best(run, cfg.vector_repeats)
     return {"num_envs": n, "closed_loop_msteps_per_s": n / t / 1e6}
 
 
@@ -349,11 +353,24 @@ def report(res: dict) -> str:
     return "\n".join(lines)
 
 
+def _at_least_one(text: str) -> int:
+    """argparse type: an integer >= 1 (a count of repeats)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
+    return value
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="otter-gym bench-speed", description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenario", default=SpeedConfig.scenario, help="scenario suite to time (default: %(default)s)")
-    ap.add_argument("--repeats", type=int, default=SpeedConfig.repeats,
+    ap.add_argument("--repeats", type=_at_least_one, default=SpeedConfig.repeats,
                     help="timing repeats, the best is kept (default: %(default)s)")
+    ap.add_argument("--vector-repeats", type=_at_least_one, default=SpeedConfig.vector_repeats,
+                    help="repeats of each (short) vector-env timing (default: %(default)s)")
     ap.add_argument("--quick", action="store_true", help="fewer steps and sizes (a smoke run)")
     ap.add_argument("--ppo", action="store_true", help="also time SB3 PPO against Pendulum-v1")
     ap.add_argument("--kernel-parts", action="store_true",
@@ -361,10 +378,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-closed-loop", action="store_true", help="skip the vector env + PPCFTC closed-loop timing")
     ap.add_argument("--output", default=SpeedConfig.output, help="JSON file of the results (default: %(default)s)")
     args = ap.parse_args(argv)
-    cfg = SpeedConfig(scenario=args.scenario, repeats=args.repeats, ppo=args.ppo, kernel_parts=args.kernel_parts,
-                      closed_loop=not args.no_closed_loop, output=args.output)  # fmt: skip
+    cfg = SpeedConfig(scenario=args.scenario, repeats=args.repeats, vector_repeats=args.vector_repeats, ppo=args.ppo,
+                      kernel_parts=args.kernel_parts, closed_loop=not args.no_closed_loop,
+                      output=args.output)  # fmt: skip
     if args.quick:
-        cfg.single_steps, cfg.vector_sizes, cfg.vector_steps, cfg.repeats = 2000, (1, 256), 20, 1
+        cfg.single_steps, cfg.vector_sizes, cfg.vector_steps, cfg.repeats, cfg.vector_repeats = 2000, (1, 256), 20, 1, 1
     res = run(cfg)
     print(report(res))
     out = Path(cfg.output)

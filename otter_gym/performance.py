@@ -32,7 +32,6 @@ import numba
 import numpy as np
 from numba.extending import register_jitable
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import gamma
 
 __all__ = [
     "boundary_rate",
@@ -126,7 +125,9 @@ def settling_time_bound_least(lam_a: float, lam_b: float, iota_a: float, iota_b:
     _check_exponents(lam_a, lam_b, iota_a, iota_b)
     mp = (1.0 - iota_b) / (iota_a - iota_b)
     mq = (iota_a - 1.0) / (iota_a - iota_b)
-    return float(gamma(mp) * gamma(mq) * (lam_b / lam_a) ** mp / (lam_b * (iota_a - iota_b)))
+    # math.gamma, not scipy.special's: the same to an ulp here, and importing scipy.special (with
+    # numpy.f2py) added ~45 ms to every process's start-up
+    return math.gamma(mp) * math.gamma(mq) * (lam_b / lam_a) ** mp / (lam_b * (iota_a - iota_b))
 
 
 def settling_time_from(eta0: float, lam_a: float, lam_b: float, iota_a: float, iota_b: float) -> float:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from experiments.bench_speed import _best_interleaved
+import pytest
+
+from experiments.bench_speed import _best_interleaved, main
 
 
 def test_runs_of_a_figure_and_its_reference_alternate_and_the_best_of_each_is_kept():
@@ -20,3 +22,13 @@ def test_runs_of_a_figure_and_its_reference_alternate_and_the_best_of_each_is_ke
 
     assert _best_interleaved(a, b, repeats=3) == (1.0, 4.0)
     assert calls == ["a", "b", "a", "b", "a", "b"]  # a slow spell hits both sides of the ratio
+
+
+@pytest.mark.parametrize("flag", ["--repeats", "--vector-repeats"])
+@pytest.mark.parametrize("value", ["0", "-2", "three"])
+def test_bad_repeat_counts_are_refused_by_name(flag, value, capsys):
+    with pytest.raises(SystemExit) as err:
+        main([flag, value, "--output", "/nonexistent/never-written.json"])
+    assert err.value.code == 2  # argparse's usage error, before any timing runs
+    message = capsys.readouterr().err
+    assert flag in message and "integer >= 1" in message

@@ -10,6 +10,7 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.vector import AutoresetMode
 from numpy.testing import assert_array_equal
 
 import otter_gym
@@ -161,6 +162,35 @@ def test_vector_env_equals_sync_vector_of_single_envs(scenario):
     assert resets >= n  # autoreset was exercised
     native.close()
     sync.close()
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+@pytest.mark.parametrize("light_info", [False, True])
+def test_batch_flags_say_what_the_info_columns_say(mode, light_info):
+    """The batch's contiguous per-aircraft flags, which the vector env reads instead of the strided
+    info columns (fault onsets, loss-of-control codes), agree with those columns in every row after
+    every step, autoresets included; a terminated episode's final info keeps its code."""
+    n = 32
+    env = TwinOtterPitchVectorEnv(num_envs=n, scenario="compound", autoreset_mode=mode, light_info=light_info)
+    env.reset(seed=3)
+    batch = env._batch
+    # odd rows hold a fixed random action (they lose control within a second or so, and autoreset)
+    held = np.random.default_rng(0).uniform(-1, 1, (n, 2))
+    a = np.where((np.arange(n) % 2 == 1)[:, None], held, TRIM_HOLD)
+    onsets = losses = 0
+    for _ in range(500):
+        _, _, term, trunc, info = env.step(a)
+        last = env._last_info
+        assert_array_equal(batch.loss, last[:, K.O_LOSS])
+        assert_array_equal(batch.onset, last[:, K.O_FAULT_EVENT] != 0.0)
+        assert_array_equal(info["loss_of_control"], last[:, K.O_LOSS])
+        if mode is AutoresetMode.SAME_STEP and (term | trunc).any():
+            final = info["final_info"]["loss_of_control"]
+            assert (final[term] > 0).all() and (final[trunc] == 0).all()
+            assert (info["loss_of_control"][term | trunc] == 0).all()  # the new episodes' first infos
+        onsets += int(batch.onset.sum())
+        losses += int(term.sum())
+    assert onsets > 0 and losses > 0  # both flags were exercised, and autoresets after a loss
 
 
 def test_same_step_autoreset_equals_sync_vector_env():

@@ -126,6 +126,10 @@ O_V, O_ALPHA, O_THETA, O_Q, O_TIME, O_REF, O_ERROR, O_LOWER, O_UPPER, O_COST = r
 O_ELEV1, O_ELEV2, O_LOSS, O_FAULT_EVENT = 10, 11, 12, 13
 N_INFO = 14
 
+# --- flag rows (PlantBatch.flags, int64 (N_FLAGS, N)): fault onset in the last step (0/1), loss code
+FLAG_ONSET, FLAG_LOSS = 0, 1
+N_FLAGS = 2
+
 NOISE_CHANNELS = 6  # 2 gust + 4 sensors
 
 # --- the step kernel's constants, one float64 array (PlantBatch.constants): every array argument
@@ -296,7 +300,7 @@ def _make_step_kernel(parallel: bool):
     loop = prange if parallel else range
 
     def step_kernel(active, action, state, config, coef_now, ref_params, fault_table, int_state, noise, pointers, work,
-                    onset, constants, dt, substeps, obs, info, reward, terminated, truncated):  # fmt: skip
+                    flags, constants, dt, substeps, obs, info, reward, terminated, truncated):  # fmt: skip
         n = state.shape[0]
         h = dt / substeps
         dmin, dmax = constants[K_ACT + 0], constants[K_ACT + 1]
@@ -432,8 +436,10 @@ def _make_step_kernel(parallel: bool):
             int_state[i, I_LOSS] = code
             e, lower, upper = _observe(state, config, ref_params, fault_table, int_state, noise, i, obs, info, obs_low,
                                        obs_high)  # fmt: skip
-            onset[i] = info[i, O_FAULT_EVENT] != 0.0
-            onsets += 1 if onset[i] else 0
+            onset = info[i, O_FAULT_EVENT] != 0.0
+            flags[FLAG_ONSET, i] = 1 if onset else 0
+            flags[FLAG_LOSS, i] = code
+            onsets += 1 if onset else 0
             # reward (see the env docstring): tracking in (0, 1] with a gradient at every error
             # (linear inside the envelope, exponential beyond, C¹ at its edge); a loss of control
             # costs w_l per step the episode would still have run: the return it forfeits
@@ -481,11 +487,13 @@ _PARALLEL_LOCK = threading.Lock()
 
 @numba.njit(cache=True)
 def _observe_kernel(mask, state, config, ref_params, fault_table, int_state, noise, pointers, obs_low, obs_high, obs,
-                    info):  # fmt: skip
+                    info, flags):  # fmt: skip
     for i in range(state.shape[0]):
         if mask[i]:
             _draw_noise(pointers, int_state, noise, i)  # the first tuple: its gust pair goes unused
             _observe(state, config, ref_params, fault_table, int_state, noise, i, obs, info, obs_low, obs_high)
+            flags[FLAG_ONSET, i] = 1 if info[i, O_FAULT_EVENT] != 0.0 else 0
+            flags[FLAG_LOSS, i] = int_state[i, I_LOSS]
             # applied deflections after the faults active at this time (docs/API.md: info["elevator"])
             t = state[i, S_TIME]
             info[i, O_ELEV1] = apply_faults_jit(t, state[i, S_POS1], 0.0, fault_table[i], 0.0, False)
@@ -669,8 +677,9 @@ class PlantBatch:
         Fault slots per aircraft.
 
     Besides the per-aircraft state the batch holds the kernel's scratch: :attr:`work` (the RK4's
-    struct-of-arrays rows, see ``W_V``), :attr:`onset` (which aircraft had a fault onset in the
-    last step) and :attr:`constants` (the small constant arrays as one, see ``K_PHYS``).
+    struct-of-arrays rows, see ``W_V``), :attr:`flags` (per aircraft: a fault onset in its
+    last step, :attr:`onset`, and its loss-of-control code, :attr:`loss`) and :attr:`constants`
+    (the small constant arrays as one, see ``K_PHYS``).
     """
 
     PARALLEL_THRESHOLD = PARALLEL_THRESHOLD
@@ -695,9 +704,10 @@ class PlantBatch:
         width = min(WORK_BLOCK, 1 << max(n - 1, 0).bit_length())
         self.work = np.zeros((-(-n // width), N_WORK_ROWS + 2 * self.substeps, width + WORK_PAD))
         self.work[:, W_V] = V_REF_MPS
-        # which active aircraft had a fault onset in the last step: a contiguous flag per aircraft, so
-        # finding them reads 1 byte an aircraft, not a strided column of the info the other threads wrote
-        self.onset = np.zeros(n, dtype=np.bool_)
+        # per aircraft, contiguous: whether it had a fault onset in its last step (onset) and its loss-of-
+        # control code (loss, = info[:, O_LOSS]); reading them costs 8 bytes an aircraft, where the strided
+        # info columns the other thread wrote cost a cache line each (~15 µs a step at N = 4096)
+        self.flags = np.zeros((N_FLAGS, n), dtype=np.int64)
         self.phys = params.physical_array()
         self.d = np.array(params.d, dtype=np.float64)
         self.act = np.array([actuator.min_deflection_rad, actuator.max_deflection_rad,
@@ -722,6 +732,16 @@ class PlantBatch:
         self._sensor_std = np.array(SENSOR_NOISE_STD)
         if self._step is _step_serial and not _step_serial.signatures:
             self._compile_serial_quietly()
+
+    @property
+    def onset(self) -> np.ndarray:
+        """(N,) int64, 1 where the aircraft had a fault onset in its last step or observation."""
+        return self.flags[FLAG_ONSET]
+
+    @property
+    def loss(self) -> np.ndarray:
+        """(N,) int64, each aircraft's loss-of-control code (``info[:, O_LOSS]``, 0 = none)."""
+        return self.flags[FLAG_LOSS]
 
     # -- episode set-up (compiled, all resetting aircraft at once) -------------------------------
     def draw_and_load(self, rows: np.ndarray, tables: np.ndarray, plant: np.ndarray) -> tuple[int, int, int]:
@@ -748,7 +768,7 @@ class PlantBatch:
     def _arrays(self) -> tuple[np.ndarray, ...]:
         """The per-aircraft arrays, in the kernels' argument order."""
         return (self.state, self.config, self.coef_now, self.ref_params, self.fault_table, self.int_state, self.noise,
-                self.generators.pointers, self.work, self.onset)  # fmt: skip
+                self.generators.pointers, self.work, self.flags)  # fmt: skip
 
     def _compile_serial_quietly(self) -> None:
         """Compile (or load from the cache) the serial kernel with no aircraft active, without numba's
@@ -810,6 +830,6 @@ class PlantBatch:
 
     def observe(self, mask, obs, info) -> None:
         """Observation and info of the masked aircraft at their current time (after a reset)."""
-        state, config, _, ref_params, fault_table, int_state, noise, pointers, _, _ = self._arrays
+        state, config, _, ref_params, fault_table, int_state, noise, pointers, _, flags = self._arrays
         _observe_kernel(mask, state, config, ref_params, fault_table, int_state, noise, pointers, OBS_LOW, OBS_HIGH,
-                        obs, info)  # fmt: skip
+                        obs, info, flags)  # fmt: skip

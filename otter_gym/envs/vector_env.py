@@ -42,6 +42,9 @@ _SIGMA_ROW = [name for name, _, _ in _SCENARIO_FLOATS].index("turbulence_sigma_m
 _TURBULENCE_SIGMA = np.array(list(TURBULENCE_LEVELS.values()))
 _SCENARIO_INTS = {"n_faults": S.E_N_FAULTS, "rejected_fault_draws": S.E_REJECTED_FAULTS,
                   "rejected_initial_errors": S.E_REJECTED_E0}  # fmt: skip
+_SCENARIO_FLOAT_NAMES = tuple(name for name, _, _ in _SCENARIO_FLOATS)
+_SCENARIO_MASKS_LIGHT = tuple("_" + k for k in (*_SCENARIO_FLOAT_NAMES, *_SCENARIO_INTS, "sensor_noise"))
+_SCENARIO_MASKS_FULL = (*_SCENARIO_MASKS_LIGHT, "_initial_state", "_faults", "_parameter_scale")
 _SCENARIO_FLOAT_COLUMNS = np.array([c for _, c, _ in _SCENARIO_FLOATS], dtype=np.int64)
 _SCENARIO_FLOAT_DIVISORS = np.array([s for _, _, s in _SCENARIO_FLOATS])
 _SCENARIO_INT_COLUMNS = np.array(list(_SCENARIO_INTS.values()), dtype=np.int64)
@@ -296,11 +299,13 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
 
     def _reset_envs(self, idx: np.ndarray, options: dict | None) -> None:
         self.config.reset_rows(self._batch, idx, options)
-        for i in idx:
-            self._episode_cache.pop(int(i), None)
-        self._batch.active_faults(idx, np.zeros(self.num_envs), self._faults, self._n_faults)
-        self._published_sets.touch(idx)
-        self._published = None
+        if self._episode_cache:
+            for i in idx:
+                self._episode_cache.pop(int(i), None)
+        if not self.light_info:
+            self._batch.active_faults(idx, np.zeros(self.num_envs), self._faults, self._n_faults)
+            self._published_sets.touch(idx)
+            self._published = None
 
     @property
     def episodes(self) -> tuple[EpisodeSpec | None, ...]:
@@ -361,8 +366,8 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         reward = np.zeros(n)
         term = np.zeros(n, dtype=np.bool_)
         trunc = np.zeros(n, dtype=np.bool_)
-        if batch.step(active, a, obs, info, reward, term, trunc):  # the number of fault onsets
-            events = np.flatnonzero(batch.onset & active)
+        if batch.step(active, a, obs, info, reward, term, trunc) and not self.light_info:  # fault onsets
+            events = np.flatnonzero(batch.onset & active)  # (only the full info shows the active faults)
             batch.active_faults(events, info[:, K.O_TIME], self._faults, self._n_faults)
             self._published_sets.touch(events)
             self._published = None
@@ -408,7 +413,8 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         for key, col in _INFO_SCALARS.items():
             out[key] = info[:, col]
             out["_" + key] = mask
-        out["loss_of_control"] = info[:, K.O_LOSS].astype(np.int64)  # LOSS_REASONS[code]
+        # LOSS_REASONS[code]; the batch keeps the codes of info[:, O_LOSS] contiguous (cheaper to copy)
+        out["loss_of_control"] = self._batch.loss.copy()
         out["_loss_of_control"] = mask
         if not self.light_info:
             out["state"], out["_state"] = info[:, K.O_V:K.O_Q + 1], mask
@@ -447,16 +453,15 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         self._scenario_sets.stale_after(idx)
         for a in arrays:  # read-only, as the fault table: a reused set must hold 0 outside the rows it wrote
             a.flags.writeable = False
-        d: dict[str, np.ndarray] = {name: floats[k] for k, (name, _, _) in enumerate(_SCENARIO_FLOATS)}
-        d.update({name: ints[k] for k, name in enumerate(_SCENARIO_INTS)})
+        d: dict[str, np.ndarray] = dict(zip(_SCENARIO_FLOAT_NAMES, floats))  # (k, N): its rows, contiguous
+        d.update(zip(_SCENARIO_INTS, ints))
         d["sensor_noise"] = sensor
         if blocks:  # the full info: (N, ...) blocks, most of the memory an autoreset step writes
             faults, initial_state, scale = blocks
             d["initial_state"] = initial_state
             d["faults"] = faults
             d["parameter_scale"] = scale
-        for key in list(d):
-            d["_" + key] = m
+        d.update(dict.fromkeys(_SCENARIO_MASKS_FULL if blocks else _SCENARIO_MASKS_LIGHT, m))
         # not "episode": that key is Gymnasium's episode statistics; the readable dict is describe(i)
         infos["scenario"] = d
         infos["_scenario"] = m
