@@ -777,6 +777,34 @@ def test_vector_infos_never_change_once_handed_out_and_recycling_gives_the_same_
     assert light or len(dropper._published_sets._sets) <= 2 < len(keeper._published_sets._sets)
 
 
+def test_recycled_sets_track_their_stale_rows_and_a_held_set_keeps_a_bounded_record():
+    """Each set of info arrays remembers the rows it is out of date in (touched since it was last
+    taken); a set a caller keeps is never taken again, and its record collapses to "every row"
+    rather than growing with every step."""
+    from otter_gym.envs.vector_env import _Recycled
+
+    n = 8
+    sets = _Recycled(lambda: (np.zeros(n),), n, new_is_stale=False)
+    first, stale = sets.take()
+    assert stale.size == 0  # a new set of zeros is up to date
+    sets.stale_after(np.array([2]))
+    sets.touch(np.array([5]))
+    sets.touch(np.array([2]))
+    del first  # (holding the tuple does not count; only the arrays do)
+    again, stale = sets.take()
+    assert set(stale.tolist()) == {2, 5} and len(sets._sets) == 1
+    kept = again[0]  # a caller keeps the array: the set is not taken again
+    del again
+    for k in range(1000):
+        sets.touch(np.array([k % 3]))
+    other, stale = sets.take()
+    assert other[0] is not kept and stale.size == 0
+    assert len(sets._stale[0]) == 1 and sorted(sets._stale[0][0].tolist()) == list(range(n))
+    del kept, other
+    _, stale = sets.take()  # the first set, free again: out of date everywhere
+    assert sorted(stale.tolist()) == list(range(n))
+
+
 def test_light_info_keeps_the_scalars_and_the_trajectory():
     """``light_info=True`` drops the arrays and the fault list from each step's info, keeps the
     scalars with the same values, and changes nothing else (observations, rewards)."""

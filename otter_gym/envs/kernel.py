@@ -397,6 +397,7 @@ def _make_step_kernel(parallel: bool):
         onsets = 0  # aircraft with a fault onset this step: the caller looks them up (onset) only if any
         for i in loop(n):
             if not active[i]:
+                flags[FLAG_ONSET, i] = 0  # (onset: this step's; the loss code stays the last one observed)
                 continue
             w = work[i >> shift]
             j = i & (width - 1)
@@ -735,7 +736,8 @@ class PlantBatch:
 
     @property
     def onset(self) -> np.ndarray:
-        """(N,) int64, 1 where the aircraft had a fault onset in its last step or observation."""
+        """(N,) int64, 1 where the aircraft had a fault onset in the last step (0 where that step skipped it)
+        or, for the aircraft observed since, at its observation."""
         return self.flags[FLAG_ONSET]
 
     @property

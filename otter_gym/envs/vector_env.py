@@ -57,6 +57,10 @@ _INFO_SCALARS = {
     "bound_upper": K.O_UPPER,
     "cost": K.O_COST,
 }
+_INFO_SCALAR_KEYS = tuple((key, "_" + key, col) for key, col in _INFO_SCALARS.items())  # (key, its mask, column)
+
+_NO_ROWS = np.zeros(0, dtype=np.int64)  # (read-only: shared)
+_NO_ROWS.flags.writeable = False
 
 
 class _Recycled:
@@ -82,25 +86,36 @@ class _Recycled:
         self._n = n
         self._new_is_stale = new_is_stale
         self._sets: list[tuple[np.ndarray, ...]] = []
-        self._stale: list[np.ndarray] = []
+        # per set, the row arrays in which it may be out of date (a few a step: scanning an (N,) mask
+        # for them cost more than the rows); past N rows in all they are replaced by every row
+        self._stale: list[list[np.ndarray]] = []
+        self._stale_count: list[int] = []
+        self._every_row = np.arange(n)
         self._last = -1
 
     def take(self) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
-        """A free set (writeable) and the rows in which it may be out of date; it is then up to date.
+        """A free set (writeable) and the rows in which it may be out of date (possibly repeated);
+        it is then up to date.
 
         Only references to the arrays count: holding the returned tuple does not keep the set
         from being taken again (the env holds it only while it is current, and hands out the arrays).
         """
-        free = (k for k, arrays in enumerate(self._sets)
-                if max(self._references(arrays)) <= self._unreferenced)  # fmt: skip
-        k = next(free, len(self._sets))
+        unreferenced = self._unreferenced
+        k = 0
+        for arrays in self._sets:
+            if max(self._references(arrays)) <= unreferenced:
+                break
+            k += 1
         if k == len(self._sets):
             self._sets.append(self._make())
-            self._stale.append(np.full(self._n, self._new_is_stale))
+            self._stale.append([self._every_row] if self._new_is_stale else [])
+            self._stale_count.append(self._n if self._new_is_stale else 0)
         for a in self._sets[k]:
             a.flags.writeable = True
-        stale = np.flatnonzero(self._stale[k])
-        self._stale[k][stale] = False
+        rows = self._stale[k]
+        stale = rows[0] if len(rows) == 1 else (np.concatenate(rows) if rows else _NO_ROWS)
+        self._stale[k] = []
+        self._stale_count[k] = 0
         self._last = k
         return self._sets[k], stale
 
@@ -108,14 +123,22 @@ class _Recycled:
     def _references(arrays: tuple[np.ndarray, ...]) -> list[int]:
         return [sys.getrefcount(a) for a in arrays]
 
+    def _add(self, k: int, rows: np.ndarray) -> None:
+        if self._stale_count[k] + rows.size >= self._n:
+            self._stale[k] = [self._every_row]
+            self._stale_count[k] = self._n
+        elif rows.size:
+            self._stale[k].append(rows)
+            self._stale_count[k] += rows.size
+
     def stale_after(self, rows: np.ndarray) -> None:
         """The set last taken will be out of date in ``rows`` at its next use."""
-        self._stale[self._last][rows] = True
+        self._add(self._last, rows)
 
     def touch(self, rows: np.ndarray) -> None:
         """What the sets hold changed in ``rows``: every set is out of date there."""
-        for stale in self._stale:
-            stale[rows] = True
+        for k in range(len(self._sets)):
+            self._add(k, rows)
 
 
 class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.float32], NDArray[np.float32], Any]):
@@ -225,6 +248,7 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         self._slots = self._batch.fault_table.shape[1]
         self._faults = np.zeros((n, self._slots, len(FAULT_COLUMNS)))  # active faults, packed
         self._n_faults = np.zeros(n, dtype=np.int64)
+        self._time_zero = np.zeros(n)  # every aircraft's time at a reset
         self._published: tuple[np.ndarray, np.ndarray] | None = None  # read-only copies info hands out
         # the sets of arrays infos hand out: copies of the two above, and the arrays of info["scenario"]
         self._published_sets = _Recycled(self._published_arrays, n, new_is_stale=True)
@@ -303,7 +327,7 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
             for i in idx:
                 self._episode_cache.pop(int(i), None)
         if not self.light_info:
-            self._batch.active_faults(idx, np.zeros(self.num_envs), self._faults, self._n_faults)
+            self._batch.active_faults(idx, self._time_zero, self._faults, self._n_faults)
             self._published_sets.touch(idx)
             self._published = None
 
@@ -367,7 +391,7 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         term = np.zeros(n, dtype=np.bool_)
         trunc = np.zeros(n, dtype=np.bool_)
         if batch.step(active, a, obs, info, reward, term, trunc) and not self.light_info:  # fault onsets
-            events = np.flatnonzero(batch.onset & active)  # (only the full info shows the active faults)
+            events = np.flatnonzero(batch.onset)  # (0 for the rows the step skipped; only the full info shows them)
             batch.active_faults(events, info[:, K.O_TIME], self._faults, self._n_faults)
             self._published_sets.touch(events)
             self._published = None
@@ -410,9 +434,9 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
 
     def _make_info(self, info: np.ndarray, mask: np.ndarray) -> dict[str, Any]:
         out: dict[str, Any] = {}
-        for key, col in _INFO_SCALARS.items():
+        for key, mask_key, col in _INFO_SCALAR_KEYS:
             out[key] = info[:, col]
-            out["_" + key] = mask
+            out[mask_key] = mask
         # LOSS_REASONS[code]; the batch keeps the codes of info[:, O_LOSS] contiguous (cheaper to copy)
         out["loss_of_control"] = self._batch.loss.copy()
         out["_loss_of_control"] = mask
