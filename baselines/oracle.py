@@ -25,6 +25,14 @@ The change of δ is shared between the working segments in proportion to the aut
 has in that direction, and each command is the one the servo lag turns into that position,
 ``c = p + (p' − p)/(1 − e^(−dt/τ))``.
 
+``privileged_inputs`` names what it reads from the privileged interface; each input left out is
+replaced by what every controller has, so the row of an ablation says what that knowledge is
+worth (``experiments/oracle_ablation.py``, docs/CONTROLLER.md §7.8): ``"state"`` (else the
+measured V, α, θ, q of the observation, sensor noise included), ``"coefficients"`` (else the
+nominal ones), ``"gust"`` (else 0) and ``"faults"`` (else healthy surfaces: gain 1, offset 0).
+The servo positions are read in every variant: a model of the servo driven by the commands
+gives them to any controller.
+
 Tuning (``bandwidth_rad_s``, ``damping``) on the tuning seeds 100000+ only, like every other
 policy.  Known approximation: with ``substeps > 1`` the servo is inverted as one step of
 ``dt`` (exact for the default ``substeps = 1``).
@@ -33,6 +41,7 @@ policy.  Known approximation: with ``substeps > 1`` the servo is inverted as one
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -43,7 +52,10 @@ from otter_gym.policies import Policy
 
 from ._common import check_number
 
-__all__ = ["Oracle"]
+__all__ = ["PRIVILEGED_INPUTS", "Oracle"]
+
+PRIVILEGED_INPUTS = ("state", "coefficients", "gust", "faults")
+"""What the oracle can read from the privileged interface (all of it by default)."""
 
 
 class Oracle(Policy):
@@ -60,13 +72,34 @@ class Oracle(Policy):
         ζ of the error dynamics.
     max_rate_deg_s : float, default 12.0, in (0, 180]
         Largest error rate |ė| the law demands (large errors are removed at this rate).
+    privileged_inputs : sequence of str, default all of :data:`PRIVILEGED_INPUTS`
+        What it reads from the privileged interface; the rest is what every controller has (see
+        the module docstring).  For ablations: the benchmark's oracle reads everything.
+
+    Example
+    -------
+    >>> import gymnasium as gym, otter_gym
+    >>> from baselines.oracle import Oracle
+    >>> env = gym.make(otter_gym.ENV_ID, scenario="stuck")
+    >>> obs, _ = env.reset(seed=3)
+    >>> Oracle(env).predict(obs)[0].shape, Oracle(env, privileged_inputs=("faults",)).knows
+    ((2,), ('faults',))
     """
 
     privileged = True
     """Reads the true faults: the benchmark marks it as an achievable bound, not a competitor."""
 
-    def __init__(self, env: Any, bandwidth_rad_s: float = 6.0, damping: float = 1.0, max_rate_deg_s: float = 12.0):
+    def __init__(self, env: Any, bandwidth_rad_s: float = 6.0, damping: float = 1.0, max_rate_deg_s: float = 12.0,
+                 privileged_inputs: Sequence[str] = PRIVILEGED_INPUTS):  # fmt: skip
         super().__init__(env)
+        if isinstance(privileged_inputs, str) or not all(isinstance(k, str) for k in privileged_inputs):
+            raise ValueError(f"privileged_inputs must be a sequence of names from {PRIVILEGED_INPUTS}, "
+                             f"got {privileged_inputs!r}")  # fmt: skip
+        unknown = sorted(set(privileged_inputs) - set(PRIVILEGED_INPUTS))
+        if unknown:
+            raise ValueError(f"unknown privileged_inputs {unknown}; allowed: {PRIVILEGED_INPUTS}")
+        self.knows = tuple(k for k in PRIVILEGED_INPUTS if k in privileged_inputs)
+        """The privileged inputs it reads, in the order of :data:`PRIVILEGED_INPUTS`."""
         base = getattr(env, "unwrapped", env)
         if not hasattr(base, "privileged_state"):
             raise ValueError(f"the oracle needs an otter_gym env with privileged_state(), got {type(env).__name__}")
@@ -82,14 +115,19 @@ class Oracle(Policy):
         tau = act.servo_time_constant_s
         self._lag = 1.0 - math.exp(-self.plant.dt / tau) if tau > 0 else 1.0
         self._max_move = act.rate_limit_rad_s * self.plant.dt
+        self._nominal_coefficients = p.coefficient_array()
 
     def _act(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
         ps = self._env.privileged_state()
         x = ps["state"]
         if x.shape[0] != obs.shape[0]:
             raise ValueError(f"the oracle flies its own env's {x.shape[0]} aircraft; got {obs.shape[0]} observations")
+        knows = self.knows
+        if "state" not in knows:  # what the sensors say
+            x = obs[:, [ObsIndex.V, ObsIndex.ALPHA, ObsIndex.THETA, ObsIndex.Q]]
         V, alpha, q = x[:, 0], x[:, 1], x[:, 3]
-        coef = ps["coefficients"]
+        coef = ps["coefficients"] if "coefficients" in knows else self._nominal_coefficients[None, :]
+        gust = ps["expected_gust_mps"] if "gust" in knows else 0.0
         e = x[:, 2] - obs[:, ObsIndex.THETA_REF]
         edot = q - obs[:, ObsIndex.THETA_REF_DOT]
         w, z = self.bandwidth, self.damping
@@ -99,14 +137,19 @@ class Oracle(Policy):
         w_in, w_out = 2.0 * z * w, w / (2.0 * z)
         edot_d = -self.max_rate * np.tanh(w_out * e / self.max_rate)
         qdot_d = obs[:, ObsIndex.THETA_REF_DDOT] - w_in * (edot - edot_d)
-        a = alpha + ps["expected_gust_mps"] / V
+        a = alpha + gust / V
         cm0 = coef[:, 9] * a + coef[:, 10] * a * a + coef[:, 11] + coef[:, 13] * q
         delta_d = (qdot_d / (self._km_per_v2 * V * V) - cm0) / coef[:, 12]
 
         # the next step's effective elevator is affine in the actuator positions p
         p = ps["actuator_position"]
-        gain = ps["effectiveness_next"] * self._d  # ∂δ/∂p_j
-        delta_hold = (gain * p).sum(axis=1) + (ps["offset_next"] * self._d).sum(axis=1)
+        if "faults" in knows:
+            gain = ps["effectiveness_next"] * self._d  # ∂δ/∂p_j
+            offset = ps["offset_next"]
+        else:  # healthy surfaces
+            gain = np.broadcast_to(self._d, p.shape)
+            offset = np.zeros_like(p)
+        delta_hold = (gain * p).sum(axis=1) + (offset * self._d).sum(axis=1)
         up = np.minimum(self._max_move, self._lag * (self._dmax - p))  # reachable moves, ≥ 0
         down = np.maximum(-self._max_move, self._lag * (self._dmin - p))  # ≤ 0
         need = delta_d - delta_hold

@@ -134,3 +134,53 @@ def test_initial_errors_the_reference_would_carry_out_are_redrawn():
         held = ep.initial_error_rad - (ep.reference.evaluate(t)[0] - ep.reference.evaluate(0.0)[0].item())
         side = max(abs(ep.initial_error_rad) / 0.8, 0.5 * DEG)
         assert np.all(np.sign(ep.initial_error_rad or 1.0) * held < side)
+
+
+def test_oracle_privileged_inputs_each_change_the_action_where_they_matter_and_bad_names_are_refused():
+    """Each privileged input left out is replaced by what every controller has: the action changes
+    exactly when that input differs from its stand-in; with every input it is the default oracle."""
+    from baselines.oracle import PRIVILEGED_INPUTS, Oracle
+
+    env = TwinOtterPitchEnv(scenario="nominal")
+    opts = {"faults": [{"segment": 1, "kind": "loe", "onset_s": 0.1, "health": 0.5}], "turbulence": "light",
+            "sensor_noise": True, "parameter_scale": {"Cm1": 1.3}, "initial_error_deg": 0.0}  # fmt: skip
+    obs, _ = env.reset(seed=4, options=opts)
+    oracle = Oracle(env)
+    for _ in range(100):  # flown by the oracle past the onset, where its command is not rate-limited (there
+        obs = env.step(oracle.predict(obs)[0])[0]  # every demand beyond the reachable move gives the same one)
+    full = oracle.predict(obs)[0]
+    np.testing.assert_array_equal(Oracle(env, privileged_inputs=PRIVILEGED_INPUTS).predict(obs)[0], full)
+    for missing in PRIVILEGED_INPUTS:
+        knows = tuple(k for k in PRIVILEGED_INPUTS if k != missing)
+        oracle = Oracle(env, privileged_inputs=knows)
+        assert oracle.knows == knows
+        assert not np.array_equal(oracle.predict(obs)[0], full), missing
+    # on a calm, healthy, noise-free nominal episode nothing differs from its stand-in but the state's
+    # float32 rounding in the observation: the actions agree closely
+    calm = TwinOtterPitchEnv(scenario="nominal")
+    obs, _ = calm.reset(seed=4, options={"turbulence": "none", "sensor_noise": False, "initial_error_deg": 0.0})
+    np.testing.assert_allclose(Oracle(calm, privileged_inputs=()).predict(obs)[0], Oracle(calm).predict(obs)[0],
+                               atol=1e-5)  # fmt: skip
+    for bad, match in (("state", "sequence"), (["state", "wind"], r"unknown privileged_inputs \['wind'\]"),
+                       ([1], "sequence")):  # fmt: skip
+        with pytest.raises(ValueError, match=match):
+            Oracle(env, privileged_inputs=bad)
+
+
+def test_oracle_ablation_runs_and_its_rows_are_consistent(tmp_path):
+    """The ablation script on a few episodes: every row, the full oracle row losing nothing to itself."""
+    import json
+
+    from experiments.oracle_ablation import ROWS, main
+
+    assert main(["--episodes", "6", "--out", str(tmp_path)]) == 0
+    out = json.loads((tmp_path / "oracle_ablation.json").read_text())
+    rows = {r["row"]: r for r in out["rows"]}
+    assert list(rows) == list(ROWS) and out["config"]["episodes"] == 6
+    full = rows["oracle (everything)"]
+    assert full["lost_vs_full_oracle"] == full["gained_vs_full_oracle"] == 0
+    for r in rows.values():
+        assert 0.0 <= r["success"] <= 1.0 and np.isfinite(r["chatter_seg1_rad"]) and r["iae_deg_s"] > 0
+    assert (tmp_path / "oracle_ablation.md").read_text().count("\n|") == len(ROWS) + 1
+    with pytest.raises(ValueError, match="episodes must be >= 1"):
+        main(["--episodes", "0", "--out", str(tmp_path)])
