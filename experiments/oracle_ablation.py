@@ -28,20 +28,26 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+import baselines
+from baselines.oracle import PRIVILEGED_INPUTS, Oracle
 from otter_gym.evaluation import evaluate
 from otter_gym.scenarios import Scenario
 
 from .common import atomic_write_json, atomic_write_text, markdown_table, provenance
 from .train import VALIDATION_MIXTURE, VALIDATION_SEED
 
-FULL = ("state", "coefficients", "gust", "faults")
+
+def _without(*left_out: str) -> tuple[str, ...]:
+    return tuple(k for k in PRIVILEGED_INPUTS if k not in left_out)
+
+
 ROWS: dict[str, tuple[str, ...] | None] = {
     "ppc-ftc (no privilege)": None,
-    "oracle (everything)": FULL,
-    "oracle, measured state": ("coefficients", "gust", "faults"),
-    "oracle, nominal coefficients": ("state", "gust", "faults"),
-    "oracle, no gust": ("state", "coefficients", "faults"),
-    "oracle, healthy surfaces": ("state", "coefficients", "gust"),
+    "oracle (everything)": PRIVILEGED_INPUTS,
+    "oracle, measured state": _without("state"),
+    "oracle, nominal coefficients": _without("coefficients"),
+    "oracle, no gust": _without("gust"),
+    "oracle, healthy surfaces": _without("faults"),
     "oracle, faults and gust": ("gust", "faults"),
     "oracle, faults only": ("faults",),
 }
@@ -57,9 +63,6 @@ class AblationConfig:
 
 
 def _policy(inputs: tuple[str, ...] | None):
-    import baselines
-    from baselines.oracle import Oracle
-
     if inputs is None:
         return lambda env: baselines.make("ppc-ftc", env)
     return lambda env: Oracle(env, privileged_inputs=inputs)

@@ -707,7 +707,7 @@ class PlantBatch:
         self.work[:, W_V] = V_REF_MPS
         # per aircraft, contiguous: whether it had a fault onset in its last step (onset) and its loss-of-
         # control code (loss, = info[:, O_LOSS]); reading them costs 8 bytes an aircraft, where the strided
-        # info columns the other thread wrote cost a cache line each (~15 µs a step at N = 4096)
+        # info columns the other thread wrote cost a cache line each (28 against 11 µs for the info dict at N = 4096)
         self.flags = np.zeros((N_FLAGS, n), dtype=np.int64)
         self.phys = params.physical_array()
         self.d = np.array(params.d, dtype=np.float64)
