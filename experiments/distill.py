@@ -1,21 +1,25 @@
-"""``rl-ftc``'s first phases: clone the reference, then learn from the privileged oracle (DAgger).
+"""``rl-ftc``'s optional first phase: learn from the privileged oracle (DAgger) before PPO.
 
-``otter-gym train --algo rl-ftc`` runs :func:`distill` on the PPO policy it is about to
-fine-tune (``experiments/train.py``), then PPO fine-tunes it on the env's reward.  Read top to
-bottom:
+``otter-gym train --algo rl-ftc`` runs :func:`distill` on the PPO policy it is about to train
+(``experiments/train.py``) when ``dagger_iterations`` > 0, then PPO trains it on the env's
+reward.  The shipped seeds skip it (``dagger_iterations: 0``): measured, a student taught by the
+oracle flies fewer episodes than the reference it corrects (docs/CONTROLLER.md §7.8).  Read top
+to bottom:
 
-1. **The student** is the PPO actor on what every controller sees: the observation with its
-   command–response history (:class:`otter_gym.wrappers.CommandHistoryVector`,
-   ``history_steps``), normalised like ``VecNormalize`` with statistics of the first data set.
-2. **Behaviour cloning of the reference**: ``ppc-ftc`` flies ``bc_steps`` steps of the training
-   mix in a batch of ``distill_envs`` aircraft; the student regresses its actions (MSE on the
-   action mean).  It starts where the reference is.
+1. **The student** is ``rl-ftc``'s PPO actor: a residual ``r`` on ``ppc-ftc``'s action, the env
+   applying ``clip(a_ref + scale·r, −1, 1)`` (:class:`otter_gym.wrappers.ResidualPolicyVectorWrapper`),
+   on what every controller sees: the observation, ``a_ref``, the envelope margin and their
+   command–response history (:class:`otter_gym.wrappers.CommandHistoryVector`, ``history_steps``),
+   normalised like ``VecNormalize`` with statistics of the first data set.
+2. **The reference, cloned**: ``ppc-ftc`` flies ``bc_steps`` steps of the training mix in a batch
+   of ``distill_envs`` aircraft, and the student regresses the residual 0 on them (MSE on the
+   action mean): it starts as the reference.
 3. **DAgger with the oracle as teacher**: for ``dagger_iterations`` rounds the batch is flown
    by the student, or, per episode with probability β (from ``dagger_beta`` down to 0), by the
-   oracle; every visited state is labelled with the action of the privileged oracle (which
-   reads the true faults through the env's privileged interface, ``baselines/oracle.py`` — the
-   student never does), the labels are added to the data set and the student regresses all
-   of it.  The student learns to act as if it knew the fault from what its history shows.
+   oracle; every visited state is labelled with the residual that gives the privileged oracle's
+   action, ``clip((a_oracle − a_ref)/scale, −1, 1)`` (the oracle reads the true faults through
+   the env's privileged interface, ``baselines/oracle.py``; the student never does), the labels
+   are added to the data set and the student regresses all of it.
 
 Nothing here runs at evaluation time: the shipped policy is the student alone.
 """
@@ -37,9 +41,10 @@ DISTILL_KEYS = ("history_steps", "distill_envs", "bc_steps", "dagger_iterations"
 
 
 def _rollout(env, x, student, labeller, steps: int, beta: float, rng: np.random.Generator):
-    """``steps`` steps of ``env`` (a CommandHistoryVector) from its current features ``x``.
+    """``steps`` steps of ``env`` (the residual wrapper, under a CommandHistoryVector if the student
+    has a history) from its current features ``x``.
 
-    Every visited state is labelled with ``labeller(obs)``; a row is flown by the labeller
+    Every visited state is labelled with ``labeller(features)``; a row is flown by the labeller
     when its episode drew it (probability ``beta`` at every episode start; ``beta = 1``: always)
     and by ``student(features)`` otherwise.  Returns the features, the labels and the features
     the env is left at.
@@ -48,7 +53,7 @@ def _rollout(env, x, student, labeller, steps: int, beta: float, rng: np.random.
     feats, labels = [], []
     by_teacher = rng.uniform(size=n) < beta
     for _ in range(steps):
-        label = labeller(x[:, :N_OBS].astype(np.float64))  # the env's own observation comes first
+        label = labeller(x)
         feats.append(x)
         labels.append(label)
         action = label if by_teacher.all() else np.where(by_teacher[:, None], label, student(x))
@@ -79,35 +84,39 @@ def _fit(policy, norm, X: np.ndarray, Y: np.ndarray, hp: dict, rng: np.random.Ge
 
 
 def distill(policy, hp: dict, seed: int, log=print):
-    """Clone ``ppc-ftc`` into ``policy`` (an SB3 ``ActorCriticPolicy`` on history features), then
-    DAgger from the oracle; returns the observation normalisation it was trained with (a
-    ``VecNormalize``-style normaliser, :class:`baselines.learned.policy._Normalizer`)."""
+    """Start ``policy`` (an SB3 ``ActorCriticPolicy`` on the residual's history features) as
+    ``ppc-ftc``, then DAgger from the oracle; returns the observation normalisation it was trained
+    with (a ``VecNormalize``-style normaliser, :class:`baselines.learned.policy._Normalizer`)."""
     import torch
 
     import baselines
     from baselines.learned.policy import _Normalizer
     from otter_gym.envs import TwinOtterPitchVectorEnv
-    from otter_gym.wrappers import CommandHistoryVector
+    from otter_gym.policies import PPCFTC
+    from otter_gym.wrappers import CommandHistoryVector, ResidualPolicyVectorWrapper
 
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    env = CommandHistoryVector(TwinOtterPitchVectorEnv(hp["distill_envs"], scenario=hp["scenario"]),
-                               steps=hp["history_steps"])  # fmt: skip
+    plant = TwinOtterPitchVectorEnv(hp["distill_envs"], scenario=hp["scenario"])
+    scale = hp["residual_scale"]
+    env = ResidualPolicyVectorWrapper(plant, PPCFTC(plant), scale=scale)
+    if hp["history_steps"]:
+        env = CommandHistoryVector(env, steps=hp["history_steps"])
     x, _ = env.reset(seed=DISTILL_SEED + 1000 * seed)
-    reference = baselines.make("ppc-ftc", env.unwrapped)
-    oracle = baselines.make("oracle", env.unwrapped)  # reads the env's privileged interface
+    oracle = baselines.make("oracle", plant)  # reads the env's privileged interface
 
-    def ref_action(obs):
-        return reference.predict(obs)[0].astype(np.float64)
+    def no_correction(features):
+        return np.zeros((len(features), 2))
 
-    def oracle_action(obs):
-        return oracle.predict(obs)[0].astype(np.float64)
+    def oracle_residual(features):  # the reference's action follows the observation in the features
+        obs, ref = features[:, :N_OBS].astype(np.float64), features[:, N_OBS:N_OBS + 2].astype(np.float64)
+        return np.clip((oracle.predict(obs)[0].astype(np.float64) - ref) / scale, -1.0, 1.0)
 
     t0 = time.perf_counter()
-    X, Y, x = _rollout(env, x, None, ref_action, hp["bc_steps"], 1.0, rng)
+    X, Y, x = _rollout(env, x, None, no_correction, hp["bc_steps"], 1.0, rng)
     norm = _Normalizer(X.mean(axis=0).astype(np.float64), X.var(axis=0).astype(np.float64) + 1e-12)
     loss = _fit(policy, norm, X, Y, hp, rng)
-    log(f"distill: behaviour cloning of ppc-ftc on {len(X)} steps, MSE {loss:.2e} ({time.perf_counter() - t0:.0f} s)")
+    log(f"distill: the reference (residual 0) on {len(X)} steps, MSE {loss:.2e} ({time.perf_counter() - t0:.0f} s)")
 
     def student(features):
         with torch.no_grad():
@@ -118,7 +127,7 @@ def distill(policy, hp: dict, seed: int, log=print):
     rounds = hp["dagger_iterations"]
     for k in range(rounds):
         beta = hp["dagger_beta"] * (1.0 - k / max(rounds - 1, 1))
-        Xk, Yk, x = _rollout(env, x, student, oracle_action, hp["dagger_steps"], beta, rng)
+        Xk, Yk, x = _rollout(env, x, student, oracle_residual, hp["dagger_steps"], beta, rng)
         Xs.append(Xk)
         Ys.append(Yk)
         loss = _fit(policy, norm, np.concatenate(Xs), np.concatenate(Ys), hp, rng)

@@ -4,17 +4,19 @@ Read top to bottom, as in cleanrl:
 
 1. :class:`TrainConfig` — the run (algorithm, seed, budget, folders); the algorithm's
    hyperparameters come from ``baselines/configs/<algo>.yaml`` (rl-zoo3 style).
-2. :func:`make_training_env` — the native vector env with ``SAME_STEP`` autoreset (optionally
-   under the residual wrapper around ``PPCFTC``, or the command–response history wrapper with
-   ``history_steps``), seen by SB3 through
+2. :func:`make_training_env` — the native vector env with ``SAME_STEP`` autoreset (for
+   ``ppo-residual`` and ``rl-ftc`` under the residual wrapper around ``PPCFTC``; with
+   ``history_steps``, then under the command–response history wrapper), seen by SB3 through
    :class:`baselines.learned.vec_adapter.Sb3VecEnv`, then ``VecMonitor`` → ``VecNormalize``
    → ``VecCheckNan(raise_exception=True)``: a NaN anywhere stops training at once.
-   For ``rl-ftc`` the PPO policy is first distilled (:func:`experiments.distill.distill`: a
-   clone of ``PPCFTC``, then DAgger from the privileged oracle), then fine-tuned.  ``sac`` is
-   off-policy (SB3's SAC, a replay buffer, one update per transition collected by default).
+   ``rl-ftc`` is the full-authority residual (``residual_scale`` 2) with a 16-step history and
+   a reward that prices chatter; with ``dagger_iterations`` > 0 its PPO policy is first
+   distilled from the privileged oracle (:func:`experiments.distill.distill`; off in the shipped
+   file).  ``sac`` is off-policy (SB3's SAC, a replay buffer, one update per transition
+   collected by default).
 3. :class:`EnvelopeEvalCallback` — every ``eval_every`` steps, the current policy is scored
    with the envelope metrics on a fixed validation set (seeds disjoint from the benchmark's
-   test seeds), logged to TensorBoard; the best model is kept.
+   test seeds), logged to TensorBoard and to ``validation_curve.json``; the best model is kept.
 4. Checkpoints (model + ``VecNormalize`` statistics) every ``checkpoint_every`` steps;
    ``--resume`` continues from the newest one, losing at most one interval.
 5. The final model, its normalisation statistics and ``config.json`` (command, seeds,
@@ -41,6 +43,8 @@ VALIDATION_MIXTURE = (("loe", 0.25), ("stuck", 0.35), ("compound", 0.4))
 """The validation episodes, weighted to the fault suites (where the learned policies and the
 reference differ); a model is selected by its paired difference from the reference on them."""
 ALGOS = ("ppo", "ppo-residual", "recurrent-ppo", "rl-ftc", "sac")
+RESIDUAL_ALGOS = ("ppo-residual", "rl-ftc")
+"""The algorithms whose agent corrects ``PPCFTC`` (:class:`otter_gym.wrappers.ResidualPolicyVectorWrapper`)."""
 ON_POLICY_KEYS = ("n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "gae_lambda", "clip_range", "ent_coef",
                   "vf_coef", "max_grad_norm")  # fmt: skip
 """PPO's (and RecurrentPPO's) own hyperparameters, passed to the algorithm as they are."""
@@ -56,7 +60,7 @@ class TrainConfig:
     algo: str = "ppo-residual"
     """``ppo`` (from scratch), ``ppo-residual`` (on top of PPCFTC), ``recurrent-ppo`` (sb3-contrib's
     RecurrentPPO, an LSTM policy from scratch: memory of the command–response history), ``rl-ftc``
-    (distilled from the reference and the oracle, then PPO) or ``sac`` (SB3's SAC from scratch)."""
+    (a full-authority correction of PPCFTC with memory) or ``sac`` (SB3's SAC from scratch)."""
     timesteps: int | None = None
     """Total environment steps; None takes ``n_timesteps`` from the YAML file."""
     seed: int = 0
@@ -86,9 +90,9 @@ class TrainConfig:
 
 REQUIRED_HYPERPARAMETERS = ("algo", "scenario", "n_envs", "n_timesteps", "policy", *ON_POLICY_KEYS,
                             "normalize_obs", "normalize_reward")  # fmt: skip
-"""Keys every hyperparameter file needs (``ppo-residual`` also ``residual_scale``; ``sac`` has
-:data:`OFF_POLICY_KEYS` instead of the on-policy ones); ``n_envs`` and ``n_timesteps`` may come
-from ``--n-envs`` and ``--timesteps``.  Optional: ``policy_kwargs``, and
+"""Keys every hyperparameter file needs (``ppo-residual`` also ``residual_scale``, ``rl-ftc`` that
+and the distillation's keys; ``sac`` has :data:`OFF_POLICY_KEYS` instead of the on-policy ones);
+``n_envs`` and ``n_timesteps`` may come from ``--n-envs`` and ``--timesteps``.  Optional: ``policy_kwargs``, and
 ``reward_weights`` ``[w_v, w_c, w_l]``, the training env's reward weights (default: the env's,
 ``otter_gym.envs.common.DEFAULT_REWARD_WEIGHTS``; scoring never uses the reward)."""
 
@@ -99,7 +103,7 @@ def required_hyperparameters(algo: str) -> tuple[str, ...]:
     if algo == "sac":
         return ("algo", "scenario", "n_envs", "n_timesteps", "policy", *OFF_POLICY_KEYS, "normalize_obs",
                 "normalize_reward")  # fmt: skip
-    extra = {"ppo-residual": ("residual_scale",), "rl-ftc": DISTILL_KEYS}.get(algo, ())
+    extra = {"ppo-residual": ("residual_scale",), "rl-ftc": ("residual_scale", *DISTILL_KEYS)}.get(algo, ())
     return REQUIRED_HYPERPARAMETERS + extra
 
 
@@ -166,12 +170,12 @@ def make_training_env(hp: dict, seed: int, algo: str):
         raise ValueError(f"hyperparameter reward_weights must be a list [w_v, w_c, w_l], got {weights!r}")
     venv = TwinOtterPitchVectorEnv(hp["n_envs"], scenario=hp["scenario"], autoreset_mode=AutoresetMode.SAME_STEP,
                                    reward_weights=tuple(weights))  # fmt: skip
-    if algo == "ppo-residual":
+    if algo in RESIDUAL_ALGOS:
         from otter_gym.policies import PPCFTC
         from otter_gym.wrappers import ResidualPolicyVectorWrapper
 
         venv = ResidualPolicyVectorWrapper(venv, PPCFTC(venv), scale=hp["residual_scale"])
-    elif history_steps(hp):
+    if history_steps(hp):  # over the residual wrapper: the history of what it applied
         from otter_gym.wrappers import CommandHistoryVector
 
         venv = CommandHistoryVector(venv, steps=history_steps(hp))
@@ -190,11 +194,6 @@ def history_steps(hp: dict) -> int:
     k = hp.get("history_steps", 0)
     if isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= MAX_HISTORY_STEPS:
         raise ValueError(f"hyperparameter history_steps must be an integer in [0, {MAX_HISTORY_STEPS}], got {k!r}")
-    if k and hp.get("algo") == "ppo-residual":
-        raise ValueError("history_steps is for ppo, recurrent-ppo, rl-ftc and sac; ppo-residual's observation is "
-                         "its own")  # fmt: skip
-    if not k and hp.get("algo") == "rl-ftc":
-        raise ValueError("rl-ftc's student needs its command-response history: history_steps >= 1")
     return k
 
 
@@ -223,11 +222,10 @@ def make_eval_policy(algo: str, env, model, vecnorm, residual_scale: float, hist
         return LearnedPolicy(env, model=model, normalizer=norm, history_steps=history)
     if algo == "recurrent-ppo":
         return RecurrentLearnedPolicy(env, model=model, normalizer=norm, history_steps=history)
-    if algo == "rl-ftc":
-        return RLFTCPolicy(env, model=model, normalizer=norm, history_steps=history)
     if algo == "sac":
         return SACLearnedPolicy(env, model=model, normalizer=norm, history_steps=history)
-    return ResidualLearnedPolicy(env, model=model, normalizer=norm, scale=residual_scale)
+    cls = RLFTCPolicy if algo == "rl-ftc" else ResidualLearnedPolicy
+    return cls(env, model=model, normalizer=norm, scale=residual_scale, history_steps=history)
 
 
 def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
@@ -247,6 +245,8 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
             self.best = (-np.inf, np.inf)
             self.last_eval = 0
             self.reference = None  # the reference's success per validation episode (computed once)
+            self.curve_path = out / "validation_curve.json"  # every scoring, to see where it flattens
+            self.curve = json.loads(self.curve_path.read_text()) if cfg.resume and self.curve_path.exists() else []
             saved = out / "best" / "validation.json"
             if cfg.resume and saved.exists():  # a resumed run keeps its best model unless it beats it
                 v = json.loads(saved.read_text())
@@ -254,7 +254,7 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
 
         def _on_training_start(self) -> None:
             self.last_eval = self.num_timesteps  # a resumed run does not re-score at once
-            if cfg.algo == "rl-ftc" and cfg.eval_every > 0 and not cfg.resume:
+            if cfg.algo == "rl-ftc" and hp["dagger_iterations"] > 0 and cfg.eval_every > 0 and not cfg.resume:
                 self._score()  # the distilled student is a candidate before any fine-tuning
 
         def _on_step(self) -> bool:
@@ -267,7 +267,7 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
         def _score(self) -> None:
             vn = _vecnormalize(self.training_env)
             suite = Scenario(name="validation", mixture=VALIDATION_MIXTURE)
-            res = evaluate(lambda env: make_eval_policy(cfg.algo, env, self.model, vn, hp.get("residual_scale", 0.1),
+            res = evaluate(lambda env: make_eval_policy(cfg.algo, env, self.model, vn, hp.get("residual_scale"),
                                                         history_steps(hp)),
                            suite, cfg.eval_episodes, VALIDATION_SEED, num_envs=min(cfg.eval_episodes, 512),
                            progress=False)  # fmt: skip
@@ -284,6 +284,10 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
             self.logger.record("envelope/violation_fraction", float(np.mean([r["violation_fraction"] for r in res])))
             self.logger.record("envelope/iae_deg_s", iae)
             self.logger.record("envelope/loss_of_control", float(np.mean([r["loss_of_control"] for r in res])))
+            self.curve.append({"timesteps": self.num_timesteps, "success": success, "iae_deg_s": iae,
+                               "delta_success_vs_reference": list(delta),
+                               "chatter_seg1_rad": float(np.mean([r["chatter_seg1_rad"] for r in res]))})  # fmt: skip
+            atomic_write_json(self.curve_path, self.curve)
             if (delta[0], -iae) > (self.best[0], -self.best[1]):
                 self.best = (delta[0], iae)
                 best = out / "best"
@@ -416,7 +420,7 @@ def train(cfg: TrainConfig) -> Path:
         pk = dict(hp.get("policy_kwargs", {}))
         model = model_class(cfg.algo)(hp["policy"], env, seed=cfg.seed, device="cpu", tensorboard_log=tb,
                                       policy_kwargs=pk, verbose=0, **kw)  # fmt: skip
-        if cfg.algo == "rl-ftc":  # the student starts as the reference's clone, then the oracle's (DAgger)
+        if cfg.algo == "rl-ftc" and hp["dagger_iterations"] > 0:  # optional: first the oracle's student (DAgger)
             from experiments.distill import distill
 
             norm = distill(model.policy, hp, cfg.seed)
@@ -454,8 +458,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="otter-gym train", description=__doc__.split("\n\n")[0])
     ap.add_argument("--algo", choices=ALGOS, default=TrainConfig.algo,
                     help="PPO from scratch, a PPO residual on the reference PPCFTC, RecurrentPPO (an LSTM "
-                         "policy from scratch; needs sb3-contrib), or rl-ftc (a student with memory cloned from "
-                         "PPCFTC, taught by the privileged oracle, PPO fine-tuned), or SAC from scratch "
+                         "policy from scratch; needs sb3-contrib), or rl-ftc (a full-authority PPO correction of "
+                         "PPCFTC with a command-response history; optionally distilled from the privileged "
+                         "oracle first), or SAC from scratch "
                          "(off-policy) (default: %(default)s)")
     ap.add_argument("--timesteps", type=int, default=None,
                     help="environment steps (default: n_timesteps of the YAML file; rounded up to whole rollouts)")

@@ -183,9 +183,10 @@ only sensor-noise spikes at the finest time steps reach it."""
 MAX_HISTORY_STEPS = 100
 
 
-def history_observation_names(steps: int) -> tuple[str, ...]:
-    """The env's observation names, then ``<channel>_t-<k>`` for k = steps … 1 (oldest first)."""
-    return (*OBSERVATION_NAMES, *(f"{c}_t-{k}" for k in range(steps, 0, -1) for c in HISTORY_CHANNELS))
+def history_observation_names(steps: int, base: tuple[str, ...] = OBSERVATION_NAMES) -> tuple[str, ...]:
+    """``base`` (the wrapped env's observation names), then ``<channel>_t-<k>`` for k = steps … 1
+    (oldest first)."""
+    return (*base, *(f"{c}_t-{k}" for k in range(steps, 0, -1) for c in HISTORY_CHANNELS))
 
 
 class HistoryBuffer:
@@ -253,7 +254,8 @@ class CommandHistory(gym.Wrapper):
         super().__init__(env)
         self.history = HistoryBuffer(1, steps, env.unwrapped.dt)
         self.observation_space = self.history.space(env.observation_space)
-        self.observation_names = history_observation_names(self.history.steps)
+        self.observation_names = history_observation_names(self.history.steps,
+                                                           getattr(env, "observation_names", OBSERVATION_NAMES))
         self._one = np.ones(1, dtype=np.bool_)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -277,7 +279,9 @@ class CommandHistoryVector(VectorWrapper):
         self.history = HistoryBuffer(self.num_envs, steps, env.unwrapped.dt)
         self.single_observation_space = self.history.space(env.single_observation_space)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self.observation_names = history_observation_names(self.history.steps)
+        # over a residual wrapper the history follows its 16 entries (obs, base action, margin)
+        self.observation_names = history_observation_names(self.history.steps,
+                                                           getattr(env, "observation_names", OBSERVATION_NAMES))
 
     def reset(self, *, seed=None, options=None):
         obs, info = self.env.reset(seed=seed, options=options)

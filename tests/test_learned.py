@@ -15,6 +15,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+import baselines
 import otter_gym
 from baselines.learned.policy import POLICY_FILES, LearnedPolicy, ResidualLearnedPolicy, save_policy
 from experiments.train import TrainConfig, _vecnormalize, make_eval_policy, make_training_env, train
@@ -360,34 +361,43 @@ def test_command_history_single_and_vector_agree_and_hold_the_measured_response(
         ended = term | trunc
 
 
-def test_history_training_writes_a_policy_that_rebuilds_its_features(tmp_path):
-    """``history_steps`` in the hyperparameters trains on CommandHistoryVector observations; the
-    saved policy rebuilds the same features itself: its actions on the plain env equal the
-    trained network's on the wrapped env, step for step."""
+@pytest.mark.parametrize("algo", ["ppo", "rl-ftc"])
+def test_history_training_writes_a_policy_that_rebuilds_its_features(tmp_path, algo):
+    """``history_steps`` in the hyperparameters trains on CommandHistoryVector observations (for
+    rl-ftc over the residual wrapper on PPCFTC); the saved policy rebuilds the same features
+    itself: its actions on the plain env equal the trained network's on the wrapped env, step for
+    step, across episode ends."""
     import yaml
 
     from otter_gym.envs import TwinOtterPitchVectorEnv
-    from otter_gym.wrappers import CommandHistoryVector
+    from otter_gym.policies import PPCFTC
+    from otter_gym.wrappers import CommandHistoryVector, ResidualPolicyVectorWrapper
 
-    hp = yaml.safe_load((ROOT / "baselines/configs/ppo.yaml").read_text()) | {"history_steps": 4}
-    path = tmp_path / "ppo-history.yaml"
+    hp = yaml.safe_load((ROOT / f"baselines/configs/{algo}.yaml").read_text()) | {"history_steps": 4}
+    path = tmp_path / "history.yaml"
     path.write_text(yaml.safe_dump(hp))
-    out = train(TrainConfig(algo="ppo", seed=0, out=str(tmp_path / "h"), hyperparameters=str(path), **FAST))
-    policy = LearnedPolicy(gym.make(otter_gym.ENV_ID), folder=out)
+    out = train(TrainConfig(algo=algo, seed=0, out=str(tmp_path / "h"), hyperparameters=str(path), **FAST))
+    policy = baselines.make(algo, gym.make(otter_gym.ENV_ID), folder=out)
     assert policy.history_steps == 4 and json.loads((out / "policy.json").read_text())["history_steps"] == 4
+    opts = {"duration_s": 0.2}  # two episode ends in the 45 steps
     plain = TwinOtterPitchVectorEnv(num_envs=4, scenario="stuck")
-    wrapped = CommandHistoryVector(TwinOtterPitchVectorEnv(num_envs=4, scenario="stuck"), steps=4)
-    obs, _ = plain.reset(seed=3)
-    feats, _ = wrapped.reset(seed=3)
-    for _ in range(30):
+    inner = TwinOtterPitchVectorEnv(num_envs=4, scenario="stuck")
+    residual = algo == "rl-ftc"
+    wrapped = CommandHistoryVector(ResidualPolicyVectorWrapper(inner, PPCFTC(inner), scale=hp["residual_scale"])
+                                   if residual else inner, steps=4)  # fmt: skip
+    obs, _ = plain.reset(seed=3, options=opts)
+    feats, _ = wrapped.reset(seed=3, options=opts)
+    assert feats.shape == (4, len(wrapped.observation_names)) == (4, (16 if residual else 13) + 12)
+    for _ in range(45):
         a, _ = policy.predict(obs)
         b, _ = policy.model.predict(policy.normalize(feats), deterministic=True)
-        np.testing.assert_array_equal(a, np.clip(b, -1, 1).astype(np.float32))
         obs, *_ = plain.step(a)
-        feats, *_ = wrapped.step(a)
+        feats, _, _, _, info = wrapped.step(b)
+        expected = info["applied_action"] if residual else np.clip(b, -1, 1)
+        np.testing.assert_allclose(a, expected, atol=1e-6)  # (float32 action against float64)
     with pytest.raises(ValueError, match="history_steps must be an integer"):
         path.write_text(yaml.safe_dump(hp | {"history_steps": -1}))
-        train(TrainConfig(algo="ppo", seed=0, out=str(tmp_path / "bad"), hyperparameters=str(path), **FAST))
+        train(TrainConfig(algo=algo, seed=0, out=str(tmp_path / "bad"), hyperparameters=str(path), **FAST))
 
 
 def test_command_history_same_step_final_observations_carry_the_ended_history():
@@ -417,52 +427,64 @@ def test_command_history_same_step_final_observations_carry_the_ended_history():
     np.testing.assert_array_equal(o_same, first)
 
 
-def _small_rl_ftc_hyperparameters(tmp_path) -> Path:
+def _small_rl_ftc_hyperparameters(tmp_path, **changes) -> Path:
+    """The shipped rl-ftc.yaml with its optional DAgger phase on, on a test's budget."""
     import yaml
 
     hp = yaml.safe_load((ROOT / "baselines/configs/rl-ftc.yaml").read_text())
-    hp.update(distill_envs=16, bc_steps=200, dagger_iterations=2, dagger_steps=200, fit_steps=300, fit_batch_size=256)
+    hp.update(distill_envs=16, bc_steps=200, dagger_iterations=2, dagger_steps=200, fit_steps=300, fit_batch_size=256,
+              **changes)  # fmt: skip
     path = tmp_path / "rl-ftc-small.yaml"
     path.write_text(yaml.safe_dump(hp))
     return path
 
 
 def test_distillation_learns_the_oracle_from_the_observation_history(tmp_path):
-    """The distilled student predicts the privileged oracle's actions on states it has not seen
-    from the observation and its history alone: R² > 0.3 on this small budget (measured 0.43)."""
+    """The distilled residual predicts the privileged oracle's correction of ppc-ftc on states it
+    has not seen, from the observation, the reference's action and their history alone: R² > 0.5
+    on this small budget (measured 0.80)."""
     import torch
     import yaml
     from stable_baselines3.common.policies import ActorCriticPolicy
 
-    import baselines
     from experiments.distill import _rollout, distill
     from otter_gym.envs import TwinOtterPitchVectorEnv
-    from otter_gym.wrappers import CommandHistoryVector
+    from otter_gym.observation import N_OBS
+    from otter_gym.policies import PPCFTC
+    from otter_gym.wrappers import CommandHistoryVector, ResidualPolicyVectorWrapper
 
-    hp = yaml.safe_load(_small_rl_ftc_hyperparameters(tmp_path).read_text())
-    probe = CommandHistoryVector(TwinOtterPitchVectorEnv(16, scenario="standard"), steps=hp["history_steps"])
+    hp = yaml.safe_load(_small_rl_ftc_hyperparameters(tmp_path, history_steps=16).read_text())
+    plant = TwinOtterPitchVectorEnv(16, scenario="standard")
+    probe = CommandHistoryVector(ResidualPolicyVectorWrapper(plant, PPCFTC(plant), scale=hp["residual_scale"]),
+                                 steps=hp["history_steps"])  # fmt: skip
     policy = ActorCriticPolicy(probe.single_observation_space, probe.single_action_space, lambda _: 1e-3,
                                net_arch=hp["policy_kwargs"]["net_arch"])  # fmt: skip
     norm = distill(policy, hp, seed=0, log=lambda _: None)
-    oracle = baselines.make("oracle", probe.unwrapped)
+    oracle = baselines.make("oracle", plant)
+
+    def oracle_residual(x):
+        return (oracle.predict(x[:, :N_OBS])[0] - x[:, N_OBS:N_OBS + 2]) / hp["residual_scale"]
+
     x, _ = probe.reset(seed=77_000)  # episodes the distillation never saw
-    X, Y, _ = _rollout(probe, x, None, lambda o: oracle.predict(o)[0].astype(np.float64), 300, 1.0,
-                       np.random.default_rng(0))  # fmt: skip
+    X, Y, _ = _rollout(probe, x, None, oracle_residual, 300, 1.0, np.random.default_rng(0))
     with torch.no_grad():
         latent = policy.mlp_extractor.forward_actor(policy.extract_features(torch.as_tensor(norm(X))))
         pred = np.clip(policy.action_net(latent).numpy(), -1, 1)
     r2 = 1.0 - np.mean((pred - Y) ** 2) / np.mean((Y - Y.mean(axis=0)) ** 2)
-    assert r2 > 0.3, r2
+    assert r2 > 0.5, r2
 
 
 def test_rl_ftc_training_run_writes_a_loadable_student(tmp_path):
-    import baselines
+    """The optional DAgger phase, then PPO: a policy folder ``baselines.make`` loads as the
+    full-authority residual (the shipped file's scale and history)."""
+    import yaml
 
     out = train(TrainConfig(algo="rl-ftc", seed=0, out=str(tmp_path / "rl"),
                             hyperparameters=str(_small_rl_ftc_hyperparameters(tmp_path)), **FAST))  # fmt: skip
     env = gym.make(otter_gym.ENV_ID, scenario="stuck")
     policy = baselines.make("rl-ftc", env, folder=out)
-    assert policy.history_steps == 16
+    shipped = yaml.safe_load((ROOT / "baselines/configs/rl-ftc.yaml").read_text())
+    assert (policy.history_steps, policy.scale) == (shipped["history_steps"], shipped["residual_scale"])
     obs, _ = env.reset(seed=0)
     a, _ = policy.predict(obs)
     assert a.shape == (2,) and np.isfinite(a).all()

@@ -1,34 +1,38 @@
-# rl-ftc: a student with memory, cloned from ppc-ftc, taught by the privileged oracle (DAgger),
-# fine-tuned with PPO (read by experiments/train.py; the phases: experiments/distill.py)
+# rl-ftc: a full-authority correction of ppc-ftc with memory, trained by PPO on a reward that
+# prices chatter (read by experiments/train.py; the optional DAgger phase: experiments/distill.py)
 algo: rl-ftc
 scenario: standard          # training mix of nominal / loe / stuck / compound episodes
-history_steps: 16           # past steps of (command, command, pitch acceleration): 0.16 s of response
-# -- distillation (experiments/distill.py)
+residual_scale: 2.0         # a = clip(a_ref + 2 r): the learned part alone can command any action
+history_steps: 0            # none: a 16-step command-response history measured no better, 4x the chatter
+reward_weights: [0.5, 300.0, 1.0]  # (w_v, w_c, w_l): the chatter weight 3000x the env's, measured in
+                            # docs/CONTROLLER.md 7.8 (the env's 0.1 left 2.8x ppc-ftc's chatter)
+# -- optional DAgger from the privileged oracle before PPO (experiments/distill.py): off, because
+#    measured it loses episodes the reference keeps (docs/CONTROLLER.md 7.8)
+dagger_iterations: 0
 distill_envs: 256           # aircraft flown together while collecting
-bc_steps: 1000              # steps of ppc-ftc flying them: 256 000 cloning labels
-dagger_iterations: 8
+bc_steps: 1000              # steps of ppc-ftc flying them (the residual 0): 256 000 labels
 dagger_steps: 1000          # steps per DAgger round: 256 000 oracle labels each
 dagger_beta: 0.5            # first round: half the episodes flown by the oracle, down to 0
-fit_steps: 400              # Adam steps per fit, over all labels so far (~10 ms each here)
+fit_steps: 400              # Adam steps per fit, over all labels so far
 fit_batch_size: 1024
 fit_learning_rate: 1.0e-3
-# -- PPO fine-tuning of the student (the same settings as ppo.yaml but gentler)
+# -- PPO (ppo-residual's settings, with the exploration noise scaled to the authority)
 n_envs: 32
-n_timesteps: 250000        # the shipped seeds; in seeds 0 and 1, 1 M steps never beat the distilled student
+n_timesteps: 1000000
 policy: MlpPolicy
 n_steps: 256
 batch_size: 1024
-n_epochs: 5
-learning_rate: 3.0e-5       # small: refine the distilled law, do not relearn it
+n_epochs: 10
+learning_rate: 3.0e-4
 gamma: 0.99
 gae_lambda: 0.95
-clip_range: 0.1
+clip_range: 0.2
 ent_coef: 0.0
 vf_coef: 0.5
 max_grad_norm: 0.5
-normalize_obs: true         # statistics fixed from the cloning data (distill), then updated slowly
+normalize_obs: true
 normalize_reward: true
 policy_kwargs:
-  net_arch: [256, 256]
-  log_std_init: -3.0        # exploration noise ~0.05 of the travel: the student is already good
-  ortho_init: true
+  net_arch: [128, 128]
+  log_std_init: -2.9        # sigma 0.055 x scale 2: the same applied noise as ppo-residual (0.37 x 0.3)
+  ortho_init: true          # (SB3 initialises the action layer with gain 0.01: it starts as ppc-ftc)

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from otter_gym.observation import check_observation
+from otter_gym.observation import N_OBS
 from otter_gym.policies.base import Policy
 from otter_gym.wrappers import HISTORY_CHANNELS, RESIDUAL_OBSERVATION_NAMES, HistoryBuffer, augment_observation
 
@@ -296,6 +296,8 @@ class LearnedPolicy(Policy):
     """
 
     algo = "ppo"
+    _base_size = N_OBS
+    """Entries of the network's input before any history: the env's observation."""
 
     @classmethod
     def is_available(cls) -> bool:
@@ -304,8 +306,6 @@ class LearnedPolicy(Policy):
 
     def __init__(self, env, seed: int = 0, folder: str | Path | None = None, model=None, normalizer=None,
                  history_steps: int | None = None):  # fmt: skip
-        from otter_gym.observation import N_OBS
-
         super().__init__(env)
         if folder is None and model is None and not (model_dir(self.algo, seed) / "policy.pt").is_file():
             shipped = shipped_seeds(self.algo)
@@ -316,12 +316,13 @@ class LearnedPolicy(Policy):
             )
         folder = Path(folder) if folder else model_dir(self.algo, seed)
         self.folder = folder
+        self._spec: dict = {}
         if model is not None:  # in training: the live model, its VecNormalize statistics and history
             self.model, self.normalize = model, normalizer
             self.history_steps = int(history_steps or 0)
         else:
-            self.model, self.normalize, spec = _load_folder(folder, self.algo, N_OBS)
-            self.history_steps = int(spec.get("history_steps", 0))
+            self.model, self.normalize, self._spec = _load_folder(folder, self.algo, self._base_size)
+            self.history_steps = int(self._spec.get("history_steps", 0))
         # with history features the policy keeps them per batch entry, as the training wrapper did
         self.stateful = type(self).stateful or self.history_steps > 0
         self._history: HistoryBuffer | None = None
@@ -345,11 +346,14 @@ class LearnedPolicy(Policy):
         self._fresh[:] = False
         return self._history.observe(obs)
 
-    def _act(self, obs: np.ndarray) -> np.ndarray:
-        x = self._features(obs)
+    def _network(self, x: np.ndarray) -> np.ndarray:
+        """The actor's deterministic output on features ``x``, normalised as in training."""
         x = self.normalize(x) if self.normalize else x
         action, _ = self.model.predict(x, deterministic=True)
         return np.asarray(action, dtype=np.float64)
+
+    def _act(self, obs: np.ndarray) -> np.ndarray:
+        return self._network(self._features(obs))
 
 
 class RecurrentLearnedPolicy(LearnedPolicy):
@@ -386,15 +390,6 @@ class RecurrentLearnedPolicy(LearnedPolicy):
         return np.asarray(action, dtype=np.float64)
 
 
-class RLFTCPolicy(LearnedPolicy):
-    """``rl-ftc``: the student of ``otter-gym train --algo rl-ftc`` (experiments/distill.py) — a
-    PPO actor on the observation and its command–response history, cloned from ``ppc-ftc``,
-    taught by the privileged oracle (DAgger), fine-tuned with PPO.  At run time it reads only
-    the observation (the history it rebuilds itself)."""
-
-    algo = "rl-ftc"
-
-
 class SACLearnedPolicy(LearnedPolicy):
     """A SAC actor (SB3) on the observation, or on its command–response history if trained with one
     (deterministic: the squashed mean action).  Off-policy, trained from scratch by
@@ -403,50 +398,70 @@ class SACLearnedPolicy(LearnedPolicy):
     algo = "sac"
 
 
-class ResidualLearnedPolicy(Policy):
-    """``clip(a_PPCFTC + scale · a_PPO(obs, a_PPCFTC, margin), −1, 1)``."""
+class ResidualLearnedPolicy(LearnedPolicy):
+    """``clip(a_PPCFTC + scale · clip(r, −1, 1), −1, 1)``, ``r`` the PPO actor on the observation, the
+    reference's action and the envelope margin (:func:`otter_gym.wrappers.augment_observation`),
+    with their command–response history if trained with one: exactly what
+    :class:`otter_gym.wrappers.ResidualPolicyVectorWrapper` (under
+    :class:`~otter_gym.wrappers.CommandHistoryVector`) gave the network in training.
+
+    The reference ``PPCFTC`` keeps its adaptive state per batch entry and is told every episode
+    start this policy sees.  ``scale`` is read from the model (``policy.json``); ``scale > 1`` is full
+    authority: the residual alone can command any action.
+    """
 
     algo = "ppo-residual"
-
-    @classmethod
-    def is_available(cls) -> bool:
-        return _sb3_installed() and bool(shipped_seeds(cls.algo))
+    stateful = True  # the reference inside is told the episode starts
+    _base_size = len(RESIDUAL_OBSERVATION_NAMES)
 
     def __init__(self, env, seed: int = 0, folder: str | Path | None = None, model=None, normalizer=None,
-                 scale: float | None = None, base=None):  # fmt: skip
+                 scale: float | None = None, history_steps: int | None = None, base=None):  # fmt: skip
         from otter_gym.policies import PPCFTC
 
-        super().__init__(env)
-        folder = Path(folder) if folder else model_dir("ppo-residual", seed)
-        self.folder = folder
-        if model is not None:  # in training: the live model, its statistics and scale
+        super().__init__(env, seed=seed, folder=folder, model=model, normalizer=normalizer,
+                         history_steps=history_steps)  # fmt: skip
+        if model is not None:  # in training: the live model's scale
             if scale is None:
                 raise ValueError("a residual policy built from a live model needs its residual scale")
-            self.model, self.normalize = model, normalizer
         else:
-            self.model, self.normalize, spec = _load_folder(folder, self.algo, len(RESIDUAL_OBSERVATION_NAMES))
-            saved = spec.get("residual_scale")
-            if not isinstance(saved, (int, float)) or not 0 < saved <= 2:
-                raise ValueError(f"{folder / 'policy.json'}: residual_scale must be a number in (0, 2], got {saved!r}")
+            saved = self._spec.get("residual_scale")
+            if isinstance(saved, bool) or not isinstance(saved, (int, float)) or not 0 < saved <= 2:
+                raise ValueError(f"{self.folder / 'policy.json'}: residual_scale must be a number in (0, 2], "
+                                 f"got {saved!r}")  # fmt: skip
             if scale is not None and float(scale) != float(saved):
-                raise ValueError(f"scale={scale} differs from the {saved} the policy in {folder} was trained with")
+                raise ValueError(f"scale={scale} differs from the {saved} the policy in {self.folder} was trained with")
             scale = saved
         self.scale = float(scale)
         self.base = base if base is not None else PPCFTC(env)
 
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        single = np.ndim(observation) == 1
-        obs = check_observation(observation)
-        base, _ = self.base.predict(obs, episode_start=episode_start)
+    def _reset_state(self, n: int) -> None:
+        super()._reset_state(n)
+        self._starts = np.ones(n, dtype=np.bool_)
+
+    def _reset_entries(self, mask: np.ndarray, obs: np.ndarray) -> None:
+        super()._reset_entries(mask, obs)
+        self._starts[mask] = True
+
+    def _act(self, obs: np.ndarray) -> np.ndarray:
+        base, _ = self.base.predict(obs, episode_start=self._starts)
+        self._starts[:] = False
         base = np.asarray(base, dtype=np.float64).reshape(-1, 2)
-        aug = augment_observation(obs, base)
-        x = self.normalize(aug) if self.normalize else aug
-        residual, _ = self.model.predict(x, deterministic=True)
-        action = np.clip(base + self.scale * np.clip(residual, -1, 1), -1.0, 1.0).astype(np.float32)
-        return (action[0] if single else action), None
+        residual = self._network(self._features(augment_observation(obs, base)))
+        return np.clip(base + self.scale * np.clip(residual, -1.0, 1.0), -1.0, 1.0)
 
     def reset(self) -> None:
+        super().reset()
         self.base.reset()
+
+
+class RLFTCPolicy(ResidualLearnedPolicy):
+    """``rl-ftc``: a full-authority correction of ``ppc-ftc`` (``scale`` 2: the learned part alone can
+    command any action) with memory, the last 16 steps of commands and pitch accelerations, trained
+    by ``otter-gym train --algo rl-ftc`` (PPO on a reward that prices chatter; optionally first
+    distilled from the privileged oracle, ``experiments/distill.py``).  At run time it reads only the
+    observation: ``ppc-ftc`` inside it and the history are rebuilt from it."""
+
+    algo = "rl-ftc"
 
 
 def load_learned(algo: str, env, seed: int = 0, folder: str | Path | None = None):
