@@ -4,7 +4,7 @@ algo: rl-ftc
 scenario: standard          # training mix of nominal / loe / stuck / compound episodes
 residual_scale: 2.0         # a = clip(a_ref + 2 r): the learned part alone can command any action
 history_steps: 0            # none: a 16-step command-response history measured no better, 4x the chatter
-reward_weights: [0.5, 300.0, 1.0]  # (w_v, w_c, w_l): the chatter weight 3000x the env's, measured in
+reward_weights: [0.5, 100.0, 1.0]  # (w_v, w_c, w_l): the chatter weight 1000x the env's, measured in
                             # docs/CONTROLLER.md 7.8 (the env's 0.1 left 2.8x ppc-ftc's chatter)
 # -- optional DAgger from the privileged oracle before PPO (experiments/distill.py): off, because
 #    measured it loses episodes the reference keeps (docs/CONTROLLER.md 7.8)
