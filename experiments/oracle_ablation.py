@@ -3,9 +3,9 @@
 ``python -m experiments.oracle_ablation [--episodes 512] [--out results/oracle_ablation]``
 
 The oracle (``baselines/oracle.py``) reads the true state, the true coefficients, the expected
-gust and the true faults.  A learned student distilled from it (``rl-ftc``) can only infer them
-from what it measures, so the question for distillation is which of them the oracle's score
-rests on.  Read top to bottom:
+gust and the true faults.  A learned student distilled from it (``rl-ftc`` with its optional
+DAgger phase, ``experiments/distill.py``) can only infer them from what it measures, so the
+question for distillation is which of them the oracle's score rests on.  Read top to bottom:
 
 1. **Episodes**: the validation episodes ``otter-gym train`` selects checkpoints on (its
    mixture of the fault suites and its seeds, :data:`experiments.train.VALIDATION_MIXTURE`),

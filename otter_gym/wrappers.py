@@ -14,7 +14,8 @@ native vector env) turn the task into "correct the base controller":
 
 The base policy sees the env's own observations and keeps its adaptive state per episode:
 it is told ``episode_start`` at every reset (and resets itself on ``time_s == 0``).  The
-shipped ``ppo-residual`` uses ``scale = 0.3`` (``baselines/configs/ppo-residual.yaml``).
+shipped ``ppo-residual`` uses ``scale = 0.3`` (``baselines/configs/ppo-residual.yaml``) and
+``rl-ftc`` ``scale = 2``: full authority, any action reachable from any base action.
 
 :class:`CommandHistory` (single env) and :class:`CommandHistoryVector` (the native vector env)
 give a memoryless agent what identifying a fault needs — the commands and how the aircraft

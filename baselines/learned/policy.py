@@ -3,9 +3,11 @@
 :class:`LearnedPolicy` runs a trained PPO actor on the env's observation, normalised with
 the statistics saved beside it; :class:`RecurrentLearnedPolicy` runs a RecurrentPPO (LSTM)
 actor, keeping the LSTM state per batch entry (reset at each episode start) and returning it
-from ``predict`` as SB3 does.  :class:`ResidualLearnedPolicy` runs the reference controller
-``PPCFTC`` and adds the PPO residual exactly as
-:class:`otter_gym.wrappers.ResidualPolicyWrapper` did in training.
+from ``predict`` as SB3 does.  :class:`ResidualLearnedPolicy` (``ppo-residual``) and its
+full-authority subclass :class:`RLFTCPolicy` (``rl-ftc``) run the reference controller
+``PPCFTC`` and add the PPO residual exactly as
+:class:`otter_gym.wrappers.ResidualPolicyVectorWrapper` did in training.  Any of them trained
+with ``history_steps`` rebuilds its command–response history itself.
 
 **Loading runs no code from the files.**  A policy folder holds (:func:`save_policy`):
 
