@@ -9,8 +9,8 @@ Read top to bottom, as in cleanrl:
    ``history_steps``, then under the command–response history wrapper), seen by SB3 through
    :class:`baselines.learned.vec_adapter.Sb3VecEnv`, then ``VecMonitor`` → ``VecNormalize``
    → ``VecCheckNan(raise_exception=True)``: a NaN anywhere stops training at once.
-   ``rl-ftc`` is the full-authority residual (``residual_scale`` 2) with a 16-step history and
-   a reward that prices chatter; with ``dagger_iterations`` > 0 its PPO policy is first
+   ``rl-ftc`` is the full-authority residual (``residual_scale`` 2) with a reward that prices
+   chatter; with ``dagger_iterations`` > 0 its PPO policy is first
    distilled from the privileged oracle (:func:`experiments.distill.distill`; off in the shipped
    file).  ``sac`` is off-policy (SB3's SAC, a replay buffer, one update per transition
    collected by default).
@@ -60,7 +60,7 @@ class TrainConfig:
     algo: str = "ppo-residual"
     """``ppo`` (from scratch), ``ppo-residual`` (on top of PPCFTC), ``recurrent-ppo`` (sb3-contrib's
     RecurrentPPO, an LSTM policy from scratch: memory of the command–response history), ``rl-ftc``
-    (a full-authority correction of PPCFTC with memory) or ``sac`` (SB3's SAC from scratch)."""
+    (a full-authority correction of PPCFTC) or ``sac`` (SB3's SAC from scratch)."""
     timesteps: int | None = None
     """Total environment steps; None takes ``n_timesteps`` from the YAML file."""
     seed: int = 0
@@ -459,9 +459,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--algo", choices=ALGOS, default=TrainConfig.algo,
                     help="PPO from scratch, a PPO residual on the reference PPCFTC, RecurrentPPO (an LSTM "
                          "policy from scratch; needs sb3-contrib), or rl-ftc (a full-authority PPO correction of "
-                         "PPCFTC with a command-response history; optionally distilled from the privileged "
-                         "oracle first), or SAC from scratch "
-                         "(off-policy) (default: %(default)s)")
+                         "PPCFTC, chatter priced; optionally distilled from the privileged oracle first), or SAC "
+                         "from scratch (off-policy) (default: %(default)s)")
     ap.add_argument("--timesteps", type=int, default=None,
                     help="environment steps (default: n_timesteps of the YAML file; rounded up to whole rollouts)")
     ap.add_argument("--seed", type=int, default=0,

@@ -1,5 +1,6 @@
-# rl-ftc: a full-authority correction of ppc-ftc with memory, trained by PPO on a reward that
-# prices chatter (read by experiments/train.py; the optional DAgger phase: experiments/distill.py)
+# rl-ftc: a full-authority correction of ppc-ftc (its memory: the reference's filter and monitor),
+# trained by PPO on a reward that prices chatter (read by experiments/train.py; the optional DAgger
+# phase: experiments/distill.py)
 algo: rl-ftc
 scenario: standard          # training mix of nominal / loe / stuck / compound episodes
 residual_scale: 2.0         # a = clip(a_ref + 2 r): the learned part alone can command any action

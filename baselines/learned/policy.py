@@ -328,24 +328,23 @@ class LearnedPolicy(Policy):
         # with history features the policy keeps them per batch entry, as the training wrapper did
         self.stateful = type(self).stateful or self.history_steps > 0
         self._history: HistoryBuffer | None = None
-        self._fresh: np.ndarray | None = None
+        self._starts: np.ndarray | None = None  # entries whose episode started since the last action
 
     def _reset_state(self, n: int) -> None:
+        self._starts = np.ones(n, dtype=np.bool_)
         if self.history_steps:
             self._history = HistoryBuffer(n, self.history_steps, self.plant.dt)
-            self._fresh = np.ones(n, dtype=np.bool_)
 
     def _reset_entries(self, mask: np.ndarray, obs: np.ndarray) -> None:
+        self._starts[mask] = True
         if self.history_steps:
             self._history.reset(mask, obs)
-            self._fresh[mask] = True
 
     def _features(self, obs: np.ndarray) -> np.ndarray:
         """The network's input before normalisation: ``obs``, with its history if trained with one."""
         if not self.history_steps:
             return obs.astype(np.float32)
-        self._history.push(~self._fresh, obs)
-        self._fresh[:] = False
+        self._history.push(~self._starts, obs)
         return self._history.observe(obs)
 
     def _network(self, x: np.ndarray) -> np.ndarray:
@@ -354,8 +353,14 @@ class LearnedPolicy(Policy):
         action, _ = self.model.predict(x, deterministic=True)
         return np.asarray(action, dtype=np.float64)
 
-    def _act(self, obs: np.ndarray) -> np.ndarray:
+    def _action(self, obs: np.ndarray) -> np.ndarray:
+        """The action for ``obs``, with ``self._starts`` marking the entries that just started."""
         return self._network(self._features(obs))
+
+    def _act(self, obs: np.ndarray) -> np.ndarray:
+        action = self._action(obs)
+        self._starts[:] = False
+        return action
 
 
 class RecurrentLearnedPolicy(LearnedPolicy):
@@ -372,11 +377,6 @@ class RecurrentLearnedPolicy(LearnedPolicy):
     def _reset_state(self, n: int) -> None:
         super()._reset_state(n)
         self._lstm = None  # SB3 starts from zeros
-        self._starts = np.ones(n, dtype=np.bool_)
-
-    def _reset_entries(self, mask: np.ndarray, obs: np.ndarray) -> None:
-        super()._reset_entries(mask, obs)
-        self._starts[mask] = True
 
     def _set_state(self, state) -> None:
         self._lstm = state
@@ -384,11 +384,10 @@ class RecurrentLearnedPolicy(LearnedPolicy):
     def _state(self):
         return self._lstm
 
-    def _act(self, obs: np.ndarray) -> np.ndarray:
+    def _action(self, obs: np.ndarray) -> np.ndarray:
         x = self._features(obs)
         x = self.normalize(x) if self.normalize else x
         action, self._lstm = self.model.predict(x, state=self._lstm, episode_start=self._starts, deterministic=True)
-        self._starts[:] = False
         return np.asarray(action, dtype=np.float64)
 
 
@@ -436,17 +435,8 @@ class ResidualLearnedPolicy(LearnedPolicy):
         self.scale = float(scale)
         self.base = base if base is not None else PPCFTC(env)
 
-    def _reset_state(self, n: int) -> None:
-        super()._reset_state(n)
-        self._starts = np.ones(n, dtype=np.bool_)
-
-    def _reset_entries(self, mask: np.ndarray, obs: np.ndarray) -> None:
-        super()._reset_entries(mask, obs)
-        self._starts[mask] = True
-
-    def _act(self, obs: np.ndarray) -> np.ndarray:
+    def _action(self, obs: np.ndarray) -> np.ndarray:
         base, _ = self.base.predict(obs, episode_start=self._starts)
-        self._starts[:] = False
         base = np.asarray(base, dtype=np.float64).reshape(-1, 2)
         residual = self._network(self._features(augment_observation(obs, base)))
         return np.clip(base + self.scale * np.clip(residual, -1.0, 1.0), -1.0, 1.0)
@@ -458,10 +448,10 @@ class ResidualLearnedPolicy(LearnedPolicy):
 
 class RLFTCPolicy(ResidualLearnedPolicy):
     """``rl-ftc``: a full-authority correction of ``ppc-ftc`` (``scale`` 2: the learned part alone can
-    command any action) with memory, the last 16 steps of commands and pitch accelerations, trained
-    by ``otter-gym train --algo rl-ftc`` (PPO on a reward that prices chatter; optionally first
-    distilled from the privileged oracle, ``experiments/distill.py``).  At run time it reads only the
-    observation: ``ppc-ftc`` inside it and the history are rebuilt from it."""
+    command any action), trained by ``otter-gym train --algo rl-ftc`` (PPO on a reward that prices
+    chatter; optionally first distilled from the privileged oracle, ``experiments/distill.py``, and
+    with a command–response history, ``history_steps``; the shipped seeds use neither).  Its memory
+    is the reference's filter and fault monitor.  At run time it reads only the observation."""
 
     algo = "rl-ftc"
 
