@@ -2,7 +2,9 @@
 
 A controller that knows everything the others must not: the true state (no sensor noise),
 the true aerodynamic coefficients (errors and icing included), the expected gust, the
-surface positions and the exact effect of every active fault.  It reads them through the
+surface positions and the exact effect of every active fault (an inverted or degraded servo, a range
+limitation, an oscillation, the damaged coefficients; the sensor faults do not reach it: it reads the true
+state).  It reads them through the
 env's one privileged interface, ``env.unwrapped.privileged_state()``; nothing else in the
 package calls it (``tests/test_oracle.py`` checks the source tree).  Its success rate is
 what a controller can achieve on a suite's episodes: the benchmark shows it as the bound
@@ -143,20 +145,35 @@ class Oracle(Policy):
 
         # the next step's effective elevator is affine in the actuator positions p
         p = ps["actuator_position"]
+        lag, max_move, low, high, sign = self._lag, self._max_move, self._dmin, self._dmax, 1.0
         if "faults" in knows:
             gain = ps["effectiveness_next"] * self._d  # ∂δ/∂p_j
             offset = ps["offset_next"]
+            lag, max_move, low, high, sign = self._servo(ps)
         else:  # healthy surfaces
             gain = np.broadcast_to(self._d, p.shape)
             offset = np.zeros_like(p)
         delta_hold = (gain * p).sum(axis=1) + (offset * self._d).sum(axis=1)
-        up = np.minimum(self._max_move, self._lag * (self._dmax - p))  # reachable moves, ≥ 0
-        down = np.maximum(-self._max_move, self._lag * (self._dmin - p))  # ≤ 0
+        up = np.minimum(max_move, lag * (high - p))  # reachable moves, ≥ 0 (p inside [low, high])
+        down = np.maximum(-max_move, lag * (low - p))  # ≤ 0
         need = delta_d - delta_hold
         room = np.where(need[:, None] >= 0.0, up, down)  # each segment's move in that direction
         authority = (gain * room).sum(axis=1)
         frac = np.divide(need, authority, out=np.zeros_like(need), where=np.abs(authority) > 1e-12)
         frac = np.clip(frac, 0.0, 1.0)
         p_next = p + frac[:, None] * room
-        cmd = np.clip(p + (p_next - p) / self._lag, self._dmin, self._dmax)
-        return self.plant.actuator.to_action(cmd)
+        cmd = np.clip(p + (p_next - p) / lag, low, high)
+        return self.plant.actuator.to_action(sign * cmd)
+
+    def _servo(self, ps: dict[str, NDArray[np.float64]]) -> tuple[NDArray[np.float64], ...]:
+        """Each segment's servo under its faults: the lag and the move one step allows (a degraded servo's),
+        the actuator positions that still move the surface (a range limitation's interval) and the sign the
+        command takes (an inverted segment is commanded the mirror of where it should go, so it reaches
+        only the mirror of the travel)."""
+        tau = ps["servo_time_constant_s"]
+        with np.errstate(divide="ignore"):
+            lag = np.where(tau > 0.0, 1.0 - np.exp(-self.plant.dt / tau), 1.0)
+        sign = ps["command_sign"]
+        low = np.where(sign < 0.0, np.maximum(ps["position_low"], -self._dmax), ps["position_low"])
+        high = np.where(sign < 0.0, np.minimum(ps["position_high"], -self._dmin), ps["position_high"])
+        return lag, ps["rate_limit_rad_s"] * self.plant.dt, low, high, sign

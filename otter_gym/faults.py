@@ -38,28 +38,65 @@ from .jit_utils import stable_argsort_jit
 from .units import DEG
 from .validation import check_name, check_real
 
-__all__ = ["FAULT_FIELDS", "FAULT_KINDS", "KIND_CODE", "MAX_FAULTS", "FaultSpec", "fault_from_dict",
-           "fault_from_fields", "pack_fault_fields_jit"]  # fmt: skip
+__all__ = ["COMMAND_KINDS", "FAULT_FIELDS", "FAULT_KINDS", "KIND_CODE", "LEVEL0_KINDS", "MAX_DELAY_S", "MAX_FAULTS",
+           "PLANT_KINDS", "SEGMENT_KINDS", "SENSOR_KINDS", "FaultSpec", "fault_from_dict", "fault_from_fields",
+           "pack_fault_fields_jit"]  # fmt: skip
 
 MAX_FAULTS = 4
 """Faults per episode at most (the generator's limit and the kernel's fault table)."""
 
-FAULT_KINDS = ("loe", "stuck", "float")
-KIND_CODE = {"loe": 1, "stuck": 2, "float": 3}
-"""Numeric code of each fault kind in the packed rows (0: empty slot)."""
-_LOE, _STUCK, _FLOAT = 1.0, 2.0, 3.0
+LEVEL0_KINDS = ("loe", "stuck", "float")
+"""The kinds of level 0 (paper eqs. 38–40): their codes and their numbers never change."""
+SURFACE_KINDS = ("loe", "stuck", "float", "range", "oscillation")
+"""Faults that transform the surface position the actuator produced into the applied one."""
+COMMAND_KINDS = ("inversion", "degraded")
+"""Faults inside the servo loop: a wiring fault that inverts the command, a degraded servo."""
+SEGMENT_KINDS = (*SURFACE_KINDS, *COMMAND_KINDS)
+"""Faults of one elevator segment (they name it: ``segment`` 0 or 1)."""
+PLANT_KINDS = ("cg_shift", "tail_damage")
+"""Structural damage: it changes the aerodynamic coefficients from its onset on."""
+SENSOR_KINDS = ("gyro_bias", "gyro_drift", "gyro_freeze", "attitude_bias", "delay")
+"""Faults of the measurements: the true state, the scored error and the dynamics are untouched."""
+FAULT_KINDS = (*LEVEL0_KINDS, "range", "oscillation", *COMMAND_KINDS, *PLANT_KINDS, *SENSOR_KINDS)
+KIND_CODE = {kind: code for code, kind in enumerate(FAULT_KINDS, start=1)}
+"""Numeric code of each fault kind in the packed rows (0: empty slot); level 0's are 1, 2, 3."""
+(_LOE, _STUCK, _FLOAT, _RANGE, _OSCILLATION, _INVERSION, _DEGRADED, _CG_SHIFT, _TAIL, _GYRO_BIAS, _GYRO_DRIFT,
+ _GYRO_FREEZE, _ATTITUDE_BIAS, _DELAY) = (float(KIND_CODE[k]) for k in FAULT_KINDS)  # fmt: skip
 FLOAT_POSITION_RAD = 0.0
 """Where a floating surface settles: the trail, zero deflection (docs/MODEL.md "Faults")."""
+NO_SEGMENT = -1
+"""The ``segment`` of a fault that acts on no elevator segment (damage, sensors)."""
+MAX_DELAY_S = 0.2
+"""Longest transport delay a ``delay`` fault may give the measurements [s] (the kernel keeps this
+much of each aircraft's true state)."""
+
+# fault classes (a bit each): what an episode's faults need the kernel to do beyond level 0's work
+CLASS_COMMAND, CLASS_PLANT, CLASS_SENSOR, CLASS_DELAY = 1, 2, 4, 8
+
+# the coefficient indices (otter_gym.dynamics.COEFFICIENT_NAMES) the damage acts on
+_CX4, _CZ1, _CZ4, _CM1, _CM4, _CM5 = 3, 4, 7, 9, 12, 13
+_N_CM = 5  # Cm1..Cm5 at 9..13 pair with Cz1..Cz5 at 4..8
 
 # packed fault row: one per fault slot.  F_SURFACE is the state of a jammed or floating
-# surface (NaN until onset); F_SEEN marks onsets the env has already reported.
-F_SEGMENT, F_KIND, F_ONSET, F_HEALTH, F_RAMP, F_ANGLE, F_SURFACE, F_SEEN = range(8)
-FAULT_ROW = 8
+# surface, the centre of a range limitation or a frozen gyro's output (NaN until onset);
+# F_SEEN marks onsets the env has already reported; F_LOW, F_HIGH bound what the segment's
+# surface can do (the travel; a range limitation's interval once captured).
+F_SEGMENT, F_KIND, F_ONSET, F_HEALTH, F_RAMP, F_ANGLE, F_SURFACE, F_SEEN, F_LOW, F_HIGH = range(10)
+FAULT_ROW = 10
 
 
 @dataclass(frozen=True)
 class FaultSpec:
-    """One actuator fault.  Angles in rad inside; see :func:`fault_from_dict` for the dict form."""
+    """One fault.  Angles in rad inside; see :func:`fault_from_dict` for the dict form.
+
+    The three value fields hold each kind's parameters (docs/MODEL.md "Faults"): ``health``
+    (loe, tail_damage: the remaining fraction), ``ramp_s`` (loe: its ramp; degraded: the servo
+    time constant [s]; oscillation: the frequency [Hz]; cg_shift: the shift [fraction of the
+    chord, + aft]; delay: the delay [s]) and ``angle_rad`` (stuck: the jam angle, None to hold;
+    range: the half-width left; degraded: the rate limit [rad/s]; oscillation: the amplitude;
+    gyro_bias [rad/s]; gyro_drift [rad/s²]; attitude_bias).  ``segment`` is -1 for the kinds that
+    act on no segment.
+    """
 
     segment: int
     kind: str
@@ -76,46 +113,80 @@ class FaultSpec:
     def to_dict(self) -> dict:
         """The ``reset(options={"faults": [...]})`` form (degrees at the edge)."""
         d = {"segment": self.segment, "kind": self.kind, "onset_s": self.onset_s}
+        if self.kind not in SEGMENT_KINDS:
+            del d["segment"]
         if self.kind == "loe":
             d["health"] = self.health
             if self.ramp_s:
                 d["ramp_s"] = self.ramp_s
-        if self.kind == "stuck":
+        elif self.kind == "stuck":
             d["angle_deg"] = None if self.angle_rad is None else self.angle_rad / DEG
+        for key, (slot, factor, *_) in _PARAMETERS.get(self.kind, {}).items():
+            d[key] = getattr(self, slot) / factor
         return d
 
+
+_PARAMETERS: dict[str, dict[str, tuple]] = {
+    # kind: {dict key: (FaultSpec field, factor to SI, low, high, low_open)}; loe and stuck are read apart
+    "range": {"half_range_deg": ("angle_rad", DEG, 0.0, 40.0, False)},
+    "oscillation": {"amplitude_deg": ("angle_rad", DEG, 0.0, 10.0, False),
+                    "frequency_hz": ("ramp_s", 1.0, 0.0, 20.0, True)},
+    "degraded": {"rate_limit_deg_s": ("angle_rad", DEG, 0.0, 1000.0, True),
+                 "time_constant_s": ("ramp_s", 1.0, 0.0, 1.0, False)},
+    "cg_shift": {"shift_mac": ("ramp_s", 1.0, -0.5, 0.5, False)},
+    "tail_damage": {"health": ("health", 1.0, 0.0, 1.0, True)},
+    "gyro_bias": {"bias_deg_s": ("angle_rad", DEG, -20.0, 20.0, False)},
+    "gyro_drift": {"drift_deg_s2": ("angle_rad", DEG, -5.0, 5.0, False)},
+    "attitude_bias": {"bias_deg": ("angle_rad", DEG, -10.0, 10.0, False)},
+    "delay": {"delay_s": ("ramp_s", 1.0, 0.0, MAX_DELAY_S, False)},
+}  # fmt: skip
+"""The parameters of the kinds beyond level 0: each is required, in SI inside, range-checked."""
 
 _FAULT_KEYS = {
     "loe": {"segment", "kind", "onset_s", "health", "ramp_s"},
     "stuck": {"segment", "kind", "onset_s", "angle_deg"},
-    "float": {"segment", "kind", "onset_s"},
-}
+    **{kind: {"kind", "onset_s", *(("segment",) if kind in SEGMENT_KINDS else ()), *_PARAMETERS.get(kind, ())}
+       for kind in FAULT_KINDS if kind not in ("loe", "stuck")},
+}  # fmt: skip
 
 
 def fault_from_dict(d: dict, travel_rad: tuple[float, float]) -> FaultSpec:
     """Validate one fault dict of ``reset(options={"faults": [...]})``.
 
-    ``{"segment": 0|1, "kind": "loe"|"stuck"|"float", "onset_s": float, "health": float
-    (loe, in (0, 1]), "ramp_s": float (loe, optional, ≥ 0), "angle_deg": float|None (stuck;
-    within the travel; None holds the position at onset)}``.
+    Every fault has ``"kind"`` and ``"onset_s"`` (≥ 0); the segment kinds also ``"segment"``
+    (0 or 1).  Level 0's kinds: ``loe`` (``"health"`` in (0, 1], ``"ramp_s"`` ≥ 0 optional),
+    ``stuck`` (``"angle_deg"`` within the travel, or None to hold the position at onset),
+    ``float``.  The others (docs/MODEL.md "Faults"): ``range`` (``"half_range_deg"``),
+    ``oscillation`` (``"amplitude_deg"``, ``"frequency_hz"``), ``inversion``, ``degraded``
+    (``"rate_limit_deg_s"``, ``"time_constant_s"``), ``cg_shift`` (``"shift_mac"``),
+    ``tail_damage`` (``"health"``), ``gyro_bias`` (``"bias_deg_s"``), ``gyro_drift``
+    (``"drift_deg_s2"``), ``gyro_freeze``, ``attitude_bias`` (``"bias_deg"``), ``delay``
+    (``"delay_s"`` ≤ :data:`MAX_DELAY_S`).
     """
     if not isinstance(d, dict):
         raise ValueError(f"a fault must be a dict, got {d!r}")
     kind = check_name("fault kind", d.get("kind"), FAULT_KINDS)
     extra = set(d) - _FAULT_KEYS[kind]
     if extra:
-        raise KeyError(f"unknown key(s) {sorted(extra)} for a {kind!r} fault; allowed: {sorted(_FAULT_KEYS[kind])}")
-    seg = check_real("fault segment", d.get("segment"), 0, 1, integer=True)
+        raise KeyError(f"unknown key(s) {sorted(extra, key=str)} for a {kind!r} fault; allowed: "
+                       f"{sorted(_FAULT_KEYS[kind])}")  # fmt: skip
+    seg = NO_SEGMENT
+    if kind in SEGMENT_KINDS:
+        seg = int(check_real("fault segment", d.get("segment"), 0, 1, integer=True))
     onset = check_real("fault onset_s", d.get("onset_s", 0.0), 0.0)
-    health, angle, ramp = 1.0, None, 0.0
+    values = {"health": 1.0, "angle_rad": None, "ramp_s": 0.0}
     if kind == "loe":
-        health = check_real("loe fault health", d.get("health"), 0.0, 1.0, low_open=True)
-        ramp = check_real("loe fault ramp_s", d.get("ramp_s", 0.0), 0.0)
+        values["health"] = check_real("loe fault health", d.get("health"), 0.0, 1.0, low_open=True)
+        values["ramp_s"] = check_real("loe fault ramp_s", d.get("ramp_s", 0.0), 0.0)
     if kind == "stuck" and d.get("angle_deg") is not None:
         lo, hi = travel_rad[0] / DEG, travel_rad[1] / DEG
         what = "stuck fault angle_deg (within the travel; None holds the position at onset)"
-        angle = check_real(what, d["angle_deg"], lo, hi) * DEG
-    return FaultSpec(int(seg), kind, onset, health, angle, ramp)
+        values["angle_rad"] = check_real(what, d["angle_deg"], lo, hi) * DEG
+    for key, (slot, factor, low, high, low_open) in _PARAMETERS.get(kind, {}).items():
+        if key not in d:
+            raise KeyError(f"a {kind!r} fault needs {key!r}; its keys: {sorted(_FAULT_KEYS[kind])}")
+        values[slot] = check_real(f"{kind} fault {key}", d[key], low, high, low_open=low_open) * factor
+    return FaultSpec(seg, kind, onset, **values)
 
 
 # an episode's fault as numbers (FaultSpec.fields, fault_from_fields): the form compiled code
@@ -133,14 +204,16 @@ def fault_from_fields(f: NDArray[np.float64]) -> FaultSpec:
 
 
 @numba.njit(cache=True)
-def pack_fault_fields_jit(fields, n, rows):
+def pack_fault_fields_jit(fields, n, rows, travel_min, travel_max):
     """Kernel rows ``(slots, FAULT_ROW)`` of the first ``n`` fault ``fields``, sorted by onset
     (stably, as ``sorted(faults, key=onset)``); unused slots have kind 0 and come last.  The
-    kernels rely on that order: they stop at the first row not yet begun."""
+    kernels rely on that order: they stop at the first row not yet begun.  Returns the episode's
+    fault classes (``CLASS_*`` bits: what the kernel must do beyond level 0's faults)."""
     order = stable_argsort_jit(fields[:n, FS_ONSET])
     rows[:] = 0.0
     rows[:, F_ONSET] = np.inf
     rows[:, F_SURFACE] = np.nan
+    classes = 0
     for k in range(n):
         f = fields[order[k]]
         rows[k, F_SEGMENT] = f[FS_SEGMENT]
@@ -149,6 +222,18 @@ def pack_fault_fields_jit(fields, n, rows):
         rows[k, F_HEALTH] = f[FS_HEALTH]
         rows[k, F_RAMP] = f[FS_RAMP]
         rows[k, F_ANGLE] = f[FS_ANGLE]
+        rows[k, F_LOW] = travel_min
+        rows[k, F_HIGH] = travel_max
+        kind = f[FS_KIND]
+        if kind == _INVERSION or kind == _DEGRADED:
+            classes |= CLASS_COMMAND
+        elif kind == _CG_SHIFT or kind == _TAIL:
+            classes |= CLASS_PLANT
+        elif kind == _DELAY:
+            classes |= CLASS_SENSOR | CLASS_DELAY
+        elif kind >= _GYRO_BIAS:
+            classes |= CLASS_SENSOR
+    return classes
 
 
 @numba.njit(cache=True, inline="always")
@@ -177,15 +262,39 @@ def _run_toward(s, target, max_move):
     return s + max(-max_move, min(max_move, target - s))
 
 
+@numba.njit(cache=True, inline="always")
+def _oscillation(t, rows, k):
+    """The limit cycle oscillatory row ``k`` adds at time ``t`` (0 at its onset: no jump)."""
+    return rows[k, F_ANGLE] * math.sin(2.0 * math.pi * rows[k, F_RAMP] * (t - rows[k, F_ONSET]))
+
+
+@numba.njit(cache=True, inline="always")
+def _range_limits(rows, k, out, advance):
+    """The interval range-limited row ``k`` leaves its surface: ``half-width`` about where the surface was
+    at onset (captured at the first call after it, stored with ``advance``), within the travel."""
+    centre = rows[k, F_SURFACE]
+    if math.isnan(centre):
+        centre = out
+        if advance:
+            rows[k, F_SURFACE] = centre
+            rows[k, F_LOW] = max(rows[k, F_LOW], centre - rows[k, F_ANGLE])
+            rows[k, F_HIGH] = min(rows[k, F_HIGH], centre + rows[k, F_ANGLE])
+        return max(rows[k, F_LOW], centre - rows[k, F_ANGLE]), min(rows[k, F_HIGH], centre + rows[k, F_ANGLE])
+    return rows[k, F_LOW], rows[k, F_HIGH]
+
+
 @numba.njit(cache=True, error_model="numpy")
 def apply_faults_jit(t, position, segment, rows, max_move, advance):
     """Applied deflection of ``segment`` at time ``t`` from the actuator ``position`` [rad].
 
     A jammed or floating surface starts from the position it had at onset (the output of
     the earlier faults) and moves toward its target by at most ``max_move`` per call (the
-    actuator's rate limit times the integration step).  With ``advance`` true (the
-    integration substeps) that motion is stored in ``rows[:, F_SURFACE]``; with it false
-    (reporting the applied deflection between steps) nothing is changed.
+    actuator's rate limit times the integration step).  A range limitation clips the surface to
+    the interval about where it was at onset; an oscillatory failure adds its limit cycle (the
+    surface staying within the travel).  With ``advance`` true (the integration substeps) the
+    motion and the captured positions are stored in the rows; with it false (reporting the
+    applied deflection between steps) nothing is changed.  Command faults (inversion, degraded
+    servo) act before the actuator (:func:`servo_fault_jit`), the other kinds on no segment.
     """
     out = position
     for k in range(rows.shape[0]):
@@ -196,6 +305,13 @@ def apply_faults_jit(t, position, segment, rows, max_move, advance):
             continue
         if kind == _LOE:
             out = _loe_health(t, rows, k) * out
+            continue
+        if kind > _FLOAT:
+            if kind == _OSCILLATION:
+                out = max(rows[k, F_LOW], min(rows[k, F_HIGH], out + _oscillation(t, rows, k)))
+            elif kind == _RANGE:
+                lo, hi = _range_limits(rows, k, out, advance)
+                out = max(lo, min(hi, out))
             continue
         s = rows[k, F_SURFACE]
         if math.isnan(s):
@@ -215,8 +331,9 @@ def segment_fault_map_jit(t, segment, rows, max_move):
     ``(A, B)`` describe what :func:`apply_faults_jit` with ``advance`` will make of an actuator
     position ``p`` at time ``t``: ``A = 0`` for a jammed or floating surface and ``B`` its
     position after one more rate-limited move; a jam whose onset has passed but that has
-    not captured the surface yet passes the position through (it captures the next one).
-    Nothing is changed.
+    not captured the surface yet passes the position through (it captures the next one); an
+    oscillation adds its limit cycle at ``t`` to ``B``.  A range limitation is not affine: its
+    interval is :func:`segment_limits_jit`'s.  Nothing is changed.
     """
     gain = 1.0
     offset = 0.0
@@ -231,9 +348,117 @@ def segment_fault_map_jit(t, segment, rows, max_move):
             gain *= h
             offset *= h
             continue
+        if kind > _FLOAT:
+            if kind == _OSCILLATION:
+                offset += _oscillation(t, rows, k)
+            continue
         s = rows[k, F_SURFACE]
         if math.isnan(s):
             continue  # not captured yet: it will capture whatever the actuator does next
         gain = 0.0
         offset = _run_toward(s, _surface_target(rows, k), max_move)
     return gain, offset
+
+
+@numba.njit(cache=True)
+def segment_limits_jit(t, segment, rows, travel_min, travel_max):
+    """The interval of actuator positions that still move ``segment``'s surface at time ``t``
+    (privileged): the travel, or a range limitation's interval once it has captured the surface."""
+    lo = travel_min
+    hi = travel_max
+    for k in range(rows.shape[0]):
+        kind = rows[k, F_KIND]
+        if kind == 0.0 or t < rows[k, F_ONSET]:
+            break
+        if rows[k, F_SEGMENT] == segment and kind == _RANGE and not math.isnan(rows[k, F_SURFACE]):
+            lo = max(lo, rows[k, F_LOW])
+            hi = min(hi, rows[k, F_HIGH])
+    return lo, hi
+
+
+@numba.njit(cache=True, inline="always")
+def servo_fault_jit(t, rows, segment, command, rate, tau, travel_min, travel_max):
+    """``(command, rate limit, time constant)`` of ``segment``'s servo at time ``t`` under the command
+    faults: an inversion (a wiring fault) drives the servo to the opposite deflection, within the
+    travel; a degraded servo has its own rate limit and lag from its onset on."""
+    for k in range(rows.shape[0]):
+        kind = rows[k, F_KIND]
+        if kind == 0.0 or t < rows[k, F_ONSET]:
+            break
+        if rows[k, F_SEGMENT] != segment:
+            continue
+        if kind == _INVERSION:
+            command = max(travel_min, min(travel_max, -command))
+        elif kind == _DEGRADED:
+            rate = rows[k, F_ANGLE]
+            tau = rows[k, F_RAMP]
+    return command, rate, tau
+
+
+@numba.njit(cache=True, inline="always")
+def damaged_coefficients_jit(t, rows, base, out):
+    """The coefficients ``base`` after the structural damage begun by time ``t``, into ``out``.
+
+    A c.g. shift of ``Δx̄`` (fraction of the chord, + aft) moves the moment reference: every
+    moment coefficient gains ``−Δx̄`` times its normal-force partner, ``Cm_k ← Cm_k − Δx̄·Cz_k``
+    (so ``Cm1`` rises by ``7.01 Δx̄``: the nominal aircraft is neutrally stable at ``Δx̄ ≈ 0.12``).
+    Horizontal-tail damage keeps the fraction ``h`` of the tail: the pitch stiffness ``Cm1``, the
+    damping ``Cm5`` and the elevator's whole effectiveness (``Cm4``, ``Cz4``, ``Cx4``) are scaled by ``h``.
+    Damage acts in order of onset, each on the result of the earlier ones.
+    """
+    for j in range(base.size):
+        out[j] = base[j]
+    for k in range(rows.shape[0]):
+        kind = rows[k, F_KIND]
+        if kind == 0.0 or t < rows[k, F_ONSET]:
+            break
+        if kind == _CG_SHIFT:
+            shift = rows[k, F_RAMP]
+            for j in range(_N_CM):
+                out[_CM1 + j] -= shift * out[_CZ1 + j]
+        elif kind == _TAIL:
+            h = rows[k, F_HEALTH]
+            out[_CM1] *= h
+            out[_CM5] *= h
+            out[_CM4] *= h
+            out[_CZ4] *= h
+            out[_CX4] *= h
+
+
+@numba.njit(cache=True, inline="always")
+def measurement_faults_jit(t, rows, theta, q):
+    """The measured ``(θ, q, q frozen)`` at time ``t`` from the sensors' inputs ``theta``, ``q`` (the true
+    values, or the delayed ones) under the sensor faults: a gyro bias adds to q, a gyro drift adds
+    a bias growing from 0 at its onset, a frozen gyro repeats the q it read at onset (stored at the
+    first call after it; its output then carries no noise), an attitude bias adds to θ.  The
+    transport delay is the kernel's (it needs the state history)."""
+    frozen = False
+    for k in range(rows.shape[0]):
+        kind = rows[k, F_KIND]
+        if kind == 0.0 or t < rows[k, F_ONSET]:
+            break
+        if kind == _GYRO_BIAS:
+            q += rows[k, F_ANGLE]
+        elif kind == _GYRO_DRIFT:
+            q += rows[k, F_ANGLE] * (t - rows[k, F_ONSET])
+        elif kind == _ATTITUDE_BIAS:
+            theta += rows[k, F_ANGLE]
+        elif kind == _GYRO_FREEZE:
+            if math.isnan(rows[k, F_SURFACE]):
+                rows[k, F_SURFACE] = q
+            q = rows[k, F_SURFACE]
+            frozen = True
+    return theta, q, frozen
+
+
+@numba.njit(cache=True, inline="always")
+def delay_steps_jit(t, dt, rows):
+    """Steps by which the measurements lag the truth at time ``t`` (0 before a delay's onset)."""
+    steps = 0
+    for k in range(rows.shape[0]):
+        kind = rows[k, F_KIND]
+        if kind == 0.0 or t < rows[k, F_ONSET]:
+            break
+        if kind == _DELAY:
+            steps = max(steps, int(rows[k, F_RAMP] / dt + 0.5))
+    return steps

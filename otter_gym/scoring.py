@@ -12,6 +12,8 @@ as ``info["bound_lower"]``/``info["bound_upper"]``), never the controller's own 
 * :func:`hierarchical_bootstrap` — a learned policy over training seeds *and* episodes.
 * :func:`paired_difference` — two policies on the same episodes: the interval of the mean
   difference (paired, so the episode-to-episode spread both share cancels).
+* :func:`normalized_score` — a mean on the scale PID = 0, oracle = 100 (docs/SCORING.md,
+  "Normalised score"); :func:`normalized_score_interval` — its paired bootstrap interval.
 """
 
 from __future__ import annotations
@@ -30,11 +32,14 @@ from .units import DEG
 __all__ = [
     "BINARY_METRICS",
     "METRICS",
+    "SIGNED_UNIT_INTERVAL_METRICS",
     "UNIT_INTERVAL_METRICS",
     "EpisodeRecord",
     "confidence_interval",
     "hierarchical_bootstrap",
     "metric_bounds",
+    "normalized_score",
+    "normalized_score_interval",
     "paired_difference",
     "score_episode",
     "summarize",
@@ -51,6 +56,8 @@ METRICS: dict[str, str] = {
     "violation_fraction": "share of steps outside the envelope",
     "first_violation_s": "time of the first step outside (inf if none; averages cover the finite ones only)",
     "worst_margin": "max of e/upper (e >= 0) or e/lower (e < 0); < 1 means always inside",
+    "envelope_score": "mean over the scheduled steps of clip(1 - |e|/h, 0, 1), h the envelope's side on e's side "
+                      "(steps not flown count 0), minus 1 after a loss of control; in [-1, 1], 1 only for e = 0",
     "iae_deg_s": "integral of |e| dt [deg s]",
     "rmse_deg": "RMS of e [deg]",
     "steady_state_error_deg": "max |e| over the last 20% of the episode [deg]",
@@ -118,11 +125,17 @@ def score_episode(rec: EpisodeRecord) -> dict[str, float | str | None]:
     act = np.asarray(rec.action, dtype=np.float64)
     tv = np.abs(np.diff(cmd, axis=0)).sum(axis=0) if len(cmd) > 1 else np.zeros(2)
     lost = rec.loss_of_control is not None
+    # envelope score (docs/SCORING.md, "Envelope score"): the share of the envelope's side left
+    # unused, averaged over the steps the episode was to run (those a loss of control cut off
+    # count 0), then 1 less after a loss of control, so that no flying before it makes up for it
+    scheduled = max(n, round(rec.duration_s / dt)) if lost and rec.duration_s > 0 else n
+    envelope_score = float(np.clip(1.0 - margin, 0.0, 1.0).sum() / scheduled) - float(lost)
     return {
         "success": float(not outside.any() and not lost),
         "violation_fraction": float(outside.mean()),
         "first_violation_s": float(t[np.argmax(outside)]) if outside.any() else math.inf,
         "worst_margin": float(margin.max()),
+        "envelope_score": envelope_score,
         "iae_deg_s": float(abs_e.sum() * dt / DEG),
         "rmse_deg": float(np.sqrt(np.mean(e * e)) / DEG),
         "steady_state_error_deg": float(ss.max() / DEG) if len(ss) else math.nan,
@@ -144,7 +157,10 @@ BINARY_METRICS = ("success", "loss_of_control")
 
 
 UNIT_INTERVAL_METRICS = ("success", "loss_of_control", "violation_fraction", "saturation_fraction")
-"""Metrics that are shares in [0, 1]; every other metric is ≥ 0."""
+"""Metrics that are shares in [0, 1]."""
+
+SIGNED_UNIT_INTERVAL_METRICS = ("envelope_score",)
+"""Metrics in [−1, 1]; every metric in neither tuple is ≥ 0."""
 
 
 def confidence_interval(
@@ -174,7 +190,9 @@ def confidence_interval(
 
 
 def metric_bounds(name: str) -> tuple[float, float]:
-    """The range a metric can take: [0, 1] for shares, [0, ∞) otherwise."""
+    """The range a metric can take: [0, 1] for shares, [−1, 1] for the envelope score, [0, ∞) otherwise."""
+    if name in SIGNED_UNIT_INTERVAL_METRICS:
+        return (-1.0, 1.0)
     return (0.0, 1.0) if name in UNIT_INTERVAL_METRICS else (0.0, math.inf)
 
 
@@ -205,6 +223,121 @@ def _check_bootstrap_args(n_boot: int, confidence: float) -> None:
         raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
 
 
+def _resample(
+    groups: Sequence[NDArray[np.float64]],
+    weights: Sequence[Sequence[float]],
+    *,
+    shared_episodes: bool,
+    n_boot: int,
+    rng: np.random.Generator | int | None,
+    strata: Sequence[Hashable] | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The one two-level bootstrap behind :func:`hierarchical_bootstrap`, :func:`paired_difference`
+    and :func:`normalized_score_interval`: the statistics on the data and on each resample.
+
+    Parameters
+    ----------
+    groups : sequence of 2-D float arrays, shape ``(n_seeds_k, n_episodes)``
+        Per-episode values of one policy per array, one row per training seed; NaN marks a
+        missing value.  Each resample draws every array's rows (seeds) with replacement,
+        independently per array.
+    weights : sequence of sequences of float, shape ``(n_statistics, n_groups)``
+        Statistic ``j`` combines the arrays as ``Σ_k weights[j][k] · (mean over array k)``;
+        every statistic is computed on the same resamples (a ratio of two is then paired).
+    shared_episodes : bool
+        True: the episodes are the same for every row and array (columns are aligned), so one
+        draw of episode indices serves every resampled seed of every array; the per-episode
+        value is the weighted sum of the means over the resampled seeds (NaN where any array
+        has no finite value, whatever its weight: every statistic leaves out the same
+        episodes), and the statistic is its mean over the resampled episodes with a finite
+        value.  False (one array and one statistic only): the columns are unrelated — each
+        resampled seed draws its own episodes, as many as it has finite values, and the
+        statistic is the mean over all the pooled draws.
+    n_boot, rng
+        See :func:`hierarchical_bootstrap`.
+    strata : sequence of hashable, optional
+        With ``shared_episodes``: a label per episode (column); each resample then draws the
+        episodes within each label, as many as it has (e.g. the suites of a level: each keeps
+        its number of episodes).  None: one draw over all the episodes.
+
+    Returns
+    -------
+    (points, stats) : float arrays, shapes ``(n_statistics,)`` and ``(n_statistics, n_boot)``
+        The statistics on the data as given and on each resample; ``stats`` has no column
+        when a statistic has no finite value on the data.
+    """
+    gen = np.random.default_rng(rng)
+    mats = [np.asarray(g, dtype=np.float64) for g in groups]
+    w = np.asarray(weights, dtype=np.float64)
+    if shared_episodes:
+        n_episodes = mats[0].shape[1]
+        if strata is not None:
+            # each stratum's columns together, so that a draw within it is an offset and a size
+            labels = list(strata)
+            if len(labels) != n_episodes:
+                raise ValueError(f"strata has {len(labels)} labels for {n_episodes} episodes")
+            code = {k: i for i, k in enumerate(dict.fromkeys(labels))}
+            order = np.argsort([code[k] for k in labels], kind="stable")
+            mats = [m[:, order] for m in mats]
+            _, first, size = np.unique(np.sort([code[k] for k in labels]), return_index=True, return_counts=True)
+            col_first, col_size = np.repeat(first, size), np.repeat(size, size)
+        means = [_nanmean(m, axis=0) for m in mats]
+        points = np.array([_nanmean(_combine(wj, means)) for wj in w])
+        width = sum(m.shape[0] for m in mats) * n_episodes
+    else:
+        if len(mats) != 1 or len(w) != 1 or strata is not None:
+            raise ValueError("unshared episodes are resampled for one policy and one statistic only, unstratified")
+        (m,) = mats
+        # finite values first in each row; a seed with none contributes nothing and is dropped
+        counts = np.isfinite(m).sum(axis=1)
+        order = np.argsort(~np.isfinite(m), axis=1, kind="stable")
+        m = np.take_along_axis(m, order, axis=1)[counts > 0]
+        counts = counts[counts > 0]
+        points = np.array([float(w[0, 0] * m[np.isfinite(m)].mean()) if len(counts) else math.nan])
+        width = m.size
+    if not np.isfinite(points).all():
+        return points, np.empty((len(w), 0))
+    chunk = max(1, _CHUNK_ELEMENTS // max(width, 1))
+    stats = np.empty((len(w), n_boot))
+    for start in range(0, n_boot, chunk):
+        b = min(chunk, n_boot - start)
+        if shared_episodes:
+            if strata is None:
+                ep = gen.integers(0, n_episodes, size=(b, n_episodes))
+            else:
+                ep = col_first + np.floor(gen.random((b, n_episodes)) * col_size).astype(np.intp)
+            means = []
+            for mk in mats:
+                seeds = gen.integers(0, mk.shape[0], size=(b, mk.shape[0]))
+                means.append(_nanmean(mk[seeds[:, :, None], ep[:, None, :]], axis=1))
+            for j, wj in enumerate(w):
+                stats[j, start : start + b] = _nanmean(_combine(wj, means), axis=1)
+        else:
+            seeds = gen.integers(0, len(counts), size=(b, len(counts)))
+            n = counts[seeds]  # (b, S): how many episodes each resampled seed draws
+            ep = np.floor(gen.random((b, len(counts), m.shape[1])) * n[:, :, None]).astype(np.intp)
+            mask = np.arange(m.shape[1]) < n[:, :, None]
+            draws = np.where(mask, m[seeds[:, :, None], ep], 0.0)
+            stats[0, start : start + b] = w[0, 0] * draws.sum(axis=(1, 2)) / n.sum(axis=1)
+    return points, stats
+
+
+def _combine(weights: NDArray[np.float64], means: Sequence[NDArray[np.float64]]) -> NDArray[np.float64]:
+    """``Σ_k weights[k] · means[k]``, NaN wherever any ``means[k]`` is (0 · NaN is NaN: the same
+    episodes are left out of every statistic)."""
+    value = np.zeros_like(means[0])
+    for wk, v in zip(weights, means):
+        value += wk * v
+    return value
+
+
+def _percentiles(stats: NDArray[np.float64], confidence: float) -> tuple[float, float]:
+    """The equal-tailed percentile interval of the resampled statistics."""
+    tail = 50.0 * (1.0 - confidence)
+    lo, hi = np.percentile(stats, [tail, 100.0 - tail])
+    return float(lo), float(hi)
+
+
 def _bootstrap(
     groups: Sequence[NDArray[np.float64]],
     weights: Sequence[float],
@@ -214,80 +347,16 @@ def _bootstrap(
     confidence: float,
     rng: np.random.Generator | int | None,
 ) -> Interval:
-    """The one two-level percentile bootstrap behind :func:`hierarchical_bootstrap` and
-    :func:`paired_difference`.
-
-    Parameters
-    ----------
-    groups : sequence of 2-D float arrays, shape ``(n_seeds_k, n_episodes)``
-        Per-episode values of one policy per array, one row per training seed; NaN marks a
-        missing value.  Each resample draws every array's rows (seeds) with replacement,
-        independently per array.
-    weights : sequence of float
-        The statistic combines the arrays as ``Σ_k weights[k] · (mean over array k)``.
-    shared_episodes : bool
-        True: the episodes are the same for every row and array (columns are aligned), so one
-        draw of episode indices serves every resampled seed of every array; the per-episode
-        value is the weighted sum of the means over the resampled seeds (NaN where any array
-        has no finite value), and the statistic is its mean over the resampled episodes with
-        a finite value.  False (one array only): the columns are unrelated — each resampled
-        seed draws its own episodes, as many as it has finite values, and the statistic is
-        the mean over all the pooled draws.
-    n_boot, confidence, rng
-        See :func:`hierarchical_bootstrap`.
-
-    Returns
-    -------
-    (mean, low, high) : tuple of float
-        The statistic on the data as given and the equal-tailed percentile interval of its
-        resampled values; NaN for all three when there is no finite value.
-    """
+    """One statistic of :func:`_resample` (the same arguments, one row of ``weights``) and its
+    equal-tailed percentile interval; NaN for all three when there is no finite value."""
     _check_bootstrap_args(n_boot, confidence)
-    gen = np.random.default_rng(rng)
-    mats = [np.asarray(g, dtype=np.float64) for g in groups]
-    w = np.asarray(weights, dtype=np.float64)
-    if shared_episodes:
-        per_episode = sum(wk * _nanmean(m, axis=0) for wk, m in zip(w, mats))
-        point = _nanmean(per_episode)
-        n_episodes = mats[0].shape[1]
-        width = sum(m.shape[0] for m in mats) * n_episodes
-    else:
-        if len(mats) != 1:
-            raise ValueError("unshared episodes are resampled for one policy only")
-        (m,) = mats
-        # finite values first in each row; a seed with none contributes nothing and is dropped
-        counts = np.isfinite(m).sum(axis=1)
-        order = np.argsort(~np.isfinite(m), axis=1, kind="stable")
-        m = np.take_along_axis(m, order, axis=1)[counts > 0]
-        counts = counts[counts > 0]
-        point = float(w[0] * m[np.isfinite(m)].mean()) if len(counts) else math.nan
-        width = m.size
+    (point,), (stats,) = _resample(groups, [weights], shared_episodes=shared_episodes, n_boot=n_boot, rng=rng)
     if not math.isfinite(point):
         return (math.nan, math.nan, math.nan)
-    chunk = max(1, _CHUNK_ELEMENTS // max(width, 1))
-    stats = np.empty(n_boot)
-    for start in range(0, n_boot, chunk):
-        b = min(chunk, n_boot - start)
-        if shared_episodes:
-            ep = gen.integers(0, n_episodes, size=(b, n_episodes))
-            value = np.zeros((b, n_episodes))
-            for wk, mk in zip(w, mats):
-                seeds = gen.integers(0, mk.shape[0], size=(b, mk.shape[0]))
-                value += wk * _nanmean(mk[seeds[:, :, None], ep[:, None, :]], axis=1)
-            stats[start : start + b] = _nanmean(value, axis=1)
-        else:
-            seeds = gen.integers(0, len(counts), size=(b, len(counts)))
-            n = counts[seeds]  # (b, S): how many episodes each resampled seed draws
-            ep = np.floor(gen.random((b, len(counts), m.shape[1])) * n[:, :, None]).astype(np.intp)
-            mask = np.arange(m.shape[1]) < n[:, :, None]
-            draws = np.where(mask, m[seeds[:, :, None], ep], 0.0)
-            stats[start : start + b] = w[0] * draws.sum(axis=(1, 2)) / n.sum(axis=1)
     stats = stats[np.isfinite(stats)]
     if len(stats) == 0:
         return (point, math.nan, math.nan)
-    tail = 50.0 * (1.0 - confidence)
-    lo, hi = np.percentile(stats, [tail, 100.0 - tail])
-    return (point, float(lo), float(hi))
+    return (point, *_percentiles(stats, confidence))
 
 
 def _nanmean(x: NDArray[np.float64], axis: int | None = None) -> Any:
@@ -453,3 +522,136 @@ def paired_difference(
         d = _nanmean(both)
         return (math.nan,) * 3 if math.isnan(d) else (0.0, 0.0, 0.0)
     return _bootstrap([ma, mb], [1.0, -1.0], shared_episodes=True, n_boot=n_boot, confidence=confidence, rng=rng)
+
+
+# --------------------------------------------------------------------------------------------
+# normalised score: PID = 0, oracle = 100 (docs/SCORING.md, "Normalised score")
+# --------------------------------------------------------------------------------------------
+
+
+def normalized_score(
+    x: float | Sequence[float] | NDArray[np.float64], x_pid: float, x_oracle: float
+) -> float | NDArray[np.float64]:
+    """``100 · (x − x_pid) / (x_oracle − x_pid)``: a mean on the scale the two anchors define.
+
+    The PID row scores 0 and the oracle row 100 by construction: a scale, not a result
+    (docs/SCORING.md, "Normalised score").  Above 100 is closer to perfect than the oracle,
+    below 0 worse than PID.
+
+    Parameters
+    ----------
+    x : float or array-like
+        A policy's mean of a measure where higher is better (a success rate, the mean
+        envelope score); an array gives one score per entry (e.g. per training seed).
+    x_pid, x_oracle : float
+        The same mean for the two anchors, ``pid`` and the privileged ``oracle``, on the same
+        episodes.
+
+    Returns
+    -------
+    float or numpy.ndarray
+        The normalised score(s), as ``x``.
+
+    Raises
+    ------
+    ValueError
+        When the anchors do not define a scale: not finite, equal (both fly every episode of
+        a suite: no room between them to place anything) or the oracle below PID (the scale
+        would run backwards, higher x scoring lower).  The benchmark shows such a cell as
+        ``n/a`` rather than a number (no division by zero, no NaN in a table).
+
+    Examples
+    --------
+    >>> normalized_score(0.95, x_pid=0.9, x_oracle=1.0)
+    50.00000000000004
+    >>> normalized_score([0.9, 1.0], 0.9, 1.0).tolist()
+    [0.0, 100.0]
+    """
+    lo, hi = float(x_pid), float(x_oracle)
+    if not (math.isfinite(lo) and math.isfinite(hi) and hi > lo):
+        raise ValueError(f"the anchors define no scale: x_pid = {lo!r}, x_oracle = {hi!r}; a normalised score needs "
+                         "finite anchors with x_oracle > x_pid (n/a in the tables)")  # fmt: skip
+    scores = 100.0 * (np.asarray(x, dtype=np.float64) - lo) / (hi - lo)
+    return float(scores) if scores.ndim == 0 else scores
+
+
+def normalized_score_interval(
+    x: Sequence[float] | NDArray[np.float64],
+    pid: Sequence[float] | NDArray[np.float64],
+    oracle: Sequence[float] | NDArray[np.float64],
+    keys_x: Sequence[Hashable] | None = None,
+    keys_pid: Sequence[Hashable] | None = None,
+    keys_oracle: Sequence[Hashable] | None = None,
+    strata: Sequence[Hashable] | None = None,
+    n_boot: int = N_BOOT,
+    confidence: float = 0.95,
+    rng: np.random.Generator | int | None = 0,
+) -> Interval:
+    """:func:`normalized_score` of a policy's mean with its paired bootstrap interval.
+
+    The three policies flew the same episodes, so each resample draws the episodes once for
+    all three (and, for a policy with several training seeds, its seeds as in
+    :func:`paired_difference`); the statistic is ``100 · mean(x − pid) / mean(oracle − pid)``
+    over the drawn episodes, so the anchors' own uncertainty is in the interval.
+
+    Parameters
+    ----------
+    x, pid, oracle : array-like, shape ``(n_episodes,)`` or ``(n_seeds, n_episodes)``
+        The measure per episode (per training seed and episode) of the policy and the two
+        anchors.  An episode where any of the three has no finite value is left out.
+    keys_x, keys_pid, keys_oracle : sequence of hashable, optional
+        The episode of each column, all three or none; ``pid`` and ``oracle`` are reordered
+        to ``x``'s episodes (:func:`paired_difference`).
+    strata : sequence of hashable, optional
+        A label per episode in ``x``'s order (e.g. its suite): each resample draws the
+        episodes within each label, so every suite of a level keeps its number of episodes.
+    n_boot, confidence, rng
+        As in :func:`hierarchical_bootstrap`.
+
+    Returns
+    -------
+    (score, low, high) : tuple of float
+        The normalised score and its equal-tailed percentile interval.  A resample in which
+        the oracle's mean is not above PID's has no normalised score; it counts as −∞ for the
+        low end and +∞ for the high end, so when more than the tail ``(1 − confidence)/2`` of
+        the resamples have no scale, the interval is ``(−inf, inf)``: the anchors are too close
+        on these episodes to place the policy between them (docs/SCORING.md, "Normalised score").
+
+    Raises
+    ------
+    ValueError
+        The anchors define no scale on the data (:func:`normalized_score`), or the inputs are
+        not the same episodes (:func:`paired_difference`).
+
+    Examples
+    --------
+    >>> score, lo, hi = normalized_score_interval([1, 1, 0, 1], pid=[1, 0, 0, 1], oracle=[1, 1, 1, 1], n_boot=200)
+    >>> score
+    50.0
+    """
+    _check_bootstrap_args(n_boot, confidence)
+    mats = [_as_seed_matrix(v, name) for v, name in ((x, "x"), (pid, "pid"), (oracle, "oracle"))]
+    keys = (keys_x, keys_pid, keys_oracle)
+    if all(k is None for k in keys):
+        if len({m.shape[1] for m in mats}) != 1:
+            raise ValueError("a normalised score needs the same episodes for the policy and both anchors: they have "
+                             f"{[m.shape[1] for m in mats]} episodes (pass keys to align them by episode seed)")
+    elif any(k is None for k in keys):
+        raise ValueError("pass keys_x, keys_pid and keys_oracle, or none of them")
+    else:
+        mats = [mats[0]] + [m[:, _align(keys_x, k, mats[0].shape[1], m.shape[1])] for m, k in zip(mats[1:], keys[1:])]
+    if strata is not None and len(strata) != mats[0].shape[1]:
+        raise ValueError(f"strata has {len(strata)} labels for {mats[0].shape[1]} episodes")
+    # the three means on the same draws, over the episodes where all three have a value
+    points, stats = _resample(mats, np.eye(3), shared_episodes=True, n_boot=n_boot, rng=rng, strata=strata)
+    score = normalized_score(points[0], points[1], points[2])
+    scale = stats[2] - stats[1]
+    defined = scale > 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        resampled = 100.0 * (stats[0] - stats[1]) / np.where(defined, scale, 1.0)
+    if (~defined).mean() > (1.0 - confidence) / 2:
+        return (score, -math.inf, math.inf)
+    # the undefined resamples at the unfavourable end of each side (no tail reaches them)
+    lo, _ = _percentiles(np.where(defined, resampled, resampled[defined].min()), confidence)
+    _, hi = _percentiles(np.where(defined, resampled, resampled[defined].max()), confidence)
+    return (score, lo, hi)

@@ -44,6 +44,10 @@ from numba import prange
 from ..disturbances import ICING_INDEX, SENSOR_NOISE_STD, TURBULENCE_LEVELS, dryden_filter
 from ..dynamics import COEFFICIENT_NAMES, PARALLEL_THRESHOLD, V_REF_MPS, ActuatorParams, TwinOtterParams, rk4_jit
 from ..faults import (
+    CLASS_COMMAND,
+    CLASS_DELAY,
+    CLASS_PLANT,
+    CLASS_SENSOR,
     F_ANGLE,
     F_HEALTH,
     F_KIND,
@@ -53,10 +57,16 @@ from ..faults import (
     F_SEGMENT,
     FAULT_FIELDS,
     FAULT_ROW,
+    MAX_DELAY_S,
     MAX_FAULTS,
     apply_faults_jit,
+    damaged_coefficients_jit,
+    delay_steps_jit,
+    measurement_faults_jit,
     pack_fault_fields_jit,
     segment_fault_map_jit,
+    segment_limits_jit,
+    servo_fault_jit,
 )
 from ..generators import GeneratorTable, generator_from_pointers
 from ..observation import N_OBS, OBS_HIGH, OBS_LOW, OBSERVATION_NAMES, ObsIndex  # noqa: F401 (re-exported)
@@ -116,10 +126,11 @@ C_COEF0 = 27  # 27..40 coefficients at t = 0
 N_CONFIG = C_COEF0 + len(COEFFICIENT_NAMES)
 
 # --- integer state columns --------------------------------------------------------------------
-I_STEP, I_MAX_STEPS, I_NOISE_GIVEN, I_LOSS, I_USES_NOISE = 0, 1, 2, 3, 4
-N_INT = 5
+I_STEP, I_MAX_STEPS, I_NOISE_GIVEN, I_LOSS, I_USES_NOISE, I_FAULT_CLASSES = 0, 1, 2, 3, 4, 5
+N_INT = 6
 # I_NOISE_GIVEN = 1: the caller writes each step's noise tuple into PlantBatch.noise and the kernel
-# draws none (experiments/feasibility.py replays recorded noise through it)
+# draws none (experiments/feasibility.py replays recorded noise through it).  I_FAULT_CLASSES: the
+# otter_gym.faults.CLASS_* bits of the episode's faults (0 for level 0's kinds: none of the extra work)
 
 # --- info columns -----------------------------------------------------------------------------
 O_V, O_ALPHA, O_THETA, O_Q, O_TIME, O_REF, O_ERROR, O_LOWER, O_UPPER, O_COST = range(10)
@@ -207,8 +218,12 @@ def _draw_noise(pointers, int_state, noise, i):
 
 
 @numba.njit(cache=True, inline="always")
-def _observe(state, config, ref_params, fault_table, int_state, noise, i, obs, info, obs_low, obs_high):
-    """Write observation and info for aircraft i at its current time (sensor noise: this step's tuple)."""
+def _observe(state, config, ref_params, fault_table, int_state, noise, history, i, obs, info, obs_low, obs_high, dt):
+    """Write observation and info for aircraft i at its current time (sensor noise: this step's tuple).
+
+    With sensor faults the sensors' inputs are the true state ``delay`` steps ago (the history keeps
+    it), then the biases, drift and freeze of :func:`otter_gym.faults.measurement_faults_jit`, then the noise.
+    """
     t = state[i, S_TIME]
     r, rd, rdd = reference_jit(t, ref_params[i])
     nom_lower, nom_upper, lower, upper, event = _envelopes(config, fault_table, i, t)
@@ -217,11 +232,32 @@ def _observe(state, config, ref_params, fault_table, int_state, noise, i, obs, i
     ma = state[i, S_ALPHA]
     mth = state[i, S_THETA]
     mq = state[i, S_Q]
+    frozen = False
+    classes = int_state[i, I_FAULT_CLASSES]
+    if classes & CLASS_SENSOR:
+        rows = fault_table[i]
+        if classes & CLASS_DELAY:
+            k = int_state[i, I_STEP]
+            depth = history.shape[1]
+            slot = k % depth
+            history[i, slot, 0] = mV
+            history[i, slot, 1] = ma
+            history[i, slot, 2] = mth
+            history[i, slot, 3] = mq
+            lag_steps = delay_steps_jit(t, dt, rows)
+            if lag_steps > 0:
+                src = max(k - lag_steps, 0) % depth  # before the episode began: its initial state
+                mV = history[i, src, 0]
+                ma = history[i, src, 1]
+                mth = history[i, src, 2]
+                mq = history[i, src, 3]
+        mth, mq, frozen = measurement_faults_jit(t, rows, mth, mq)
     if int_state[i, I_USES_NOISE] != 0:
         mV += config[i, C_NOISE + 0] * noise[i, 2]
         ma += config[i, C_NOISE + 1] * noise[i, 3]
         mth += config[i, C_NOISE + 2] * noise[i, 4]
-        mq += config[i, C_NOISE + 3] * noise[i, 5]
+        if not frozen:  # a frozen gyro repeats one reading
+            mq += config[i, C_NOISE + 3] * noise[i, 5]
     # in the order of OBS_WRITE_ORDER (checked against ObsIndex at import)
     vals = (mV, ma, mth, mq, r, rd, rdd, mth - r, nom_lower, nom_upper, t, state[i, S_PREV1], state[i, S_PREV2])
     for j in range(len(vals)):
@@ -300,7 +336,7 @@ def _make_step_kernel(parallel: bool):
     loop = prange if parallel else range
 
     def step_kernel(active, action, state, config, coef_now, ref_params, fault_table, int_state, noise, pointers, work,
-                    flags, constants, dt, substeps, obs, info, reward, terminated, truncated):  # fmt: skip
+                    flags, history, constants, dt, substeps, obs, info, reward, terminated, truncated):  # fmt: skip
         n = state.shape[0]
         h = dt / substeps
         dmin, dmax = constants[K_ACT + 0], constants[K_ACT + 1]
@@ -345,17 +381,38 @@ def _make_step_kernel(parallel: bool):
             u1 = 0.0
             u2 = 0.0
             sev = config[i, C_ICE_SEV]
+            classes = int_state[i, I_FAULT_CLASSES]
+            # the coefficients at the start of the step (the work rows hold them for the RK4), damaged if so
+            if classes & CLASS_PLANT:
+                damaged_coefficients_jit(t0, fault_table[i], config[i, C_COEF0:C_COEF0 + N_WORK_ROWS - W_COEF],
+                                         coef_now[i])  # fmt: skip
+                for k in range(N_WORK_ROWS - W_COEF):
+                    w[W_COEF + k, j] = coef_now[i, k]
+            else:
+                for k in range(N_WORK_ROWS - W_COEF):
+                    w[W_COEF + k, j] = config[i, C_COEF0 + k]
             for s in range(substeps):
                 t = t0 + s * h
-                # servo: exact first-order lag over h, then rate and travel limits
-                m1 = (c1 - p1) * lag
-                m2 = (c2 - p2) * lag
-                m1 = max(-max_move, min(max_move, m1))
-                m2 = max(-max_move, min(max_move, m2))
+                # servo: exact first-order lag over h, then rate and travel limits (each segment's own
+                # command, lag and rate under an inversion or a degraded servo)
+                k1, k2 = c1, c2
+                lag1, lag2 = lag, lag
+                move1, move2 = max_move, max_move
+                if classes & CLASS_COMMAND:
+                    k1, rate1, tau1 = servo_fault_jit(t, fault_table[i], 0.0, c1, rate, tau, dmin, dmax)
+                    k2, rate2, tau2 = servo_fault_jit(t, fault_table[i], 1.0, c2, rate, tau, dmin, dmax)
+                    lag1 = 1.0 - math.exp(-h / tau1) if tau1 > 0.0 else 1.0
+                    lag2 = 1.0 - math.exp(-h / tau2) if tau2 > 0.0 else 1.0
+                    move1 = rate1 * h
+                    move2 = rate2 * h
+                m1 = (k1 - p1) * lag1
+                m2 = (k2 - p2) * lag2
+                m1 = max(-move1, min(move1, m1))
+                m2 = max(-move2, min(move2, m2))
                 # snap when within 1e-12 rad: an exponential approach never lands and would
                 # otherwise decay into subnormal numbers (slow arithmetic, odd-looking infos)
-                p1 = c1 if abs(c1 - p1 - m1) < 1e-12 else max(dmin, min(dmax, p1 + m1))
-                p2 = c2 if abs(c2 - p2 - m2) < 1e-12 else max(dmin, min(dmax, p2 + m2))
+                p1 = k1 if abs(k1 - p1 - m1) < 1e-12 else max(dmin, min(dmax, p1 + m1))
+                p2 = k2 if abs(k2 - p2 - m2) < 1e-12 else max(dmin, min(dmax, p2 + m2))
                 # faults: rows sorted by onset, so the first one tells whether any has begun (a
                 # shortcut, same numbers: apply_faults_jit would return the positions unchanged)
                 if fault_table[i, 0, F_KIND] != 0.0 and fault_table[i, 0, F_ONSET] <= t:
@@ -369,7 +426,7 @@ def _make_step_kernel(parallel: bool):
                 if sev != 0.0:
                     ice = 1.0 - sev * min(t / config[i, C_ICE_RAMP], 1.0)
                     for k in ICING_INDEX:
-                        coef_now[i, k] = config[i, C_COEF0 + k] * ice
+                        coef_now[i, k] = w[W_COEF + k, j] * ice
                 w[N_WORK_ROWS + 2 * s + 1, j] = ice
             state[i, S_POS1] = p1
             state[i, S_POS2] = p2
@@ -380,8 +437,6 @@ def _make_step_kernel(parallel: bool):
             w[W_THETA, j] = state[i, S_THETA]
             w[W_Q, j] = state[i, S_Q]
             w[W_GUST, j] = wg
-            for k in range(N_WORK_ROWS - W_COEF):
-                w[W_COEF + k, j] = config[i, C_COEF0 + k]
         # 2. RK4 of every aircraft, substep by substep, block by block (the blocks shared out among threads)
         c = K_PHYS
         plant = (constants[c], constants[c + 1], constants[c + 2], constants[c + 3], constants[c + 4],
@@ -435,8 +490,8 @@ def _make_step_kernel(parallel: bool):
             int_state[i, I_STEP] += 1
             state[i, S_TIME] = int_state[i, I_STEP] * dt  # exact multiples of dt, no accumulated round-off
             int_state[i, I_LOSS] = code
-            e, lower, upper = _observe(state, config, ref_params, fault_table, int_state, noise, i, obs, info, obs_low,
-                                       obs_high)  # fmt: skip
+            e, lower, upper = _observe(state, config, ref_params, fault_table, int_state, noise, history, i, obs, info,
+                                       obs_low, obs_high, dt)  # fmt: skip
             onset = info[i, O_FAULT_EVENT] != 0.0
             flags[FLAG_ONSET, i] = 1 if onset else 0
             flags[FLAG_LOSS, i] = code
@@ -487,12 +542,13 @@ _PARALLEL_LOCK = threading.Lock()
 
 
 @numba.njit(cache=True)
-def _observe_kernel(mask, state, config, ref_params, fault_table, int_state, noise, pointers, obs_low, obs_high, obs,
-                    info, flags):  # fmt: skip
+def _observe_kernel(mask, state, config, ref_params, fault_table, int_state, noise, pointers, history, obs_low, obs_high,
+                    obs, info, flags, dt):  # fmt: skip
     for i in range(state.shape[0]):
         if mask[i]:
             _draw_noise(pointers, int_state, noise, i)  # the first tuple: its gust pair goes unused
-            _observe(state, config, ref_params, fault_table, int_state, noise, i, obs, info, obs_low, obs_high)
+            _observe(state, config, ref_params, fault_table, int_state, noise, history, i, obs, info, obs_low, obs_high,
+                     dt)  # fmt: skip
             flags[FLAG_ONSET, i] = 1 if info[i, O_FAULT_EVENT] != 0.0 else 0
             flags[FLAG_LOSS, i] = int_state[i, I_LOSS]
             # applied deflections after the faults active at this time (docs/API.md: info["elevator"])
@@ -502,12 +558,17 @@ def _observe_kernel(mask, state, config, ref_params, fault_table, int_state, noi
 
 
 @numba.njit(cache=True)
-def _fault_maps_kernel(state, fault_table, max_move, gain, offset):
-    """Per aircraft and segment, the next applied deflection as ``gain·p + offset``."""
+def _fault_maps_kernel(state, fault_table, act, max_move, gain, offset, sign, rate, tau, low, high):
+    """Per aircraft and segment, the next applied deflection as ``gain·p + offset``, the servo's command
+    sign, rate limit and time constant, and the actuator positions that still have an effect."""
     for i in range(state.shape[0]):
         t = state[i, S_TIME]
         for j in range(2):
             gain[i, j], offset[i, j] = segment_fault_map_jit(t, float(j), fault_table[i], max_move)
+            command, rate[i, j], tau[i, j] = servo_fault_jit(t, fault_table[i], float(j), 1.0, act[2], act[3], -2.0,
+                                                             2.0)  # fmt: skip
+            sign[i, j] = 1.0 if command > 0.0 else -1.0
+            low[i, j], high[i, j] = segment_limits_jit(t, float(j), fault_table[i], act[0], act[1])
 
 
 # Dryden filter table: one row per turbulence level (index of TURBULENCE_LEVELS), built by PlantBatch
@@ -568,8 +629,11 @@ def load_rows_jit(rows, episodes, pointers, state, config, coef_now, ref_params,
         pack_fields_jit(ep[E_REF:E_REF + REFERENCE_FIELDS], ep[E_THETA_TRIM], ref_params[i])
         n_faults = int(ep[E_N_FAULTS])
         fields = ep[E_FAULTS:E_FAULTS + MAX_FAULTS * FAULT_FIELDS].reshape(MAX_FAULTS, FAULT_FIELDS)
-        pack_fault_fields_jit(fields, n_faults, fault_table[i])
+        classes = pack_fault_fields_jit(fields, n_faults, fault_table[i], act[0], act[1])
         int_state[i, :] = 0
+        int_state[i, I_FAULT_CLASSES] = classes
+        if classes & CLASS_PLANT:  # damage from t = 0 on is there at the first observation (privileged)
+            damaged_coefficients_jit(0.0, fault_table[i], cfg[C_COEF0:C_COEF0 + ncoef], coef_now[i])
         int_state[i, I_MAX_STEPS] = int(np.rint(ep[E_DURATION] / dt))
         filt = dryden[int(ep[E_TURB])]
         turbulent = filt[DR_SIGMA] > 0.0
@@ -709,6 +773,9 @@ class PlantBatch:
         # control code (loss, = info[:, O_LOSS]); reading them costs 8 bytes an aircraft, where the strided
         # info columns the other thread wrote cost a cache line each (28 against 11 µs for the info dict at N = 4096)
         self.flags = np.zeros((N_FLAGS, n), dtype=np.int64)
+        # each aircraft's true [V, α, θ, q] of its last steps, a ring by step number: what a delayed sensor reads
+        # (written only in episodes with a delay fault; deep enough for otter_gym.faults.MAX_DELAY_S)
+        self.history = np.zeros((n, math.ceil(MAX_DELAY_S / self.dt - 1e-9) + 1, 4))
         self.phys = params.physical_array()
         self.d = np.array(params.d, dtype=np.float64)
         self.act = np.array([actuator.min_deflection_rad, actuator.max_deflection_rad,
@@ -770,7 +837,7 @@ class PlantBatch:
     def _arrays(self) -> tuple[np.ndarray, ...]:
         """The per-aircraft arrays, in the kernels' argument order."""
         return (self.state, self.config, self.coef_now, self.ref_params, self.fault_table, self.int_state, self.noise,
-                self.generators.pointers, self.work, self.flags)  # fmt: skip
+                self.generators.pointers, self.work, self.flags, self.history)  # fmt: skip
 
     def _compile_serial_quietly(self) -> None:
         """Compile (or load from the cache) the serial kernel with no aircraft active, without numba's
@@ -810,10 +877,10 @@ class PlantBatch:
         :meth:`otter_gym.envs.TwinOtterPitchEnv.privileged_state`).  ``info`` is the
         latest info buffer (applied deflections)."""
         n = self.n
-        gain = np.empty((n, 2))
-        offset = np.empty((n, 2))
+        gain, offset, sign, rate, tau, low, high = (np.empty((n, 2)) for _ in range(7))
         # one control step of rate-limited motion (the kernel moves per substep; same total)
-        _fault_maps_kernel(self.state, self.fault_table, self.act[2] * self.dt, gain, offset)
+        _fault_maps_kernel(self.state, self.fault_table, self.act, self.act[2] * self.dt, gain, offset, sign, rate, tau,
+                           low, high)  # fmt: skip
         gust_state = self.state[:, S_GUST1:S_GUST2 + 1]
         ad = self.config[:, C_AD:C_AD + 4].reshape(n, 2, 2)
         expected_state = np.einsum("nij,nj->ni", ad, gust_state)
@@ -826,12 +893,17 @@ class PlantBatch:
             "applied_deflection": info[:, O_ELEV1:O_ELEV2 + 1].copy(),
             "effectiveness_next": gain,
             "offset_next": offset,
+            "command_sign": sign,
+            "rate_limit_rad_s": rate,
+            "servo_time_constant_s": tau,
+            "position_low": low,
+            "position_high": high,
             "coefficients": self.coef_now.copy(),
             "expected_gust_mps": gust,
         }
 
     def observe(self, mask, obs, info) -> None:
         """Observation and info of the masked aircraft at their current time (after a reset)."""
-        state, config, _, ref_params, fault_table, int_state, noise, pointers, _, flags = self._arrays
-        _observe_kernel(mask, state, config, ref_params, fault_table, int_state, noise, pointers, OBS_LOW, OBS_HIGH,
-                        obs, info, flags)  # fmt: skip
+        state, config, _, ref_params, fault_table, int_state, noise, pointers, _, flags, history = self._arrays
+        _observe_kernel(mask, state, config, ref_params, fault_table, int_state, noise, pointers, history, OBS_LOW,
+                        OBS_HIGH, obs, info, flags, self.dt)  # fmt: skip
