@@ -16,7 +16,7 @@ exceedance curves at about 16 000 ft (probabilities 10⁻², 10⁻³, 10⁻⁵):
 moderate 3.0, severe 6.0 — rounded; they are parameters, not claims of precision.
 
 Sensor noise — white Gaussian on the measured V, α, θ, q with the standard deviations of
-:data:`SENSOR_NOISE_STD` (typical of an air-data computer and a MEMS AHRS).
+:data:`otter_gym.sensors.SENSOR_NOISE_STD` (typical of an air-data computer and a MEMS AHRS).
 
 Icing — the coefficients named in :data:`ICING_COEFFICIENTS` lose a fraction of their
 magnitude linearly over ``ramp_s`` seconds (the paper cites icing and heavy-rain studies as
@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 from scipy.linalg import expm, solve_discrete_lyapunov
 
 from .dynamics import COEFFICIENT_NAMES
+from .sensors import SENSOR_NOISE_STD  # noqa: F401 (the noise the env draws: the datasheet's)
 from .units import DEG
 
 __all__ = [
@@ -52,8 +53,6 @@ TURBULENCE_LEVELS: dict[str, float] = {"none": 0.0, "light": 1.5, "moderate": 3.
 DRYDEN_SCALE_LENGTH_M = 533.0
 """L_w at 5000 m (1750 ft), MIL-F-8785C medium/high altitude."""
 
-SENSOR_NOISE_STD: tuple[float, float, float, float] = (0.3, 0.1 * DEG, 0.05 * DEG, 0.1 * DEG)
-"""σ of the measurement noise on [V m/s, α rad, θ rad, q rad/s]."""
 
 ICING_COEFFICIENTS: tuple[str, ...] = ("Cz1", "Cm1", "Cm4")
 """Coefficients that icing degrades: lift slope, pitch stiffness, elevator power."""

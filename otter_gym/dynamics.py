@@ -42,6 +42,8 @@ from numba.extending import register_jitable
 from numpy.typing import ArrayLike, NDArray
 
 from .jit_utils import sincos as _sincos
+from .performance import EnvelopeSpec
+from .sensors import SENSOR_NOISE_STD
 from .units import DEG
 
 V_REF_MPS = 75.0
@@ -232,7 +234,8 @@ class ActuatorParams:
 @dataclass(frozen=True)
 class PlantKnowledge:
     """What a controller's designer knows of the plant: the control step, the *nominal*
-    parameters and the actuator (never the drawn coefficient errors, faults or disturbances).
+    parameters and the actuator, the prescribed envelope it is asked to meet and the sensors'
+    datasheet (never the drawn coefficient errors, faults or disturbances).
 
     Both envs carry one (``env.unwrapped.plant_knowledge``, with ``dt``, ``params`` and
     ``actuator`` as attributes of the env too); every policy builds from it.
@@ -244,6 +247,11 @@ class PlantKnowledge:
     """The nominal aircraft."""
     actuator: ActuatorParams
     """Travel, rate limit and lag of each elevator segment."""
+    envelope: EnvelopeSpec = field(default_factory=EnvelopeSpec)
+    """The prescribed performance: the nominal envelope of the env's level (docs/SCORING.md).  A
+    prescribed-performance law takes it as its input rather than being retuned per level."""
+    sensor_noise_std: tuple[float, float, float, float] = SENSOR_NOISE_STD
+    """σ of the measurement noise on [V, α, θ, q] as the datasheet gives it (SI)."""
 
     @classmethod
     def from_env(cls, env: object) -> PlantKnowledge:

@@ -90,9 +90,9 @@ class FaultSpec:
     """One fault.  Angles in rad inside; see :func:`fault_from_dict` for the dict form.
 
     The three value fields hold each kind's parameters (docs/MODEL.md "Faults"): ``health``
-    (loe, tail_damage: the remaining fraction), ``ramp_s`` (loe: its ramp; degraded: the servo
-    time constant [s]; oscillation: the frequency [Hz]; cg_shift: the shift [fraction of the
-    chord, + aft]; delay: the delay [s]) and ``angle_rad`` (stuck: the jam angle, None to hold;
+    (loe, tail_damage: the remaining fraction; cg_shift: the shift [fraction of the chord, + aft]),
+    ``ramp_s`` (loe, cg_shift: the time over which it builds up; degraded: the servo time constant [s];
+    oscillation: the frequency [Hz]; delay: the delay [s]) and ``angle_rad`` (stuck: the jam angle, None to hold;
     range: the half-width left; degraded: the rate limit [rad/s]; oscillation: the amplitude;
     gyro_bias [rad/s]; gyro_drift [rad/s²]; attitude_bias).  ``segment`` is -1 for the kinds that
     act on no segment.
@@ -133,7 +133,7 @@ _PARAMETERS: dict[str, dict[str, tuple]] = {
                     "frequency_hz": ("ramp_s", 1.0, 0.0, 20.0, True)},
     "degraded": {"rate_limit_deg_s": ("angle_rad", DEG, 0.0, 1000.0, True),
                  "time_constant_s": ("ramp_s", 1.0, 0.0, 1.0, False)},
-    "cg_shift": {"shift_mac": ("ramp_s", 1.0, -0.5, 0.5, False)},
+    "cg_shift": {"shift_mac": ("health", 1.0, -0.5, 0.5, False), "ramp_s": ("ramp_s", 1.0, 0.0, 600.0, False)},
     "tail_damage": {"health": ("health", 1.0, 0.0, 1.0, True)},
     "gyro_bias": {"bias_deg_s": ("angle_rad", DEG, -20.0, 20.0, False)},
     "gyro_drift": {"drift_deg_s2": ("angle_rad", DEG, -5.0, 5.0, False)},
@@ -150,6 +150,17 @@ _FAULT_KEYS = {
 }  # fmt: skip
 
 
+def fault_parameter_bounds(kind: str, key: str, magnitude: bool = False) -> tuple[float, float, bool]:
+    """``(low, high, low_open)`` of the dict-form parameter ``key`` of a ``kind`` fault (its units: degrees
+    where named); with ``magnitude`` the bounds of its absolute value."""
+    if kind in ("loe", "tail_damage") and key == "health":
+        return 0.0, 1.0, True
+    _, _, low, high, low_open = _PARAMETERS[kind][key]
+    if magnitude and low < 0:
+        return 0.0, max(-low, high), False
+    return low, high, low_open
+
+
 def fault_from_dict(d: dict, travel_rad: tuple[float, float]) -> FaultSpec:
     """Validate one fault dict of ``reset(options={"faults": [...]})``.
 
@@ -158,7 +169,7 @@ def fault_from_dict(d: dict, travel_rad: tuple[float, float]) -> FaultSpec:
     ``stuck`` (``"angle_deg"`` within the travel, or None to hold the position at onset),
     ``float``.  The others (docs/MODEL.md "Faults"): ``range`` (``"half_range_deg"``),
     ``oscillation`` (``"amplitude_deg"``, ``"frequency_hz"``), ``inversion``, ``degraded``
-    (``"rate_limit_deg_s"``, ``"time_constant_s"``), ``cg_shift`` (``"shift_mac"``),
+    (``"rate_limit_deg_s"``, ``"time_constant_s"``), ``cg_shift`` (``"shift_mac"``, ``"ramp_s"``),
     ``tail_damage`` (``"health"``), ``gyro_bias`` (``"bias_deg_s"``), ``gyro_drift``
     (``"drift_deg_s2"``), ``gyro_freeze``, ``attitude_bias`` (``"bias_deg"``), ``delay``
     (``"delay_s"`` ≤ :data:`MAX_DELAY_S`).
@@ -399,9 +410,10 @@ def servo_fault_jit(t, rows, segment, command, rate, tau, travel_min, travel_max
 def damaged_coefficients_jit(t, rows, base, out):
     """The coefficients ``base`` after the structural damage begun by time ``t``, into ``out``.
 
-    A c.g. shift of ``Δx̄`` (fraction of the chord, + aft) moves the moment reference: every
-    moment coefficient gains ``−Δx̄`` times its normal-force partner, ``Cm_k ← Cm_k − Δx̄·Cz_k``
-    (so ``Cm1`` rises by ``7.01 Δx̄``: the nominal aircraft is neutrally stable at ``Δx̄ ≈ 0.12``).
+    A c.g. shift of ``Δx̄`` (fraction of the chord, + aft; built up linearly over its ramp, as fuel or
+    cargo moves) moves the moment reference: every moment coefficient gains ``−Δx̄`` times its
+    normal-force partner, ``Cm_k ← Cm_k − Δx̄·Cz_k`` (so ``Cm1`` rises by ``7.01 Δx̄``; the trimmed
+    aircraft's slowest mode turns unstable near ``Δx̄ ≈ 0.18``).
     Horizontal-tail damage keeps the fraction ``h`` of the tail: the pitch stiffness ``Cm1``, the
     damping ``Cm5`` and the elevator's whole effectiveness (``Cm4``, ``Cz4``, ``Cx4``) are scaled by ``h``.
     Damage acts in order of onset, each on the result of the earlier ones.
@@ -413,7 +425,9 @@ def damaged_coefficients_jit(t, rows, base, out):
         if kind == 0.0 or t < rows[k, F_ONSET]:
             break
         if kind == _CG_SHIFT:
-            shift = rows[k, F_RAMP]
+            shift = rows[k, F_HEALTH]
+            if rows[k, F_RAMP] > 0.0:
+                shift *= min((t - rows[k, F_ONSET]) / rows[k, F_RAMP], 1.0)
             for j in range(_N_CM):
                 out[_CM1 + j] -= shift * out[_CZ1 + j]
         elif kind == _TAIL:

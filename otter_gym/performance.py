@@ -26,7 +26,9 @@ whose settling time from any η0 is below ``π/√(λa λb)``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -34,6 +36,7 @@ from numba.extending import register_jitable
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "EnvelopeSpec",
     "boundary_rate",
     "boundary_rate_jit",
     "envelope_rates",
@@ -285,3 +288,65 @@ def transform_partials(e_star: ArrayLike, delta: ArrayLike) -> tuple[NDArray, ND
     delta = np.asarray(delta, dtype=np.float64)
     den = delta * delta - e_star * e_star
     return (delta * delta + e_star * e_star) / (den * den), -2.0 * delta * e_star / (den * den)
+
+
+_HOLD_FIELDS = ("initial_hold_s", "fault_hold_s")  # the only EnvelopeSpec fields that may be 0
+
+
+@dataclass(frozen=True)
+class EnvelopeSpec:
+    """The scored error envelope (docs/SCORING.md); the same for every policy.
+
+    ``upper(t) = w + η̄(t)``, ``lower(t) = −(w + η̲(t))`` with the fixed-time boundary of
+    docs/CONTROLLER.md §1 (p ≡ 1, ᾱ = α̲ = w, exponents (3/2, 1/2), closed form in
+    :func:`otter_gym.performance.fixed_time_decay_closed_form`).
+    """
+
+    final_half_width_deg: float = 0.5
+    """w: final half-width of each side."""
+    initial_fraction: float = 0.8
+    """κ: e(0) starts at this fraction of its side, so the side's initial half-width is |e(0)|/κ."""
+    initial_other_side_deg: float = 2.0
+    """Initial half-width of the side opposite e(0) (at least w)."""
+    settle_s: float = 8.0
+    """Uniform settling-time bound of the initial boundary (from any e(0))."""
+    fault_half_width_deg: float = 2.0
+    """At each fault onset each side widens to at least this half-width ..."""
+    fault_hold_s: float = 0.5
+    """... holds that width this long after the onset (the post-fault hold) ..."""
+    fault_settle_s: float = 6.0
+    """... and returns to w within this time of the onset (uniform bound, hold included)."""
+    knee_deg: float = 1.5
+    """η at which the fast and the finite-time terms of the decay are equal (shape)."""
+    initial_hold_s: float = 0.5
+    """The initial boundary stays at its initial width this long before it starts to converge.
+
+    Why: the aircraft starts with q = 0 and the elevator needs ~0.6 s at the 40°/s rate
+    limit to reach full travel.  A boundary that starts shrinking at t = 0 (≈ 27°/s for
+    e(0) = −15°) cannot be met by any policy for |e(0)| ≳ 11° — not even full deflection
+    from t = 0 (worst margin 1.10 at 15°, 1.23 at 20°).  0.5 s (about the elevator's time to
+    full travel) makes the start feasible for every admissible |e(0)| ≤ 30° (0.3 s fails at
+    30°: margin 1.01 to 1.07; tests/test_env.py) and leaves the 8 s convergence bound intact."""
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and (v > 0 or f.name in _HOLD_FIELDS)):
+                raise ValueError(f"EnvelopeSpec.{f.name} must be a finite number > 0, got {v!r}")
+        if not 0 <= self.initial_hold_s < self.settle_s:
+            raise ValueError(f"EnvelopeSpec.initial_hold_s must be in [0, settle_s), got {self.initial_hold_s}")
+        if not 0 <= self.fault_hold_s < self.fault_settle_s:
+            raise ValueError(f"EnvelopeSpec.fault_hold_s must be in [0, fault_settle_s), got {self.fault_hold_s}")
+        if not self.initial_fraction < 1:
+            raise ValueError(f"EnvelopeSpec.initial_fraction must be < 1, got {self.initial_fraction}")
+
+    def describe(self) -> str:
+        """The envelope in words, built from the fields (the benchmark header states it)."""
+        return (
+            f"final half-width ±{self.final_half_width_deg:g}° each side; initially |e(0)|/{self.initial_fraction:g}"
+            f" on the side of e(0) and the larger of {self.initial_other_side_deg:g}° and the final width on the"
+            f" other, held for {self.initial_hold_s:g} s, then converging in fixed time within {self.settle_s:g} s"
+            f" of t = 0; at each fault onset each side widens to at least {self.fault_half_width_deg:g}°, holds"
+            f" that width for {self.fault_hold_s:g} s and returns to the final width within"
+            f" {self.fault_settle_s:g} s of the onset"
+        )

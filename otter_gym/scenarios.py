@@ -44,7 +44,19 @@ import numpy as np
 from . import sampling as S
 from .disturbances import TURBULENCE_LEVELS, IcingSpec
 from .dynamics import COEFFICIENT_NAMES, ActuatorParams, TwinOtterParams, trim_scaled
-from .faults import FAULT_FIELDS, FAULT_KINDS, KIND_CODE, MAX_FAULTS, FaultSpec, fault_from_dict, fault_from_fields
+from .faults import (
+    FAULT_FIELDS,
+    FAULT_KINDS,
+    KIND_CODE,
+    LEVEL0_KINDS,
+    MAX_FAULTS,
+    PLANT_KINDS,
+    SEGMENT_KINDS,
+    FaultSpec,
+    fault_from_dict,
+    fault_from_fields,
+    fault_parameter_bounds,
+)
 from .references import (
     MAX_ACCEL_RAD_S2,
     MAX_EXCURSION_DEG,
@@ -58,6 +70,7 @@ from .references import (
     reference_from_fields,
 )
 from .sampling import INITIAL_RESPONSE_S, MAX_FAULT_DRAWS  # noqa: F401 (documented here)
+from .performance import EnvelopeSpec
 from .units import DEG
 from .validation import check_flag, check_name, check_real, check_real_array
 
@@ -80,68 +93,6 @@ __all__ = [
 
 MAX_INITIAL_ERROR_DEG = 30.0
 _TURBULENCE_NAMES = tuple(TURBULENCE_LEVELS)  # a level's code in tables and episode rows is its index
-
-
-_HOLD_FIELDS = ("initial_hold_s", "fault_hold_s")  # the only EnvelopeSpec fields that may be 0
-
-
-@dataclass(frozen=True)
-class EnvelopeSpec:
-    """The scored error envelope (docs/SCORING.md); the same for every policy.
-
-    ``upper(t) = w + η̄(t)``, ``lower(t) = −(w + η̲(t))`` with the fixed-time boundary of
-    docs/CONTROLLER.md §1 (p ≡ 1, ᾱ = α̲ = w, exponents (3/2, 1/2), closed form in
-    :func:`otter_gym.performance.fixed_time_decay_closed_form`).
-    """
-
-    final_half_width_deg: float = 0.5
-    """w: final half-width of each side."""
-    initial_fraction: float = 0.8
-    """κ: e(0) starts at this fraction of its side, so the side's initial half-width is |e(0)|/κ."""
-    initial_other_side_deg: float = 2.0
-    """Initial half-width of the side opposite e(0) (at least w)."""
-    settle_s: float = 8.0
-    """Uniform settling-time bound of the initial boundary (from any e(0))."""
-    fault_half_width_deg: float = 2.0
-    """At each fault onset each side widens to at least this half-width ..."""
-    fault_hold_s: float = 0.5
-    """... holds that width this long after the onset (the post-fault hold) ..."""
-    fault_settle_s: float = 6.0
-    """... and returns to w within this time of the onset (uniform bound, hold included)."""
-    knee_deg: float = 1.5
-    """η at which the fast and the finite-time terms of the decay are equal (shape)."""
-    initial_hold_s: float = 0.5
-    """The initial boundary stays at its initial width this long before it starts to converge.
-
-    Why: the aircraft starts with q = 0 and the elevator needs ~0.6 s at the 40°/s rate
-    limit to reach full travel.  A boundary that starts shrinking at t = 0 (≈ 27°/s for
-    e(0) = −15°) cannot be met by any policy for |e(0)| ≳ 11° — not even full deflection
-    from t = 0 (worst margin 1.10 at 15°, 1.23 at 20°).  0.5 s (about the elevator's time to
-    full travel) makes the start feasible for every admissible |e(0)| ≤ 30° (0.3 s fails at
-    30°: margin 1.01 to 1.07; tests/test_env.py) and leaves the 8 s convergence bound intact."""
-
-    def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and (v > 0 or f.name in _HOLD_FIELDS)):
-                raise ValueError(f"EnvelopeSpec.{f.name} must be a finite number > 0, got {v!r}")
-        if not 0 <= self.initial_hold_s < self.settle_s:
-            raise ValueError(f"EnvelopeSpec.initial_hold_s must be in [0, settle_s), got {self.initial_hold_s}")
-        if not 0 <= self.fault_hold_s < self.fault_settle_s:
-            raise ValueError(f"EnvelopeSpec.fault_hold_s must be in [0, fault_settle_s), got {self.fault_hold_s}")
-        if not self.initial_fraction < 1:
-            raise ValueError(f"EnvelopeSpec.initial_fraction must be < 1, got {self.initial_fraction}")
-
-    def describe(self) -> str:
-        """The envelope in words, built from the fields (the benchmark header states it)."""
-        return (
-            f"final half-width ±{self.final_half_width_deg:g}° each side; initially |e(0)|/{self.initial_fraction:g}"
-            f" on the side of e(0) and the larger of {self.initial_other_side_deg:g}° and the final width on the"
-            f" other, held for {self.initial_hold_s:g} s, then converging in fixed time within {self.settle_s:g} s"
-            f" of t = 0; at each fault onset each side widens to at least {self.fault_half_width_deg:g}°, holds"
-            f" that width for {self.fault_hold_s:g} s and returns to the final width within"
-            f" {self.fault_settle_s:g} s of the onset"
-        )
 
 
 @dataclass(frozen=True)
@@ -262,6 +213,9 @@ class Scenario:
     stuck_hold_probability: float = 0.5
     """A drawn jam holds where the surface was at the onset with this probability; otherwise it
     jams at an angle drawn from what :attr:`stuck_angle_margin_deg` allows."""
+    stuck_max_offset_deg: float = math.inf
+    """A drawn jam's angle lies within this of the trim deflection as well (the literature's jams at small
+    deflections): the runaway to a far angle is the transient a tight envelope cannot absorb."""
     stuck_angle_margin_deg: float = 4.0
     """A jam's drawn angle leaves the healthy segment this much travel beyond the trim on both
     sides (:func:`stuck_reachable_range`), at the trim of the episode's start; it is larger than
@@ -276,6 +230,35 @@ class Scenario:
     compound suite: a segment jammed at −20° with the other at 33 % health).  On the tuning
     seeds the privileged oracle loses 3 of 400 compound episodes with a margin of 0 (trim
     only) and none with 2°, the value used."""
+    range_half_width_deg: Range = (1.0, 3.0)
+    """``range``: the half-width of travel left about the surface's position at onset."""
+    oscillation_amplitude_deg: Range = (0.5, 2.0)
+    """``oscillation``: the limit cycle's amplitude ..."""
+    oscillation_frequency_hz: Range = (0.5, 2.0)
+    """... and frequency."""
+    degraded_rate_deg_s: Range = (10.0, 20.0)
+    """``degraded``: the servo's rate limit from the onset on (nominal 40°/s) ..."""
+    degraded_time_constant_s: Range = (0.05, 0.1)
+    """... and its lag (nominal 20 ms)."""
+    cg_shift_mac: Range = (0.05, 0.2)
+    """``cg_shift``: how far aft the c.g. moves, in chords (beyond about 0.18 the trimmed aircraft is
+    statically unstable; :attr:`max_divergence_rate_s` bounds how much) ..."""
+    cg_shift_ramp_s: Range = (2.0, 5.0)
+    """... and the time over which it moves (fuel or cargo does not move in an instant)."""
+    tail_health: Range = (0.5, 0.8)
+    """``tail_damage``: the fraction of the horizontal tail's stiffness, damping and elevator power left."""
+    gyro_bias_deg_s: Range = (0.2, 1.0)
+    """``gyro_bias``: the bias's magnitude (its sign is drawn)."""
+    gyro_drift_deg_s2: Range = (0.02, 0.1)
+    """``gyro_drift``: the growth rate of the gyro's bias, from 0 at onset (its sign is drawn)."""
+    attitude_bias_deg: Range = (0.2, 0.5)
+    """``attitude_bias``: the pitch-attitude bias's magnitude (its sign is drawn)."""
+    delay_s: Range = (0.03, 0.1)
+    """``delay``: the transport delay of every measurement from the onset on."""
+    max_divergence_rate_s: float = 1.0
+    """Drawn damage whose aircraft diverges faster than ``e^(rate·t)`` (its least stable mode at the
+    operating pitch) is redrawn: a slow divergence is flyable with feedback, one faster than the
+    rate-limited elevator can catch is not [1/s]."""
     fixed_faults: tuple[FaultSpec, ...] = ()
     parameter_spread: float = 0.0
     """Each coefficient is scaled by a factor drawn from U(1 − spread, 1 + spread)."""
@@ -426,6 +409,39 @@ def _check_reference_rates(sc: Scenario, amp_deg: float, freq: float | None, ris
                          "frequency, or lengthen the rise)")  # fmt: skip
 
 
+_KIND_RANGE_FIELDS = {
+    "range_half_width_deg": ("range", "half_range_deg"),
+    "oscillation_amplitude_deg": ("oscillation", "amplitude_deg"),
+    "oscillation_frequency_hz": ("oscillation", "frequency_hz"),
+    "degraded_rate_deg_s": ("degraded", "rate_limit_deg_s"),
+    "degraded_time_constant_s": ("degraded", "time_constant_s"),
+    "cg_shift_mac": ("cg_shift", "shift_mac"),
+    "cg_shift_ramp_s": ("cg_shift", "ramp_s"),
+    "tail_health": ("tail_damage", "health"),
+    "gyro_bias_deg_s": ("gyro_bias", "bias_deg_s"),
+    "gyro_drift_deg_s2": ("gyro_drift", "drift_deg_s2"),
+    "attitude_bias_deg": ("attitude_bias", "bias_deg"),
+    "delay_s": ("delay", "delay_s"),
+}
+"""Each kind range of a :class:`Scenario` and the fault parameter it draws (whose bounds it must keep;
+a signed parameter's range is of its magnitude)."""
+_KIND_RANGE_BOUNDS = {name: (kind, *fault_parameter_bounds(kind, key, magnitude=True))
+                      for name, (kind, key) in _KIND_RANGE_FIELDS.items()}  # fmt: skip
+if tuple(_KIND_RANGE_FIELDS) != S.KIND_RANGES:  # pragma: no cover
+    raise ImportError("otter_gym.scenarios lists other kind ranges than otter_gym.sampling.KIND_RANGES")
+
+
+def _check_any_kind_counts(sc: Scenario, most: int) -> None:
+    """Refuse a ``fault_count`` the kinds cannot fill: one fault per segment, each other kind once."""
+    segment_kinds = [k for k in sc.fault_kinds if k in SEGMENT_KINDS]
+    damage = [k for k in sc.fault_kinds if k in PLANT_KINDS]
+    room = min(2, 2 * len(segment_kinds)) + min(1, len(damage)) + len(sc.fault_kinds) - len(segment_kinds) - len(damage)
+    if most > min(room, MAX_FAULTS):
+        raise ValueError(f"Scenario {sc.name!r}: fault_count {sc.fault_count} asks for up to {most} faults, but its kinds "
+                         f"{sc.fault_kinds} hold at most {min(room, MAX_FAULTS)} (one per segment, one structural "
+                         f"damage, each sensor kind once, {MAX_FAULTS} in all)")  # fmt: skip
+
+
 def _table_row(sc: Scenario) -> np.ndarray:
     """One scenario's row of the table (mixture entries not filled in: :func:`_scenario_table` does)."""
     t = np.zeros(S.TABLE_ROW)
@@ -490,6 +506,21 @@ def _table_row(sc: Scenario) -> np.ndarray:
     if drawn and "stuck" in sc.fault_kinds:
         t[S.T_HOLD_P] = check_real(f"{what} stuck_hold_probability", sc.stuck_hold_probability, 0.0, 1.0)
         t[S.T_STUCK_MARGIN] = check_real(f"{what} stuck_angle_margin_deg", sc.stuck_angle_margin_deg, 0.0)
+        offset = sc.stuck_max_offset_deg  # (infinite: no bound beyond the margin's)
+        t[S.T_STUCK_OFFSET] = offset if offset == math.inf else check_real(f"{what} stuck_max_offset_deg", offset,
+                                                                           0.0, low_open=True)  # fmt: skip
+    any_kind = not set(sc.fault_kinds) <= set(LEVEL0_KINDS) or counts[1] > 2
+    t[S.T_FAULT_DRAW] = S.FAULT_DRAW_ANY if any_kind else S.FAULT_DRAW_LEVEL0
+    if drawn and any_kind:
+        _check_any_kind_counts(sc, counts[1])
+        for k, name in enumerate(S.KIND_RANGES):
+            kind, low, high, low_open = _KIND_RANGE_BOUNDS[name]
+            if kind in sc.fault_kinds:
+                t[S.T_KIND_RANGES + 2 * k:S.T_KIND_RANGES + 2 * k + 2] = _pair(sc, name, low, high)
+                if low_open and t[S.T_KIND_RANGES + 2 * k] <= low:
+                    raise ValueError(f"{what}: {name} must lie in ({low:g}, {high:g}], got {getattr(sc, name)!r}")
+        t[S.T_MAX_DIVERGENCE] = check_real(f"{what} max_divergence_rate_s", sc.max_divergence_rate_s, 0.0,
+                                           low_open=True)  # fmt: skip
     if len(fixed) > MAX_FAULTS or not all(isinstance(f, FaultSpec) for f in fixed):
         raise ValueError(f"{what}: fixed_faults must be at most {MAX_FAULTS} FaultSpec, got {fixed!r}")
     for k, f in enumerate(fixed):

@@ -11,17 +11,16 @@ from collections.abc import Mapping
 import numpy as np
 
 from ..dynamics import ActuatorParams, PlantKnowledge, TwinOtterParams
+from ..levels import get_level, level_scenario, level_suites
 from ..observation import MAX_TIME_S
 from ..sampling import E_SCENARIO, draw_episode_jit
 from ..scenarios import (
-    SUITES,
     EpisodeSpec,
     LossOfControlLimits,
     Scenario,
     apply_options,
     episode_from_row,
     episode_to_row,
-    get_scenario,
     plant_array,
     raise_draw_error,
 )
@@ -105,13 +104,15 @@ class PlantConfig:
     ``gym.make(EnvSpec.from_json(env.spec.to_json()))`` rebuilds the same env.
     """
 
-    def __init__(self, scenario, dt, substeps, params, actuator, limits, reward_weights, max_duration_s):
+    def __init__(self, scenario, dt, substeps, params, actuator, limits, reward_weights, max_duration_s, level=0):
+        self.level: int = get_level(level).number
         if isinstance(scenario, Mapping):
             scenario = dataclass_from_dict(Scenario, scenario, "scenario")
         elif not isinstance(scenario, (str, Scenario)):
-            raise ValueError(f"scenario must be a suite name {sorted(SUITES)}, a Scenario or a dict of its fields, "
-                             f"got {scenario!r:.120}")  # fmt: skip
-        self.scenario: Scenario = get_scenario(scenario)
+            raise ValueError(f"scenario must be a suite name {list(level_suites(self.level))}, a Scenario or a dict "
+                             f"of its fields, got {scenario!r:.120}")  # fmt: skip
+        # a name is one of the level's suites; a Scenario of your own is used as it is (with its envelope)
+        self.scenario: Scenario = scenario if isinstance(scenario, Scenario) else level_scenario(scenario, self.level)
         self.dt = check_real("dt (control step) [s]", dt, 0.0, 0.1, low_open=True)
         self.substeps = int(check_real("substeps", substeps, 1, 100, integer=True))
         self.params: TwinOtterParams = _dataclass_arg("params", TwinOtterParams, params)
@@ -175,8 +176,10 @@ class PlantKnowledgeAttributes:
 
     @property
     def plant_knowledge(self) -> PlantKnowledge:
-        """dt, the nominal parameters and the actuator, as one frozen object."""
-        return PlantKnowledge(self.config.dt, self.config.params, self.config.actuator)
+        """dt, the nominal parameters, the actuator, the prescribed envelope and the sensors' datasheet, as one
+        frozen object."""
+        c = self.config
+        return PlantKnowledge(c.dt, c.params, c.actuator, envelope=c.scenario.envelope)
 
     @property
     def dt(self) -> float:
@@ -192,6 +195,11 @@ class PlantKnowledgeAttributes:
     def actuator(self) -> ActuatorParams:
         """Actuator travel, rate limit and lag (known to the designer)."""
         return self.config.actuator
+
+    @property
+    def level(self) -> int:
+        """The benchmark level (otter_gym.levels) whose suites a scenario name picks from."""
+        return self.config.level
 
     @property
     def scenario(self) -> Scenario:

@@ -184,10 +184,12 @@ class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], N
         reward_weights: tuple[float, float, float] = DEFAULT_REWARD_WEIGHTS,
         max_duration_s: float = 120.0,
         light_info: bool = False,
+        level: int = 0,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
-        self.config = PlantConfig(scenario, dt, substeps, params, actuator, limits, reward_weights, max_duration_s)
+        self.config = PlantConfig(scenario, dt, substeps, params, actuator, limits, reward_weights, max_duration_s,
+                                  level)
         self.light_info = check_flag("light_info", light_info)
         self.render_mode = render_mode
         self.observation_names = K.OBSERVATION_NAMES

@@ -209,6 +209,7 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         max_duration_s: float = 120.0,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         light_info: bool = False,
+        level: int = 0,
     ):
         try:
             mode = AutoresetMode(autoreset_mode)
@@ -227,7 +228,8 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
                              f"draws sub-environment 0), got {render_mode!r}")  # fmt: skip
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
-        self.config = PlantConfig(scenario, dt, substeps, params, actuator, limits, reward_weights, max_duration_s)
+        self.config = PlantConfig(scenario, dt, substeps, params, actuator, limits, reward_weights, max_duration_s,
+                                  level)
         self.light_info = check_flag("light_info", light_info)
         self.metadata["render_fps"] = round(1.0 / self.config.dt)  # one frame per step: videos play in real time
         self._renderer = None

@@ -17,7 +17,7 @@ Per control step and aircraft (every formula elementwise; one compiled call for 
    (lag, rate limit, travel; no faults) predicts from the policy's own commands and ``d`` a
    random walk that collects everything the nominal model misses — the faults, coefficient
    errors, icing and gusts.  Its gain comes from scipy's discrete Riccati solver with the
-   sensor's noise (``SENSOR_NOISE_STD``) and ``observer_accel_std``.  α is low-passed
+   sensor's noise (``PlantKnowledge.sensor_noise_std``, the datasheet's) and ``observer_accel_std``.  α is low-passed
    (``alpha_filter_s``).  Everything below uses ``θ̂, q̂``, not the raw measurements.
 1. **Performance function** ``p(s)`` (paper eq. 26) of a *performance clock* ``s`` that
    advances with time except while the boundary decay waits (step 8).
@@ -90,7 +90,6 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from ..disturbances import SENSOR_NOISE_STD
 from ..observation import ObsIndex
 from ..performance import (
     _performance_core,
@@ -625,7 +624,8 @@ class PPCFTC(AdaptiveBackstepping):
         c = self.config
         dt = self.plant.dt
         lam_a, lam_b = envelope_rates(c.relax_settle_s, c.relax_knee_rad)
-        gain = observer_gain(dt, c.observer_accel_std, (SENSOR_NOISE_STD[2], SENSOR_NOISE_STD[3]))
+        noise = self.plant.sensor_noise_std  # the datasheet's (PlantKnowledge), not the module that draws it
+        gain = observer_gain(dt, c.observer_accel_std, (noise[2], noise[3]))
         derived = {
             # ρ is in units of p∞: ρ̇ = −λa√p∞ ρ^{3/2} − (λb/√p∞) ρ^{1/2} is the scored law in radians
             "relax_lam_a": lam_a * math.sqrt(c.p_inf_rad),
