@@ -74,7 +74,7 @@ def _level(number: int, envelope: EnvelopeSpec, severity: dict, summary: str) ->
             **common,
         ),
         "damage": Scenario(name="damage", fault_count=(1, 1), fault_kinds=damage, turbulence=("light",), **common),
-        "sensor": Scenario(name="sensor", fault_count=(1, 2), fault_kinds=sensors, sensor_noise=True, **common),
+        "sensor": Scenario(name="sensor", fault_count=(1, 1), fault_kinds=sensors, sensor_noise=True, **common),
     }
     weights = {"nominal": 0.15, "loe": 0.15, "stuck": 0.15, "compound": 0.3, "damage": 0.1, "sensor": 0.15}
     suites["standard"] = Scenario(name="standard", envelope=envelope,

@@ -358,15 +358,16 @@ def _signed_range(rng, tab, k):
 
 
 @numba.njit(cache=True)
-def _kind_allowed(code, free0, free1, disabled, used):
+def _kind_allowed(code, free0, free1, disabled, degraded, used):
     """Whether a fault of kind ``code`` can join the set drawn so far: a segment kind needs a segment
-    without a fault, a jam, float or inversion only while no other is drawn (one surface must stay usable,
-    and the two inverted would reverse the whole elevator); one structural damage at most (a c.g. shift on a
+    without a fault, a jam, float or inversion only while no other is drawn and the other servo is not degraded
+    (one surface must stay usable, and fast enough; the two inverted would reverse the whole elevator); one structural damage at most (a c.g. shift on a
     damaged tail asks for more elevator, faster, than is left); a sensor kind at most once."""
     if code <= _SEGMENT_CODES_MAX:
         if not (free0 or free1):
             return False
-        return not (disabled and (code == _STUCK or code == _FLOAT or code == _INVERSION))
+        lost = code == _STUCK or code == _FLOAT or code == _INVERSION
+        return not ((disabled or degraded) and lost) and not (disabled and code == _DEGRADED)
     if code == _CG_SHIFT or code == _TAIL:
         return not (used[_CG_SHIFT] or used[_TAIL])
     return not used[code]
@@ -386,14 +387,15 @@ def _draw_any_faults(rng, tab, plant, delta_trim, faults):
     n = rng.integers(int(tab[T_FAULT_COUNT]), int(tab[T_FAULT_COUNT + 1]) + 1)
     free0 = True
     free1 = True
-    disabled = False
+    disabled = False  # a surface lost (jam, float, inversion)
+    degraded = False  # a servo degraded
     used = np.zeros(N_KIND_SLOTS + 1, dtype=np.bool_)
     d0, d1, dmin, dmax = plant[P_D], plant[P_D + 1], plant[P_TRAVEL], plant[P_TRAVEL + 1]
     n_kinds = int(tab[T_N_KINDS])
     for k in range(n):
         total = 0
         for m in range(n_kinds):
-            if _kind_allowed(int(tab[T_KINDS + m]), free0, free1, disabled, used):
+            if _kind_allowed(int(tab[T_KINDS + m]), free0, free1, disabled, degraded, used):
                 total += int(tab[T_KIND_WEIGHTS + m])
         if total == 0:
             return -1
@@ -401,7 +403,7 @@ def _draw_any_faults(rng, tab, plant, delta_trim, faults):
         kind = 0
         for m in range(n_kinds):
             code = int(tab[T_KINDS + m])
-            if _kind_allowed(code, free0, free1, disabled, used):
+            if _kind_allowed(code, free0, free1, disabled, degraded, used):
                 w = int(tab[T_KIND_WEIGHTS + m])
                 if draw < w:
                     kind = code
@@ -438,6 +440,7 @@ def _draw_any_faults(rng, tab, plant, delta_trim, faults):
             f[FS_ANGLE] = _uniform_range(rng, tab, K_OSC_AMP) * DEG
             f[FS_RAMP] = _uniform_range(rng, tab, K_OSC_FREQ)
         elif kind == _DEGRADED:
+            degraded = True
             f[FS_ANGLE] = _uniform_range(rng, tab, K_RATE) * DEG
             f[FS_RAMP] = _uniform_range(rng, tab, K_TAU)
         elif kind == _CG_SHIFT:

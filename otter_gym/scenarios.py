@@ -435,7 +435,7 @@ def _check_any_kind_counts(sc: Scenario, most: int) -> None:
     """Refuse a ``fault_count`` the kinds cannot fill: one fault per segment, each other kind once."""
     segment_kinds = [k for k in sc.fault_kinds if k in SEGMENT_KINDS]
     damage = [k for k in sc.fault_kinds if k in PLANT_KINDS]
-    room = min(2, 2 * len(segment_kinds)) + min(1, len(damage)) + len(sc.fault_kinds) - len(segment_kinds) - len(damage)
+    room = min(2, len(segment_kinds) and 2) + min(1, len(damage)) + len(sc.fault_kinds) - len(segment_kinds) - len(damage)
     if most > min(room, MAX_FAULTS):
         raise ValueError(f"Scenario {sc.name!r}: fault_count {sc.fault_count} asks for up to {most} faults, but its kinds "
                          f"{sc.fault_kinds} hold at most {min(room, MAX_FAULTS)} (one per segment, one structural "
