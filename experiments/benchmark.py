@@ -1,9 +1,9 @@
-"""``otter-gym benchmark``: every policy × every scenario suite → tables and plots.
+"""``otter-gym benchmark``: every policy × every level × every scenario suite → tables and plots.
 
 Read top to bottom:
 
-1. :class:`BenchmarkConfig` says what runs (policies, suites, episodes, the published seeds).
-2. :func:`plan_jobs` cuts the work into independent jobs: (policy, suite, block of episodes).
+1. :class:`BenchmarkConfig` says what runs (policies, levels, suites, episodes, the published seeds).
+2. :func:`plan_jobs` cuts the work into independent jobs: (policy, level, suite, block of episodes).
 3. :func:`run_job` scores one job through the batched vector env and writes its per-episode
    metrics atomically (temporary file, then rename) under ``<out>/jobs/``, with a checksum of
    the results and the job's fingerprint (configuration, code version of ``otter_gym`` and
@@ -16,8 +16,10 @@ Read top to bottom:
    Linux, a watch on the parent's pid elsewhere); SIGTERM stops the workers at once.  One
    benchmark at a time per ``--out``: :func:`out_lock`.
 5. :func:`aggregate` builds the tables (mean and 95 % confidence interval per policy × suite,
-   and each policy's paired difference from ``ppc-ftc`` on the same episodes; markdown, CSV
-   and the raw per-episode JSON) and :func:`make_plots` the figures.
+   and each policy's paired difference from ``ppc-ftc`` on the same episodes; the normalised
+   scores per level and suite, PID = 0 and oracle = 100, with the learned policies' IQM over
+   their training seeds; markdown, CSV and the raw per-episode JSON) and :func:`make_plots`
+   the figures.
 
 Intervals (``docs/SCORING.md``): over episodes, Wilson for rates and Student-t
 otherwise; a learned policy's (several training seeds) is a hierarchical bootstrap over seeds
@@ -26,8 +28,13 @@ reference is paired by episode seed (:func:`otter_gym.scoring.paired_difference`
 privileged policy (class attribute ``privileged = True``: the oracle) is the bound row, listed
 first and labelled as such everywhere (:func:`policy_label`).
 
-The published seeds: episode ``k`` of suite ``s`` uses seed ``TEST_SEEDS[s] + k``; they are
-disjoint from the seeds used for training and validation of the learned policies.
+The published seeds: episode ``k`` of suite ``s`` uses seed ``TEST_SEEDS[s] + k`` at level 0 and
+``L · LEVEL_SEED_STRIDE + LEVEL_TEST_SEEDS[s] + k`` at level ``L ≥ 1``; they are disjoint from each
+other and from the seeds used for training and validation of the learned policies.
+
+Levels (docs/SCORING.md, "Levels in the benchmark"): level 0 is the suites of :data:`SUITES`, and its jobs, keys,
+seeds, fingerprints and cached files are those of the benchmark before the levels; a level ``L ≥ 1``
+adds ``L<L>/`` to its jobs' keys and files and builds its env with ``level=L``.
 """
 
 from __future__ import annotations
@@ -35,6 +42,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import hashlib
+import importlib.util
 import json
 import math
 import os
@@ -54,10 +62,13 @@ from otter_gym.scoring import (
     BINARY_METRICS,
     METRICS,
     N_BOOT,
+    SIGNED_UNIT_INTERVAL_METRICS,
     UNIT_INTERVAL_METRICS,
     confidence_interval,
     hierarchical_bootstrap,
     metric_bounds,
+    normalized_score,
+    normalized_score_interval,
     paired_difference,
 )
 from otter_gym.units import DEG
@@ -74,13 +85,23 @@ from .common import (
 )
 
 SUITES = ("paper", "nominal", "loe", "stuck", "compound")
+"""The suites of level 0."""
 TEST_SEEDS = {"paper": 0, "nominal": 1_000_000, "loe": 2_000_000, "stuck": 3_000_000, "compound": 4_000_000}
-"""First seed of each suite's test episodes (published; disjoint from training/validation)."""
+"""First seed of each level-0 suite's test episodes (published; disjoint from training/validation)."""
+LEVEL_SEED_STRIDE = 100_000_000
+"""Level ``L ≥ 1`` draws its test episodes from ``L · LEVEL_SEED_STRIDE + LEVEL_TEST_SEEDS[suite]``: above
+every level-0 block of the README's seed table (all below 70 000 000, fresh blocks included)."""
+LEVEL_TEST_SEEDS = {"paper": 0, "nominal": 1_000_000, "loe": 2_000_000, "stuck": 3_000_000, "compound": 4_000_000,
+                    "damage": 5_000_000, "sensor": 6_000_000}  # fmt: skip
+"""First seed of each suite's test episodes at level ``L ≥ 1``, less ``L · LEVEL_SEED_STRIDE``."""
+TRAINING_MIXES = ("standard",)
+"""Suites a level defines for training, not scored by the benchmark."""
 
 TABLE_METRICS = (
     ("success", "success rate"),
     ("violation_fraction", "violation share"),
     ("worst_margin", "worst margin"),
+    ("envelope_score", "envelope score"),
     ("iae_deg_s", "IAE [° s]"),
     ("steady_state_error_deg", "steady |e| [°]"),
     ("post_fault_peak_deg", "post-fault peak [°]"),
@@ -91,10 +112,59 @@ TABLE_METRICS = (
 
 REFERENCE = "ppc-ftc"
 """The policy every other is compared with, pairwise on the same episodes."""
-FAULT_SUITES = ("loe", "stuck", "compound")
+FAULT_SUITES = ("loe", "stuck", "compound", "damage", "sensor")
 DIFF_METRICS = (("success", "success rate", "success"), ("iae_deg_s", "IAE [° s]", "IAE"),
                 ("post_fault_peak_deg", "post-fault peak [°]", "peak"))  # fmt: skip
 """(metric, column label, short label of its Δ column): the paired differences from :data:`REFERENCE`."""
+ANCHORS = ("pid", "oracle")
+"""The policies at 0 and at 100 of the normalised score (docs/SCORING.md, "Normalised score")."""
+NORMALIZED_METRICS = (("success", "success"), ("envelope_score", "envelope"))
+"""(metric, column label): the measures the normalised score is given for."""
+NOT_TEST_SUITES = ("paper",)
+"""Suites left out of a level's normalised score and IQM: the paper suite's six episodes were
+looked at while ``ppc-ftc`` and ``abs-ftc`` were tuned (README, "Seeds"), so they are no test."""
+
+
+def available_levels() -> tuple[int, ...]:
+    """The levels this installation defines: those of ``otter_gym.levels.LEVELS``, or 0 alone
+    without that module."""
+    if importlib.util.find_spec("otter_gym.levels") is None:
+        return (0,)
+    from otter_gym.levels import LEVELS
+
+    return tuple(sorted({0, *LEVELS}))
+
+
+def level_suites(level: int) -> tuple[str, ...]:
+    """The suites the benchmark scores at ``level``: :data:`SUITES` at 0, else the level's suites
+    (``otter_gym.levels.level_suites``) less the training mixes (:data:`TRAINING_MIXES`)."""
+    if level == 0:
+        return SUITES
+    from otter_gym.levels import level_suites as suites_at
+
+    return tuple(s for s in suites_at(level) if s not in TRAINING_MIXES)
+
+
+def level_scenario(level: int, suite: str):
+    """The :class:`~otter_gym.scenarios.Scenario` of ``suite`` at ``level``."""
+    if level == 0:
+        from otter_gym.scenarios import get_scenario
+
+        return get_scenario(suite)
+    from otter_gym.levels import LEVELS
+
+    return LEVELS[level].suites[suite]
+
+
+def level_label(level: int) -> str:
+    """``L0``, ``L1``, ...: a level in table headers, job keys and the normalised scores' keys."""
+    return f"L{level}"
+
+
+def cell_key(level: int, suite: str) -> str:
+    """The name of a suite at a level in job keys and tables: ``suite`` at level 0 (as before the
+    levels), ``L<level>/suite`` above."""
+    return suite if level == 0 else f"{level_label(level)}/{suite}"
 
 
 @dataclass
@@ -104,7 +174,11 @@ class BenchmarkConfig:
     policies: tuple[str, ...] = ()
     """Registry names; empty means every policy ``baselines.available()`` lists."""
     suites: tuple[str, ...] = SUITES
-    """Scenario suites (the ``paper`` suite runs its six initial errors once each)."""
+    """Scenario suites (the ``paper`` suite runs its six initial errors once each); each level runs
+    those of them it has (:func:`level_suites`)."""
+    levels: tuple[int, ...] = (0,)
+    """Difficulty levels (docs/SCORING.md, "Levels in the benchmark"); ``otter-gym benchmark`` defaults to every
+    available one (:func:`available_levels`)."""
     episodes: int = 200
     """Episodes per policy and suite (not for ``paper``)."""
     block: int = 100
@@ -127,9 +201,20 @@ class BenchmarkConfig:
     e.g. to check a tuning on episodes nobody has looked at.  0 gives the published tables."""
     extra: dict = field(default_factory=dict)
 
-    def first_seed(self, suite: str) -> int:
-        """The seed of episode 0 of ``suite`` (:data:`TEST_SEEDS` shifted by :attr:`seed_offset`)."""
-        return TEST_SEEDS[suite] + (0 if suite == "paper" else self.seed_offset)
+    def first_seed(self, suite: str, level: int = 0) -> int:
+        """The seed of episode 0 of ``suite`` at ``level`` (:data:`TEST_SEEDS` at level 0, else
+        :data:`LEVEL_TEST_SEEDS` above ``level · LEVEL_SEED_STRIDE``; shifted by :attr:`seed_offset`)."""
+        if level == 0:
+            first = TEST_SEEDS[suite]
+        elif suite in LEVEL_TEST_SEEDS:
+            first = level * LEVEL_SEED_STRIDE + LEVEL_TEST_SEEDS[suite]
+        else:
+            raise KeyError(f"suite {suite!r} has no test seeds at level {level}; known: {list(LEVEL_TEST_SEEDS)}")
+        return first + (0 if suite == "paper" else self.seed_offset)
+
+    def cells(self) -> list[tuple[int, str]]:
+        """``(level, suite)`` for every level and every suite of :attr:`suites` it has, in that order."""
+        return [(level, s) for level in self.levels for s in self.suites if s in level_suites(level)]
 
 
 @dataclass(frozen=True)
@@ -142,16 +227,28 @@ class Job:
     episodes: int
     options: tuple[tuple[str, float], ...] = ()
     """Reset options for every episode of the job (the paper's initial error)."""
+    level: int = 0
+    """The difficulty level; 0 builds the env without a ``level`` argument, as before the levels."""
 
     @property
     def key(self) -> str:
+        """``policy/suite/seed<first>_n<episodes>`` (level 0) or ``policy/L<level>/suite/...``; the
+        paper suite's initial error follows (``_initial_error_deg-15``)."""
         opt = "".join(f"_{k}{v:+g}" for k, v in self.options)
-        return f"{self.policy}/{self.suite}/seed{self.first_seed}_n{self.episodes}{opt}"
+        return f"{self.policy}/{cell_key(self.level, self.suite)}/seed{self.first_seed}_n{self.episodes}{opt}"
+
+    def record(self) -> dict:
+        """The job as its file holds it and its fingerprint hashes it: without ``level`` at level 0,
+        so that a level-0 job is the very same as before the levels (and its cache still valid)."""
+        fields = asdict(self)
+        if self.level == 0:
+            del fields["level"]
+        return fields
 
     def fingerprint(self, cfg: BenchmarkConfig) -> str:
-        """What the cached result depends on: the job, ``cfg.version``, the code
+        """What the cached result depends on: the job (:meth:`record`), ``cfg.version``, the code
         (:func:`code_version`) and a learned policy's model files (:func:`model_version`)."""
-        blob = json.dumps([asdict(self), cfg.version, code_version(), model_version(self.policy)], sort_keys=True)
+        blob = json.dumps([self.record(), cfg.version, code_version(), model_version(self.policy)], sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
@@ -254,16 +351,19 @@ def make_policy(spec: str, env):
 
 
 def plan_jobs(cfg: BenchmarkConfig, policies: Iterable[str]) -> list[Job]:
+    """Every job of ``cfg`` for ``policies`` (each training seed of a learned one): per level and
+    suite (:meth:`BenchmarkConfig.cells`), blocks of ``cfg.block`` episodes; the paper suite's six
+    initial errors one job each."""
     jobs = []
     for policy in (v for p in policies for v in policy_variants(p)):
-        for suite in cfg.suites:
+        for level, suite in cfg.cells():
             if suite == "paper":
-                jobs += [Job(policy, suite, TEST_SEEDS[suite], 1, (("initial_error_deg", e0),))
+                jobs += [Job(policy, suite, cfg.first_seed(suite, level), 1, (("initial_error_deg", e0),), level)
                          for e0 in PAPER_OFFSETS_DEG]  # fmt: skip
                 continue
             for start in range(0, cfg.episodes, cfg.block):
                 n = min(cfg.block, cfg.episodes - start)
-                jobs.append(Job(policy, suite, cfg.first_seed(suite) + start, n))
+                jobs.append(Job(policy, suite, cfg.first_seed(suite, level) + start, n, level=level))
     return jobs
 
 
@@ -274,7 +374,7 @@ def job_path(cfg: BenchmarkConfig, job: Job) -> Path:
 JOB_FILE_KEYS = ("job", "fingerprint", "checksum", "results")
 """What a job file holds (and ``seconds``, the time it took)."""
 FINITE_METRICS = ("success", "loss_of_control", "violation_fraction", "saturation_fraction", "worst_margin",
-                  "iae_deg_s", "rmse_deg", "duration_s")  # fmt: skip
+                  "envelope_score", "iae_deg_s", "rmse_deg", "duration_s")  # fmt: skip
 """Metrics that are finite in every episode (the state is never non-finite, see the kernel); the
 others may be infinite (``first_violation_s``: none) or NaN (``post_fault_peak_deg``: no fault)."""
 
@@ -315,8 +415,9 @@ def check_results(job: Job, results) -> str | None:
                 return f"episode {k}: {m} is {v!r}, must be finite"
             if m in BINARY_METRICS and v not in (0, 1):
                 return f"episode {k}: {m} is {v!r}, must be 0 or 1"
-            if m in UNIT_INTERVAL_METRICS and not 0.0 <= v <= 1.0:
-                return f"episode {k}: {m} is {v!r}, must be in [0, 1]"
+            lo, hi = metric_bounds(m)
+            if m in UNIT_INTERVAL_METRICS + SIGNED_UNIT_INTERVAL_METRICS and not lo <= v <= hi:
+                return f"episode {k}: {m} is {v!r}, must be in [{lo:g}, {hi:g}]"
         for o, value in job.options:
             if r[o] != value:
                 return f"episode {k}: {o} is {r[o]!r}, the job's is {value!r}"
@@ -340,7 +441,7 @@ def check_job(cfg: BenchmarkConfig, job: Job, data) -> str | None:
     missing = [k for k in JOB_FILE_KEYS if k not in data]
     if missing:
         return f"it lacks {missing} (written by an older version?)"
-    if data["job"] != json.loads(canonical_json(asdict(job))):
+    if data["job"] != json.loads(canonical_json(job.record())):
         return f"it is for another job: {data['job']!r}"
     expected = job.fingerprint(cfg)
     if data["fingerprint"] != expected:
@@ -381,7 +482,7 @@ def write_job(cfg: BenchmarkConfig, job: Job, results: list[dict], seconds: floa
     """Write ``job``'s results atomically with its fingerprint and their checksum."""
     results = json.loads(canonical_json(results))  # what reading the file back gives
     return atomic_write_json(job_path(cfg, job), {
-        "job": asdict(job), "fingerprint": job.fingerprint(cfg), "seconds": seconds,
+        "job": job.record(), "fingerprint": job.fingerprint(cfg), "seconds": seconds,
         "checksum": results_checksum(results), "results": results})  # fmt: skip
 
 
@@ -391,7 +492,8 @@ def run_job(job: Job, cfg: BenchmarkConfig) -> str:
 
     t0 = time.perf_counter()
     results = evaluate(lambda env: make_policy(job.policy, env), job.suite, job.episodes, job.first_seed,
-                       num_envs=job.episodes, options=dict(job.options) or None, progress=False)  # fmt: skip
+                       num_envs=job.episodes, options=dict(job.options) or None, progress=False,
+                       level=job.level)  # fmt: skip
     for r in results:
         r.update(dict(job.options))
     why = check_results(job, json.loads(canonical_json(results)))
@@ -623,8 +725,9 @@ def _by_seed(res: list[dict]) -> dict[int | None, list[dict]]:
 
 
 def _seed_matrix(res: list[dict], metric: str) -> tuple[np.ndarray, list[tuple]]:
-    """``(values, keys)``: the metric per training seed (rows) and episode (columns, ``keys``)."""
-    groups = list(_by_seed(res).values())
+    """``(values, keys)``: the metric per training seed (rows, in the seeds' order) and episode
+    (columns, ``keys``)."""
+    groups = [g for _, g in sorted(_by_seed(res).items(), key=lambda kv: -1 if kv[0] is None else kv[0])]
     keys = [episode_key(r) for r in groups[0]]
     rows = []
     for g in groups:
@@ -651,8 +754,9 @@ def _widen_to_wilson(c: tuple[float, float, float], n: int) -> tuple[float, floa
 
 
 def aggregate(cfg: BenchmarkConfig, jobs: list[Job]) -> dict:
-    """Per policy × suite: mean and 95 % CI of every metric, the paired differences from
-    :data:`REFERENCE`, plus the raw episodes.
+    """Per policy × suite (of each level: :func:`cell_key`): mean and 95 % CI of every metric, the
+    paired differences from :data:`REFERENCE`, plus the raw episodes; the normalised scores
+    (:func:`normalized_scores`) and the learned policies' IQM (:func:`learned_iqm`).
 
     A policy with one set of episodes gets :func:`~otter_gym.scoring.confidence_interval`
     over them (Wilson for rates, Student-t otherwise).  A learned policy's training seeds
@@ -663,7 +767,8 @@ def aggregate(cfg: BenchmarkConfig, jobs: list[Job]) -> dict:
     episodes (:func:`_widen_to_wilson`).  ``vs_reference`` holds, for the metrics of :data:`DIFF_METRICS`, the mean
     difference from the reference on the same episodes with its paired-bootstrap interval
     (:func:`~otter_gym.scoring.paired_difference`; the reference itself has none).  Policies
-    are ordered by :func:`order_policies` (the privileged bound rows first).
+    are ordered by :func:`order_policies` (the privileged bound rows first).  Each cell also
+    says its ``level`` and ``suite``.
     """
     raw: dict[str, dict[str, list[dict]]] = {}
     for j in jobs:
@@ -674,13 +779,15 @@ def aggregate(cfg: BenchmarkConfig, jobs: list[Job]) -> dict:
         name, _, seed = j.policy.partition("@")
         for r in res:
             r.setdefault("training_seed", int(seed) if seed else None)
-        raw.setdefault(name, {}).setdefault(j.suite, []).extend(res)
+        raw.setdefault(name, {}).setdefault(cell_key(j.level, j.suite), []).extend(res)
     raw = {p: raw[p] for p in order_policies(raw)}
+    where = {cell_key(j.level, j.suite): (j.level, j.suite) for j in jobs}
     summary: dict = {}
     for policy, suites in raw.items():
         for suite, res in suites.items():
             seeds = sorted({r["training_seed"] for r in res if r["training_seed"] is not None})
-            cell: dict = {"episodes": len(res), "training_seeds": seeds}
+            level, name = where[suite]
+            cell: dict = {"level": level, "suite": name, "episodes": len(res), "training_seeds": seeds}
             groups = _by_seed(res)
             for metric, _ in TABLE_METRICS:
                 if seeds:
@@ -701,7 +808,132 @@ def aggregate(cfg: BenchmarkConfig, jobs: list[Job]) -> dict:
                     cell["vs_reference"][metric] = paired_difference(a, b, keys_a, keys_b)
             summary.setdefault(policy, {})[suite] = cell
     return {"summary": summary, "raw": raw, "reference": REFERENCE,
-            "privileged": [p for p in raw if is_privileged(p)]}  # fmt: skip
+            "privileged": [p for p in raw if is_privileged(p)], "normalized": normalized_scores(cfg, raw),
+            "iqm": learned_iqm(cfg, summary)}  # fmt: skip
+
+
+def scored_cells(cfg: BenchmarkConfig, level: int) -> list[str]:
+    """The cells (:func:`cell_key`) of ``level`` that enter its normalised score: every suite of
+    ``cfg`` at that level but :data:`NOT_TEST_SUITES`."""
+    return [cell_key(lv, s) for lv, s in cfg.cells() if lv == level and s not in NOT_TEST_SUITES]
+
+
+def _pooled_matrix(cells: dict[str, list[dict]], names: list[str], metric: str):
+    """``(values, keys, strata)`` of one policy over the cells ``names``: its seed matrices side by
+    side (the same training seeds in every cell), each episode keyed and labelled by its cell;
+    None if a cell is missing."""
+    if not all(c in cells for c in names):
+        return None
+    mats, keys, strata = [], [], []
+    for c in names:
+        m, k = _seed_matrix(cells[c], metric)
+        mats.append(m)
+        keys += [(c, *kk) for kk in k]
+        strata += [c] * len(k)
+    if len({m.shape[0] for m in mats}) != 1:
+        raise ValueError(f"the training seeds of a learned policy differ between the cells {names}")
+    return np.concatenate(mats, axis=1), keys, strata
+
+
+def normalized_scores(cfg: BenchmarkConfig, raw: dict) -> dict:
+    """The normalised score of every policy (docs/SCORING.md, "Normalised score"), per level and
+    per cell, for each metric of :data:`NORMALIZED_METRICS`.
+
+    ``{"levels": {"L0": {policy: {metric: interval}}}, "cells": {cell: {policy: {metric: interval}}}}``,
+    with ``interval`` the ``(score, low, high)`` of
+    :func:`~otter_gym.scoring.normalized_score_interval` (the episodes resampled jointly for the
+    policy and both anchors, within each suite; a learned policy's training seeds too), or None
+    where the anchors define no scale (n/a).  A level's score is that of the policy's mean over
+    all the episodes of its test cells (:func:`scored_cells`: as many in each, so each suite
+    weighs the same).  Empty without both :data:`ANCHORS` among the policies.
+    """
+    low, high = ANCHORS
+    out: dict = {"levels": {}, "cells": {}}
+    if low not in raw or high not in raw:
+        return out
+    for level in cfg.levels:
+        cells = scored_cells(cfg, level)
+        targets = [(out["levels"], level_label(level), cells)] if cells else []
+        for table, name, where in targets + [(out["cells"], c, [c]) for c in cells]:
+            for policy, results in raw.items():
+                table.setdefault(name, {})[policy] = {metric: _normalized(results, raw[low], raw[high], where, metric)
+                                                      for metric, _ in NORMALIZED_METRICS}  # fmt: skip
+    return out
+
+
+def _normalized(results: dict, low: dict, high: dict, cells: list[str], metric: str):
+    """One policy's normalised score over ``cells`` (None: no scale, or a cell not run)."""
+    pooled = [_pooled_matrix(r, cells, metric) for r in (results, low, high)]
+    if any(m is None for m in pooled):
+        return None
+    (x, keys, strata), (lo, keys_lo, _), (hi, keys_hi, _) = pooled
+    if not _finite_mean(hi) > _finite_mean(lo):  # the anchors define no scale here: n/a
+        return None
+    return normalized_score_interval(x, lo, hi, keys, keys_lo, keys_hi, strata=strata)
+
+
+RLIABLE_REPS = N_BOOT
+"""Resamples of rliable's stratified bootstrap (IQM intervals, performance-profile bands)."""
+
+
+def rliable_intervals(scores: dict[str, np.ndarray], statistic) -> tuple[dict, dict]:
+    """``rliable.library.get_interval_estimates`` of ``statistic`` over each (runs × tasks) matrix of
+    ``scores``, with :data:`RLIABLE_REPS` resamples, the same on every call.
+
+    rliable 1.2 draws its resamples from numpy's global generator (``StratifiedBootstrap`` calls
+    ``np.random.choice``; its ``random_state`` is not used, and arch deprecates it): the global
+    state is seeded for the call and put back afterwards, so published tables regenerate exactly.
+    """
+    from rliable import library
+
+    state = np.random.get_state()  # noqa: NPY002 (rliable reads the global generator)
+    np.random.seed(0)  # noqa: NPY002
+    try:
+        return library.get_interval_estimates(scores, statistic, reps=RLIABLE_REPS)
+    finally:
+        np.random.set_state(state)  # noqa: NPY002
+
+
+def learned_iqm(cfg: BenchmarkConfig, summary: dict) -> dict:
+    """The interquartile mean of each learned policy's normalised score over its training seeds ×
+    the test cells of a level (rliable; docs/SCORING.md, "Learned policies").
+
+    A run is one training seed on one suite: its mean, normalised with the anchors' means on that
+    suite (:func:`~otter_gym.scoring.normalized_score`); the IQM pools the runs of a level's test
+    cells with a scale (the others are left out), and the interval is rliable's stratified
+    bootstrap over the seeds within each suite (:data:`N_BOOT` resamples, seeded).  ``{"L0":
+    {policy: {metric: {"iqm": (iqm, low, high), "cells": [...], "scores": [[...]]}}}}``, with
+    ``scores`` the (seeds × cells) matrix; empty without learned policies or without both anchors.
+    """
+    low, high = ANCHORS
+    learned = [p for p, cells in summary.items() if any(len(c["training_seeds"]) > 1 for c in cells.values())]
+    out: dict = {}
+    if not learned or low not in summary or high not in summary:
+        return out
+    from rliable import metrics
+
+    for level in cfg.levels:
+        cells = scored_cells(cfg, level)
+        for policy in learned:
+            for metric, _ in NORMALIZED_METRICS:
+                columns, names = [], []
+                for c in cells:
+                    if c not in summary[policy] or c not in summary[low] or c not in summary[high]:
+                        continue
+                    try:
+                        columns.append(normalized_score(summary[policy][c]["per_seed"][metric],
+                                                        summary[low][c][metric][0], summary[high][c][metric][0]))
+                    except ValueError:  # no scale on this suite
+                        continue
+                    names.append(c)
+                if not columns:
+                    continue
+                scores = np.stack(columns, axis=1)
+                points, intervals = rliable_intervals({policy: scores}, lambda s: np.array([metrics.aggregate_iqm(s)]))
+                iqm = (float(points[policy][0]), float(intervals[policy][0, 0]), float(intervals[policy][1, 0]))
+                out.setdefault(level_label(level), {}).setdefault(policy, {})[metric] = {
+                    "iqm": iqm, "cells": names, "scores": scores.tolist()}
+    return out
 
 
 def _cell(c: tuple[float, float, float], digits: int = 3) -> str:
@@ -734,17 +966,102 @@ def diff_cell(c: tuple[float, float, float] | None) -> str:
     return f"{_signed(c[0], decimals)} [{lo}, {hi}]"
 
 
+def _points(v: float) -> str:
+    """A normalised score in whole points, ``−∞``/``+∞`` for an open end."""
+    if math.isinf(v):
+        return "+∞" if v > 0 else "\N{MINUS SIGN}∞"
+    text = f"{v:.0f}"
+    return "0" if float(text) == 0.0 else text.replace("-", "\N{MINUS SIGN}")  # no "−0"
+
+
+def score_cell(c: tuple[float, float, float] | None, anchor: float | None = None) -> str:
+    """A normalised score as ``93 [71, 100]`` (:func:`_points`), ``n/a`` without a scale, and an
+    anchor's value, fixed by construction, as ``100 (anchor)``."""
+    if anchor is not None:
+        return f"{anchor:g} (anchor)"
+    if c is None or math.isnan(c[0]):
+        return "n/a"
+    return f"{_points(c[0])} [{_points(c[1])}, {_points(c[2])}]"
+
+
+def anchor_value(policy: str) -> float | None:
+    """0 for the low anchor, 100 for the high one (:data:`ANCHORS`), None for every other policy."""
+    return {ANCHORS[0]: 0.0, ANCHORS[1]: 100.0}.get(policy)
+
+
+def normalized_tables(cfg: BenchmarkConfig, agg: dict) -> str:
+    """The headline table — every policy × level, the normalised success rate and envelope score
+    with their intervals, the anchors marked — then the same per suite of each level, and the
+    learned policies' IQM over their training seeds (:func:`learned_iqm`); "" without both
+    :data:`ANCHORS`."""
+    norm = agg["normalized"]
+    if not norm["levels"]:
+        return ""
+    low, high = ANCHORS
+    policies = list(agg["summary"])
+    levels = list(norm["levels"])
+    which = "; ".join(f"{level_label(lv)}: {', '.join(c.rpartition('/')[2] for c in scored_cells(cfg, lv))}"
+                      for lv in cfg.levels if level_label(lv) in norm["levels"])  # fmt: skip
+    md = (f"Normalised score, {low} = 0 and {high} = 100 by construction (a scale, not a result: the anchors' cells "
+          f"say so): 100·(x − x_{low})/(x_{high} − x_{low}) with x the policy's success rate or mean envelope score "
+          f"(docs/SCORING.md) over all the episodes of a level's test suites ({which}; not `paper`); [95 % CI]: "
+          f"paired bootstrap over the episodes, drawn within each suite and the same for the policy and both anchors "
+          f"({N_BOOT} resamples; learned policies: training seeds resampled too); n/a: the anchors do not differ "
+          f"(or {high} is below {low}); ±∞: they coincide in more than 2.5 % of the resamples.\n\n")  # fmt: skip
+    header = ["policy"] + [f"{lv} {label}" for lv in levels for _, label in NORMALIZED_METRICS]
+    rows = [[policy_label(p)] + [score_cell(norm["levels"][lv][p][m], anchor_value(p)) for lv in levels
+                                 for m, _ in NORMALIZED_METRICS] for p in policies]  # fmt: skip
+    md += markdown_table(header, rows)
+    for lv in cfg.levels:
+        cells = [c for c in scored_cells(cfg, lv) if c in norm["cells"]]
+        if not cells:
+            continue
+        header = ["policy"] + [f"{c} {label}" for c in cells for _, label in NORMALIZED_METRICS]
+        rows = [[policy_label(p)] + [score_cell(norm["cells"][c][p][m], anchor_value(p)) for c in cells
+                                     for m, _ in NORMALIZED_METRICS] for p in policies]  # fmt: skip
+        md += f"\n\nNormalised score per suite, level {lv}, as above:\n\n" + markdown_table(header, rows)
+    iqm = agg["iqm"]
+    learned = [p for p in policies if any(p in by_policy for by_policy in iqm.values())]
+    if learned:
+        levels = [lv for lv in cfg.levels if level_label(lv) in iqm]
+        header = ["policy", "training seeds"] + [f"{level_label(lv)} {label}" for lv in levels
+                                                 for _, label in NORMALIZED_METRICS]  # fmt: skip
+        rows = []
+        for p in learned:
+            seeds = sorted({k for c in agg["summary"][p].values() for k in c["training_seeds"]})
+            row = [policy_label(p), len(seeds)]
+            for lv in levels:
+                n_cells = len(scored_cells(cfg, lv))
+                for m, _ in NORMALIZED_METRICS:
+                    got = iqm[level_label(lv)].get(p, {}).get(m)
+                    part = f" ({len(got['cells'])} of {n_cells} suites)" if got and len(got["cells"]) < n_cells else ""
+                    row.append(score_cell(got["iqm"] if got else None) + part)
+            rows.append(row)
+        md += (f"\n\nLearned policies over their training seeds (rliable): interquartile mean of the normalised score "
+               "of each training seed on each test suite of the level, with the anchors' means on that suite; suites "
+               "where the anchors do not differ are left out; [95 % CI]: rliable's stratified bootstrap over the seeds "
+               f"within each suite ({N_BOOT} resamples; the anchors held at their means):\n\n"
+               + markdown_table(header, rows))  # fmt: skip
+    return md
+
+
 def headline_tables(cfg: BenchmarkConfig, agg: dict) -> str:
-    """Success rate per policy × suite; then, per fault suite, success, IAE, post-fault peak and
-    chatter with each policy's paired difference from :data:`REFERENCE` on the same episodes."""
+    """The normalised scores (:func:`normalized_tables`); the success rate per policy × suite, one
+    table per level; then, per fault suite of each level, success, IAE, post-fault peak and chatter
+    with each policy's paired difference from :data:`REFERENCE` on the same episodes."""
     summ = agg["summary"]
-    suites = [s for s in cfg.suites if any(s in summ[p] for p in summ)]
-    rows = [[policy_label(p)] + [_cell(summ[p][s]["success"]) if s in summ[p] else "—" for s in suites]
-            for p in summ]  # fmt: skip
-    md = "Success rate (no step outside the envelope, no loss of control), mean [95 % CI]:\n\n"
-    md += markdown_table(["policy", *suites], rows)
+    cells = [(lv, s, cell_key(lv, s)) for lv, s in cfg.cells() if any(cell_key(lv, s) in summ[p] for p in summ)]
+    md = normalized_tables(cfg, agg)
+    for lv in dict.fromkeys(lv for lv, _, _ in cells):
+        keys = [k for v, _, k in cells if v == lv]
+        rows = [[policy_label(p)] + [_cell(summ[p][k]["success"]) if k in summ[p] else "—" for k in keys]
+                for p in summ]  # fmt: skip
+        what = f"Level {lv}: success" if len(cfg.levels) > 1 else "Success"
+        md += "\n\n" if md else ""
+        md += f"{what} rate (no step outside the envelope, no loss of control), mean [95 % CI]:\n\n"
+        md += markdown_table(["policy", *(s for v, s, _ in cells if v == lv)], rows)
     paired = REFERENCE in summ
-    for s in (s for s in suites if s in FAULT_SUITES):
+    for s in (k for _, s, k in cells if s in FAULT_SUITES):
         header, rows = ["policy"], []
         for _, label, short in DIFF_METRICS:
             header += [label] + ([f"Δ {short} vs {REFERENCE}"] if paired else [])
@@ -773,15 +1090,16 @@ def tables(cfg: BenchmarkConfig, agg: dict) -> tuple[str, str]:
     paired differences from :data:`REFERENCE` with their intervals)."""
     header = ["policy", "suite", "episodes"] + [label for _, label in TABLE_METRICS]
     diff_header = [f"Δ {short} vs {REFERENCE}{end}" for _, _, short in DIFF_METRICS for end in ("", " low", " high")]
-    csv_header = ["policy", "privileged", "suite", "episodes", *header[3:], *diff_header]
+    csv_header = ["policy", "privileged", "level", "suite", "episodes", *header[3:], *diff_header]
     rows_md, rows_csv = [], []
     for policy, suites in agg["summary"].items():
-        for suite in cfg.suites:
+        for level, name in cfg.cells():
+            suite = cell_key(level, name)
             if suite not in suites:
                 continue
             cell = suites[suite]
             md = [policy_label(policy), suite, cell["episodes"]]
-            cs = [policy, int(is_privileged(policy)), suite, cell["episodes"]]
+            cs = [policy, int(is_privileged(policy)), level, name, cell["episodes"]]
             for metric, _ in TABLE_METRICS:
                 md.append(_cell(cell[metric]))
                 cs.append(f"{cell[metric][0]:.6g}")
@@ -810,18 +1128,36 @@ def policy_colors(policies: list[str]) -> dict[str, tuple]:
 
 
 def make_plots(cfg: BenchmarkConfig, agg: dict) -> list[Path]:
+    """The figures: per level, success and violation share per suite and the distributions of IAE
+    and post-fault peak on its fault suites (level 0: ``success_violation.png``,
+    ``distributions.png``; level L: ``..._L<L>.png``); the learned policies' performance profiles
+    (:func:`plot_performance_profiles`); example trajectories (:func:`plot_trajectories`)."""
     import matplotlib
 
     matplotlib.use("Agg")
+
+    policies = list(agg["summary"])
+    paths = []
+    for level in cfg.levels:
+        cells = [cell_key(lv, s) for lv, s in cfg.cells() if lv == level]
+        cells = [c for c in cells if any(c in agg["summary"][p] for p in policies)]
+        if cells:
+            suffix = "" if level == 0 else f"_{level_label(level)}"
+            paths += _plot_level(cfg, agg, policies, cells, suffix)
+    profiles = plot_performance_profiles(cfg, agg)
+    paths += [profiles] if profiles else []
+    paths.append(plot_trajectories(cfg, policies))
+    return paths
+
+
+def _plot_level(cfg: BenchmarkConfig, agg: dict, policies: list[str], suites: list[str], suffix: str) -> list[Path]:
     import matplotlib.pyplot as plt
 
     out = Path(cfg.out)
-    policies = list(agg["summary"])
-    suites = [s for s in cfg.suites if any(s in agg["summary"][p] for p in policies)]
     paths = []
     colors = policy_colors(policies)
     # success and violation share per suite
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.4))
+    fig, axes = plt.subplots(1, 2, figsize=(max(12, 2 * len(suites)), 4.4))
     width = 0.8 / max(len(policies), 1)
     x = np.arange(len(suites))
     for k, p in enumerate(policies):
@@ -840,11 +1176,11 @@ def make_plots(cfg: BenchmarkConfig, agg: dict) -> list[Path]:
     fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
     rows = -(-len(policies) // ncol)
     fig.tight_layout(rect=(0, 0.05 * rows + 0.02, 1, 1))
-    paths.append(out / "success_violation.png")
+    paths.append(out / f"success_violation{suffix}.png")
     fig.savefig(paths[-1], dpi=110)
     plt.close(fig)
     # distributions of IAE and post-fault peak on the fault suites
-    fault_suites = [s for s in suites if s in FAULT_SUITES]
+    fault_suites = [s for s in suites if s.rpartition("/")[2] in FAULT_SUITES]
     if fault_suites:
         fig, axes = plt.subplots(2, len(fault_suites), figsize=(4 * len(fault_suites), 6), squeeze=False)
         for c, s in enumerate(fault_suites):
@@ -860,11 +1196,54 @@ def make_plots(cfg: BenchmarkConfig, agg: dict) -> list[Path]:
                 ax.tick_params(axis="x", rotation=45, labelsize=7)
                 ax.grid(alpha=0.3)
         fig.tight_layout()
-        paths.append(out / "distributions.png")
+        paths.append(out / f"distributions{suffix}.png")
         fig.savefig(paths[-1], dpi=110)
         plt.close(fig)
-    paths.append(plot_trajectories(cfg, policies))
     return paths
+
+
+PROFILE_POINTS = 201
+"""Thresholds τ at which a performance profile is evaluated."""
+
+
+def plot_performance_profiles(cfg: BenchmarkConfig, agg: dict) -> Path | None:
+    """``profiles.png``: for each level and measure, the share of a learned policy's runs (training
+    seed × test suite, :func:`learned_iqm`) whose normalised score is above τ, with rliable's
+    stratified-bootstrap 95 % band (Agarwal et al. 2021); None without learned policies."""
+    iqm = agg["iqm"]
+    if not iqm:
+        return None
+    import matplotlib.pyplot as plt
+    from rliable import plot_utils
+
+    levels = [lv for lv in cfg.levels if level_label(lv) in iqm]
+    colors = policy_colors(list(agg["summary"]))
+    fig, axes = plt.subplots(len(levels), len(NORMALIZED_METRICS), figsize=(6 * len(NORMALIZED_METRICS),
+                             3.6 * len(levels)), squeeze=False)  # fmt: skip
+    for r, lv in enumerate(levels):
+        for c, (metric, label) in enumerate(NORMALIZED_METRICS):
+            ax = axes[r, c]
+            runs = {p: np.asarray(got[metric]["scores"]) for p, got in iqm[level_label(lv)].items() if metric in got}
+            if not runs:
+                ax.set_axis_off()
+                continue
+            values = np.concatenate([v.ravel() for v in runs.values()])
+            tau = np.linspace(min(0.0, values.min()), max(100.0, values.max()), PROFILE_POINTS)
+            # the score distribution of rliable.library.create_performance_profile (the share of all runs
+            # above each τ), vectorised over τ (its np.vectorize took 9 s a panel), with a seeded bootstrap
+            profiles, bands = rliable_intervals(runs, lambda s, tau=tau: (s.reshape(-1, 1) > tau).mean(axis=0))
+            plot_utils.plot_performance_profiles(profiles, tau, performance_profile_cis=bands, ax=ax,
+                                                 colors={p: colors[p] for p in runs}, xlabel="normalised score τ",
+                                                 ylabel="share of runs > τ", labelsize="medium", ticklabelsize="small")
+            ax.axvline(0.0, color="grey", ls=":", lw=1)
+            ax.axvline(100.0, color="grey", ls=":", lw=1)
+            ax.set_title(f"{level_label(lv)} {label}: {ANCHORS[0]} = 0, {ANCHORS[1]} = 100 (dotted)", fontsize=9)
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    path = Path(cfg.out) / "profiles.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def plot_trajectories(cfg: BenchmarkConfig, policies: list[str]) -> Path:
@@ -904,14 +1283,13 @@ def plot_trajectories(cfg: BenchmarkConfig, policies: list[str]) -> Path:
     return path
 
 
-def envelope_statement(suites: Iterable[str]) -> str:
-    """The scored envelope of the suites in words, from their :class:`~otter_gym.scenarios.EnvelopeSpec`
-    (once if they share it, else per suite)."""
-    from otter_gym.scenarios import get_scenario
-
+def envelope_statement(cells: Iterable[tuple[int, str]]) -> str:
+    """The scored envelope of the ``(level, suite)`` cells in words, from their
+    :class:`~otter_gym.scenarios.EnvelopeSpec` (once if they share it, else per group of suites
+    named as in the tables, :func:`cell_key`)."""
     groups: dict = {}
-    for s in suites:
-        groups.setdefault(get_scenario(s).envelope, []).append(s)
+    for level, s in cells:
+        groups.setdefault(level_scenario(level, s).envelope, []).append(cell_key(level, s))
     if len(groups) == 1:
         return f"Scored envelope (every suite): {next(iter(groups)).describe()}."
     return "Scored envelopes: " + "; ".join(f"{', '.join(ss)}: {env.describe()}" for env, ss in groups.items()) + "."
@@ -922,10 +1300,11 @@ def benchmark_header(cfg: BenchmarkConfig, agg: dict, cmd: str) -> str:
     summ = agg["summary"]
     learned = {p: sorted({k for c in suites.values() for k in c["training_seeds"]}) for p, suites in summ.items()}
     learned = {p: k for p, k in learned.items() if k}
-    seeds = {s: cfg.first_seed(s) for s in cfg.suites}
+    seeds = {lv: {s: cfg.first_seed(s, lv) for v, s in cfg.cells() if v == lv} for lv in cfg.levels}
     text = (f"Generated by `{cmd.strip()}`; {cfg.episodes} episodes per suite (paper: its six initial errors), "
-            f"seeds {seeds}. Mean [95 % CI] over the episodes: Wilson score interval for rates, Student-t "
-            "otherwise")  # fmt: skip
+            + ", ".join(([f"seeds {seeds[0]}"] if 0 in seeds else [])
+                        + [f"level {lv} seeds {seeds[lv]}" for lv in cfg.levels if lv != 0])
+            + ". Mean [95 % CI] over the episodes: Wilson score interval for rates, Student-t otherwise")  # fmt: skip
     if learned:
         who = ", ".join(f"{p}: {len(k)} training seed{'s' * (len(k) != 1)}" for p, k in learned.items())
         text += (f"; learned policies ({who}): mean over all episodes of all their training seeds, interval from a "
@@ -943,7 +1322,10 @@ def benchmark_header(cfg: BenchmarkConfig, agg: dict, cmd: str) -> str:
     if bound:
         text += (f" {', '.join(bound)} (privileged bound): reads the true faults, coefficients and surface positions, "
                  "so its row is what a controller can achieve on these episodes, not a competitor.")  # fmt: skip
-    return text + " " + envelope_statement(cfg.suites) + "\n\n"
+    text += (" Envelope score: the mean over the steps an episode was to run of clip(1 − |e|/h, 0, 1), h the scored "
+             "envelope's side on the error's side, less 1 after a loss of control (1: e ≡ 0; in [−1, 0): control "
+             "lost; docs/SCORING.md).")  # fmt: skip
+    return text + " " + envelope_statement(cfg.cells()) + "\n\n"
 
 
 README_START = "<!-- benchmark:start -->"
@@ -978,7 +1360,13 @@ def main(argv: list[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(prog="otter-gym benchmark", description=__doc__.split("\n\n")[0])
     ap.add_argument("--policies", nargs="*", default=None, help=f"default: all available of {baselines.KNOWN}")
-    ap.add_argument("--suites", nargs="*", default=list(SUITES), help=f"scenario suites (default: all of {SUITES})")
+    levels = available_levels()
+    ap.add_argument("--levels", nargs="*", type=int, default=None,
+                    help="difficulty levels (docs/SCORING.md, \"Levels in the benchmark\"; default: every available "
+                         f"one, {list(levels)})")  # fmt: skip
+    ap.add_argument("--suites", nargs="*", default=None,
+                    help=f"scenario suites, each at every level that has it (default: every suite of the levels; "
+                         f"level 0: {list(SUITES)})")  # fmt: skip
     ap.add_argument("--episodes", type=int, default=None,
                     help=f"per policy and suite (default {BenchmarkConfig.episodes})")  # fmt: skip
     ap.add_argument("--block", type=int, default=BenchmarkConfig.block,
@@ -995,17 +1383,24 @@ def main(argv: list[str] | None = None) -> int:
                     help="output folder: jobs/ cache, tables, JSON, figures (default: results/benchmark; "
                          "--quick: results/benchmark-quick)")
     ap.add_argument("--quick", action="store_true",
-                    help="a smoke run: 8 episodes per suite, no learned policies, under a minute")
+                    help="a smoke run: 8 episodes per suite of every level, no learned policies")
     ap.add_argument("--no-plots", action="store_true", help="tables only, no figures")
     ap.add_argument("--readme", default=None, help="also replace the table between the benchmark markers of this file")
     args = ap.parse_args(argv)
     policies = tuple(args.policies) if args.policies else tuple(baselines.available())
     for p in policies:
         baselines.registry_entry(p)
-    for s in args.suites:
-        if s not in SUITES:
-            raise KeyError(f"unknown suite {s!r}; known: {list(SUITES)}")
-    for flag, names in (("--policies", policies), ("--suites", args.suites)):
+    chosen = tuple(args.levels) if args.levels else levels
+    for level in chosen:
+        if level not in levels:
+            raise ValueError(f"--levels: no level {level} here; available: {list(levels)}"
+                             + ("" if len(levels) > 1 else " (levels 1 and 2 need otter_gym.levels)"))  # fmt: skip
+    known = list(dict.fromkeys(s for level in chosen for s in level_suites(level)))
+    suites = tuple(args.suites) if args.suites else tuple(known)
+    for s in suites:
+        if s not in known:
+            raise KeyError(f"unknown suite {s!r} at levels {list(chosen)}; known: {known}")
+    for flag, names in (("--policies", policies), ("--levels", chosen), ("--suites", suites)):
         twice = sorted({n for n in names if list(names).count(n) > 1})
         if twice:  # a name given twice would count its episodes twice and narrow the intervals
             raise ValueError(f"{flag} names {twice} more than once; give each once")
@@ -1022,7 +1417,7 @@ def main(argv: list[str] | None = None) -> int:
     check_out_folder(args.out)
     if args.readme is not None:
         check_readme(Path(args.readme))  # before any job runs, not after
-    cfg = BenchmarkConfig(policies=policies, suites=tuple(args.suites),
+    cfg = BenchmarkConfig(policies=policies, suites=suites, levels=chosen,
                           episodes=args.episodes or BenchmarkConfig.episodes, block=args.block,
                           workers=args.workers, backend=args.backend, ray_address=args.ray_address,
                           out=args.out or "results/benchmark", plots=not args.no_plots,
@@ -1046,11 +1441,12 @@ def _run_and_report(cfg: BenchmarkConfig, argv: list[str] | None, readme: str | 
     out = Path(cfg.out)
     cmd = "otter-gym benchmark " + " ".join(argv if argv is not None else os.sys.argv[1:])
     header = benchmark_header(cfg, agg, cmd)
-    atomic_write_text(out / "results.md", header + headline_tables(cfg, agg) + "\n\nAll metrics:\n\n" + md + "\n")
+    headline = headline_tables(cfg, agg)
+    atomic_write_text(out / "results.md", header + headline + "\n\nAll metrics:\n\n" + md + "\n")
     atomic_write_text(out / "results.csv", csv)
     atomic_write_json(out / "results.json", {"config": asdict(cfg), **provenance(), "summary": agg["summary"],
+                                             "normalized": agg["normalized"], "iqm": agg["iqm"],
                                              "raw": agg["raw"]})  # fmt: skip
-    headline = headline_tables(cfg, agg)
     print(header + headline + "\n\nAll metrics:\n\n" + md)
     if readme:
         full = f"<details><summary>All metrics, every policy and suite</summary>\n\n{md}\n\n</details>"

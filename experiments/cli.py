@@ -7,6 +7,7 @@
     otter-gym benchmark [--quick]  every policy x every suite: tables and plots
     otter-gym bench-speed ...      speed benchmark (ratios against Gymnasium's envs)
     otter-gym feasibility ...      can any controller fly an episode the oracle fails? (sequential LP)
+    otter-gym calibrate-levels     the levels' calibration run on tuning seeds
 
 ``otter-gym COMMAND --help`` lists each command's options.
 """
@@ -27,6 +28,7 @@ COMMANDS = {
     "benchmark": ("experiments.benchmark", "every policy x every suite -> markdown/CSV tables, JSON, plots"),
     "bench-speed": ("experiments.bench_speed", "speed benchmark against Gymnasium's own envs"),
     "feasibility": ("experiments.feasibility", "certify whether any controller can fly an episode (sequential LP)"),
+    "calibrate-levels": ("experiments.calibrate_levels", "the levels' calibration run on tuning seeds (success, rejections)"),
 }
 
 

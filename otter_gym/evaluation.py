@@ -76,6 +76,7 @@ def evaluate(
     options: dict | None = None,
     progress: bool = True,
     env_kwargs: dict | None = None,
+    level: int = 0,
 ) -> list[dict]:
     """Score ``policy`` on ``episodes`` episodes of ``scenario``, batched in the vector env.
 
@@ -90,6 +91,8 @@ def evaluate(
         options: ``reset`` options applied to every episode.
         progress: show a progress bar.
         env_kwargs: further arguments of the vector env.
+        level: the difficulty level (docs/SCORING.md, "Levels in the benchmark"); ``scenario`` names one of its
+            suites.  0 builds the env without a ``level`` argument, exactly as before the levels.
 
     Returns:
         The list of per-episode metric dicts (``otter_gym.scoring.score_episode``, with
@@ -103,7 +106,8 @@ def evaluate(
         >>> [r["seed"] for r in results], all(r["success"] == 1.0 for r in results)
         ([3000000, 3000001], True)
     """
-    return _evaluate(policy, scenario, episodes, seed, num_envs, options, progress, env_kwargs, keep_records=False)[0]
+    return _evaluate(policy, scenario, episodes, seed, num_envs, options, progress, env_kwargs, level,
+                     keep_records=False)[0]
 
 
 def evaluate_records(policy, scenario="standard", **kwargs) -> tuple[list[dict], list[EpisodeRecord]]:
@@ -121,21 +125,27 @@ def evaluate_records(policy, scenario="standard", **kwargs) -> tuple[list[dict],
     return _evaluate(**arguments.arguments, keep_records=True)
 
 
-def _evaluate(policy, scenario, episodes, seed, num_envs, options, progress, env_kwargs, keep_records):
+def _evaluate(policy, scenario, episodes, seed, num_envs, options, progress, env_kwargs, level, keep_records):
     from tqdm.auto import tqdm
 
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if isinstance(level, bool) or not isinstance(level, (int, np.integer)) or level < 0:
+        raise ValueError(f"level must be an integer >= 0, got {level!r}")
+    if level and "level" in (env_kwargs or {}):
+        raise ValueError("give the level once: as level=, not also in env_kwargs")
+    env_kwargs = {**(env_kwargs or {}), **({"level": int(level)} if level else {})}
     results: list[dict] = []
     records: list[EpisodeRecord] = []
     bar = None  # made once the first policy is built, so a policy that fails does not leave a bar behind
     start = 0
     while start < episodes:
         n = min(num_envs, episodes - start)
-        env = TwinOtterPitchVectorEnv(num_envs=n, scenario=scenario, **(env_kwargs or {}))
+        env = TwinOtterPitchVectorEnv(num_envs=n, scenario=scenario, **env_kwargs)
         pol = policy(env) if isinstance(policy, type) or not hasattr(policy, "predict") else policy
         if bar is None:
-            bar = tqdm(total=episodes, desc=f"evaluate {scenario if isinstance(scenario, str) else scenario.name}",
+            name = scenario if isinstance(scenario, str) else scenario.name
+            bar = tqdm(total=episodes, desc=f"evaluate {name}" + (f" (level {level})" if level else ""),
                        disable=not progress, unit="ep")  # fmt: skip
         obs, info = env.reset(seed=seed + start, options=options)
         eps = list(env.episodes)

@@ -351,6 +351,7 @@ def _bootstrap(
     equal-tailed percentile interval; NaN for all three when there is no finite value."""
     _check_bootstrap_args(n_boot, confidence)
     (point,), (stats,) = _resample(groups, [weights], shared_episodes=shared_episodes, n_boot=n_boot, rng=rng)
+    point = float(point)
     if not math.isfinite(point):
         return (math.nan, math.nan, math.nan)
     stats = stats[np.isfinite(stats)]
@@ -562,8 +563,8 @@ def normalized_score(
 
     Examples
     --------
-    >>> normalized_score(0.95, x_pid=0.9, x_oracle=1.0)
-    50.00000000000004
+    >>> normalized_score(0.75, x_pid=0.5, x_oracle=1.0)
+    50.0
     >>> normalized_score([0.9, 1.0], 0.9, 1.0).tolist()
     [0.0, 100.0]
     """
@@ -644,7 +645,7 @@ def normalized_score_interval(
         raise ValueError(f"strata has {len(strata)} labels for {mats[0].shape[1]} episodes")
     # the three means on the same draws, over the episodes where all three have a value
     points, stats = _resample(mats, np.eye(3), shared_episodes=True, n_boot=n_boot, rng=rng, strata=strata)
-    score = normalized_score(points[0], points[1], points[2])
+    score = float(normalized_score(points[0], points[1], points[2]))
     scale = stats[2] - stats[1]
     defined = scale > 0
     with np.errstate(invalid="ignore", divide="ignore"):

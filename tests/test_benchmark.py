@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import fcntl
+import itertools
 import json
 import math
 import os
@@ -43,22 +44,33 @@ def test_quick_benchmark_cli_writes_tables(tmp_path):
     assert r.returncode == 0, r.stderr
     md = (out / "results.md").read_text()
     assert "| pid | compound |" in md and "| lqr | paper | 6 |" in md
-    # the bound row comes first, labelled, in every table; the fault suites give paired differences
+    # --quick covers every level; the bound row comes first, labelled, in every table: per level the
+    # normalised scores per suite and the success rates, the fault suites' paired differences; the
+    # headline (every level) and the all-metrics tables once
+    levels = B.available_levels()
     tables = [t for t in md.split("\n\n") if t.startswith("| policy |")]
-    assert len(tables) == 1 + 3 + 1
+    faults = [B.cell_key(lv, s) for lv in levels for s in B.level_suites(lv) if s in B.FAULT_SUITES]
+    assert len(tables) == 1 + 2 * len(levels) + len(faults) + 1
     for t in tables:
         assert t.splitlines()[2].startswith("| oracle (privileged bound) |")
         assert "| oracle |" not in t
-    for suite in ("loe", "stuck", "compound"):
+    for suite in faults:
         assert f"Suite `{suite}`" in md
     assert "Δ IAE vs ppc-ftc" in md and "Δ peak vs ppc-ftc" in md and "Δ success vs ppc-ftc" in md
-    ref_row = next(line for line in tables[1].splitlines() if line.startswith("| ppc-ftc |"))
+    loe = md.split("Suite `loe`")[1].split("\n\n")[1]
+    ref_row = next(line for line in loe.splitlines() if line.startswith("| ppc-ftc |"))
     assert ref_row.count("| — |") == 3
+    headline = tables[0].splitlines()
+    columns = [f"L{lv} {m}" for lv in levels for m in ("success", "envelope")]
+    assert headline[0] == "| policy | " + " | ".join(columns) + " |"
+    assert headline[3].startswith("| pid | 0 (anchor) | 0 (anchor) |") and "100 (anchor)" in headline[2]
+    assert re.search(r"^\| ppc-ftc \| (n/a|\d+ \[.*\]) \| \d+ \[\d+, \d+\] \|", headline[-1])  # the envelope never ties
     assert "training seed" not in md.split("\n\n")[0]  # no learned policy: no clause about their seeds
     assert EnvelopeSpec().describe() in md
     raw = json.loads((out / "results.json").read_text())["raw"]
     assert len(raw["pid"]["loe"]) == 8 and len(raw["pid"]["paper"]) == 6
     assert (out / "success_violation.png").stat().st_size > 0 and (out / "trajectories.png").exists()
+    assert not (out / "profiles.png").exists()  # no learned policy: no performance profile
 
 
 def _fake_jobs(cfg: B.BenchmarkConfig, policies: dict[str, float], episodes: int = 6, shuffle: bool = False):
@@ -115,7 +127,7 @@ def test_aggregate_pairs_every_policy_with_the_reference_and_bootstraps_learned_
     assert "seeds' means" not in header and "oracle (privileged bound)" in header
     assert EnvelopeSpec().describe() in header
     full, csv = B.tables(cfg, agg)
-    assert "| oracle (privileged bound) | loe | 6 |" in full and csv.splitlines()[1].startswith("oracle,1,loe,6,")
+    assert "| oracle (privileged bound) | loe | 6 |" in full and csv.splitlines()[1].startswith("oracle,1,0,loe,6,")
 
 
 def test_paired_differences_align_episodes_by_seed_not_by_position(tmp_path):
@@ -175,8 +187,9 @@ def test_cache_reruns_only_missing_jobs(tmp_path):
 
 def test_killed_benchmark_resumes_with_only_the_missing_jobs(tmp_path):
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "experiments.cli", "benchmark", "--policies", "pid", "--suites", "nominal", "loe",
-           "--episodes", "40", "--block", "4", "--workers", "1", "--no-plots", "--out", str(out)]  # fmt: skip
+    cmd = [sys.executable, "-m", "experiments.cli", "benchmark", "--policies", "pid", "--levels", "0", "--suites",
+           "nominal", "loe", "--episodes", "40", "--block", "4", "--workers", "1", "--no-plots", "--out",
+           str(out)]  # fmt: skip
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             env={**os.environ, "MPLBACKEND": "Agg"})  # fmt: skip
     jobs_dir = out / "jobs"
@@ -264,6 +277,171 @@ def test_seed_offset_shifts_every_suite_but_the_papers():
 
 
 # --------------------------------------------------------------------------------------------
+# levels, the normalised score and the learned policies' IQM
+# --------------------------------------------------------------------------------------------
+
+LEVEL_SUITES = ("nominal", "loe", "stuck", "compound", "damage", "sensor")
+
+PPC_FTC_LEVEL0 = {  # plan_jobs(BenchmarkConfig(), ["ppc-ftc"]) before the levels: key, fingerprint
+    "ppc-ftc/paper/seed0_n1_initial_error_deg-15": "02e8da8154e9c404",
+    "ppc-ftc/paper/seed0_n1_initial_error_deg-7": "5f64022fbd9c65d5",
+    "ppc-ftc/paper/seed0_n1_initial_error_deg-3": "4b26a9642bfe13a3",
+    "ppc-ftc/paper/seed0_n1_initial_error_deg+2": "95da5d04aef4daa8",
+    "ppc-ftc/paper/seed0_n1_initial_error_deg+5": "b0e2c38997c92c02",
+    "ppc-ftc/paper/seed0_n1_initial_error_deg+8": "19ba6fcf264a93bc",
+    "ppc-ftc/nominal/seed1000000_n100": "cc24b5e2432b62a6",
+    "ppc-ftc/nominal/seed1000100_n100": "263b9207dff34f07",
+    "ppc-ftc/loe/seed2000000_n100": "36dab86597b61758",
+    "ppc-ftc/loe/seed2000100_n100": "26b49177e98a4163",
+    "ppc-ftc/stuck/seed3000000_n100": "81b1db47bcfc4ef5",
+    "ppc-ftc/stuck/seed3000100_n100": "c825b5cc62615869",
+    "ppc-ftc/compound/seed4000000_n100": "bec49ee9d114ca64",
+    "ppc-ftc/compound/seed4000100_n100": "4162e1e4ab27e14d",
+}
+"""Recorded with the code version pinned to "pinned" and no model version."""
+
+
+@pytest.fixture
+def three_levels(monkeypatch):
+    """Levels 1 and 2 with the suites otter_gym.levels gives them (and level 0's envelope: the
+    tables only quote it), whether or not that module is there yet."""
+    from otter_gym.scenarios import get_scenario
+
+    monkeypatch.setattr(B, "available_levels", lambda: (0, 1, 2))
+    monkeypatch.setattr(B, "level_suites", lambda level: B.SUITES if level == 0 else LEVEL_SUITES)
+    monkeypatch.setattr(B, "level_scenario", lambda level, suite: get_scenario("nominal"))
+
+
+def test_level0_jobs_keep_their_keys_files_seeds_and_fingerprints(monkeypatch, three_levels):
+    monkeypatch.setattr(B, "_CODE_VERSION", "pinned")
+    monkeypatch.setattr(B, "model_version", lambda spec: None)
+    for cfg in (B.BenchmarkConfig(), B.BenchmarkConfig(levels=(0, 1, 2), suites=(*LEVEL_SUITES, "paper"))):
+        jobs = [j for j in B.plan_jobs(cfg, ["ppc-ftc"]) if j.level == 0]
+        assert {j.key: j.fingerprint(cfg) for j in jobs} == PPC_FTC_LEVEL0
+        assert all("level" not in j.record() for j in jobs)
+    stuck = next(j for j in jobs if j.key == "ppc-ftc/stuck/seed3000000_n100")
+    assert B.job_path(cfg, stuck) == Path(cfg.out) / "jobs" / "ppc-ftc" / "stuck" / "seed3000000_n100.json"
+    assert stuck.first_seed == B.TEST_SEEDS["stuck"] == 3_000_000
+
+
+def test_levels_above_0_have_their_own_keys_and_seeds_disjoint_from_every_level0_block(three_levels):
+    cfg = B.BenchmarkConfig(levels=(0, 1, 2), suites=(*B.SUITES, "damage", "sensor"), episodes=200)
+    jobs = B.plan_jobs(cfg, ["ppc-ftc"])
+    assert {(j.level, j.suite) for j in jobs} == {(0, s) for s in B.SUITES} | {(lv, s) for lv in (1, 2)
+                                                                               for s in LEVEL_SUITES}  # fmt: skip
+    l1 = next(j for j in jobs if (j.level, j.suite) == (1, "stuck"))
+    assert l1.key == "ppc-ftc/L1/stuck/seed103000000_n100" and l1.record()["level"] == 1
+    assert cfg.first_seed("sensor", 2) == 2 * B.LEVEL_SEED_STRIDE + 6_000_000
+    # every block of a million episodes per level and suite is disjoint from the others and from
+    # every level-0 block of the README's seed table (all below 70 000 000, fresh blocks included)
+    starts = sorted({cfg.first_seed(s, lv) for lv, s in cfg.cells() if lv})
+    assert starts[0] >= 70_000_000 and all(b - a >= 1_000_000 for a, b in itertools.pairwise(starts))
+    assert len({j.key for j in jobs}) == len(jobs)
+    with pytest.raises(KeyError, match="no test seeds at level 1"):
+        cfg.first_seed("standard", 1)
+
+
+def test_run_job_builds_the_env_of_its_level(tmp_path, monkeypatch):
+    import otter_gym.evaluation as E
+
+    built = []
+
+    class Refused(Exception):
+        pass
+
+    def env(**kwargs):
+        built.append(kwargs)
+        raise Refused
+
+    monkeypatch.setattr(E, "TwinOtterPitchVectorEnv", env)
+    cfg = _cfg(tmp_path)
+    for level in (0, 2):
+        with pytest.raises(Refused):
+            B.run_job(B.Job("pid", "stuck", cfg.first_seed("stuck", level), 2, level=level), cfg)
+    assert built == [{"num_envs": 2, "scenario": "stuck"}, {"num_envs": 2, "scenario": "stuck", "level": 2}]
+    for bad in (-1, True, 1.5):
+        with pytest.raises(ValueError, match="level must be an integer >= 0"):
+            E.evaluate(lambda env: None, "stuck", 2, level=bad, progress=False)
+
+
+def test_quick_and_the_default_cover_every_level_and_bad_levels_are_refused(tmp_path, monkeypatch, three_levels):
+    runs = []
+    monkeypatch.setattr(B, "_run_and_report", lambda cfg, argv, readme: runs.append(cfg) or 0)
+    out = ["--out", str(tmp_path / "b")]
+    assert B.main(["--quick", "--policies", "pid", *out]) == 0
+    assert B.main(["--policies", "pid", "--levels", "0", "--suites", "stuck", *out]) == 0
+    quick, one = runs
+    assert quick.levels == (0, 1, 2) and quick.episodes == 8
+    assert {lv for lv, _ in quick.cells()} == {0, 1, 2} and (2, "sensor") in quick.cells()
+    assert one.cells() == [(0, "stuck")]
+    refused = ((["--levels", "3"], ValueError, "no level 3 here; available: \\[0, 1, 2\\]"),
+               (["--levels", "1", "1"], ValueError, "more than once"),
+               (["--levels", "0", "--suites", "damage"], KeyError, "unknown suite 'damage'"))  # fmt: skip
+    for argv, error, match in refused:
+        with pytest.raises(error, match=match):
+            B.main(["--policies", "pid", *argv, *out])
+
+
+def _fake_level_jobs(cfg: B.BenchmarkConfig, offsets: dict[str, float], episodes: int = 6) -> list[B.Job]:
+    """Job files for ``{policy spec: envelope-score offset}`` on every cell of ``cfg``, without running
+    anything: episode k's envelope score is ``0.5 + 0.01 k + offset`` (the same episodes for all);
+    only PID fails an episode, the first of each stuck suite."""
+    jobs = []
+    for spec, offset in offsets.items():
+        for level, suite in cfg.cells():
+            job = B.Job(spec, suite, cfg.first_seed(suite, level), episodes, level=level)
+            res = [{m: 0.0 for m in METRICS} | {"seed": job.first_seed + k, "envelope_score": 0.5 + 0.01 * k + offset,
+                    "success": float(not (spec == "pid" and suite == "stuck" and k == 0))}
+                   for k in range(episodes)]  # fmt: skip
+            B.write_job(cfg, job, res)
+            jobs.append(job)
+    return jobs
+
+
+def test_headline_table_has_every_policy_and_level_with_the_anchors_marked(tmp_path, monkeypatch, three_levels):
+    metrics = pytest.importorskip("rliable.metrics")
+    monkeypatch.setattr(B, "RLIABLE_REPS", 300)
+    cfg = _cfg(tmp_path, levels=(0, 1), suites=("loe", "stuck", "damage"), episodes=6)
+    offsets = {"ppc-ftc": 0.1, "pid": 0.0, "ppo@0": 0.05, "ppo@1": 0.15, "oracle": 0.2}
+    jobs = _fake_level_jobs(cfg, offsets)
+    state = np.random.get_state()
+    agg = B.aggregate(cfg, jobs)
+    assert all(np.array_equal(a, b) for a, b in zip(state, np.random.get_state()))  # rliable's seeding is undone
+    norm = agg["normalized"]
+    assert set(norm["levels"]) == {"L0", "L1"} and set(norm["cells"]) == {"loe", "stuck", "L1/loe", "L1/stuck",
+                                                                           "L1/damage"}  # fmt: skip
+    for lv in ("L0", "L1"):
+        assert norm["levels"][lv]["pid"]["envelope_score"] == (0.0, 0.0, 0.0)
+        assert norm["levels"][lv]["oracle"]["envelope_score"] == pytest.approx((100.0,) * 3)
+        assert norm["levels"][lv]["ppc-ftc"]["envelope_score"] == pytest.approx((50.0,) * 3)
+        score, lo, hi = norm["levels"][lv]["ppo"]["envelope_score"]  # two seeds at 25 and 75
+        assert score == pytest.approx(50.0) and lo < 40.0 and hi > 60.0
+    assert norm["cells"]["loe"]["ppc-ftc"]["success"] is None  # both anchors fly every episode: no scale
+    assert norm["cells"]["stuck"]["ppc-ftc"]["success"][0] == pytest.approx(100.0)
+    md = B.headline_tables(cfg, agg)
+    table = md.split("\n\n")[1].splitlines()
+    assert table[0] == "| policy | L0 success | L0 envelope | L1 success | L1 envelope |"
+    assert [r.split(" | ")[0] for r in table[2:]] == ["| oracle (privileged bound)", "| ppc-ftc", "| pid", "| ppo"]
+    assert table[2].count("100 (anchor)") == 4 and table[4].count("| 0 (anchor)") == 4
+    assert table[3].startswith("| ppc-ftc | 100 [") and "| 50 [50, 50] |" in table[3]
+    assert "by construction (a scale, not a result" in md
+    per_suite = md.split("Normalised score per suite, level 0")[1].split("\n\n")[1]
+    assert "| ppc-ftc | n/a | 50 [50, 50] | 100 [" in per_suite  # loe success: n/a
+    # the learned policy over its training seeds: rliable's IQM of the (seed x suite) normalised scores
+    iqm = agg["iqm"]["L0"]["ppo"]
+    runs = np.array(iqm["envelope_score"]["scores"])
+    assert runs == pytest.approx(np.array([[25.0, 25.0], [75.0, 75.0]]))
+    assert iqm["envelope_score"]["iqm"][0] == pytest.approx(metrics.aggregate_iqm(runs))
+    assert iqm["success"]["cells"] == ["stuck"]  # loe has no scale for the success rate
+    assert B.learned_iqm(cfg, agg["summary"]) == agg["iqm"]  # seeded: the same on every call
+    assert "Learned policies over their training seeds (rliable)" in md and "(1 of 2 suites)" in md
+    assert B.plot_performance_profiles(cfg, agg).stat().st_size > 0
+    _, csv = B.tables(cfg, agg)
+    assert any(line.startswith("ppc-ftc,0,1,damage,6,") for line in csv.splitlines())
+    assert "| ppc-ftc | L1/damage | 6 |" in B.tables(cfg, agg)[0]
+
+
+# --------------------------------------------------------------------------------------------
 # the job cache is trusted only when it should be
 # --------------------------------------------------------------------------------------------
 
@@ -341,6 +519,7 @@ TAMPERING = {  # name: (change, resign, what the warning says)
     "results a dict": (_results_as_dict, True, "JSON dict, not a list"),
     "a JSON number": (lambda d: 3, False, "JSON int, not an object"),
     "no checksum": (_drop_checksum, False, "lacks ['checksum']"),
+    "envelope score 1.5, re-signed": (_set("envelope_score", 1.5), True, "envelope_score is 1.5, must be in [-1, 1]"),
 }
 
 
@@ -476,8 +655,8 @@ def test_killing_the_benchmark_ends_its_workers_at_once(tmp_path, sig):
     """SIGKILL once a job is written (the others keep theirs valid); SIGTERM as soon as the
     workers exist (perhaps still starting: they must not outlive the benchmark either)."""
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "experiments.cli", "benchmark", "--policies", "pid", "--suites", "loe", "--episodes",
-           "30", "--block", "1", "--workers", "2", "--no-plots", "--out", str(out)]  # fmt: skip
+    cmd = [sys.executable, "-m", "experiments.cli", "benchmark", "--policies", "pid", "--levels", "0", "--suites",
+           "loe", "--episodes", "30", "--block", "1", "--workers", "2", "--no-plots", "--out", str(out)]  # fmt: skip
     log = tmp_path / "stderr.txt"  # a file, not a pipe: orphans holding a pipe open would block reading it
     with log.open("w") as stderr:
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=stderr, start_new_session=True,
