@@ -512,8 +512,16 @@ PARENT_POLL_S = 0.5
 
 
 def _worker_init(parent_pid: int | None = None) -> None:
-    """Set up a worker: one thread, and death with ``parent_pid`` (:func:`die_with_parent`)."""
-    os.environ.update(WORKER_ENV)
+    """Set up a worker: one thread, and death with ``parent_pid`` (:func:`die_with_parent`).
+
+    numba is already imported here (unpickling this function imported its module), with the thread count
+    it read then: setting ``NUMBA_NUM_THREADS`` now would make its next compilation fail ("Cannot set
+    NUMBA_NUM_THREADS to a different value once the threads have been launched", seen on a cold cache), so
+    the variable keeps numba's value and the worker's kernels are limited to one thread at run time."""
+    import numba
+
+    os.environ.update({**WORKER_ENV, "NUMBA_NUM_THREADS": str(numba.config.NUMBA_NUM_THREADS)})
+    numba.set_num_threads(1)
     if parent_pid is not None:
         die_with_parent(parent_pid)
 

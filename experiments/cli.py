@@ -8,6 +8,7 @@
     otter-gym bench-speed ...      speed benchmark (ratios against Gymnasium's envs)
     otter-gym feasibility ...      can any controller fly an episode the oracle fails? (sequential LP)
     otter-gym calibrate-levels     the levels' calibration run on tuning seeds
+    otter-gym fault-figures        one figure per fault kind of levels 1 and 2
 
 ``otter-gym COMMAND --help`` lists each command's options.
 """
@@ -28,6 +29,7 @@ COMMANDS = {
     "benchmark": ("experiments.benchmark", "every policy x every suite -> markdown/CSV tables, JSON, plots"),
     "bench-speed": ("experiments.bench_speed", "speed benchmark against Gymnasium's own envs"),
     "feasibility": ("experiments.feasibility", "certify whether any controller can fly an episode (sequential LP)"),
+    "fault-figures": ("experiments.fault_figures", "one figure per fault kind of levels 1-2: the oracle and ppc-ftc"),
     "calibrate-levels": ("experiments.calibrate_levels", "the levels' calibration run on tuning seeds (success, rejections)"),
 }
 

@@ -21,6 +21,8 @@ from otter_gym.units import DEG
 
 from _level0_fingerprint import fingerprints
 
+from experiments.fault_figures import FAULTS
+
 ENV_ID = otter_gym.ENV_ID
 ACT = ActuatorParams()
 TRAVEL = (ACT.min_deflection_rad, ACT.max_deflection_rad)
@@ -43,20 +45,7 @@ NO_EFFECT = {
     "attitude_bias": {"bias_deg": 0.0},
     "delay": {"delay_s": 0.0},
 }  # fmt: skip
-SIZED = {
-    # a fault of each new kind large enough to show
-    "range": {"segment": 0, "half_range_deg": 0.5},
-    "oscillation": {"segment": 0, "amplitude_deg": 2.0, "frequency_hz": 1.5},
-    "inversion": {"segment": 0},
-    "degraded": {"segment": 0, "rate_limit_deg_s": 12.0, "time_constant_s": 0.08},
-    "cg_shift": {"shift_mac": 0.15, "ramp_s": 1.0},
-    "tail_damage": {"health": 0.5},
-    "gyro_bias": {"bias_deg_s": 1.0},
-    "gyro_drift": {"drift_deg_s2": 0.5},
-    "gyro_freeze": {},
-    "attitude_bias": {"bias_deg": 0.5},
-    "delay": {"delay_s": 0.08},
-}  # fmt: skip
+SIZED = FAULTS  # a fault of each new kind large enough to show (the sizes of the figures: level 2 draws them)
 
 
 def _fault(kind: str, params: dict, onset_s: float = 1.0) -> dict:
