@@ -31,6 +31,10 @@ class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], N
     are drawn from a scenario suite (``scenario=``): actuator faults (loss of effectiveness,
     stuck or floating segments), coefficient errors and icing drift, Dryden turbulence,
     sensor noise and random initial errors.  The controller never observes the faults.
+    ``level=`` (or the ids ``otter_gym/TwinOtterPitch-L0-v0`` … ``-L2-v0``) picks a level of
+    :mod:`otter_gym.levels`: level 0 is the suites above; levels 1 and 2 tighten the envelope
+    (±0.25°, ±0.15°) and add range limitations, oscillatory failures, inverted and degraded servos,
+    c.g. shifts, tail damage and sensor faults (``docs/MODEL.md`` §8a).
 
     ## Action Space
 
@@ -120,7 +124,8 @@ class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], N
 
     ``gym.make("otter_gym/TwinOtterPitch-v0", scenario="standard", render_mode=None,
     dt=0.01, substeps=1, params=None, actuator=None, limits=None, reward_weights=(0.5, 0.1, 1.0),
-    max_duration_s=120.0, light_info=False)``.  ``scenario``, ``params``, ``actuator`` and ``limits`` also take
+    max_duration_s=120.0, light_info=False, level=0)``.  ``level`` (0, 1 or 2) is the level whose suites a
+    scenario name picks from (a :class:`~otter_gym.scenarios.Scenario` of your own is used as given).  ``scenario``, ``params``, ``actuator`` and ``limits`` also take
     the dict of their fields (``dataclasses.asdict``, nested for a ``Scenario``), the form
     ``env.spec.to_json()`` writes, so ``gym.make(EnvSpec.from_json(env.spec.to_json()))``
     rebuilds the same env.
@@ -163,7 +168,9 @@ class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], N
       of the equations of motion and of the reference's sines are computed in arithmetic within
       1 ulp of the C library's (``otter_gym.jit_utils.sincos``), so that the vector env's RK4 runs
       vectorised; trajectories agree with earlier builds to rounding (about 1e-15), and every
-      scored table of the README came out the same.
+      scored table of the README came out the same.  Also within v0: levels 1 and 2 (``level=``, the
+      ids ``TwinOtterPitch-L1-v0``, ``-L2-v0``) and the fault kinds beyond level 0; level-0 episodes are
+      bit-identical to the build before them (``tests/test_levels.py`` hashes a block of every suite).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}

@@ -30,9 +30,12 @@ __all__ = ["FAULT_COLUMNS", "LOSS_REASONS", "TwinOtterPitchVectorEnv"]
 FAULT_COLUMNS = ("segment", "kind", "onset_s", "health", "ramp_s", "angle_deg")
 """Columns of the packed fault rows ``info["faults"]`` and ``info["scenario"]["faults"]``
 (``(num_envs, 4, 6)`` float64, one row per fault in order of onset, unused rows all 0):
-``kind`` is :data:`otter_gym.faults.KIND_CODE` (1 loe, 2 stuck, 3 float; 0 = unused row),
-``health`` is 1.0 for a stuck or floating segment, ``angle_deg`` NaN except for a jam at a
-given angle (a stuck fault holding its position at onset has NaN, like ``None`` in its dict)."""
+``kind`` is :data:`otter_gym.faults.KIND_CODE` (1 loe, 2 stuck, 3 float at level 0; 4–14 the kinds of
+levels 1 and 2; 0 = unused row), ``health`` is 1.0 for a stuck or floating segment, ``angle_deg`` NaN
+except for a jam at a given angle (a stuck fault holding its position at onset has NaN, like ``None``
+in its dict).  For the kinds beyond level 0 the three value columns hold
+:class:`otter_gym.faults.FaultSpec`'s ``health``, ``ramp_s`` and ``angle_rad`` (in degrees) with the
+meaning its docstring gives per kind, and ``segment`` is -1 for a fault on no segment."""
 
 _SCENARIO_FLOATS = (("theta_trim_deg", S.E_THETA_TRIM, DEG), ("initial_error_deg", S.E_INITIAL_ERROR, DEG),
                     ("icing_severity", S.E_ICE_SEV, 1.0), ("icing_ramp_s", S.E_ICE_RAMP, 1.0),
