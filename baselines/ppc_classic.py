@@ -42,6 +42,12 @@ offsets (−3°, 2°, 5°) start inside and the large ones (−15°, −7°, 8°
 reaches 0.5° by 3.4 s, within the scored 8 s, at a rate the elevator can follow from 5°);
 the z2 barrier and all adaptive parts as in the reference; the weight ``c`` of ``V1 = ½ c z1²``
 chosen so that the small-error loop has the reference's stiffness (below).
+
+**The envelope is an input**, as for the reference (docs/SCORING.md, "Levels"; docs/CONTROLLER.md
+§10): those numbers are level 0's, and the policy flies ``p∞`` × ``r_w`` and ``c`` × ``r_w²``
+(:attr:`PPCClassic.design`), ``r_w`` the env's final half-width over level 0's
+(:func:`~otter_gym.policies.ppc_ftc.envelope_ratios`): the final bound keeps its 0.6 of the scored
+one, the small-error loop its stiffness.
 """
 
 from __future__ import annotations
@@ -63,9 +69,10 @@ from otter_gym.policies.adaptive_core import (
     read_observation_jit,
     second_step_and_outputs_jit,
 )
+from otter_gym.policies.ppc_ftc import EnvelopeScaledConfig, EnvelopeScaledPolicy
 from otter_gym.units import DEG
 
-from ._adaptive import AdaptiveBaseline, AdaptiveCoreConfig
+from ._adaptive import AdaptiveBaseline
 
 __all__ = ["PPCClassic", "PPCClassicConfig", "classic_virtual_control"]
 
@@ -73,13 +80,21 @@ _WARNED = [False]  # the infeasible-start warning has been shown in this process
 
 
 @dataclass(frozen=True)
-class PPCClassicConfig(AdaptiveCoreConfig):
-    """Tuning of :class:`PPCClassic` (SI units, radians).  Shared fields: :class:`AdaptiveCoreConfig`."""
+class PPCClassicConfig(EnvelopeScaledConfig):
+    """Tuning of :class:`PPCClassic` (SI units, radians).  Shared fields: :class:`AdaptiveCoreConfig`.
+
+    The envelope is an input (:class:`~otter_gym.policies.ppc_ftc.EnvelopeScaledConfig`; docs/SCORING.md,
+    "Levels"): ``p_inf_rad`` and ``lyapunov_weight`` are level 0's and are flown × ``r_w`` and × ``r_w²``
+    at the env's nominal envelope (``r_w``: its final half-width over level 0's; the family's rule,
+    :meth:`~otter_gym.policies.ppc_ftc.EnvelopeScaledConfig._envelope_fields`); ``envelope_scaled=False``
+    flies them as given.  ``p0_rad`` (the paper's offsets) and ``decay_rate`` (the elevator's pace; the
+    scored initial convergence, 8 s, is every level's) are not tied to the envelope.
+    """
 
     p0_rad: float = 6.0 * DEG
     """``p(0) = p0``: the initial bound; episodes with ``|e(0)| ≥ p0`` are infeasible [rad]."""
     p_inf_rad: float = 0.3 * DEG
-    """``p∞``: the final bound [rad]."""
+    """``p∞``: the final bound [rad]; level 0's (0.6 of its ±0.5°), × ``r_w`` at the env's envelope."""
     decay_rate: float = 1.0
     """``l`` in ``e^(−l t)`` [1/s]."""
     lyapunov_weight: float = 8.6e-4
@@ -146,11 +161,12 @@ def _step_core(obs, own_state, adaptive, counters, diag, box, k, kc, out, i):
                                 counters, diag, out, i)  # fmt: skip
 
 
-class PPCClassic(AdaptiveBaseline):
+class PPCClassic(EnvelopeScaledPolicy, AdaptiveBaseline):
     """Conventional PPC (Bechlioulis & Rovithakis 2008) + the reference's adaptive compensation.
 
     Built like every adaptive baseline (``env``, ``config`` = a :class:`PPCClassicConfig`, field
-    overrides as keywords: :class:`~baselines._adaptive.AdaptiveBaseline`).
+    overrides as keywords: :class:`~baselines._adaptive.AdaptiveBaseline`); it flies :attr:`design`,
+    ``config`` at the env's nominal envelope (:class:`PPCClassicConfig`).
 
     Attributes (per batch entry, since its episode start)
     ----------
@@ -169,7 +185,7 @@ class PPCClassic(AdaptiveBaseline):
     _KERNELS = batch_loops(_step_core, __name__)
 
     def _pack(self) -> NDArray[np.float64]:
-        c = self.config
+        c = self.design
         k = np.array([c.k1, c.lyapunov_weight, c.p0_rad, c.p_inf_rad, c.decay_rate])
         assert k.size == N_K
         return k
@@ -178,7 +194,7 @@ class PPCClassic(AdaptiveBaseline):
         own_state = self._own_state
         own_state[mask, X_T0] = obs[mask, ObsIndex.TIME]
         e0 = obs[mask, ObsIndex.ERROR]
-        bad = np.abs(e0) >= self.config.p0_rad
+        bad = np.abs(e0) >= self.design.p0_rad
         own_state[mask, X_INFEASIBLE] = bad.astype(np.float64)
         own_state[mask, X_HOLD1] = obs[mask, ObsIndex.LAST_ACTION_1]
         own_state[mask, X_HOLD2] = obs[mask, ObsIndex.LAST_ACTION_2]
@@ -189,7 +205,7 @@ class PPCClassic(AdaptiveBaseline):
             more = f" (+{len(idx) - 5} more)" if len(idx) > 5 else ""
             warnings.warn(
                 f"PPCClassic: initial error outside the performance bound |e(0)| < p0 = "
-                f"{self.config.p0_rad / DEG:.2f}° "
+                f"{self.design.p0_rad / DEG:.2f}° "
                 f"for {len(idx)} entr{'y' if len(idx) == 1 else 'ies'} [{shown}{more}]; conventional PPC is not "
                 "defined there: these entries hold their initial action for the episode (see infeasible_start; "
                 "this warning is shown once per process)",
@@ -212,7 +228,7 @@ class PPCClassic(AdaptiveBaseline):
 
     def performance(self, t) -> NDArray[np.float64]:
         """``p(t)`` [rad] at time ``t`` since the episode start."""
-        c = self.config
+        c = self.design
         return (c.p0_rad - c.p_inf_rad) * np.exp(-c.decay_rate * np.asarray(t, float)) + c.p_inf_rad
 
     def own_bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

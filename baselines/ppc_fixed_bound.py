@@ -41,6 +41,12 @@ boundary, so both controllers end with the same own bound (+0.338°/−0.292° h
 offsets would stay within 0.49 of this bound; ``r_max = 2 s⁻¹``; ``c`` as the reference
 (at ``κ = 1/p∞`` and small ``s`` the cross term is the reference's).  Remark-4 guard: ``|ζ|``
 is clamped to ``(1 − ε) δ`` and counted as an excursion of the own bound.
+
+**The envelope is an input**, as for the reference (docs/SCORING.md, "Levels"; docs/CONTROLLER.md
+§10): those numbers are level 0's, and the policy flies ``p∞`` × ``r_w`` and ``c`` × ``r_w²``
+(:attr:`PPCFixedBound.design`), ``r_w`` the env's final half-width over level 0's
+(:func:`~otter_gym.policies.ppc_ftc.envelope_ratios`): the final own bound keeps its 0.68 of the
+scored one (+0.101°/−0.088° at level 2's ±0.15°), the small-error loop its stiffness.
 """
 
 from __future__ import annotations
@@ -61,19 +67,29 @@ from otter_gym.policies.adaptive_core import (
     read_observation_jit,
     second_step_and_outputs_jit,
 )
+from otter_gym.policies.ppc_ftc import EnvelopeScaledConfig, EnvelopeScaledPolicy
 from otter_gym.units import DEG
 
-from ._adaptive import AdaptiveBaseline, AdaptiveCoreConfig
+from ._adaptive import AdaptiveBaseline
 
 __all__ = ["PPCFixedBound", "PPCFixedBoundConfig", "fixed_bound_virtual_control", "rate_function"]
 
 
 @dataclass(frozen=True)
-class PPCFixedBoundConfig(AdaptiveCoreConfig):
-    """Tuning of :class:`PPCFixedBound` (SI units, radians).  Shared fields: :class:`AdaptiveCoreConfig`."""
+class PPCFixedBoundConfig(EnvelopeScaledConfig):
+    """Tuning of :class:`PPCFixedBound` (SI units, radians).  Shared fields: :class:`AdaptiveCoreConfig`.
+
+    The envelope is an input (:class:`~otter_gym.policies.ppc_ftc.EnvelopeScaledConfig`; docs/SCORING.md,
+    "Levels"): ``p_inf_rad`` and ``lyapunov_weight`` are level 0's and are flown × ``r_w`` and × ``r_w²``
+    at the env's nominal envelope (``r_w``: its final half-width over level 0's; the family's rule,
+    :meth:`~otter_gym.policies.ppc_ftc.EnvelopeScaledConfig._envelope_fields`); ``envelope_scaled=False``
+    flies them as given.  ``settle_s`` (the paper's offsets; the scored initial convergence, 8 s, is every
+    level's), ``alpha_*`` (ratios) and ``rate_max`` are not tied to the envelope.
+    """
 
     p_inf_rad: float = 1.0 * DEG
-    """``p∞ = β(∞) = 1/κ(∞)``: final value of the performance function [rad]."""
+    """``p∞ = β(∞) = 1/κ(∞)``: final value of the performance function [rad]; level 0's, × ``r_w`` at
+    the env's envelope."""
     settle_s: float = 5.0
     """``T``: time at which ``κ`` reaches ``1/p∞`` (the bound reaches its final value) [s]."""
     alpha_upper: float = 0.32
@@ -172,11 +188,12 @@ def _step_core(obs, own_state, adaptive, counters, diag, box, k, kc, out, i):
                                 counters, diag, out, i)  # fmt: skip
 
 
-class PPCFixedBound(AdaptiveBaseline):
+class PPCFixedBound(EnvelopeScaledPolicy, AdaptiveBaseline):
     """Fixed-bound global PPC (the paper's Fig. 11a comparison) + the reference's adaptive compensation.
 
     Built like every adaptive baseline (``env``, ``config`` = a :class:`PPCFixedBoundConfig`, field
-    overrides as keywords: :class:`~baselines._adaptive.AdaptiveBaseline`).
+    overrides as keywords: :class:`~baselines._adaptive.AdaptiveBaseline`); it flies :attr:`design`,
+    ``config`` at the env's nominal envelope (:class:`PPCFixedBoundConfig`).
 
     Attributes (per batch entry, since its episode start)
     ----------
@@ -193,7 +210,7 @@ class PPCFixedBound(AdaptiveBaseline):
     _KERNELS = batch_loops(_step_core, __name__)
 
     def _pack(self) -> NDArray[np.float64]:
-        c = self.config
+        c = self.design
         k = np.array([c.k1, c.lyapunov_weight, c.p_inf_rad, c.settle_s, c.alpha_upper, c.alpha_lower, c.rate_max])
         assert k.size == N_K
         return k
@@ -207,7 +224,7 @@ class PPCFixedBound(AdaptiveBaseline):
 
     def bounds_at(self, t) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The own bounds ``(lower, upper)`` on ``e`` [rad] at times ``t`` since the episode start."""
-        c = self.config
+        c = self.design
         t = np.atleast_1d(np.asarray(t, dtype=np.float64))
         kappa = np.array([rate_function(float(x), c.settle_s, c.p_inf_rad, c.rate_max)[0] for x in t.ravel()])
         kappa = kappa.reshape(t.shape)

@@ -138,10 +138,6 @@ def _check() -> None:
         for name, sc in level.suites.items():
             if sc.envelope != level.envelope:  # pragma: no cover
                 raise ImportError(f"level {number}'s suite {name!r} has another envelope than the level's")
-    from . import LEVEL_ENV_IDS
-
-    if set(LEVEL_ENV_IDS) != set(LEVELS):  # pragma: no cover
-        raise ImportError(f"otter_gym registers the levels {sorted(LEVEL_ENV_IDS)}; otter_gym.levels has {sorted(LEVELS)}")
     if dataclasses.asdict(LEVELS[0].envelope) != dataclasses.asdict(EnvelopeSpec()):  # pragma: no cover
         raise ImportError("level 0's envelope must be the published default")
 

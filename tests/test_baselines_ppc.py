@@ -294,6 +294,64 @@ def test_abs_ftc_has_no_bound_and_its_cross_term_is_linear(paper_env):
     assert commands[0] < commands[1] < commands[2]  # nose above θr: more trailing edge down, monotone in e
 
 
+# --- the envelope as an input (docs/CONTROLLER.md §10) ---------------------------------------------
+
+LEVEL0_ACTIONS_SHA256 = {
+    # actions of 8 aircraft, compound, seed 7, 800 steps, as float32 bytes: recorded from the code before the
+    # envelope became an input; level 0's actions never change (docs/SCORING.md, "Levels")
+    "ppc-classic": "19a3025e1c45d83e4a4e3e3483031060f9be463cf20817af63a61620d1c86c07",
+    "ppc-fixed-bound": "ea04f98afcb4d1d455a08dd0ca1f636f4df82921df3eb4e737d05a3bdd0c8fd8",
+}
+
+
+@pytest.mark.parametrize("name", sorted(LEVEL0_ACTIONS_SHA256))
+def test_level0_actions_are_todays_to_the_bit(name):
+    import hashlib
+
+    env = gym.make_vec("otter_gym/TwinOtterPitch-v0", num_envs=8, vectorization_mode="vector_entry_point",
+                       scenario="compound")  # fmt: skip
+    pol = baselines.make(name, env)
+    h = hashlib.sha256()
+    obs, _ = env.reset(seed=7)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # ppc-classic's infeasible starts
+        for _ in range(800):
+            action, _ = pol.predict(obs)
+            h.update(np.ascontiguousarray(action, dtype=np.float32).tobytes())
+            obs, *_ = env.step(action)
+    env.close()
+    assert h.hexdigest() == LEVEL0_ACTIONS_SHA256[name]
+
+
+@pytest.mark.parametrize("cls, today", [
+    (PPCClassic, {"p0_rad": 6.0 * DEG, "p_inf_rad": 0.3 * DEG, "decay_rate": 1.0, "lyapunov_weight": 8.6e-4}),
+    (PPCFixedBound, {"p_inf_rad": 1.0 * DEG, "settle_s": 5.0, "alpha_upper": 0.32, "alpha_lower": 0.28,
+                     "rate_max": 2.0, "lyapunov_weight": 3.0e-5}),
+])  # fmt: skip
+def test_level0_design_is_todays_default_to_the_bit(cls, today, paper_env):
+    pol = cls(paper_env)
+    assert {f: getattr(pol.design, f) for f in today} == today
+    assert dataclasses.replace(pol.design, envelope_scaled=True) == pol.config == cls.CONFIG()
+    assert pol._k.tolist() == cls(paper_env, envelope_scaled=False)._k.tolist()
+
+
+def test_level2s_own_final_bounds_are_inside_its_half_width():
+    """At level 2 (±0.15°) p∞ is 0.3× level 0's: ppc-classic's bound ends at ±0.09°, ppc-fixed-bound's at
+    +0.101°/−0.088° (level 0's numbers: ±0.3° and +0.338°/−0.292°, outside ±0.15°); c is 0.09× level 0's."""
+    env2 = gym.make("otter_gym/TwinOtterPitch-v0", level=2)
+    w = 0.15 * DEG
+    classic = PPCClassic(env2)
+    assert classic.performance(60.0) == pytest.approx(0.09 * DEG) and classic.performance(60.0) < w
+    fixed = PPCFixedBound(env2)
+    lo, up = fixed.bounds_at(60.0)
+    assert up[0] == pytest.approx(0.32 * 0.3 * DEG / math.sqrt(1 - 0.32**2)) and -w < lo[0] < 0 < up[0] < w
+    for pol, c0 in ((classic, 8.6e-4), (fixed, 3.0e-5)):
+        assert pol.design.lyapunov_weight == pytest.approx(0.09 * c0) and pol.config == pol.CONFIG()
+        assert pol._k[1] == pol.design.lyapunov_weight  # K_C
+    as_given = PPCClassic(env2, envelope_scaled=False)
+    assert as_given.design is as_given.config and as_given.performance(60.0) == pytest.approx(0.3 * DEG)
+
+
 # --- batching ------------------------------------------------------------------------------------
 
 

@@ -89,6 +89,7 @@ def test_every_level_is_registered_and_reachable_by_id_and_by_argument():
         assert_array_equal(env.reset(seed=5)[0], by_arg.reset(seed=5)[0])
         vec = gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point", scenario="compound")
         assert vec.level == level and vec.plant_knowledge.envelope == LEVELS[level].envelope
+    assert set(otter_gym.LEVEL_ENV_IDS) == set(LEVELS)  # one id per level, no more
     assert level_suites(1) == level_suites(2) == ("nominal", "loe", "stuck", "compound", "damage", "sensor", "standard")
 
 

@@ -12,10 +12,10 @@ ROOT = Path(__file__).resolve().parents[1]
 # lowest first (DEVELOPERS' layering): a module may import its own layer or lower ones only
 LAYERS = {
     "otter_gym.units": 0, "otter_gym.validation": 0, "otter_gym.dynamics": 0, "otter_gym.performance": 0,
-    "otter_gym.observation": 0, "otter_gym.generators": 0, "otter_gym.jit_utils": 0,
+    "otter_gym.observation": 0, "otter_gym.generators": 0, "otter_gym.jit_utils": 0, "otter_gym.sensors": 0,
     "otter_gym.faults": 1, "otter_gym.references": 1, "otter_gym.disturbances": 1, "otter_gym.scoring": 1,
     "otter_gym.policies": 1, "otter_gym.sampling": 1,
-    "otter_gym.scenarios": 2,
+    "otter_gym.scenarios": 2, "otter_gym.levels": 2,
     "otter_gym.envs": 3, "otter_gym.evaluation": 3, "otter_gym.wrappers": 3, "otter_gym": 3,
     "baselines": 4,
     "experiments": 5,

@@ -14,6 +14,7 @@ import pytest
 from _batching import assert_batch_equals_single
 
 import otter_gym  # noqa: F401  (registers the env)
+from otter_gym.levels import LEVELS
 from otter_gym.observation import OBSERVATION_NAMES, ObsIndex
 from otter_gym.performance import (
     fixed_time_advance,
@@ -328,14 +329,68 @@ def test_filter_estimate_settles_to_zero_on_the_exact_nominal_model():
     assert np.abs(d_hat[50:]).max() < 0.02  # rad/s², vs b V² · 1° ≈ 0.4 rad/s²
 
 
-def test_relaxation_defaults_follow_the_scored_fault_relaxation():
-    from otter_gym.scenarios import EnvelopeSpec
-
-    spec, cfg = EnvelopeSpec(), PPCFTCConfig()
+@pytest.mark.parametrize("level", sorted(LEVELS))
+def test_relaxation_follows_each_levels_scored_fault_relaxation(level):
+    """The design flown at each level's envelope: the relaxation closes like the scored one, and the final
+    and the relaxed own bounds stay inside the scored ones (docs/CONTROLLER.md §10)."""
+    spec = LEVELS[level].envelope
+    cfg = PPCFTC(gym.make("otter_gym/TwinOtterPitch-v0", level=level)).design
     assert cfg.relax_settle_s == pytest.approx(spec.fault_settle_s - spec.fault_hold_s)
     assert cfg.relax_knee_rad == pytest.approx(spec.knee_deg * DEG)
-    # the relaxed bound stays inside the scored fault relaxation
-    assert (cfg.alpha_upper + cfg.relax_max_eta) * cfg.p_inf_rad < spec.fault_half_width_deg * DEG
+    assert max(cfg.alpha_upper, cfg.alpha_lower) * cfg.p_inf_rad < spec.final_half_width_deg * DEG
+    assert (max(cfg.alpha_upper, cfg.alpha_lower) + cfg.relax_max_eta) * cfg.p_inf_rad < spec.fault_half_width_deg * DEG
+
+
+def test_level0_flies_todays_numbers_to_the_bit():
+    """At level 0 every envelope ratio is 1.0 exactly, the design is the default config (the values it had
+    before the envelope became an input, written out) and the packed kernel parameters equal the
+    unscaled config's bit for bit (tests/test_levels.py's fingerprint flies them)."""
+    assert mod.envelope_ratios(mod.LEVEL0_ENVELOPE) == (1.0, 1.0, 1.0, 1.0)
+    env = gym.make("otter_gym/TwinOtterPitch-v0")
+    pol = PPCFTC(env)
+    d = pol.design
+    assert (d.p_inf_rad, d.alpha_upper, d.alpha_lower, d.lyapunov_weight, d.integral_band_rad) == (
+        1.0 * DEG, 0.32, 0.28, 3.0e-5, 0.1 * DEG)
+    assert (d.relax_min_eta, d.relax_max_eta, d.relax_other_eta, d.relax_settle_s, d.relax_knee_rad) == (
+        1.0, 1.5, 1.0, 5.5, 1.5 * DEG)
+    assert dataclasses.replace(d, envelope_scaled=True) == pol.config == PPCFTCConfig()
+    as_given = PPCFTC(env, config=PPCFTCConfig(envelope_scaled=False))
+    assert pol._k.tolist() == as_given._k.tolist() and pol._kc.tolist() == as_given._kc.tolist()
+
+
+def test_level2s_own_final_bound_is_inside_its_half_width():
+    """Flown at level 2 (±0.15°), the controller's own bound settles to (−α̲ p∞, ᾱ p∞) with p∞ = 0.3°:
+    +0.096°/−0.084°, inside ±0.15° (level 0's numbers would sit at +0.32°/−0.28°, outside it)."""
+    w = LEVELS[2].envelope.final_half_width_deg * DEG
+    env = gym.make_vec("otter_gym/TwinOtterPitch-v0", num_envs=4, vectorization_mode="vector_entry_point",
+                       scenario="nominal", level=2)  # fmt: skip
+    pol = PPCFTC(env)
+    obs, _ = env.reset(seed=100_000)
+    for _ in range(400):  # 4 s, past Tp = 3 s
+        obs, *_ = env.step(pol.predict(obs)[0])
+    lower, upper = pol.own_bounds()
+    quiet = pol.fault_detections == 0
+    assert quiet.any()
+    np.testing.assert_allclose(upper[quiet], 0.32 * 0.3 * DEG, rtol=1e-12)
+    np.testing.assert_allclose(lower[quiet], -0.28 * 0.3 * DEG, rtol=1e-12)
+    assert np.all(upper[quiet] < w) and np.all(lower[quiet] > -w)
+
+
+def test_an_explicit_config_is_kept_and_read_as_level0_values():
+    """A config given is never changed: its envelope-dependent fields are level-0 values (scaled at level 2),
+    or flown as given with envelope_scaled=False; the paper's values are flown as given."""
+    env2 = gym.make("otter_gym/TwinOtterPitch-v0", level=2)
+    cfg = PPCFTCConfig(p_inf_rad=0.5 * DEG, max_rate_rad_s=10 * DEG)
+    pol = PPCFTC(env2, config=cfg)
+    assert pol.config is cfg and cfg.p_inf_rad == 0.5 * DEG
+    assert pol.design.p_inf_rad == pytest.approx(0.15 * DEG) and pol.design.max_rate_rad_s == 10 * DEG
+    assert pol._k[mod.K_PINF] == pol.design.p_inf_rad
+    fixed = dataclasses.replace(cfg, envelope_scaled=False)
+    assert PPCFTC(env2, config=fixed).design is fixed
+    assert PPCFTC(env2, config=fixed)._k[mod.K_PINF] == 0.5 * DEG
+    assert PPCFTC(env2, preset="paper").design == PPCFTCConfig.paper()
+    with pytest.raises(ValueError, match="envelope must be an EnvelopeSpec"):
+        cfg.at_envelope({"final_half_width_deg": 0.15})
 
 
 def test_kernel_parameters_are_packed_by_name():

@@ -75,13 +75,21 @@ Per control step and aircraft (every formula elementwise; one compiled call for 
    ``relax_settle_s`` and ``relax_knee_rad``, so the controller's own bound closes at least as fast
    as the one it is scored against.  The true fault is never read.
 
+**The prescribed envelope is an input** (docs/SCORING.md, "Levels"; docs/CONTROLLER.md §10): the
+config's bound-setting numbers are written for level 0's envelope and the policy flies them scaled
+to the env's nominal one (``PlantKnowledge.envelope``), once, at construction
+(:class:`EnvelopeScaledConfig`, :attr:`PPCFTC.design`); at level 0 that is the config, bit for bit.
+
 Choices that depart from (or fill gaps in) the garbled text are marked *choice* or *departure*
 in :class:`PPCFTCConfig`.  The policy reads only the observation, and from the env only
-``dt``, the *nominal* parameters and the actuator limits (:class:`~otter_gym.policies.base.PlantKnowledge`).
+``dt``, the *nominal* parameters, the actuator limits and the nominal envelope
+(:class:`~otter_gym.policies.base.PlantKnowledge`).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 
@@ -92,6 +100,7 @@ from numpy.typing import NDArray
 
 from ..observation import ObsIndex
 from ..performance import (
+    EnvelopeSpec,
     _performance_core,
     boundary_rate_jit,
     envelope_rates,
@@ -127,9 +136,87 @@ from .adaptive_core import (
     z2_barrier_jit,
 )
 
-__all__ = ["PPCFTC", "PPCFTCConfig", "virtual_control"]
+__all__ = ["LEVEL0_ENVELOPE", "PPCFTC", "EnvelopeScaledConfig", "EnvelopeScaledPolicy", "PPCFTCConfig",
+           "envelope_ratios", "virtual_control"]
 
 INNER_LOOPS = ("observer", "adaptive")
+
+
+# ---------------------------------------------------------------------------------------------
+# the prescribed envelope as the input of the PPC family (docs/CONTROLLER.md §10)
+# ---------------------------------------------------------------------------------------------
+
+LEVEL0_ENVELOPE = EnvelopeSpec()
+"""The envelope the PPC family's configs are written for: level 0's, the published default
+(docs/SCORING.md, "Levels")."""
+
+
+def envelope_ratios(envelope: EnvelopeSpec) -> tuple[float, float, float, float]:
+    """``(r_w, r_f, r_s, r_k)``: ``envelope``'s final half-width, fault half-width, return time after
+    the post-fault hold (``fault_settle_s − fault_hold_s``, the scored relaxation's settling bound) and
+    knee, each over :data:`LEVEL0_ENVELOPE`'s.
+
+    Each is one division of two equal floats at level 0, so exactly 1.0 there, and ``x * 1.0 == x``:
+    a law scaled by them flies level 0 bit for bit as its config states it.
+    """
+    if not isinstance(envelope, EnvelopeSpec):
+        raise ValueError(f"envelope must be an EnvelopeSpec, got {type(envelope).__name__}")
+    e0 = LEVEL0_ENVELOPE
+    return (envelope.final_half_width_deg / e0.final_half_width_deg,
+            envelope.fault_half_width_deg / e0.fault_half_width_deg,
+            (envelope.fault_settle_s - envelope.fault_hold_s) / (e0.fault_settle_s - e0.fault_hold_s),
+            envelope.knee_deg / e0.knee_deg)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class EnvelopeScaledConfig(AdaptiveCoreConfig):
+    """The config of a prescribed-performance law: its envelope-dependent fields are level-0 values.
+
+    Prescribed performance takes the envelope as its input (docs/SCORING.md, "Levels"): the fields a
+    subclass ties to the envelope (:meth:`_envelope_fields`) state the law at level 0's envelope
+    (:data:`LEVEL0_ENVELOPE`, against which the defaults were tuned), and the policy flies
+    :meth:`at_envelope` of the env's nominal envelope (``PlantKnowledge.envelope``), built once at
+    construction: each such field times the ratio (:func:`envelope_ratios`) of the envelope quantity
+    it is tied to.  Nothing is retuned per level.
+
+    A field set explicitly is read the same way, as its level-0 value (``p_inf_rad=0.5°`` flies 0.15° at
+    level 2's ±0.15°, ``0.3×`` level 0's ±0.5°); the config itself is never changed: ``policy.config``
+    is the one given, ``policy.design`` the one flown.  ``envelope_scaled=False`` flies every number as
+    given, at every level.
+    """
+
+    envelope_scaled: bool = True
+    """*choice*: ``True``: the envelope-dependent fields are level-0 values, scaled to the env's envelope
+    (:meth:`at_envelope`); ``False``: every field is flown as given."""
+
+    def _envelope_fields(self, r_w: float, r_f: float, r_s: float, r_k: float) -> dict[str, float]:
+        """The envelope-dependent fields at an envelope with the ratios :func:`envelope_ratios`.
+
+        Every law of the family has a final value ``p_inf_rad`` of its performance function: it sets the
+        final own bound, which follows the final half-width (× ``r_w``); the weight ``c`` of its cross
+        term × ``r_w²`` keeps the small-error stiffness ``c/(p∞² δ⁴ γ3)`` (docs/CONTROLLER.md §8).  A
+        subclass with more envelope-dependent fields adds them to these.
+        """
+        # r_w * r_w, not r_w**2: 1.0 * 1.0 is 1.0 by IEEE 754, without leaning on pow
+        return {"p_inf_rad": self.p_inf_rad * r_w, "lyapunov_weight": self.lyapunov_weight * (r_w * r_w)}
+
+    def at_envelope(self, envelope: EnvelopeSpec):
+        """The config flown at ``envelope``: ``self`` unless ``envelope_scaled``; else a copy with the
+        envelope-dependent fields scaled and ``envelope_scaled=False`` (its numbers are the ones flown)."""
+        ratios = envelope_ratios(envelope)
+        if not self.envelope_scaled:
+            return self
+        return dataclasses.replace(self, envelope_scaled=False, **self._envelope_fields(*ratios))
+
+
+class EnvelopeScaledPolicy:
+    """Mixin of the PPC family's policies: :attr:`design`, the config they fly at the env's envelope."""
+
+    @functools.cached_property
+    def design(self):
+        """The configuration flown: ``self.config`` at the env's nominal envelope (``PlantKnowledge.envelope``,
+        :meth:`EnvelopeScaledConfig.at_envelope`); at level 0 its numbers are ``self.config``'s, to the bit."""
+        return self.config.at_envelope(self.plant.envelope)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -138,7 +225,7 @@ INNER_LOOPS = ("observer", "adaptive")
 
 
 @dataclass(frozen=True)
-class PPCFTCConfig(AdaptiveCoreConfig):
+class PPCFTCConfig(EnvelopeScaledConfig):
     """Tuning of :class:`PPCFTC` (SI units, radians; the default is the project's SI tuning).
 
     The fields of the shared second step (``k1``, ``k2``, ``lyapunov_weight``, the ``z2`` barrier,
@@ -148,13 +235,28 @@ class PPCFTCConfig(AdaptiveCoreConfig):
     100 Hz on the tuning seeds 100000–100399 only; :meth:`paper` gives the paper's Section 5
     values.  Every field is validated: a bad value raises ``ValueError`` naming the field and
     the allowed range.
+
+    **The envelope is an input** (:class:`EnvelopeScaledConfig`; docs/SCORING.md, "Levels";
+    docs/CONTROLLER.md §10): the numbers below are level 0's (±0.5°; 2° for 0.5 s at a fault, back
+    within 6 s), and the policy flies them at the env's nominal envelope with the ratios ``r_w``
+    (final half-width), ``r_f`` (fault half-width), ``r_s`` (``fault_settle_s − fault_hold_s``) and
+    ``r_k`` (knee) of :func:`envelope_ratios`: ``p_inf_rad`` and ``integral_band_rad`` × ``r_w`` (the
+    final own bound ``ᾱ p∞`` keeps its 0.64 of the final half-width, the integral's band its share of
+    it), ``lyapunov_weight`` × ``r_w²`` (the small-error stiffness ``c/(p∞² δ⁴ γ3)`` of docs/CONTROLLER.md
+    §8 is kept: the loop is level 0's, only its bounds tighten), ``relax_min_eta``, ``relax_max_eta``,
+    ``relax_other_eta`` × ``r_f/r_w`` (the relaxation ``ρ p∞``, in radians, follows the fault
+    half-width), ``relax_settle_s`` × ``r_s`` and ``relax_knee_rad`` × ``r_k`` (the relaxation closes
+    like the scored one).  The rest is not tied to the envelope: ``p0_rad``, ``tp_s``, ``kappa`` and
+    ``max_rate_rad_s`` follow the initial errors and the elevator's authority (the initial envelope,
+    ``settle_s`` 8 s, is every level's), ``arm_time_s`` the suites' fault onsets (from 2 s at every
+    level), the rest are ratios ``e*/δ`` or rates.
     """
 
     # -- performance function, paper eq. (26) ------------------------------------------------
     p0_rad: float = 20.0 * DEG
     """Initial value ``p0`` of the performance function [rad]."""
     p_inf_rad: float = 1.0 * DEG
-    """Final value ``p∞`` [rad]."""
+    """Final value ``p∞`` [rad]; level 0's, × ``r_w`` at the env's envelope."""
     tp_s: float = 3.0
     """Time ``Tp`` at which ``p`` reaches ``p∞`` [s] (docs/CONTROLLER.md §8: 3 s at the real travel)."""
     p_order: int = 1
@@ -211,18 +313,20 @@ class PPCFTCConfig(AdaptiveCoreConfig):
     """On detection, ``e*`` is placed at this fraction of the relaxed boundary, in (0, 1) [-]."""
     relax_min_eta: float = 1.0
     """*choice*: on detection, the active side's relaxation ``ρ`` is at least this, so the
-    relaxed bound leaves room for the post-fault transient (``(ᾱ + 1)·p∞`` ≈ 1.3°) [-]."""
+    relaxed bound leaves room for the post-fault transient (``(ᾱ + 1)·p∞`` ≈ 1.3°) [-];
+    × ``r_f/r_w`` at the env's envelope."""
     relax_max_eta: float = 1.5
     """*departure*: ... and at most this (``(ᾱ + 1.5)·p∞`` ≈ 1.8°, inside the scored 2° fault
-    relaxation: a bound looser than the scored one only lets the error drift out) [-]."""
+    relaxation: a bound looser than the scored one only lets the error drift out) [-];
+    × ``r_f/r_w`` (level 2: ``(0.3·0.32 + 0.375·1.5)°`` ≈ 0.66°, inside its 0.75°)."""
     relax_other_eta: float = 1.0
-    """On detection, the other side's relaxation is raised to at least this [-]."""
+    """On detection, the other side's relaxation is raised to at least this [-]; × ``r_f/r_w``."""
     relax_settle_s: float = 5.5
     """*departure*: the relaxation ``ρ`` decays with the fixed-time (3/2, 1/2) law whose settling
     bound is this (the scored fault relaxation: back to w 6 s after the onset, after a 0.5 s
-    hold: the scored envelope's ``fault_settle_s − fault_hold_s``) [s]."""
+    hold: the scored envelope's ``fault_settle_s − fault_hold_s``) [s]; × ``r_s`` (level 2: 1.8 s)."""
     relax_knee_rad: float = 1.5 * DEG
-    """*departure*: knee of that law (the scored envelope's ``knee_deg``) [rad]."""
+    """*departure*: knee of that law (the scored envelope's ``knee_deg``) [rad]; × ``r_k``."""
 
     # -- the inner loop and the measurement filter ------------------------------------------------
     inner_loop: str = "observer"
@@ -247,7 +351,8 @@ class PPCFTCConfig(AdaptiveCoreConfig):
     command saturated (anti-windup)."""
     integral_band_rad: float = 0.1 * DEG
     """*departure*: the integral runs only while ``|e|`` is below this (conditional integration: a
-    large initial or post-fault error would wind it up and overshoot as it unwinds) [rad]."""
+    large initial or post-fault error would wind it up and overshoot as it unwinds) [rad]; × ``r_w``
+    (at level 0's 0.1° a level-2 band would be wider than the own final bound, 0.096°)."""
     """*departure*: fraction of the servo lag the observer loop inverts, in [0, 1] [-]."""
     """*departure*: time constant of the first-order filter of the measured α in ``φ`` [s]."""
 
@@ -275,6 +380,19 @@ class PPCFTCConfig(AdaptiveCoreConfig):
         need("integral_max_rad_s", self.integral_max_rad_s >= 0, ">= 0")
         need("integral_band_rad", self.integral_band_rad > 0, "> 0")
 
+    def _envelope_fields(self, r_w: float, r_f: float, r_s: float, r_k: float) -> dict[str, float]:
+        # the class docstring says why each field follows which ratio
+        r_rho = r_f / r_w
+        return {
+            **super()._envelope_fields(r_w, r_f, r_s, r_k),
+            "integral_band_rad": self.integral_band_rad * r_w,
+            "relax_min_eta": self.relax_min_eta * r_rho,
+            "relax_max_eta": self.relax_max_eta * r_rho,
+            "relax_other_eta": self.relax_other_eta * r_rho,
+            "relax_settle_s": self.relax_settle_s * r_s,
+            "relax_knee_rad": self.relax_knee_rad * r_k,
+        }
+
     @classmethod
     def paper(cls) -> PPCFTCConfig:
         """The paper's Section 5 values (docs/CONTROLLER.md §4), mapped to SI and reported as-is.
@@ -297,6 +415,8 @@ class PPCFTCConfig(AdaptiveCoreConfig):
         * No Lyapunov weighting (``c = 1``, as in the paper); κ = 0.8 global initialisation.
         * The paper's inner loop (``inner_loop="adaptive"``, no measurement filter), no pitch-rate
           bound to speak of (10 rad/s), the monitor armed at ``Tp`` and its relaxation unbounded.
+        * ``envelope_scaled=False``: the paper's numbers are its own, not level 0's, and are flown as
+          given at every level.
 
         These values are **not** adjusted to the real elevator: with them the command saturates
         at once and the estimates run to their projection bounds (the projection box is widened
@@ -311,6 +431,7 @@ class PPCFTCConfig(AdaptiveCoreConfig):
             theta_hat0=(0.0, 0.0, 0.05, 0.0), gamma_theta=(0.12, 0.05, 0.65, 0.01),
             varpi0_init=2.1, varpi1_init_rad=0.1 * DEG, gamma_varpi0=1.2, gamma_varpi1=1.0,
             inner_loop="adaptive", max_rate_rad_s=10.0, arm_time_s=0.5, relax_max_eta=1e3, integral_gain=0.0,
+            envelope_scaled=False,
         )  # fmt: skip
 
 
@@ -560,19 +681,27 @@ def observer_gain(dt: float, accel_std: float, noise_std: tuple[float, float]) -
 # ---------------------------------------------------------------------------------------------
 
 
-class PPCFTC(AdaptiveBackstepping):
+class PPCFTC(EnvelopeScaledPolicy, AdaptiveBackstepping):
     """Adaptive fault-tolerant prescribed-performance controller (Bai et al. 2025), batched.
 
     Parameters
     ----------
     env :
         An otter_gym env (single or vector, wrapped or not); only ``dt``, the nominal
-        parameters and the actuator limits are read.
+        parameters, the actuator limits and the nominal envelope are read.
     preset : {"default", "si", "paper"}, optional
         ``"default"``/``"si"``: :class:`PPCFTCConfig()` (the SI tuning); ``"paper"``:
         :meth:`PPCFTCConfig.paper`.
     config : PPCFTCConfig, optional
         An explicit configuration (overrides ``preset``).
+
+    Attributes
+    ----------
+    config : PPCFTCConfig
+        The configuration as given (level-0 values where ``envelope_scaled``).
+    design : PPCFTCConfig
+        The configuration flown: ``config`` at the env's nominal envelope
+        (:meth:`EnvelopeScaledConfig.at_envelope`; docs/CONTROLLER.md §10).
 
     Attributes (per batch entry, since the entry's episode start)
     ----------
@@ -616,12 +745,13 @@ class PPCFTC(AdaptiveBackstepping):
         elif not isinstance(config, PPCFTCConfig):
             raise ValueError(f"config must be a PPCFTCConfig, got {type(config).__name__}")
         self.config = config
-        # the second step (z2 barrier, compensation, adaptation): adaptive_core
+        # the second step (z2 barrier, compensation, adaptation): adaptive_core; none of its fields
+        # is tied to the envelope, so it reads the config as given (the first step flies self.design)
         self._init_core(barrier=True)
         self._k = self._pack()
 
     def _pack(self) -> NDArray[np.float64]:
-        c = self.config
+        c = self.design
         dt = self.plant.dt
         lam_a, lam_b = envelope_rates(c.relax_settle_s, c.relax_knee_rad)
         noise = self.plant.sensor_noise_std  # the datasheet's (PlantKnowledge), not the module that draws it
@@ -648,7 +778,7 @@ class PPCFTC(AdaptiveBackstepping):
         self._kernel = _control_kernel_parallel if n >= self.PARALLEL_THRESHOLD else _control_kernel_serial
 
     def _reset_entries(self, mask: NDArray[np.bool_], obs: NDArray[np.float64]) -> None:
-        c = self.config
+        c = self.design
         e0 = obs[mask, ObsIndex.ERROR]
         # the clock starts at the observation's time (0 at a reset): scale e by p at that time
         # so a policy first called mid-episode starts at the fraction κ of its bound as well
@@ -697,7 +827,7 @@ class PPCFTC(AdaptiveBackstepping):
 
     def own_bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The controller's own bounds ``(−p δ̲, p δ̄)`` [rad] for the next step."""
-        c = self.config
+        c = self.design
         own_state = self._own_state
         p = np.array([_performance_core(s, c.p0_rad, c.p_inf_rad, c.tp_s, c.p_order)[0] for s in own_state[:, X_CLOCK]])
         lower = -p * (c.alpha_lower + own_state[:, X_ETA_LO] + own_state[:, X_RELAX_LO])
