@@ -7,8 +7,9 @@ not draw it) or the oracle is weak there.  :func:`certify` decides that over a w
 
 Read top to bottom:
 
-1. **Start.**  One env is reset (``gym.make("otter_gym/TwinOtterPitch-v0", scenario=...)``,
-   ``reset(seed=seed, options=options)``) and flown by the oracle up to ``start_s``; there it is
+1. **Start.**  One env is reset (``gym.make("otter_gym/TwinOtterPitch-v0", scenario=..., level=...)``,
+   ``reset(seed=seed, options=options)``; the level gives the envelope and names the suites) and
+   flown by the oracle up to ``start_s``; there it is
    deep-copied.  The env is deterministic given its state (turbulence and sensor noise come
    from a buffer and a generator stored in it), so every copy stepped with the same actions
    gives the same infos; :func:`certify` checks this bit for bit on the oracle's own commands
@@ -22,29 +23,53 @@ Read top to bottom:
    in it; linearised through commands, a rate-limited step has zero sensitivity (the clip is
    active), which is exactly where a fault transient or a tight initial envelope lives, and
    the linear programme then sees no authority at all.  In positions the actuator is *exactly*
-   a set of linear constraints (per segment, with ``lag = 1 − e^(−dt/τ)``)::
+   a set of linear constraints, per segment ``j`` and step ``k``::
 
        |P[k+1] − P[k]| ≤ rate·dt,
-       P[k] + lag·(dmin − P[k]) ≤ P[k+1] ≤ P[k] + lag·(dmax − P[k]),   dmin ≤ P ≤ dmax
+       P[k] + lag·(tmin − P[k]) ≤ P[k+1] ≤ P[k] + lag·(tmax − P[k]),   dmin ≤ P ≤ dmax
 
-   and the commands follow by inverting the lag, ``c = P[k] + (P[k+1] − P[k])/lag``
-   (the oracle's own inversion), mapped onto the normalised action.  The rest of the step map
-   is smooth: with ``substeps = 1`` (required) the kernel applies the faults to the new
-   position and takes one RK4 step, so the plant state after step ``k`` depends on the state
-   before it, the new positions and the jammed/floating surfaces' own state.
+   with the servo of that segment at the kernel's time of that step
+   (``otter_gym.faults.servo_fault_jit``): ``rate`` and ``lag = 1 − e^(−dt/τ)`` the healthy ones,
+   or a degraded servo's own from its onset; ``[tmin, tmax]``, the servo targets it can reach, the
+   travel ``[dmin, dmax]``, or for an inverted segment (driven to −command, clipped to the
+   travel) its mirror ``[max(dmin, −dmax), min(dmax, −dmin)]``.  A range limitation that has
+   captured its centre ``c`` (half-width ``a``) adds ``c − a ≤ P ≤ c + a``: positions outside
+   move nothing (the surface is clipped there), so keeping them inside loses no trajectory and
+   keeps the linear model where it holds; captured inside the window, ``c`` is the position at
+   onset and moves with it (``c + (dc/dP)·δP``, from step 3).  (A range that follows another
+   surface fault of the same segment bounds that fault's output, not the actuator: it is left
+   out, a relaxation.)  The commands follow by inverting the lag, ``c = P[k] + (P[k+1] − P[k])/lag``
+   (the oracle's own inversion), sign-flipped for an inverted segment, mapped onto the normalised
+   action; every sequence the nonlinear copy flies is first clipped onto these constraints, step
+   by step on the copy's own state.  The rest of the step map is smooth: with ``substeps = 1``
+   (required) the kernel applies the faults to the new position (loss of effectiveness, jams and
+   floats, a range's clip, an oscillation's known ``A·sin(2πf(t − onset))``), the damage's
+   coefficients (c.g. shift, tail damage, from onset) and takes one RK4 step, so the plant state
+   after step ``k`` depends on the state before it, the new positions and the fault rows' own
+   state.  The sensor faults change only the observation: the scored error is the true
+   ``θ − θr`` and the certifier reads the true state, so they enter only through the oracle's
+   flight up to ``start_s``.
 3. **Linearisation by finite differences on the env's own kernel.**  The state of the map is
-   ``z = [V, α, θ, q, s_1..s_m]`` (``s`` the surface of each jam/float slot, which captures the
-   position at onset and then runs at the rate limit).  Along the current trajectory the
+   ``z = [V, α, θ, q, s_1..s_m]``, ``s`` the ``F_SURFACE`` column of each jam, float and range
+   slot: a jammed or floating surface (it captures the position at onset and then runs at the
+   rate limit) or a range's centre (captured at onset, then constant).  Over a step the kernel
+   changes only these, ``F_SEEN`` (the envelope's onset report), a range's interval
+   ``F_LOW, F_HIGH`` (set with its centre) and a frozen gyro's reading (observation only);
+   every copy gets the whole pre-step fault rows.  Along the current trajectory the
    pre-step kernel rows of every step are stored; one call of the compiled transition on a
    batch of ``2·K·(4 + m + 2)`` copies with one coordinate moved ± gives every Jacobian
    ``z[k+1] = A_k z[k] + B_k P[k+1]`` with central differences (a perturbed position is fed
-   as a command equal to the position it already holds, so the servo lands on it exactly and
-   the rate limit plays no part).  Same code, same gust and noise, faults included: no second
-   plant model to drift out of sync.  Condensing gives ``δe[k] = Σ_i G[k, i] δP[i]``.
+   as a command equal to the position it already holds, to a servo without its command faults,
+   so it lands on it exactly and neither the rate limit nor an inversion plays a part; those are
+   all in the constraints of step 2).  A position pair is kept inside the positions that move
+   the surface (travel and range interval); a range centre is moved without its interval, as
+   inside it the centre moves nothing: what it sets is the interval of step 2.  Same code, same
+   gust and noise, faults included: no second plant model to drift out of sync.  Condensing
+   gives ``δe[k] = Σ_i G[k, i] δP[i]`` (and ``dc/dP`` for each range centre).
 4. **The linear programme** (``scipy.optimize.linprog(method="highs")``): minimise ``t``
    subject to ``e[k] + G δP ≤ t·upper[k]`` and ``e[k] + G δP ≥ t·lower[k]`` for every step of
    the window (the envelope scaled by ``t``: ``t`` is the linearised worst margin, ``t − 1`` the
-   slack, and ``t ≤ 1`` means zero slack), the actuator constraints above, and a trust region
+   slack, and ``t ≤ 1`` means zero slack), the actuator constraints of step 2, and a trust region
    ``|δP| ≤ ρ`` per step.  A second LP then keeps ``t`` at its optimum and minimises ``Σ|δP|``,
    so steps that do not bind are left alone (a bare minimax vertex moves them anywhere).
 5. **Sequential LP.**  The new positions are re-simulated on a nonlinear copy of the env; a
@@ -68,8 +93,8 @@ The certifier is privileged like the oracle: it reads and writes the env's kerne
 (``env.unwrapped._batch``) directly, never through ``privileged_state()`` (which only the
 oracle may call, ``tests/test_oracle.py``).
 
-Run: ``otter-gym feasibility --suite stuck --seeds 3000012 3000047 [--start-s S] [--horizon-s H]
-[--out result.json]``.
+Run: ``otter-gym feasibility --suite stuck --seeds 3000012 3000047 [--level L] [--start-s S] [--horizon-s H]
+[--out result.json]`` (``--level`` 0, 1 or 2, default 0; ``--suite`` names a suite of that level).
 """
 
 from __future__ import annotations
@@ -87,8 +112,9 @@ import scipy.sparse as sp
 
 import otter_gym  # noqa: F401 (registers the env id)
 from otter_gym.envs import kernel as K
-from otter_gym.faults import F_KIND, F_SURFACE, KIND_CODE
-from otter_gym.scenarios import SUITES
+from otter_gym.faults import (CLASS_COMMAND, F_ANGLE, F_HIGH, F_KIND, F_LOW, F_ONSET, F_SEGMENT, F_SURFACE,
+                              KIND_CODE, SURFACE_KINDS, servo_fault_jit)  # fmt: skip
+from otter_gym.levels import LEVELS, get_level
 from otter_gym.units import DEG
 
 __all__ = ["FeasibilityResult", "certify", "main"]
@@ -111,6 +137,15 @@ RANDOM_SAMPLES = 3
 """Random actuator-feasible sequences on which the linear model is checked (besides the bangs)."""
 RATE_SHRINK = 1.0 - 1e-9
 """The LP's rate limit is this fraction of the true one (round-off never meets the clip)."""
+STATE_KINDS = ("stuck", "float", "range")
+"""Fault kinds whose row keeps a surface state the step carries (F_SURFACE: a jam's or float's surface,
+a range limitation's captured centre): the slots of ``z``."""
+SURFACE_CODES = tuple(float(KIND_CODE[k]) for k in SURFACE_KINDS)
+
+
+def _lag(dt: float, tau: float) -> float:
+    """The servo's exact first-order lag over one step, ``1 − e^(−dt/τ)`` (1 without lag)."""
+    return 1.0 - math.exp(-dt / tau) if tau > 0 else 1.0
 
 
 # -------------------------------------------------------------------------------------------
@@ -137,7 +172,7 @@ class FeasibilityResult:
         How the verdict was reached, in words and numbers.
     actions : list of [float, float]
         The normalised commands of the best trajectory, one pair per step from ``start_s``.
-    scenario, seed, start_s, horizon_s :
+    scenario, level, seed, start_s, horizon_s :
         The window certified (``horizon_s`` is cut at the end of the episode).
     oracle_worst_margin : float
         The oracle's worst margin over the same window (the warm start).
@@ -167,6 +202,7 @@ class FeasibilityResult:
     message: str
     actions: list = field(default_factory=list)
     scenario: str = ""
+    level: int = 0
     seed: int = 0
     start_s: float = 0.0
     horizon_s: float = 0.0
@@ -191,9 +227,11 @@ class FeasibilityResult:
 # -------------------------------------------------------------------------------------------
 
 
-def _check_inputs(scenario, horizon_s, iterations, start_s) -> None:
-    if not isinstance(scenario, str) or scenario not in SUITES:
-        raise KeyError(f"unknown suite {scenario!r}; known: {sorted(SUITES)}")
+def _check_inputs(scenario, horizon_s, iterations, start_s, level=0) -> None:
+    suites = get_level(level).suites  # ValueError naming the levels there are
+    if not isinstance(scenario, str) or scenario not in suites:
+        where = "" if level == 0 else f" at level {level}"
+        raise KeyError(f"unknown suite {scenario!r}{where}; known: {sorted(suites)}")
     if isinstance(horizon_s, bool) or not isinstance(horizon_s, (int, float)) or not (
             math.isfinite(horizon_s) and horizon_s > 0):  # fmt: skip
         raise ValueError(f"horizon_s must be a finite number of seconds > 0, got {horizon_s!r}")
@@ -266,6 +304,9 @@ class Trajectory:
     margin: np.ndarray  # (K,)
     worst: float  # max margin; inf if control was lost
     rows: dict  # pre-step kernel rows of every step (F, FA, I, CN) and the noise tuple it drew (NB)
+    limits: np.ndarray  # (K, 2, 2) per step: [low, high] of the positions moving each surface (Plant.position_limits)
+    ranges: list  # per step: the (segment, fault row) of the range limitations that narrow them
+    centre_sens: dict = field(default_factory=dict)  # fault row → (K, 2K) d centre[k] / dP (Plant.linearise)
 
 
 class Plant:
@@ -278,34 +319,82 @@ class Plant:
             raise ValueError(f"the certifier needs substeps=1 (the default), got {b.substeps}")
         self.steps = steps
         self.dmin, self.dmax, rate, tau = (float(v) for v in b.act)
-        self.max_move = rate * b.dt
-        self.lag = 1.0 - math.exp(-b.dt / tau) if tau > 0 else 1.0
+        self.max_move = rate * b.dt  # the healthy servo's (the per-step values below include the faults)
+        self.lag = _lag(b.dt, tau)
         self.p0 = b.state[0, K.S_POS1:K.S_POS2 + 1].copy()
-        kinds = b.fault_table[0, :, F_KIND]
-        self.slots = np.flatnonzero((kinds == KIND_CODE["stuck"]) | (kinds == KIND_CODE["float"]))
+        rows = b.fault_table[0]
+        kinds = rows[:, F_KIND]
+        self.slots = np.flatnonzero(np.isin(kinds, [KIND_CODE[k] for k in STATE_KINDS]))
         self.nz = 4 + len(self.slots)
+        # per step k (the move from P[k] to P[k+1], at the kernel's time of that step) and segment: the
+        # servo's lag and move per step (a degraded servo's own from its onset) and the servo targets it
+        # can reach (an inverted segment is commanded the mirror of its target: the mirror of the travel)
+        self.times = (int(b.int_state[0, K.I_STEP]) + np.arange(steps)) * b.dt
+        self.servo_lag, self.servo_move, self.command_sign = (np.empty((steps, 2)) for _ in range(3))
+        self.target_low, self.target_high = np.full((steps, 2), self.dmin), np.full((steps, 2), self.dmax)
+        mirror = max(self.dmin, -self.dmax), min(self.dmax, -self.dmin)
+        for k, t in enumerate(self.times):
+            for j in range(2):
+                sign, r, ta = servo_fault_jit(t, rows, float(j), 1.0, rate, tau, -2.0, 2.0)
+                self.servo_lag[k, j], self.servo_move[k, j] = _lag(b.dt, ta), r * b.dt
+                self.command_sign[k, j] = 1.0 if sign > 0.0 else -1.0
+                if sign < 0.0:
+                    self.target_low[k, j], self.target_high[k, j] = mirror
         self._fd = None
+
+    def position_limits(self, rows: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray, list]:
+        """The actuator positions that still move each surface at time ``t`` (rows before the step).
+
+        The travel, narrowed by every range limitation that has captured its interval, unless a
+        surface fault of the same segment began before it (then its interval bounds that fault's
+        output, not the actuator: it is left out, a relaxation).  Returns ``(low, high, bounding)``,
+        ``bounding`` the ``(segment, fault row)`` pairs of the ranges that narrowed it.
+        """
+        low, high = np.array([self.dmin, self.dmin]), np.array([self.dmax, self.dmax])
+        bounding, blocked = [], [False, False]
+        for k in range(rows.shape[0]):
+            kind = rows[k, F_KIND]
+            if kind == 0.0 or t < rows[k, F_ONSET]:
+                break  # sorted by onset, unused rows last
+            j = int(rows[k, F_SEGMENT])
+            if j not in (0, 1) or kind not in SURFACE_CODES or blocked[j]:
+                continue
+            if kind == KIND_CODE["range"] and not math.isnan(rows[k, F_SURFACE]):
+                low[j], high[j] = max(low[j], rows[k, F_LOW]), min(high[j], rows[k, F_HIGH])
+                bounding.append((j, k))
+            elif kind != KIND_CODE["range"]:
+                blocked[j] = True
+        return low, high, bounding
 
     def to_action(self, c):
         return np.clip(np.where(c >= 0.0, c / self.dmax, -c / self.dmin), -1.0, 1.0)
 
     def simulate(self, positions: np.ndarray) -> Trajectory:
-        """Step a copy of the start env with the commands that reach ``positions`` (lag inverted)."""
+        """Step a copy of the start env toward ``positions``: each is first clipped onto what the actuator
+        can reach that step (its rate, lag and mirror, and a range's interval), then commanded (lag inverted)."""
         env = copy.deepcopy(self.env)
         b = env._batch
         n = len(positions)
         rows = {"F": np.empty((n, K.N_STATE)), "FA": np.empty((n, *b.fault_table.shape[1:])),
                 "I": np.empty((n, K.N_INT), dtype=np.int64), "NB": np.empty((n, K.NOISE_CHANNELS), dtype=np.float32),
                 "CN": np.empty((n, b.coef_now.shape[1]))}  # fmt: skip
-        reached, acts = np.empty((n, 2)), np.empty((n, 2))
+        reached, acts, limits = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2, 2))
+        ranges: list[list] = [[] for _ in range(n)]
         err, lo, up = np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)
         lost = False
         for k in range(n):
             rows["F"][k], rows["FA"][k], rows["I"][k] = b.state[0], b.fault_table[0], b.int_state[0]
             rows["CN"][k] = b.coef_now[0]
+            low, high, ranges[k] = self.position_limits(b.fault_table[0], b.state[0, K.S_TIME])
+            limits[k] = low, high
             p = b.state[0, K.S_POS1:K.S_POS2 + 1]
-            c = np.clip(p + (positions[k] - p) / self.lag, self.dmin, self.dmax)
-            acts[k] = self.to_action(c)
+            lag, move = self.servo_lag[k], self.servo_move[k]
+            tlo, thi = self.target_low[k], self.target_high[k]
+            reach_hi = np.minimum(p + move, p + lag * (thi - p))
+            reach_lo = np.maximum(p - move, p + lag * (tlo - p))
+            target = np.clip(np.clip(positions[k], low, high), reach_lo, reach_hi)
+            c = np.clip(p + (target - p) / lag, tlo, thi)
+            acts[k] = self.to_action(self.command_sign[k] * c)
             _, _, term, _, info = env.step(acts[k])
             rows["NB"][k] = b.noise[0]  # the noise tuple this step drew
             reached[k] = b.state[0, K.S_POS1:K.S_POS2 + 1]
@@ -314,10 +403,11 @@ class Plant:
                 lost = True
                 reached[k + 1:] = reached[k]
                 acts[k + 1:] = acts[k]
+                limits[k + 1:] = limits[k]
                 break
         margin = _margin(err, lo, up)
         worst = math.inf if lost or not np.isfinite(margin).all() else float(margin.max())
-        return Trajectory(reached, acts, err, lo, up, margin, worst, rows)
+        return Trajectory(reached, acts, err, lo, up, margin, worst, rows, limits, ranges)
 
     # -- linearisation ----------------------------------------------------------------------
     def _fd_batch(self):
@@ -344,6 +434,9 @@ class Plant:
         FA = np.broadcast_to(tr.rows["FA"][:, None, None], (*shape, *tr.rows["FA"].shape[1:])).copy()
         I = np.broadcast_to(tr.rows["I"][:, None, None], (*shape, K.N_INT)).copy()
         I[..., K.I_NOISE_GIVEN] = 1  # the kernel uses the recorded noise tuples, draws none
+        # the servo's faults (inversion, degraded servo) are not the copies' business: each copy already
+        # holds its new position and is commanded to it, which a healthy servo reaches exactly
+        I[..., K.I_FAULT_CLASSES] &= ~CLASS_COMMAND
         NB = np.broadcast_to(tr.rows["NB"][:, None, None], (*shape, K.NOISE_CHANNELS)).copy()
         CN = np.broadcast_to(tr.rows["CN"][:, None, None], (*shape, tr.rows["CN"].shape[1])).copy()
         pos = np.broadcast_to(tr.positions[:, None, None], (*shape, 2)).copy()
@@ -352,13 +445,15 @@ class Plant:
         for c in range(4):  # plant state
             F[:, c, :, c] += sign * FD_STEP[c]
             width[c] = 2 * FD_STEP[c]
-        for i, slot in enumerate(self.slots):  # jammed/floating surfaces (NaN before capture stays NaN)
+        # jammed/floating surfaces and range centres (NaN before capture stays NaN); a range's interval
+        # (F_LOW, F_HIGH) stays: inside it, where the LP keeps the positions, the centre moves nothing
+        for i, slot in enumerate(self.slots):
             FA[:, 4 + i, :, slot, F_SURFACE] += sign * FD_STEP_SURFACE
             width[4 + i] = 2 * FD_STEP_SURFACE
         h = FD_STEP_SURFACE
-        for j in range(2):  # new positions: a centred pair kept inside the travel
+        for j in range(2):  # new positions: a centred pair kept inside the positions that move the surface
             c = nz + j
-            a = np.clip(tr.positions[:, j] - h, self.dmin, self.dmax - 2 * h)
+            a = np.clip(tr.positions[:, j] - h, tr.limits[:, 0, j], tr.limits[:, 1, j] - 2 * h)
             pos[:, c, 0, j], pos[:, c, 1, j] = a, a + 2 * h
             width[c] = 2 * h
         # the servo already holds the new position and is commanded to it: it lands exactly there
@@ -374,10 +469,15 @@ class Plant:
         post = post.reshape(Kn, nc, 2, nz)
         J = (post[:, :, 1] - post[:, :, 0]) / width[None, :, None]  # (K, nc, nz): d z[k+1] / d col
         J = np.nan_to_num(J, nan=0.0, posinf=0.0, neginf=0.0)
-        # condense z[k+1] = A_k z[k] + B_k P[k+1] (z[0] fixed) into de[k] = G[k] dP
+        # condense z[k+1] = A_k z[k] + B_k P[k+1] (z[0] fixed) into de[k] = G[k] dP; the range centres'
+        # sensitivities d z[k] / dP go with the trajectory (the LP's intervals move with them)
         G = np.zeros((Kn, 2 * Kn))
         M = np.zeros((nz, 2 * Kn))
+        centres = [(i, s) for i, s in enumerate(self.slots) if tr.rows["FA"][0, s, F_KIND] == KIND_CODE["range"]]
+        tr.centre_sens = {int(slot): np.zeros((Kn, 2 * Kn)) for _, slot in centres}
         for k in range(Kn):
+            for i, slot in centres:
+                tr.centre_sens[int(slot)][k] = M[4 + i]
             A, B = J[k, :nz].T, J[k, nz:].T
             M[:, : 2 * k] = A @ M[:, : 2 * k]
             M[:, 2 * k:2 * k + 2] = B
@@ -408,17 +508,21 @@ def solve_lp(plant: Plant, tr: Trajectory, G: np.ndarray, rho: float | None, ste
     # envelope (scaled by t): (e + G dP)/upper ≤ t and −(e + G dP)/|lower| ≤ t
     env_A = np.block([[G / up[:, None], -np.ones((n, 1))], [-G / lo_abs[:, None], -np.ones((n, 1))]])
     env_b = np.concatenate([-err / up, err / lo_abs])
-    # actuator (per segment, variable 2k + j is P[k+1, j]; P[0] fixed): rate and lag reach
+    # actuator (per segment and step, variable 2k + j is P[k+1, j]; P[0] fixed): rate and lag reach,
+    # with each step's own rate, lag and reachable targets (Plant), and a range's interval
     P = tr.positions[:n]
     prev = np.vstack([plant.p0, P[:-1]])
     eye = sp.identity(nv, format="csr")
     shift = sp.eye(nv, k=-2, format="csr")  # (shift @ dP)[2k + j] = dP[k−1, j]
-    mm, lag = plant.max_move * RATE_SHRINK, plant.lag
+    mm, lag = plant.servo_move[:n].ravel() * RATE_SHRINK, plant.servo_lag[:n].ravel()
+    tlo, thi = plant.target_low[:n].ravel(), plant.target_high[:n].ravel()
     step_now = (P - prev).ravel()
-    act_A = sp.vstack([eye - shift, shift - eye, eye - (1 - lag) * shift, (1 - lag) * shift - eye])
+    keep = sp.diags(1 - lag) @ shift
+    range_A, range_b = _range_rows(tr, n)
+    act_A = sp.vstack([eye - shift, shift - eye, eye - keep, keep - eye, range_A])
     act_b = np.concatenate([mm - step_now, mm + step_now,
-                            (lag * plant.dmax + (1 - lag) * prev - P).ravel(),
-                            (-lag * plant.dmin - (1 - lag) * prev + P).ravel()])  # fmt: skip
+                            lag * thi + (1 - lag) * prev.ravel() - P.ravel(),
+                            -lag * tlo - (1 - lag) * prev.ravel() + P.ravel(), range_b])  # fmt: skip
     act_A = sp.hstack([act_A, sp.csr_matrix((act_A.shape[0], 1))])
     A_ub = sp.vstack([sp.csr_matrix(env_A), act_A], format="csr")
     b_ub = np.concatenate([env_b, act_b])
@@ -449,16 +553,28 @@ def solve_lp(plant: Plant, tr: Trajectory, G: np.ndarray, rho: float | None, ste
     return x[:nv].reshape(n, 2), t_star
 
 
-def _project(plant: Plant, positions: np.ndarray) -> np.ndarray:
-    """Clip a position sequence onto what the actuator can reach (guards LP round-off)."""
-    out = np.empty_like(positions)
-    p = plant.p0.copy()
-    for k in range(len(positions)):
-        hi = np.minimum(p + plant.max_move, p + plant.lag * (plant.dmax - p))
-        lo = np.maximum(p - plant.max_move, p + plant.lag * (plant.dmin - p))
-        p = np.clip(positions[k], lo, hi)
-        out[k] = p
-    return out
+def _range_rows(tr: Trajectory, n: int) -> tuple[sp.csr_matrix, np.ndarray]:
+    """The range limitations' intervals as LP rows ``A dP ≤ b`` over the first ``n`` steps.
+
+    After a range limitation of segment ``j`` has captured its centre ``c`` (half-width ``a``), the
+    positions stay in ``[c − a, c + a]`` (the travel is the variables' bounds): outside it they move
+    nothing, so no trajectory is lost, and the finite differences are taken inside.  A centre captured
+    in the window moves with the positions that set it: ``c + (dc/dP)·dP`` (``tr.centre_sens``).  A
+    bound the trajectory already breaks (round-off) is kept at where it is.
+    """
+    nv = 2 * n
+    A, b = [], []
+    for k in range(n):
+        for j, row in tr.ranges[k]:
+            c, a = tr.rows["FA"][k, row, F_SURFACE], tr.rows["FA"][k, row, F_ANGLE]
+            sens = tr.centre_sens.get(row)
+            s = np.zeros(nv) if sens is None else sens[k, :nv].copy()
+            s[2 * k + j] -= 1.0  # s·dP = dc − dP[k, j]
+            A += [-s, s]  # dP − dc ≤ c + a − P,  dc − dP ≤ P − (c − a)
+            b += [max(c + a - tr.positions[k, j], 0.0), max(tr.positions[k, j] - c + a, 0.0)]
+    if not A:
+        return sp.csr_matrix((0, nv)), np.zeros(0)
+    return sp.csr_matrix(np.array(A)), np.array(b)
 
 
 # -------------------------------------------------------------------------------------------
@@ -475,13 +591,14 @@ def certify(
     options: dict | None = None,
     warm_start: str = "oracle",
     stop_margin: float = 1.0,
+    level: int = 0,
 ) -> FeasibilityResult:
     """Decide whether some command sequence keeps the episode inside its envelope over a window.
 
     Parameters
     ----------
     scenario : str
-        Suite name (``otter_gym.scenarios.SUITES``).
+        Suite name of ``level`` (``otter_gym.levels.level_suites(level)``; level 0: ``otter_gym.scenarios.SUITES``).
     seed : int
         ``env.reset(seed=seed)``.
     start_s : float, optional
@@ -498,6 +615,8 @@ def certify(
         First trajectory: the oracle's positions, or both surfaces held where they start.
     stop_margin : float, default 1.0
         Stop as soon as a re-simulated worst margin is below this (1: first feasible one).
+    level : int, default 0
+        Benchmark level (``otter_gym.levels``): its envelope and its suites.
 
     Returns
     -------
@@ -506,17 +625,17 @@ def certify(
     Raises
     ------
     KeyError
-        Unknown suite.
+        A suite the level does not have.
     ValueError
-        Non-positive horizon, negative iterations or start, a start at or after the episode end,
+        An unknown level, a non-positive horizon, negative iterations or start, a start at or after the episode end,
         an unknown ``warm_start``, or an env with ``substeps != 1``.
     RuntimeError
         If two copies of the env stepped with the same actions give different infos.
     """
-    _check_inputs(scenario, horizon_s, iterations, start_s)
+    _check_inputs(scenario, horizon_s, iterations, start_s, level)
     if warm_start not in ("oracle", "hold"):
         raise ValueError(f"warm_start must be 'oracle' or 'hold', got {warm_start!r}")
-    env0 = gym.make(ENV_ID, scenario=scenario).unwrapped
+    env0 = gym.make(ENV_ID, scenario=scenario, level=level).unwrapped
     env0.reset(seed=seed, options=options)
     dt = env0.dt
     total = int(env0._batch.int_state[0, K.I_MAX_STEPS])
@@ -542,7 +661,7 @@ def certify(
             raise RuntimeError("two copies of the env stepped with the same actions disagree; cannot certify")
         oracle_positions.append(replay._batch.state[0, K.S_POS1:K.S_POS2 + 1].copy())
     plant = Plant(start, steps)
-    base = dict(scenario=scenario, seed=seed, start_s=k0 * dt, horizon_s=steps * dt)
+    base = dict(scenario=scenario, level=level, seed=seed, start_s=k0 * dt, horizon_s=steps * dt)
 
     # warm start
     if warm_start == "oracle" and len(oracle_actions) == steps:
@@ -580,7 +699,7 @@ def certify(
             converged = True
             history.append({"rho_deg": rho / DEG, "predicted": t_pred, "actual": None, "accepted": False})
             break
-        trial = plant.simulate(_project(plant, best.positions + dP))
+        trial = plant.simulate(best.positions + dP)
         ratio = (best.worst - trial.worst) / gain_pred
         accepted = trial.worst < best.worst
         history.append({"rho_deg": rho / DEG, "predicted": t_pred, "actual": trial.worst, "accepted": accepted})
@@ -603,7 +722,7 @@ def certify(
     if dP is None:
         return result(None, "HiGHS found no solution of the LP without trust region", used)
     lin = best  # the linearisation point
-    far = plant.simulate(_project(plant, lin.positions + dP))
+    far = plant.simulate(lin.positions + dP)
     best = far if far.worst < best.worst else best
     if far.worst < 1.0:
         return result(True, f"the LP without trust region found a trajectory inside: worst margin {far.worst:.4f}",
@@ -679,7 +798,7 @@ def _model_error(plant: Plant, lin: Trajectory, G: np.ndarray, n: int) -> tuple[
     for cand in candidates:
         cand = cand.copy()
         cand[n:] = lin.positions[n:]
-        sim = plant.simulate(_project(plant, cand))
+        sim = plant.simulate(cand)
         sims.append(sim)
         if not np.isfinite(sim.error[:n]).all():
             return math.inf, sims
@@ -698,7 +817,10 @@ def main(argv: list[str] | None = None) -> int:
     from .common import atomic_write_json, provenance
 
     ap = argparse.ArgumentParser(prog="otter-gym feasibility", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--suite", required=True, help=f"one of {sorted(SUITES)}")
+    ap.add_argument("--level", type=int, default=0, help="benchmark level (otter_gym.levels) whose suite --suite names")
+    ap.add_argument("--suite", required=True,
+                    help="a suite of --level: " + "; ".join(f"level {n}: {', '.join(lv.suites)}"
+                                                           for n, lv in LEVELS.items()))  # fmt: skip
     ap.add_argument("--seeds", type=int, nargs="+", required=True, help="episode seeds of the suite to examine")
     ap.add_argument("--start-s", type=float, default=None,
                     help="window start [s] (default: min(first onset - 0.2, oracle's first violation - 1), >= 0)")
@@ -708,13 +830,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=None, help="write the results to this JSON file")
     args = ap.parse_args(argv)
     options = json.loads(args.options) if args.options else None
-    _check_inputs(args.suite, args.horizon_s, args.iterations, args.start_s)
+    _check_inputs(args.suite, args.horizon_s, args.iterations, args.start_s, args.level)
     results = []
+    where = "" if args.level == 0 else f" (level {args.level})"
     for seed in args.seeds:
-        r = certify(args.suite, seed, args.start_s, args.horizon_s, args.iterations, options=options)
+        r = certify(args.suite, seed, args.start_s, args.horizon_s, args.iterations, options=options, level=args.level)
         results.append(r)
         bound = "—" if r.lp_bound is None else f"{r.lp_bound:.4f}"
-        print(f"{args.suite} seed {seed}: {r.verdict}, worst margin {r.worst_margin:.4g} (oracle "
+        print(f"{args.suite} seed {seed}{where}: {r.verdict}, worst margin {r.worst_margin:.4g} (oracle "
               f"{r.oracle_worst_margin:.4g}, LP bound {bound}) window {r.start_s:g}-{r.start_s + r.horizon_s:g} s, "
               f"{r.iterations} iterations")  # fmt: skip
         print(f"  {r.message}")
