@@ -38,16 +38,19 @@ def _cfg(tmp_path, **kw) -> B.BenchmarkConfig:
 
 def test_quick_benchmark_cli_writes_tables(tmp_path):
     out = tmp_path / "quick"
-    r = subprocess.run([sys.executable, "-m", "experiments.cli", "benchmark", "--quick", "--policies", "pid", "lqr",
-                        "ppc-ftc", "oracle", "--workers", "1", "--out", str(out)], cwd=ROOT, capture_output=True,
-                       text=True, timeout=600, env={**os.environ, "MPLBACKEND": "Agg"})  # fmt: skip
+    # levels 0 and 2 (that --quick covers every level by default is test_quick_and_the_default_cover_every_level...'s;
+    # a third level here would only add a minute of CI)
+    levels = [0, max(B.available_levels())]
+    r = subprocess.run([sys.executable, "-m", "experiments.cli", "benchmark", "--quick", "--policies", "pid",
+                        "ppc-ftc", "oracle", "--levels", *map(str, levels), "--workers", "1", "--out", str(out)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=600,
+                       env={**os.environ, "MPLBACKEND": "Agg"})  # fmt: skip
     assert r.returncode == 0, r.stderr
     md = (out / "results.md").read_text()
-    assert "| pid | compound |" in md and "| lqr | paper | 6 |" in md
-    # --quick covers every level; the bound row comes first, labelled, in every table: per level the
-    # normalised scores per suite and the success rates, the fault suites' paired differences; the
-    # headline (every level) and the all-metrics tables once
-    levels = B.available_levels()
+    assert "| pid | compound |" in md and "| pid | paper | 6 |" in md
+    # the bound row comes first, labelled, in every table: per level the normalised scores per suite and
+    # the success rates, the fault suites' paired differences; the headline (every level) and the
+    # all-metrics tables once
     tables = [t for t in md.split("\n\n") if t.startswith("| policy |")]
     faults = [B.cell_key(lv, s) for lv in levels for s in B.level_suites(lv) if s in B.FAULT_SUITES]
     assert len(tables) == 1 + 2 * len(levels) + len(faults) + 1
