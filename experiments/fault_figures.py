@@ -76,8 +76,8 @@ def draw(ax, kind: str, runs: dict[str, dict]) -> None:
                 label=f"{label}: {'inside' if r['success'] else 'outside'}")  # fmt: skip
     ax.axvline(ONSET_S, color="tab:red", lw=0.8, ls="--")
     symlog_error_axis(ax)
-    ax.set_title(f"{kind}: {', '.join(f'{k} {v:g}' for k, v in FAULTS[kind].items() if k != 'segment')}",
-                 fontsize=9)  # fmt: skip
+    sizes = ", ".join(f"{k} {v:g}" for k, v in FAULTS[kind].items())
+    ax.set_title(f"{kind} at t = {ONSET_S:g} s" + (f": {sizes}" if sizes else ""), fontsize=9)
     ax.legend(fontsize=7, loc="upper right")
 
 
