@@ -1175,9 +1175,10 @@ def _plot_level(cfg: BenchmarkConfig, agg: dict, policies: list[str], suites: li
             errs = np.array([[c[0] - c[1] for c in cells], [c[2] - c[0] for c in cells]])
             ax.bar(x + k * width, means, width, yerr=np.nan_to_num(errs), capsize=2, label=policy_label(p),
                    color=colors[p])  # fmt: skip
+    level = suites[0].split("/")[0] + " " if "/" in suites[0] else ""  # one level a figure: named once, in the titles
     for ax, title in zip(axes, ("success rate (95 % CI)", "share of steps outside the envelope"), strict=True):
-        ax.set_xticks(x + width * (len(policies) - 1) / 2, suites)
-        ax.set_title(title)
+        ax.set_xticks(x + width * (len(policies) - 1) / 2, [s.split("/")[-1] for s in suites])
+        ax.set_title(level + title)
         ax.grid(axis="y", alpha=0.3)
     handles, labels = axes[0].get_legend_handles_labels()
     ncol = min(len(policies), 7)
