@@ -1213,6 +1213,8 @@ def _plot_level(cfg: BenchmarkConfig, agg: dict, policies: list[str], suites: li
 
 PROFILE_POINTS = 201
 """Thresholds τ at which a performance profile is evaluated."""
+PROFILE_TAU_MIN = -200.0
+"""The profiles' lowest threshold τ: twice PID's distance below the oracle."""
 
 
 def plot_performance_profiles(cfg: BenchmarkConfig, agg: dict) -> Path | None:
@@ -1237,7 +1239,10 @@ def plot_performance_profiles(cfg: BenchmarkConfig, agg: dict) -> Path | None:
                 ax.set_axis_off()
                 continue
             values = np.concatenate([v.ravel() for v in runs.values()])
-            tau = np.linspace(min(0.0, values.min()), max(100.0, values.max()), PROFILE_POINTS)
+            # the readable range: a few runs far below PID (−20 000 at level 0, where the anchors nearly tie)
+            # would squeeze everything between the anchors into a line; what lies below the range is
+            # below its left end
+            tau = np.linspace(max(min(0.0, values.min()), PROFILE_TAU_MIN), max(100.0, values.max()), PROFILE_POINTS)
             # the score distribution of rliable.library.create_performance_profile (the share of all runs
             # above each τ), vectorised over τ (its np.vectorize took 9 s a panel), with a seeded bootstrap
             profiles, bands = rliable_intervals(runs, lambda s, tau=tau: (s.reshape(-1, 1) > tau).mean(axis=0))
