@@ -38,12 +38,13 @@ def _cfg(tmp_path, **kw) -> B.BenchmarkConfig:
 
 def test_quick_benchmark_cli_writes_tables(tmp_path):
     out = tmp_path / "quick"
-    # levels 0 and 2 (that --quick covers every level by default is test_quick_and_the_default_cover_every_level...'s;
-    # a third level here would only add a minute of CI)
+    # levels 0 and 2 and three suites (that --quick covers every level and suite by default is
+    # test_quick_and_the_default_cover_every_level...'s; the rest here would only add a minute of CI)
     levels = [0, max(B.available_levels())]
+    suites = ("paper", "loe", "compound")
     r = subprocess.run([sys.executable, "-m", "experiments.cli", "benchmark", "--quick", "--policies", "pid",
-                        "ppc-ftc", "oracle", "--levels", *map(str, levels), "--workers", "1", "--out", str(out)],
-                       cwd=ROOT, capture_output=True, text=True, timeout=600,
+                        "ppc-ftc", "oracle", "--levels", *map(str, levels), "--suites", *suites, "--workers", "1",
+                        "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=600,
                        env={**os.environ, "MPLBACKEND": "Agg"})  # fmt: skip
     assert r.returncode == 0, r.stderr
     md = (out / "results.md").read_text()
@@ -52,7 +53,7 @@ def test_quick_benchmark_cli_writes_tables(tmp_path):
     # the success rates, the fault suites' paired differences; the headline (every level) and the
     # all-metrics tables once
     tables = [t for t in md.split("\n\n") if t.startswith("| policy |")]
-    faults = [B.cell_key(lv, s) for lv in levels for s in B.level_suites(lv) if s in B.FAULT_SUITES]
+    faults = [B.cell_key(lv, s) for lv in levels for s in B.level_suites(lv) if s in B.FAULT_SUITES and s in suites]
     assert len(tables) == 1 + 2 * len(levels) + len(faults) + 1
     for t in tables:
         assert t.splitlines()[2].startswith("| oracle (privileged bound) |")

@@ -73,8 +73,7 @@ def test_level0_episodes_are_bit_identical_to_before_the_levels():
     """A block of every level-0 suite, native vector env with autoresets and single env, flown by ppc-ftc, hashes
     as it did before levels 1 and 2 existed (tests/data/level0_fingerprints.json, recorded from that code)."""
     recorded = json.loads((Path(__file__).parent / "data" / "level0_fingerprints.json").read_text())
-    assert fingerprints() == recorded
-    assert fingerprints(level=0) == recorded  # level=0 is the default
+    assert fingerprints(level=0) == recorded  # (level=0 is the default: the ids and level= test checks that)
 
 
 # -- the levels' API --------------------------------------------------------------------------------
