@@ -178,6 +178,9 @@ def elevator_authority(
 
 
 Range = tuple[float, float]
+_TUPLE_FIELDS = ("initial_error_choices_deg", "reference_kinds", "fault_kinds", "fault_kind_weights", "fixed_faults",
+                 "turbulence", "mixture")  # fmt: skip
+"""The :class:`Scenario` fields that hold several values."""
 
 
 @dataclass(frozen=True)
@@ -274,6 +277,7 @@ class Scenario:
     of its fields, as ``env.spec.to_json()`` writes it)."""
 
     def __post_init__(self) -> None:
+        self._check_types()
         self._check_fault_kinds()
         if not self.mixture:
             return
@@ -296,6 +300,19 @@ class Scenario:
                 raise ValueError(f"Scenario.mixture[{k}] weight must be > 0, got {weight}")
             entries.append((sub, weight))
         object.__setattr__(self, "mixture", tuple(entries))
+
+    def _check_types(self) -> None:
+        """Refuse, when it is built, a field whose type is wrong (its values are checked by :meth:`table`):
+        a string where a tuple belongs would otherwise be read letter by letter."""
+        if not isinstance(self.name, str) or not self.name.strip():
+            raise ValueError(f"Scenario.name must be a non-empty string, got {self.name!r}")
+        for name in _TUPLE_FIELDS:
+            value = getattr(self, name)
+            if isinstance(value, (str, bytes)) or not isinstance(value, (tuple, list)):
+                raise ValueError(f"Scenario {self.name!r}: {name} must be a tuple (or list), got {value!r:.80}")
+        if not isinstance(self.envelope, EnvelopeSpec):
+            raise ValueError(f"Scenario {self.name!r}: envelope must be an EnvelopeSpec, got {self.envelope!r:.80}")
+        check_real(f"Scenario {self.name!r} duration_s", self.duration_s, 0.0, low_open=True)
 
     def _check_fault_kinds(self) -> None:
         kinds, weights = tuple(self.fault_kinds), tuple(self.fault_kind_weights)

@@ -160,6 +160,21 @@ def test_bad_scenarios_are_refused_when_the_env_is_built(changes, match):
         TwinOtterPitchEnv(scenario=Scenario(name="bad", **changes))
 
 
+@pytest.mark.parametrize(("changes", "match"), [
+    ({"name": 123}, "Scenario.name must be a non-empty string"),
+    ({"name": " "}, "Scenario.name must be a non-empty string"),
+    ({"duration_s": "20"}, "duration_s must be a real number"),
+    ({"envelope": None}, "envelope must be an EnvelopeSpec"),
+    ({"fault_kinds": "loe"}, "fault_kinds must be a tuple"),
+    ({"turbulence": "severe"}, "turbulence must be a tuple"),
+    ({"reference_kinds": "sine"}, "reference_kinds must be a tuple"),
+    ({"mixture": "loe"}, "mixture must be a tuple"),
+])  # fmt: skip
+def test_a_field_of_the_wrong_type_is_refused_when_the_scenario_is_built(changes, match):
+    with pytest.raises(ValueError, match=match):
+        Scenario(**{"name": "bad", **changes})
+
+
 def test_a_scenario_that_cannot_be_drawn_names_the_reason():
     only_jams = Scenario(name="jams", fault_count=(2, 2), fault_kinds=("stuck",))
     with pytest.raises(ValueError, match=r"'jams'.*at most one jam or float"):
