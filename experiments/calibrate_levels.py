@@ -121,7 +121,8 @@ def main(argv: list[str] | None = None) -> int:
                     continue
                 start = time.perf_counter()
                 res = evaluate(lambda env, name=name: baselines.make(name, env), suite, episodes=args.episodes,
-                               seed=args.seed, num_envs=min(args.episodes, 512), progress=False, level=level)  # fmt: skip
+                               seed=args.seed, num_envs=min(args.episodes, 512), progress=False,
+                               level=level)  # fmt: skip
                 results[key] = {"success": float(np.mean([r["success"] for r in res])),
                                 "loss_of_control": float(np.mean([r["loss_of_control"] for r in res])),
                                 "seconds": time.perf_counter() - start}  # fmt: skip

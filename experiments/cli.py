@@ -30,7 +30,7 @@ COMMANDS = {
     "bench-speed": ("experiments.bench_speed", "speed benchmark against Gymnasium's own envs"),
     "feasibility": ("experiments.feasibility", "certify whether any controller can fly an episode (sequential LP)"),
     "fault-figures": ("experiments.fault_figures", "one figure per fault kind of levels 1-2: the oracle and ppc-ftc"),
-    "calibrate-levels": ("experiments.calibrate_levels", "the levels' calibration run on tuning seeds (success, rejections)"),
+    "calibrate-levels": ("experiments.calibrate_levels", "the levels' calibration run on tuning seeds"),
 }
 
 

@@ -39,7 +39,7 @@ POLICIES = (("oracle", "oracle (privileged)", "k"), ("ppc-ftc", "ppc-ftc (refere
 
 
 def fly(name: str, kind: str, level: int) -> dict[str, np.ndarray]:
-    """One episode of ``name`` with the fault ``kind``: time, true error, scored bounds [rad], and whether it succeeded."""
+    """One episode of ``name`` with the fault ``kind``: time, true error, scored bounds [rad], whether it succeeded."""
     import gymnasium as gym
 
     import baselines

@@ -112,8 +112,19 @@ import scipy.sparse as sp
 
 import otter_gym  # noqa: F401 (registers the env id)
 from otter_gym.envs import kernel as K
-from otter_gym.faults import (CLASS_COMMAND, F_ANGLE, F_HIGH, F_KIND, F_LOW, F_ONSET, F_SEGMENT, F_SURFACE,
-                              KIND_CODE, SURFACE_KINDS, servo_fault_jit)  # fmt: skip
+from otter_gym.faults import (
+    CLASS_COMMAND,
+    F_ANGLE,
+    F_HIGH,
+    F_KIND,
+    F_LOW,
+    F_ONSET,
+    F_SEGMENT,
+    F_SURFACE,
+    KIND_CODE,
+    SURFACE_KINDS,
+    servo_fault_jit,
+)
 from otter_gym.levels import LEVELS, get_level
 from otter_gym.units import DEG
 

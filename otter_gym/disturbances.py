@@ -34,8 +34,7 @@ from numpy.typing import NDArray
 from scipy.linalg import expm, solve_discrete_lyapunov
 
 from .dynamics import COEFFICIENT_NAMES
-from .sensors import SENSOR_NOISE_STD  # noqa: F401 (the noise the env draws: the datasheet's)
-from .units import DEG
+from .sensors import SENSOR_NOISE_STD
 
 __all__ = [
     "ICING_COEFFICIENTS",

@@ -61,7 +61,7 @@ def _level(number: int, envelope: EnvelopeSpec, severity: dict, summary: str) ->
         "nominal": Scenario(name="nominal", **common),
         "loe": Scenario(name="loe", fault_count=(1, 2), fault_kinds=segment, fault_kind_weights=(2, 1), **common),
         "stuck": Scenario(name="stuck", fault_count=(1, 1), fault_kinds=surface_lost,
-                          fault_kind_weights=(3, 1, 2, 2, 2), **common),  # fmt: skip
+                          fault_kind_weights=(3, 1, 2, 2, 2), **common),
         "compound": Scenario(
             name="compound",
             initial_error_deg=(-20.0, 20.0),

@@ -25,18 +25,18 @@ import numpy as np
 from .disturbances import ICING_INDEX
 from .dynamics import COEFFICIENT_NAMES, _xdot, trim_jit
 from .faults import (
+    F_HEALTH,
+    F_KIND,
+    F_RAMP,
     FAULT_FIELDS,
     FAULT_KINDS,
+    FAULT_ROW,
     FS_ANGLE,
     FS_HEALTH,
     FS_KIND,
     FS_ONSET,
     FS_RAMP,
     FS_SEGMENT,
-    F_HEALTH,
-    F_KIND,
-    F_RAMP,
-    FAULT_ROW,
     KIND_CODE,
     MAX_FAULTS,
     NO_SEGMENT,
@@ -361,8 +361,9 @@ def _signed_range(rng, tab, k):
 def _kind_allowed(code, free0, free1, disabled, degraded, used):
     """Whether a fault of kind ``code`` can join the set drawn so far: a segment kind needs a segment
     without a fault, a jam, float or inversion only while no other is drawn and the other servo is not degraded
-    (one surface must stay usable, and fast enough; the two inverted would reverse the whole elevator); one structural damage at most (a c.g. shift on a
-    damaged tail asks for more elevator, faster, than is left); a sensor kind at most once."""
+    (one surface must stay usable, and fast enough; the two inverted would reverse the whole elevator); one
+    structural damage at most (a c.g. shift on a damaged tail asks for more elevator, faster, than is left); a
+    sensor kind at most once."""
     if code <= _SEGMENT_CODES_MAX:
         if not (free0 or free1):
             return False

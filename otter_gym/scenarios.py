@@ -57,6 +57,7 @@ from .faults import (
     fault_from_fields,
     fault_parameter_bounds,
 )
+from .performance import EnvelopeSpec
 from .references import (
     MAX_ACCEL_RAD_S2,
     MAX_EXCURSION_DEG,
@@ -70,7 +71,6 @@ from .references import (
     reference_from_fields,
 )
 from .sampling import INITIAL_RESPONSE_S, MAX_FAULT_DRAWS  # noqa: F401 (documented here)
-from .performance import EnvelopeSpec
 from .units import DEG
 from .validation import check_flag, check_name, check_real, check_real_array
 
@@ -452,11 +452,12 @@ def _check_any_kind_counts(sc: Scenario, most: int) -> None:
     """Refuse a ``fault_count`` the kinds cannot fill: one fault per segment, each other kind once."""
     segment_kinds = [k for k in sc.fault_kinds if k in SEGMENT_KINDS]
     damage = [k for k in sc.fault_kinds if k in PLANT_KINDS]
-    room = min(2, len(segment_kinds) and 2) + min(1, len(damage)) + len(sc.fault_kinds) - len(segment_kinds) - len(damage)
+    sensors = len(sc.fault_kinds) - len(segment_kinds) - len(damage)
+    room = min(2, len(segment_kinds) and 2) + min(1, len(damage)) + sensors
     if most > min(room, MAX_FAULTS):
-        raise ValueError(f"Scenario {sc.name!r}: fault_count {sc.fault_count} asks for up to {most} faults, but its kinds "
-                         f"{sc.fault_kinds} hold at most {min(room, MAX_FAULTS)} (one per segment, one structural "
-                         f"damage, each sensor kind once, {MAX_FAULTS} in all)")  # fmt: skip
+        raise ValueError(f"Scenario {sc.name!r}: fault_count {sc.fault_count} asks for up to {most} faults, but its "
+                         f"kinds {sc.fault_kinds} hold at most {min(room, MAX_FAULTS)} (one per segment, one "
+                         f"structural damage, each sensor kind once, {MAX_FAULTS} in all)")  # fmt: skip
 
 
 def _table_row(sc: Scenario) -> np.ndarray:

@@ -9,19 +9,17 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from _level0_fingerprint import fingerprints
 from numpy.testing import assert_array_equal
 
 import otter_gym
+from experiments.fault_figures import FAULTS
 from otter_gym.dynamics import ActuatorParams, TwinOtterParams
 from otter_gym.faults import FAULT_KINDS, LEVEL0_KINDS, PLANT_KINDS, SEGMENT_KINDS, SENSOR_KINDS, fault_from_dict
 from otter_gym.levels import LEVELS, get_level, level_suites
 from otter_gym.sampling import divergence_ok_jit
 from otter_gym.scenarios import Scenario, plant_array
 from otter_gym.units import DEG
-
-from _level0_fingerprint import fingerprints
-
-from experiments.fault_figures import FAULTS
 
 ENV_ID = otter_gym.ENV_ID
 ACT = ActuatorParams()
@@ -36,7 +34,8 @@ NO_EFFECT = {
     "range": {"segment": 0, "half_range_deg": 40.0},
     "oscillation": {"segment": 0, "amplitude_deg": 0.0, "frequency_hz": 1.0},
     "inversion": {"segment": 0, "onset_s": 1e3},
-    "degraded": {"segment": 1, "rate_limit_deg_s": ACT.rate_limit_rad_s / DEG, "time_constant_s": ACT.servo_time_constant_s},
+    "degraded": {"segment": 1, "rate_limit_deg_s": ACT.rate_limit_rad_s / DEG,
+                 "time_constant_s": ACT.servo_time_constant_s},
     "cg_shift": {"shift_mac": 0.0, "ramp_s": 1.0},
     "tail_damage": {"health": 1.0},
     "gyro_bias": {"bias_deg_s": 0.0},
@@ -108,7 +107,7 @@ def test_a_bad_level_is_refused(bad):
 
 
 def test_a_suite_the_level_does_not_have_is_refused_by_name():
-    with pytest.raises(KeyError, match="at level 0.*paper"):
+    with pytest.raises(KeyError, match=r"at level 0.*paper"):
         gym.make(ENV_ID, scenario="damage")
     with pytest.raises(KeyError, match="at level 2"):
         gym.make(ENV_ID, scenario="paper", level=2)

@@ -542,8 +542,8 @@ _PARALLEL_LOCK = threading.Lock()
 
 
 @numba.njit(cache=True)
-def _observe_kernel(mask, state, config, ref_params, fault_table, int_state, noise, pointers, history, obs_low, obs_high,
-                    obs, info, flags, dt):  # fmt: skip
+def _observe_kernel(mask, state, config, ref_params, fault_table, int_state, noise, pointers, history, obs_low,
+                    obs_high, obs, info, flags, dt):  # fmt: skip
     for i in range(state.shape[0]):
         if mask[i]:
             _draw_noise(pointers, int_state, noise, i)  # the first tuple: its gust pair goes unused

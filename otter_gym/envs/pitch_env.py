@@ -125,7 +125,8 @@ class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], N
     ``gym.make("otter_gym/TwinOtterPitch-v0", scenario="standard", render_mode=None,
     dt=0.01, substeps=1, params=None, actuator=None, limits=None, reward_weights=(0.5, 0.1, 1.0),
     max_duration_s=120.0, light_info=False, level=0)``.  ``level`` (0, 1 or 2) is the level whose suites a
-    scenario name picks from (a :class:`~otter_gym.scenarios.Scenario` of your own is used as given).  ``scenario``, ``params``, ``actuator`` and ``limits`` also take
+    scenario name picks from (a :class:`~otter_gym.scenarios.Scenario` of your own is used as given).
+    ``scenario``, ``params``, ``actuator`` and ``limits`` also take
     the dict of their fields (``dataclasses.asdict``, nested for a ``Scenario``), the form
     ``env.spec.to_json()`` writes, so ``gym.make(EnvSpec.from_json(env.spec.to_json()))``
     rebuilds the same env.
