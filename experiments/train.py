@@ -40,8 +40,11 @@ CONFIG_DIR = Path(__file__).resolve().parents[1] / "baselines" / "configs"
 VALIDATION_SEED = 500_000
 """First seed of the validation episodes (training uses seeds < 1000, tests >= 1 000 000)."""
 VALIDATION_MIXTURE = (("loe", 0.25), ("stuck", 0.35), ("compound", 0.4))
-"""The validation episodes, weighted to the fault suites (where the learned policies and the
+"""Level 0's validation episodes, weighted to the fault suites (where the learned policies and the
 reference differ); a model is selected by its paired difference from the reference on them."""
+LEVEL_VALIDATION_MIXTURE = (("loe", 0.2), ("stuck", 0.25), ("compound", 0.35), ("damage", 0.1), ("sensor", 0.1))
+"""The validation episodes at levels 1 and 2: their fault suites, each at its level (the same seeds
+as level 0's, other episodes: a level's draw is its own)."""
 ALGOS = ("ppo", "ppo-residual", "recurrent-ppo", "rl-ftc", "sac")
 RESIDUAL_ALGOS = ("ppo-residual", "rl-ftc")
 """The algorithms whose agent corrects ``PPCFTC`` (:class:`otter_gym.wrappers.ResidualPolicyVectorWrapper`)."""
@@ -86,6 +89,9 @@ class TrainConfig:
     """Write TensorBoard logs to ``out/tb``."""
     torch_threads: int = 1
     """torch intra-op threads (1 is fastest for these small networks on 2 cores)."""
+    level: int = 0
+    """The benchmark level trained and validated at (:data:`otter_gym.levels.LEVELS`): the YAML file's
+    ``scenario`` names a suite of that level, and the validation episodes are that level's."""
 
 
 REQUIRED_HYPERPARAMETERS = ("algo", "scenario", "n_envs", "n_timesteps", "policy", *ON_POLICY_KEYS,
@@ -156,8 +162,21 @@ def load_hyperparameters(cfg: TrainConfig) -> dict:
     return hp
 
 
-def make_training_env(hp: dict, seed: int, algo: str):
-    """The SB3 VecEnv stack over the native batched env (see the module docstring)."""
+def validation_suite(level: int = 0):
+    """The validation episodes' :class:`~otter_gym.scenarios.Scenario` at ``level`` (seeds from
+    :data:`VALIDATION_SEED`): :data:`VALIDATION_MIXTURE` at level 0, :data:`LEVEL_VALIDATION_MIXTURE`
+    of the level's own suites (and envelope) above it."""
+    from otter_gym.levels import get_level, level_scenario
+    from otter_gym.scenarios import Scenario
+
+    if level == 0:
+        return Scenario(name="validation", mixture=VALIDATION_MIXTURE)
+    return Scenario(name=f"validation-L{level}", envelope=get_level(level).envelope,
+                    mixture=tuple((level_scenario(name, level), w) for name, w in LEVEL_VALIDATION_MIXTURE))  # fmt: skip
+
+
+def make_training_env(hp: dict, seed: int, algo: str, level: int = 0):
+    """The SB3 VecEnv stack over the native batched env at ``level`` (see the module docstring)."""
     from gymnasium.vector import AutoresetMode
     from stable_baselines3.common.vec_env import VecCheckNan, VecMonitor, VecNormalize
 
@@ -169,7 +188,7 @@ def make_training_env(hp: dict, seed: int, algo: str):
     if not isinstance(weights, (list, tuple)) or len(weights) != 3:
         raise ValueError(f"hyperparameter reward_weights must be a list [w_v, w_c, w_l], got {weights!r}")
     venv = TwinOtterPitchVectorEnv(hp["n_envs"], scenario=hp["scenario"], autoreset_mode=AutoresetMode.SAME_STEP,
-                                   reward_weights=tuple(weights))  # fmt: skip
+                                   reward_weights=tuple(weights), **({"level": level} if level else {}))  # fmt: skip
     if algo in RESIDUAL_ALGOS:
         from otter_gym.policies import PPCFTC
         from otter_gym.wrappers import ResidualPolicyVectorWrapper
@@ -234,7 +253,6 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
     import baselines
     from baselines.learned import save_policy
     from otter_gym.evaluation import evaluate
-    from otter_gym.scenarios import Scenario
     from otter_gym.scoring import paired_difference
 
     class EnvelopeEvalCallback(BaseCallback):
@@ -253,6 +271,7 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
                 self.best = (float(v.get("delta_success_vs_reference", [v["success"]])[0]), float(v["iae_deg_s"]))
 
         def _on_training_start(self) -> None:
+            self.started = time.perf_counter()  # the wall time to each saved model goes into its config.json
             self.last_eval = self.num_timesteps  # a resumed run does not re-score at once
             if cfg.algo == "rl-ftc" and hp["dagger_iterations"] > 0 and cfg.eval_every > 0 and not cfg.resume:
                 self._score()  # the distilled student is a candidate before any fine-tuning
@@ -266,14 +285,14 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
 
         def _score(self) -> None:
             vn = _vecnormalize(self.training_env)
-            suite = Scenario(name="validation", mixture=VALIDATION_MIXTURE)
+            suite = validation_suite(cfg.level)
             res = evaluate(lambda env: make_eval_policy(cfg.algo, env, self.model, vn, hp.get("residual_scale"),
                                                         history_steps(hp)),
                            suite, cfg.eval_episodes, VALIDATION_SEED, num_envs=min(cfg.eval_episodes, 512),
-                           progress=False)  # fmt: skip
+                           progress=False, level=cfg.level)  # fmt: skip
             if self.reference is None:
                 ref = evaluate(lambda env: baselines.make("ppc-ftc", env), suite, cfg.eval_episodes, VALIDATION_SEED,
-                               num_envs=min(cfg.eval_episodes, 512), progress=False)  # fmt: skip
+                               num_envs=min(cfg.eval_episodes, 512), progress=False, level=cfg.level)  # fmt: skip
                 self.reference = np.array([r["success"] for r in ref], dtype=np.float64)
             mine = np.array([r["success"] for r in res], dtype=np.float64)
             delta = paired_difference(mine, self.reference)  # (mean, low, high), matched by episode
@@ -292,12 +311,13 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
                 self.best = (delta[0], iae)
                 best = out / "best"
                 save_policy(best, self.model, vn, cfg.algo, hp.get("residual_scale"), history_steps(hp))  # users load
-                atomic_write_json(best / "config.json", _run_record(cfg, hp, self.num_timesteps))
+                atomic_write_json(best / "config.json", _run_record(
+                    cfg, hp, self.num_timesteps, wall_time_s_this_invocation=time.perf_counter() - self.started))
                 atomic_write_json(best / "validation.json", {
                     "timesteps": self.num_timesteps, "success": success, "iae_deg_s": iae,
                     "delta_success_vs_reference": list(delta), "reference": "ppc-ftc",
-                    "episodes": cfg.eval_episodes, "first_seed": VALIDATION_SEED,
-                    "mixture": [list(m) for m in VALIDATION_MIXTURE]})  # fmt: skip
+                    "episodes": cfg.eval_episodes, "first_seed": VALIDATION_SEED, "level": cfg.level,
+                    "mixture": [list(m) for m in (LEVEL_VALIDATION_MIXTURE if cfg.level else VALIDATION_MIXTURE)]})
 
     class AtomicCheckpointCallback(CheckpointCallback):
         """SB3's checkpoints, each file written under a hidden name and renamed, the statistics
@@ -373,8 +393,12 @@ def train(cfg: TrainConfig) -> Path:
     """Run (or resume) one training run; returns the run folder."""
     if cfg.algo not in ALGOS:
         raise ValueError(f"algo must be one of {ALGOS}, got {cfg.algo!r}")
+    from otter_gym.levels import get_level, level_scenario
+
+    get_level(cfg.level)  # ValueError naming the levels there are
     check_out_folder(cfg.out)  # everything the arguments can get wrong is refused before torch is imported
     hp = load_hyperparameters(cfg)
+    level_scenario(hp["scenario"], cfg.level)  # KeyError naming the level's suites
     out = Path(cfg.out or f"runs/{cfg.algo}/seed{cfg.seed}")
     ckpt = latest_checkpoint(out) if cfg.resume else None
     if cfg.resume and ckpt is None:
@@ -395,7 +419,7 @@ def train(cfg: TrainConfig) -> Path:
 
     torch.set_num_threads(cfg.torch_threads)
     out.mkdir(parents=True, exist_ok=True)
-    env = make_training_env(hp, cfg.seed, cfg.algo)
+    env = make_training_env(hp, cfg.seed, cfg.algo, cfg.level)
     tb = str(out / "tb") if cfg.tensorboard else None
     if ckpt is not None:
         model_path, vn_path, _ = ckpt
@@ -477,6 +501,11 @@ def main(argv: list[str] | None = None) -> int:
                          f"{VALIDATION_SEED}; the checkpoint with the best paired success difference from ppc-ftc "
                          "is kept (default: %(default)s)")
     ap.add_argument("--hyperparameters", default=None, help="YAML file (default: baselines/configs/<algo>.yaml)")
+    from otter_gym.levels import LEVELS
+
+    ap.add_argument("--level", type=int, default=TrainConfig.level, choices=sorted(LEVELS),
+                    help="benchmark level to train and validate at: the YAML file's scenario names a suite of it, "
+                         "and the validation episodes are its fault suites (default: %(default)s)")
     ap.add_argument("--no-progress-bar", action="store_true", help="no SB3 progress bar")
     ap.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard logs in --out/tb")  # fmt: skip
     args = ap.parse_args(argv)
@@ -488,7 +517,7 @@ def main(argv: list[str] | None = None) -> int:
         raise ValueError(f"--seed must be >= 0, got {args.seed}")
     cfg = TrainConfig(algo=args.algo, timesteps=args.timesteps, seed=args.seed, n_envs=args.n_envs, out=args.out,
                       resume=args.resume, checkpoint_every=args.checkpoint_every, eval_every=args.eval_every,
-                      eval_episodes=args.eval_episodes, hyperparameters=args.hyperparameters,
+                      eval_episodes=args.eval_episodes, hyperparameters=args.hyperparameters, level=args.level,
                       progress_bar=not args.no_progress_bar, tensorboard=not args.no_tensorboard)  # fmt: skip
     out = train(cfg)
     print(f"policy: {out / 'policy.pt'}  normalisation: {out / 'normalization.json'}  config: {out / 'config.json'}"

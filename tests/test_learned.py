@@ -539,3 +539,23 @@ def test_rl_zoo3_sac_file_matches_the_shipped_settings():
                 "train_freq", "gradient_steps", "ent_coef"):  # fmt: skip
         assert zoo[key] == ours[key], key
     assert float(zoo["n_timesteps"]) == ours["n_timesteps"] and zoo["env_kwargs"] == {"scenario": ours["scenario"]}
+
+
+def test_training_at_a_level_trains_and_validates_on_that_level(tmp_path):
+    from experiments.train import load_hyperparameters, validation_suite
+    from otter_gym.levels import LEVELS
+
+    cfg = TrainConfig(algo="ppo", seed=0, out=str(tmp_path / "l2"), timesteps=2048, n_envs=8, eval_every=1024,
+                      eval_episodes=4, progress_bar=False, tensorboard=False, level=2)  # fmt: skip
+    venv = make_training_env(load_hyperparameters(cfg), 0, "ppo", level=2)
+    inner = venv
+    while hasattr(inner, "venv"):
+        inner = inner.venv
+    assert inner.level == 2 and inner.scenario.envelope == LEVELS[2].envelope
+    suite = validation_suite(2)
+    assert suite.envelope == LEVELS[2].envelope and {s.name for s, _ in suite.mixture} >= {"damage", "sensor"}
+    out = train(cfg)
+    v = json.loads((out / "best" / "validation.json").read_text())
+    assert v["level"] == 2 and json.loads((out / "config.json").read_text())["config"]["level"] == 2
+    with pytest.raises(ValueError, match="level must be one of"):
+        train(TrainConfig(algo="ppo", out=str(tmp_path / "bad"), level=3, **FAST))
