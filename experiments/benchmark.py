@@ -3,14 +3,16 @@
 Read top to bottom:
 
 1. :class:`BenchmarkConfig` says what runs (policies, levels, suites, episodes, the published seeds).
-2. :func:`plan_jobs` cuts the work into independent jobs: (policy, level, suite, block of episodes).
+2. :func:`plan_jobs` cuts the work into independent jobs: (policy, level, suite, block of episodes),
+   once :func:`check_sizes` has bounded the episodes (by the seed layout) and the block (by memory).
 3. :func:`run_job` scores one job through the batched vector env and writes its per-episode
    metrics atomically (temporary file, then rename) under ``<out>/jobs/``, with a checksum of
    the results and the job's fingerprint (configuration, code version of ``otter_gym`` and
    ``baselines``, a learned policy's model files).  A job whose file passes :func:`check_job`
    is not run again, so an interrupted benchmark resumes where it stopped and never leaves a
    half-written file; a file that fails (edited, corrupted, from other code or another model)
-   is recomputed with a :class:`StaleJobWarning` naming it.
+   or a job path that is no regular file (a directory is moved aside, never deleted) is
+   recomputed with a :class:`StaleJobWarning` naming it.
 4. :func:`run_jobs` executes the missing jobs on local processes (``--workers``) or on a Ray
    cluster (``--backend ray``).  Local workers die with the benchmark (``PR_SET_PDEATHSIG`` on
    Linux, a watch on the parent's pid elsewhere); SIGTERM stops the workers at once.  One
@@ -43,10 +45,12 @@ import argparse
 import contextlib
 import hashlib
 import importlib.util
+import itertools
 import json
 import math
 import os
 import signal
+import stat
 import sys
 import threading
 import time
@@ -96,6 +100,18 @@ LEVEL_TEST_SEEDS = {"paper": 0, "nominal": 1_000_000, "loe": 2_000_000, "stuck":
 """First seed of each suite's test episodes at level ``L ≥ 1``, less ``L · LEVEL_SEED_STRIDE``."""
 TRAINING_MIXES = ("standard",)
 """Suites a level defines for training, not scored by the benchmark."""
+
+MAX_EPISODES = min(b - a for first in (TEST_SEEDS, LEVEL_TEST_SEEDS)
+                   for a, b in itertools.pairwise(sorted(first.values())))  # fmt: skip
+"""At most this many episodes per suite (1 000 000): the distance between two suites' first test seeds.  Episode
+``k`` flies seed ``first + k``, so one more would fly the next suite's first test episode (after the last suite
+of level 0, ``otter-gym evaluate``'s default block at 5 000 000)."""
+BLOCK_BYTES_PER_EPISODE = 110_000
+"""Memory one episode of a job takes while it runs (measured: the peak RSS of ``evaluate`` over 2 000 episodes
+of 20 s in one vector env, 107-112 kB an episode; most of it is the per-step records, 6 float64 × 2 001 steps)."""
+MAX_BLOCK = 10_000
+"""At most this many episodes per job: a job's episodes run together in one vector env, so a job of
+``MAX_BLOCK`` episodes takes about 1.1 GB (:data:`BLOCK_BYTES_PER_EPISODE`) in each worker."""
 
 TABLE_METRICS = (
     ("success", "success rate"),
@@ -353,7 +369,8 @@ def make_policy(spec: str, env):
 def plan_jobs(cfg: BenchmarkConfig, policies: Iterable[str]) -> list[Job]:
     """Every job of ``cfg`` for ``policies`` (each training seed of a learned one): per level and
     suite (:meth:`BenchmarkConfig.cells`), blocks of ``cfg.block`` episodes; the paper suite's six
-    initial errors one job each."""
+    initial errors one job each.  ``ValueError`` for sizes :func:`check_sizes` refuses, before any job exists."""
+    check_sizes(cfg.episodes, cfg.block, flags=("episodes", "block"))
     jobs = []
     for policy in (v for p in policies for v in policy_variants(p)):
         for level, suite in cfg.cells():
@@ -365,6 +382,31 @@ def plan_jobs(cfg: BenchmarkConfig, policies: Iterable[str]) -> list[Job]:
                 n = min(cfg.block, cfg.episodes - start)
                 jobs.append(Job(policy, suite, cfg.first_seed(suite, level) + start, n, level=level))
     return jobs
+
+
+def check_sizes(episodes: int | None, block: int, flags: tuple[str, str] = ("--episodes", "--block")) -> None:
+    """``ValueError`` naming the option (``flags``), the value and the limit unless ``1 <= episodes <=``
+    :data:`MAX_EPISODES` (None: the default) and ``1 <= block <=`` :data:`MAX_BLOCK`.
+
+    Checked before anything is planned: the jobs are a list of ``episodes / block`` entries and a job
+    allocates its whole block at once, so a size past these limits fails only after it has taken the memory
+    (10**21 episodes: a list that grew past 9 GB; a block of 10**9: a 48 GB array)."""
+    flag_episodes, flag_block = flags
+    if episodes is not None and episodes < 1:
+        raise ValueError(f"{flag_episodes} must be >= 1, got {episodes}")
+    if episodes is not None and episodes > MAX_EPISODES:
+        raise ValueError(f"{flag_episodes} {episodes} is too many: at most {MAX_EPISODES} episodes per suite, since "
+                         f"the suites' first test seeds are {MAX_EPISODES} apart (seed L * {LEVEL_SEED_STRIDE} + "
+                         f"{MAX_EPISODES} * suite + k for episode k; README, \"Seeds\"): more would fly the next "
+                         "suite's test episodes")  # fmt: skip
+    if block < 1:
+        raise ValueError(f"{flag_block} must be >= 1, got {block}")
+    if block > MAX_BLOCK:
+        raise ValueError(f"{flag_block} {block} is too large: at most {MAX_BLOCK} episodes per job, since a job's "
+                         f"episodes run together in one vector env that keeps every step of each (about "
+                         f"{BLOCK_BYTES_PER_EPISODE / 1e3:.0f} kB an episode: {MAX_BLOCK} take "
+                         f"{MAX_BLOCK * BLOCK_BYTES_PER_EPISODE / 1e9:.1f} GB in each worker); a smaller block "
+                         "gives the same numbers in more jobs")  # fmt: skip
 
 
 def job_path(cfg: BenchmarkConfig, job: Job) -> Path:
@@ -452,9 +494,55 @@ def check_job(cfg: BenchmarkConfig, job: Job, data) -> str | None:
     return check_results(job, data["results"])
 
 
+_FILE_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a named pipe"), (stat.S_ISSOCK, "a socket"),
+               (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"))  # fmt: skip
+
+
+def _not_a_file(path: Path) -> str | None:
+    """What ``path`` is if it exists and is not a regular file (after symlinks): ``"a directory"``, ...; else None.
+
+    Such a job path is a stale job, checked before it is opened: reading a named pipe would wait for a writer
+    forever, a device may never end."""
+    try:
+        mode = path.stat().st_mode
+    except OSError:  # missing, or unreadable: reading it says which
+        return None
+    if stat.S_ISREG(mode):
+        return None
+    return next((kind for test, kind in _FILE_KINDS if test(mode)), "not a regular file")
+
+
+def _aside_path(path: Path) -> Path:
+    """The first free ``<name>.stale``, ``<name>.stale1``, ... beside ``path``: where a directory in the way of a
+    job file goes (:func:`_set_aside`)."""
+    return next(c for k in itertools.count() if not os.path.lexists(c := path.with_name(f"{path.name}.stale{k or ''}")))
+
+
+def _is_real_dir(path: Path) -> bool:
+    """A directory itself, not a symlink to one (the rename onto the path replaces a symlink)."""
+    return path.is_dir() and not path.is_symlink()
+
+
+def _set_aside(path: Path) -> Path | None:
+    """Rename a directory at a job's path to :func:`_aside_path` and return where it went (None if none was there).
+
+    The atomic write renames the new file onto the path, which fails on a directory (and only on one: a named
+    pipe, a socket or a symlink is replaced).  Moved, not deleted: it may hold someone's files."""
+    if not _is_real_dir(path):
+        return None
+    aside = _aside_path(path)
+    os.rename(path, aside)
+    return aside
+
+
 def _read_job(cfg: BenchmarkConfig, job: Job) -> tuple[list[dict] | None, str | None]:
-    """``(results, None)``, or ``(None, why)`` when the file is missing (``why`` None) or fails."""
+    """``(results, None)``, or ``(None, why)`` when the file is missing (``why`` None) or fails; a job path that
+    is not a regular file (a directory, a named pipe, ...) fails without being opened."""
     path = job_path(cfg, job)
+    kind = _not_a_file(path)
+    if kind:
+        aside = f"; it is moved to {_aside_path(path).name} when the job is written" if _is_real_dir(path) else ""
+        return None, f"not a job file but {kind}{aside}"
     try:
         text = path.read_text()
     except FileNotFoundError:
@@ -479,8 +567,10 @@ def load_job(cfg: BenchmarkConfig, job: Job, warn: bool = False) -> list[dict] |
 
 
 def write_job(cfg: BenchmarkConfig, job: Job, results: list[dict], seconds: float | None = None) -> Path:
-    """Write ``job``'s results atomically with its fingerprint and their checksum."""
+    """Write ``job``'s results atomically with its fingerprint and their checksum (a directory in the way is
+    moved aside first: :func:`_set_aside`)."""
     results = json.loads(canonical_json(results))  # what reading the file back gives
+    _set_aside(job_path(cfg, job))
     return atomic_write_json(job_path(cfg, job), {
         "job": job.record(), "fingerprint": job.fingerprint(cfg), "seconds": seconds,
         "checksum": results_checksum(results), "results": results})  # fmt: skip
@@ -1369,6 +1459,16 @@ def update_readme(path: Path, table: str) -> None:
     atomic_write_text(path, f"{head}{README_START}\n{table.strip()}\n{README_END}{tail}")
 
 
+def _check_named(flag: str, given: list | None, known: Iterable) -> None:
+    """``ValueError`` for a list option given with no name (``--suites`` and nothing after it).
+
+    Left out, the option means every one; given empty it would mean none, a run of no jobs that writes empty
+    tables and exits 0, so it is refused with the names it takes."""
+    if given is not None and not given:
+        raise ValueError(f"{flag} was given no name; name one or more of {list(known)}, or leave {flag} out for "
+                         "every one")
+
+
 def main(argv: list[str] | None = None) -> int:
     import baselines
 
@@ -1382,9 +1482,11 @@ def main(argv: list[str] | None = None) -> int:
                     help=f"scenario suites, each at every level that has it (default: every suite of the levels; "
                          f"level 0: {list(SUITES)})")  # fmt: skip
     ap.add_argument("--episodes", type=int, default=None,
-                    help=f"per policy and suite (default {BenchmarkConfig.episodes})")  # fmt: skip
+                    help=f"per policy and suite (default {BenchmarkConfig.episodes}; at most {MAX_EPISODES}, the "
+                         "seeds between two suites' first test seeds)")  # fmt: skip
     ap.add_argument("--block", type=int, default=BenchmarkConfig.block,
-                    help="episodes per job: the unit of parallelism, caching and resumption (default: %(default)s)")
+                    help="episodes per job: the unit of parallelism, caching and resumption (default: %(default)s; "
+                         f"at most {MAX_BLOCK}: a job holds all of its episodes in memory at once)")  # fmt: skip
     ap.add_argument("--seed-offset", type=int, default=0,
                     help="added to every suite's first test seed except the paper suite's: a fresh block of "
                          "episodes (default 0: the published test seeds; not with --readme)")  # fmt: skip
@@ -1401,6 +1503,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-plots", action="store_true", help="tables only, no figures")
     ap.add_argument("--readme", default=None, help="also replace the table between the benchmark markers of this file")
     args = ap.parse_args(argv)
+    check_sizes(args.episodes, args.block)  # before anything is planned or allocated
+    _check_named("--policies", args.policies, baselines.KNOWN)  # (available() takes seconds)
+    _check_named("--levels", args.levels, levels)
     policies = tuple(args.policies) if args.policies else tuple(baselines.available())
     for p in policies:
         baselines.registry_entry(p)
@@ -1410,6 +1515,7 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--levels: no level {level} here; available: {list(levels)}"
                              + ("" if len(levels) > 1 else " (levels 1 and 2 need otter_gym.levels)"))  # fmt: skip
     known = list(dict.fromkeys(s for level in chosen for s in level_suites(level)))
+    _check_named("--suites", args.suites, known)
     suites = tuple(args.suites) if args.suites else tuple(known)
     for s in suites:
         if s not in known:
@@ -1418,9 +1524,8 @@ def main(argv: list[str] | None = None) -> int:
         twice = sorted({n for n in names if list(names).count(n) > 1})
         if twice:  # a name given twice would count its episodes twice and narrow the intervals
             raise ValueError(f"{flag} names {twice} more than once; give each once")
-    for flag, value in (("--episodes", args.episodes), ("--block", args.block), ("--workers", args.workers)):
-        if value is not None and value < 1:
-            raise ValueError(f"{flag} must be >= 1, got {value}")
+    if args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
     if args.quick and args.episodes is not None:
         raise ValueError("--quick runs 8 episodes per suite; give --quick or --episodes, not both")
     if args.seed_offset < 0:

@@ -68,6 +68,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"otter-gym {name}: error: {message}\n  (raised at {where.filename}:{where.lineno}; "
               "OTTER_GYM_TRACEBACK=1 shows the full traceback)", file=sys.stderr)  # fmt: skip
         return 2
+    except MemoryError as exc:  # sizes past what this machine holds (the commands refuse those past any machine)
+        if os.environ.get("OTTER_GYM_TRACEBACK"):
+            raise
+        print(f"otter-gym {name}: error: out of memory ({exc or 'no detail'}); ask for less at once (fewer "
+              f"episodes per batch or job, fewer workers: otter-gym {name} --help)", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"\notter-gym {name}: interrupted; finished results were already written", file=sys.stderr)
         return 130
