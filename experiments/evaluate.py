@@ -7,7 +7,6 @@ gives), so the numbers are reproducible and comparable across policies.
 from __future__ import annotations
 
 import argparse
-import json
 from dataclasses import asdict, dataclass
 from pathlib import Path, PurePath
 
@@ -106,17 +105,23 @@ def policy_factory(policy: str):
     """``(make_policy(env), label)`` for a registry name or a run folder of ``otter-gym train``.
 
     A folder is recognised by its ``policy.json`` (the algorithm it names picks the loader);
-    an incomplete folder is refused with the names of the missing files.
+    an incomplete folder is refused with the names of the missing files, and the policy is
+    loaded once here, so that any defect of its files is one ``ValueError`` naming the file
+    (``error:`` from the command line) before any work.
     """
     import baselines
 
     folder = Path(policy)
     if folder.is_dir():
-        from baselines.learned.policy import check_policy_folder
+        import gymnasium as gym
+
+        import otter_gym
+        from baselines.learned.policy import check_policy_folder, read_policy_spec
 
         check_policy_folder(folder)
-        algo = json.loads((folder / "policy.json").read_text()).get("algo")
+        algo = read_policy_spec(folder)["algo"]
         baselines.registry_entry(algo)
+        baselines.make(algo, gym.make(otter_gym.ENV_ID), folder=folder)
         label = folder_label(folder.resolve()) or algo
         return (lambda env: baselines.make(algo, env, folder=folder)), label
     if "/" in policy or policy.startswith("."):

@@ -17,8 +17,11 @@ Read top to bottom, as in cleanrl:
 3. :class:`EnvelopeEvalCallback` — every ``eval_every`` steps, the current policy is scored
    with the envelope metrics on a fixed validation set (seeds disjoint from the benchmark's
    test seeds), logged to TensorBoard and to ``validation_curve.json``; the best model is kept.
-4. Checkpoints (model + ``VecNormalize`` statistics) every ``checkpoint_every`` steps;
-   ``--resume`` continues from the newest one, losing at most one interval.
+4. Checkpoints (SB3's model zip + the ``VecNormalize`` statistics in JSON) every
+   ``checkpoint_every`` steps; ``--resume`` continues from the newest one, losing at most one
+   interval.  Resuming runs no code from the folder: the model is rebuilt from the
+   hyperparameters and only the checkpoint's tensors and counters are read into it
+   (:func:`baselines.learned.load_sb3_state`); the statistics are plain JSON.
 5. The final model, its normalisation statistics and ``config.json`` (command, seeds,
    hyperparameters, package version, wall time) are written to ``--out``.
 """
@@ -251,7 +254,7 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 
     import baselines
-    from baselines.learned import save_policy
+    from baselines.learned import save_policy, write_vecnormalize
     from otter_gym.evaluation import evaluate
     from otter_gym.scoring import paired_difference
 
@@ -322,12 +325,13 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
     class AtomicCheckpointCallback(CheckpointCallback):
         """SB3's checkpoints, each file written under a hidden name and renamed, the statistics
         before the model: a ``model_<steps>_steps.zip`` exists only complete and with its
-        ``VecNormalize`` statistics beside it, so a run killed at any moment can be resumed."""
+        ``VecNormalize`` statistics beside it (``model_vecnormalize_<steps>_steps.json``, plain JSON:
+        SB3's own ``.pkl`` would run code when loaded), so a run killed at any moment can be resumed."""
 
         def _on_step(self) -> bool:
             if self.n_calls % self.save_freq == 0:
-                with atomic_path(self._checkpoint_path("vecnormalize_", extension="pkl")) as tmp:
-                    self.model.get_vec_normalize_env().save(str(tmp))
+                with atomic_path(self._checkpoint_path("vecnormalize_", extension="json")) as tmp:
+                    write_vecnormalize(tmp, self.model.get_vec_normalize_env())
                 with atomic_path(self._checkpoint_path(extension="zip")) as tmp:
                     self.model.save(tmp)
             return True
@@ -343,34 +347,39 @@ def _run_record(cfg: TrainConfig, hp: dict, timesteps: int, **extra) -> dict:
 
 
 def checkpoints(out: Path) -> list[tuple[Path, Path, int]]:
-    """(model, vecnormalize, steps) of every checkpoint in ``out/checkpoints``, oldest first."""
+    """(model, vecnormalize statistics (JSON), steps) of every checkpoint in ``out/checkpoints``, oldest first."""
     found = []
     for p in (out / "checkpoints").glob("model_*_steps.zip"):
         m = re.fullmatch(r"model_(\d+)_steps\.zip", p.name)
         if m:
-            found.append((p, out / "checkpoints" / f"model_vecnormalize_{m.group(1)}_steps.pkl", int(m.group(1))))
+            found.append((p, out / "checkpoints" / f"model_vecnormalize_{m.group(1)}_steps.json", int(m.group(1))))
     return sorted(found, key=lambda c: c[2])
 
 
 def latest_checkpoint(out: Path) -> tuple[Path, Path, int] | None:
-    """(model, vecnormalize, steps) of the newest checkpoint in ``out/checkpoints``."""
+    """(model, vecnormalize statistics, steps) of the newest checkpoint in ``out/checkpoints``."""
     found = checkpoints(out)
     return found[-1] if found else None
 
 
-def _bad_checkpoint(out: Path, ckpt: tuple[Path, Path, int], problem: str) -> ValueError:
+def _bad_checkpoint(out: Path, ckpt: tuple[Path, Path, int], problem: str,
+                    cause: str = "a run killed while saving it?") -> ValueError:  # fmt: skip
     model_path, vn_path, steps = ckpt
     older = [c for c in checkpoints(out) if c[2] < steps]
     then = f"resume from {older[-1][0].name}" if older else "start over (there is no older checkpoint)"
-    return ValueError(f"--resume: checkpoint {model_path} {problem} (a run killed while saving it?); delete it and "
-                      f"{vn_path.name} to {then}")  # fmt: skip
+    return ValueError(f"--resume: checkpoint {model_path} {problem} ({cause}); delete it and {vn_path.name} to "
+                      f"{then}")  # fmt: skip
 
 
 def check_checkpoint(out: Path, ckpt: tuple[Path, Path, int]) -> None:
     """``ValueError`` naming the file, and what to delete, when a checkpoint cannot be resumed from:
     the model is not a complete zip file of SB3's, or its ``VecNormalize`` statistics are missing
-    or empty.  (Cheap: before torch is imported.)"""
+    or not valid (:func:`baselines.learned.read_vecnormalize`); statistics kept only as a pickle
+    (runs from before issue 27) are refused with the line that converts them.  (Cheap: before
+    torch is imported.)"""
     import zipfile
+
+    from baselines.learned.policy import pickled_statistics_message, read_vecnormalize
 
     model_path, vn_path, _ = ckpt
     try:
@@ -384,9 +393,27 @@ def check_checkpoint(out: Path, ckpt: tuple[Path, Path, int]) -> None:
         raise _bad_checkpoint(out, ckpt, f"cannot be read ({exc.strerror or exc})") from None
     if broken is not None:
         raise _bad_checkpoint(out, ckpt, f"is corrupt (member {broken!r} fails its CRC check)")
+    pickled = vn_path.with_suffix(".pkl")
+    if not vn_path.is_file() and pickled.is_file():
+        raise ValueError(f"--resume: checkpoint {model_path}: {pickled_statistics_message(pickled)}; then --resume "
+                         "again")  # fmt: skip
     if not vn_path.is_file() or vn_path.stat().st_size == 0:
         raise _bad_checkpoint(out, ckpt, f"has no {'non-empty ' if vn_path.is_file() else ''}{vn_path.name} "
                                          "beside it")  # fmt: skip
+    try:
+        read_vecnormalize(vn_path)
+    except ValueError as exc:
+        raise _bad_checkpoint(out, ckpt, f"has statistics beside it that cannot be used: {exc}") from None
+
+
+def build_model(cfg: TrainConfig, hp: dict, env, tensorboard_log: str | None = None):
+    """The untrained SB3 model of a run on the training ``env``: what a new run starts from, and what
+    ``--resume`` loads a checkpoint's tensors into (:func:`baselines.learned.load_sb3_state`)."""
+    from baselines.learned import model_class
+
+    kw = {k: hp[k] for k in (OFF_POLICY_KEYS if cfg.algo == "sac" else ON_POLICY_KEYS)}
+    return model_class(cfg.algo)(hp["policy"], env, seed=cfg.seed, device="cpu", tensorboard_log=tensorboard_log,
+                                 policy_kwargs=dict(hp.get("policy_kwargs", {})), verbose=0, **kw)  # fmt: skip
 
 
 def train(cfg: TrainConfig) -> Path:
@@ -409,49 +436,39 @@ def train(cfg: TrainConfig) -> Path:
     if ckpt is not None:
         check_checkpoint(out, ckpt)
 
-    import pickle
-    import zipfile
-
     import torch
-    from stable_baselines3.common.vec_env import VecNormalize
 
-    from baselines.learned import model_class
+    from baselines.learned import load_sb3_state, read_vecnormalize, restore_vecnormalize
 
     torch.set_num_threads(cfg.torch_threads)
     out.mkdir(parents=True, exist_ok=True)
     env = make_training_env(hp, cfg.seed, cfg.algo, cfg.level)
     tb = str(out / "tb") if cfg.tensorboard else None
+    model = build_model(cfg, hp, env, tb)
     if ckpt is not None:
+        # Not SB3's `load`: it cloudpickles the spaces, schedules and policy class back from the zip, and a
+        # crafted entry runs code.  The model is the one the hyperparameters build (as for a new run); only
+        # the checkpoint's tensors and step counters go into it, and the statistics are JSON.
         model_path, vn_path, _ = ckpt
-        inner = _vecnormalize(env)
         try:
-            loaded = VecNormalize.load(str(vn_path), inner.venv)
-        except (EOFError, pickle.UnpicklingError) as exc:  # truncated or not a pickle
-            raise _bad_checkpoint(out, ckpt, f"has {vn_path.name} that cannot be loaded "
-                                             f"({type(exc).__name__}: {exc})") from exc  # fmt: skip
-        inner.obs_rms, inner.ret_rms = loaded.obs_rms, loaded.ret_rms
-        try:
-            model = model_class(cfg.algo).load(model_path, env=env, device="cpu", tensorboard_log=tb)
-        except (EOFError, pickle.UnpicklingError, zipfile.BadZipFile) as exc:  # (other errors: not the file's fault)
-            raise _bad_checkpoint(out, ckpt, f"cannot be loaded ({type(exc).__name__}: {exc})") from exc
+            restore_vecnormalize(_vecnormalize(env), read_vecnormalize(vn_path), vn_path)
+            load_sb3_state(model, model_path)
+        except ValueError as exc:
+            raise _bad_checkpoint(out, ckpt, f"cannot be resumed: {exc}", "a damaged checkpoint, or one trained "
+                                  "with other hyperparameters: resume with those?") from None  # fmt: skip
         print(f"resuming from {model_path} at {model.num_timesteps} steps")
         if cfg.algo == "sac":  # checkpoints hold no replay buffer (tens of MB each): it refills first
             model.learning_starts = model.num_timesteps + hp["learning_starts"]
             print(f"note: SAC resumes with an empty replay buffer; it collects {hp['learning_starts']} steps of "
                   "uniform random actions before updating again")  # fmt: skip
-    else:
-        kw = {k: hp[k] for k in (OFF_POLICY_KEYS if cfg.algo == "sac" else ON_POLICY_KEYS)}
-        pk = dict(hp.get("policy_kwargs", {}))
-        model = model_class(cfg.algo)(hp["policy"], env, seed=cfg.seed, device="cpu", tensorboard_log=tb,
-                                      policy_kwargs=pk, verbose=0, **kw)  # fmt: skip
-        if cfg.algo == "rl-ftc" and hp["dagger_iterations"] > 0:  # optional: first the oracle's student (DAgger)
-            from experiments.distill import distill
+    elif cfg.algo == "rl-ftc" and hp["dagger_iterations"] > 0:  # optional: first the oracle's student (DAgger)
+        from experiments.distill import distill
 
-            norm = distill(model.policy, hp, cfg.seed)
-            vn = _vecnormalize(env)
-            vn.obs_rms.mean, vn.obs_rms.var = norm.mean.copy(), norm.var.copy()
-            vn.obs_rms.count = 1e7  # the fine-tuning's running statistics move these only slowly
-            vn.epsilon, vn.clip_obs = norm.epsilon, norm.clip
+        norm = distill(model.policy, hp, cfg.seed)
+        vn = _vecnormalize(env)
+        vn.obs_rms.mean, vn.obs_rms.var = norm.mean.copy(), norm.var.copy()
+        vn.obs_rms.count = 1e7  # the fine-tuning's running statistics move these only slowly
+        vn.epsilon, vn.clip_obs = norm.epsilon, norm.clip
     start_steps = model.num_timesteps
     remaining = hp["n_timesteps"] - start_steps
     rollout = hp["n_steps"] * hp["n_envs"] if cfg.algo != "sac" else 1  # (PPO's whole rollouts)
@@ -463,12 +480,12 @@ def train(cfg: TrainConfig) -> Path:
         model.learn(remaining, callback=_callbacks(cfg, hp, out), progress_bar=cfg.progress_bar,
                     reset_num_timesteps=ckpt is None, tb_log_name=cfg.algo)  # fmt: skip
     wall = time.perf_counter() - t0
-    with atomic_path(out / "vecnormalize.pkl") as tmp:
-        _vecnormalize(env).save(str(tmp))
-    with atomic_path(out / "model.zip") as tmp:
-        model.save(tmp)  # SB3's own format, for --resume from this folder only
-    from baselines.learned import save_policy
+    from baselines.learned import save_policy, write_vecnormalize
 
+    with atomic_path(out / "vecnormalize.json") as tmp:  # (JSON, as in the checkpoints: export_run reads it)
+        write_vecnormalize(tmp, _vecnormalize(env))
+    with atomic_path(out / "model.zip") as tmp:
+        model.save(tmp)  # SB3's own format (baselines.learned.export_run reads its tensors only)
     save_policy(out, model, _vecnormalize(env), cfg.algo, hp.get("residual_scale"), history_steps(hp))  # users load
     atomic_write_json(out / "config.json", _run_record(
         cfg, hp, model.num_timesteps, wall_time_s_this_invocation=wall,

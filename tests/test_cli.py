@@ -103,7 +103,7 @@ def test_train_resume_names_a_garbage_checkpoint_and_says_to_delete_it(capsys, t
     ckpts = tmp_path / "run" / "checkpoints"
     ckpts.mkdir(parents=True)
     _sb3_like_zip(ckpts / "model_1024_steps.zip")  # an older, intact checkpoint
-    (ckpts / "model_vecnormalize_1024_steps.pkl").write_bytes(b"\x80\x04N.")
+    (ckpts / "model_vecnormalize_1024_steps.json").write_bytes(b"\x80\x04N.")
     newest = ckpts / "model_2048_steps.zip"
     if damage == "not a zip":
         newest.write_text("garbage")
@@ -112,12 +112,12 @@ def test_train_resume_names_a_garbage_checkpoint_and_says_to_delete_it(capsys, t
         if damage == "truncated":
             newest.write_bytes(newest.read_bytes()[:3000])  # a run killed while writing it
     if damage != "no vecnormalize":
-        (ckpts / "model_vecnormalize_2048_steps.pkl").write_bytes(b"\x80\x04N.")
+        (ckpts / "model_vecnormalize_2048_steps.json").write_bytes(b"\x80\x04N.")
     line = _error(capsys, ["train", *FAST_TRAIN, "--out", str(tmp_path / "run"), "--resume"])
     assert f"--resume: checkpoint {newest}" in line
-    assert "delete it and model_vecnormalize_2048_steps.pkl to resume from model_1024_steps.zip" in line
+    assert "delete it and model_vecnormalize_2048_steps.json to resume from model_1024_steps.zip" in line
     if damage == "no vecnormalize":
-        assert "has no model_vecnormalize_2048_steps.pkl beside it" in line
+        assert "has no model_vecnormalize_2048_steps.json beside it" in line
     else:
         assert "truncated or not a zip file" in line
 

@@ -115,7 +115,7 @@ def test_loading_a_policy_runs_no_code_from_its_files(tmp_path):
 
     with open(tmp_path / "policy.pt", "wb") as f:  # a crafted "weights" file
         pickle.dump({"weights": Payload()}, f)
-    with pytest.raises(pickle.UnpicklingError):
+    with pytest.raises(ValueError, match=r"policy\.pt cannot be read as tensors \(torch\.load with weights_only=True"):
         LearnedPolicy(gym.make(otter_gym.ENV_ID), folder=tmp_path)
     assert not marker.exists()
     # the shipped folders hold no pickle at all besides torch's tensor-only archive

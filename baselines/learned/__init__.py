@@ -11,10 +11,18 @@ from .policy import (
     SACLearnedPolicy,
     export_run,
     load_learned,
+    load_sb3_state,
     model_class,
     model_dir,
+    read_policy_spec,
+    read_sb3_zip,
+    read_vecnormalize,
+    restore_vecnormalize,
     save_policy,
     shipped_seeds,
+    unpickle_vecnormalize,
+    vecnormalize_stats,
+    write_vecnormalize,
 )
 
 PPOPolicy = LearnedPolicy
@@ -26,5 +34,6 @@ RecurrentPPOPolicy = RecurrentLearnedPolicy
 
 __all__ = ["LEARNED_ALGOS", "MODELS_DIR", "POLICY_FILES", "LearnedPolicy", "PPOPolicy", "PPOResidualPolicy",
            "RLFTCPolicy", "RecurrentLearnedPolicy", "RecurrentPPOPolicy", "ResidualLearnedPolicy", "SACLearnedPolicy",
-           "export_run",
-           "load_learned", "model_class", "model_dir", "save_policy", "shipped_seeds"]  # fmt: skip
+           "export_run", "load_learned", "load_sb3_state", "model_class", "model_dir", "read_policy_spec",
+           "read_sb3_zip", "read_vecnormalize", "restore_vecnormalize", "save_policy", "shipped_seeds",
+           "unpickle_vecnormalize", "vecnormalize_stats", "write_vecnormalize"]  # fmt: skip
