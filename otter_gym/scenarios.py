@@ -37,7 +37,9 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -57,6 +59,7 @@ from .faults import (
     fault_from_fields,
     fault_parameter_bounds,
 )
+from .observation import MAX_TIME_S
 from .performance import EnvelopeSpec
 from .references import (
     MAX_ACCEL_RAD_S2,
@@ -75,6 +78,7 @@ from .units import DEG
 from .validation import check_flag, check_name, check_real, check_real_array
 
 __all__ = [
+    "MIN_DURATION_S",
     "OPTION_KEYS",
     "PAPER_OFFSETS_DEG",
     "SUITES",
@@ -178,17 +182,23 @@ def elevator_authority(
 
 
 Range = tuple[float, float]
-_TUPLE_FIELDS = ("initial_error_choices_deg", "reference_kinds", "fault_kinds", "fault_kind_weights", "fixed_faults",
-                 "turbulence", "mixture")  # fmt: skip
-"""The :class:`Scenario` fields that hold several values."""
 
 
 @dataclass(frozen=True)
 class Scenario:
-    """A distribution over episodes.  Ranges are uniform ``(low, high)``; degrees where named."""
+    """A distribution over episodes.  Ranges are uniform ``(low, high)``; degrees where named.
+
+    Every field is checked when the scenario is built, by one table of rules (:data:`_FIELD_RULES`: type,
+    range, finiteness, ``low <= high``) and then the rules that tie fields together
+    (:func:`_check_combinations`: faults begin inside the episode, one weight per kind, references the
+    observation can carry, ...).  A bad value raises ``ValueError`` naming the field, the value and
+    what is allowed; an unknown suite name in :attr:`mixture` raises ``KeyError``.  Lists are kept as
+    tuples and numbers as floats, so a scenario rebuilt from its JSON form equals the original.
+    """
 
     name: str
     duration_s: float = 20.0
+    """Episode length [s], at least :data:`MIN_DURATION_S` (and beyond the envelope's initial hold)."""
     theta_trim_deg: Range = (-0.5, 2.0)
     initial_error_deg: Range = (-10.0, 10.0)
     initial_error_choices_deg: tuple[float, ...] = ()
@@ -277,59 +287,12 @@ class Scenario:
     of its fields, as ``env.spec.to_json()`` writes it)."""
 
     def __post_init__(self) -> None:
-        self._check_types()
-        self._check_fault_kinds()
-        if not self.mixture:
-            return
-        if not isinstance(self.mixture, (tuple, list)):
-            raise ValueError(f"Scenario.mixture must be a tuple of (scenario, weight) pairs, got {self.mixture!r}")
-        entries = []
-        for k, pair in enumerate(self.mixture):
-            if not (isinstance(pair, (tuple, list)) and len(pair) == 2):
-                raise ValueError(f"Scenario.mixture[{k}] must be a (scenario, weight) pair, got {pair!r}")
-            sub, weight = pair
-            if isinstance(sub, str):
-                known = globals().get("SUITES")  # None while the module builds SUITES itself
-                if known is not None and sub not in known:
-                    raise KeyError(f"Scenario.mixture[{k}]: unknown suite {sub!r}; known: {sorted(known)}, "
-                                   "or give a Scenario")  # fmt: skip
-            elif not isinstance(sub, Scenario):
-                raise ValueError(f"Scenario.mixture[{k}] must name a suite or be a Scenario, got {sub!r}")
-            weight = check_real(f"Scenario.mixture[{k}] weight", weight, 0.0)
-            if weight <= 0:
-                raise ValueError(f"Scenario.mixture[{k}] weight must be > 0, got {weight}")
-            entries.append((sub, weight))
-        object.__setattr__(self, "mixture", tuple(entries))
-
-    def _check_types(self) -> None:
-        """Refuse, when it is built, a field whose type is wrong (its values are checked by :meth:`table`):
-        a string where a tuple belongs would otherwise be read letter by letter."""
-        if not isinstance(self.name, str) or not self.name.strip():
-            raise ValueError(f"Scenario.name must be a non-empty string, got {self.name!r}")
-        for name in _TUPLE_FIELDS:
-            value = getattr(self, name)
-            if isinstance(value, (str, bytes)) or not isinstance(value, (tuple, list)):
-                raise ValueError(f"Scenario {self.name!r}: {name} must be a tuple (or list), got {value!r:.80}")
-        if not isinstance(self.envelope, EnvelopeSpec):
-            raise ValueError(f"Scenario {self.name!r}: envelope must be an EnvelopeSpec, got {self.envelope!r:.80}")
-        check_real(f"Scenario {self.name!r} duration_s", self.duration_s, 0.0, low_open=True)
-
-    def _check_fault_kinds(self) -> None:
-        kinds, weights = tuple(self.fault_kinds), tuple(self.fault_kind_weights)
-        for kind in kinds:
-            check_name(f"Scenario {self.name!r} fault_kinds entry", kind, FAULT_KINDS)
-        if len(set(kinds)) != len(kinds):
-            raise ValueError(f"Scenario {self.name!r}: fault_kinds {kinds} repeats a kind; "
-                             "give fault_kind_weights instead")  # fmt: skip
-        if weights and len(weights) != len(kinds):
-            raise ValueError(f"Scenario {self.name!r}: fault_kind_weights {weights} must have one whole "
-                             f"number per fault kind {kinds}")  # fmt: skip
-        for w in weights:
-            if isinstance(w, bool) or not isinstance(w, (int, np.integer)) or w < 1:
-                raise ValueError(f"Scenario {self.name!r}: fault_kind_weights must be whole numbers >= 1, "
-                                 f"got {weights}")  # fmt: skip
-        object.__setattr__(self, "fault_kinds", kinds)
-        object.__setattr__(self, "fault_kind_weights", tuple(int(w) for w in weights))
+        # every field by its rule (_FIELD_RULES: type and range, kept in a normal form: tuples, floats),
+        # then the rules that tie fields together (_check_combinations)
+        for name, check in _FIELD_RULES.items():
+            label = "Scenario.name" if name == "name" else f"Scenario {self.name!r} {name}"
+            object.__setattr__(self, name, check(label, getattr(self, name)))
+        _check_combinations(self)
 
     def _draw_fault_kind(self, rng: np.random.Generator, structural_allowed: bool) -> str:
         """One fault kind by :attr:`fault_kind_weights`; only ``loe`` once a jam or float is drawn."""
@@ -360,8 +323,8 @@ class Scenario:
         """This scenario as the rows of numbers compiled code draws from (:mod:`otter_gym.sampling`),
         and the name of each row's scenario; row 0 is this one, a mixture's entries follow.
 
-        Only what the draw uses is checked (a range of a kind of reference or fault the scenario
-        never draws is not), and ``ValueError`` names the field.  Built once per object.
+        Every field was checked when the scenario was built; this packs what the draw uses (a range of a
+        kind of reference or fault the scenario never draws is left 0).  Built once per object.
         """
         cached = self.__dict__.get("_table")
         if cached is None:
@@ -398,20 +361,9 @@ def raise_draw_error(code: int, scenario_name: str) -> None:
         raise ValueError(f"scenario {scenario_name!r}: {_DRAW_ERRORS[int(code)]}")
 
 
-def _pair(sc: Scenario, name: str, low: float = -math.inf, high: float = math.inf) -> tuple[float, float]:
-    value = getattr(sc, name)
-    if not (isinstance(value, (tuple, list)) and len(value) == 2):
-        raise ValueError(f"Scenario {sc.name!r}: {name} must be a (low, high) pair, got {value!r}")
-    lo = check_real(f"Scenario {sc.name!r} {name}[0]", value[0], low, high)
-    hi = check_real(f"Scenario {sc.name!r} {name}[1]", value[1], low, high)
-    if lo > hi:
-        raise ValueError(f"Scenario {sc.name!r}: {name} must have low <= high, got {value!r}")
-    return lo, hi
-
-
 def _check_reference_rates(sc: Scenario, amp_deg: float, freq: float | None, rise_s: float | None) -> None:
     """Refuse reference ranges whose extremes reach rates the observation could not carry (as
-    reference_from_dict refuses a single reference), when the env is built, not when drawn:
+    reference_from_dict refuses a single reference), when the scenario is built, not when drawn:
     ``freq`` is the highest frequency if sines are drawn, ``rise_s`` the shortest rise if steps."""
     a = amp_deg * DEG
     rate = accel = 0.0
@@ -421,9 +373,12 @@ def _check_reference_rates(sc: Scenario, amp_deg: float, freq: float | None, ris
         rate = max(rate, STEP_PEAK_RATE * 2 * a / rise_s)
         accel = max(accel, STEP_PEAK_ACCEL * 2 * a / rise_s**2)
     if rate > MAX_RATE_RAD_S or accel > MAX_ACCEL_RAD_S2:
-        raise ValueError(f"Scenario {sc.name!r}: its references can reach |θ̇r| {rate:.3g} rad/s and |θ̈r| {accel:.3g} "
-                         f"rad/s²; at most {MAX_RATE_RAD_S:g} and {MAX_ACCEL_RAD_S2:g} (lower the amplitude or "
-                         "frequency, or lengthen the rise)")  # fmt: skip
+        given = [f"reference_amplitude_deg {sc.reference_amplitude_deg}"]
+        given += [f"reference_frequency_rad_s {sc.reference_frequency_rad_s}"] if freq is not None else []
+        given += [f"reference_step_rise_s {sc.reference_step_rise_s}"] if rise_s is not None else []
+        raise ValueError(f"Scenario {sc.name!r}: with {', '.join(given)} its references can reach |θ̇r| {rate:.3g} "
+                         f"rad/s and |θ̈r| {accel:.3g} rad/s²; at most {MAX_RATE_RAD_S:g} and {MAX_ACCEL_RAD_S2:g} "
+                         "(lower the amplitude or frequency, or lengthen the rise)")  # fmt: skip
 
 
 _KIND_RANGE_FIELDS = {
@@ -460,100 +415,73 @@ def _check_any_kind_counts(sc: Scenario, most: int) -> None:
                          f"structural damage, each sensor kind once, {MAX_FAULTS} in all)")  # fmt: skip
 
 
+def _faults_drawn(sc: Scenario) -> bool:
+    """Whether ``sc`` draws faults (else its fault ranges are never used): no fixed faults and a count above 0."""
+    return not sc.fixed_faults and sc.fault_count[1] > 0
+
+
+def _any_kind_draw(sc: Scenario) -> bool:
+    """Whether ``sc``'s faults come from the draw of levels 1 and 2 (any kind, up to MAX_FAULTS), not level 0's."""
+    return not set(sc.fault_kinds) <= set(LEVEL0_KINDS) or sc.fault_count[1] > 2
+
+
 def _table_row(sc: Scenario) -> np.ndarray:
-    """One scenario's row of the table (mixture entries not filled in: :func:`_scenario_table` does)."""
+    """One scenario's row of the table (mixture entries not filled in: :func:`_scenario_table` does).
+
+    Every value was checked when ``sc`` was built (:data:`_FIELD_RULES`, :func:`_check_combinations`);
+    this only packs it.  A field the draw never reads is left 0, as the rows have always been written.
+    """
     t = np.zeros(S.TABLE_ROW)
-    what = f"Scenario {sc.name!r}"
-    t[S.T_DURATION] = check_real(f"{what} duration_s", sc.duration_s, 0.0, low_open=True)
-    t[S.T_TRIM:S.T_TRIM + 2] = _pair(sc, "theta_trim_deg")
-    choices = tuple(sc.initial_error_choices_deg)
+    t[S.T_DURATION] = sc.duration_s
+    t[S.T_TRIM:S.T_TRIM + 2] = sc.theta_trim_deg
+    choices = sc.initial_error_choices_deg
     if not choices:  # (with choices the range is not drawn from)
-        t[S.T_E0:S.T_E0 + 2] = _pair(sc, "initial_error_deg", -MAX_INITIAL_ERROR_DEG, MAX_INITIAL_ERROR_DEG)
-    if len(choices) > S.MAX_CHOICES:
-        raise ValueError(f"{what}: initial_error_choices_deg has {len(choices)} entries; at most {S.MAX_CHOICES}")
-    for k, c in enumerate(choices):
-        t[S.T_CHOICES + k] = check_real(f"{what} initial_error_choices_deg[{k}]", c, -MAX_INITIAL_ERROR_DEG,
-                                        MAX_INITIAL_ERROR_DEG)  # fmt: skip
+        t[S.T_E0:S.T_E0 + 2] = sc.initial_error_deg
+    t[S.T_CHOICES:S.T_CHOICES + len(choices)] = choices
     t[S.T_N_CHOICES] = len(choices)
-    kinds = tuple(sc.reference_kinds)
-    if not 1 <= len(kinds) <= S.MAX_LIST:
-        raise ValueError(f"{what}: reference_kinds needs 1 to {S.MAX_LIST} entries, got {kinds!r}")
-    for k, kind in enumerate(kinds):
-        t[S.T_REF_KINDS + k] = REFERENCE_KINDS.index(check_name(f"{what} reference_kinds entry", kind,
-                                                                REFERENCE_KINDS))  # fmt: skip
+    kinds = sc.reference_kinds
+    t[S.T_REF_KINDS:S.T_REF_KINDS + len(kinds)] = [REFERENCE_KINDS.index(kind) for kind in kinds]
     t[S.T_N_REF_KINDS] = len(kinds)
     if sc.fixed_reference is not None:  # (then no reference range is drawn from)
-        if not isinstance(sc.fixed_reference, ReferenceSpec):
-            raise ValueError(f"{what}: fixed_reference must be a ReferenceSpec, got {sc.fixed_reference!r}")
         t[S.T_FIXED_REF] = 1.0
         t[S.T_REF:S.T_REF + REFERENCE_FIELDS] = sc.fixed_reference.fields()
     else:  # amplitude and frequency are drawn for every kind; the frequency is used by sines only
-        sines, steps = bool({"sine", "random"} & set(kinds)), "steps" in kinds
-        amp = _pair(sc, "reference_amplitude_deg", 0.0, MAX_EXCURSION_DEG)
-        freq = _pair(sc, "reference_frequency_rad_s", *((0.01 if "random" in kinds else 0.0, 5.0) if sines else ()))
-        t[S.T_AMP:S.T_AMP + 2], t[S.T_FREQ:S.T_FREQ + 2] = amp, freq
-        rise = None
-        if steps:
-            rise = _pair(sc, "reference_step_rise_s", 0.05, 10.0)
-            period = _pair(sc, "reference_step_period_s", 0.0, 1e3)
-            if period[0] < 2 * rise[1]:
-                raise ValueError(f"{what}: reference_step_period_s {period} must be at least twice the longest "
-                                 f"reference_step_rise_s {rise}")  # fmt: skip
-            t[S.T_PERIOD:S.T_PERIOD + 2], t[S.T_RISE:S.T_RISE + 2] = period, rise
-        _check_reference_rates(sc, amp[1], freq[1] if sines else None, rise[0] if steps else None)
-    counts = sc.fault_count
-    if not (isinstance(counts, (tuple, list)) and len(counts) == 2
-            and all(isinstance(c, (int, np.integer)) and not isinstance(c, bool) for c in counts)
-            and 0 <= counts[0] <= counts[1]):  # fmt: skip
-        raise ValueError(f"{what}: fault_count must be whole numbers (low, high) with 0 <= low <= high, got {counts!r}")
-    t[S.T_FAULT_COUNT:S.T_FAULT_COUNT + 2] = counts
+        t[S.T_AMP:S.T_AMP + 2], t[S.T_FREQ:S.T_FREQ + 2] = sc.reference_amplitude_deg, sc.reference_frequency_rad_s
+        if "steps" in kinds:
+            t[S.T_PERIOD:S.T_PERIOD + 2] = sc.reference_step_period_s
+            t[S.T_RISE:S.T_RISE + 2] = sc.reference_step_rise_s
+    t[S.T_FAULT_COUNT:S.T_FAULT_COUNT + 2] = sc.fault_count
     weights = sc.fault_kind_weights or (1,) * len(sc.fault_kinds)
     t[S.T_N_KINDS] = len(sc.fault_kinds)
     for k, (kind, w) in enumerate(zip(sc.fault_kinds, weights, strict=True)):
         t[S.T_KINDS + k], t[S.T_KIND_WEIGHTS + k] = KIND_CODE[kind], w
-    fixed = tuple(sc.fixed_faults)
-    drawn = not fixed and counts[1] > 0  # faults are drawn (else the ranges below are never used)
+    fixed, drawn = sc.fixed_faults, _faults_drawn(sc)
     if not fixed:  # (checked against the starting authority even without faults)
-        t[S.T_MIN_MARGIN] = check_real(f"{what} min_elevator_margin_deg", sc.min_elevator_margin_deg)
+        t[S.T_MIN_MARGIN] = sc.min_elevator_margin_deg
     if drawn:
-        t[S.T_ONSET:S.T_ONSET + 2] = _pair(sc, "fault_onset_s", 0.0)
+        t[S.T_ONSET:S.T_ONSET + 2] = sc.fault_onset_s
     if drawn and "loe" in sc.fault_kinds:
-        t[S.T_HEALTH:S.T_HEALTH + 2] = _pair(sc, "loe_health", 0.0, 1.0)
-        if t[S.T_HEALTH] <= 0.0:
-            raise ValueError(f"{what}: loe_health must lie in (0, 1], got {sc.loe_health!r}")
+        t[S.T_HEALTH:S.T_HEALTH + 2] = sc.loe_health
     if drawn and "stuck" in sc.fault_kinds:
-        t[S.T_HOLD_P] = check_real(f"{what} stuck_hold_probability", sc.stuck_hold_probability, 0.0, 1.0)
-        t[S.T_STUCK_MARGIN] = check_real(f"{what} stuck_angle_margin_deg", sc.stuck_angle_margin_deg, 0.0)
-        offset = sc.stuck_max_offset_deg  # (infinite: no bound beyond the margin's)
-        t[S.T_STUCK_OFFSET] = offset if offset == math.inf else check_real(f"{what} stuck_max_offset_deg", offset,
-                                                                           0.0, low_open=True)  # fmt: skip
-    any_kind = not set(sc.fault_kinds) <= set(LEVEL0_KINDS) or counts[1] > 2
+        t[S.T_HOLD_P], t[S.T_STUCK_MARGIN] = sc.stuck_hold_probability, sc.stuck_angle_margin_deg
+        t[S.T_STUCK_OFFSET] = sc.stuck_max_offset_deg  # (infinite: no bound beyond the margin's)
+    any_kind = _any_kind_draw(sc)
     t[S.T_FAULT_DRAW] = S.FAULT_DRAW_ANY if any_kind else S.FAULT_DRAW_LEVEL0
     if drawn and any_kind:
-        _check_any_kind_counts(sc, counts[1])
         for k, name in enumerate(S.KIND_RANGES):
-            kind, low, high, low_open = _KIND_RANGE_BOUNDS[name]
-            if kind in sc.fault_kinds:
-                t[S.T_KIND_RANGES + 2 * k:S.T_KIND_RANGES + 2 * k + 2] = _pair(sc, name, low, high)
-                if low_open and t[S.T_KIND_RANGES + 2 * k] <= low:
-                    raise ValueError(f"{what}: {name} must lie in ({low:g}, {high:g}], got {getattr(sc, name)!r}")
-        t[S.T_MAX_DIVERGENCE] = check_real(f"{what} max_divergence_rate_s", sc.max_divergence_rate_s, 0.0,
-                                           low_open=True)  # fmt: skip
-    if len(fixed) > MAX_FAULTS or not all(isinstance(f, FaultSpec) for f in fixed):
-        raise ValueError(f"{what}: fixed_faults must be at most {MAX_FAULTS} FaultSpec, got {fixed!r}")
+            if _KIND_RANGE_BOUNDS[name][0] in sc.fault_kinds:
+                t[S.T_KIND_RANGES + 2 * k:S.T_KIND_RANGES + 2 * k + 2] = getattr(sc, name)
+        t[S.T_MAX_DIVERGENCE] = sc.max_divergence_rate_s
     for k, f in enumerate(fixed):
         t[S.T_FIXED_FAULTS + FAULT_FIELDS * k:S.T_FIXED_FAULTS + FAULT_FIELDS * (k + 1)] = f.fields()
     t[S.T_N_FIXED_FAULTS] = len(fixed)
-    t[S.T_SPREAD] = check_real(f"{what} parameter_spread", sc.parameter_spread, 0.0, 1.0, high_open=True)
-    t[S.T_ICING:S.T_ICING + 2] = _pair(sc, "icing_severity", 0.0, 0.5)
-    t[S.T_ICING_RAMP] = check_real(f"{what} icing_ramp_s", sc.icing_ramp_s, 0.0, low_open=True)
-    levels = tuple(sc.turbulence)
-    if not 1 <= len(levels) <= S.MAX_LIST:
-        raise ValueError(f"{what}: turbulence needs 1 to {S.MAX_LIST} levels, got {levels!r}")
-    for k, level in enumerate(levels):
-        t[S.T_TURB + k] = _TURBULENCE_NAMES.index(check_name(f"{what} turbulence entry", level, _TURBULENCE_NAMES))
+    t[S.T_SPREAD] = sc.parameter_spread
+    t[S.T_ICING:S.T_ICING + 2] = sc.icing_severity
+    t[S.T_ICING_RAMP] = sc.icing_ramp_s
+    levels = sc.turbulence
+    t[S.T_TURB:S.T_TURB + len(levels)] = [_TURBULENCE_NAMES.index(level) for level in levels]
     t[S.T_N_TURB] = len(levels)
-    t[S.T_SENSOR] = check_flag(f"{what} sensor_noise", sc.sensor_noise)
+    t[S.T_SENSOR] = sc.sensor_noise
     t[S.T_ENVELOPE:S.T_ENVELOPE + S.ENVELOPE_FIELDS] = _envelope_values(sc.envelope)
     return t
 
@@ -567,6 +495,11 @@ def _envelope_from_values(values: tuple[float, ...]) -> EnvelopeSpec:
     return EnvelopeSpec(**dict(zip((f.name for f in dataclasses.fields(EnvelopeSpec)), values, strict=True)))
 
 
+def _mixture_entry(sub: str | Scenario) -> Scenario:
+    """A mixture entry as a :class:`Scenario` (a name is one of level 0's :data:`SUITES`)."""
+    return SUITES[sub] if isinstance(sub, str) else sub
+
+
 def _scenario_table(top: Scenario) -> tuple[np.ndarray, tuple[str, ...]]:
     scenarios: list[Scenario] = [top]
     rows: list[np.ndarray] = []
@@ -574,10 +507,8 @@ def _scenario_table(top: Scenario) -> tuple[np.ndarray, tuple[str, ...]]:
     while k < len(scenarios):
         sc = scenarios[k]
         if sc.mixture:
-            if len(sc.mixture) > S.MAX_MIXTURE:
-                raise ValueError(f"Scenario {sc.name!r}: a mixture has at most {S.MAX_MIXTURE} entries")
             t = np.zeros(S.TABLE_ROW)
-            t[S.T_DURATION] = check_real(f"Scenario {sc.name!r} duration_s", sc.duration_s, 0.0, low_open=True)
+            t[S.T_DURATION] = sc.duration_s
             t[S.T_ENVELOPE:S.T_ENVELOPE + S.ENVELOPE_FIELDS] = _envelope_values(sc.envelope)
             w = np.array([w for _, w in sc.mixture])
             cdf = (w / w.sum()).cumsum()  # as numpy's Generator.choice(p=...) builds it
@@ -586,7 +517,7 @@ def _scenario_table(top: Scenario) -> tuple[np.ndarray, tuple[str, ...]]:
             for j, (sub, _) in enumerate(sc.mixture):
                 t[S.T_SUBS + j] = len(scenarios)
                 t[S.T_SUB_CDF + j] = cdf[j]
-                scenarios.append(SUITES[sub] if isinstance(sub, str) else sub)
+                scenarios.append(_mixture_entry(sub))
         else:
             t = _table_row(sc)
         rows.append(t)
@@ -640,6 +571,297 @@ def episode_to_row(ep: EpisodeSpec, scenario_index: int, out: np.ndarray) -> Non
     out[S.E_DURATION] = ep.duration_s
     out[S.E_ENVELOPE:S.E_ENVELOPE + S.ENVELOPE_FIELDS] = _envelope_values(ep.envelope)
     out[S.E_REJECTED_FAULTS], out[S.E_REJECTED_E0] = ep.rejected_fault_draws, ep.rejected_initial_errors
+
+
+# -- the rules every Scenario is built by ---------------------------------------------------------------
+
+THETA_TRIM_RANGE_DEG = (-3.0, 6.0)
+"""Operating pitch angles an option or a scenario may ask for: within it the nominal aircraft trims inside
+the travel and the credible airspeed range (above ≈ 9° the nominal model has no trim at all)."""
+
+MIN_DURATION_S = 1.0
+"""The shortest episode a :class:`Scenario` may ask for [s].
+
+Why 1 s: the env's control step is at most 0.1 s (100 Hz by default), so this is at least 10 control
+steps (100 by default), and it outlasts both the envelope's initial hold (0.5 s, during which the
+boundary does not move) and the elevator's ~0.6 s to full travel at its rate limit, so by the end of
+the shortest episode a policy has had full authority and the scored boundary has begun to converge.
+Anything shorter scores the initial condition, not the controller (``duration_s=1e-9`` was one step).
+A single episode may still be cut shorter by the ``duration_s`` reset option (tests use it to reach
+episode ends quickly); the scenario is the distribution a benchmark is run on."""
+
+_Check = Callable[[str, Any], Any]
+"""One field's rule: ``check(label, value)`` returns the value as the Scenario keeps it (tuples, floats)
+or raises ``ValueError`` (``KeyError`` for an unknown suite name) naming ``label``, the value and what
+is allowed."""
+
+
+def _sequence(label: str, value: Any, what: str) -> tuple:
+    """``value`` as a tuple if it is a tuple or list; a string (read letter by letter otherwise) is not."""
+    if isinstance(value, (str, bytes)) or not isinstance(value, (tuple, list)):
+        raise ValueError(f"{label} must be a tuple (or list) of {what}, got {value!r:.80} ({type(value).__name__})")
+    return tuple(value)
+
+
+def _text() -> _Check:
+    def check(label: str, value: Any) -> str:
+        if not isinstance(value, str) or not value.strip():
+            raise ValueError(f"{label} must be a non-empty string, got {value!r:.80} ({type(value).__name__})")
+        return value
+
+    return check
+
+
+def _real(low: float = -math.inf, high: float = math.inf, *, low_open: bool = False, high_open: bool = False,
+          unbounded: bool = False) -> _Check:  # fmt: skip
+    """A finite real number in the range; with ``unbounded`` also ``math.inf`` (no bound at all)."""
+
+    def check(label: str, value: Any) -> float:
+        if unbounded and isinstance(value, (float, np.floating)) and value == math.inf:
+            return math.inf
+        return check_real(label, value, low, high, low_open=low_open, high_open=high_open)
+
+    return check
+
+
+def _range(low: float = -math.inf, high: float = math.inf, *, low_open: bool = False) -> _Check:
+    """A uniform range: a pair ``(low, high)`` of finite real numbers in the bounds, low <= high."""
+
+    def check(label: str, value: Any) -> tuple[float, float]:
+        if isinstance(value, (str, bytes)) or not isinstance(value, (tuple, list)) or len(value) != 2:
+            raise ValueError(f"{label} must be a (low, high) pair of real numbers in {'(' if low_open else '['}"
+                             f"{low:g}, {high:g}], got {value!r:.80}")  # fmt: skip
+        lo, hi = (check_real(f"{label}[{k}]", v, low, high, low_open=low_open) for k, v in enumerate(value))
+        if lo > hi:
+            raise ValueError(f"{label} must have low <= high, got {value!r}")
+        return lo, hi
+
+    return check
+
+
+def _reals(low: float, high: float, most: int) -> _Check:
+    """A tuple of at most ``most`` finite real numbers in ``[low, high]``."""
+
+    def check(label: str, value: Any) -> tuple[float, ...]:
+        values = _sequence(label, value, f"real numbers in [{low:g}, {high:g}]")
+        if len(values) > most:
+            raise ValueError(f"{label} has {len(values)} entries; at most {most}")
+        return tuple(check_real(f"{label}[{k}]", v, low, high) for k, v in enumerate(values))
+
+    return check
+
+
+def _names(allowed: tuple[str, ...], least: int, most: int, distinct: str = "") -> _Check:
+    """A tuple of ``least`` to ``most`` names from ``allowed``; each once if ``distinct`` (what a repeat is
+    called in the message, and what to do instead)."""
+
+    def check(label: str, value: Any) -> tuple[str, ...]:
+        names = _sequence(label, value, f"names from {list(allowed)}")
+        if not least <= len(names) <= most:
+            raise ValueError(f"{label} needs {least} to {most} entries, got {names!r}")
+        for k, name in enumerate(names):
+            check_name(f"{label}[{k}]", name, allowed)
+        if distinct and len(set(names)) != len(names):
+            raise ValueError(f"{label} {names} repeats {distinct}")
+        return names
+
+    return check
+
+
+def _whole(value: Any) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def _count_range(most: int) -> _Check:
+    """A pair of whole numbers ``0 <= low <= high <= most``."""
+
+    def check(label: str, value: Any) -> tuple[int, int]:
+        if not (isinstance(value, (tuple, list)) and len(value) == 2 and all(_whole(c) for c in value)
+                and 0 <= value[0] <= value[1] <= most):  # fmt: skip
+            raise ValueError(f"{label} must be whole numbers (low, high) with 0 <= low <= high <= {most}, "
+                             f"got {value!r:.80}")  # fmt: skip
+        return int(value[0]), int(value[1])
+
+    return check
+
+
+def _weights() -> _Check:
+    """A tuple of whole numbers >= 1 (their number is a combination: one per fault kind)."""
+
+    def check(label: str, value: Any) -> tuple[int, ...]:
+        weights = _sequence(label, value, "whole numbers >= 1")
+        if not all(_whole(w) and w >= 1 for w in weights):
+            raise ValueError(f"{label} must be whole numbers >= 1, got {weights!r:.80}")
+        return tuple(int(w) for w in weights)
+
+    return check
+
+
+def _instance(cls: type, optional: bool = False) -> _Check:
+    def check(label: str, value: Any) -> Any:
+        if not (isinstance(value, cls) or (optional and value is None)):
+            article = "an" if cls.__name__[0] in "AEIOU" else "a"
+            raise ValueError(f"{label} must be {'None or ' if optional else ''}{article} {cls.__name__}, got "
+                             f"{value!r:.80}")  # fmt: skip
+        return value
+
+    return check
+
+
+_WIDE_TRAVEL_RAD = (-math.pi / 2, math.pi / 2)
+"""The travel a fixed jam's angle is checked against when the scenario is built (the actuator is the env's,
+not the scenario's: this only refuses angles no elevator has)."""
+
+
+def _fixed_faults() -> _Check:
+    """At most :data:`MAX_FAULTS` :class:`FaultSpec`, each one ``reset(options={"faults": ...})`` would accept."""
+
+    def check(label: str, value: Any) -> tuple[FaultSpec, ...]:
+        faults = _sequence(label, value, f"at most {MAX_FAULTS} FaultSpec")
+        if len(faults) > MAX_FAULTS:
+            raise ValueError(f"{label} has {len(faults)} faults; at most {MAX_FAULTS}")
+        for k, f in enumerate(faults):
+            _instance(FaultSpec)(f"{label}[{k}]", f)
+            try:  # the dict form's checks (kind, segment, onset, each kind's parameters); f itself is kept
+                fault_from_dict(f.to_dict(), _WIDE_TRAVEL_RAD)
+            except (ValueError, KeyError, TypeError) as e:
+                raise ValueError(f"{label}[{k}] {f!r:.120}: {e}") from None
+        return faults
+
+    return check
+
+
+def _mixture() -> _Check:
+    """At most :data:`~otter_gym.sampling.MAX_MIXTURE` (suite name or Scenario, weight > 0) pairs."""
+
+    def check(label: str, value: Any) -> tuple[tuple[str | Scenario, float], ...]:
+        pairs = _sequence(label, value, "(scenario, weight) pairs")
+        if len(pairs) > S.MAX_MIXTURE:
+            raise ValueError(f"{label} has {len(pairs)} entries; a mixture has at most {S.MAX_MIXTURE}")
+        entries = []
+        for k, pair in enumerate(pairs):
+            if not (isinstance(pair, (tuple, list)) and len(pair) == 2):
+                raise ValueError(f"{label}[{k}] must be a (scenario, weight) pair, got {pair!r:.80}")
+            sub, weight = pair
+            if isinstance(sub, str):
+                known = globals().get("SUITES")  # None while the module builds SUITES itself
+                if known is not None and sub not in known:
+                    raise KeyError(f"{label}[{k}]: unknown suite {sub!r}; known: {sorted(known)}, or give a Scenario")
+            elif not isinstance(sub, Scenario):
+                raise ValueError(f"{label}[{k}] must name a suite or be a Scenario, got {sub!r:.80}")
+            entries.append((sub, check_real(f"{label}[{k}] weight", weight, 0.0, low_open=True)))
+        return tuple(entries)
+
+    return check
+
+
+_FIELD_RULES: dict[str, _Check] = {
+    "name": _text(),
+    "duration_s": _real(MIN_DURATION_S, MAX_TIME_S),
+    "theta_trim_deg": _range(*THETA_TRIM_RANGE_DEG),
+    "initial_error_deg": _range(-MAX_INITIAL_ERROR_DEG, MAX_INITIAL_ERROR_DEG),
+    "initial_error_choices_deg": _reals(-MAX_INITIAL_ERROR_DEG, MAX_INITIAL_ERROR_DEG, S.MAX_CHOICES),
+    "reference_kinds": _names(REFERENCE_KINDS, 1, S.MAX_LIST),
+    "reference_amplitude_deg": _range(0.0, MAX_EXCURSION_DEG),
+    "reference_frequency_rad_s": _range(0.0, 5.0),
+    "reference_step_period_s": _range(0.0, 1e3),
+    "reference_step_rise_s": _range(0.05, 10.0),
+    "fixed_reference": _instance(ReferenceSpec, optional=True),
+    "fault_count": _count_range(MAX_FAULTS),
+    "fault_kinds": _names(FAULT_KINDS, 0, len(FAULT_KINDS), distinct="a kind; give fault_kind_weights instead"),
+    "fault_kind_weights": _weights(),
+    "fault_onset_s": _range(0.0, MAX_TIME_S),
+    "loe_health": _range(0.0, 1.0, low_open=True),
+    "stuck_hold_probability": _real(0.0, 1.0),
+    "stuck_max_offset_deg": _real(0.0, low_open=True, unbounded=True),
+    "stuck_angle_margin_deg": _real(0.0),
+    "min_elevator_margin_deg": _real(0.0),
+    **{name: _range(low, high, low_open=low_open) for name, (_, low, high, low_open) in _KIND_RANGE_BOUNDS.items()},
+    "max_divergence_rate_s": _real(0.0, low_open=True),
+    "fixed_faults": _fixed_faults(),
+    "parameter_spread": _real(0.0, 1.0, high_open=True),
+    "icing_severity": _range(0.0, 0.5),
+    "icing_ramp_s": _real(0.0, low_open=True),
+    "turbulence": _names(_TURBULENCE_NAMES, 1, S.MAX_LIST),
+    "sensor_noise": check_flag,
+    "envelope": _instance(EnvelopeSpec),
+    "mixture": _mixture(),
+}
+"""Every :class:`Scenario` field and its rule, applied in this order when a scenario is built (the name first,
+since the other messages name the scenario).  In words: ``name`` a non-empty string; ``duration_s`` in
+[:data:`MIN_DURATION_S`, ``MAX_TIME_S``]; each ``(low, high)`` range finite, ordered and inside its bounds
+(``theta_trim_deg`` within :data:`THETA_TRIM_RANGE_DEG`, ``initial_error_deg`` and its choices within
+±``MAX_INITIAL_ERROR_DEG``, ``loe_health`` in (0, 1], each kind range within the bounds of the fault
+parameter it draws, ...); the name lists from their vocabularies (``fault_kinds`` each kind once);
+``fault_count`` whole numbers up to ``MAX_FAULTS``; ``fixed_faults`` valid :class:`FaultSpec`;
+``envelope`` an :class:`EnvelopeSpec`; ``mixture`` (suite or Scenario, weight > 0) pairs.  The rules that
+tie fields together are :func:`_check_combinations`'s."""
+if set(_FIELD_RULES) != {f.name for f in dataclasses.fields(Scenario)}:  # pragma: no cover
+    raise ImportError("otter_gym.scenarios: every Scenario field needs a rule in _FIELD_RULES (and only those)")
+
+
+def _mixture_leaves(sc: Scenario) -> list[Scenario]:
+    """The scenarios a mixture draws its episodes from, nested mixtures opened (names resolved once SUITES exists)."""
+    known = globals().get("SUITES")
+    leaves: list[Scenario] = []
+    for sub, _ in sc.mixture:
+        if isinstance(sub, str):
+            if known is None:  # (SUITES' own mixture, of suites already checked)
+                continue
+            sub = known[sub]
+        leaves.extend(_mixture_leaves(sub) if sub.mixture else [sub])
+    return leaves
+
+
+def _check_onsets(sc: Scenario, duration_s: float, what: str) -> None:
+    """Refuse faults that would begin after an episode of ``duration_s`` has ended: they never happen."""
+    if _faults_drawn(sc) and sc.fault_onset_s[1] >= duration_s:
+        raise ValueError(f"{what}: fault_onset_s {sc.fault_onset_s} must lie inside the episode (high < duration_s "
+                         f"{duration_s:g} s): a fault drawn later never happens")  # fmt: skip
+    for k, f in enumerate(sc.fixed_faults):
+        if f.onset_s >= duration_s:
+            raise ValueError(f"{what}: fixed_faults[{k}] begins at onset_s {f.onset_s:g} s, not inside the episode "
+                             f"(duration_s {duration_s:g} s)")  # fmt: skip
+
+
+def _check_combinations(sc: Scenario) -> None:
+    """The rules that tie a scenario's fields together (each field's own are :data:`_FIELD_RULES`').
+
+    The episode outlasts the envelope's initial hold; faults begin inside the episode (a mixture's
+    entries are drawn with the mixture's duration); one weight per fault kind; faults drawn need a
+    kind and a count the kinds can hold; drawn references within the rates the observation carries
+    (sines: a ``random`` reference's lowest frequency at least 0.01 rad/s; steps: each jump complete
+    before the next).  What the draw never uses (the fault ranges without drawn faults, the reference
+    ranges beside a fixed reference, a mixture's own fault and reference fields) is not tied to anything.
+    """
+    what = f"Scenario {sc.name!r}"
+    if sc.duration_s <= sc.envelope.initial_hold_s:
+        raise ValueError(f"{what}: duration_s {sc.duration_s:g} s must exceed the envelope's initial_hold_s "
+                         f"{sc.envelope.initial_hold_s:g} s (before it the boundary does not move)")  # fmt: skip
+    if sc.mixture:
+        for leaf in _mixture_leaves(sc):
+            _check_onsets(leaf, sc.duration_s, f"{what}: its mixture entry {leaf.name!r}")
+        return
+    _check_onsets(sc, sc.duration_s, what)
+    kinds, weights = sc.fault_kinds, sc.fault_kind_weights
+    if weights and len(weights) != len(kinds):
+        raise ValueError(f"{what}: fault_kind_weights {weights} must have one whole number per fault kind {kinds}")
+    if _faults_drawn(sc) and not kinds:
+        raise ValueError(f"{what}: fault_count {sc.fault_count} draws faults, but fault_kinds names no kind")
+    if _faults_drawn(sc) and _any_kind_draw(sc):
+        _check_any_kind_counts(sc, sc.fault_count[1])
+    if sc.fixed_reference is not None:
+        return
+    ref_kinds = set(sc.reference_kinds)
+    sines, steps = bool({"sine", "random"} & ref_kinds), "steps" in ref_kinds
+    freq, rise, period = sc.reference_frequency_rad_s, sc.reference_step_rise_s, sc.reference_step_period_s
+    if "random" in ref_kinds and freq[0] < 0.01:
+        raise ValueError(f"{what}: reference_frequency_rad_s {freq} must start at 0.01 rad/s or above for the "
+                         "'random' reference (a sum of sines)")  # fmt: skip
+    if steps and period[0] < 2 * rise[1]:
+        raise ValueError(f"{what}: reference_step_period_s {period} must be at least twice the longest "
+                         f"reference_step_rise_s {rise}")  # fmt: skip
+    _check_reference_rates(sc, sc.reference_amplitude_deg[1], freq[1] if sines else None, rise[0] if steps else None)
 
 
 _PAPER_TRIM_DEG = -0.54  # the trim at α = 2.0° (docs/MODEL.md trim table)
@@ -701,9 +923,6 @@ OPTION_KEYS = (
 """Keys accepted by ``reset(options=...)``."""
 
 
-THETA_TRIM_RANGE_DEG = (-3.0, 6.0)
-"""Operating pitch angles an option may ask for: within it the nominal aircraft trims inside the
-travel and the credible airspeed range (above ≈ 9° the nominal model has no trim at all)."""
 MAX_PARAMETER_SCALE = 3.0
 """Largest factor an option may apply to a coefficient (a threefold error is far beyond any
 identification error; the trim check refuses whatever cannot be flown below it)."""

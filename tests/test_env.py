@@ -239,14 +239,15 @@ def test_vector_env_equals_single_envs_across_autoresets_with_noise():
     one used, in the native env as in SyncVectorEnv's single envs."""
     from otter_gym.scenarios import Scenario
 
-    sc = Scenario(name="noisy", duration_s=0.5, sensor_noise=True, turbulence=("light",), fault_count=(1, 2),
-                  fault_kinds=("loe", "stuck"))  # fmt: skip
+    # the shortest episode a scenario may have, with its faults inside it
+    sc = Scenario(name="noisy", duration_s=1.0, sensor_noise=True, turbulence=("light",), fault_count=(1, 2),
+                  fault_kinds=("loe", "stuck"), fault_onset_s=(0.2, 0.8))  # fmt: skip
     native = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="vector_entry_point", scenario=sc)
     sync = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="sync", scenario=sc)
     assert_array_equal(native.reset(seed=5)[0], sync.reset(seed=5)[0])
     a = np.full((2, 2), TRIM_HOLD, dtype=np.float32)
     ends = 0
-    for _ in range(4 * 51):
+    for _ in range(3 * 101):
         r1, r2 = native.step(a), sync.step(a)
         assert_array_equal(r1[0], r2[0])
         assert_array_equal(r1[1], r2[1])

@@ -253,7 +253,8 @@ ROUND_TRIP_KWARGS = {
     "actuator": {"actuator": ActuatorParams(rate_limit_rad_s=30.0 * DEG, servo_time_constant_s=0.03)},
     "limits": {"limits": LossOfControlLimits(max_abs_pitch_deg=10.0), "scenario": "compound"},
     "scenario": {"scenario": SCENARIO},
-    "mixture": {"scenario": Scenario(name="mix", mixture=(("loe", 0.5), ("stuck", 0.5)), duration_s=4.0)},
+    # (12 s: the entries' faults begin by 10 s, inside the mixture's episodes)
+    "mixture": {"scenario": Scenario(name="mix", mixture=(("loe", 0.5), ("stuck", 0.5)), duration_s=12.0)},
 }
 
 
@@ -400,11 +401,12 @@ def test_a_custom_mixture_of_custom_scenarios():
     """A mixture may hold Scenarios of its own, not only suite names; the spec round-trips."""
     calm = Scenario(name="calm", initial_error_deg=(-1.0, 1.0))
     jammed = Scenario(name="jammed", fault_count=(1, 1), fault_kinds=("stuck",))
-    mix = Scenario(name="my-mix", mixture=((calm, 1.0), (jammed, 3.0), ("loe", 1.0)), duration_s=3.0)
+    # (12 s: the entries' faults begin by 10 s, inside the mixture's episodes)
+    mix = Scenario(name="my-mix", mixture=((calm, 1.0), (jammed, 3.0), ("loe", 1.0)), duration_s=12.0)
     env = gym.make(otter_gym.ENV_ID, scenario=mix)
     drawn = [env.reset(seed=s)[1]["scenario"]["scenario"] for s in range(60)]
     assert set(drawn) == {"calm", "jammed", "loe"} and drawn.count("jammed") > drawn.count("calm")
-    assert all(env.reset(seed=s)[1]["scenario"]["duration_s"] == 3.0 for s in range(3))
+    assert all(env.reset(seed=s)[1]["scenario"]["duration_s"] == 12.0 for s in range(3))
     again = gym.make(EnvSpec.from_json(env.spec.to_json()))
     assert again.unwrapped.config.scenario == env.unwrapped.config.scenario
     with pytest.raises(KeyError, match="unknown suite"):

@@ -298,12 +298,13 @@ def test_a_fault_count_the_kinds_cannot_fill_is_refused():
 
 @pytest.mark.parametrize(("field", "value"), [("delay_s", (0.05, 0.5)), ("tail_health", (0.0, 0.5)),
                                               ("degraded_rate_deg_s", (-1.0, 5.0)), ("cg_shift_mac", (0.3, 0.1))])
-def test_a_kind_range_out_of_bounds_is_refused_when_the_kind_is_drawn(field, value):
+def test_a_kind_range_out_of_bounds_is_refused_drawn_or_not(field, value):
     kind = {"delay_s": "delay", "tail_health": "tail_damage", "degraded_rate_deg_s": "degraded",
             "cg_shift_mac": "cg_shift"}[field]  # fmt: skip
     with pytest.raises(ValueError, match=field):
-        Scenario(name="x", fault_count=(1, 1), fault_kinds=(kind,), **{field: value}).table()
-    Scenario(name="x", fault_count=(1, 1), fault_kinds=("loe",), **{field: value}).table()  # not drawn: not checked
+        Scenario(name="x", fault_count=(1, 1), fault_kinds=(kind,), **{field: value})
+    with pytest.raises(ValueError, match=field):  # not drawn: refused all the same (every field keeps its range)
+        Scenario(name="x", fault_count=(1, 1), fault_kinds=("loe",), **{field: value})
 
 
 # -- the dict form ------------------------------------------------------------------------------------------

@@ -223,13 +223,24 @@ def test_a_failed_reset_changes_no_sub_environment():
     assert_array_equal(env._batch.episodes, before[0])
 
 
-def test_scenarios_are_checked_only_where_they_are_drawn_from():
-    accepted = [
-        {"theta_trim_deg": [-0.5, 2.0]},  # a list, as JSON gives it
+def test_every_field_keeps_its_range_and_combinations_are_checked_where_drawn_from():
+    # each field's own range holds whether or not the draw uses it ...
+    refused = [
         {"reference_kinds": ("constant",), "reference_frequency_rad_s": (0.2, 6.0)},  # frequency unused
         {"initial_error_choices_deg": (1.0, 2.0), "initial_error_deg": (-40.0, 40.0)},  # range unused
         {"loe_health": (0.0, 0.9), "fault_count": (0, 0)},  # no faults drawn
         {"reference_kinds": ("sine",), "reference_step_period_s": (6.0, 2.0)},  # no steps drawn
+    ]
+    for changes in refused:
+        with pytest.raises(ValueError, match=next(iter(changes.keys() - {"reference_kinds", "fault_count",
+                                                                          "initial_error_choices_deg"}))):
+            Scenario(name="bad", **changes)
+    # ... but what ties fields together only where the draw uses them
+    accepted = [
+        {"theta_trim_deg": [-0.5, 2.0]},  # a list, as JSON gives it
+        {"reference_kinds": ("sine",), "reference_step_period_s": (2.0, 4.0)},  # no steps: no period >= 2 rise
+        {"duration_s": 5.0, "fault_onset_s": (2.0, 10.0)},  # no faults drawn: onsets beyond the end unused
+        {"reference_kinds": ("constant",), "reference_frequency_rad_s": (0.0, 0.5)},  # no 'random' reference
     ]
     for changes in accepted:
         TwinOtterPitchEnv(scenario=Scenario(name="ok", **changes)).reset(seed=0)
