@@ -68,12 +68,18 @@ def check_observation(observation) -> np.ndarray:
     Raises ``ValueError`` naming the problem for a wrong shape, a non-numeric or non-finite
     entry, or an entry outside the observation space (the env clips every observation into
     it, so anything outside did not come from the env and would drive a controller to NaN).
+    Numbers only: strings (even ``"1.5"``, which NumPy would convert), booleans and object arrays are
+    refused, as ``env.step`` refuses them as actions.  An empty batch ``(0, 13)`` is returned as it is.
     """
-    try:
-        obs = np.asarray(observation, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"observation must be numeric, shape ({N_OBS},) or (N, {N_OBS}); got {observation!r:.80}") \
-            from None  # fmt: skip
+    expected = f"a float array of shape ({N_OBS},) or (n, {N_OBS})"
+    try:  # (no dtype here: asarray(..., dtype=float) would read numeric strings as numbers)
+        raw = np.asarray(observation) if not isinstance(observation, (str, bytes, dict, set)) else None
+    except (TypeError, ValueError):  # ragged nesting
+        raw = None
+    if raw is None or raw.dtype.kind not in "iuf":
+        got = f"dtype {raw.dtype}, shape {raw.shape}" if raw is not None else type(observation).__name__
+        raise ValueError(f"observation must be numeric, {expected}; got {got}: {observation!r:.80}")
+    obs = raw.astype(np.float64, copy=False)
     if obs.ndim not in (1, 2) or obs.shape[-1:] != (N_OBS,):
         raise ValueError(f"observation must have shape ({N_OBS},) or (N, {N_OBS}), got {obs.shape}")
     obs = obs.reshape(-1, N_OBS)

@@ -5,12 +5,13 @@ what a control designer may know: the control step, the *nominal* plant paramete
 actuator limits.  It never reads the episode, the scenario or the faults.
 
 ``predict(obs, state=None, episode_start=None, deterministic=True)`` takes one observation
-``(13,)`` or a batch ``(N, 13)`` and returns ``(action, state)``: the action of the same
-leading shape, normalised to [−1, 1] like the env's action space, and ``state``, ``None`` but
-for recurrent policies, which also take it back.  Controllers with
+``(13,)`` or a batch ``(N, 13)`` of numbers (strings and object arrays are refused with a
+``ValueError``) and returns ``(action, state)``: the action of the same leading shape (an empty
+batch ``(0, 13)`` gives ``(0, 2)``), normalised to [−1, 1] like the env's action space, and
+``state``, ``None`` but for recurrent policies, which also take it back.  Controllers with
 internal (adaptive) state keep it per batch entry and reset it where ``episode_start`` is
 true, where the observation's ``time_s`` is 0 (a fresh episode), on the first call, and
-whenever the batch size changes.
+whenever the batch size changes (an empty batch changes nothing).
 """
 
 from __future__ import annotations
@@ -23,7 +24,10 @@ from numpy.typing import NDArray
 from ..dynamics import PlantKnowledge
 from ..observation import ObsIndex, check_observation
 
-__all__ = ["PlantKnowledge", "Policy"]
+__all__ = ["N_ACTIONS", "PlantKnowledge", "Policy"]
+
+N_ACTIONS = 2
+"""Entries of an action: one normalised command per elevator segment (the env's action space)."""
 
 
 class Policy:
@@ -68,9 +72,11 @@ class Policy:
         ``state`` is ``None`` except for recurrent policies, which return their state and accept
         it back (callers thread it through, as with SB3: ``a, state = p.predict(obs, state, ...)``).
         """
-        single = np.ndim(observation) == 1
         obs = check_observation(observation)
+        single = np.ndim(observation) == 1  # (after the check: np.ndim raises its own error on ragged lists)
         n = obs.shape[0]
+        if n == 0:  # an empty batch: no aircraft to act for; the state of the last batch is left as it was
+            return np.zeros((0, N_ACTIONS), dtype=np.float32), state
         fresh = obs[:, ObsIndex.TIME] == 0.0
         if self._n != n:
             self._reset_state(n)
