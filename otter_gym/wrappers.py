@@ -62,6 +62,21 @@ def _check_scale(scale: float) -> float:
     return float(scale)
 
 
+def _replace_final_obs(final_obs: np.ndarray, ended: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """``info["final_obs"]`` of a SAME_STEP autoreset with the ended rows replaced by ``rows`` ``(k, m)`` (a
+    wrapper's observations of them), in the form it came in: a numeric ``(N, ·)`` array, 0 where no episode
+    ended (the native vector env; the result is ``(N, m)`` float32), or an object array of rows (Gymnasium's
+    ``SyncVectorEnv``)."""
+    if final_obs.dtype == object:
+        out = final_obs.copy()
+        for k, i in enumerate(np.flatnonzero(ended)):
+            out[i] = rows[k]
+        return out
+    out = np.zeros((final_obs.shape[0], rows.shape[-1]), dtype=np.float32)
+    out[ended] = rows
+    return out
+
+
 def augment_observation(obs: np.ndarray, base_action: np.ndarray) -> np.ndarray:
     """The residual agent's observation: env observation, base action, envelope margin."""
     e = obs[..., ObsIndex.ERROR]
@@ -162,10 +177,9 @@ class ResidualPolicyVectorWrapper(VectorWrapper):
             # episode's first; its last one is in final_obs.  The base policy is not asked about
             # that last observation (its state has moved on to the new episode): the augmented
             # final observation carries the base action applied in this step instead.
-            final = info["final_obs"].copy()
-            for i in np.flatnonzero(info["_final_obs"]):
-                final[i] = augment_observation(final[i], self._base[i])
-            info["final_obs"] = final
+            ended = info["_final_obs"]
+            rows = augment_observation(np.stack(info["final_obs"][ended]), self._base[ended])
+            info["final_obs"] = _replace_final_obs(info["final_obs"], ended, rows)
             started = done
         else:
             # NEXT_STEP autoreset: sub-envs that ended last step were reset in this one
@@ -299,10 +313,7 @@ class CommandHistoryVector(VectorWrapper):
             last[ended] = np.stack(info["final_obs"][ended])
             self.history.push(ended, last)
             features = self.history.observe(last)
-            final = info["final_obs"].copy()
-            for i in np.flatnonzero(ended):
-                final[i] = features[i]
-            info["final_obs"] = final
+            info["final_obs"] = _replace_final_obs(info["final_obs"], ended, features[ended])
         self.history.push(~started, obs)
         self.history.reset(started, obs)
         return self.history.observe(obs), reward, terminated, truncated, info

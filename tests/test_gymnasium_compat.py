@@ -48,10 +48,7 @@ def _assert_numeric_info(info: dict, n: int) -> None:
         where = path + key
         assert isinstance(value, np.ndarray), (where, type(value))
         assert value.shape[:1] == (n,), (where, value.shape)
-        if key == "final_obs":  # Gymnasium's own SyncVectorEnv convention: an object array
-            assert value.dtype == object
-            continue
-        assert value.dtype.kind in "biuf", (where, value.dtype)
+        assert value.dtype.kind in "biuf", (where, value.dtype)  # final_obs too (SyncVectorEnv's is an object array)
         if key.startswith("_"):
             assert value.dtype == np.bool_ and value.shape == (n,), where
         else:
@@ -96,7 +93,9 @@ def test_every_vector_info_value_is_a_numeric_array(mode):
         assert losses == {None, "pitch angle beyond the credible range"}
 
 
-def test_final_obs_is_an_object_array_like_sync_vector_env():
+def test_final_obs_is_numeric_and_holds_the_rows_sync_vector_env_holds():
+    """Native SAME_STEP: ``final_obs`` is an (N, 13) float32 array, 0 where no episode ended, masked like
+    SyncVectorEnv's object array of rows and holding the same rows (issue 27, item 14)."""
     kw = {"scenario": "nominal"}
     native = TwinOtterPitchVectorEnv(2, autoreset_mode=AutoresetMode.SAME_STEP, **kw)
     sync = gym.make_vec(ENV_ID, 2, vectorization_mode="sync", vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP},
@@ -106,7 +105,8 @@ def test_final_obs_is_an_object_array_like_sync_vector_env():
     sync.reset(seed=0, options=dict(opts))
     for _ in range(5):
         i1, i2 = native.step(np.zeros((2, 2)))[4], sync.step(np.zeros((2, 2)))[4]
-    assert i1["final_obs"].dtype == i2["final_obs"].dtype == object
+    assert i1["final_obs"].dtype == np.float32 and i1["final_obs"].shape == (2, 13)
+    assert i2["final_obs"].dtype == object  # (Gymnasium's own convention, which NumpyToTorch cannot convert)
     assert_array_equal(i1["_final_obs"], i2["_final_obs"])
     for i in range(2):
         assert_array_equal(i1["final_obs"][i], i2["final_obs"][i])
@@ -135,11 +135,9 @@ def test_numpy_to_torch_wrapper_on_the_vector_env(mode):
     # NumpyToTorch turns reset options into numpy arrays (and cannot convert strings): the
     # options that make episodes end go to the env itself
     env.unwrapped.reset(seed=0, options=LOSS_OPTS)
-    # SAME_STEP: stop before an episode ends (final_obs is an object array, as in SyncVectorEnv,
-    # which NumpyToTorch cannot convert for Gymnasium's own envs either)
-    steps = 65 if mode is AutoresetMode.NEXT_STEP else 45
+    # past every episode's end, in both modes (SAME_STEP: the final obs and info convert too)
     ended = autoresets = 0
-    for _ in range(steps):
+    for _ in range(65):
         obs, reward, term, trunc, info = env.step(torch.as_tensor(LOSS_ACTIONS))
         assert isinstance(obs, torch.Tensor) and isinstance(reward, torch.Tensor)
         assert isinstance(info["loss_of_control"], torch.Tensor) and isinstance(info["faults"], torch.Tensor)
@@ -147,8 +145,44 @@ def test_numpy_to_torch_wrapper_on_the_vector_env(mode):
         if "scenario" in info:
             assert isinstance(info["scenario"]["n_faults"], torch.Tensor)
             autoresets += int(info["_scenario"].sum())
-    assert ended == autoresets == (N if mode is AutoresetMode.NEXT_STEP else 0)
+        if "final_obs" in info:
+            assert isinstance(info["final_obs"], torch.Tensor) and info["final_obs"].shape == (N, 13)
+            assert isinstance(info["final_info"]["loss_of_control"], torch.Tensor)
+    assert ended == autoresets == N
     env.close()
+
+
+def test_numpy_to_torch_on_make_vec_native_same_step_through_an_episode_s_end():
+    """Issue 27, item 14: the step that ends an episode (here at the 1 s of the shortest scenario, in the
+    issue at step 1 999) failed with DLPack's BufferError on the object arrays of the final info."""
+    import array_api_compat  # noqa: F401  (gymnasium's NumpyToTorch needs it; the test extra installs it)
+    import torch
+    from gymnasium.wrappers.vector import NumpyToTorch
+
+    from otter_gym.scenarios import MIN_DURATION_S
+
+    kw = {"num_envs": 2, "vectorization_mode": "vector_entry_point", "autoreset_mode": AutoresetMode.SAME_STEP,
+          "scenario": Scenario(name="short", duration_s=MIN_DURATION_S)}  # fmt: skip
+    torch_env, plain = NumpyToTorch(gym.make_vec(ENV_ID, **kw)), gym.make_vec(ENV_ID, **kw)
+    torch_env.reset(seed=3)
+    plain.reset(seed=3)
+    action = np.zeros((2, 2), dtype=np.float32)
+    finals = 0
+    for _ in range(round(MIN_DURATION_S / plain.unwrapped.dt) + 5):
+        t_out, out = torch_env.step(torch.as_tensor(action)), plain.step(action)
+        info_t, info = t_out[4], out[4]
+        if "final_obs" in info:
+            finals += 1
+            assert info["final_obs"].dtype == np.float32 and info["_final_obs"].all()
+            assert isinstance(info_t["final_obs"], torch.Tensor) and isinstance(info_t["_final_obs"], torch.Tensor)
+            assert_array_equal(info_t["final_obs"].numpy(), info["final_obs"])
+            for path, key, value in _walk(info["final_info"]):  # every entry numeric, converted, the same
+                assert_array_equal(info_t["final_info"][key].numpy(), value, err_msg=path + key)
+            assert bool(info["final_info"]["_time"].all()) and (info["final_info"]["time"] >= MIN_DURATION_S).all()
+            assert (info["time"] == 0.0).all()  # the returned step is the new episodes' first
+    assert finals == 1
+    torch_env.close()
+    plain.close()
 
 
 def test_numeric_info_decodes_to_the_single_env_forms():

@@ -157,7 +157,12 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
     observation with reward 0 and ``terminated = truncated = False``; that step's action is
     ignored.  ``AutoresetMode.SAME_STEP``: a sub-environment whose episode ends is reset in the
     same step; the returned observation is the new episode's first, and the last one is in
-    ``info["final_obs"]`` (object array) with its info in ``info["final_info"]`` (masked).
+    ``info["final_obs"]``, an ``(N, 13)`` float32 array (0 in the rows whose episode did not end)
+    masked by ``info["_final_obs"]``, with its info in ``info["final_info"]``, the numeric arrays
+    below, each masked by its ``_key`` to the rows that ended (and by ``info["_final_info"]``).
+    Numeric, unlike the object array of rows Gymnasium's ``SyncVectorEnv`` gives, so that
+    array-converting wrappers convert the step that ends an episode too; ``info["final_obs"][i]``
+    reads an ended row either way.
 
     ``info`` holds numeric arrays over the batch (so array-converting wrappers such as
     ``gymnasium.wrappers.vector.NumpyToTorch`` work), each with its ``_key`` mask:
@@ -408,9 +413,9 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         if self.autoreset_mode is AutoresetMode.SAME_STEP and done.any():
             # reset in this step: keep the last observation and info, then overwrite the rows
             idx = np.flatnonzero(done)
-            final_obs = np.full(n, None, dtype=object)
-            for i in idx:
-                final_obs[i] = obs[i].copy()
+            # numeric, array plus mask (not SyncVectorEnv's object array: NumpyToTorch cannot convert one)
+            final_obs = np.zeros((n, K.N_OBS), dtype=np.float32)
+            final_obs[idx] = obs[idx]
             final_info = self._make_info(info.copy(), done)
             self._reset_envs(idx, None)
             batch.observe(done, obs, info)
