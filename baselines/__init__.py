@@ -5,6 +5,6 @@
 baselines: :class:`baselines.pid.PID`, :class:`baselines.lqr.LQR` (imported lazily).
 """
 
-from .registry import KNOWN, REGISTRY, available, make, registry_entry, resolve
+from .registry import KNOWN, REGISTRY, available, check_policy, is_import_path, make, registry_entry, resolve
 
-__all__ = ["KNOWN", "REGISTRY", "available", "make", "registry_entry", "resolve"]
+__all__ = ["KNOWN", "REGISTRY", "available", "check_policy", "is_import_path", "make", "registry_entry", "resolve"]

@@ -8,14 +8,20 @@ policy exists and importing :mod:`baselines` never pulls in heavy dependencies (
 * :func:`available` — the names whose implementation imports now;
 * :func:`make` — build one; an unknown name raises ``KeyError`` listing :data:`KNOWN`; a
   known name whose module is not written yet raises ``NotImplementedError`` saying so.
+
+Your own policy takes the same road without editing this file: wherever a name is taken, an
+import path ``package.module:attribute`` (:func:`is_import_path`) names a policy class or a
+factory ``f(env, **kwargs) -> policy``; :func:`make` checks that what it built has ``predict``
+(docs/own-policy.md).
 """
 
 from __future__ import annotations
 
 import importlib
+import re
 from typing import Any
 
-__all__ = ["KNOWN", "REGISTRY", "available", "make", "registry_entry", "resolve"]
+__all__ = ["KNOWN", "REGISTRY", "available", "check_policy", "is_import_path", "make", "registry_entry", "resolve"]
 
 REGISTRY: dict[str, str] = {
     "ppc-ftc": "otter_gym.policies:PPCFTC",
@@ -38,25 +44,73 @@ KNOWN: tuple[str, ...] = tuple(REGISTRY)
 """All names the benchmark serves (docs/API.md), whether or not implemented yet."""
 
 
+_IMPORT_PATH = re.compile(r"[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*(\.[A-Za-z_]\w*)*")
+"""``package.module:attribute`` (the attribute may be dotted: ``module:Class.factory``)."""
+
+
+def is_import_path(name: Any) -> bool:
+    """True for ``"package.module:attribute"``: a user's policy class or factory, not a registry name."""
+    return isinstance(name, str) and _IMPORT_PATH.fullmatch(name) is not None
+
+
 def _check_name(name: Any) -> str:
     if not isinstance(name, str) or name not in REGISTRY:
-        raise KeyError(f"unknown policy name {name!r}; known: {list(KNOWN)}")
+        raise KeyError(f"unknown policy name {name!r}; known: {list(KNOWN)}, or an import path "
+                       "package.module:attribute naming your own policy class or factory f(env) -> policy")  # fmt: skip
     return name
 
 
 def registry_entry(name: str) -> str:
-    """The ``"module:attribute"`` registered under ``name`` (``KeyError`` listing :data:`KNOWN`
-    if unknown); imports nothing, so a CLI can validate a name before doing any work."""
+    """The ``"module:attribute"`` registered under ``name``, or ``name`` itself if it is an import
+    path (``KeyError`` listing :data:`KNOWN` otherwise); imports nothing, so a CLI can validate a
+    name before doing any work."""
+    if is_import_path(name):
+        return name
     return REGISTRY[_check_name(name)]
 
 
-def resolve(name: str):
-    """The class (or factory) registered under ``name``.
+def _import_user_policy(path: str):
+    """The object an import path names; ``ValueError`` saying which part is missing."""
+    module_name, attr = path.split(":")
+    try:
+        obj = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        raise ValueError(f"policy {path!r}: cannot import module {module_name!r} ({exc}); is its package "
+                         "installed or on PYTHONPATH (run from the folder that holds it)?") from None  # fmt: skip
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            public = sorted(n for n in dir(obj) if not n.startswith("_"))
+            raise ValueError(f"policy {path!r}: {getattr(obj, '__name__', module_name)!r} has no attribute {part!r} "
+                             f"(it has: {', '.join(public[:20]) or 'nothing public'})")  # fmt: skip
+        obj = getattr(obj, part)
+    if not callable(obj):
+        raise ValueError(f"policy {path!r} is a {type(obj).__name__}, not a policy class or a factory "
+                         "f(env, **kwargs) -> policy")  # fmt: skip
+    return obj
 
-    Raises ``KeyError`` for an unknown name and ``NotImplementedError`` when the module or
-    the attribute does not exist yet (other import errors propagate unchanged, so a broken
+
+def check_policy(policy: Any, name: str) -> Any:
+    """``policy`` if it has the policy interface (a callable ``predict``), else ``ValueError`` naming
+    ``name`` and what is missing: the contract every row of the benchmark meets (docs/API.md)."""
+    predict = getattr(policy, "predict", None)
+    if not callable(predict):
+        what = "no predict" if predict is None else f"a predict that is a {type(predict).__name__}"
+        raise ValueError(f"policy {name!r} built a {type(policy).__name__} with {what}: a policy needs "
+                         "predict(obs, state=None, episode_start=None, deterministic=True) -> (action, state), "
+                         "obs a (13,) or (n, 13) float array")  # fmt: skip
+    return policy
+
+
+def resolve(name: str):
+    """The class (or factory) registered under ``name``, or named by an import path.
+
+    Raises ``KeyError`` for an unknown name, ``ValueError`` for an import path that does not
+    import or names no callable, and ``NotImplementedError`` when a registered module or
+    attribute does not exist yet (other import errors propagate unchanged, so a broken
     implementation is not mistaken for a missing one).
     """
+    if is_import_path(name):
+        return _import_user_policy(name)
     _check_name(name)
     module_name, attr = REGISTRY[name].split(":")
     try:
@@ -81,7 +135,8 @@ def make(name: str, env: Any, **kwargs: Any):
     """Build the policy ``name`` for ``env`` (single or vector); ``kwargs`` go to its constructor.
 
     Args:
-        name: one of :data:`KNOWN` (``KeyError`` names the known ones otherwise).
+        name: one of :data:`KNOWN` (``KeyError`` names the known ones otherwise), or an import
+            path ``package.module:attribute`` of your own policy class or factory.
         env: the env the policy will fly (only dt, the nominal parameters and the actuator are
             read; the privileged ``oracle`` also reads the env's true state).
         **kwargs: tuning, e.g. ``preset="paper"`` for ``ppc-ftc``, ``seed=k`` or ``folder=`` for
@@ -99,7 +154,7 @@ def make(name: str, env: Any, **kwargs: Any):
         >>> action.shape, state
         ((2,), None)
     """
-    return resolve(name)(env, **kwargs)
+    return check_policy(resolve(name)(env, **kwargs), name)
 
 
 def available() -> list[str]:

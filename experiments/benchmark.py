@@ -188,7 +188,8 @@ class BenchmarkConfig:
     """What the benchmark runs.  Saved next to the results."""
 
     policies: tuple[str, ...] = ()
-    """Registry names; empty means every policy ``baselines.available()`` lists."""
+    """Registry names or import paths (``mypackage.mymodule:MyPolicy``); empty means every policy
+    ``baselines.available()`` lists."""
     suites: tuple[str, ...] = SUITES
     """Scenario suites (the ``paper`` suite runs its six initial errors once each); each level runs
     those of them it has (:func:`level_suites`)."""
@@ -276,6 +277,22 @@ def _code_roots() -> list[Path]:
 
 
 _CODE_VERSION: str | None = None
+_ENV_CODE_VERSION: str | None = None
+
+
+def _hash_sources(roots: Iterable[Path], skip: tuple[str, ...] = ()) -> str:
+    """The package version and a hash of every ``*.py`` under ``roots`` but the subfolders ``skip``."""
+    import otter_gym
+
+    h = hashlib.sha256(otter_gym.__version__.encode())
+    for root in roots:
+        for path in sorted(root.rglob("*.py")):
+            rel = path.relative_to(root).as_posix()
+            if rel.startswith(skip):
+                continue
+            h.update(f"\0{root.name}/{rel}\0".encode())
+            h.update(path.read_bytes())
+    return f"{otter_gym.__version__}+{h.hexdigest()[:16]}"
 
 
 def code_version() -> str:
@@ -283,26 +300,36 @@ def code_version() -> str:
     (computed once per process): a cached job from other code is not reused."""
     global _CODE_VERSION
     if _CODE_VERSION is None:
-        import otter_gym
-
-        h = hashlib.sha256(otter_gym.__version__.encode())
-        for root in _code_roots():
-            for path in sorted(root.rglob("*.py")):
-                h.update(f"\0{root.name}/{path.relative_to(root).as_posix()}\0".encode())
-                h.update(path.read_bytes())
-        _CODE_VERSION = f"{otter_gym.__version__}+{h.hexdigest()[:16]}"
+        _CODE_VERSION = _hash_sources(_code_roots())
     return _CODE_VERSION
+
+
+def env_code_version() -> str:
+    """The package version and a hash of the env's code: every ``*.py`` of ``otter_gym/`` but its policies
+    (computed once per process).  Two results files with the same one flew the same episodes for the same
+    seeds, whatever policies they score (``otter-gym compare`` checks it)."""
+    global _ENV_CODE_VERSION
+    if _ENV_CODE_VERSION is None:
+        _ENV_CODE_VERSION = _hash_sources(_code_roots()[:1], skip=("policies/",))
+    return _ENV_CODE_VERSION
 
 
 _MODEL_HASHES: dict[tuple, str] = {}
 
 
 def model_version(spec: str) -> str | None:
-    """A hash of the model files a learned policy (``ppo@1``) loads; None for the others.
+    """A hash of the model files a learned policy (``ppo@1``) loads, or of the source file of a policy named by
+    an import path (``mypackage.mymodule:MyPolicy``: a cached job of an edited policy is not reused); None for
+    the others.
 
     Cached on the files' sizes and modification times, so a retrained model changes it."""
     import baselines
 
+    if baselines.is_import_path(spec):
+        import inspect
+
+        source = inspect.getsourcefile(baselines.resolve(spec))
+        return _file_hash(Path(source)) if source else None
     name, _, seed = spec.partition("@")
     algo = getattr(baselines.resolve(name), "algo", None)
     if algo is None:
@@ -310,7 +337,11 @@ def model_version(spec: str) -> str | None:
     from baselines.learned import POLICY_FILES, model_dir
 
     folder = model_dir(algo, int(seed) if seed else 0)
-    files = [folder / f for f in POLICY_FILES]
+    return _file_hash(*(folder / f for f in POLICY_FILES))
+
+
+def _file_hash(*files: Path) -> str:
+    """A hash of the files' names and contents (a missing file counts as such), cached on sizes and times."""
     stamp = tuple((str(f), st.st_size, st.st_mtime_ns) if (st := _stat(f)) else (str(f), None) for f in files)
     if stamp not in _MODEL_HASHES:
         h = hashlib.sha256()
@@ -1473,7 +1504,10 @@ def main(argv: list[str] | None = None) -> int:
     import baselines
 
     ap = argparse.ArgumentParser(prog="otter-gym benchmark", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--policies", nargs="*", default=None, help=f"default: all available of {baselines.KNOWN}")
+    ap.add_argument("--policies", nargs="*", default=None,
+                    help=f"registry names, or import paths of your own policies (mypackage.mymodule:MyPolicy, a "
+                         f"class or a factory f(env) -> policy; imported from the current folder too) "
+                         f"(default: all available of {baselines.KNOWN})")
     levels = available_levels()
     ap.add_argument("--levels", nargs="*", type=int, default=None,
                     help="difficulty levels (docs/SCORING.md, \"Levels in the benchmark\"; default: every available "
@@ -1509,6 +1543,8 @@ def main(argv: list[str] | None = None) -> int:
     policies = tuple(args.policies) if args.policies else tuple(baselines.available())
     for p in policies:
         baselines.registry_entry(p)
+        if baselines.is_import_path(p):
+            baselines.resolve(p)  # your own policy: one that does not import fails here, before any job runs
     chosen = tuple(args.levels) if args.levels else levels
     for level in chosen:
         if level not in levels:

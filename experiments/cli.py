@@ -1,9 +1,10 @@
 """The ``otter-gym`` command line.
 
     otter-gym demo                 the reference policy on the paper scenario: table + figures
-    otter-gym evaluate ...         score a policy on scenario suites
+    otter-gym evaluate ...         score a policy on scenario suites (yours too: --policy pkg.module:Name)
+    otter-gym compare A B          paired difference of two results files on their common episodes
     otter-gym reproduce-paper      the paper's Figures 5-11 equivalents
-    otter-gym train --algo ...     train PPO from scratch or as a residual on the reference policy
+    otter-gym train --algo ...     train ppo, ppo-residual, recurrent-ppo, rl-ftc or sac (SB3), at any level
     otter-gym benchmark [--quick]  every policy x every suite: tables and plots
     otter-gym bench-speed ...      speed benchmark (ratios against Gymnasium's envs)
     otter-gym feasibility ...      can any controller fly an episode the oracle fails? (sequential LP)
@@ -22,10 +23,11 @@ import traceback
 
 COMMANDS = {
     "demo": ("experiments.demo", "the reference policy on the paper scenario: metrics table and figures"),
-    "evaluate": ("experiments.evaluate", "score a policy on scenario suites (batched, fixed seeds)"),
+    "evaluate": ("experiments.evaluate", "score a policy (a name, a run folder or pkg.module:Name) on suites"),
+    "compare": ("experiments.compare", "paired difference of two evaluate results files on their common episodes"),
     "fig11": ("experiments.fig11", "fixed against adaptive boundaries at a fault (the paper's Fig. 11)"),
     "reproduce-paper": ("experiments.reproduce_paper", "the paper's Figures 5-11 equivalents and a metrics table"),
-    "train": ("experiments.train", "train PPO (from scratch or residual on PPCFTC) with SB3"),
+    "train": ("experiments.train", "train ppo, ppo-residual, recurrent-ppo, rl-ftc or sac with SB3, at any level"),
     "benchmark": ("experiments.benchmark", "every policy x every suite -> markdown/CSV tables, JSON, plots"),
     "bench-speed": ("experiments.bench_speed", "speed benchmark against Gymnasium's own envs"),
     "feasibility": ("experiments.feasibility", "certify whether any controller can fly an episode (sequential LP)"),
@@ -53,6 +55,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"otter-gym {otter_gym.__version__}")
         return 0
     name, rest = argv[0], argv[1:]
+    if os.getcwd() not in sys.path and "" not in sys.path:
+        sys.path.insert(0, os.getcwd())  # as `python -m` does: --policy mymodule:MyPolicy imports from here
     if name not in COMMANDS:
         print(f"otter-gym: unknown command {name!r}; known: {', '.join(COMMANDS)}\n", file=sys.stderr)
         print(_usage(), file=sys.stderr)
