@@ -356,7 +356,7 @@ def test_learned_policies_refuse_non_numeric_observations_and_answer_an_empty_ba
     policy = baselines.make(algo, env, **({"folder": request.getfixturevalue("sac_folder")} if algo == "sac" else {}))
     obs, _ = env.reset(seed=0)
     for bad in (obs.astype(str), np.stack([obs, obs]).astype(str), obs.astype(object), [str(v) for v in obs]):
-        with pytest.raises(ValueError, match="observation must be numbers"):
+        with pytest.raises(ValueError, match="observation must be numeric"):
             policy.predict(bad)
     action, _ = policy.predict(np.zeros((0, obs.size), dtype=np.float32))
     assert action.shape == (0, 2) and action.dtype == np.float32

@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 
 from otter_gym.observation import N_OBS
-from otter_gym.policies.base import Policy
+from otter_gym.policies.base import N_ACTIONS, Policy
 from otter_gym.validation import check_flag, check_real, check_real_array
 from otter_gym.wrappers import (
     HISTORY_CHANNELS,
@@ -75,8 +75,6 @@ POLICY_FILES = ("policy.pt", "policy.json", "normalization.json", "config.json")
 POLICY_FORMAT = 1
 VECNORMALIZE_FORMAT = 1
 """Version of the ``vecnormalize.json`` statistics (:func:`vecnormalize_stats`)."""
-N_ACTIONS = 2
-"""The env's action: one command per elevator segment."""
 _ACTIVATIONS = ("Tanh", "ReLU", "ELU", "LeakyReLU", "SiLU")
 _MAX_WIDTH = 4096
 """Widest layer ``policy.json`` may name: the network is built before ``policy.pt`` is compared with it,
@@ -780,18 +778,6 @@ def _load_folder(folder: Path, algo: str, base_size: int):
     return _load_actor(folder, spec), normalizer, spec
 
 
-def _check_numeric(observation: Any) -> None:
-    """``ValueError`` for an observation that is not numbers: numpy reads the string ``"1.5"`` and an
-    object array of numbers as floats, and the env never emits either (it refuses string actions too)."""
-    try:
-        kind = np.asarray(observation).dtype.kind
-    except (TypeError, ValueError):  # ragged: check_observation says what is wrong with its shape
-        return
-    if kind not in "biuf":
-        raise ValueError(f"observation must be numbers (a float array, as the env returns), got dtype "
-                         f"{np.asarray(observation).dtype}: {observation!r:.80}")  # fmt: skip
-
-
 class LearnedPolicy(Policy):
     """A PPO actor on the raw observation (deterministic: the mean action).
 
@@ -859,14 +845,9 @@ class LearnedPolicy(Policy):
         """The action for ``obs``, with ``self._starts`` marking the entries that just started."""
         return self._network(self._features(obs))
 
-    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
-        """:meth:`Policy.predict`, refusing an observation that is not numbers first (``ValueError``)."""
-        _check_numeric(observation)
-        return super().predict(observation, state, episode_start, deterministic)
-
     def _act(self, obs: np.ndarray) -> np.ndarray:
-        if not len(obs):  # an empty batch: no action (SB3's recurrent predict cannot stack zero LSTM states)
-            return np.empty((0, N_ACTIONS))
+        # (Policy.predict refuses observations that are not numbers and answers an empty batch itself:
+        # SB3's recurrent predict could not stack zero LSTM states)
         action = self._action(obs)
         self._starts[:] = False
         return action
