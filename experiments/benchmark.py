@@ -94,7 +94,7 @@ TEST_SEEDS = {"paper": 0, "nominal": 1_000_000, "loe": 2_000_000, "stuck": 3_000
 """First seed of each level-0 suite's test episodes (published; disjoint from training/validation)."""
 LEVEL_SEED_STRIDE = 100_000_000
 """Level ``L ≥ 1`` draws its test episodes from ``L · LEVEL_SEED_STRIDE + LEVEL_TEST_SEEDS[suite]``: above
-every level-0 block of the README's seed table (all below 70 000 000, fresh blocks included)."""
+every level-0 block of docs/seeds.md's table (all below 70 000 000, fresh blocks included)."""
 LEVEL_TEST_SEEDS = {"paper": 0, "nominal": 1_000_000, "loe": 2_000_000, "stuck": 3_000_000, "compound": 4_000_000,
                     "damage": 5_000_000, "sensor": 6_000_000}  # fmt: skip
 """First seed of each suite's test episodes at level ``L ≥ 1``, less ``L · LEVEL_SEED_STRIDE``."""
@@ -138,7 +138,7 @@ NORMALIZED_METRICS = (("success", "success"), ("envelope_score", "envelope"))
 """(metric, column label): the measures the normalised score is given for."""
 NOT_TEST_SUITES = ("paper",)
 """Suites left out of a level's normalised score and IQM: the paper suite's six episodes were
-looked at while ``ppc-ftc`` and ``abs-ftc`` were tuned (README, "Seeds"), so they are no test."""
+looked at while ``ppc-ftc`` and ``abs-ftc`` were tuned (docs/seeds.md), so they are no test."""
 
 
 def available_levels() -> tuple[int, ...]:
@@ -428,7 +428,7 @@ def check_sizes(episodes: int | None, block: int, flags: tuple[str, str] = ("--e
     if episodes is not None and episodes > MAX_EPISODES:
         raise ValueError(f"{flag_episodes} {episodes} is too many: at most {MAX_EPISODES} episodes per suite, since "
                          f"the suites' first test seeds are {MAX_EPISODES} apart (seed L * {LEVEL_SEED_STRIDE} + "
-                         f"{MAX_EPISODES} * suite + k for episode k; README, \"Seeds\"): more would fly the next "
+                         f"{MAX_EPISODES} * suite + k for episode k; docs/seeds.md): more would fly the next "
                          "suite's test episodes")  # fmt: skip
     if block < 1:
         raise ValueError(f"{flag_block} must be >= 1, got {block}")
@@ -1260,7 +1260,9 @@ def make_plots(cfg: BenchmarkConfig, agg: dict) -> list[Path]:
     """The figures: per level, success and violation share per suite and the distributions of IAE
     and post-fault peak on its fault suites (level 0: ``success_violation.png``,
     ``distributions.png``; level L: ``..._L<L>.png``); the learned policies' performance profiles
-    (:func:`plot_performance_profiles`); example trajectories (:func:`plot_trajectories`)."""
+    (:func:`plot_performance_profiles`); the normalised score per suite (:func:`plot_normalized_scores`);
+    each policy's worst failed episodes (:func:`plot_failures`); example trajectories
+    (:func:`plot_trajectories`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -1275,7 +1277,119 @@ def make_plots(cfg: BenchmarkConfig, agg: dict) -> list[Path]:
             paths += _plot_level(cfg, agg, policies, cells, suffix)
     profiles = plot_performance_profiles(cfg, agg)
     paths += [profiles] if profiles else []
+    paths += plot_normalized_scores(cfg, agg)
+    paths += plot_failures(cfg, agg)
     paths.append(plot_trajectories(cfg, policies))
+    return paths
+
+
+NORMALIZED_YLIM = (-100.0, 110.0)
+"""The normalised-score bars' axis: from PID's distance below PID (−100) to just above the oracle; a bar
+beyond it is drawn to the edge with its value written there."""
+
+
+def plot_normalized_scores(cfg: BenchmarkConfig, agg: dict) -> list[Path]:
+    """``normalized_scores.png``: per level (a row) and measure (a column), every policy's normalised score
+    per suite as bars with their 95 % intervals (:func:`normalized_tables`); [] without both anchors."""
+    norm = agg["normalized"]["cells"]
+    levels = [lv for lv in cfg.levels if any(c in norm for c in scored_cells(cfg, lv))]
+    if not levels:
+        return []
+    import matplotlib.pyplot as plt
+
+    policies = [p for p in agg["summary"] if p not in ANCHORS]
+    colors = policy_colors(list(agg["summary"]))
+    fig, axes = plt.subplots(len(levels), len(NORMALIZED_METRICS), squeeze=False,
+                             figsize=(7 * len(NORMALIZED_METRICS), 3.4 * len(levels)))  # fmt: skip
+    width = 0.8 / max(len(policies), 1)
+    lo_lim, hi_lim = NORMALIZED_YLIM
+    for r, lv in enumerate(levels):
+        cells = [c for c in scored_cells(cfg, lv) if c in norm]
+        x = np.arange(len(cells))
+        for col, (metric, label) in enumerate(NORMALIZED_METRICS):
+            ax = axes[r, col]
+            for k, p in enumerate(policies):
+                got = [norm[c].get(p, {}).get(metric) or (np.nan, np.nan, np.nan) for c in cells]
+                mean = np.array([g[0] for g in got], dtype=float)
+                shown = np.clip(mean, lo_lim, hi_lim)
+                err = np.array([[m - g[1] for m, g in zip(shown, got, strict=True)],
+                                [g[2] - m for m, g in zip(shown, got, strict=True)]], dtype=float)  # fmt: skip
+                err = np.clip(np.nan_to_num(err, nan=0.0, posinf=0.0, neginf=0.0), 0.0, hi_lim - lo_lim)
+                ax.bar(x + k * width, shown, width, yerr=err, capsize=2, color=colors[p], label=policy_label(p))
+                for xi, m in zip(x + k * width, mean, strict=True):
+                    if np.isfinite(m) and not lo_lim <= m <= hi_lim:
+                        ax.annotate(f"{m:.0f}", (xi, lo_lim if m < lo_lim else hi_lim), fontsize=6, rotation=90,
+                                    ha="center", va="bottom" if m < lo_lim else "top")  # fmt: skip
+            ax.axhline(0.0, color="grey", lw=0.8)
+            ax.axhline(100.0, color="grey", ls=":", lw=0.8)
+            ax.set_ylim(lo_lim, hi_lim)
+            ax.set_xticks(x + width * (len(policies) - 1) / 2, [c.rpartition("/")[2] for c in cells])
+            ax.set_title(f"{level_label(lv)} {label}: {ANCHORS[0]} = 0, {ANCHORS[1]} = 100 (dotted), 95 % CI",
+                         fontsize=9)  # fmt: skip
+            ax.grid(axis="y", alpha=0.3)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(policies), 6), fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.04 * -(-len(policies) // 6) + 0.02, 1, 1))
+    path = Path(cfg.out) / "normalized_scores.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return [path]
+
+
+FAILURES_PER_POLICY = 2
+"""Failed test episodes drawn per policy and level in ``failures*.png``: the worst by their worst margin."""
+
+
+def plot_failures(cfg: BenchmarkConfig, agg: dict, per_policy: int = FAILURES_PER_POLICY) -> list[Path]:
+    """``failures.png`` (level 0), ``failures_L<L>.png``: for every non-privileged policy its worst failed test
+    episodes of the level (largest worst margin), flown again and drawn in their scored envelope, titled with
+    the suite and the seed (and the training seed of a learned policy) so that each can be replayed."""
+    import gymnasium as gym
+    import matplotlib.pyplot as plt
+
+    import otter_gym
+    from otter_gym.evaluation import rollout
+
+    paths = []
+    for lv in cfg.levels:
+        cells = dict((cell_key(v, s), s) for v, s in cfg.cells() if v == lv and s not in NOT_TEST_SUITES)
+        worst = {}
+        for p in (p for p in agg["raw"] if not is_privileged(p)):
+            failed = [(e["worst_margin"], c, e) for c in cells for e in agg["raw"][p].get(c, ()) if not e["success"]]
+            failed.sort(key=lambda f: -f[0] if np.isfinite(f[0]) else -np.inf)
+            if failed:
+                worst[p] = failed[:per_policy]
+        if not worst:
+            continue
+        fig, axes = plt.subplots(len(worst), per_policy, figsize=(4.2 * per_policy, 2.4 * len(worst)), squeeze=False)
+        for row, (p, episodes) in enumerate(worst.items()):
+            for col in range(per_policy):
+                ax = axes[row, col]
+                if col >= len(episodes):
+                    ax.set_axis_off()
+                    continue
+                _, cell, e = episodes[col]
+                spec = p if e.get("training_seed") is None else f"{p}@{e['training_seed']}"
+                env = gym.make(otter_gym.ENV_ID, scenario=cells[cell], **({"level": lv} if lv else {}))
+                rec = rollout(make_policy(spec, env), env, seed=e["seed"])
+                env.close()
+                ax.fill_between(rec.time, rec.bound_lower / DEG, rec.bound_upper / DEG, color="tab:green",
+                                alpha=0.2)  # fmt: skip
+                ax.plot(rec.time, rec.error / DEG, lw=0.9, color="black")
+                for tf in rec.fault_onsets:
+                    ax.axvline(tf, color="darkred", ls=":", lw=1)
+                symlog_error_axis(ax)
+                ax.set_title(f"{spec}: {cell}, seed {e['seed']}", fontsize=8)
+                ax.tick_params(labelsize=7)
+                ax.grid(alpha=0.3)
+        for ax in axes[-1]:
+            ax.set_xlabel("time [s]", fontsize=8)
+        fig.suptitle(f"{level_label(lv)}: each policy's worst failed test episodes, the error [deg] in the scored "
+                     "envelope (green), fault onsets dotted", fontsize=9)  # fmt: skip
+        fig.tight_layout()
+        paths.append(Path(cfg.out) / ("failures.png" if lv == 0 else f"failures_{level_label(lv)}.png"))
+        fig.savefig(paths[-1], dpi=100)
+        plt.close(fig)
     return paths
 
 
@@ -1420,74 +1534,120 @@ def plot_trajectories(cfg: BenchmarkConfig, policies: list[str]) -> Path:
 
 def envelope_statement(cells: Iterable[tuple[int, str]]) -> str:
     """The scored envelope of the ``(level, suite)`` cells in words, from their
-    :class:`~otter_gym.scenarios.EnvelopeSpec` (once if they share it, else per group of suites
-    named as in the tables, :func:`cell_key`)."""
+    :class:`~otter_gym.scenarios.EnvelopeSpec` (once if they share it, else per group: a level whose suites all
+    share one is named as a level, other groups by their suites as in the tables, :func:`cell_key`)."""
+    cells = list(cells)
     groups: dict = {}
     for level, s in cells:
-        groups.setdefault(level_scenario(level, s).envelope, []).append(cell_key(level, s))
+        groups.setdefault(level_scenario(level, s).envelope, []).append((level, s))
     if len(groups) == 1:
         return f"Scored envelope (every suite): {next(iter(groups)).describe()}."
-    return "Scored envelopes: " + "; ".join(f"{', '.join(ss)}: {env.describe()}" for env, ss in groups.items()) + "."
+
+    def name(members: list[tuple[int, str]]) -> str:
+        levels = sorted({lv for lv, _ in members})
+        whole = all(sum(1 for c in cells if c[0] == lv) == sum(1 for m in members if m[0] == lv) for lv in levels)
+        if whole:
+            return "level " + ", ".join(map(str, levels))
+        return ", ".join(cell_key(lv, s) for lv, s in members)
+
+    return "Scored envelopes: " + "; ".join(f"{name(ss)}: {env.describe()}" for env, ss in groups.items()) + "."
 
 
 def benchmark_header(cfg: BenchmarkConfig, agg: dict, cmd: str) -> str:
-    """What the tables are: the command, the episodes and seeds, the intervals, the envelope."""
+    """What the tables are, one point a line: the command, the episodes and seeds, the intervals, the paired
+    differences, the bound, the envelope score and the envelopes."""
     summ = agg["summary"]
     learned = {p: sorted({k for c in suites.values() for k in c["training_seeds"]}) for p, suites in summ.items()}
     learned = {p: k for p, k in learned.items() if k}
     seeds = {lv: {s: cfg.first_seed(s, lv) for v, s in cfg.cells() if v == lv} for lv in cfg.levels}
-    text = (f"Generated by `{cmd.strip()}`; {cfg.episodes} episodes per suite (paper: its six initial errors), "
-            + ", ".join(([f"seeds {seeds[0]}"] if 0 in seeds else [])
-                        + [f"level {lv} seeds {seeds[lv]}" for lv in cfg.levels if lv != 0])
-            + ". Mean [95 % CI] over the episodes: Wilson score interval for rates, Student-t otherwise")  # fmt: skip
+    points = [f"Generated by `{cmd.strip()}`; {cfg.episodes} episodes per suite (paper: its six initial errors).",
+              "First seeds: " + "; ".join(f"level {lv} {seeds[lv]}" for lv in cfg.levels) + ".",
+              "Mean [95 % CI] over the episodes: Wilson score interval for rates, Student-t otherwise."]  # fmt: skip
     if learned:
         who = ", ".join(f"{p}: {len(k)} training seed{'s' * (len(k) != 1)}" for p, k in learned.items())
-        text += (f"; learned policies ({who}): mean over all episodes of all their training seeds, interval from a "
-                 "hierarchical bootstrap (resample the training seeds, then the episodes within each; percentile "
-                 f"interval of {N_BOOT} resamples; for rates at least the Wilson interval of one seed's episodes)")
-    text += "."
+        points.append(f"Learned policies ({who}): mean over all episodes of all their training seeds, interval from "
+                      "a hierarchical bootstrap (resample the training seeds, then the episodes within each; "
+                      f"percentile interval of {N_BOOT} resamples; for rates at least the Wilson interval of one "
+                      "seed's episodes).")  # fmt: skip
     if REFERENCE in summ:
-        text += (f" Δ vs {REFERENCE}: paired difference on the same episodes (matched by seed), percentile bootstrap "
-                 f"of the mean difference over episodes ({N_BOOT} resamples"
-                 + ("; learned policies: training seeds resampled too" if learned else "")
-                 + "); an episode where either value is undefined (no fault: no post-fault peak) is left out; "
-                 "a Δ success of +0.000 [+0.000, +0.000] means no episode that one of the two failed and the other "
-                 "did not, not that the rates are known exactly (see their own intervals).")
+        points.append(f"Δ vs {REFERENCE}: paired difference on the same episodes (matched by seed), percentile "
+                      f"bootstrap of the mean difference over episodes ({N_BOOT} resamples"
+                      + ("; learned policies: training seeds resampled too" if learned else "")
+                      + "); an episode where either value is undefined (no fault: no post-fault peak) is left out; "
+                      "a Δ success of +0.000 [+0.000, +0.000] means no episode that one of the two failed and the "
+                      "other did not, not that the rates are known exactly (see their own intervals).")  # fmt: skip
     bound = [p for p in summ if is_privileged(p)]
     if bound:
-        text += (f" {', '.join(bound)} (privileged bound): reads the true faults, coefficients and surface positions, "
-                 "so its row is what a controller can achieve on these episodes, not a competitor.")  # fmt: skip
-    text += (" Envelope score: the mean over the steps an episode was to run of clip(1 − |e|/h, 0, 1), h the scored "
-             "envelope's side on the error's side, less 1 after a loss of control (1: e ≡ 0; in [−1, 0): control "
-             "lost; docs/SCORING.md).")  # fmt: skip
-    return text + " " + envelope_statement(cfg.cells()) + "\n\n"
+        points.append(f"{', '.join(bound)} (privileged bound): reads the true faults, coefficients and surface "
+                      "positions, so its row is what a controller can achieve on these episodes, not a competitor.")
+    points.append("Envelope score: the mean over the steps an episode was to run of clip(1 − |e|/h, 0, 1), h the "
+                  "scored envelope's side on the error's side, less 1 after a loss of control (1: e ≡ 0; in [−1, 0): "
+                  "control lost; docs/SCORING.md).")  # fmt: skip
+    points.append(envelope_statement(cfg.cells()))
+    return "\n".join(f"* {point}" for point in points) + "\n\n"
 
 
 README_START = "<!-- benchmark:start -->"
 README_END = "<!-- benchmark:end -->"
+FRONT_START = "<!-- headline:start -->"
+FRONT_END = "<!-- headline:end -->"
+"""The two generated blocks a page may hold: the full tables (docs/results.md) and the front door's one
+table (README.md, :func:`front_door_table`); ``--readme`` fills whichever a file has."""
+BLOCKS = ((README_START, README_END), (FRONT_START, FRONT_END))
 
 
-def readme_table(path: Path) -> str:
-    """The text between the benchmark markers of a README."""
+def _blocks(text: str) -> list[tuple[str, str]]:
+    return [(a, b) for a, b in BLOCKS if a in text and b in text]
+
+
+def readme_table(path: Path, start: str = README_START, end: str = README_END) -> str:
+    """The text between the markers ``start`` and ``end`` of a page (the full tables by default)."""
     text = path.read_text()
-    if README_START not in text or README_END not in text:
-        raise ValueError(f"{path} has no {README_START} ... {README_END} block")
-    return text.split(README_START, 1)[1].split(README_END, 1)[0].strip()
+    if start not in text or end not in text:
+        raise ValueError(f"{path} has no {start} ... {end} block")
+    return text.split(start, 1)[1].split(end, 1)[0].strip()
 
 
 def check_readme(path: Path) -> None:
-    """``ValueError`` unless ``path`` is a file with the benchmark markers (checked before any job runs)."""
+    """``ValueError`` unless ``path`` is a file with a generated block's markers (checked before any job runs)."""
     if not path.is_file():
         raise ValueError(f"--readme {path}: no such file")
-    readme_table(path)
+    if not _blocks(path.read_text()):
+        raise ValueError(f"--readme {path} has no {README_START} ... {README_END} block (the full tables) and no "
+                         f"{FRONT_START} ... {FRONT_END} block (the front door's table)")  # fmt: skip
 
 
-def update_readme(path: Path, table: str) -> None:
+def update_readme(path: Path, tables: dict[str, str]) -> None:
+    """Replace each generated block of ``path`` by ``tables[start marker]``."""
     text = path.read_text()
-    readme_table(path)  # validates the markers
-    head, rest = text.split(README_START, 1)
-    tail = rest.split(README_END, 1)[1]
-    atomic_write_text(path, f"{head}{README_START}\n{table.strip()}\n{README_END}{tail}")
+    for start, end in _blocks(text):
+        head, rest = text.split(start, 1)
+        tail = rest.split(end, 1)[1]
+        text = f"{head}{start}\n{tables[start].strip()}\n{end}{tail}"
+    atomic_write_text(path, text)
+
+
+def front_door_table(cfg: BenchmarkConfig, agg: dict, cmd: str) -> str:
+    """One table for the README: every policy × level, its success rate over the level's test suites (the
+    mean of the suites' rates: each has the same episodes) and its normalised envelope score (pid 0, oracle
+    100; :func:`normalized_tables`), with the command that wrote it."""
+    summ, norm = agg["summary"], agg["normalized"]["levels"]
+    levels = [lv for lv in cfg.levels if scored_cells(cfg, lv)]
+    header = ["policy"] + [f"L{lv} {what}" for lv in levels for what in ("success", "score")]
+    rows = []
+    for p in summ:
+        row = [policy_label(p)]
+        for lv in levels:
+            rates = [summ[p][c]["success"][0] for c in scored_cells(cfg, lv) if c in summ[p]]
+            row.append(f"{np.mean(rates):.2f}" if rates else "—")
+            got = norm.get(level_label(lv), {}).get(p, {}).get("envelope_score")
+            row.append(score_cell(got, anchor_value(p)) if got else "—")
+        rows.append(row)
+    return (f"Generated by `{cmd}` ({cfg.episodes} test episodes per suite and policy). Success: the share of "
+            "episodes flown without a step outside the envelope or a loss of control, over the level's suites; "
+            "score: the envelope score normalised to pid = 0 and the privileged oracle = 100, 95 % interval in "
+            "brackets. Every suite, metric and interval: [docs/results.md](docs/results.md).\n\n"
+            + markdown_table(header, rows))  # fmt: skip
 
 
 def _check_named(flag: str, given: list | None, known: Iterable) -> None:
@@ -1535,7 +1695,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true",
                     help="a smoke run: 8 episodes per suite of every level, no learned policies")
     ap.add_argument("--no-plots", action="store_true", help="tables only, no figures")
-    ap.add_argument("--readme", default=None, help="also replace the table between the benchmark markers of this file")
+    ap.add_argument("--readme", nargs="+", default=None, metavar="PAGE",
+                    help="also replace the generated blocks of these pages: the full tables between "
+                         f"{README_START} and {README_END} (docs/results.md), the front door's table between "
+                         f"{FRONT_START} and {FRONT_END} (README.md)")
     args = ap.parse_args(argv)
     check_sizes(args.episodes, args.block)  # before anything is planned or allocated
     _check_named("--policies", args.policies, baselines.KNOWN)  # (available() takes seconds)
@@ -1570,8 +1733,8 @@ def main(argv: list[str] | None = None) -> int:
         raise ValueError("--readme writes the published tables (seed offset 0): give --seed-offset or --readme, "
                          "not both")
     check_out_folder(args.out)
-    if args.readme is not None:
-        check_readme(Path(args.readme))  # before any job runs, not after
+    for page in args.readme or ():
+        check_readme(Path(page))  # before any job runs, not after
     cfg = BenchmarkConfig(policies=policies, suites=suites, levels=chosen,
                           episodes=args.episodes or BenchmarkConfig.episodes, block=args.block,
                           workers=args.workers, backend=args.backend, ray_address=args.ray_address,
@@ -1587,7 +1750,7 @@ def main(argv: list[str] | None = None) -> int:
         return _run_and_report(cfg, argv, args.readme)
 
 
-def _run_and_report(cfg: BenchmarkConfig, argv: list[str] | None, readme: str | None) -> int:
+def _run_and_report(cfg: BenchmarkConfig, argv: list[str] | None, readme: list[str] | None) -> int:
     jobs = plan_jobs(cfg, cfg.policies)
     t0 = time.perf_counter()
     ran = run_jobs(cfg, jobs)
@@ -1603,10 +1766,11 @@ def _run_and_report(cfg: BenchmarkConfig, argv: list[str] | None, readme: str | 
                                              "normalized": agg["normalized"], "iqm": agg["iqm"],
                                              "raw": agg["raw"]})  # fmt: skip
     print(header + headline + "\n\nAll metrics:\n\n" + md)
-    if readme:
+    for page in readme or ():
         full = f"<details><summary>All metrics, every policy and suite</summary>\n\n{md}\n\n</details>"
-        update_readme(Path(readme), header + headline + "\n\n" + full)
-        print(f"updated the benchmark table in {readme}")
+        update_readme(Path(page), {README_START: header + headline + "\n\n" + full,
+                                   FRONT_START: front_door_table(cfg, agg, cmd)})  # fmt: skip
+        print(f"updated the generated tables in {page}")
     print(f"\n{len(ran)} of {len(jobs)} jobs computed in {time.perf_counter() - t0:.1f} s (the rest from cache)")
     if cfg.plots:
         for p in make_plots(cfg, agg):

@@ -34,7 +34,7 @@ from otter_gym.observation import N_OBS
 
 DISTILL_SEED = 30_000_000
 """Seeds of the distillation's aircraft: ``DISTILL_SEED + 1000·K + i`` for training seed K (a block
-of their own, disjoint from tuning, validation and test episodes; README "Seeds")."""
+of their own, disjoint from tuning, validation and test episodes; docs/seeds.md)."""
 DISTILL_KEYS = ("history_steps", "distill_envs", "bc_steps", "dagger_iterations", "dagger_steps", "dagger_beta",
                 "fit_steps", "fit_batch_size", "fit_learning_rate")  # fmt: skip
 """Hyperparameters of the distillation phases (``baselines/configs/rl-ftc.yaml``)."""

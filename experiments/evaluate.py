@@ -29,7 +29,7 @@ LEVEL_SUITE_GROUPS = {
 """The same at levels 1 and 2 (their suites; ``standard``, the training mix, is in neither)."""
 
 SUMMARY_METRICS = tuple(m for m, _ in TABLE_METRICS)
-"""The benchmark's columns, with its labels (the README's names)."""
+"""The benchmark's columns, with its labels (the tables' names)."""
 
 
 @dataclass
@@ -46,7 +46,7 @@ class EvaluateConfig:
     """Episodes per suite."""
     seed: int = 5_000_000
     """Seed of the first episode; episode k uses seed + k (default: a block no tuning, training,
-    validation or benchmark run uses; see the README's seed map)."""
+    validation or benchmark run uses; see docs/seeds.md)."""
     num_envs: int = 512
     """Batch size of the vector env."""
     out: str = "results/evaluate"

@@ -42,7 +42,7 @@ def sincos(x):
 
     Why not ``math.sin``: a libm call cannot be vectorised (llvmlite ships no vector maths
     library here), and the four sin/cos of each RK4 stage would then keep the batch's RK4 loop
-    scalar; with this one the loop runs 4 aircraft per instruction (README, Performance).
+    scalar; with this one the loop runs 4 aircraft per instruction (docs/performance.md).
     Branch-free: the quadrant picks the sign and the swap arithmetically (0·x = 0 for finite x).
     """
     n = np.floor(x * _TWO_OVER_PI + 0.5)
