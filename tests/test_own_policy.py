@@ -127,3 +127,13 @@ def test_benchmark_rows_for_an_import_path_and_its_cache_follow_the_source(own_p
                            "--no-plots"]) == 0  # fmt: skip
     table = (own_policy / "b" / "results.md").read_text()
     assert re.search(r"\| my_policy:PitchPID \| loe \| 4 \|", table)
+    # otter-gym compare reproduces the benchmark's paired difference from two results files of the same episodes
+    delta = json.loads((own_policy / "b" / "results.json").read_text())["summary"]["my_policy:PitchPID"]["loe"]
+    for policy in ("my_policy:PitchPID", "ppc-ftc"):
+        assert evaluate.main(["--policy", policy, "--suite", "loe", "--episodes", "4", "--seed",
+                              str(benchmark.TEST_SEEDS["loe"]), "--out", str(own_policy / "e")]) == 0  # fmt: skip
+    a, b = (compare.load_results(own_policy / "e" / name / "episodes.json")
+            for name in ("my_policy-PitchPID", "ppc-ftc"))
+    _, rows = compare.compare(a, b)
+    assert rows[0]["success"]["delta"] == pytest.approx(delta["vs_reference"]["success"])
+    assert rows[0]["iae_deg_s"]["delta"] == pytest.approx(delta["vs_reference"]["iae_deg_s"])
