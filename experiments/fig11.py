@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from otter_gym.envs import loss_reason
 from otter_gym.scenarios import PAPER_OFFSETS_DEG
 from otter_gym.units import DEG
 
@@ -72,7 +73,7 @@ def run_episode(name: str, e0_deg: float, fault: dict, seed: int = 0) -> dict:
         own_lo.append(float(olo[0]))
         own_up.append(float(oup[0]))
         if term or trunc:
-            loss = info["loss_of_control"]
+            loss = loss_reason(info["loss_of_control"])
             break
     arr = {k: np.asarray(v, dtype=np.float64) for k, v in
            dict(t=t, e=e, lo=lo, up=up, own_lo=own_lo, own_up=own_up).items()}  # fmt: skip

@@ -26,6 +26,7 @@ import gymnasium as gym
 import numpy as np
 
 import otter_gym
+from otter_gym.envs import loss_reason
 from otter_gym.policies import PPCFTC
 from otter_gym.scenarios import PAPER_OFFSETS_DEG
 from otter_gym.scoring import EpisodeRecord, score_episode
@@ -71,7 +72,7 @@ def run_traced(env, policy, e0_deg: float) -> dict:
         if term or trunc:
             break
     out = {k: np.asarray(v) for k, v in log.items()}
-    out["loss_of_control"] = info["loss_of_control"]
+    out["loss_of_control"] = loss_reason(info["loss_of_control"])  # (None or the reason, as EpisodeRecord keeps it)
     out["fault_onsets"] = tuple(f.onset_s for f in env.unwrapped.episode.faults)
     out["e0_deg"] = e0_deg
     return out

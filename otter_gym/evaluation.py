@@ -12,7 +12,8 @@ import inspect
 
 import numpy as np
 
-from .envs.vector_env import LOSS_REASONS, TwinOtterPitchVectorEnv
+from .envs.common import loss_reason
+from .envs.vector_env import TwinOtterPitchVectorEnv
 from .scoring import EpisodeRecord, score_episode
 from .units import DEG
 
@@ -43,7 +44,7 @@ def rollout(policy, env, seed: int | None = None, options: dict | None = None) -
         states.append(info["state"])
         elev.append(info["elevator"])
         if terminated or truncated:
-            loss = info["loss_of_control"]
+            loss = loss_reason(info["loss_of_control"])  # the record keeps the readable reason
             break
     return _record(np.asarray(times), np.asarray(errs), np.asarray(los), np.asarray(ups), np.asarray(acts),
                    actuator, episode, loss, state=np.asarray(states), elevator=np.asarray(elev))  # fmt: skip
@@ -174,7 +175,7 @@ def _evaluate(policy, scenario, episodes, seed, num_envs, options, progress, env
             length[idx] = k
             done = alive & (term | trunc)
             for i in np.flatnonzero(done & term):
-                loss[i] = LOSS_REASONS[info["loss_of_control"][i]]
+                loss[i] = loss_reason(info["loss_of_control"][i])
             alive &= ~done
             if not alive.any():
                 break

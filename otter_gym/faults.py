@@ -32,15 +32,15 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from .jit_utils import stable_argsort_jit
 from .units import DEG
 from .validation import check_name, check_real
 
 __all__ = ["COMMAND_KINDS", "FAULT_FIELDS", "FAULT_KINDS", "KIND_CODE", "LEVEL0_KINDS", "MAX_DELAY_S", "MAX_FAULTS",
-           "PLANT_KINDS", "SEGMENT_KINDS", "SENSOR_KINDS", "FaultSpec", "fault_from_dict", "fault_from_fields",
-           "pack_fault_fields_jit"]  # fmt: skip
+           "PLANT_KINDS", "SEGMENT_KINDS", "SENSOR_KINDS", "FaultSpec", "fault_dict_from_row", "fault_from_dict",
+           "fault_from_fields", "pack_fault_fields_jit"]  # fmt: skip
 
 MAX_FAULTS = 4
 """Faults per episode at most (the generator's limit and the kernel's fault table)."""
@@ -112,18 +112,29 @@ class FaultSpec:
 
     def to_dict(self) -> dict:
         """The ``reset(options={"faults": [...]})`` form (degrees at the edge)."""
-        d = {"segment": self.segment, "kind": self.kind, "onset_s": self.onset_s}
-        if self.kind not in SEGMENT_KINDS:
-            del d["segment"]
-        if self.kind == "loe":
-            d["health"] = self.health
-            if self.ramp_s:
-                d["ramp_s"] = self.ramp_s
-        elif self.kind == "stuck":
-            d["angle_deg"] = None if self.angle_rad is None else self.angle_rad / DEG
-        for key, (slot, factor, *_) in _PARAMETERS.get(self.kind, {}).items():
-            d[key] = getattr(self, slot) / factor
-        return d
+        angle_deg = None if self.angle_rad is None else self.angle_rad / DEG
+        return _fault_dict(self.segment, self.kind, self.onset_s, self.health, self.ramp_s, angle_deg)
+
+
+def _fault_dict(segment: int, kind: str, onset_s: float, health: float, ramp_s: float,
+                angle_deg: float | None) -> dict:  # fmt: skip
+    """The dict form of one fault from its fields, the angle already in degrees: the one definition
+    behind :meth:`FaultSpec.to_dict` and :func:`fault_dict_from_row` (a packed info row holds the angle
+    in degrees, and converting it back to radians first would not give the same last bit)."""
+    d = {"segment": segment, "kind": kind, "onset_s": onset_s}
+    if kind not in SEGMENT_KINDS:
+        del d["segment"]
+    if kind == "loe":
+        d["health"] = health
+        if ramp_s:
+            d["ramp_s"] = ramp_s
+    elif kind == "stuck":
+        d["angle_deg"] = angle_deg
+    slots = {"health": health, "ramp_s": ramp_s}
+    for key, (slot, factor, *_) in _PARAMETERS.get(kind, {}).items():
+        # every angle parameter is the angle_rad field over DEG, i.e. angle_deg itself
+        d[key] = angle_deg if slot == "angle_rad" else slots[slot] / factor
+    return d
 
 
 _PARAMETERS: dict[str, dict[str, tuple]] = {
@@ -141,6 +152,8 @@ _PARAMETERS: dict[str, dict[str, tuple]] = {
     "delay": {"delay_s": ("ramp_s", 1.0, 0.0, MAX_DELAY_S, False)},
 }  # fmt: skip
 """The parameters of the kinds beyond level 0: each is required, in SI inside, range-checked."""
+if any(slot == "angle_rad" and factor != DEG for p in _PARAMETERS.values() for slot, factor, *_ in p.values()):
+    raise ImportError("a fault's angle parameter must be in degrees in its dict form (_fault_dict relies on it)")
 
 _FAULT_KEYS = {
     "loe": {"segment", "kind", "onset_s", "health", "ramp_s"},
@@ -212,6 +225,24 @@ def fault_from_fields(f: NDArray[np.float64]) -> FaultSpec:
     angle = float(f[FS_ANGLE])
     return FaultSpec(int(f[FS_SEGMENT]), _KIND_NAMES[int(f[FS_KIND])], float(f[FS_ONSET]), float(f[FS_HEALTH]),
                      None if math.isnan(angle) else angle, float(f[FS_RAMP]))  # fmt: skip
+
+
+def fault_dict_from_row(row: ArrayLike) -> dict | None:
+    """The fault dict (:meth:`FaultSpec.to_dict`) of one packed info row, or None for an unused row.
+
+    ``row`` is one row of the envs' ``info["faults"]`` or ``info["scenario"]["faults"]``: the
+    fields in the ``FS_*`` order (the vector env's ``FAULT_COLUMNS``: segment, kind code, onset_s,
+    health, ramp_s, angle_deg), the angle in degrees, NaN for none, kind 0 for an unused row.
+    """
+    f = np.asarray(row, dtype=np.float64)
+    if f.shape != (FAULT_FIELDS,):
+        raise ValueError(f"a packed fault row has {FAULT_FIELDS} columns, got shape {f.shape}")
+    code = int(f[FS_KIND])
+    if code == 0:
+        return None
+    angle = float(f[FS_ANGLE])
+    return _fault_dict(int(f[FS_SEGMENT]), _KIND_NAMES[code], float(f[FS_ONSET]), float(f[FS_HEALTH]),
+                       float(f[FS_RAMP]), None if math.isnan(angle) else angle)  # fmt: skip
 
 
 @numba.njit(cache=True)

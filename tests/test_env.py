@@ -15,7 +15,7 @@ from numpy.testing import assert_array_equal
 
 import otter_gym
 from otter_gym.dynamics import ActuatorParams
-from otter_gym.envs import TwinOtterPitchEnv, TwinOtterPitchVectorEnv
+from otter_gym.envs import TwinOtterPitchEnv, TwinOtterPitchVectorEnv, loss_reason
 from otter_gym.envs import kernel as K
 from otter_gym.envs.vector_env import LOSS_REASONS
 from otter_gym.scenarios import SUITES
@@ -155,9 +155,10 @@ def test_vector_env_equals_sync_vector_of_single_envs(scenario):
         assert_array_equal(r1[0], r2[0])
         for k in (1, 2, 3):
             assert_array_equal(r1[k], r2[k])
-        for key in ("state", "time", "reference", "error", "bound_lower", "bound_upper", "cost", "elevator"):
+        for key in ("state", "time", "reference", "error", "bound_lower", "bound_upper", "cost", "elevator",
+                    "loss_of_control", "faults", "n_faults_active"):  # (one info schema: the same numbers)
             assert_array_equal(r1[4][key], r2[4][key], err_msg=key)
-        assert [LOSS_REASONS[c] for c in r1[4]["loss_of_control"]] == list(r2[4]["loss_of_control"])
+            assert r1[4][key].dtype == r2[4][key].dtype, key
         resets += int(r1[2].sum() + r1[3].sum())
     assert resets >= n  # autoreset was exercised
     native.close()
@@ -342,7 +343,7 @@ def _applied(env, options, steps, action=None):
     for k in range(steps):
         a = np.full(2, TRIM_HOLD + 0.05 * math.sin(0.2 * k)) if action is None else action
         info = env.step(a)[4]
-        rows.append((info["time"], *info["elevator"], len(info["faults"])))
+        rows.append((info["time"], *info["elevator"], info["n_faults_active"]))
     return np.array(rows)
 
 
@@ -484,7 +485,7 @@ def test_loss_of_control_terminates_with_reason():
         if term or trunc:
             break
     assert term and not trunc
-    assert isinstance(info["loss_of_control"], str) and "credible" in info["loss_of_control"]
+    assert info["loss_of_control"] > 0 and "credible" in loss_reason(info["loss_of_control"])
 
 
 def test_truncation_at_duration():
@@ -687,7 +688,7 @@ def test_every_suite_resets_and_steps():
     for name in SUITES:
         env = TwinOtterPitchEnv(scenario=name)
         obs, info = env.reset(seed=3)
-        drawn = info["scenario"]["scenario"]
+        drawn = env.describe()["scenario"]
         mixed = {n for n, _ in SUITES[name].mixture}
         assert drawn in mixed if mixed else drawn == name
         assert "episode" not in info
@@ -813,7 +814,9 @@ def test_light_info_keeps_the_scalars_and_the_trajectory():
     light = gym.make(otter_gym.ENV_ID, scenario="compound", light_info=True)
     o1, i1 = full.reset(seed=5)
     o2, i2 = light.reset(seed=5)
-    assert i2["scenario"] == i1["scenario"]
+    # the scenario's scalars alike; its blocks (initial_state, faults, parameter_scale) are left out
+    assert set(i1["scenario"]) - set(i2["scenario"]) == {"initial_state", "faults", "parameter_scale"}
+    assert all(i2["scenario"][k] == i1["scenario"][k] for k in i2["scenario"])
     a = np.array([-0.1, -0.1], dtype=np.float32)
     for _ in range(50):
         o1, r1, *_, i1 = full.step(a)
@@ -822,7 +825,7 @@ def test_light_info_keeps_the_scalars_and_the_trajectory():
         assert r1 == r2
     scalars = {"time", "reference", "error", "bound_lower", "bound_upper", "cost", "loss_of_control"}
     assert set(i2) == scalars and all(i2[k] == i1[k] for k in scalars)
-    assert set(i1) == scalars | {"state", "elevator", "faults"}
+    assert set(i1) == scalars | {"state", "elevator", "faults", "n_faults_active"}
     venv = TwinOtterPitchVectorEnv(num_envs=3, scenario="compound", light_info=True)
     full_venv = TwinOtterPitchVectorEnv(num_envs=3, scenario="compound")
     scen, full_scen = venv.reset(seed=5)[1]["scenario"], full_venv.reset(seed=5)[1]["scenario"]

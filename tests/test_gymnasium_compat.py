@@ -14,11 +14,11 @@ from numpy.testing import assert_array_equal
 
 import otter_gym
 from otter_gym.dynamics import ActuatorParams, TwinOtterParams
-from otter_gym.envs import TwinOtterPitchEnv, TwinOtterPitchVectorEnv
+from otter_gym.envs import TwinOtterPitchEnv, TwinOtterPitchVectorEnv, fault_dicts, loss_reason
 from otter_gym.envs.vector_env import FAULT_COLUMNS, LOSS_REASONS
 from otter_gym.faults import KIND_CODE, FaultSpec
 from otter_gym.references import ReferenceSpec
-from otter_gym.scenarios import EnvelopeSpec, LossOfControlLimits, Scenario
+from otter_gym.scenarios import MIN_DURATION_S, EnvelopeSpec, LossOfControlLimits, Scenario
 from otter_gym.units import DEG
 
 ENV_ID = otter_gym.ENV_ID
@@ -159,8 +159,6 @@ def test_numpy_to_torch_on_make_vec_native_same_step_through_an_episode_s_end():
     import torch
     from gymnasium.wrappers.vector import NumpyToTorch
 
-    from otter_gym.scenarios import MIN_DURATION_S
-
     kw = {"num_envs": 2, "vectorization_mode": "vector_entry_point", "autoreset_mode": AutoresetMode.SAME_STEP,
           "scenario": Scenario(name="short", duration_s=MIN_DURATION_S)}  # fmt: skip
     torch_env, plain = NumpyToTorch(gym.make_vec(ENV_ID, **kw)), gym.make_vec(ENV_ID, **kw)
@@ -185,29 +183,35 @@ def test_numpy_to_torch_on_make_vec_native_same_step_through_an_episode_s_end():
     plain.close()
 
 
-def test_numeric_info_decodes_to_the_single_env_forms():
-    """LOSS_REASONS, the packed faults and describe(i) give back what the single env reports."""
+def test_numeric_info_decodes_to_the_readable_forms():
+    """loss_reason, fault_dicts and describe() give back the readable forms, from the native and the
+    sync vector env's infos alike (issue 28, item 4: the single env's info is numeric too)."""
     native = TwinOtterPitchVectorEnv(N, scenario="compound")
     sync = gym.make_vec(ENV_ID, N, vectorization_mode="sync", scenario="compound")
     r1, r2 = native.reset(seed=4, options=LOSS_OPTS), sync.reset(seed=4, options=dict(LOSS_OPTS))
     for i in range(N):
-        single = sync.envs[i].unwrapped.episode.describe()
-        assert native.describe(i) == native.episodes[i].describe() == single
-        assert r2[1]["scenario"]["scenario"][i] == single["scenario"]
-        sc = r1[1]["scenario"]
-        assert sc["initial_error_deg"][i] == single["initial_error_deg"]
-        assert sc["theta_trim_deg"][i] == single["theta_trim_deg"]
-        assert sc["n_faults"][i] == len(single["faults"])
+        single = sync.envs[i].unwrapped
+        described = single.describe()
+        assert native.describe(i) == native.episodes[i].describe() == described == single.episode.describe()
+        for sc in (r1[1]["scenario"], r2[1]["scenario"]):
+            assert sc["initial_error_deg"][i] == described["initial_error_deg"]
+            assert sc["theta_trim_deg"][i] == described["theta_trim_deg"]
+            assert sc["n_faults"][i] == len(described["faults"])
+            # all of the episode's faults, in onset order
+            assert fault_dicts(sc["faults"][i]) == sorted(described["faults"], key=lambda f: f["onset_s"])
     kind_name = {code: name for name, code in KIND_CODE.items()}
     ends = 0
     for _ in range(62):
         i1, i2 = native.step(LOSS_ACTIONS)[4], sync.step(LOSS_ACTIONS)[4]
-        assert [LOSS_REASONS[c] for c in i1["loss_of_control"]] == list(i2["loss_of_control"])
-        assert i1["n_faults_active"].tolist() == [len(f) for f in i2["faults"]]
+        assert_array_equal(i1["loss_of_control"], i2["loss_of_control"])
+        assert_array_equal(i1["n_faults_active"], i2["n_faults_active"])
         for i in range(N):
-            assert native.active_faults(i) == i2["faults"][i]
+            readable = native.active_faults(i)
+            assert fault_dicts(i1["faults"][i]) == fault_dicts(i2["faults"][i]) == readable
+            assert sync.envs[i].unwrapped.active_faults() == readable
             n_active = i1["n_faults_active"][i]
-            for row, d in zip(i1["faults"][i], i2["faults"][i]):
+            assert len(readable) == n_active
+            for row, d in zip(i1["faults"][i], readable):  # the columns, read apart from fault_dicts
                 cols = dict(zip(FAULT_COLUMNS, row))
                 got = (int(cols["segment"]), kind_name[int(cols["kind"])], cols["onset_s"])
                 assert got == (d["segment"], d["kind"], d["onset_s"])
@@ -218,10 +222,107 @@ def test_numeric_info_decodes_to_the_single_env_forms():
                     assert angle == d["angle_deg"]
             assert not i1["faults"][i, n_active:].any()  # unused rows are zero
         ends += int(i1["loss_of_control"].astype(bool).sum())
+        reasons = {loss_reason(c) for c in i2["loss_of_control"]}
+        assert reasons <= {None, "pitch angle beyond the credible range"}
     assert ends == 1
     with pytest.raises(ValueError, match="index"):
         native.describe(N)
+    with pytest.raises(ValueError, match="loss-of-control code"):
+        loss_reason(len(LOSS_REASONS))
+    with pytest.raises(ValueError, match="one aircraft's fault rows"):
+        fault_dicts(i1["faults"])  # (the batch: index it by sub-environment first)
     sync.close()
+
+
+def test_fault_dicts_give_every_kind_s_dict_form():
+    """fault_dicts of the packed rows is FaultSpec.to_dict for every kind of every level (the angles,
+    in degrees in the rows, come back to the last bit)."""
+    env = gym.make(ENV_ID, scenario="compound", level=2)
+    seen = set()
+    for seed in range(40):
+        _, info = env.reset(seed=seed)
+        described = env.unwrapped.describe()["faults"]
+        assert fault_dicts(info["scenario"]["faults"]) == sorted(described, key=lambda f: f["onset_s"])
+        seen.update(f["kind"] for f in described)
+    assert len(seen) >= 8
+
+
+SHORT = Scenario(name="short", duration_s=MIN_DURATION_S)
+SHORT_STEPS = round(MIN_DURATION_S / 0.01)  # its episodes' length at the default dt
+VECTOR_PATHS = ["vector_entry_point", "sync", "async"]
+
+
+def _schema(info: dict) -> dict[str, tuple]:
+    """Each (nested) key of a vector info and its value's dtype and shape."""
+    return {path + key: (value.dtype, value.shape) for path, key, value in _walk(info)}
+
+
+@pytest.mark.parametrize("vectorization_mode", VECTOR_PATHS)
+def test_numpy_to_torch_and_episode_statistics_on_every_vector_path(vectorization_mode):
+    """Issue 28, item 4: NumpyToTorch over RecordEpisodeStatistics on the native, sync and async vector
+    envs, through an episode's end and the autoreset after it (the sync path raised DLPack's
+    BufferError on the single env's strings, None and fault dicts)."""
+    import array_api_compat  # noqa: F401  (gymnasium's NumpyToTorch needs it; the test extra installs it)
+    import torch
+    from gymnasium.wrappers.vector import NumpyToTorch, RecordEpisodeStatistics
+
+    # (RecordEpisodeStatistics inside: it adds up numpy rewards, and NumpyToTorch converts its "episode")
+    env = NumpyToTorch(RecordEpisodeStatistics(gym.make_vec(ENV_ID, 2, vectorization_mode=vectorization_mode,
+                                                            scenario=SHORT)))  # fmt: skip
+    try:
+        obs, info = env.reset(seed=0)
+        assert isinstance(obs, torch.Tensor)
+        infos = [info]
+        action = torch.zeros((2, 2))
+        lengths, autoresets = [], 0
+        for k in range(SHORT_STEPS + 2):  # past the end and the autoreset after it
+            obs, reward, _, _, info = env.step(action)
+            assert isinstance(obs, torch.Tensor) and isinstance(reward, torch.Tensor)
+            infos.append(info)
+            if "episode" in info:
+                lengths += info["episode"]["l"][info["_episode"]].tolist()
+            if k and "scenario" in info:
+                autoresets += int(info["_scenario"].sum())
+        for info in infos:
+            for path, key, value in _walk(info):
+                assert isinstance(value, torch.Tensor), (path + key, type(value))
+        assert lengths == [SHORT_STEPS] * 2 and autoresets == 2
+        assert bool((info["loss_of_control"] == 0).all())
+        assert info["faults"].shape == (2, 4, len(FAULT_COLUMNS)) and info["n_faults_active"].dtype == torch.int64
+        assert infos[0]["scenario"]["faults"].dtype == torch.float64
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("light_info", [False, True])
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_sync_and_native_vector_envs_give_the_same_info_keys_and_dtypes(mode, light_info):
+    """One info schema: SyncVectorEnv's stack of single-env infos has the native vector env's keys,
+    dtypes and shapes, at reset, every step and the autoreset (final_info too), and the same numbers."""
+    kw = {"scenario": SHORT, "light_info": light_info}
+    native = gym.make_vec(ENV_ID, 2, vectorization_mode="vector_entry_point", autoreset_mode=mode, **kw)
+    sync = gym.make_vec(ENV_ID, 2, vectorization_mode="sync", vector_kwargs={"autoreset_mode": mode}, **kw)
+    opts = {"faults": [{"segment": 1, "kind": "loe", "onset_s": 0.1, "health": 0.8}]}  # (a fault row in use)
+    pairs = [(native.reset(seed=1, options=opts)[1], sync.reset(seed=1, options=dict(opts))[1])]
+    action = np.zeros((2, 2), dtype=np.float32)
+    for _ in range(SHORT_STEPS + 2):  # past the end and the autoreset after it
+        pairs.append((native.step(action)[4], sync.step(action)[4]))
+    sync.close()
+    assert sum("scenario" in a for a, _ in pairs) == 2  # the reset and the autoreset
+    assert sum("final_info" in a for a, _ in pairs) == (1 if mode is AutoresetMode.SAME_STEP else 0)
+    assert light_info or pairs[SHORT_STEPS - 1][0]["n_faults_active"].tolist() == [1, 1]  # (before the end)
+    for k, (a, b) in enumerate(pairs):
+        if "final_obs" in b:  # (SyncVectorEnv's is Gymnasium's object array of rows; its final_info is numeric)
+            assert_array_equal(a["_final_obs"], b.pop("_final_obs"))
+            assert all(np.array_equal(a["final_obs"][i], row) for i, row in enumerate(b.pop("final_obs")))
+            a = {key: value for key, value in a.items() if key not in ("final_obs", "_final_obs")}
+        assert _schema(a) == _schema(b), k
+        _assert_numeric_info(b, 2)
+        for path, key, value in _walk(a):
+            got = b
+            for part in (path + key).split("."):
+                got = got[part]
+            assert_array_equal(value, got, err_msg=f"step {k}: {path}{key}")
 
 
 class _FixedActions:
@@ -438,7 +539,10 @@ def test_a_custom_mixture_of_custom_scenarios():
     # (12 s: the entries' faults begin by 10 s, inside the mixture's episodes)
     mix = Scenario(name="my-mix", mixture=((calm, 1.0), (jammed, 3.0), ("loe", 1.0)), duration_s=12.0)
     env = gym.make(otter_gym.ENV_ID, scenario=mix)
-    drawn = [env.reset(seed=s)[1]["scenario"]["scenario"] for s in range(60)]
+    drawn = []
+    for s in range(60):
+        env.reset(seed=s)
+        drawn.append(env.unwrapped.describe()["scenario"])  # (the info's scenario is numbers)
     assert set(drawn) == {"calm", "jammed", "loe"} and drawn.count("jammed") > drawn.count("calm")
     assert all(env.reset(seed=s)[1]["scenario"]["duration_s"] == 12.0 for s in range(3))
     again = gym.make(EnvSpec.from_json(env.spec.to_json()))

@@ -15,6 +15,7 @@ from numpy.testing import assert_array_equal
 import otter_gym
 from experiments.fault_figures import FAULTS
 from otter_gym.dynamics import ActuatorParams, TwinOtterParams
+from otter_gym.envs import fault_dicts
 from otter_gym.faults import FAULT_KINDS, LEVEL0_KINDS, PLANT_KINDS, SEGMENT_KINDS, SENSOR_KINDS, fault_from_dict
 from otter_gym.levels import LEVELS, get_level, level_suites
 from otter_gym.sampling import divergence_ok_jit
@@ -259,7 +260,7 @@ def test_level2_compound_draws_every_kind_within_the_rules():
     seen = set()
     for seed in range(300):
         _, info = env.reset(seed=seed)
-        faults = info["scenario"]["faults"]
+        faults = fault_dicts(info["scenario"]["faults"])
         kinds = [f["kind"] for f in faults]
         seen.update(kinds)
         assert 1 <= len(faults) <= 3

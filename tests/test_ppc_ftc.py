@@ -14,6 +14,7 @@ import pytest
 from _batching import assert_batch_equals_single
 
 import otter_gym  # noqa: F401  (registers the env)
+from otter_gym.envs import loss_reason
 from otter_gym.levels import LEVELS
 from otter_gym.observation import OBSERVATION_NAMES, ObsIndex
 from otter_gym.performance import (
@@ -64,7 +65,7 @@ def _run(env, policy, options, seed=0):
         if term or trunc:
             break
     out = {k: np.asarray(v) for k, v in log.items()}
-    out["loss"] = info["loss_of_control"]
+    out["loss"] = loss_reason(info["loss_of_control"])
     return out
 
 

@@ -17,7 +17,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from otter_gym.envs.vector_env import LOSS_REASONS
+from otter_gym.envs import loss_reason
 
 __all__ = ["Sb3VecEnv"]
 
@@ -59,7 +59,7 @@ class Sb3VecEnv(VecEnv):
                 "terminal_observation": info["final_obs"][i],
                 "TimeLimit.truncated": bool(truncated[i] and not terminated[i]),
                 "episode_cost": float(self._cost[i]),
-                "loss_of_control": LOSS_REASONS[int(info["final_info"]["loss_of_control"][i])],
+                "loss_of_control": loss_reason(info["final_info"]["loss_of_control"][i]),
             }
             self._cost[i] = 0.0
         return obs, reward.astype(np.float32), dones, infos

@@ -9,8 +9,10 @@ import typing
 from collections.abc import Mapping
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..dynamics import ActuatorParams, PlantKnowledge, TwinOtterParams
+from ..faults import FAULT_FIELDS, fault_dict_from_row
 from ..levels import get_level, level_scenario, level_suites
 from ..observation import MAX_TIME_S
 from ..sampling import E_SCENARIO, draw_episode_jit
@@ -212,5 +214,45 @@ def active_faults(ep: EpisodeSpec, t: float) -> list[dict]:
     return [f.to_dict() for f in sorted(ep.faults, key=lambda f: f.onset_s) if f.onset_s <= t]
 
 
-def loss_reason(code: float) -> str | None:
-    return K.LOSS_REASONS[int(code)]
+def loss_reason(code: ArrayLike) -> str | None:
+    """The readable reason of a loss-of-control code (``info["loss_of_control"]``; None for 0, no loss).
+
+    Parameters
+    ----------
+    code : int or 0-d array
+        A code into :data:`~otter_gym.envs.kernel.LOSS_REASONS`: the single env's
+        ``info["loss_of_control"]`` or one entry of the vector env's (a numpy or torch scalar too).
+
+    Returns
+    -------
+    str or None
+        ``LOSS_REASONS[code]``, e.g. ``"pitch angle beyond the credible range"``.
+    """
+    value = float(code)  # (numpy and torch scalars alike)
+    if not (value.is_integer() and 0 <= value < len(K.LOSS_REASONS)):
+        raise ValueError(f"a loss-of-control code is a whole number in 0..{len(K.LOSS_REASONS) - 1}, got {code!r}")
+    return K.LOSS_REASONS[int(value)]
+
+
+def fault_dicts(rows: ArrayLike) -> list[dict]:
+    """The fault dicts (docs/API.md's form, ``FaultSpec.to_dict``) of one aircraft's packed fault rows.
+
+    Parameters
+    ----------
+    rows : array of shape (slots, 6)
+        The single env's ``info["faults"]`` or ``info["scenario"]["faults"]``, or one row ``[i]`` of
+        the vector env's: one fault per row by :data:`~otter_gym.envs.vector_env.FAULT_COLUMNS`,
+        unused rows (kind 0) after the used ones.
+
+    Returns
+    -------
+    list of dict
+        One dict per used row, in the rows' order (onset order), e.g. ``{"segment": 1, "kind": "loe",
+        "onset_s": 3.2, "health": 0.4}``.
+    """
+    table = np.asarray(rows, dtype=np.float64)
+    if table.ndim != 2:
+        raise ValueError(f"fault_dicts takes one aircraft's fault rows (slots, {FAULT_FIELDS}); got shape "
+                         f"{table.shape} (index a vector env's info['faults'] by its sub-environment "
+                         "first)")  # fmt: skip
+    return [d for d in map(fault_dict_from_row, table) if d is not None]

@@ -13,9 +13,20 @@ from numpy.typing import ArrayLike, NDArray
 from ..scenarios import EpisodeSpec, LossOfControlLimits, Scenario
 from ..validation import check_flag, check_real_array
 from . import kernel as K
-from .common import DEFAULT_REWARD_WEIGHTS, PlantConfig, PlantKnowledgeAttributes, active_faults, loss_reason
+from .common import DEFAULT_REWARD_WEIGHTS, PlantConfig, PlantKnowledgeAttributes, active_faults
+from .vector_env import FAULT_COLUMNS, pack_scenarios, scenario_arrays
 
 ACTION_WHAT = "action (one command per elevator segment)"
+
+
+def _row_value(column: np.ndarray) -> Any:
+    """Row 0 of a vector info entry as the single env gives it, so that Gymnasium's ``SyncVectorEnv``
+    stacks it back into the vector env's dtype: a (read-only) array for a block, np.int64 for an int
+    (a Python int would stack as the platform's C long), a Python float or bool otherwise (a numpy
+    bool is no ``np.number``: SyncVectorEnv would make an object array of it)."""
+    if column.ndim > 1:
+        return column[0]
+    return column[0] if column.dtype == np.int64 else column[0].item()
 
 
 class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], NDArray[np.float32]]):
@@ -103,22 +114,47 @@ class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], N
     ## Episode End
 
     * Termination — loss of control: V outside 50–95 m/s, α outside −10°…15°, |θ| > 45° or
-      a non-finite state; ``info["loss_of_control"]`` says which.
+      a non-finite state; ``info["loss_of_control"]`` says which (a code, read by
+      :func:`otter_gym.envs.loss_reason`).
     * Truncation — the scenario's duration (20 s by default) has elapsed.
 
     ## Info
 
-    Every step: ``state`` (true [V, α, θ, q]), ``time``, ``reference``, ``error`` (true
-    θ − θr), ``bound_lower``, ``bound_upper`` (the *scored* envelope: the nominal one widened
-    at each fault onset), ``cost`` (1.0 outside the scored envelope), ``elevator``
-    (applied segment deflections after faults, limits and lag), ``faults`` (active ones),
-    ``loss_of_control`` (None or the reason), and ``scenario`` (the drawn episode, on reset).
-    The key ``"episode"`` is left to Gymnasium's and SB3's episode statistics.
+    Numbers only, with the keys and dtypes of one row of the native vector env's info (one schema:
+    Gymnasium's ``SyncVectorEnv`` and ``AsyncVectorEnv`` stack them into the vector env's arrays, so
+    ``gymnasium.wrappers.vector.NumpyToTorch`` converts them).  Every step and at reset:
+
+    | key                          | type           | meaning                                              |
+    |------------------------------|----------------|------------------------------------------------------|
+    | time                         | float          | s                                                    |
+    | reference                    | float          | θr [rad]                                             |
+    | error                        | float          | true θ − θr [rad]                                    |
+    | bound_lower, bound_upper     | float          | the *scored* envelope [rad]: widened at fault onsets |
+    | cost                         | float          | 1.0 outside the scored envelope, else 0.0            |
+    | loss_of_control              | np.int64       | 0 none, else a code into ``LOSS_REASONS``            |
+    | state                        | float64 (4,)   | true [V, α, θ, q]                                    |
+    | elevator                     | float64 (2,)   | applied deflections after faults, limits, lag [rad]  |
+    | faults                       | float64 (4, 6) | active faults in onset order by ``FAULT_COLUMNS``    |
+    | n_faults_active              | np.int64       | rows of ``faults`` in use (the rest are 0)           |
+
+    ``FAULT_COLUMNS`` (:data:`otter_gym.envs.vector_env.FAULT_COLUMNS`): segment, kind
+    (:data:`otter_gym.faults.KIND_CODE`), onset_s, health, ramp_s, angle_deg (NaN for none).
+
+    At reset also ``scenario``, the drawn episode as numbers: ``theta_trim_deg``,
+    ``initial_error_deg``, ``icing_severity``, ``icing_ramp_s``, ``turbulence_sigma_mps``,
+    ``duration_s`` (float), ``n_faults``, ``rejected_fault_draws``, ``rejected_initial_errors``
+    (np.int64), ``sensor_noise`` (bool), ``initial_state`` (4,), ``faults`` (4, 6), all of the
+    episode's, and ``parameter_scale`` (14,) (float64, read-only).  The readable forms:
+    :meth:`describe` (the episode dict, with the suite drawn and the reference), :meth:`active_faults`
+    (the fault dicts), :func:`otter_gym.envs.fault_dicts` (the dicts of a kept info's packed rows) and
+    :func:`otter_gym.envs.loss_reason`.  The key ``"episode"`` is left to Gymnasium's and SB3's
+    episode statistics.
 
     ``light_info=True`` keeps only the scalars (``time``, ``reference``, ``error``,
-    ``bound_lower``, ``bound_upper``, ``cost``, ``loss_of_control``; ``scenario`` on reset): for
-    training loops that copy every info, as SB3's ``DummyVecEnv`` deep-copies each one every
-    step (the arrays and the fault list made that copy ~5× dearer).
+    ``bound_lower``, ``bound_upper``, ``cost``, ``loss_of_control``), and leaves the blocks
+    ``initial_state``, ``faults`` and ``parameter_scale`` out of ``scenario``, as the vector env's
+    option does: for training loops that copy every info, as SB3's ``DummyVecEnv`` deep-copies
+    each one every step (the arrays made that copy ~5× dearer).
 
     ## Arguments
 
@@ -145,8 +181,8 @@ class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], N
     >>> import gymnasium as gym, otter_gym
     >>> env = gym.make("otter_gym/TwinOtterPitch-v0", scenario="stuck")
     >>> obs, info = env.reset(seed=0)
-    >>> obs.shape, info["scenario"]["scenario"]
-    ((13,), 'stuck')
+    >>> obs.shape, int(info["scenario"]["n_faults"]), env.unwrapped.describe()["scenario"]
+    ((13,), 1, 'stuck')
     >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
     >>> 0.0 < reward <= 1.0, info["cost"]
     (True, 0.0)
@@ -172,6 +208,11 @@ class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], N
       scored table of the README came out the same.  Also within v0: levels 1 and 2 (``level=``, the
       ids ``TwinOtterPitch-L1-v0``, ``-L2-v0``) and the fault kinds beyond level 0; level-0 episodes are
       bit-identical to the build before them (``tests/test_levels.py`` hashes a block of every suite).
+      Also within v0: the single env's info is numeric, one schema with the vector env's (issue 28):
+      ``loss_of_control`` is a code into ``LOSS_REASONS`` (was None or the reason), ``faults`` the
+      packed ``(4, 6)`` rows with ``n_faults_active`` (was a list of fault dicts) and ``scenario`` the
+      vector env's numbers (was ``EpisodeSpec.describe()``, now :meth:`describe`), so ``SyncVectorEnv``
+      and ``AsyncVectorEnv`` give numeric arrays; episodes, observations and rewards are unchanged.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
@@ -216,7 +257,8 @@ class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], N
                                          self._term, self._trunc)  # fmt: skip
         self.episode: EpisodeSpec | None = None
         self._ended = False
-        self._faults: list[dict] = []
+        self._time_zero = np.zeros(1)
+        self._faults, self._n_faults = self._pack_faults(self._time_zero)  # (replaced at reset and fault onsets)
         self._renderer = None
         self._history: list[np.ndarray] = []
         self.metadata = {**type(self).metadata, "render_fps": round(1.0 / self.config.dt)}  # real time
@@ -229,13 +271,18 @@ class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], N
         super().reset(seed=seed)
         self._batch.generators.set(0, self.np_random)
         self.config.reset_rows(self._batch, self._row0, options)
-        ep = self.episode = self.config.episode(self._batch, 0)
+        self.episode = self.config.episode(self._batch, 0)
         self._ended = False
         self._batch.observe(self._active, self._obs, self._info)
-        self._faults = active_faults(ep, 0.0)
+        if not self.light_info:
+            self._faults, self._n_faults = self._pack_faults(self._time_zero)
         self._history = []
         info = self._make_info()
-        info["scenario"] = ep.describe()  # "episode" belongs to Gymnasium's/SB3's episode statistics
+        # the vector env's numbers, row 0 (the readable dict is describe()); not "episode", which
+        # belongs to Gymnasium's/SB3's episode statistics
+        entries = pack_scenarios(self._batch, self._row0,
+                                 scenario_arrays(1, self._batch.fault_table.shape[1], self.light_info))  # fmt: skip
+        info["scenario"] = {key: _row_value(value) for key, value in entries.items()}
         self._record()
         if self.render_mode == "human":
             self.render()
@@ -259,8 +306,8 @@ class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], N
             self._action[0] = check_real_array(ACTION_WHAT, action, shape=(2,))
         self._step()  # (the kernel clips to [-1, 1])
         self._ended = bool(self._term[0] or self._trunc[0])
-        if self._info[0, K.O_FAULT_EVENT]:
-            self._faults = active_faults(self.episode, self._info[0, K.O_TIME])
+        if self._info[0, K.O_FAULT_EVENT] and not self.light_info:
+            self._faults, self._n_faults = self._pack_faults(self._info[:, K.O_TIME])
         self._record()
         if self.render_mode == "human" and len(self._history) % self._human_every == 0:
             self.render()  # the matplotlib window: at most HUMAN_FPS frames per simulated second
@@ -276,13 +323,39 @@ class TwinOtterPitchEnv(PlantKnowledgeAttributes, gym.Env[NDArray[np.float32], N
             "bound_lower": values[K.O_LOWER],
             "bound_upper": values[K.O_UPPER],
             "cost": values[K.O_COST],
-            "loss_of_control": loss_reason(values[K.O_LOSS]),
+            # a code into LOSS_REASONS (np.int64, the vector env's dtype); the batch keeps it as info[:, O_LOSS]
+            "loss_of_control": self._batch.loss[0],
         }
         if not self.light_info:
             info["state"] = row[K.O_V:K.O_Q + 1].copy()
             info["elevator"] = row[K.O_ELEV1:K.O_ELEV2 + 1].copy()
-            info["faults"] = list(self._faults)
+            # a copy per info, as state and elevator (Gymnasium's env checker warns of infos sharing an array)
+            info["faults"] = self._faults.copy()
+            info["n_faults_active"] = self._n_faults
         return info
+
+    def _pack_faults(self, t: np.ndarray) -> tuple[NDArray[np.float64], np.int64]:
+        """The faults with onset <= ``t[0]``, packed as the vector env packs them (one row per fault in
+        onset order by :data:`~otter_gym.envs.vector_env.FAULT_COLUMNS`, unused rows 0), and their number."""
+        out = np.zeros((1, self._batch.fault_table.shape[1], len(FAULT_COLUMNS)))
+        counts = np.zeros(1, dtype=np.int64)
+        self._batch.active_faults(self._row0, t, out, counts)
+        return out[0], counts[0]
+
+    # -- readable forms of the numeric info ---------------------------------------------------
+    def describe(self) -> dict:
+        """The current episode as a dict (``EpisodeSpec.describe()``: the suite drawn, its reference,
+        icing, turbulence level and faults by name), what ``info["scenario"]`` holds as numbers."""
+        if self.episode is None:
+            raise RuntimeError("call reset() before describe()")
+        return self.episode.describe()
+
+    def active_faults(self) -> list[dict]:
+        """The faults whose onset has passed, as fault dicts (docs/API.md): ``info["faults"]`` readable
+        (:func:`otter_gym.envs.fault_dicts` decodes a kept info's rows the same way)."""
+        if self.episode is None:
+            raise RuntimeError("call reset() before active_faults()")
+        return active_faults(self.episode, float(self._info[0, K.O_TIME]))
 
     # -- privileged interface (the oracle's only) -----------------------------------------------
     def privileged_state(self) -> dict[str, np.ndarray]:

@@ -29,7 +29,8 @@ __all__ = ["FAULT_COLUMNS", "LOSS_REASONS", "TwinOtterPitchVectorEnv"]
 
 FAULT_COLUMNS = ("segment", "kind", "onset_s", "health", "ramp_s", "angle_deg")
 """Columns of the packed fault rows ``info["faults"]`` and ``info["scenario"]["faults"]``
-(``(num_envs, 4, 6)`` float64, one row per fault in order of onset, unused rows all 0):
+(``(num_envs, 4, 6)`` float64 here, ``(4, 6)`` in the single env; one row per fault in order of
+onset, unused rows all 0; :func:`otter_gym.envs.fault_dicts` turns one aircraft's rows into dicts):
 ``kind`` is :data:`otter_gym.faults.KIND_CODE` (1 loe, 2 stuck, 3 float at level 0; 4–14 the kinds of
 levels 1 and 2; 0 = unused row), ``health`` is 1.0 for a stuck or floating segment, ``angle_deg`` NaN
 except for a jam at a given angle (a stuck fault holding its position at onset has NaN, like ``None``
@@ -64,6 +65,50 @@ _INFO_SCALAR_KEYS = tuple((key, "_" + key, col) for key, col in _INFO_SCALARS.it
 
 _NO_ROWS = np.zeros(0, dtype=np.int64)  # (read-only: shared)
 _NO_ROWS.flags.writeable = False
+
+
+def scenario_arrays(n: int, slots: int, light: bool) -> tuple[np.ndarray, ...]:
+    """A zeroed set of the arrays behind ``info["scenario"]`` for ``n`` aircraft.
+
+    The mask, the float and int entries as ``(k, n)`` (each entry a contiguous row), the sensor
+    flags and, unless ``light``, the ``(n, ...)`` fault (``slots`` rows), initial-state and
+    parameter-scale blocks.  Filled by :func:`pack_scenarios`.
+    """
+    arrays = (np.zeros(n, dtype=np.bool_), np.zeros((len(_SCENARIO_FLOATS), n)),
+              np.zeros((len(_SCENARIO_INTS), n), dtype=np.int64), np.zeros(n, dtype=np.bool_))  # fmt: skip
+    if light:
+        return arrays
+    return (*arrays, np.zeros((n, slots, len(FAULT_COLUMNS))), np.zeros((n, 4)),
+            np.zeros((n, len(COEFFICIENT_NAMES))))  # fmt: skip
+
+
+def pack_scenarios(batch: K.PlantBatch, rows: np.ndarray, arrays: tuple[np.ndarray, ...],
+                   last: np.ndarray = _NO_ROWS) -> dict[str, np.ndarray]:  # fmt: skip
+    """The entries of ``info["scenario"]`` (no masks) for the episodes the aircraft ``rows`` start.
+
+    The one packing of an episode into numbers, for both envs: writes the episodes of ``rows`` into
+    ``arrays`` (:func:`scenario_arrays`) after setting the rows ``last`` (none by default) back to 0,
+    marks the arrays read-only (an info handed out never changes) and returns each entry as an
+    ``(n, ...)`` array:
+    the float entries of ``_SCENARIO_FLOATS``, the int entries of ``_SCENARIO_INTS``,
+    ``sensor_noise`` and, with the full set of arrays, ``initial_state``, ``faults`` (all of the
+    episode's, packed by :data:`FAULT_COLUMNS`) and ``parameter_scale``.
+    """
+    K.scenario_rows_jit(rows, last, batch.episodes, batch.fault_table, _SCENARIO_FLOAT_COLUMNS,
+                        _SCENARIO_FLOAT_DIVISORS, _SIGMA_ROW, _TURBULENCE_SIGMA, _SCENARIO_INT_COLUMNS,
+                        *arrays)  # fmt: skip
+    for a in arrays:  # read-only before the views below are taken (a view keeps the flag it was made with)
+        a.flags.writeable = False
+    _mask, floats, ints, sensor, *blocks = arrays
+    d: dict[str, np.ndarray] = dict(zip(_SCENARIO_FLOAT_NAMES, floats))  # (k, n): its rows, contiguous
+    d.update(zip(_SCENARIO_INTS, ints))
+    d["sensor_noise"] = sensor
+    if blocks:  # the full info: (n, ...) blocks, most of the memory an autoreset step writes
+        faults, initial_state, scale = blocks
+        d["initial_state"] = initial_state
+        d["faults"] = faults
+        d["parameter_scale"] = scale
+    return d
 
 
 class _Recycled:
@@ -165,12 +210,15 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
     reads an ended row either way.
 
     ``info`` holds numeric arrays over the batch (so array-converting wrappers such as
-    ``gymnasium.wrappers.vector.NumpyToTorch`` work), each with its ``_key`` mask:
-    ``state`` (N, 4), ``time``, ``reference``, ``error``, ``bound_lower``, ``bound_upper``,
-    ``cost`` (N,), ``elevator`` (N, 2) as float64 (the single env's values);
-    ``loss_of_control`` (N,) int64, a code into :data:`LOSS_REASONS` (0 = none, else the
-    single env's reason ``LOSS_REASONS[code]``); ``n_faults_active`` (N,) int64 and
-    ``faults`` (N, 4, 6) float64, the active faults packed by :data:`FAULT_COLUMNS`.  The
+    ``gymnasium.wrappers.vector.NumpyToTorch`` work), each with its ``_key`` mask, row ``i`` holding
+    sub-environment ``i``'s single-env info (one schema: the single env gives each row's keys and
+    dtypes, so ``gym.make_vec`` with ``vectorization_mode="sync"`` or ``"async"`` gives these
+    arrays too, all but Gymnasium's own ``final_obs`` of ``SAME_STEP``): ``state`` (N, 4),
+    ``time``, ``reference``, ``error``, ``bound_lower``, ``bound_upper``, ``cost`` (N,),
+    ``elevator`` (N, 2) as float64; ``loss_of_control`` (N,) int64, a code into
+    :data:`LOSS_REASONS` (0 = none, :func:`otter_gym.envs.loss_reason` reads it);
+    ``n_faults_active`` (N,) int64 and ``faults`` (N, 4, 6) float64, the active faults packed by
+    :data:`FAULT_COLUMNS` (:func:`otter_gym.envs.fault_dicts` of ``faults[i]`` gives the dicts).  The
     nested dict ``scenario`` (masked by ``_scenario``, each entry by its own mask) describes
     the episodes drawn for the sub-environments reset in that call or step: ``theta_trim_deg``,
     ``initial_error_deg``, ``duration_s``, ``icing_severity``, ``icing_ramp_s``,
@@ -180,8 +228,8 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
     faults.  ``light_info=True`` (the training path) leaves out ``state``, ``elevator``,
     ``faults`` and ``n_faults_active`` at every step, as the single env's option does, and the
     ``scenario`` blocks ``initial_state``, ``parameter_scale`` and ``faults`` at resets.  The readable forms
-    of the single env are :meth:`describe` (the episode dict, ``EpisodeSpec.describe()``) and
-    :meth:`active_faults` (the fault dicts).
+    are :meth:`describe` (the episode dict, ``EpisodeSpec.describe()``, as the single env's
+    ``describe()``) and :meth:`active_faults` (the fault dicts).
 
     ``reset(options=...)`` applies the same options to every sub-environment, and accepts
     Gymnasium's ``reset_mask`` to reset only some (at least one, as SyncVectorEnv requires).
@@ -375,12 +423,13 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         return int(check_real("sub-environment index i", i, 0, self.num_envs - 1, integer=True))
 
     def describe(self, i: int) -> dict:
-        """Sub-environment ``i``'s current episode as a dict (``EpisodeSpec.describe()``, the
-        single env's ``info["scenario"]``)."""
+        """Sub-environment ``i``'s current episode as a dict (``EpisodeSpec.describe()``, the single
+        env's ``describe()``): ``info["scenario"]`` readable, with the suite drawn and the reference."""
         return self.episode(i).describe()
 
     def active_faults(self, i: int) -> list[dict]:
-        """Sub-environment ``i``'s active faults as the single env's ``info["faults"]`` (fault dicts)."""
+        """Sub-environment ``i``'s active faults as fault dicts (``info["faults"][i]`` readable, as the
+        single env's ``active_faults()``)."""
         i = self._index(i)
         return active_faults(self.episode(i), float(self._last_info[i, K.O_TIME]))
 
@@ -467,35 +516,17 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         return np.zeros_like(self._faults), np.zeros_like(self._n_faults)
 
     def _scenario_arrays(self) -> tuple[np.ndarray, ...]:
-        """A zeroed set of the arrays behind ``info["scenario"]``: the mask, the float and int
-        entries as ``(k, N)`` (each entry a contiguous row), the sensor flags and, with the full
-        info, the ``(N, ...)`` fault, initial-state and parameter-scale blocks."""
-        n = self.num_envs
-        arrays = (np.zeros(n, dtype=np.bool_), np.zeros((len(_SCENARIO_FLOATS), n)),
-                  np.zeros((len(_SCENARIO_INTS), n), dtype=np.int64), np.zeros(n, dtype=np.bool_))  # fmt: skip
-        if self.light_info:
-            return arrays
-        return (*arrays, np.zeros((n, self._slots, len(FAULT_COLUMNS))), np.zeros((n, 4)),
-                np.zeros((n, len(COEFFICIENT_NAMES))))  # fmt: skip
+        """A zeroed set of the arrays behind ``info["scenario"]`` (:func:`scenario_arrays`)."""
+        return scenario_arrays(self.num_envs, self._slots, self.light_info)
 
     def _add_episodes(self, infos: dict, idx: np.ndarray) -> None:
         """``info["scenario"]``: the episodes the rows ``idx`` start, in (N, ...) arrays masked to them."""
         arrays, last = self._scenario_sets.take()  # 0 but in the rows `last`, which it set back to 0
-        m, floats, ints, sensor, *blocks = arrays
-        K.scenario_rows_jit(idx, last, self._batch.episodes, self._batch.fault_table, _SCENARIO_FLOAT_COLUMNS,
-                            _SCENARIO_FLOAT_DIVISORS, _SIGMA_ROW, _TURBULENCE_SIGMA, _SCENARIO_INT_COLUMNS, *arrays)
+        # read-only, as the fault table: a reused set must hold 0 outside the rows it wrote
+        d = pack_scenarios(self._batch, idx, arrays, last)
         self._scenario_sets.stale_after(idx)
-        for a in arrays:  # read-only, as the fault table: a reused set must hold 0 outside the rows it wrote
-            a.flags.writeable = False
-        d: dict[str, np.ndarray] = dict(zip(_SCENARIO_FLOAT_NAMES, floats))  # (k, N): its rows, contiguous
-        d.update(zip(_SCENARIO_INTS, ints))
-        d["sensor_noise"] = sensor
-        if blocks:  # the full info: (N, ...) blocks, most of the memory an autoreset step writes
-            faults, initial_state, scale = blocks
-            d["initial_state"] = initial_state
-            d["faults"] = faults
-            d["parameter_scale"] = scale
-        d.update(dict.fromkeys(_SCENARIO_MASKS_FULL if blocks else _SCENARIO_MASKS_LIGHT, m))
+        m = arrays[0]
+        d.update(dict.fromkeys(_SCENARIO_MASKS_FULL if "faults" in d else _SCENARIO_MASKS_LIGHT, m))
         # not "episode": that key is Gymnasium's episode statistics; the readable dict is describe(i)
         infos["scenario"] = d
         infos["_scenario"] = m
