@@ -1386,7 +1386,7 @@ def plot_failures(cfg: BenchmarkConfig, agg: dict, per_policy: int = FAILURES_PE
             ax.set_xlabel("time [s]", fontsize=8)
         fig.suptitle(f"{level_label(lv)}: each policy's worst failed test episodes, the error [deg] in the scored "
                      "envelope (green), fault onsets dotted", fontsize=9)  # fmt: skip
-        fig.tight_layout()
+        fig.tight_layout(rect=(0, 0, 1, 1 - 0.45 / fig.get_figheight()))  # room for the title above the first row
         paths.append(Path(cfg.out) / ("failures.png" if lv == 0 else f"failures_{level_label(lv)}.png"))
         fig.savefig(paths[-1], dpi=100)
         plt.close(fig)

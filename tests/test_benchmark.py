@@ -75,6 +75,11 @@ def test_quick_benchmark_cli_writes_tables(tmp_path):
     assert len(raw["pid"]["loe"]) == 8 and len(raw["pid"]["paper"]) == 6
     assert (out / "success_violation.png").stat().st_size > 0 and (out / "trajectories.png").exists()
     assert not (out / "profiles.png").exists()  # no learned policy: no performance profile
+    assert (out / "normalized_scores.png").stat().st_size > 0
+    failed = {lv for lv in levels for p in ("pid", "ppc-ftc") for s in suites if s != "paper"
+              and not all(e["success"] for e in raw[p][B.cell_key(lv, s)])}  # fmt: skip
+    for lv in levels:  # a level where a non-privileged policy failed an episode draws it
+        assert (out / ("failures.png" if lv == 0 else f"failures_L{lv}.png")).exists() == (lv in failed)
 
 
 def _fake_jobs(cfg: B.BenchmarkConfig, policies: dict[str, float], episodes: int = 6, shuffle: bool = False):
