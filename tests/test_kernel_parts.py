@@ -21,7 +21,9 @@ def test_an_unknown_part_or_a_stale_edit_is_refused(monkeypatch):
         kernel_parts.check_parts(("faults",))
 
 
+@pytest.mark.slow
 def test_a_small_run_times_the_whole_kernel_and_a_part():
-    """The real path on 32 aircraft: two kernels compiled from source (a few seconds)."""
+    """The real path on 32 aircraft: two kernels compiled from source, uncached (about a minute since the
+    levels' fault kinds grew the kernel: slow; the part removal itself is checked above without compiling)."""
     res = kernel_parts.time_parts(n=32, steps=2, repeats=1, parts=("faults",))
     assert res["whole_ns"] > 0 and np.isfinite(res["parts_ns"]["faults"]) and set(res["parts_ns"]) == {"faults"}
