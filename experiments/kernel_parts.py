@@ -160,12 +160,13 @@ def time_parts(scenario: str = "standard", n: int = 4096, steps: int = 20, repea
             "rest_ns": whole - sum(costs.values())}  # fmt: skip
 
 
-def report(res: dict) -> str:
-    """The figures as Markdown table rows (``bench-speed``'s table)."""
+def report(res: dict, columns: int = 4) -> str:
+    """The figures as Markdown table rows of ``columns`` cells (``bench-speed``'s table has 5)."""
+    blank = " |" * (columns - 2)
     lines = [f"| step kernel, one core, N={res['num_envs']} {res['scenario']} episodes, ns per aircraft and step | "
-             f"{res['whole_ns']:.0f} | | |"]  # fmt: skip
-    lines += [f"| of which: {name} | {ns:.0f} | | |" for name, ns in res["parts_ns"].items()]
-    lines.append(f"| of which: the rest (servo, info, reward, bookkeeping) | {res['rest_ns']:.0f} | | |")
+             f"{res['whole_ns']:.0f} |{blank}"]  # fmt: skip
+    lines += [f"| of which: {name} | {ns:.0f} |{blank}" for name, ns in res["parts_ns"].items()]
+    lines.append(f"| of which: the rest (servo, info, reward, bookkeeping) | {res['rest_ns']:.0f} |{blank}")
     return "\n".join(lines)
 
 

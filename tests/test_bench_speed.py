@@ -1,13 +1,13 @@
-"""The speed benchmark's timing helper (the timings themselves are measured, never asserted)."""
+"""The speed benchmark's helpers and self-check (the timings themselves are measured, never asserted)."""
 
 from __future__ import annotations
 
 import pytest
 
-from experiments.bench_speed import _best_interleaved, main
+from experiments import bench_speed as B
 
 
-def test_runs_of_a_figure_and_its_reference_alternate_and_the_best_of_each_is_kept():
+def test_runs_of_a_figure_and_its_reference_alternate_and_every_run_is_kept():
     calls: list[str] = []
     ours = iter([3.0, 1.0, 2.0])
     reference = iter([5.0, 6.0, 4.0])
@@ -20,15 +20,135 @@ def test_runs_of_a_figure_and_its_reference_alternate_and_the_best_of_each_is_ke
         calls.append("b")
         return next(reference)
 
-    assert _best_interleaved(a, b, repeats=3) == (1.0, 4.0)
+    assert B._interleaved(a, b, repeats=3) == [[3.0, 1.0, 2.0], [5.0, 6.0, 4.0]]
     assert calls == ["a", "b", "a", "b", "a", "b"]  # a slow spell hits both sides of the ratio
 
 
-@pytest.mark.parametrize("flag", ["--repeats", "--vector-repeats"])
+def test_summary_and_the_spread_of_the_rounds_ratios():
+    assert B.summary([3.0, 1.0, 2.0, 10.0]) == {"median": 2.5, "min": 1.0, "max": 10.0, "n": 4}
+    # rounds: the ratio of each round's medians; the deviation is the farthest round from their median
+    samples = {"o": [[2.0, 2.2, 1.8], [4.0, 4.0, 4.0], [2.0, 2.0, 2.0]], "r": [[4.0], [4.0], [5.0]]}
+    assert B.round_ratios(samples, "o", "r") == pytest.approx([0.5, 1.0, 0.4])
+    assert B.deviation([0.5, 1.0, 0.4]) == pytest.approx(1.0)  # 1.0 is twice the median 0.5
+    assert B.deviation([1.0, 1.1, 0.9]) == pytest.approx(0.1)
+    # one round of each (both sides interleaved in one process): the ratios of the sample pairs
+    assert B.round_ratios({"o": [[1.0, 3.0]], "r": [[2.0, 2.0]]}, "o", "r") == [0.5, 1.5]
+
+
+def _fabricated(closed: float = 3.0, light: float = 7.5, random: float = 6.5, cartpole_4096: float = 14.0) -> dict:
+    """A run's samples as the plan names them: trim-hold 7.8 M/s at N=4096, CartPole 14 (two rounds)."""
+    two = lambda x: [[x, x], [x, x]]  # noqa: E731
+    return {"ours_hold_512": two(5.5), "ours_random_512": two(5.0), "ours_hold_4096": two(7.8),
+            "ours_random_4096": two(random), "ours_hold_light_4096": two(light),
+            "ours_random_light_4096": two(random + 0.4), "ours_closed_loop_4096": two(closed), "cartpole_512": two(4.6),
+            "cartpole_4096": two(cartpole_4096), "ours_single": two(7.9), "ours_sync_64": two(0.05),
+            "cartpole_single": two(10.8)}  # fmt: skip
+
+
+def test_a_consistent_run_has_no_contradiction():
+    assert B.contradictions(_fabricated(), (512, 4096), 0.15) == []
+
+
+@pytest.mark.parametrize(
+    ("change", "keys", "why"),
+    [
+        ({"closed": 8.0}, ("ours_closed_loop_4096", "ours_hold_4096"), "closed loop"),
+        ({"light": 5.0}, ("ours_hold_light_4096", "ours_hold_4096"), "light_info slower"),
+        ({"random": 9.5}, ("ours_random_4096", "ours_hold_4096"), "random actions"),
+        ({"cartpole_4096": 3.0}, ("cartpole_4096", "cartpole_512"), "CartPole's vector env slower"),
+    ],
+)
+def test_the_contradiction_detector_flags_a_fabricated_impossible_run(change, keys, why):
+    found = B.contradictions(_fabricated(**change), (512, 4096), 0.15)
+    assert len(found) == 1 and found[0][0] == keys and why in found[0][1]
+
+
+def test_self_check_marks_the_figures_of_a_contradiction_and_a_spread_ratio():
+    cfg = B.SpeedConfig(vector_sizes=(512, 4096))
+    figs, jobs = B.plan(cfg)
+    samples = _fabricated(closed=9.0)
+    samples = {k: v for k, v in samples.items() if any(k in (f.ours, f.reference) for f in figs)}
+    samples["ours_hold_512"] = [[5.5], [5.5], [8.0]]  # one round 45 % above the others
+    samples["cartpole_512"] = [[4.6], [4.6], [4.6]]
+    issues = B.self_check(figs, samples, cfg.vector_sizes, cfg.tolerance)
+    assert any("ratio spread" in why for why in issues["hold_512"])
+    assert any("closed loop" in why for why in issues["closed_loop_4096"])
+    assert any("closed loop" in why for why in issues["hold_4096"])
+    assert issues["random_4096"] == [] and issues["single"] == []
+    # a rerun measures again exactly the figures' own jobs, ours and the reference's
+    assert set(B._jobs_of(["hold_512"], figs, jobs)) == {"ours_hold_512", "cartpole_512"}
+
+
+def test_the_table_marks_a_suspect_figure_and_names_the_host():
+    res = {"host": {"cpu": "Some CPU", "cores": 2, "logical_cpus": 2, "vector_isa": "avx2", "python": "3.11",
+                    "numpy": "2", "gymnasium": "1", "numba": "0.68",
+                    "threads": {"threading_layer": "omp", "num_threads": 2, "llvm_cpu": "znver3"}},
+           "figures": {"hold_4096": {"label": "vector env N=4096, trim-hold", "unit": "M steps/s",
+                                     "ours": B.summary([7.0, 8.0]), "reference": B.summary([14.0]),
+                                     "reference_label": "CartPole native", "ratio": B.summary([0.5, 0.57]),
+                                     "ratio_text": "CartPole's rate", "suspect": ["the closed loop ..."]}},
+           "load": {"others_cpu_share": 0.4, "load_average_at_start": 2.0, "wall_s": 60.0}}  # fmt: skip
+    text = B.report(res)
+    assert "Some CPU" in text and "threading layer omp, 2 threads" in text and "avx2" in text
+    assert "**suspect**" in text and "warning: hold_4096" in text and "not idle" in text
+    assert "7.50 (7.00–8.00)" in text
+
+
+def test_the_plan_names_every_vector_size_and_its_reference():
+    figs, jobs = B.plan(B.SpeedConfig(vector_sizes=(64, 4096)))
+    keys = {f.key for f in figs}
+    assert {"hold_64", "random_4096", "hold_light_4096", "closed_loop_4096", "reset_4096", "single"} <= keys
+    assert all(jobs[f.ours]["side"] == "ours" for f in figs)
+    assert all(jobs[f.reference]["side"] == "reference" for f in figs if f.reference)
+    # a figure and its reference are sampled in turn in one group (N=64 with CartPole at 64)
+    assert all(jobs[f.ours]["group"] == jobs[f.reference]["group"] for f in figs if f.reference)
+    assert all(f.vector for f in figs if f.key.startswith(("hold", "random")))
+
+
+@pytest.mark.parametrize("flag", ["--repeats", "--rounds"])
 @pytest.mark.parametrize("value", ["0", "-2", "three"])
 def test_bad_repeat_counts_are_refused_by_name(flag, value, capsys):
     with pytest.raises(SystemExit) as err:
-        main([flag, value, "--output", "/nonexistent/never-written.json"])
+        B.main([flag, value, "--output", "/nonexistent/never-written.json"])
     assert err.value.code == 2  # argparse's usage error, before any timing runs
     message = capsys.readouterr().err
     assert flag in message and "integer >= 1" in message
+
+
+def test_a_tolerance_outside_0_1_is_refused(capsys):
+    with pytest.raises(SystemExit) as err:
+        B.main(["--tolerance", "1.5"])
+    assert err.value.code == 2 and "(0, 1)" in capsys.readouterr().err
+
+
+def test_the_measuring_process_runs_its_jobs_in_process():
+    """The child's job runner on a tiny budget (what ``--child`` runs; numbers not asserted)."""
+    jobs = {"cartpole_8": {"kind": "vector", "env": "cartpole", "n": 8, "steps": 3},
+            "cartpole_reset_8": {"kind": "reset", "env": "cartpole", "n": 8}}  # fmt: skip
+    out = B.run_jobs(jobs, repeats=2)
+    assert set(out["samples"]) == set(jobs) and all(len(v) == 2 for v in out["samples"].values())
+    assert "OMP_WAIT_POLICY" in out["threads"] and 0.0 <= out["quiesce_max_s"] <= 0.5
+
+
+def test_quiesce_waits_for_a_running_thread_to_stop():
+    """A thread that spins for 50 ms is waited for (Linux: the states in /proc/self/task)."""
+    import sys
+    import threading
+    import time
+
+    if not sys.platform.startswith("linux"):
+        pytest.skip("the thread states come from /proc")
+    started = threading.Event()
+
+    def spin() -> None:
+        started.set()
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < 0.05:
+            pass
+
+    t = threading.Thread(target=spin)
+    t.start()
+    started.wait()
+    waited = B.quiesce(timeout_s=2.0)
+    t.join()
+    assert 0.02 < waited < 1.0 and B._other_threads_running() == 0

@@ -21,7 +21,8 @@ depends on the state: per aircraft, the effective elevator and the icing factor 
 into :attr:`PlantBatch.work` (struct-of-arrays rows, by blocks of aircraft); then the RK4 of a
 whole block per substep (:func:`_integrate_block`), a loop LLVM compiles to vector instructions
 (its sin/cos are :func:`otter_gym.jit_utils.sincos`, not libm calls).  Steps 1–2 are the first
-pass, 4–5 a third.
+pass, 4–5 a third.  The batch is shared out among the threads by blocks, each block going through
+the three passes on one thread: one parallel region per step.
 
 Random numbers come from each aircraft's own numpy generator, drawn inside the compiled code
 (:mod:`otter_gym.generators`): at each control step an aircraft with turbulence or sensor
@@ -346,170 +347,178 @@ def _make_step_kernel(parallel: bool):
         obs_high = constants[K_OBS_HIGH:K_OBS_HIGH + N_OBS]
         lag = 1.0 - math.exp(-h / tau) if tau > 0.0 else 1.0
         max_move = rate * h
-        width = work.shape[2] - WORK_PAD  # a power of two: block and column by shift and mask
-        shift = 0
-        while (1 << shift) < width:
-            shift += 1
-        # 1. per aircraft: actuators, faults, gust and icing for every substep, into the work rows
-        # (none of it depends on the aircraft's state, so it can all come before the integration)
-        for i in loop(n):
-            if not active[i]:
-                continue
-            w = work[i >> shift]
-            j = i & (width - 1)
-            a1, a2 = _clipped_action(action, i)
-            c1 = a1 * dmax if a1 >= 0.0 else -a1 * dmin
-            c2 = a2 * dmax if a2 >= 0.0 else -a2 * dmin
-            p1 = state[i, S_POS1]
-            p2 = state[i, S_POS2]
-            t0 = state[i, S_TIME]
-            # Dryden gust, held over the control step
-            wg = 0.0
-            if int_state[i, I_USES_NOISE] != 0:
-                _draw_noise(pointers, int_state, noise, i)
-                if config[i, C_TURB] != 0.0:
-                    s1 = state[i, S_GUST1]
-                    s2 = state[i, S_GUST2]
-                    x1 = noise[i, 0]
-                    x2 = noise[i, 1]
-                    cfg = config[i]
-                    n1 = cfg[C_AD + 0] * s1 + cfg[C_AD + 1] * s2 + cfg[C_LD + 0] * x1 + cfg[C_LD + 1] * x2
-                    n2 = cfg[C_AD + 2] * s1 + cfg[C_AD + 3] * s2 + cfg[C_LD + 2] * x1 + cfg[C_LD + 3] * x2
-                    state[i, S_GUST1] = n1
-                    state[i, S_GUST2] = n2
-                    wg = config[i, C_CW + 0] * n1 + config[i, C_CW + 1] * n2
-            u1 = 0.0
-            u2 = 0.0
-            sev = config[i, C_ICE_SEV]
-            classes = int_state[i, I_FAULT_CLASSES]
-            # the coefficients at the start of the step (the work rows hold them for the RK4), damaged if so
-            if classes & CLASS_PLANT:
-                damaged_coefficients_jit(t0, fault_table[i], config[i, C_COEF0:C_COEF0 + N_WORK_ROWS - W_COEF],
-                                         coef_now[i])  # fmt: skip
-                for k in range(N_WORK_ROWS - W_COEF):
-                    w[W_COEF + k, j] = coef_now[i, k]
-            else:
-                for k in range(N_WORK_ROWS - W_COEF):
-                    w[W_COEF + k, j] = config[i, C_COEF0 + k]
-            for s in range(substeps):
-                t = t0 + s * h
-                # servo: exact first-order lag over h, then rate and travel limits (each segment's own
-                # command, lag and rate under an inversion or a degraded servo)
-                k1, k2 = c1, c2
-                lag1, lag2 = lag, lag
-                move1, move2 = max_move, max_move
-                if classes & CLASS_COMMAND:
-                    k1, rate1, tau1 = servo_fault_jit(t, fault_table[i], 0.0, c1, rate, tau, dmin, dmax)
-                    k2, rate2, tau2 = servo_fault_jit(t, fault_table[i], 1.0, c2, rate, tau, dmin, dmax)
-                    lag1 = 1.0 - math.exp(-h / tau1) if tau1 > 0.0 else 1.0
-                    lag2 = 1.0 - math.exp(-h / tau2) if tau2 > 0.0 else 1.0
-                    move1 = rate1 * h
-                    move2 = rate2 * h
-                m1 = (k1 - p1) * lag1
-                m2 = (k2 - p2) * lag2
-                m1 = max(-move1, min(move1, m1))
-                m2 = max(-move2, min(move2, m2))
-                # snap when within 1e-12 rad: an exponential approach never lands and would
-                # otherwise decay into subnormal numbers (slow arithmetic, odd-looking infos)
-                p1 = k1 if abs(k1 - p1 - m1) < 1e-12 else max(dmin, min(dmax, p1 + m1))
-                p2 = k2 if abs(k2 - p2 - m2) < 1e-12 else max(dmin, min(dmax, p2 + m2))
-                # faults: rows sorted by onset, so the first one tells whether any has begun (a
-                # shortcut, same numbers: apply_faults_jit would return the positions unchanged)
-                if fault_table[i, 0, F_KIND] != 0.0 and fault_table[i, 0, F_ONSET] <= t:
-                    u1 = apply_faults_jit(t, p1, 0.0, fault_table[i], max_move, True)
-                    u2 = apply_faults_jit(t, p2, 1.0, fault_table[i], max_move, True)
-                else:
-                    u1 = p1
-                    u2 = p2
-                w[N_WORK_ROWS + 2 * s, j] = d1 * u1 + d2 * u2
-                ice = 1.0
-                if sev != 0.0:
-                    ice = 1.0 - sev * min(t / config[i, C_ICE_RAMP], 1.0)
-                    for k in ICING_INDEX:
-                        coef_now[i, k] = w[W_COEF + k, j] * ice
-                w[N_WORK_ROWS + 2 * s + 1, j] = ice
-            state[i, S_POS1] = p1
-            state[i, S_POS2] = p2
-            info[i, O_ELEV1] = u1
-            info[i, O_ELEV2] = u2
-            w[W_V, j] = state[i, S_V]
-            w[W_ALPHA, j] = state[i, S_ALPHA]
-            w[W_THETA, j] = state[i, S_THETA]
-            w[W_Q, j] = state[i, S_Q]
-            w[W_GUST, j] = wg
-        # 2. RK4 of every aircraft, substep by substep, block by block (the blocks shared out among threads)
+        width = work.shape[2] - WORK_PAD  # aircraft per block (the last block may hold fewer)
         c = K_PHYS
         plant = (constants[c], constants[c + 1], constants[c + 2], constants[c + 3], constants[c + 4],
                  constants[c + 5], constants[c + 6], constants[c + 7])  # fmt: skip
-        for s in range(substeps):
-            for b in loop(work.shape[0]):
-                w = work[b]
-                lo = b * width
+        # One parallel loop over the blocks of aircraft, each block taken through the three passes
+        # below by one thread: one fork and join per step where a loop per pass made three (each a
+        # barrier at which a thread waits for the slowest, for long when another process holds a
+        # core), and a block's rows (about 1.3 kB an aircraft) stay in that core's cache from pass
+        # to pass.  The same arithmetic per aircraft as three loops over all of them: bit-identical.
+        # fault onsets per block, every entry written below (np.empty: np.zeros would be a parallel region
+        # of its own under parallel=True; a prange reduction of a count in a nested loop defeats numba)
+        onsets = np.empty(work.shape[0], dtype=np.int64)
+        for b in loop(work.shape[0]):
+            w = work[b]
+            lo = b * width
+            hi = min(lo + width, n)
+            # 1. per aircraft: actuators, faults, gust and icing for every substep, into the work rows
+            # (none of it depends on the aircraft's state, so it can all come before the integration)
+            for i in range(lo, hi):
+                if not active[i]:
+                    continue
+                j = i - lo
+                a1, a2 = _clipped_action(action, i)
+                c1 = a1 * dmax if a1 >= 0.0 else -a1 * dmin
+                c2 = a2 * dmax if a2 >= 0.0 else -a2 * dmin
+                p1 = state[i, S_POS1]
+                p2 = state[i, S_POS2]
+                t0 = state[i, S_TIME]
+                # Dryden gust, held over the control step
+                wg = 0.0
+                if int_state[i, I_USES_NOISE] != 0:
+                    _draw_noise(pointers, int_state, noise, i)
+                    if config[i, C_TURB] != 0.0:
+                        s1 = state[i, S_GUST1]
+                        s2 = state[i, S_GUST2]
+                        x1 = noise[i, 0]
+                        x2 = noise[i, 1]
+                        cfg = config[i]
+                        n1 = cfg[C_AD + 0] * s1 + cfg[C_AD + 1] * s2 + cfg[C_LD + 0] * x1 + cfg[C_LD + 1] * x2
+                        n2 = cfg[C_AD + 2] * s1 + cfg[C_AD + 3] * s2 + cfg[C_LD + 2] * x1 + cfg[C_LD + 3] * x2
+                        state[i, S_GUST1] = n1
+                        state[i, S_GUST2] = n2
+                        wg = config[i, C_CW + 0] * n1 + config[i, C_CW + 1] * n2
+                u1 = 0.0
+                u2 = 0.0
+                sev = config[i, C_ICE_SEV]
+                classes = int_state[i, I_FAULT_CLASSES]
+                # the coefficients at the start of the step (the work rows hold them for the RK4), damaged if so
+                if classes & CLASS_PLANT:
+                    damaged_coefficients_jit(t0, fault_table[i], config[i, C_COEF0:C_COEF0 + N_WORK_ROWS - W_COEF],
+                                             coef_now[i])  # fmt: skip
+                    for k in range(N_WORK_ROWS - W_COEF):
+                        w[W_COEF + k, j] = coef_now[i, k]
+                else:
+                    for k in range(N_WORK_ROWS - W_COEF):
+                        w[W_COEF + k, j] = config[i, C_COEF0 + k]
+                for s in range(substeps):
+                    t = t0 + s * h
+                    # servo: exact first-order lag over h, then rate and travel limits (each segment's own
+                    # command, lag and rate under an inversion or a degraded servo)
+                    k1, k2 = c1, c2
+                    lag1, lag2 = lag, lag
+                    move1, move2 = max_move, max_move
+                    if classes & CLASS_COMMAND:
+                        k1, rate1, tau1 = servo_fault_jit(t, fault_table[i], 0.0, c1, rate, tau, dmin, dmax)
+                        k2, rate2, tau2 = servo_fault_jit(t, fault_table[i], 1.0, c2, rate, tau, dmin, dmax)
+                        lag1 = 1.0 - math.exp(-h / tau1) if tau1 > 0.0 else 1.0
+                        lag2 = 1.0 - math.exp(-h / tau2) if tau2 > 0.0 else 1.0
+                        move1 = rate1 * h
+                        move2 = rate2 * h
+                    m1 = (k1 - p1) * lag1
+                    m2 = (k2 - p2) * lag2
+                    m1 = max(-move1, min(move1, m1))
+                    m2 = max(-move2, min(move2, m2))
+                    # snap when within 1e-12 rad: an exponential approach never lands and would
+                    # otherwise decay into subnormal numbers (slow arithmetic, odd-looking infos)
+                    p1 = k1 if abs(k1 - p1 - m1) < 1e-12 else max(dmin, min(dmax, p1 + m1))
+                    p2 = k2 if abs(k2 - p2 - m2) < 1e-12 else max(dmin, min(dmax, p2 + m2))
+                    # faults: rows sorted by onset, so the first one tells whether any has begun (a
+                    # shortcut, same numbers: apply_faults_jit would return the positions unchanged)
+                    if fault_table[i, 0, F_KIND] != 0.0 and fault_table[i, 0, F_ONSET] <= t:
+                        u1 = apply_faults_jit(t, p1, 0.0, fault_table[i], max_move, True)
+                        u2 = apply_faults_jit(t, p2, 1.0, fault_table[i], max_move, True)
+                    else:
+                        u1 = p1
+                        u2 = p2
+                    w[N_WORK_ROWS + 2 * s, j] = d1 * u1 + d2 * u2
+                    ice = 1.0
+                    if sev != 0.0:
+                        ice = 1.0 - sev * min(t / config[i, C_ICE_RAMP], 1.0)
+                        for k in ICING_INDEX:
+                            coef_now[i, k] = w[W_COEF + k, j] * ice
+                    w[N_WORK_ROWS + 2 * s + 1, j] = ice
+                state[i, S_POS1] = p1
+                state[i, S_POS2] = p2
+                info[i, O_ELEV1] = u1
+                info[i, O_ELEV2] = u2
+                w[W_V, j] = state[i, S_V]
+                w[W_ALPHA, j] = state[i, S_ALPHA]
+                w[W_THETA, j] = state[i, S_THETA]
+                w[W_Q, j] = state[i, S_Q]
+                w[W_GUST, j] = wg
+            # 2. RK4 of the block's aircraft, substep by substep
+            for s in range(substeps):
                 _integrate_block(w[W_V], w[W_ALPHA], w[W_THETA], w[W_Q], w[N_WORK_ROWS + 2 * s],
                                  w[N_WORK_ROWS + 2 * s + 1], w[W_GUST], w[W_COEF:N_WORK_ROWS], active[lo:lo + width],
                                  plant, h)  # fmt: skip
-        # 3. per aircraft: loss of control, the new state, observation, reward
-        onsets = 0  # aircraft with a fault onset this step: the caller looks them up (onset) only if any
-        for i in loop(n):
-            if not active[i]:
-                flags[FLAG_ONSET, i] = 0  # (onset: this step's; the loss code stays the last one observed)
-                continue
-            w = work[i >> shift]
-            j = i & (width - 1)
-            V = w[W_V, j]
-            al = w[W_ALPHA, j]
-            th = w[W_THETA, j]
-            q = w[W_Q, j]
-            a1, a2 = _clipped_action(action, i)  # (again: cheaper than carrying it over in the work rows)
-            # loss of control on the true state; never hand back a non-finite state
-            code = 0
-            if not (math.isfinite(V) and math.isfinite(al) and math.isfinite(th) and math.isfinite(q)):
-                code = 6
-                V = state[i, S_V]
-                al = state[i, S_ALPHA]
-                th = state[i, S_THETA]
-                q = state[i, S_Q]
-            elif V < constants[K_LIMITS + 0]:
-                code = 1
-            elif V > constants[K_LIMITS + 1]:
-                code = 2
-            elif al < constants[K_LIMITS + 2]:
-                code = 3
-            elif al > constants[K_LIMITS + 3]:
-                code = 4
-            elif abs(th) > constants[K_LIMITS + 4]:
-                code = 5
-            state[i, S_V] = V
-            state[i, S_ALPHA] = al
-            state[i, S_THETA] = th
-            state[i, S_Q] = q
-            prev1 = state[i, S_PREV1]
-            prev2 = state[i, S_PREV2]
-            state[i, S_PREV1] = a1
-            state[i, S_PREV2] = a2
-            int_state[i, I_STEP] += 1
-            state[i, S_TIME] = int_state[i, I_STEP] * dt  # exact multiples of dt, no accumulated round-off
-            int_state[i, I_LOSS] = code
-            e, lower, upper = _observe(state, config, ref_params, fault_table, int_state, noise, history, i, obs, info,
-                                       obs_low, obs_high, dt)  # fmt: skip
-            onset = info[i, O_FAULT_EVENT] != 0.0
-            flags[FLAG_ONSET, i] = 1 if onset else 0
-            flags[FLAG_LOSS, i] = code
-            onsets += 1 if onset else 0
-            # reward (see the env docstring): tracking in (0, 1] with a gradient at every error
-            # (linear inside the envelope, exponential beyond, C¹ at its edge); a loss of control
-            # costs w_l per step the episode would still have run: the return it forfeits
-            half = upper if e >= 0.0 else -lower
-            margin = abs(e) / half
-            outside = info[i, O_COST]
-            chatter = ((a1 - prev1) * (a1 - prev1) + (a2 - prev2) * (a2 - prev2)) * 0.125
-            track = 1.0 - 0.5 * margin if margin <= 1.0 else 0.5 * math.exp(1.0 - margin)
-            forfeited = float(int_state[i, I_MAX_STEPS] - int_state[i, I_STEP] + 1) if code != 0 else 0.0
-            reward[i] = (track * (1.0 - constants[K_WEIGHTS + 0] * outside) - constants[K_WEIGHTS + 1] * chatter
-                         - constants[K_WEIGHTS + 2] * forfeited)
-            terminated[i] = code != 0
-            truncated[i] = code == 0 and int_state[i, I_STEP] >= int_state[i, I_MAX_STEPS]
-        return onsets
+            # 3. per aircraft: loss of control, the new state, observation, reward
+            count = 0  # aircraft with a fault onset this step: the caller looks them up (onset) only if any
+            for i in range(lo, hi):
+                if not active[i]:
+                    flags[FLAG_ONSET, i] = 0  # (onset: this step's; the loss code stays the last one observed)
+                    continue
+                j = i - lo
+                V = w[W_V, j]
+                al = w[W_ALPHA, j]
+                th = w[W_THETA, j]
+                q = w[W_Q, j]
+                a1, a2 = _clipped_action(action, i)  # (again: cheaper than carrying it over in the work rows)
+                # loss of control on the true state; never hand back a non-finite state
+                code = 0
+                if not (math.isfinite(V) and math.isfinite(al) and math.isfinite(th) and math.isfinite(q)):
+                    code = 6
+                    V = state[i, S_V]
+                    al = state[i, S_ALPHA]
+                    th = state[i, S_THETA]
+                    q = state[i, S_Q]
+                elif V < constants[K_LIMITS + 0]:
+                    code = 1
+                elif V > constants[K_LIMITS + 1]:
+                    code = 2
+                elif al < constants[K_LIMITS + 2]:
+                    code = 3
+                elif al > constants[K_LIMITS + 3]:
+                    code = 4
+                elif abs(th) > constants[K_LIMITS + 4]:
+                    code = 5
+                state[i, S_V] = V
+                state[i, S_ALPHA] = al
+                state[i, S_THETA] = th
+                state[i, S_Q] = q
+                prev1 = state[i, S_PREV1]
+                prev2 = state[i, S_PREV2]
+                state[i, S_PREV1] = a1
+                state[i, S_PREV2] = a2
+                int_state[i, I_STEP] += 1
+                state[i, S_TIME] = int_state[i, I_STEP] * dt  # exact multiples of dt, no accumulated round-off
+                int_state[i, I_LOSS] = code
+                e, lower, upper = _observe(state, config, ref_params, fault_table, int_state, noise, history, i, obs,
+                                           info, obs_low, obs_high, dt)  # fmt: skip
+                onset = info[i, O_FAULT_EVENT] != 0.0
+                flags[FLAG_ONSET, i] = 1 if onset else 0
+                flags[FLAG_LOSS, i] = code
+                count += 1 if onset else 0
+                # reward (see the env docstring): tracking in (0, 1] with a gradient at every error
+                # (linear inside the envelope, exponential beyond, C¹ at its edge); a loss of control
+                # costs w_l per step the episode would still have run: the return it forfeits
+                half = upper if e >= 0.0 else -lower
+                margin = abs(e) / half
+                outside = info[i, O_COST]
+                chatter = ((a1 - prev1) * (a1 - prev1) + (a2 - prev2) * (a2 - prev2)) * 0.125
+                track = 1.0 - 0.5 * margin if margin <= 1.0 else 0.5 * math.exp(1.0 - margin)
+                forfeited = float(int_state[i, I_MAX_STEPS] - int_state[i, I_STEP] + 1) if code != 0 else 0.0
+                reward[i] = (track * (1.0 - constants[K_WEIGHTS + 0] * outside) - constants[K_WEIGHTS + 1] * chatter
+                             - constants[K_WEIGHTS + 2] * forfeited)
+                terminated[i] = code != 0
+                truncated[i] = code == 0 and int_state[i, I_STEP] >= int_state[i, I_MAX_STEPS]
+            onsets[b] = count
+        total = 0
+        for b in range(work.shape[0]):  # (not onsets.sum(): another parallel region)
+            total += onsets[b]
+        return total
 
     return step_kernel
 
