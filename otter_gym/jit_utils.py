@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
+from typing import Any
+
 import numba
 import numpy as np
 from numba.extending import register_jitable
 
-__all__ = ["SINCOS_RANGE_RAD", "sincos", "stable_argsort_jit"]
+__all__ = ["SINCOS_RANGE_RAD", "ThreadGovernor", "sincos", "stable_argsort_jit"]
 
 
 @numba.njit(cache=True)
@@ -56,3 +60,72 @@ def sincos(x):
     half1 = np.floor(0.5 * (n + 1.0))
     cos_sign = 1.0 - 2.0 * (half1 - 2.0 * np.floor(0.5 * half1))  # −1 in quadrants 1 and 2
     return sin_sign * ((1.0 - odd) * s + odd * c), cos_sign * ((1.0 - odd) * c + odd * s)
+
+
+class ThreadGovernor:
+    """Runs a parallel kernel on numba's threads or on the calling thread alone, whichever is faster now.
+
+    Why: numba's OpenMP workers spin-wait, and a parallel loop ends at a barrier where every thread
+    waits for the slowest.  When another process holds one of the cores, a worker is descheduled
+    while the others spin at that barrier: measured on 2 cores with one other busy process, a step
+    of 4096 aircraft took 5-23 ms on two threads against 2.2 ms on one (and 1.0 ms on two, idle).
+    A kernel whose results do not depend on how its loop is shared out (each iteration computes
+    its own aircraft) may run on either, so the governor picks by measuring: every call is timed,
+    and every ``interval`` calls the other choice is tried once; if that call took less than
+    :attr:`SWITCH` times the median of the last calls, the governor switches.  Each confirmation
+    of the current choice doubles the interval (up to :attr:`MAX_INTERVAL`), so on an idle machine
+    the tries cost about one slow call in a thousand; a switch brings it back to
+    :attr:`BASE_INTERVAL`.  With one thread allowed (``NUMBA_NUM_THREADS=1`` or
+    ``numba.set_num_threads(1)``) it just calls.
+
+    ``clock`` is the timer (a test passes a fake one).
+    """
+
+    BASE_INTERVAL = 16
+    MAX_INTERVAL = 1024
+    SWITCH = 0.8
+    RECENT = 5
+
+    def __init__(self, clock: Callable[[], float] = time.perf_counter) -> None:
+        self.single = False
+        """Whether the kernel runs on the calling thread alone (else on numba's threads)."""
+        self.switches = 0
+        self._clock = clock
+        self._recent: list[float] = []
+        self._interval = self.BASE_INTERVAL
+        self._calls = 0
+        self._next_try = self.BASE_INTERVAL
+
+    def call(self, kernel: Callable[..., Any], *args: Any) -> Any:
+        """``kernel(*args)`` on the threads the governor picks for this call."""
+        threads = numba.get_num_threads()
+        if threads == 1:
+            return kernel(*args)
+        self._calls += 1
+        trial = self._calls >= self._next_try
+        single = self.single != trial  # a trial runs the other choice
+        if single:
+            numba.set_num_threads(1)
+        t0 = self._clock()
+        try:
+            out = kernel(*args)
+        finally:
+            if single:
+                numba.set_num_threads(threads)
+        self.record(self._clock() - t0, trial)
+        return out
+
+    def record(self, seconds: float, trial: bool) -> None:
+        """Take the time of a call: of the current choice, or of a trial of the other one."""
+        if not trial:
+            self._recent.append(seconds)
+            del self._recent[:-self.RECENT]
+            return
+        if self._recent and seconds < self.SWITCH * float(np.median(self._recent)):
+            self.single = not self.single
+            self.switches += 1
+            self._recent = [seconds]
+            self._interval = self.BASE_INTERVAL
+        else:
+            self._interval = min(2 * self._interval, self.MAX_INTERVAL)
+        self._next_try = self._calls + self._interval

@@ -152,3 +152,80 @@ def test_quiesce_waits_for_a_running_thread_to_stop():
     waited = B.quiesce(timeout_s=2.0)
     t.join()
     assert 0.02 < waited < 1.0 and B._other_threads_running() == 0
+
+
+class _FakeKernel:
+    """A kernel whose calls take ``parallel_s`` on numba's threads and ``single_s`` on one, on a fake clock."""
+
+    def __init__(self, parallel_s: float, single_s: float) -> None:
+        self.now = 0.0
+        self.parallel_s, self.single_s = parallel_s, single_s
+        self.single_calls = 0
+
+    def clock(self) -> float:
+        return self.now
+
+    def __call__(self) -> int:
+        import numba
+
+        single = numba.get_num_threads() == 1
+        self.single_calls += single
+        self.now += self.single_s if single else self.parallel_s
+        return 7
+
+
+def test_the_thread_governor_leaves_a_parallel_kernel_that_is_slower_than_one_thread_and_comes_back():
+    import numba
+
+    from otter_gym.jit_utils import ThreadGovernor
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("one thread: the governor just calls")
+    threads = numba.get_num_threads()
+    numba.set_num_threads(2)
+    try:
+        busy = _FakeKernel(parallel_s=8e-3, single_s=2e-3)  # another process holds a core
+        gov = ThreadGovernor(clock=busy.clock)
+        assert all(gov.call(busy) == 7 for _ in range(ThreadGovernor.BASE_INTERVAL))
+        assert gov.single and gov.switches == 1 and numba.get_num_threads() == 2  # its threads restored
+        busy.parallel_s = 1e-3  # the machine is idle again: the next trial of the threads wins
+        for _ in range(2 * ThreadGovernor.BASE_INTERVAL):
+            gov.call(busy)
+        assert not gov.single and gov.switches == 2
+        # idle: every trial confirms the threads, and the tries thin out (about one in a thousand calls at last)
+        idle = _FakeKernel(parallel_s=1e-3, single_s=2e-3)
+        gov = ThreadGovernor(clock=idle.clock)
+        for _ in range(5000):
+            gov.call(idle)
+        assert not gov.single and gov.switches == 0 and idle.single_calls <= 10
+    finally:
+        numba.set_num_threads(threads)
+
+
+def test_the_parallel_kernel_gives_the_same_bits_on_one_thread_as_on_all():
+    """What lets the governor choose: a batch stepped on one thread equals one stepped on numba's threads."""
+    import gymnasium as gym
+    import numba
+    import numpy as np
+
+    import otter_gym
+
+    n = 256  # the parallel kernel's threshold
+    rng = np.random.default_rng(3)
+    actions = rng.uniform(-1, 1, (40, n, 2))
+    runs = []
+    for threads in (numba.get_num_threads(), 1):
+        env = gym.make_vec(otter_gym.ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", scenario="compound")
+        saved = numba.get_num_threads()
+        numba.set_num_threads(threads)
+        try:
+            obs, _ = env.reset(seed=5)
+            out = [obs]
+            for a in actions:
+                obs, reward, term, trunc, _ = env.step(a)
+                out += [obs, reward, term, trunc]
+        finally:
+            numba.set_num_threads(saved)
+            env.close()
+        runs.append(out)
+    assert all(np.array_equal(x, y) for x, y in zip(*runs))

@@ -70,6 +70,7 @@ from ..faults import (
     servo_fault_jit,
 )
 from ..generators import GeneratorTable, generator_from_pointers
+from ..jit_utils import ThreadGovernor
 from ..observation import N_OBS, OBS_HIGH, OBS_LOW, OBSERVATION_NAMES, ObsIndex  # noqa: F401 (re-exported)
 from ..performance import _closed_form_phase, closed_form_from_phase_jit, envelope_rates_core
 from ..references import REFERENCE_FIELDS, REFERENCE_ROW, pack_fields_jit, reference_jit
@@ -541,12 +542,14 @@ _step_serial = numba.njit(**_KERNEL_OPTIONS)(_named(_make_step_kernel(False), "s
 _step_parallel = numba.njit(**_KERNEL_OPTIONS)(_named(_make_step_kernel(True), "step_kernel_parallel"))
 
 # Threading layer: numba's default choice (GNU OpenMP here) is the fastest on an idle machine
-# (N = 4096: 6.4-6.6 M steps/s against 4.0 for numba's "workqueue" layer, measured in one run).
-# OpenMP threads spin-wait between parallel regions, so when other processes load the cores
-# the parallel kernel can fall far behind (seen: 6-8 ms per N = 4096 step with two other busy
-# processes); there set NUMBA_THREADING_LAYER=workqueue, or NUMBA_NUM_THREADS=1 as the benchmark
-# runner's workers do.  The lock makes the kernel safe to call from several Python threads
-# whichever layer is in use (workqueue is not re-entrant).
+# (N = 4096, 2 cores, the ratio to CartPole's native vector env: 0.47-0.48 against 0.32-0.38 with
+# numba's "workqueue" layer and 0.41-0.46 with OMP_WAIT_POLICY=PASSIVE; N = 512: 1.12-1.18 against
+# 0.42-0.45 and 0.78-0.91).  OpenMP threads spin-wait, so when another process holds a core the
+# parallel kernel falls far behind the serial one (N = 4096: 5-23 ms a step against 2.2 ms); each
+# batch's ThreadGovernor then runs it on the calling thread alone (and back on all when that is
+# faster again).  NUMBA_NUM_THREADS=1 (as the benchmark runner's workers set) skips the question.
+# The lock makes the kernel safe to call from several Python threads whichever layer is in use
+# (workqueue is not re-entrant).
 _PARALLEL_LOCK = threading.Lock()
 
 
@@ -796,6 +799,7 @@ class PlantBatch:
         if self.constants.shape != (N_CONSTANTS,):  # pragma: no cover
             raise ValueError(f"kernel constants: {self.constants.shape[0]} values, the layout K_* has {N_CONSTANTS}")
         self._step = _step_parallel if n >= self.PARALLEL_THRESHOLD else _step_serial
+        self._threads = ThreadGovernor()  # the parallel kernel on all threads or one (see ThreadGovernor)
         self._coef_nominal = params.coefficient_array()
         self.dryden = np.zeros((len(TURBULENCE_LEVELS), DRYDEN_ROW))
         for level, sigma in enumerate(TURBULENCE_LEVELS.values()):
@@ -868,7 +872,7 @@ class PlantBatch:
                 truncated)  # fmt: skip
         if self._step is _step_parallel:
             with _PARALLEL_LOCK:
-                return self._step(*args)
+                return self._threads.call(self._step, *args)
         return self._step(*args)
 
     def stepper(self, active, action, obs, info, reward, terminated, truncated):
