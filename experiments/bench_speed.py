@@ -66,16 +66,18 @@ class SpeedConfig:
 
     scenario: str = "standard"
     """Scenario suite used for this env's timings."""
-    single_steps: int = 20_000
+    single_steps: int = 5_000
     """Steps timed for each single-env sample."""
     vector_sizes: tuple[int, ...] = (1, 64, 512, 4096)
     """Batch sizes N of the vector-env sweep (the largest also for light_info, the reset and the closed loop)."""
-    vector_steps: int = 200
+    vector_steps: int = 50
     """Steps timed per vector-env sample (at least 10 000 / N, so that a small N's sample is not a few ms)."""
     rounds: int = 5
     """Rounds: each a fresh process timing our figures and one timing the references."""
-    repeats: int = 3
-    """Samples of each figure in each process (and of the start-up figures in all)."""
+    repeats: int = 11
+    """Samples of each figure in each process, taken in turn with its reference's (many short samples: on a
+    noisy host the median of 11 pairs of 50 steps held within a few per cent from round to round, of 3 pairs
+    of 200 steps not; the start-up figures take at most 5)."""
     tolerance: float = 0.15
     """A ratio's rounds may stray this far from its median; also the margin of the contradiction rules."""
     reruns: int = 1
@@ -695,7 +697,7 @@ def run(cfg: SpeedConfig, log: Callable[[str], None] = lambda s: None) -> dict:
         figs += PPO_FIGURES
     if cfg.start_up:
         log("start-up")
-        samples.update({k: [v] for k, v in bench_start_up(max(cfg.repeats, 3), env).items()})
+        samples.update({k: [v] for k, v in bench_start_up(min(cfg.repeats, 5), env).items()})
         figs += START_UP_FIGURES
     issues = self_check(figs, samples, cfg.vector_sizes, cfg.tolerance, paired)
     res: dict[str, Any] = {"figures": {}, "host": host_info() | {"threads": info.get("threads", {})},
@@ -831,6 +833,8 @@ def main(argv: list[str] | None = None) -> int:
                          "(default: %(default)s)")  # fmt: skip
     ap.add_argument("--repeats", type=_at_least_one, default=SpeedConfig.repeats,
                     help="samples of each figure per process (default: %(default)s)")
+    ap.add_argument("--vector-steps", type=_at_least_one, default=SpeedConfig.vector_steps,
+                    help="steps of each vector-env sample (at least 10 000 / N; default: %(default)s)")
     ap.add_argument("--tolerance", type=_fraction, default=SpeedConfig.tolerance,
                     help="how far a round's ratio may stray from the median before the figure is measured "
                          "again and then marked suspect (default: %(default)s)")  # fmt: skip
@@ -851,6 +855,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--output", default=SpeedConfig.output, help="JSON file of the results (default: %(default)s)")
     args = ap.parse_args(argv)
     cfg = SpeedConfig(scenario=args.scenario, rounds=args.rounds, repeats=args.repeats, tolerance=args.tolerance,
+                      vector_steps=args.vector_steps,
                       layout=args.layout, wait_policy=args.wait_policy, ppo=args.ppo, kernel_parts=args.kernel_parts,
                       closed_loop=not args.no_closed_loop, start_up=not args.no_start_up,
                       vector_sizes=tuple(sorted(set(args.sizes))), output=args.output)  # fmt: skip
