@@ -83,10 +83,11 @@ def _fit(policy, norm, X: np.ndarray, Y: np.ndarray, hp: dict, rng: np.random.Ge
     return float(loss.detach())
 
 
-def distill(policy, hp: dict, seed: int, log=print):
+def distill(policy, hp: dict, seed: int, log=print, level: int = 0):
     """Start ``policy`` (an SB3 ``ActorCriticPolicy`` on the residual's history features) as
-    ``ppc-ftc``, then DAgger from the oracle; returns the observation normalisation it was trained
-    with (a ``VecNormalize``-style normaliser, :class:`baselines.learned.policy._Normalizer`)."""
+    ``ppc-ftc``, then DAgger from the oracle on level ``level``'s episodes; returns the observation
+    normalisation it was trained with (a ``VecNormalize``-style normaliser,
+    :class:`baselines.learned.policy._Normalizer`)."""
     import torch
 
     import baselines
@@ -97,7 +98,7 @@ def distill(policy, hp: dict, seed: int, log=print):
 
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    plant = TwinOtterPitchVectorEnv(hp["distill_envs"], scenario=hp["scenario"])
+    plant = TwinOtterPitchVectorEnv(hp["distill_envs"], scenario=hp["scenario"], **({"level": level} if level else {}))
     scale = hp["residual_scale"]
     env = ResidualPolicyVectorWrapper(plant, PPCFTC(plant), scale=scale)
     if hp["history_steps"]:

@@ -464,7 +464,7 @@ def train(cfg: TrainConfig) -> Path:
     elif cfg.algo == "rl-ftc" and hp["dagger_iterations"] > 0:  # optional: first the oracle's student (DAgger)
         from experiments.distill import distill
 
-        norm = distill(model.policy, hp, cfg.seed)
+        norm = distill(model.policy, hp, cfg.seed, level=cfg.level)
         vn = _vecnormalize(env)
         vn.obs_rms.mean, vn.obs_rms.var = norm.mean.copy(), norm.var.copy()
         vn.obs_rms.count = 1e7  # the fine-tuning's running statistics move these only slowly

@@ -559,3 +559,30 @@ def test_training_at_a_level_trains_and_validates_on_that_level(tmp_path):
     assert v["level"] == 2 and json.loads((out / "config.json").read_text())["config"]["level"] == 2
     with pytest.raises(ValueError, match="level must be one of"):
         train(TrainConfig(algo="ppo", out=str(tmp_path / "bad"), level=3, **FAST))
+
+
+@pytest.mark.parametrize("level", [0, 2])
+def test_distillation_collects_its_labels_at_the_training_level(tmp_path, monkeypatch, level):
+    """``distill(..., level=L)`` flies level L's episodes (``otter-gym train --level L`` passes it on):
+    the plant it builds is that level's."""
+    import yaml
+
+    import otter_gym.envs
+    from experiments.distill import distill
+
+    built = []
+
+    class Probe(otter_gym.envs.TwinOtterPitchVectorEnv):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            built.append(self.level)
+            raise _StopHere
+
+    class _StopHere(Exception):
+        pass
+
+    monkeypatch.setattr(otter_gym.envs, "TwinOtterPitchVectorEnv", Probe)
+    hp = yaml.safe_load(_small_rl_ftc_hyperparameters(tmp_path, history_steps=16).read_text())
+    with pytest.raises(_StopHere):
+        distill(None, hp, seed=0, log=lambda _: None, level=level)
+    assert built == [level]
