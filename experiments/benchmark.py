@@ -265,7 +265,8 @@ class Job:
     def fingerprint(self, cfg: BenchmarkConfig) -> str:
         """What the cached result depends on: the job (:meth:`record`), ``cfg.version``, the code
         (:func:`code_version`) and a learned policy's model files (:func:`model_version`)."""
-        blob = json.dumps([self.record(), cfg.version, code_version(), model_version(self.policy)], sort_keys=True)
+        blob = json.dumps([self.record(), cfg.version, code_version(), model_version(self.policy, self.level)],
+                          sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
@@ -317,10 +318,10 @@ def env_code_version() -> str:
 _MODEL_HASHES: dict[tuple, str] = {}
 
 
-def model_version(spec: str) -> str | None:
-    """A hash of the model files a learned policy (``ppo@1``) loads, or of the source file of a policy named by
-    an import path (``mypackage.mymodule:MyPolicy``: a cached job of an edited policy is not reused); None for
-    the others.
+def model_version(spec: str, level: int = 0) -> str | None:
+    """A hash of the model files a learned policy (``ppo@1``) loads at ``level``, or of the source file of a
+    policy named by an import path (``mypackage.mymodule:MyPolicy``: a cached job of an edited policy is not
+    reused); None for the others.
 
     Cached on the files' sizes and modification times, so a retrained model changes it."""
     import baselines
@@ -334,9 +335,9 @@ def model_version(spec: str) -> str | None:
     algo = getattr(baselines.resolve(name), "algo", None)
     if algo is None:
         return None
-    from baselines.learned import POLICY_FILES, model_dir
+    from baselines.learned import POLICY_FILES, model_dir, model_level
 
-    folder = model_dir(algo, int(seed) if seed else 0)
+    folder = model_dir(algo, int(seed) if seed else 0, level=model_level(algo, level))
     return _file_hash(*(folder / f for f in POLICY_FILES))
 
 
@@ -359,16 +360,17 @@ def _stat(path: Path):
         return None
 
 
-def policy_variants(name: str) -> list[str]:
-    """``["ppo@0", "ppo@1", ...]`` for a learned policy (one per shipped training seed), else ``[name]``."""
+def policy_variants(name: str, level: int = 0) -> list[str]:
+    """``["ppo@0", "ppo@1", ...]`` for a learned policy (one per training seed shipped for ``level``, or for
+    level 0 when none of that level ships: the model the policy then loads), else ``[name]``."""
     import baselines
 
     obj = baselines.resolve(name.split("@")[0])
     if "@" in name or not hasattr(obj, "algo"):
         return [name]
-    from baselines.learned import shipped_seeds
+    from baselines.learned import model_level, shipped_seeds
 
-    return [f"{name}@{k}" for k in shipped_seeds(obj.algo)]
+    return [f"{name}@{k}" for k in shipped_seeds(obj.algo, level=model_level(obj.algo, level))]
 
 
 def is_privileged(name: str) -> bool:
@@ -403,15 +405,19 @@ def plan_jobs(cfg: BenchmarkConfig, policies: Iterable[str]) -> list[Job]:
     initial errors one job each.  ``ValueError`` for sizes :func:`check_sizes` refuses, before any job exists."""
     check_sizes(cfg.episodes, cfg.block, flags=("episodes", "block"))
     jobs = []
-    for policy in (v for p in policies for v in policy_variants(p)):
-        for level, suite in cfg.cells():
-            if suite == "paper":
-                jobs += [Job(policy, suite, cfg.first_seed(suite, level), 1, (("initial_error_deg", e0),), level)
-                         for e0 in PAPER_OFFSETS_DEG]  # fmt: skip
-                continue
-            for start in range(0, cfg.episodes, cfg.block):
-                n = min(cfg.block, cfg.episodes - start)
-                jobs.append(Job(policy, suite, cfg.first_seed(suite, level) + start, n, level=level))
+    cells = cfg.cells()
+    for name in policies:
+        variants = {level: policy_variants(name, level) for level in sorted({lv for lv, _ in cells})}
+        # a level's variants: the training seeds shipped for it (or for level 0 where none of it ship)
+        for policy in dict.fromkeys(v for vs in variants.values() for v in vs):
+            for level, suite in ((lv, su) for lv, su in cells if policy in variants[lv]):
+                if suite == "paper":
+                    jobs += [Job(policy, suite, cfg.first_seed(suite, level), 1, (("initial_error_deg", e0),), level)
+                             for e0 in PAPER_OFFSETS_DEG]  # fmt: skip
+                    continue
+                for start in range(0, cfg.episodes, cfg.block):
+                    n = min(cfg.block, cfg.episodes - start)
+                    jobs.append(Job(policy, suite, cfg.first_seed(suite, level) + start, n, level=level))
     return jobs
 
 
@@ -1553,6 +1559,19 @@ def envelope_statement(cells: Iterable[tuple[int, str]]) -> str:
     return "Scored envelopes: " + "; ".join(f"{name(ss)}: {env.describe()}" for env, ss in groups.items()) + "."
 
 
+def trained_levels(name: str, levels: Iterable[int]) -> str:
+    """Which level's models a learned policy flies at each of ``levels``: ``"trained at level 0 for L0, L1"``
+    (a level with no model of its own flies the level-0 ones, :func:`baselines.learned.model_level`)."""
+    import baselines
+    from baselines.learned import model_level
+
+    algo = baselines.resolve(name.split("@")[0]).algo
+    by_model: dict[int, list[str]] = {}
+    for lv in levels:
+        by_model.setdefault(model_level(algo, lv), []).append(f"L{lv}")
+    return ", ".join(f"trained at level {m} for {' '.join(lvs)}" for m, lvs in sorted(by_model.items()))
+
+
 def benchmark_header(cfg: BenchmarkConfig, agg: dict, cmd: str) -> str:
     """What the tables are, one point a line: the command, the episodes and seeds, the intervals, the paired
     differences, the bound, the envelope score and the envelopes."""
@@ -1569,6 +1588,7 @@ def benchmark_header(cfg: BenchmarkConfig, agg: dict, cmd: str) -> str:
                       "a hierarchical bootstrap (resample the training seeds, then the episodes within each; "
                       f"percentile interval of {N_BOOT} resamples; for rates at least the Wilson interval of one "
                       "seed's episodes).")  # fmt: skip
+        points.append("Models: " + "; ".join(f"{p} {trained_levels(p, cfg.levels)}" for p in learned) + ".")
     if REFERENCE in summ:
         points.append(f"Δ vs {REFERENCE}: paired difference on the same episodes (matched by seed), percentile "
                       f"bootstrap of the mean difference over episodes ({N_BOOT} resamples"

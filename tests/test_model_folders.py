@@ -362,3 +362,67 @@ def test_learned_policies_refuse_non_numeric_observations_and_answer_an_empty_ba
     assert action.shape == (0, 2) and action.dtype == np.float32
     action, _ = policy.predict(obs)  # and it still acts afterwards
     assert action.shape == (2,) and np.isfinite(action).all()
+
+
+# -- models trained at a level ----------------------------------------------------------------------
+
+
+@pytest.fixture
+def level2_models(tmp_path, monkeypatch):
+    """A models folder with rl-ftc seed 0 at level 0 and, as its level-2 model, a copy of shipped seed 1."""
+    import baselines.learned.policy as LP
+
+    shutil.copytree(LP.MODELS_DIR / "rl-ftc" / "seed0", tmp_path / "models" / "rl-ftc" / "seed0")
+    shutil.copytree(LP.MODELS_DIR / "rl-ftc" / "seed1", tmp_path / "models" / "rl-ftc" / "level2" / "seed0")
+    monkeypatch.setattr(LP, "MODELS_DIR", tmp_path / "models")
+    monkeypatch.setattr(LP, "_FALLBACK_WARNED", set())
+    return tmp_path / "models"
+
+
+def test_a_policy_flies_the_model_of_its_envs_level_and_else_level_0_with_a_warning(level2_models):
+    import warnings
+
+    import baselines.learned.policy as LP
+    from otter_gym.envs import TwinOtterPitchVectorEnv
+
+    assert LP.shipped_levels("rl-ftc") == [0, 2] and LP.shipped_seeds("rl-ftc", level=2) == [0]
+    env2 = TwinOtterPitchVectorEnv(8, scenario="compound", level=2)
+    obs, _ = env2.reset(seed=5)
+    at2 = baselines.make("rl-ftc", env2)
+    assert at2.trained_level == 2 and at2.folder == level2_models / "rl-ftc" / "level2" / "seed0"
+    same = baselines.make("rl-ftc", env2, folder=LP.MODELS_DIR / "rl-ftc" / "level2" / "seed0")
+    level0 = baselines.make("rl-ftc", env2, level=0)
+    assert np.array_equal(at2.predict(obs)[0], same.predict(obs)[0])
+    assert not np.array_equal(at2.predict(obs)[0], level0.predict(obs)[0])  # another network
+    env1 = TwinOtterPitchVectorEnv(8, scenario="compound", level=1)
+    with pytest.warns(UserWarning, match="no rl-ftc model trained at level 1 ships: flying the level-0 one"):
+        assert baselines.make("rl-ftc", env1).trained_level == 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # once per process
+        assert baselines.make("rl-ftc", env1).trained_level == 0
+    with pytest.raises(ValueError, match=r"level must be one of the levels with a shipped rl-ftc model, \[0, 2\]"):
+        baselines.make("rl-ftc", env1, level=1)
+    with pytest.raises(FileNotFoundError, match=r"seed 3 at level 2 .*--seed 3 --level 2"):
+        baselines.make("rl-ftc", env2, seed=3)
+
+
+def test_the_level_of_every_kind_of_env():
+    from baselines.learned import env_level
+
+    single = gym.make("otter_gym/TwinOtterPitch-v0", level=2)
+    sync = gym.make_vec("otter_gym/TwinOtterPitch-v0", num_envs=2, vectorization_mode="sync", level=1)
+    native = gym.make_vec("otter_gym/TwinOtterPitch-v0", num_envs=2, vectorization_mode="vector_entry_point", level=2)
+    assert [env_level(e) for e in (single, sync, native, gym.make("otter_gym/TwinOtterPitch-v0"))] == [2, 1, 2, 0]
+    assert env_level(gym.make("CartPole-v1")) == 0
+
+
+def test_the_benchmark_runs_each_levels_own_seeds_and_says_which_models(level2_models):
+    from experiments import benchmark as B
+
+    assert B.policy_variants("rl-ftc", 2) == ["rl-ftc@0"] and B.policy_variants("rl-ftc", 1) == ["rl-ftc@0"]
+    cfg = B.BenchmarkConfig(levels=(0, 1, 2), suites=("loe",), episodes=10, block=10)
+    jobs = B.plan_jobs(cfg, ["rl-ftc"])
+    assert [(j.policy, j.level) for j in jobs] == [("rl-ftc@0", 0), ("rl-ftc@0", 1), ("rl-ftc@0", 2)]
+    # level 1 flies the level-0 model: the same files, the same model version; level 2 its own
+    assert B.model_version("rl-ftc@0", 1) == B.model_version("rl-ftc@0", 0) != B.model_version("rl-ftc@0", 2)
+    assert B.trained_levels("rl-ftc", (0, 1, 2)) == "trained at level 0 for L0 L1, trained at level 2 for L2"

@@ -24,7 +24,10 @@ Every file is parsed and checked before it is used, and against the others (``co
 algorithm and architecture against ``policy.json``'s, ``policy.pt``'s tensors against the network
 ``policy.json`` describes): a defect is one ``ValueError`` naming the file, what is wrong and
 what was expected; a missing file is a ``FileNotFoundError`` naming it.  Nothing falls back to
-a default.  Shipped models live in ``baselines/models/<algo>/seed<k>/``.
+a default.  Shipped models live in ``baselines/models/<algo>/seed<k>/`` (trained at level 0) and
+``baselines/models/<algo>/level<L>/seed<k>/`` (trained at level L); a policy built for an env of
+level L loads that level's model when one ships, and otherwise the level-0 one, with a warning
+(:func:`model_level`; the level it was trained at is its ``trained_level``).
 
 A run folder of ``otter-gym train`` also holds SB3's ``model.zip`` and the full ``VecNormalize``
 statistics in ``vecnormalize.json`` (:func:`write_vecnormalize`), and so does each checkpoint;
@@ -60,9 +63,10 @@ from otter_gym.wrappers import (
 )
 
 __all__ = ["LEARNED_ALGOS", "MODELS_DIR", "POLICY_FILES", "LearnedPolicy", "RLFTCPolicy", "RecurrentLearnedPolicy",
-           "ResidualLearnedPolicy", "SACLearnedPolicy", "export_run", "load_learned", "load_sb3_state", "model_class",
-           "model_dir", "read_policy_spec", "read_sb3_zip", "read_vecnormalize", "restore_vecnormalize", "save_policy",
-           "shipped_seeds", "unpickle_vecnormalize", "vecnormalize_stats", "write_vecnormalize"]  # fmt: skip
+           "ResidualLearnedPolicy", "SACLearnedPolicy", "env_level", "export_run", "load_learned", "load_sb3_state",
+           "model_class", "model_dir", "model_level", "read_policy_spec", "read_sb3_zip", "read_vecnormalize",
+           "restore_vecnormalize", "save_policy", "shipped_levels", "shipped_seeds", "unpickle_vecnormalize",
+           "vecnormalize_stats", "write_vecnormalize"]  # fmt: skip
 
 LEARNED_ALGOS = ("ppo", "ppo-residual", "recurrent-ppo", "rl-ftc", "sac")
 """The learned policies ``load_learned`` builds (and ``otter-gym train --algo`` trains)."""
@@ -83,15 +87,45 @@ _MAX_LSTM_LAYERS = 8
 _MAX_CRITICS = 10
 
 
-def model_dir(algo: str, seed: int = 0, root: str | Path | None = None) -> Path:
-    """Folder of a shipped (or trained) model: ``<root>/<algo>/seed<seed>``."""
-    return Path(root or MODELS_DIR) / algo / f"seed{seed}"
-
-
-def shipped_seeds(algo: str, root: str | Path | None = None) -> list[int]:
-    """Training seeds with a model in ``<root>/<algo>/`` (the shipped ones by default)."""
+def model_dir(algo: str, seed: int = 0, root: str | Path | None = None, level: int = 0) -> Path:
+    """Folder of a shipped (or trained) model: ``<root>/<algo>/seed<seed>`` for level 0,
+    ``<root>/<algo>/level<level>/seed<seed>`` for a model trained at another level."""
     base = Path(root or MODELS_DIR) / algo
+    return (base / f"level{level}" if level else base) / f"seed{seed}"
+
+
+def shipped_seeds(algo: str, root: str | Path | None = None, level: int = 0) -> list[int]:
+    """Training seeds with a model of ``level`` in ``<root>/<algo>/`` (the shipped ones by default)."""
+    base = model_dir(algo, 0, root, level).parent
     return sorted(int(p.parent.name[4:]) for p in base.glob("seed*/policy.pt") if p.parent.name[4:].isdigit())
+
+
+def shipped_levels(algo: str, root: str | Path | None = None) -> list[int]:
+    """The levels with at least one model of ``algo`` in ``<root>/<algo>/``."""
+    base = Path(root or MODELS_DIR) / algo
+    levels = [int(p.name[5:]) for p in base.glob("level*") if p.name[5:].isdigit()]
+    return sorted(lv for lv in {0, *levels} if shipped_seeds(algo, root, lv))
+
+
+def model_level(algo: str, level: int, root: str | Path | None = None) -> int:
+    """The level whose models fly an env of ``level``: that level when a model of it ships, else 0."""
+    return level if level and shipped_seeds(algo, root, level) else 0
+
+
+def env_level(env: Any) -> int:
+    """The benchmark level of an otter_gym env, possibly wrapped, or of a Gymnasium vector env of them
+    (0 for an env that names none)."""
+    base = getattr(env, "unwrapped", env)
+    level = getattr(base, "level", None)
+    if level is None and hasattr(base, "get_attr"):  # SyncVectorEnv / AsyncVectorEnv of single envs
+        try:
+            level = base.get_attr("level")[0]
+        except (AttributeError, IndexError):
+            level = None
+    return int(level) if isinstance(level, (int, np.integer)) and not isinstance(level, bool) else 0
+
+
+_FALLBACK_WARNED: set[tuple[str, int]] = set()
 
 
 # -- reading the files: every defect is one ValueError naming the file ------------------------------
@@ -781,8 +815,9 @@ def _load_folder(folder: Path, algo: str, base_size: int):
 class LearnedPolicy(Policy):
     """A PPO actor on the raw observation (deterministic: the mean action).
 
-    ``LearnedPolicy(env, seed=k)`` loads the shipped model of training seed ``k``;
-    ``folder=`` loads any run folder written by ``otter-gym train``.
+    ``LearnedPolicy(env, seed=k)`` loads the shipped model of training seed ``k`` trained at the env's
+    level (or at level 0 when none of that level ships; ``level=`` picks one); ``folder=`` loads any run
+    folder written by ``otter-gym train``.
     """
 
     algo = "ppo"
@@ -795,16 +830,21 @@ class LearnedPolicy(Policy):
         return _sb3_installed() and bool(shipped_seeds(cls.algo))
 
     def __init__(self, env, seed: int = 0, folder: str | Path | None = None, model=None, normalizer=None,
-                 history_steps: int | None = None):  # fmt: skip
+                 history_steps: int | None = None, level: int | None = None):  # fmt: skip
         super().__init__(env)
-        if folder is None and model is None and not (model_dir(self.algo, seed) / "policy.pt").is_file():
-            shipped = shipped_seeds(self.algo)
+        self.trained_level = self._pick_level(env, level) if folder is None and model is None else None
+        """The level of the shipped model it flies (None for a run folder or a live model)."""
+        lv = self.trained_level or 0
+        if folder is None and model is None and not (model_dir(self.algo, seed, level=lv) / "policy.pt").is_file():
+            shipped = shipped_seeds(self.algo, level=lv)
+            where = f" at level {lv}" if lv else ""
+            flag = f" --level {lv}" if lv else ""
             raise FileNotFoundError(
-                f"no shipped {self.algo} model of training seed {seed} (shipped seeds: {shipped or 'none'}); train "
-                f"one with `otter-gym train --algo {self.algo} --seed {seed}` and load it with folder='runs/"
-                f"{self.algo}/seed{seed}'"
+                f"no shipped {self.algo} model of training seed {seed}{where} (shipped seeds: {shipped or 'none'}); "
+                f"train one with `otter-gym train --algo {self.algo} --seed {seed}{flag}` and load it with "
+                f"folder='runs/{self.algo}/seed{seed}'"
             )
-        folder = Path(folder) if folder else model_dir(self.algo, seed)
+        folder = Path(folder) if folder else model_dir(self.algo, seed, level=lv)
         self.folder = folder
         self._spec: dict = {}
         if model is not None:  # in training: the live model, its VecNormalize statistics and history
@@ -817,6 +857,27 @@ class LearnedPolicy(Policy):
         self.stateful = type(self).stateful or self.history_steps > 0
         self._history: HistoryBuffer | None = None
         self._starts: np.ndarray | None = None  # entries whose episode started since the last action
+
+    @classmethod
+    def _pick_level(cls, env: Any, level: int | None) -> int:
+        """The level of the shipped model to load: ``level`` if given (it must ship), else the env's level when a
+        model of it ships, else 0 (warned once per algorithm and level)."""
+        if level is not None:
+            shipped = shipped_levels(cls.algo)
+            if isinstance(level, bool) or not isinstance(level, (int, np.integer)) or level not in shipped:
+                raise ValueError(f"level must be one of the levels with a shipped {cls.algo} model, "
+                                 f"{shipped}, got {level!r}")  # fmt: skip
+            return int(level)
+        wanted = env_level(env)
+        picked = model_level(cls.algo, wanted)
+        if picked != wanted and (cls.algo, wanted) not in _FALLBACK_WARNED:
+            import warnings
+
+            _FALLBACK_WARNED.add((cls.algo, wanted))
+            warnings.warn(f"no {cls.algo} model trained at level {wanted} ships: flying the level-0 one (train one "
+                          f"with `otter-gym train --algo {cls.algo} --level {wanted}`; this warning is shown once per "
+                          "process)", UserWarning, stacklevel=4)  # fmt: skip
+        return picked
 
     def _reset_state(self, n: int) -> None:
         self._starts = np.ones(n, dtype=np.bool_)
@@ -906,11 +967,12 @@ class ResidualLearnedPolicy(LearnedPolicy):
     _base_size = len(RESIDUAL_OBSERVATION_NAMES)
 
     def __init__(self, env, seed: int = 0, folder: str | Path | None = None, model=None, normalizer=None,
-                 scale: float | None = None, history_steps: int | None = None, base=None):  # fmt: skip
+                 scale: float | None = None, history_steps: int | None = None, base=None,
+                 level: int | None = None):  # fmt: skip
         from otter_gym.policies import PPCFTC
 
         super().__init__(env, seed=seed, folder=folder, model=model, normalizer=normalizer,
-                         history_steps=history_steps)  # fmt: skip
+                         history_steps=history_steps, level=level)  # fmt: skip
         if model is not None:  # in training: the live model's scale
             if scale is None:
                 raise ValueError("a residual policy built from a live model needs its residual scale")
@@ -946,16 +1008,10 @@ class RLFTCPolicy(ResidualLearnedPolicy):
     algo = "rl-ftc"
 
 
-def load_learned(algo: str, env, seed: int = 0, folder: str | Path | None = None):
-    """``baselines.make`` entry point for the :data:`LEARNED_ALGOS`."""
-    if algo == "ppo":
-        return LearnedPolicy(env, seed=seed, folder=folder)
-    if algo == "ppo-residual":
-        return ResidualLearnedPolicy(env, seed=seed, folder=folder)
-    if algo == "recurrent-ppo":
-        return RecurrentLearnedPolicy(env, seed=seed, folder=folder)
-    if algo == "rl-ftc":
-        return RLFTCPolicy(env, seed=seed, folder=folder)
-    if algo == "sac":
-        return SACLearnedPolicy(env, seed=seed, folder=folder)
+def load_learned(algo: str, env, seed: int = 0, folder: str | Path | None = None, level: int | None = None):
+    """``baselines.make`` entry point for the :data:`LEARNED_ALGOS` (``level``: see :class:`LearnedPolicy`)."""
+    classes = {"ppo": LearnedPolicy, "ppo-residual": ResidualLearnedPolicy, "recurrent-ppo": RecurrentLearnedPolicy,
+               "rl-ftc": RLFTCPolicy, "sac": SACLearnedPolicy}  # fmt: skip
+    if algo in classes:
+        return classes[algo](env, seed=seed, folder=folder, level=level)
     raise KeyError(f"unknown learned policy {algo!r}; known: {list(LEARNED_ALGOS)}")
