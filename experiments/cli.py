@@ -31,6 +31,7 @@ COMMANDS = {
     "benchmark": ("experiments.benchmark", "every policy x every suite -> markdown/CSV tables, JSON, plots"),
     "bench-speed": ("experiments.bench_speed", "speed benchmark against Gymnasium's own envs"),
     "feasibility": ("experiments.feasibility", "certify whether any controller can fly an episode (sequential LP)"),
+    "learning-curves": ("experiments.learning_curves", "validation success against training steps, a figure per level"),
     "fault-figures": ("experiments.fault_figures", "one figure per fault kind of levels 1-2: the oracle and ppc-ftc"),
     "calibrate-levels": ("experiments.calibrate_levels", "the levels' calibration run on tuning seeds"),
 }
