@@ -586,3 +586,21 @@ def test_distillation_collects_its_labels_at_the_training_level(tmp_path, monkey
     with pytest.raises(_StopHere):
         distill(None, hp, seed=0, log=lambda _: None, level=level)
     assert built == [level]
+
+
+def test_the_tight_levels_rl_ftc_file_is_the_shipped_recipe_with_less_exploration_noise():
+    """``baselines/configs/rl-ftc-tight.yaml`` (levels 1 and 2) differs from ``rl-ftc.yaml`` in the
+    exploration noise alone, a third of it, and passes the training's own checks."""
+    import yaml
+
+    from experiments.train import load_hyperparameters
+
+    shipped = yaml.safe_load((ROOT / "baselines/configs/rl-ftc.yaml").read_text())
+    tight = yaml.safe_load((ROOT / "baselines/configs/rl-ftc-tight.yaml").read_text())
+    assert {k: v for k, v in tight.items() if k != "policy_kwargs"} == {k: v for k, v in shipped.items()
+                                                                        if k != "policy_kwargs"}  # fmt: skip
+    kw, kw0 = tight["policy_kwargs"], shipped["policy_kwargs"]
+    assert {k: v for k, v in kw.items() if k != "log_std_init"} == {k: v for k, v in kw0.items() if k != "log_std_init"}
+    assert np.isclose(np.exp(kw["log_std_init"] - kw0["log_std_init"]), 1 / 3, rtol=0.01)
+    cfg = TrainConfig(algo="rl-ftc", hyperparameters=str(ROOT / "baselines/configs/rl-ftc-tight.yaml"))
+    assert load_hyperparameters(cfg)["policy_kwargs"]["log_std_init"] == kw["log_std_init"]
