@@ -144,7 +144,14 @@ def _label(curve: Curve, defaults: dict) -> str:
         except OSError:
             base = {}
         defaults[curve.algo] = base
-    changed = [f"{k} {hp[k]}" for k in sorted(hp) if k not in ("n_timesteps",) and base.get(k) != hp[k]]
+    changed = []
+    for k in sorted(hp):
+        if k == "n_timesteps" or base.get(k) == hp[k]:
+            continue
+        if isinstance(hp[k], dict) and isinstance(base.get(k), dict):  # e.g. policy_kwargs: the entries that differ
+            changed += [f"{j} {v}" for j, v in sorted(hp[k].items()) if base[k].get(j) != v]
+        else:
+            changed.append(f"{k} {hp[k]}")
     return curve.algo + (f" ({', '.join(changed)})" if changed else "")
 
 
@@ -154,7 +161,7 @@ def plot_level(level: int, curves: list[Curve], refs: dict[str, float], episodes
 
     from otter_gym.levels import LEVELS
 
-    fig, ax = plt.subplots(figsize=(10, 4.6), layout="constrained")
+    fig, ax = plt.subplots(figsize=(8.5, 6.2), layout="constrained")
     groups: dict[str, list[Curve]] = {}
     defaults: dict = {}
     for c in curves:
@@ -186,7 +193,7 @@ def plot_level(level: int, curves: list[Curve], refs: dict[str, float], episodes
     ax.set_xlabel("environment steps [millions]")
     ax.set_ylabel(f"validation success ({episodes} episodes)")
     ax.set_title(f"Level {level}: {LEVELS[level].summary}", fontsize=9)
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.12, 1.0))
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2)
     ax.grid(alpha=0.3)
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -42,7 +42,8 @@ def test_runs_are_found_once_labelled_by_their_recipe_and_plotted_with_the_refer
     root = tmp_path / "runs"
     first = _run(root / "rl-ftc" / "seed0", 0, [100, 200], [0.5, 0.6])
     _run(root / "rl-ftc" / "seed1", 1, [100, 200, 300], [0.55, 0.5, 0.7])
-    _run(root / "hist" / "seed0", 0, [100], [0.4], history_steps=16)
+    kwargs = yaml.safe_load((CONFIG_DIR / "rl-ftc.yaml").read_text())["policy_kwargs"] | {"log_std_init": -4.0}
+    _run(root / "hist" / "seed0", 0, [100], [0.4], history_steps=16, policy_kwargs=kwargs)
     _run(root / "L2" / "seed0", 0, [100], [0.3], level=2)
     (root / "copy").mkdir()  # a shipped model copied from seed 0: the same run
     for f in ("validation_curve.json", "config.json"):
@@ -60,7 +61,7 @@ def test_runs_are_found_once_labelled_by_their_recipe_and_plotted_with_the_refer
     curves = cache["curves"]["L1"]
     assert sorted((c["seed"], c["final_success"]) for c in curves) == [(0, 0.4), (0, 0.6), (1, 0.7)]
     labels = {LC._label(c, {}) for c in LC.find_curves([root], log=lambda _: None) if c.level == 1}
-    assert labels == {"rl-ftc", "rl-ftc (history_steps 16)"}
+    assert labels == {"rl-ftc", "rl-ftc (history_steps 16, log_std_init -4.0)"}
     (refs,) = cache["references"].values()
     assert set(refs) == set(LC.REFERENCES)
     pid = evaluate(lambda env: baselines.make("pid", env), validation_suite(1), EPISODES, VALIDATION_SEED,
