@@ -396,7 +396,9 @@ def make_policy(spec: str, env):
     import baselines
 
     name, _, seed = spec.partition("@")
-    return baselines.make(name, env, seed=int(seed)) if seed else baselines.make(name, env)
+    with warnings.catch_warnings():  # which level's models fly is in the tables' header (trained_levels)
+        warnings.filterwarnings("ignore", message=r"no \S+ model trained at level \d+ ships", category=UserWarning)
+        return baselines.make(name, env, seed=int(seed)) if seed else baselines.make(name, env)
 
 
 def plan_jobs(cfg: BenchmarkConfig, policies: Iterable[str]) -> list[Job]:
