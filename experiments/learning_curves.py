@@ -209,13 +209,15 @@ def main(argv: list[str] | None = None) -> int:
     from .common import atomic_write_json, check_out_folder
 
     parser = argparse.ArgumentParser(prog="otter-gym learning-curves", description=__doc__.split("\n\n")[0])
-    parser.add_argument("roots", nargs="*", default=list(DEFAULT_ROOTS),
-                        help="folders searched for run folders (default: %(default)s)")  # fmt: skip
+    parser.add_argument("roots", nargs="*", default=None,
+                        help=f"folders searched for run folders (default: those of {list(DEFAULT_ROOTS)} that exist)")
     parser.add_argument("--levels", type=int, nargs="+", default=sorted(LEVELS), choices=sorted(LEVELS))
     parser.add_argument("--out", default="docs/figures",
                         help="folder of the figures and the cache (default: %(default)s)")  # fmt: skip
     args = parser.parse_args(argv)
-    roots = [Path(r) for r in args.roots]
+    roots = [Path(r) for r in args.roots] if args.roots else [Path(r) for r in DEFAULT_ROOTS if Path(r).is_dir()]
+    if not roots:
+        parser.error(f"none of the default roots {list(DEFAULT_ROOTS)} is a folder here; name the folders to search")
     missing = [str(r) for r in roots if not r.is_dir()]
     if missing:
         parser.error(f"not a folder: {', '.join(missing)}")

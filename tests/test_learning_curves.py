@@ -80,3 +80,13 @@ def test_bad_roots_and_levels_are_refused(tmp_path, capsys):
         LC.main([str(tmp_path), "--levels", "7"])
     assert exc.value.code == 2
     assert LC.main([str(tmp_path), "--levels", "1", "--out", str(tmp_path / "o")]) == 1  # no runs: nothing written
+
+
+def test_the_default_roots_are_those_that_exist(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exc:
+        LC.main(["--out", "o"])
+    assert exc.value.code == 2 and "none of the default roots" in capsys.readouterr().err
+    (tmp_path / "runs").mkdir()  # baselines/models is not here: runs alone is searched
+    assert LC.main(["--levels", "1", "--out", "o"]) == 1
+    assert "no runs under runs " in capsys.readouterr().out
