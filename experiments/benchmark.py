@@ -1562,7 +1562,7 @@ def envelope_statement(cells: Iterable[tuple[int, str]]) -> str:
 
 
 def trained_levels(name: str, levels: Iterable[int]) -> str:
-    """Which level's models a learned policy flies at each of ``levels``: ``"trained at level 0 for L0, L1"``
+    """Which level's models a learned policy flies at each of ``levels``: ``"trained at level 0 for L0 L1"``
     (a level with no model of its own flies the level-0 ones, :func:`baselines.learned.model_level`)."""
     import baselines
     from baselines.learned import model_level

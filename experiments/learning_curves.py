@@ -11,7 +11,8 @@ Read top to bottom:
    from it) counts once.
 2. **The lines to beat.** The analytical policies and the privileged oracle fly the same validation
    episodes once per level and episode count (:data:`REFERENCES`); their success rates are cached in
-   ``<out>/learning_curves.json`` with the env's code version, so a rerun only plots.
+   ``<out>/learning_curves.json`` under the code version of the env and the policies
+   (:func:`experiments.benchmark.code_version`), so a rerun only plots.
 3. **Plot.** Per algorithm the median over its training seeds and the band from the lowest to the highest
    seed (the curves interpolated onto the shortest run's scorings), the references as horizontal lines,
    and on the right axis the same success as a normalised score (pid = 0, oracle = 100, as the
@@ -24,7 +25,6 @@ Run: ``otter-gym learning-curves [ROOT ...] [--levels 0 1 2] [--out docs/figures
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 from collections import Counter
 from dataclasses import dataclass
@@ -58,7 +58,7 @@ class Curve:
 
 
 def _read(folder: Path) -> Curve | None:
-    """The curve of a run folder, or None when its files are not a run's (named on stderr by the caller)."""
+    """The curve of a run folder, or None when its files are not a run's (the caller names it)."""
     # a run still training has written its best model's config.json, not yet its own
     config = folder / "config.json" if (folder / "config.json").exists() else folder / "best" / "config.json"
     try:
@@ -72,20 +72,21 @@ def _read(folder: Path) -> Curve | None:
     try:
         steps = np.array([float(p["timesteps"]) for p in points])
         success = np.array([float(p["success"]) for p in points])
+        level, seed, episodes = int(run.get("level", 0)), int(run.get("seed", 0)), int(run.get("eval_episodes", 64))
     except (KeyError, TypeError, ValueError):
         return None
     if not (np.all(np.isfinite(steps)) and np.all((success >= 0) & (success <= 1))):
         return None
     order = np.argsort(steps, kind="stable")
     hp = record.get("hyperparameters")
-    return Curve(str(run["algo"]), int(run.get("level", 0)), int(run.get("seed", 0)), int(run.get("eval_episodes", 64)),
-                 steps[order], success[order], folder, hp if isinstance(hp, dict) else {})  # fmt: skip
+    return Curve(str(run["algo"]), level, seed, episodes, steps[order], success[order], folder,
+                 hp if isinstance(hp, dict) else {})  # fmt: skip
 
 
 def find_curves(roots: list[Path], log=print) -> list[Curve]:
     """Every run's curve under ``roots`` (each distinct curve once: a shipped model and the run it was copied
     from are one run)."""
-    seen: set[str] = set()
+    seen: set[tuple] = set()
     out = []
     for root in roots:
         for path in sorted(root.rglob("validation_curve.json")):
@@ -94,9 +95,8 @@ def find_curves(roots: list[Path], log=print) -> list[Curve]:
                 log(f"skipped {path.parent}: not a run folder of `otter-gym train` (its curve or config.json "
                     "does not read)")  # fmt: skip
                 continue
-            key = hashlib.sha256(json.dumps([curve.algo, curve.level, curve.seed, curve.episodes, curve.steps.tolist(),
-                                             curve.success.tolist(), curve.hyperparameters], sort_keys=True,
-                                            default=str).encode()).hexdigest()  # fmt: skip
+            key = (curve.algo, curve.level, curve.seed, curve.episodes, tuple(curve.steps), tuple(curve.success),
+                   json.dumps(curve.hyperparameters, sort_keys=True, default=str))  # fmt: skip
             if key not in seen:
                 seen.add(key)
                 out.append(curve)
@@ -106,11 +106,11 @@ def find_curves(roots: list[Path], log=print) -> list[Curve]:
 def reference_success(level: int, episodes: int, cache: dict, log=print) -> dict[str, float]:
     """Each of :data:`REFERENCES`' validation success at ``level`` on ``episodes`` episodes (cached in ``cache``)."""
     import baselines
-    from experiments.benchmark import env_code_version
+    from experiments.benchmark import code_version
     from experiments.train import VALIDATION_SEED, validation_suite
     from otter_gym.evaluation import evaluate
 
-    key = f"L{level}/n{episodes}/{env_code_version()}"
+    key = f"L{level}/n{episodes}/{code_version()}"  # the policies' code too: they are what is flown
     got = cache.setdefault("references", {}).setdefault(key, {})
     for name in REFERENCES:
         if name in got:
