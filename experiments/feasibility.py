@@ -429,6 +429,7 @@ class Plant:
             batch = self.env.config.make_batch(n)
             src = self.env._batch
             batch.config[:] = src.config[0]
+            batch.refresh_work_coefficients()  # (the RK4 reads them from its work rows)
             batch.ref_params[:] = src.ref_params[0]
             flags = np.zeros(n, dtype=np.bool_)
             bufs = (np.ones(n, dtype=np.bool_), np.zeros((n, 2)), np.zeros((n, K.N_OBS), dtype=np.float32),

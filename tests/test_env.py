@@ -587,6 +587,28 @@ def test_bad_vector_actions():
     assert not any(np.shares_memory(a, x) for x in returned)
 
 
+@pytest.mark.parametrize("n", [3, 300])  # the serial and the parallel kernel
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_a_refused_vector_action_changes_nothing(n, bad):
+    v = TwinOtterPitchVectorEnv(num_envs=n, scenario="compound")
+    v.reset(seed=0)
+    v.step(np.zeros((n, 2)))
+    batch = v.unwrapped._batch
+    before = [a.copy() for a in batch._arrays]
+    a = np.zeros((n, 2))
+    a[n - 1, 1] = bad  # the last row: the kernel must refuse before moving any aircraft
+    with pytest.raises(ValueError, match="finite"):
+        v.step(a)
+    assert all(np.array_equal(x, y, equal_nan=True) for x, y in zip(before, batch._arrays))
+    # and the next good step is the one the refused step would have been
+    o1, r1, *_ = v.step(np.zeros((n, 2)))
+    w = TwinOtterPitchVectorEnv(num_envs=n, scenario="compound")
+    w.reset(seed=0)
+    w.step(np.zeros((n, 2)))
+    o2, r2, *_ = w.step(np.zeros((n, 2)))
+    assert np.array_equal(o1, o2) and np.array_equal(r1, r2)
+
+
 @pytest.mark.parametrize(
     "options, exc, match",
     [

@@ -286,7 +286,8 @@ def _observe(state, config, ref_params, fault_table, int_state, noise, history, 
 # (blocks, N_WORK_ROWS + 2·substeps, width + WORK_PAD)): aircraft i is column i % width of block i // width
 W_V, W_ALPHA, W_THETA, W_Q = 0, 1, 2, 3  # the state the integrator advances
 W_GUST = 4  # vertical gust w_g [m/s], held over the control step
-W_COEF = 5  # 5..18 the episode's coefficients at t = 0 (config[:, C_COEF0:])
+W_COEF = 5  # 5..18 the episode's coefficients at t = 0 (config[:, C_COEF0:]), written at its load; the
+# damaged ones (otter_gym.faults.CLASS_PLANT) at each step
 N_WORK_ROWS = W_COEF + len(COEFFICIENT_NAMES)
 # then, per substep s: the effective elevator δ (row N_WORK_ROWS + 2 s) and the icing factor (+ 1)
 
@@ -360,6 +361,11 @@ def _make_step_kernel(parallel: bool):
         # fault onsets per block, every entry written below (np.empty: np.zeros would be a parallel region
         # of its own under parallel=True; a prange reduction of a count in a nested loop defeats numba)
         onsets = np.empty(work.shape[0], dtype=np.int64)
+        ends = np.empty(work.shape[0], dtype=np.int64)
+        # every action finite, or nothing moves (the caller raises; checking here saves it a pass in numpy)
+        for i in range(n):
+            if not (math.isfinite(action[i, 0]) and math.isfinite(action[i, 1])):
+                return -1, 0
         for b in loop(work.shape[0]):
             w = work[b]
             lo = b * width
@@ -395,15 +401,14 @@ def _make_step_kernel(parallel: bool):
                 u2 = 0.0
                 sev = config[i, C_ICE_SEV]
                 classes = int_state[i, I_FAULT_CLASSES]
-                # the coefficients at the start of the step (the work rows hold them for the RK4), damaged if so
+                # the coefficients at the start of the step, for the RK4: damaged ones written here every
+                # step; otherwise the work rows hold the episode's since its load (load_rows_jit): 14 loads
+                # and 14 strided stores an aircraft and step fewer
                 if classes & CLASS_PLANT:
                     damaged_coefficients_jit(t0, fault_table[i], config[i, C_COEF0:C_COEF0 + N_WORK_ROWS - W_COEF],
                                              coef_now[i])  # fmt: skip
                     for k in range(N_WORK_ROWS - W_COEF):
                         w[W_COEF + k, j] = coef_now[i, k]
-                else:
-                    for k in range(N_WORK_ROWS - W_COEF):
-                        w[W_COEF + k, j] = config[i, C_COEF0 + k]
                 for s in range(substeps):
                     t = t0 + s * h
                     # servo: exact first-order lag over h, then rate and travel limits (each segment's own
@@ -457,6 +462,7 @@ def _make_step_kernel(parallel: bool):
                                  plant, h)  # fmt: skip
             # 3. per aircraft: loss of control, the new state, observation, reward
             count = 0  # aircraft with a fault onset this step: the caller looks them up (onset) only if any
+            ended = 0  # aircraft whose episode ended this step: the caller scans for them only if any
             for i in range(lo, hi):
                 if not active[i]:
                     flags[FLAG_ONSET, i] = 0  # (onset: this step's; the loss code stays the last one observed)
@@ -515,11 +521,15 @@ def _make_step_kernel(parallel: bool):
                              - constants[K_WEIGHTS + 2] * forfeited)
                 terminated[i] = code != 0
                 truncated[i] = code == 0 and int_state[i, I_STEP] >= int_state[i, I_MAX_STEPS]
+                ended += 1 if (terminated[i] or truncated[i]) else 0
             onsets[b] = count
+            ends[b] = ended
         total = 0
+        total_ended = 0
         for b in range(work.shape[0]):  # (not onsets.sum(): another parallel region)
             total += onsets[b]
-        return total
+            total_ended += ends[b]
+        return total, total_ended
 
     return step_kernel
 
@@ -590,7 +600,7 @@ DRYDEN_ROW = 15
 
 @numba.njit(cache=True)
 def load_rows_jit(rows, episodes, pointers, state, config, coef_now, ref_params, fault_table, int_state,
-                  coef_nominal, act, dt, dryden, sensor_std):  # fmt: skip
+                  coef_nominal, act, dt, dryden, sensor_std, work):  # fmt: skip
     """Start the episodes ``episodes[i]`` (rows of :mod:`otter_gym.sampling`) of the aircraft ``rows``.
 
     Trimmed state and surfaces, the envelope's closed-form constants (docs/SCORING.md), icing,
@@ -634,10 +644,13 @@ def load_rows_jit(rows, episodes, pointers, state, config, coef_now, ref_params,
         if sensor:
             cfg[C_NOISE:C_NOISE + 4] = sensor_std
         ncoef = coef_nominal.size
+        width = work.shape[2] - WORK_PAD
+        block = work[i // width]
         for k in range(ncoef):
             c = coef_nominal[k] * ep[E_SCALE + k]
             cfg[C_COEF0 + k] = c
             coef_now[i, k] = c
+            block[W_COEF + k, i % width] = c  # what the step kernel's RK4 reads (damage rewrites it per step)
         pack_fields_jit(ep[E_REF:E_REF + REFERENCE_FIELDS], ep[E_THETA_TRIM], ref_params[i])
         n_faults = int(ep[E_N_FAULTS])
         fields = ep[E_FAULTS:E_FAULTS + MAX_FAULTS * FAULT_FIELDS].reshape(MAX_FAULTS, FAULT_FIELDS)
@@ -663,7 +676,7 @@ def load_rows_jit(rows, episodes, pointers, state, config, coef_now, ref_params,
 
 @numba.njit(cache=True)
 def draw_and_load_jit(rows, pointers, tables, plant, episodes, state, config, coef_now, ref_params,
-                      fault_table, int_state, coef_nominal, act, dt, dryden, sensor_std):  # fmt: skip
+                      fault_table, int_state, coef_nominal, act, dt, dryden, sensor_std, work):  # fmt: skip
     """A reset of the aircraft ``rows`` in one pass: draw each episode (:func:`otter_gym.sampling.draw_episode_jit`),
     then load it (:func:`load_rows_jit`); returns the first failed draw's (code, aircraft, table row).  A
     failed draw changes no aircraft: the episodes are written only once every one of them is drawn."""
@@ -676,7 +689,7 @@ def draw_and_load_jit(rows, pointers, tables, plant, episodes, state, config, co
     for k in range(rows.size):
         episodes[rows[k]] = fresh[k]
     load_rows_jit(rows, episodes, pointers, state, config, coef_now, ref_params, fault_table, int_state, coef_nominal,
-                  act, dt, dryden, sensor_std)  # fmt: skip
+                  act, dt, dryden, sensor_std, work)  # fmt: skip
     return 0, -1, -1
 
 
@@ -832,14 +845,22 @@ class PlantBatch:
         code, i, row = draw_and_load_jit(rows, self.generators.pointers, tables, plant, self.episodes,
                                          self.state, self.config, self.coef_now, self.ref_params, self.fault_table,
                                          self.int_state, self._coef_nominal, self.act, self.dt, self.dryden,
-                                         self._sensor_std)  # fmt: skip
+                                         self._sensor_std, self.work)  # fmt: skip
         return int(code), int(i), int(row)
+
+    def refresh_work_coefficients(self) -> None:
+        """Copy every aircraft's coefficients at t = 0 (``config``) into the RK4's work rows, after a
+        caller wrote :attr:`config` directly; a load (:meth:`load`, :meth:`draw_and_load`) does it itself."""
+        width = self.work.shape[2] - WORK_PAD
+        for b in range(self.work.shape[0]):
+            rows = self.config[b * width:(b + 1) * width, C_COEF0:C_COEF0 + N_WORK_ROWS - W_COEF]
+            self.work[b, W_COEF:N_WORK_ROWS, :rows.shape[0]] = rows.T
 
     def load(self, rows: np.ndarray) -> None:
         """Start the episodes already written into :attr:`episodes` for the aircraft ``rows``."""
         load_rows_jit(rows, self.episodes, self.generators.pointers, self.state, self.config, self.coef_now,
                       self.ref_params, self.fault_table, self.int_state, self._coef_nominal, self.act, self.dt,
-                      self.dryden, self._sensor_std)  # fmt: skip
+                      self.dryden, self._sensor_std, self.work)  # fmt: skip
 
     def active_faults(self, rows: np.ndarray, t: np.ndarray, out: np.ndarray, counts: np.ndarray) -> None:
         """The faults with onset <= ``t[i]`` of each aircraft in ``rows``, packed by the vector env's
@@ -864,10 +885,13 @@ class PlantBatch:
                       np.empty((n, N_INFO)), np.empty(n), np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_))
 
     # -- the transition ----------------------------------------------------------------------
-    def step(self, active, action, obs, info, reward, terminated, truncated) -> int:
-        """Advance the ``active`` aircraft by one control step with normalised ``action``; returns how
-        many of them had a fault onset in this step (``info[:, O_FAULT_EVENT]`` marks which, and so does
-        :attr:`onset` among the active ones)."""
+    def step(self, active, action, obs, info, reward, terminated, truncated) -> tuple[int, int]:
+        """Advance the ``active`` aircraft by one control step with normalised ``action``.
+
+        Returns ``(onsets, ended)``: how many of them had a fault onset in this step
+        (``info[:, O_FAULT_EVENT]`` marks which, and so does :attr:`onset` among the active ones) and how
+        many episodes ended (``terminated | truncated``).  With a non-finite entry anywhere in ``action``
+        nothing is changed and ``(-1, 0)`` is returned (the caller names the error)."""
         args = (active, action, *self._arrays, self.constants, self.dt, self.substeps, obs, info, reward, terminated,
                 truncated)  # fmt: skip
         if self._step is _step_parallel:

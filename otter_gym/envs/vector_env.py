@@ -61,6 +61,8 @@ _INFO_SCALARS = {
     "bound_upper": K.O_UPPER,
     "cost": K.O_COST,
 }
+_ACTIONS_WHAT = "actions (num_envs={n} x elevator segments)"
+"""How an error about the actions names them."""
 _INFO_SCALAR_KEYS = tuple((key, "_" + key, col) for key, col in _INFO_SCALARS.items())  # (key, its mask, column)
 
 _NO_ROWS = np.zeros(0, dtype=np.int64)  # (read-only: shared)
@@ -311,7 +313,8 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         # the sets of arrays infos hand out: copies of the two above, and the arrays of info["scenario"]
         self._published_sets = _Recycled(self._published_arrays, n, new_is_stale=True)
         self._scenario_sets = _Recycled(self._scenario_arrays, n, new_is_stale=False)
-        self._autoreset = np.zeros(n, dtype=np.bool_)
+        self._no_rows = np.zeros(n, dtype=np.bool_)  # no sub-environment (shared; only ever written with False)
+        self._autoreset = self._no_rows
         self._started = False
         self._all_rows = np.ones(n, dtype=np.bool_)
         self._last_obs = np.zeros((n, K.N_OBS), dtype=np.float32)
@@ -439,17 +442,25 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
         if not self._started:
             raise RuntimeError("call reset() before step()")
         n = self.num_envs
-        a = check_real_array(f"actions (num_envs={n} x elevator segments)", actions, shape=(n, 2), copy=False)
+        if (type(actions) is np.ndarray and actions.dtype == np.float64 and actions.shape == (n, 2)
+                and actions.flags.c_contiguous):  # fmt: skip
+            a = actions  # the usual form: the kernel checks that it is finite (checked here, a numpy pass)
+        else:
+            a = check_real_array(_ACTIONS_WHAT.format(n=n), actions, shape=(n, 2), copy=False)
         batch = self._batch  # (the kernel clips out-of-range actions to [-1, 1])
         resetting = self._autoreset
-        any_reset = bool(resetting.any())
+        any_reset = resetting is not self._no_rows and bool(resetting.any())
         active = ~resetting if any_reset else self._all_rows
         obs = np.empty((n, K.N_OBS), dtype=np.float32)
         info = np.empty((n, K.N_INFO))
         reward = np.zeros(n)
         term = np.zeros(n, dtype=np.bool_)
         trunc = np.zeros(n, dtype=np.bool_)
-        if batch.step(active, a, obs, info, reward, term, trunc) and not self.light_info:  # fault onsets
+        onsets, ended = batch.step(active, a, obs, info, reward, term, trunc)
+        if onsets < 0:  # a non-finite action: nothing moved
+            check_real_array(_ACTIONS_WHAT.format(n=n), a, shape=(n, 2))
+            raise AssertionError("the step kernel refused actions that check_real_array accepts")  # pragma: no cover
+        if onsets and not self.light_info:
             events = np.flatnonzero(batch.onset)  # (0 for the rows the step skipped; only the full info shows them)
             batch.active_faults(events, info[:, K.O_TIME], self._faults, self._n_faults)
             self._published_sets.touch(events)
@@ -458,8 +469,8 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
             idx = np.flatnonzero(resetting)
             self._reset_envs(idx, None)
             batch.observe(resetting, obs, info)
-        done = term | trunc
-        if self.autoreset_mode is AutoresetMode.SAME_STEP and done.any():
+        done = term | trunc if ended else self._no_rows  # (_no_rows: all False, never written but with False)
+        if self.autoreset_mode is AutoresetMode.SAME_STEP and ended:
             # reset in this step: keep the last observation and info, then overwrite the rows
             idx = np.flatnonzero(done)
             # numeric, array plus mask (not SyncVectorEnv's object array: NumpyToTorch cannot convert one)
