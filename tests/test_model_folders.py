@@ -395,8 +395,9 @@ def test_a_policy_flies_the_model_of_its_envs_level_and_else_level_0_with_a_warn
     assert np.array_equal(at2.predict(obs)[0], same.predict(obs)[0])
     assert not np.array_equal(at2.predict(obs)[0], level0.predict(obs)[0])  # another network
     env1 = TwinOtterPitchVectorEnv(8, scenario="compound", level=1)
-    with pytest.warns(UserWarning, match="no rl-ftc model trained at level 1 ships: flying the level-0 one"):
+    with pytest.warns(UserWarning, match="no rl-ftc model trained at level 1 ships: flying the level-0 one") as rec:
         assert baselines.make("rl-ftc", env1).trained_level == 0
+    assert [w.filename for w in rec if "no rl-ftc model" in str(w.message)] == [__file__]  # the caller's line
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # once per process
         assert baselines.make("rl-ftc", env1).trained_level == 0
@@ -404,6 +405,8 @@ def test_a_policy_flies_the_model_of_its_envs_level_and_else_level_0_with_a_warn
         baselines.make("rl-ftc", env1, level=1)
     with pytest.raises(FileNotFoundError, match=r"seed 3 at level 2 .*--seed 3 --level 2"):
         baselines.make("rl-ftc", env2, seed=3)
+    with pytest.raises(ValueError, match="pass level= or folder=/model=, not both"):
+        baselines.make("rl-ftc", env2, level=2, folder=level2_models / "rl-ftc" / "level2" / "seed0")
 
 
 def test_the_level_of_every_kind_of_env():

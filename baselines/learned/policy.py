@@ -128,6 +128,18 @@ def env_level(env: Any) -> int:
 _FALLBACK_WARNED: set[tuple[str, int]] = set()
 
 
+def _stacklevel_outside_baselines() -> int:
+    """``warnings.warn``'s stacklevel, called at the warning, that names the first caller outside the
+    ``baselines`` package (however many of its frames lie between: ``baselines.make``, subclasses' ``__init__``)."""
+    import sys
+
+    package = str(Path(__file__).resolve().parents[1])
+    frame, level = sys._getframe(1), 1  # the frame that warns is stacklevel 1
+    while frame is not None and str(Path(frame.f_code.co_filename).resolve()).startswith(package):
+        frame, level = frame.f_back, level + 1
+    return level
+
+
 # -- reading the files: every defect is one ValueError naming the file ------------------------------
 
 
@@ -832,6 +844,9 @@ class LearnedPolicy(Policy):
     def __init__(self, env, seed: int = 0, folder: str | Path | None = None, model=None, normalizer=None,
                  history_steps: int | None = None, level: int | None = None):  # fmt: skip
         super().__init__(env)
+        if level is not None and (folder is not None or model is not None):
+            raise ValueError(f"level={level!r} picks a shipped {self.algo} model; with folder= or model= that model "
+                             "flies whatever its level: pass level= or folder=/model=, not both")  # fmt: skip
         self.trained_level = self._pick_level(env, level) if folder is None and model is None else None
         """The level of the shipped model it flies (None for a run folder or a live model)."""
         lv = self.trained_level or 0
@@ -876,7 +891,7 @@ class LearnedPolicy(Policy):
             _FALLBACK_WARNED.add((cls.algo, wanted))
             warnings.warn(f"no {cls.algo} model trained at level {wanted} ships: flying the level-0 one (train one "
                           f"with `otter-gym train --algo {cls.algo} --level {wanted}`; this warning is shown once per "
-                          "process)", UserWarning, stacklevel=4)  # fmt: skip
+                          "process)", UserWarning, stacklevel=_stacklevel_outside_baselines())  # fmt: skip
         return picked
 
     def _reset_state(self, n: int) -> None:
