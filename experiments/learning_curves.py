@@ -16,7 +16,8 @@ Read top to bottom:
 3. **Plot.** Per algorithm the median over its training seeds and the band from the lowest to the highest
    seed (the curves interpolated onto the shortest run's scorings), the references as horizontal lines,
    and on the right axis the same success as a normalised score (pid = 0, oracle = 100, as the
-   benchmark's headline table normalises).  ``<out>/learning_curves_level<L>.png``.
+   benchmark's headline table normalises).  Learners from scratch and corrections of ``ppc-ftc``
+   (:data:`ON_REFERENCE`) get a panel each, each fitted to its curves.  ``<out>/learning_curves_level<L>.png``.
 
 Run: ``otter-gym learning-curves [ROOT ...] [--levels 0 1 2] [--out docs/figures]`` (roots default to
 ``baselines/models`` and ``runs``).
@@ -155,23 +156,20 @@ def _label(curve: Curve, defaults: dict) -> str:
     return curve.algo + (f" ({', '.join(changed)})" if changed else "")
 
 
-def plot_level(level: int, curves: list[Curve], refs: dict[str, float], episodes: int, path: Path) -> None:
-    """One level's figure (see the module docstring)."""
+ON_REFERENCE = ("ppo-residual", "rl-ftc")
+"""Algorithms that correct ``ppc-ftc`` (drawn in a panel of their own: their curves start at its line)."""
+
+
+def _panel(ax, groups: dict[str, list[Curve]], refs: dict[str, float], color_of: dict[str, object]) -> None:
+    """The curves of ``groups`` (label -> runs), the references as lines, the axis fitted to both."""
     import matplotlib.pyplot as plt
 
-    from otter_gym.levels import LEVELS
-
-    fig, ax = plt.subplots(figsize=(8.5, 6.2), layout="constrained")
-    groups: dict[str, list[Curve]] = {}
-    defaults: dict = {}
-    for c in curves:
-        groups.setdefault(_label(c, defaults), []).append(c)
-    learned = plt.get_cmap("tab10")
+    curves = [c for cs in groups.values() for c in cs]
     low = min([float(c.success.min()) for c in curves] + [refs.get("pid", 1.0), refs.get("ppc-ftc", 1.0)])
     floor = max(0.0, low - 0.05)
-    for i, (label, cs) in enumerate(sorted(groups.items())):
+    for label, cs in sorted(groups.items()):
         steps, mid, lo, hi = band(cs)
-        color = learned(i % 10)
+        color = color_of[label]
         seeds = f"{len(cs)} seed{'s' * (len(cs) != 1)}" + (", median and min–max" if len(cs) > 1 else "")
         ax.plot(steps / 1e6, mid, color=color, lw=1.8, marker="o", ms=3, label=f"{label}: {seeds}")
         if len(cs) > 1:
@@ -191,10 +189,41 @@ def plot_level(level: int, curves: list[Curve], refs: dict[str, float], episodes
         sec = ax.secondary_yaxis("right", functions=(lambda s: 100 * (s - pid) / span, lambda n: pid + n * span / 100))
         sec.set_ylabel("the same as a normalised score (pid 0, oracle 100)")
     ax.set_xlabel("environment steps [millions]")
-    ax.set_ylabel(f"validation success ({episodes} episodes)")
-    ax.set_title(f"Level {level}: {LEVELS[level].summary}", fontsize=9)
     ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2)
     ax.grid(alpha=0.3)
+
+
+def split_panels(groups: dict[str, list[Curve]]) -> list[tuple[str, dict[str, list[Curve]]]]:
+    """``(title, groups)`` per panel: the learners from scratch, then the corrections of ``ppc-ftc``
+    (:data:`ON_REFERENCE`); a kind with no curve gets no panel."""
+    kinds: dict[str, dict[str, list[Curve]]] = {"from scratch": {}, "a correction of ppc-ftc": {}}
+    for label, cs in groups.items():
+        kinds["a correction of ppc-ftc" if cs[0].algo in ON_REFERENCE else "from scratch"][label] = cs
+    return [(title, g) for title, g in kinds.items() if g]
+
+
+def plot_level(level: int, curves: list[Curve], refs: dict[str, float], episodes: int, path: Path) -> None:
+    """One level's figure (see the module docstring): learners from scratch and corrections of ``ppc-ftc``
+    side by side when both are there, each panel's axis fitted to its own curves (the corrections move within
+    a few hundredths of the reference, the learners from scratch over the whole range)."""
+    import matplotlib.pyplot as plt
+
+    from otter_gym.levels import LEVELS
+
+    groups: dict[str, list[Curve]] = {}
+    defaults: dict = {}
+    for c in curves:
+        groups.setdefault(_label(c, defaults), []).append(c)
+    palette = plt.get_cmap("tab10")
+    color_of = {label: palette(i % 10) for i, label in enumerate(sorted(groups))}
+    panels = split_panels(groups)
+    fig, axes = plt.subplots(1, len(panels), figsize=(8.5 * len(panels), 6.4), layout="constrained", squeeze=False)
+    for ax, (title, g) in zip(axes[0], panels):
+        _panel(ax, g, refs, color_of)
+        if len(panels) > 1:
+            ax.set_title(title, fontsize=9)
+    axes[0][0].set_ylabel(f"validation success ({episodes} episodes)")
+    fig.suptitle(f"Level {level}: {LEVELS[level].summary}", fontsize=10)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 

@@ -35,6 +35,25 @@ def test_band_is_median_and_range_on_the_shortest_runs_scorings():
     assert np.allclose(mid, [0.2, 0.5]) and np.allclose(lo, [0.0, 0.5]) and np.allclose(hi, [0.5, 1.0])
 
 
+def test_learners_from_scratch_and_corrections_of_the_reference_get_a_panel_each(tmp_path):
+    def curve(algo, seed):
+        return LC.Curve(algo, 1, seed, 4, np.array([1.0, 2.0]), np.array([0.1, 0.2]), Path(algo), {})
+
+    groups = {"ppo": [curve("ppo", 0), curve("ppo", 1)], "rl-ftc": [curve("rl-ftc", 0)],
+              "ppo-residual": [curve("ppo-residual", 0)], "sac": [curve("sac", 0)]}  # fmt: skip
+    panels = LC.split_panels(groups)
+    assert [(title, sorted(g)) for title, g in panels] == [("from scratch", ["ppo", "sac"]),
+                                                           ("a correction of ppc-ftc", ["ppo-residual", "rl-ftc"])]
+    assert [title for title, _ in LC.split_panels({"rl-ftc": groups["rl-ftc"]})] == ["a correction of ppc-ftc"]
+    refs = {"oracle": 1.0, "pid": 0.7, "ppc-ftc": 0.75}
+    LC.plot_level(1, [c for cs in groups.values() for c in cs], refs, 4, tmp_path / "two.png")
+    LC.plot_level(1, groups["ppo"], refs, 4, tmp_path / "one.png")
+    from PIL import Image
+
+    two, one = (Image.open(tmp_path / f).size for f in ("two.png", "one.png"))
+    assert two[0] > 1.8 * one[0] and two[1] == one[1]  # two panels side by side, one as wide as one panel
+
+
 def test_runs_are_found_once_labelled_by_their_recipe_and_plotted_with_the_references(tmp_path, monkeypatch, capsys):
     import baselines
     from otter_gym.evaluation import evaluate
