@@ -1165,8 +1165,12 @@ def normalized_tables(cfg: BenchmarkConfig, agg: dict) -> str:
                                                  for _, label in NORMALIZED_METRICS]  # fmt: skip
         rows = []
         for p in learned:
-            seeds = sorted({k for c in agg["summary"][p].values() for k in c["training_seeds"]})
-            row = [policy_label(p), len(seeds)]
+            # per level: a level's models may ship fewer seeds than level 0's
+            counts = [(level_label(lv), len({k for c in scored_cells(cfg, lv)
+                                             for k in agg["summary"][p].get(c, {}).get("training_seeds", ())}))
+                      for lv in levels]  # fmt: skip
+            same = len({n for _, n in counts}) == 1
+            row = [policy_label(p), counts[0][1] if same else ", ".join(f"{n} ({label})" for label, n in counts)]
             for lv in levels:
                 n_cells = len(scored_cells(cfg, lv))
                 for m, _ in NORMALIZED_METRICS:

@@ -20,7 +20,8 @@ Read top to bottom:
    (:data:`ON_REFERENCE`) get a panel each, each fitted to its curves.  ``<out>/learning_curves_level<L>.png``.
 
 Run: ``otter-gym learning-curves [ROOT ...] [--levels 0 1 2] [--out docs/figures]`` (roots default to
-``baselines/models`` and ``runs``).
+those of :data:`DEFAULT_ROOTS` that exist: ``baselines/models``, ``docs/figures/runs`` (the curves of the runs
+behind the committed figures whose models do not ship) and ``runs``).
 """
 
 from __future__ import annotations
@@ -35,7 +36,9 @@ import numpy as np
 
 REFERENCES = ("oracle", "ppc-ftc", "indi", "abs-ftc", "pid", "lqr", "ppc-fixed-bound", "ppc-classic")
 """The policies drawn as horizontal lines (the oracle is the privileged bound, pid the score's zero)."""
-DEFAULT_ROOTS = ("baselines/models", "runs")
+DEFAULT_ROOTS = ("baselines/models", "docs/figures/runs", "runs")
+"""Where the runs are looked for by default: the shipped models, the curves of the runs behind the figures in
+docs/figures that ship no model, and your own runs."""
 CACHE_FILE = "learning_curves.json"
 CACHE_FORMAT = 1
 

@@ -453,6 +453,7 @@ def test_headline_table_has_every_policy_and_level_with_the_anchors_marked(tmp_p
     assert iqm["success"]["cells"] == ["stuck"]  # loe has no scale for the success rate
     assert B.learned_iqm(cfg, agg["summary"]) == agg["iqm"]  # seeded: the same on every call
     assert "Learned policies over their training seeds (rliable)" in md and "(1 of 2 suites)" in md
+    assert "| ppo | 2 |" in md.split("Learned policies over their training seeds (rliable)")[1]  # 2 at each level
     assert B.plot_performance_profiles(cfg, agg).stat().st_size > 0
     _, csv = B.tables(cfg, agg)
     assert any(line.startswith("ppc-ftc,0,1,damage,6,") for line in csv.splitlines())
