@@ -163,28 +163,44 @@ ON_REFERENCE = ("ppo-residual", "rl-ftc")
 """Algorithms that correct ``ppc-ftc`` (drawn in a panel of their own: their curves start at its line)."""
 
 
-def _panel(ax, groups: dict[str, list[Curve]], refs: dict[str, float], color_of: dict[str, object]) -> None:
-    """The curves of ``groups`` (label -> runs), the references as lines, the axis fitted to both."""
+ZOOM_BELOW_REFERENCE = 0.2
+"""In the panel of the corrections of ``ppc-ftc``, the axis spans the curves within this much of its line
+(a run far below it, such as a failed distillation, is drawn at the axis' floor and labelled so)."""
+
+
+def _panel(ax, groups: dict[str, list[Curve]], refs: dict[str, float], color_of: dict[str, object],
+           zoom: bool = False) -> None:  # fmt: skip
+    """The curves of ``groups`` (label -> runs), the references as lines, the axis fitted to both (``zoom``:
+    to the curves near ``ppc-ftc``'s line and that line only; what lies beyond is labelled so)."""
     import matplotlib.pyplot as plt
 
-    curves = [c for cs in groups.values() for c in cs]
-    low = min([float(c.success.min()) for c in curves] + [refs.get("pid", 1.0), refs.get("ppc-ftc", 1.0)])
-    floor = max(0.0, low - 0.05)
-    for label, cs in sorted(groups.items()):
-        steps, mid, lo, hi = band(cs)
+    bands = {label: band(cs) for label, cs in groups.items()}
+    ref = refs.get("ppc-ftc")
+    near = [b for b in bands.values() if not zoom or ref is None or b[3].max() >= ref - ZOOM_BELOW_REFERENCE]
+    values = [float(v) for b in near for v in (b[2].min(), b[3].max())]
+    if zoom and ref is not None:
+        floor, top = max(0.0, min([*values, ref]) - 0.02), min(1.0, max([*values, ref]) + 0.02)
+    else:
+        floor = max(0.0, min([*values, refs.get("pid", 1.0), refs.get("ppc-ftc", 1.0)]) - 0.05)
+        top = 1.0 + 0.1 * (1.0 - floor) / 4
+    for label, (steps, mid, lo, hi) in sorted(bands.items()):
         color = color_of[label]
+        cs = groups[label]
         seeds = f"{len(cs)} seed{'s' * (len(cs) != 1)}" + (", median and min–max" if len(cs) > 1 else "")
-        ax.plot(steps / 1e6, mid, color=color, lw=1.8, marker="o", ms=3, label=f"{label}: {seeds}")
+        below = " (below the axis)" if hi.max() < floor else ""
+        ax.plot(steps / 1e6, np.maximum(mid, floor), color=color, lw=1.8, marker="o", ms=3,
+                label=f"{label}: {seeds}{below}", alpha=0.4 if below else 1)  # fmt: skip
         if len(cs) > 1:
-            ax.fill_between(steps / 1e6, lo, hi, color=color, alpha=0.2, lw=0)
+            ax.fill_between(steps / 1e6, np.clip(lo, floor, top), np.clip(hi, floor, top), color=color, alpha=0.2,
+                            lw=0)  # fmt: skip
     lines = {"oracle": ("k", "-", 1.4), "ppc-ftc": ("tab:blue", "--", 1.4)}
     others = plt.get_cmap("Dark2")
     for j, (name, value) in enumerate(sorted(refs.items(), key=lambda kv: -kv[1])):
         color, ls, lw = lines.get(name, (others(j % 8), ":", 1.1))
-        below = value < floor
-        label = f"{name}{' (privileged)' if name == 'oracle' else ''} {value:.3f}{' (below the axis)' * below}"
-        ax.axhline(value if not below else floor, color=color, ls=ls, lw=lw, label=label, alpha=0.3 if below else 1)
-    ax.set_ylim(floor, 1.0 + 0.1 * (1.0 - floor) / 4)
+        outside = " (below the axis)" if value < floor else " (above the axis)" if value > top else ""
+        label = f"{name}{' (privileged)' if name == 'oracle' else ''} {value:.3f}{outside}"
+        ax.axhline(min(max(value, floor), top), color=color, ls=ls, lw=lw, label=label, alpha=0.3 if outside else 1)
+    ax.set_ylim(floor, top)
     ax.set_xlim(left=0)
     pid, oracle = refs.get("pid"), refs.get("oracle")
     if pid is not None and oracle is not None and oracle > pid:
@@ -222,7 +238,7 @@ def plot_level(level: int, curves: list[Curve], refs: dict[str, float], episodes
     panels = split_panels(groups)
     fig, axes = plt.subplots(1, len(panels), figsize=(8.5 * len(panels), 6.4), layout="constrained", squeeze=False)
     for ax, (title, g) in zip(axes[0], panels):
-        _panel(ax, g, refs, color_of)
+        _panel(ax, g, refs, color_of, zoom=title == "a correction of ppc-ftc")
         if len(panels) > 1:
             ax.set_title(title, fontsize=9)
     axes[0][0].set_ylabel(f"validation success ({episodes} episodes)")

@@ -109,3 +109,23 @@ def test_the_default_roots_are_those_that_exist(tmp_path, monkeypatch, capsys):
     (tmp_path / "runs").mkdir()  # baselines/models is not here: runs alone is searched
     assert LC.main(["--levels", "1", "--out", "o"]) == 1
     assert "no runs under runs " in capsys.readouterr().out
+
+
+def test_the_corrections_panel_zooms_on_the_reference_and_labels_what_lies_beyond():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    def curve(algo, success):
+        return LC.Curve(algo, 2, 0, 4, np.array([1.0, 2.0]), np.array(success), Path(algo), {})
+
+    groups = {"rl-ftc": [curve("rl-ftc", [0.62, 0.64])], "rl-ftc (dagger)": [curve("rl-ftc", [0.01, 0.0])]}
+    fig, ax = plt.subplots()
+    LC._panel(ax, groups, {"oracle": 1.0, "ppc-ftc": 0.633, "lqr": 0.41}, {k: "C0" for k in groups}, zoom=True)
+    lo, hi = ax.get_ylim()
+    assert 0.55 < lo < 0.62 and 0.64 < hi < 0.7  # fitted to the curve near ppc-ftc's line
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "rl-ftc (dagger): 1 seed (below the axis)" in labels and "rl-ftc: 1 seed" in labels
+    assert "oracle (privileged) 1.000 (above the axis)" in labels and "lqr 0.410 (below the axis)" in labels
+    plt.close(fig)
