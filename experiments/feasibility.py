@@ -476,7 +476,8 @@ class Plant:
         batch.noise[:], batch.coef_now[:] = NB.reshape(n, -1), CN.reshape(n, -1)
         active, action, obs, info, reward, term, trunc = bufs
         action[:] = self.to_action(pos.reshape(n, 2))
-        batch.step(active, action, obs, info, reward, term, trunc)
+        if batch.step(active, action, obs, info, reward, term, trunc)[0] < 0:  # the kernel moved nothing
+            raise ValueError("feasibility: a linearisation's positions map to non-finite actions")
         post = np.concatenate([batch.state[:, K.S_V:K.S_Q + 1], batch.fault_table[:, self.slots, F_SURFACE]], axis=1)
         post = post.reshape(Kn, nc, 2, nz)
         J = (post[:, :, 1] - post[:, :, 0]) / width[None, :, None]  # (K, nc, nz): d z[k+1] / d col
