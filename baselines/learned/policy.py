@@ -133,7 +133,7 @@ def _stacklevel_outside_baselines() -> int:
     ``baselines`` package (however many of its frames lie between: ``baselines.make``, subclasses' ``__init__``)."""
     import sys
 
-    package = str(Path(__file__).resolve().parents[1])
+    package = str(Path(__file__).resolve().parents[1]) + os.sep  # (not a sibling such as baselines_extra/)
     frame, level = sys._getframe(1), 1  # the frame that warns is stacklevel 1
     while frame is not None and str(Path(frame.f_code.co_filename).resolve()).startswith(package):
         frame, level = frame.f_back, level + 1
