@@ -49,12 +49,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from otter_gym.observation import ObsIndex
+from otter_gym.observation import OBS_HIGH, OBS_LOW, ObsIndex
 from otter_gym.policies import Policy
 
-from ._common import check_number
+from ._common import check_bool, check_number
 
-__all__ = ["PRIVILEGED_INPUTS", "Oracle"]
+__all__ = ["PRIVILEGED_INPUTS", "Oracle", "TrueSensors"]
 
 PRIVILEGED_INPUTS = ("state", "coefficients", "gust", "faults")
 """What the oracle can read from the privileged interface (all of it by default)."""
@@ -177,3 +177,77 @@ class Oracle(Policy):
         low = np.where(sign < 0.0, np.maximum(ps["position_low"], -self._dmax), ps["position_low"])
         high = np.where(sign < 0.0, np.minimum(ps["position_high"], -self._dmin), ps["position_high"])
         return lag, ps["rate_limit_rad_s"] * self.plant.dt, low, high, sign
+
+
+class TrueSensors(Policy):
+    """A non-privileged law flown on fault-free sensors: what a perfect sensor monitor would be worth.
+
+    The law (any registry name but the oracle's) is given the observation with the measured
+    ``V, α, θ, q`` (and the tracking error) replaced by the true state read from the privileged
+    interface, plus, with ``noise=True``, white noise of the sensors' datasheet σ
+    (:data:`otter_gym.sensors.SENSOR_NOISE_STD`).  So a sensor fault (bias, drift, freeze,
+    delay) never reaches it while everything else does: the actuator faults, the damage, the
+    gust.  Its row is a bound for a method that monitors the sensors of that law, not a
+    competitor (``experiments/sensor_headroom.py``, docs/CONTROLLER.md §11).
+
+    Parameters
+    ----------
+    env : otter_gym env (single or vector, possibly wrapped)
+        The env whose episodes it flies (``predict`` must be given that env's current observation).
+    law : str, default ``"ppc-ftc"``
+        The registry name of the law flown (``baselines.make(law, env)``).
+    noise : bool, default True
+        Add the datasheet's sensor noise to the true state (False: the noise-free truth).
+    seed : int, default 0
+        Seed of the noise's own generator (the draws depend on the batch size, unlike the env's).
+
+    Example
+    -------
+    >>> import gymnasium as gym, otter_gym
+    >>> from baselines.oracle import TrueSensors
+    >>> env = gym.make(otter_gym.ENV_ID, scenario="sensor", level=2)
+    >>> obs, _ = env.reset(seed=3)
+    >>> TrueSensors(env, law="indi").predict(obs)[0].shape
+    (2,)
+    """
+
+    privileged = True
+    """Reads the true state: the benchmark marks it as a bound, not a competitor."""
+    stateful = True
+
+    def __init__(self, env: Any, law: str = "ppc-ftc", noise: bool = True, seed: int = 0):
+        super().__init__(env)
+        import baselines
+        from otter_gym.sensors import SENSOR_NOISE_STD
+
+        if law in ("oracle",) or not isinstance(law, str) or law not in baselines.KNOWN:
+            allowed = [k for k in baselines.KNOWN if k != "oracle"]
+            raise ValueError(f"law must be a registry name of a non-privileged law, one of {allowed}; got {law!r}")
+        base = getattr(env, "unwrapped", env)
+        if not hasattr(base, "privileged_state"):
+            raise ValueError(f"TrueSensors needs an otter_gym env with privileged_state(), got {type(env).__name__}")
+        self._env = base
+        self.law = baselines.make(law, env)
+        self.noise = check_bool("noise", noise)
+        self._std = np.asarray(SENSOR_NOISE_STD, dtype=np.float64)
+        self._rng = np.random.default_rng(int(check_number("seed", seed, 0, 2**63 - 1, integer=True)))
+
+    def _reset_state(self, n: int) -> None:
+        self._starts = np.ones(n, dtype=np.bool_)
+
+    def _reset_entries(self, mask: NDArray[np.bool_], obs: NDArray[np.float64]) -> None:
+        self._starts[mask] = True  # handed on to the law, which resets those entries itself
+
+    def _act(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
+        x = self._env.privileged_state()["state"]
+        if x.shape[0] != obs.shape[0]:
+            raise ValueError(f"TrueSensors flies its own env's {x.shape[0]} aircraft; got {obs.shape[0]} observations")
+        if self.noise:
+            x = x + self._rng.normal(size=x.shape) * self._std
+        fed = obs.copy()
+        fed[:, [ObsIndex.V, ObsIndex.ALPHA, ObsIndex.THETA, ObsIndex.Q]] = x
+        fed[:, ObsIndex.ERROR] = x[:, 2] - obs[:, ObsIndex.THETA_REF]
+        fed = np.clip(fed, OBS_LOW, OBS_HIGH)  # (the env clips its observations into the same space)
+        action = self.law.predict(fed, episode_start=self._starts)[0]
+        self._starts[:] = False
+        return np.asarray(action, dtype=np.float64)

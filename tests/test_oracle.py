@@ -184,3 +184,89 @@ def test_oracle_ablation_runs_and_its_rows_are_consistent(tmp_path):
     assert (tmp_path / "oracle_ablation.md").read_text().count("\n|") == len(ROWS) + 1
     with pytest.raises(ValueError, match="episodes must be >= 1"):
         main(["--episodes", "0", "--out", str(tmp_path)])
+
+
+# -- TrueSensors: a law on fault-free sensors (the bound of a sensor monitor) -----------------------
+
+
+def _sensor_fault_run(options: dict, law: str = "ppc-ftc", steps: int = 300) -> np.ndarray:
+    """True states of one level-2 episode flown by ``TrueSensors(law, noise=False)``."""
+    from baselines.oracle import TrueSensors
+
+    env = gym.make(otter_gym.ENV_ID, scenario="nominal", level=2)
+    obs, info = env.reset(seed=11, options=options)
+    pol = TrueSensors(env, law=law, noise=False)
+    states = [info["state"]]
+    for _ in range(steps):
+        obs, _, term, trunc, info = env.step(pol.predict(obs)[0].astype(np.float64))
+        states.append(info["state"])
+        assert not (term or trunc)
+    return np.array(states)
+
+
+@pytest.mark.parametrize("kind,params", [("gyro_freeze", {}), ("attitude_bias", {"bias_deg": 0.5}),
+                                         ("gyro_bias", {"bias_deg_s": 1.0}), ("delay", {"delay_s": 0.1})])
+def test_a_sensor_fault_never_reaches_a_law_on_true_sensors(kind, params):
+    # the aircraft flown by a law that reads the true state is the one flown without the fault, to the bit
+    quiet = {"turbulence": "none", "initial_error_deg": 2.0}
+    clean = _sensor_fault_run(quiet)
+    faulty = _sensor_fault_run({**quiet, "faults": [{"kind": kind, "onset_s": 0.5, **params}]})
+    np.testing.assert_array_equal(faulty, clean)
+
+
+def test_true_sensors_with_noise_is_the_law_on_the_noisy_truth():
+    from baselines.oracle import TrueSensors
+    from otter_gym.observation import OBS_HIGH, OBS_LOW, ObsIndex
+    from otter_gym.sensors import SENSOR_NOISE_STD
+
+    venv = TwinOtterPitchVectorEnv(num_envs=4, scenario="sensor", level=2)
+    obs, _ = venv.reset(seed=5)
+    pol, twin = TrueSensors(venv, law="indi", seed=7), baselines.make("indi", venv)
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        truth = venv.privileged_state()["state"] + rng.normal(size=(4, 4)) * np.array(SENSOR_NOISE_STD)
+        fed = obs.astype(np.float64)
+        fed[:, [ObsIndex.V, ObsIndex.ALPHA, ObsIndex.THETA, ObsIndex.Q]] = truth
+        fed[:, ObsIndex.ERROR] = truth[:, 2] - fed[:, ObsIndex.THETA_REF]
+        a = pol.predict(obs)[0]
+        np.testing.assert_array_equal(a, twin.predict(np.clip(fed, OBS_LOW, OBS_HIGH))[0])
+        obs = venv.step(a.astype(np.float64))[0]
+    assert pol.privileged is True
+
+
+def test_true_sensors_refuses_what_it_cannot_fly():
+    from baselines.oracle import TrueSensors
+
+    env = gym.make(otter_gym.ENV_ID)
+    for law in ("oracle", "nope", 3):
+        with pytest.raises(ValueError, match="non-privileged law"):
+            TrueSensors(env, law=law)
+    with pytest.raises(ValueError, match="noise must be True or False"):
+        TrueSensors(env, noise="yes")
+    with pytest.raises(ValueError, match="otter_gym env"):
+        TrueSensors(gym.make("CartPole-v1"))
+
+
+def test_sensor_headroom_checks_its_config_and_writes_its_tables(tmp_path):
+    from experiments.sensor_headroom import HeadroomConfig, check_config, main, success_by_kind
+
+    with pytest.raises(ValueError, match="level 0 has no sensor faults"):
+        check_config(HeadroomConfig(level=0))
+    with pytest.raises(KeyError, match="unknown suite 'paper' at level 2"):
+        check_config(HeadroomConfig(suites=("paper",)))
+    with pytest.raises(ValueError, match="non-privileged"):
+        check_config(HeadroomConfig(laws=("oracle",)))
+    with pytest.raises(ValueError, match="episodes must be"):
+        check_config(HeadroomConfig(episodes=0))
+    fake = [{"success": 1.0, "episode": {"faults": [{"kind": "delay"}, {"kind": "delay"}]}},
+            {"success": 0.0, "episode": {"faults": [{"kind": "delay"}, {"kind": "gyro_bias"}]}}]
+    assert success_by_kind(fake) == {"delay": [0.5, 2], "gyro_bias": [0.0, 1]}  # an episode counted once per kind
+    assert main(["--laws", "pid", "--suites", "sensor", "--episodes", "3", "--out", str(tmp_path)]) == 0
+    import json
+
+    rows = json.loads((tmp_path / "sensor_headroom.json").read_text())["rows"]
+    assert [r["fed"] for r in rows] == ["measured", "fault-free sensors", "true state, no noise"]
+    for r in rows:
+        assert 0.0 <= r["suites"]["sensor"]["success"] <= 1.0
+        assert sum(n for _, n in r["suites"]["sensor"]["by_kind"].values()) == 3  # one sensor fault an episode
+    assert "success by fault kind" in (tmp_path / "sensor_headroom.md").read_text()
