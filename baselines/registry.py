@@ -37,6 +37,7 @@ REGISTRY: dict[str, str] = {
     "recurrent-ppo": "baselines.learned:RecurrentPPOPolicy",
     "rl-ftc": "baselines.learned:RLFTCPolicy",
     "sac": "baselines.learned:SACLearnedPolicy",
+    "ppc-ftc-monitor": "baselines.learned.monitor:SensorMonitorPPCFTC",
 }
 """Name → ``"module:attribute"`` of the policy class (or factory ``f(env, **kwargs)``)."""
 

@@ -48,7 +48,9 @@ reference differ); a model is selected by its paired difference from the referen
 LEVEL_VALIDATION_MIXTURE = (("loe", 0.2), ("stuck", 0.25), ("compound", 0.35), ("damage", 0.1), ("sensor", 0.1))
 """The validation episodes at levels 1 and 2: their fault suites, each at its level (the same seeds
 as level 0's, other episodes: a level's draw is its own)."""
-ALGOS = ("ppo", "ppo-residual", "recurrent-ppo", "rl-ftc", "sac")
+ALGOS = ("ppo", "ppo-residual", "recurrent-ppo", "rl-ftc", "sac", "ppc-ftc-monitor")
+"""What ``--algo`` trains; ``ppc-ftc-monitor`` (a learned sensor monitor in front of PPCFTC) is fitted by
+regression, not by SB3 (:mod:`experiments.train_monitor`)."""
 RESIDUAL_ALGOS = ("ppo-residual", "rl-ftc")
 """The algorithms whose agent corrects ``PPCFTC`` (:class:`otter_gym.wrappers.ResidualPolicyVectorWrapper`)."""
 ON_POLICY_KEYS = ("n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "gae_lambda", "clip_range", "ent_coef",
@@ -108,6 +110,10 @@ and the distillation's keys; ``sac`` has :data:`OFF_POLICY_KEYS` instead of the 
 
 def required_hyperparameters(algo: str) -> tuple[str, ...]:
     from experiments.distill import DISTILL_KEYS
+    from experiments.train_monitor import KEYS
+
+    if algo == "ppc-ftc-monitor":
+        return KEYS
 
     if algo == "sac":
         return ("algo", "scenario", "n_envs", "n_timesteps", "policy", *OFF_POLICY_KEYS, "normalize_obs",
@@ -150,6 +156,9 @@ def load_hyperparameters(cfg: TrainConfig) -> dict:
     path = Path(cfg.hyperparameters) if cfg.hyperparameters else CONFIG_DIR / f"{cfg.algo}.yaml"
     what = f"--hyperparameters {path}" if cfg.hyperparameters else str(path)
     hp = _read_yaml_mapping(path, what)
+    if cfg.algo == "ppc-ftc-monitor" and (cfg.timesteps is not None or cfg.n_envs is not None):
+        raise ValueError("ppc-ftc-monitor is fitted in rounds of whole episodes: its budget is the YAML file's "
+                         "aircraft, rounds and iterations, not --timesteps or --n-envs")  # fmt: skip
     if cfg.timesteps is not None:
         hp["n_timesteps"] = int(cfg.timesteps)
     if cfg.n_envs is not None:
@@ -425,6 +434,10 @@ def train(cfg: TrainConfig) -> Path:
     get_level(cfg.level)  # ValueError naming the levels there are
     check_out_folder(cfg.out)  # everything the arguments can get wrong is refused before torch is imported
     hp = load_hyperparameters(cfg)
+    if cfg.algo == "ppc-ftc-monitor":
+        from experiments.train_monitor import train_monitor
+
+        return train_monitor(cfg, hp)
     level_scenario(hp["scenario"], cfg.level)  # KeyError naming the level's suites
     out = Path(cfg.out or f"runs/{cfg.algo}/seed{cfg.seed}")
     ckpt = latest_checkpoint(out) if cfg.resume else None
@@ -501,7 +514,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="PPO from scratch, a PPO residual on the reference PPCFTC, RecurrentPPO (an LSTM "
                          "policy from scratch; needs sb3-contrib), or rl-ftc (a full-authority PPO correction of "
                          "PPCFTC, chatter priced; optionally distilled from the privileged oracle first), or SAC "
-                         "from scratch (off-policy) (default: %(default)s)")
+                         "from scratch (off-policy), or ppc-ftc-monitor (a learned sensor monitor in front of "
+                         "PPCFTC, fitted by regression; levels 1 and 2) (default: %(default)s)")
     ap.add_argument("--timesteps", type=int, default=None,
                     help="environment steps (default: n_timesteps of the YAML file; rounded up to whole rollouts)")
     ap.add_argument("--seed", type=int, default=0,
@@ -537,6 +551,10 @@ def main(argv: list[str] | None = None) -> int:
                       eval_episodes=args.eval_episodes, hyperparameters=args.hyperparameters, level=args.level,
                       progress_bar=not args.no_progress_bar, tensorboard=not args.no_tensorboard)  # fmt: skip
     out = train(cfg)
+    if cfg.algo == "ppc-ftc-monitor":
+        print(f"policy: {out / 'policy.pt'}  config: {out / 'config.json'}  (load with "
+              f"baselines.make('ppc-ftc-monitor', env, folder='{out}'))")  # fmt: skip
+        return 0
     print(f"policy: {out / 'policy.pt'}  normalisation: {out / 'normalization.json'}  config: {out / 'config.json'}"
           f"  (SB3 checkpoint for --resume: {out / 'model.zip'})")
     print(json.dumps({k: v for k, v in json.loads((out / 'config.json').read_text()).items()
