@@ -159,8 +159,9 @@ def _label(curve: Curve, defaults: dict) -> str:
     return curve.algo + (f" ({', '.join(changed)})" if changed else "")
 
 
-ON_REFERENCE = ("ppo-residual", "rl-ftc")
-"""Algorithms that correct ``ppc-ftc`` (drawn in a panel of their own: their curves start at its line)."""
+ON_REFERENCE = ("ppo-residual", "rl-ftc", "ppc-ftc-monitor")
+"""Algorithms that correct ``ppc-ftc``, its action or (``ppc-ftc-monitor``) its measurements: drawn in a panel of
+their own, as their curves start at its line."""
 
 
 ZOOM_BELOW_REFERENCE = 0.2
