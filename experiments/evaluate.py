@@ -7,6 +7,7 @@ gives), so the numbers are reproducible and comparable across policies.
 from __future__ import annotations
 
 import argparse
+import json
 from dataclasses import asdict, dataclass
 from pathlib import Path, PurePath
 
@@ -147,10 +148,13 @@ def policy_factory(policy: str, level: int = 0):
         import otter_gym
         from baselines.learned.policy import check_policy_folder, read_policy_spec
 
-        check_policy_folder(folder)
-        algo = read_policy_spec(folder)["algo"]
+        if (folder / "policy.pt").is_file() and not (folder / "policy.json").exists() and _is_monitor_run(folder):
+            algo = "ppc-ftc-monitor"  # (its folder: policy.pt and config.json; baselines/learned/monitor.py)
+        else:
+            check_policy_folder(folder)
+            algo = read_policy_spec(folder)["algo"]
         baselines.registry_entry(algo)
-        baselines.make(algo, gym.make(otter_gym.ENV_ID), folder=folder)
+        baselines.make(algo, gym.make(otter_gym.ENV_ID, **({"level": level} if level else {})), folder=folder)
         label = folder_label(folder.resolve()) or algo
         return (lambda env: baselines.make(algo, env, folder=folder)), label
     if "/" in policy or policy.startswith("."):
@@ -158,6 +162,16 @@ def policy_factory(policy: str, level: int = 0):
                          "an import path package.module:Name)")  # fmt: skip
     baselines.registry_entry(policy)
     return (lambda env: baselines.make(policy, env)), policy
+
+
+def _is_monitor_run(folder: Path) -> bool:
+    """True for a run folder of ``otter-gym train --algo ppc-ftc-monitor`` (its config.json says so)."""
+    try:
+        record = json.loads((folder / "config.json").read_text())
+    except (OSError, ValueError):
+        return False
+    hp = record.get("hyperparameters") if isinstance(record, dict) else None
+    return isinstance(hp, dict) and hp.get("algo") == "ppc-ftc-monitor"
 
 
 def results_record(cfg: EvaluateConfig, results: dict[str, list[dict]]) -> dict:

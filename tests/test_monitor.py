@@ -186,3 +186,15 @@ def test_training_runs_resumes_and_gives_the_same_network(tmp_path):
         main([*args, "--out", str(tmp_path / "a")])
     with pytest.raises(ValueError, match="not --timesteps"):
         main([*args, "--out", str(tmp_path / "c"), "--timesteps", "100"])
+
+
+def test_otter_gym_evaluate_takes_a_monitor_run_folder(tmp_path):
+    from experiments.evaluate import policy_factory
+
+    folder = _write_folder(tmp_path / "run", _net(seed=8))
+    make, label = policy_factory(str(folder), level=2)
+    env = gym.make(otter_gym.ENV_ID, scenario="sensor", level=2)
+    assert isinstance(make(env), SensorMonitorPPCFTC) and label
+    (folder / "config.json").write_text(json.dumps({"hyperparameters": {"algo": "ppo"}}))
+    with pytest.raises(FileNotFoundError, match="not a complete policy folder"):
+        policy_factory(str(folder), level=2)
