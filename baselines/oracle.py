@@ -54,7 +54,7 @@ from otter_gym.policies import Policy
 
 from ._common import check_bool, check_number
 
-__all__ = ["PRIVILEGED_INPUTS", "Oracle", "TrueSensors"]
+__all__ = ["PRIVILEGED_INPUTS", "Oracle", "TrueSensors", "check_law"]
 
 PRIVILEGED_INPUTS = ("state", "coefficients", "gust", "faults")
 """What the oracle can read from the privileged interface (all of it by default)."""
@@ -179,6 +179,17 @@ class Oracle(Policy):
         return lag, ps["rate_limit_rad_s"] * self.plant.dt, low, high, sign
 
 
+def check_law(law: Any) -> str:
+    """``law`` if it is a registry name of a non-privileged law (any but the oracle's), else ``ValueError``
+    listing them (imports no policy)."""
+    import baselines
+
+    allowed = [k for k in baselines.KNOWN if k != "oracle"]
+    if not isinstance(law, str) or law not in allowed:
+        raise ValueError(f"law must be a registry name of a non-privileged law, one of {allowed}; got {law!r}")
+    return law
+
+
 class TrueSensors(Policy):
     """A non-privileged law flown on fault-free sensors: what a perfect sensor monitor would be worth.
 
@@ -220,9 +231,7 @@ class TrueSensors(Policy):
         import baselines
         from otter_gym.sensors import SENSOR_NOISE_STD
 
-        if law in ("oracle",) or not isinstance(law, str) or law not in baselines.KNOWN:
-            allowed = [k for k in baselines.KNOWN if k != "oracle"]
-            raise ValueError(f"law must be a registry name of a non-privileged law, one of {allowed}; got {law!r}")
+        check_law(law)
         base = getattr(env, "unwrapped", env)
         if not hasattr(base, "privileged_state"):
             raise ValueError(f"TrueSensors needs an otter_gym env with privileged_state(), got {type(env).__name__}")

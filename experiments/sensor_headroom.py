@@ -31,7 +31,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 import baselines
-from baselines.oracle import TrueSensors
+from baselines.oracle import TrueSensors, check_law
 from otter_gym.evaluation import evaluate
 from otter_gym.levels import get_level, level_suites
 
@@ -66,9 +66,7 @@ def check_config(cfg: HeadroomConfig) -> None:
         if s not in level_suites(cfg.level):
             raise KeyError(f"unknown suite {s!r} at level {cfg.level}; known: {list(level_suites(cfg.level))}")
     for law in cfg.laws:
-        if law == "oracle" or law not in baselines.KNOWN:
-            raise ValueError(f"laws must be registry names of non-privileged laws {list(baselines.KNOWN[:-1])}, "
-                             f"got {law!r}")  # fmt: skip
+        check_law(law)
     if isinstance(cfg.episodes, bool) or not isinstance(cfg.episodes, int) or cfg.episodes < 1:
         raise ValueError(f"episodes must be an integer >= 1, got {cfg.episodes!r}")
     check_out_folder(cfg.out)

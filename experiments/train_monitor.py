@@ -98,42 +98,48 @@ def smooth_labels(labels: np.ndarray, mask: np.ndarray, half_width: int) -> np.n
     return ((total[hi] - total[lo]) / np.maximum(count[hi] - count[lo], 1.0)).astype(np.float32)
 
 
+def _flight_policy(env, net, on_truth: np.ndarray):
+    """:class:`~baselines.learned.monitor.SensorMonitorPPCFTC` as it flies, but for the rows ``on_truth``, which
+    ``ppc-ftc`` flies on the true state of ``policy.truth`` (set before each step): the correction that removes
+    the whole measurement error."""
+    from baselines.learned.monitor import CORRECTION_SCALE, MEASURED, SensorMonitorPPCFTC
+
+    class FlightPolicy(SensorMonitorPPCFTC):
+        truth: np.ndarray
+
+        def correction(self, obs):
+            y = super().correction(obs)
+            if on_truth.any():
+                y[on_truth] = ((self.truth - obs[:, MEASURED]) / CORRECTION_SCALE)[on_truth]
+            return y
+
+    return FlightPolicy(env, net=net)
+
+
 def fly_round(net, scenario: str, aircraft: int, seed: int, truth_fraction: float, level: int, half_width: int):
     """One episode of ``aircraft`` aircraft of ``scenario``: (inputs ``(n, T, k)``, labels ``(n, T, 4)``,
     kept steps ``(n, T)``); see the module docstring, step 1."""
-    import torch
-
-    from baselines.learned.monitor import CORRECTION_SCALE, MEASURED, N_INPUTS, apply_correction, monitor_features
+    from baselines.learned.monitor import CORRECTION_SCALE, MEASURED, N_INPUTS
     from otter_gym.envs import TwinOtterPitchVectorEnv
     from otter_gym.observation import ObsIndex
-    from otter_gym.policies import PPCFTC
 
     env = TwinOtterPitchVectorEnv(num_envs=aircraft, scenario=scenario, level=level)
     obs, info = env.reset(seed=seed)
-    law = PPCFTC(env)
     on_truth = np.random.default_rng(seed).uniform(size=aircraft) < truth_fraction
+    policy = _flight_policy(env, net, on_truth)
     steps = max(round(ep.duration_s / env.dt) for ep in env.episodes)
     inputs = np.zeros((steps, aircraft, N_INPUTS), np.float32)
     labels = np.zeros((steps, aircraft, 4), np.float32)
     keep = np.zeros((steps, aircraft), np.bool_)
     alive = np.ones(aircraft, np.bool_)
-    obs = np.asarray(obs, np.float64)
-    previous, hidden = obs.copy(), torch.zeros(1, aircraft, net.hidden)
     for k in range(steps):
-        truth = np.asarray(info["state"], np.float64)
-        x = monitor_features(obs, previous, env.dt)
-        previous = obs
-        with torch.no_grad():
-            y, hidden = net(torch.from_numpy(x)[:, None, :], hidden)
-        fed = apply_correction(obs, y[:, 0].numpy().astype(np.float64))
-        if on_truth.any():
-            fed[on_truth] = apply_correction(obs[on_truth], (truth - obs[:, MEASURED])[on_truth] / CORRECTION_SCALE)
-        inputs[k], labels[k], keep[k] = x, (truth - obs[:, MEASURED]) / CORRECTION_SCALE, alive
-        error = truth[:, 2] - obs[:, ObsIndex.THETA_REF]
-        lost = ~on_truth & (k * env.dt > LOST_AFTER_S) & (np.abs(error) > LOST_ERROR_RAD)
-        action = np.asarray(law.predict(fed)[0], np.float64)
-        obs, _, term, trunc, info = env.step(action)
         obs = np.asarray(obs, np.float64)
+        policy.truth = np.asarray(info["state"], np.float64)
+        action = np.asarray(policy.predict(obs)[0], np.float64)
+        inputs[k], labels[k], keep[k] = policy.last_inputs, (policy.truth - obs[:, MEASURED]) / CORRECTION_SCALE, alive
+        error = policy.truth[:, 2] - obs[:, ObsIndex.THETA_REF]
+        lost = ~on_truth & (k * env.dt > LOST_AFTER_S) & (np.abs(error) > LOST_ERROR_RAD)
+        obs, _, term, trunc, info = env.step(action)
         alive &= ~(term | trunc | lost)
         if not alive.any():
             break

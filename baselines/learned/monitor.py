@@ -224,6 +224,7 @@ class SensorMonitorPPCFTC(Policy):
         """One step of the monitor: the error the sensors add to each measured V, α, θ, q (its units,
         :data:`CORRECTION_SCALE`), advancing its state.  (``predict`` calls it; exposed for diagnostics.)"""
         x = monitor_features(obs, self._previous, self.plant.dt)
+        self.last_inputs = x  # (the training records them: experiments/train_monitor.py)
         self._previous = obs.copy()
         with self._torch.no_grad():
             y, self._hidden = self.net(self._torch.from_numpy(x)[:, None, :], self._hidden)
