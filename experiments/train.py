@@ -16,7 +16,9 @@ Read top to bottom, as in cleanrl:
    collected by default).
 3. :class:`EnvelopeEvalCallback` — every ``eval_every`` steps, the current policy is scored
    with the envelope metrics on a fixed validation set (seeds disjoint from the benchmark's
-   test seeds), logged to TensorBoard and to ``validation_curve.json``; the best model is kept.
+   test seeds), logged to TensorBoard and to ``validation_curve.json``; the best model is kept
+   in ``best/`` (:data:`SELECTION_RULES`: for ``rl-ftc`` at levels 1 and 2, ``ppc-ftc`` itself unless a
+   checkpoint beats it with confidence).
 4. Checkpoints (SB3's model zip + the ``VecNormalize`` statistics in JSON) every
    ``checkpoint_every`` steps; ``--resume`` continues from the newest one, losing at most one
    interval.  Resuming runs no code from the folder: the model is rebuilt from the
@@ -53,6 +55,16 @@ ALGOS = ("ppo", "ppo-residual", "recurrent-ppo", "rl-ftc", "sac", "ppc-ftc-monit
 regression, not by SB3 (:mod:`experiments.train_monitor`)."""
 RESIDUAL_ALGOS = ("ppo-residual", "rl-ftc")
 """The algorithms whose agent corrects ``PPCFTC`` (:class:`otter_gym.wrappers.ResidualPolicyVectorWrapper`)."""
+SELECTION_RULES = ("best_mean", "confident_improvement")
+"""How the model kept in ``best/`` is chosen among the validation scorings (hyperparameter ``selection``):
+
+* ``best_mean`` (the default): the highest mean paired difference of success from ``ppc-ftc``, then the
+  lowest IAE.
+* ``confident_improvement`` (the residual algorithms only): ``ppc-ftc`` itself, the correction's output
+  layer zeroed, unless a scoring's paired 95 % interval lies wholly above 0; then, of those, the highest
+  lower bound (then mean, then IAE).  A learned correction ships only where the validation episodes say
+  with confidence that it improves on the policy it corrects (a high-confidence policy improvement in the
+  sense of Thomas, Theocharous & Ghavamzadeh 2015); a run that never gets there ships the reference."""
 ON_POLICY_KEYS = ("n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "gae_lambda", "clip_range", "ent_coef",
                   "vf_coef", "max_grad_norm")  # fmt: skip
 """PPO's (and RecurrentPPO's) own hyperparameters, passed to the algorithm as they are."""
@@ -171,6 +183,12 @@ def load_hyperparameters(cfg: TrainConfig) -> dict:
                          f"and --timesteps; see {CONFIG_DIR / (cfg.algo + '.yaml')})")  # fmt: skip
     if hp["algo"] != cfg.algo:
         raise ValueError(f"{what} is for algo {hp['algo']!r}, not {cfg.algo!r}")
+    rule = hp.get("selection", SELECTION_RULES[0])
+    if rule not in SELECTION_RULES:
+        raise ValueError(f"{what}: selection must be one of {', '.join(SELECTION_RULES)}, got {rule!r}")
+    if rule == "confident_improvement" and cfg.algo not in RESIDUAL_ALGOS:
+        raise ValueError(f"{what}: selection confident_improvement keeps ppc-ftc unless a correction of it beats it, "
+                         f"so it needs a residual algorithm ({', '.join(RESIDUAL_ALGOS)}), not {cfg.algo}")  # fmt: skip
     return hp
 
 
@@ -183,8 +201,8 @@ def validation_suite(level: int = 0):
 
     if level == 0:
         return Scenario(name="validation", mixture=VALIDATION_MIXTURE)
-    return Scenario(name=f"validation-L{level}", envelope=get_level(level).envelope,
-                    mixture=tuple((level_scenario(name, level), w) for name, w in LEVEL_VALIDATION_MIXTURE))  # fmt: skip
+    mixture = tuple((level_scenario(name, level), w) for name, w in LEVEL_VALIDATION_MIXTURE)
+    return Scenario(name=f"validation-L{level}", envelope=get_level(level).envelope, mixture=mixture)
 
 
 def make_training_env(hp: dict, seed: int, algo: str, level: int = 0):
@@ -259,6 +277,39 @@ def make_eval_policy(algo: str, env, model, vecnorm, residual_scale: float, hist
     return cls(env, model=model, normalizer=norm, scale=residual_scale, history_steps=history)
 
 
+class _PolicyOnly:
+    """What :func:`make_eval_policy` and :func:`baselines.learned.save_policy` read of an SB3 model: its
+    ``policy`` (and ``predict``), for a policy that is not the one being trained."""
+
+    def __init__(self, policy):
+        self.policy = policy
+
+    def predict(self, x, deterministic: bool = True):
+        return self.policy.predict(x, deterministic=deterministic)
+
+
+def zero_correction(model) -> _PolicyOnly:
+    """A copy of the residual ``model``'s policy with its action layer zeroed: its mean correction is 0 for
+    every input, so the residual policy it makes flies ``PPCFTC``'s own commands (the training model is not
+    touched)."""
+    import copy
+
+    import torch
+
+    policy = copy.deepcopy(model.policy)
+    with torch.no_grad():
+        policy.action_net.weight.zero_()
+        policy.action_net.bias.zero_()
+    return _PolicyOnly(policy)
+
+
+def selection_key(rule: str, delta, iae: float) -> tuple:
+    """The order in which :data:`SELECTION_RULES`' ``rule`` ranks a validation scoring (larger is better)."""
+    if rule == "confident_improvement":
+        return (float(delta[1]), float(delta[0]), -float(iae))
+    return (float(delta[0]), -float(iae))
+
+
 def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 
@@ -272,7 +323,8 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
 
         def __init__(self):
             super().__init__()
-            self.best = (-np.inf, np.inf)
+            self.rule = hp.get("selection", SELECTION_RULES[0])
+            self.best_key = (-np.inf,)
             self.last_eval = 0
             self.reference = None  # the reference's success per validation episode (computed once)
             self.curve_path = out / "validation_curve.json"  # every scoring, to see where it flattens
@@ -280,11 +332,15 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
             saved = out / "best" / "validation.json"
             if cfg.resume and saved.exists():  # a resumed run keeps its best model unless it beats it
                 v = json.loads(saved.read_text())
-                self.best = (float(v.get("delta_success_vs_reference", [v["success"]])[0]), float(v["iae_deg_s"]))
+                delta = v.get("delta_success_vs_reference", [v["success"]] * 3)  # (runs from before the pairing)
+                self.best_key = selection_key(self.rule, delta, v["iae_deg_s"])
 
         def _on_training_start(self) -> None:
             self.started = time.perf_counter()  # the wall time to each saved model goes into its config.json
             self.last_eval = self.num_timesteps  # a resumed run does not re-score at once
+            first = not cfg.resume or not (out / "best" / "validation.json").exists()
+            if self.rule == "confident_improvement" and cfg.eval_every > 0 and first:
+                self._score(zero_correction(self.model), "reference")  # the model to beat: ppc-ftc itself
             if cfg.algo == "rl-ftc" and hp["dagger_iterations"] > 0 and cfg.eval_every > 0 and not cfg.resume:
                 self._score()  # the distilled student is a candidate before any fine-tuning
 
@@ -295,10 +351,14 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
             self._score()
             return True
 
-        def _score(self) -> None:
+        def _score(self, model=None, candidate: str = "trained") -> None:
+            """Score ``model`` (the one being trained by default) on the validation episodes; keep it in
+            ``best/`` if it ranks above the best so far.  ``candidate`` "reference": the zeroed correction,
+            ppc-ftc itself, the model a ``confident_improvement`` run has to beat (not on the curve)."""
+            model = self.model if model is None else model
             vn = _vecnormalize(self.training_env)
             suite = validation_suite(cfg.level)
-            res = evaluate(lambda env: make_eval_policy(cfg.algo, env, self.model, vn, hp.get("residual_scale"),
+            res = evaluate(lambda env: make_eval_policy(cfg.algo, env, model, vn, hp.get("residual_scale"),
                                                         history_steps(hp)),
                            suite, cfg.eval_episodes, VALIDATION_SEED, num_envs=min(cfg.eval_episodes, 512),
                            progress=False, level=cfg.level)  # fmt: skip
@@ -310,6 +370,12 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
             delta = paired_difference(mine, self.reference)  # (mean, low, high), matched by episode
             success = float(mine.mean())
             iae = float(np.mean([r["iae_deg_s"] for r in res]))
+            if candidate == "reference":
+                if not np.array_equal(mine, self.reference):  # a zero correction must fly ppc-ftc's episodes
+                    raise RuntimeError("the zeroed correction did not fly the reference's validation episodes")
+                delta = (0.0, 0.0, 0.0)
+                self._keep(model, vn, delta, success, iae, candidate)
+                return
             self.logger.record("envelope/delta_success_vs_reference", delta[0])
             self.logger.record("envelope/success_rate", success)
             self.logger.record("envelope/violation_fraction", float(np.mean([r["violation_fraction"] for r in res])))
@@ -319,17 +385,24 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
                                "delta_success_vs_reference": list(delta),
                                "chatter_seg1_rad": float(np.mean([r["chatter_seg1_rad"] for r in res]))})  # fmt: skip
             atomic_write_json(self.curve_path, self.curve)
-            if (delta[0], -iae) > (self.best[0], -self.best[1]):
-                self.best = (delta[0], iae)
-                best = out / "best"
-                save_policy(best, self.model, vn, cfg.algo, hp.get("residual_scale"), history_steps(hp))  # users load
-                atomic_write_json(best / "config.json", _run_record(
-                    cfg, hp, self.num_timesteps, wall_time_s_this_invocation=time.perf_counter() - self.started))
-                atomic_write_json(best / "validation.json", {
-                    "timesteps": self.num_timesteps, "success": success, "iae_deg_s": iae,
-                    "delta_success_vs_reference": list(delta), "reference": "ppc-ftc",
-                    "episodes": cfg.eval_episodes, "first_seed": VALIDATION_SEED, "level": cfg.level,
-                    "mixture": [list(m) for m in (LEVEL_VALIDATION_MIXTURE if cfg.level else VALIDATION_MIXTURE)]})
+            if self.rule != "confident_improvement" or delta[1] > 0:  # (else the reference stays)
+                self._keep(model, vn, delta, success, iae, candidate)
+
+        def _keep(self, model, vn, delta, success: float, iae: float, candidate: str) -> None:
+            key = selection_key(self.rule, delta, iae)
+            if key <= self.best_key:
+                return
+            self.best_key = key
+            best = out / "best"
+            save_policy(best, model, vn, cfg.algo, hp.get("residual_scale"), history_steps(hp))  # users load
+            atomic_write_json(best / "config.json", _run_record(
+                cfg, hp, self.num_timesteps, wall_time_s_this_invocation=time.perf_counter() - self.started))
+            atomic_write_json(best / "validation.json", {
+                "timesteps": self.num_timesteps, "candidate": candidate, "selection": self.rule,
+                "success": success, "iae_deg_s": iae,
+                "delta_success_vs_reference": list(delta), "reference": "ppc-ftc",
+                "episodes": cfg.eval_episodes, "first_seed": VALIDATION_SEED, "level": cfg.level,
+                "mixture": [list(m) for m in (LEVEL_VALIDATION_MIXTURE if cfg.level else VALIDATION_MIXTURE)]})
 
     class AtomicCheckpointCallback(CheckpointCallback):
         """SB3's checkpoints, each file written under a hidden name and renamed, the statistics
@@ -530,7 +603,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--eval-episodes", type=int, default=TrainConfig.eval_episodes,
                     help=f"validation episodes, weighted to the fault suites {dict(VALIDATION_MIXTURE)}, seeds from "
                          f"{VALIDATION_SEED}; the checkpoint with the best paired success difference from ppc-ftc "
-                         "is kept (default: %(default)s)")
+                         "is kept (or, with the YAML file's selection: confident_improvement, ppc-ftc itself unless "
+                         "a checkpoint beats it with its interval above 0) (default: %(default)s)")
     ap.add_argument("--hyperparameters", default=None, help="YAML file (default: baselines/configs/<algo>.yaml)")
     from otter_gym.levels import LEVELS
 

@@ -35,7 +35,8 @@ def env():
 
 def test_known_lists_every_served_name():
     assert set(baselines.KNOWN) == {"ppc-ftc", "ppc-classic", "ppc-fixed-bound", "abs-ftc", "pid", "lqr", "indi",
-                                    "oracle", "ppo", "ppo-residual", "recurrent-ppo", "rl-ftc", "sac", "ppc-ftc-monitor"}  # fmt: skip
+                                    "oracle", "ppo", "ppo-residual", "recurrent-ppo", "rl-ftc", "sac",
+                                    "ppc-ftc-monitor"}  # fmt: skip
     avail = baselines.available()
     assert {"pid", "lqr", "oracle"} <= set(avail)
     assert set(avail) <= set(baselines.KNOWN)

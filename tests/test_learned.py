@@ -590,13 +590,14 @@ def test_distillation_collects_its_labels_at_the_training_level(tmp_path, monkey
 
 def test_the_tight_levels_rl_ftc_file_is_the_shipped_recipe_with_less_exploration_noise():
     """``baselines/configs/rl-ftc-tight.yaml`` (levels 1 and 2) differs from ``rl-ftc.yaml`` in the
-    exploration noise alone, a third of it, and passes the training's own checks."""
+    exploration noise, a third of it, and in its selection rule alone, and passes the training's own checks."""
     import yaml
 
     from experiments.train import load_hyperparameters
 
     shipped = yaml.safe_load((ROOT / "baselines/configs/rl-ftc.yaml").read_text())
     tight = yaml.safe_load((ROOT / "baselines/configs/rl-ftc-tight.yaml").read_text())
+    assert tight.pop("selection") == "confident_improvement" and "selection" not in shipped
     assert {k: v for k, v in tight.items() if k != "policy_kwargs"} == {k: v for k, v in shipped.items()
                                                                         if k != "policy_kwargs"}  # fmt: skip
     kw, kw0 = tight["policy_kwargs"], shipped["policy_kwargs"]
@@ -604,3 +605,45 @@ def test_the_tight_levels_rl_ftc_file_is_the_shipped_recipe_with_less_exploratio
     assert np.isclose(np.exp(kw["log_std_init"] - kw0["log_std_init"]), 1 / 3, rtol=0.01)
     cfg = TrainConfig(algo="rl-ftc", hyperparameters=str(ROOT / "baselines/configs/rl-ftc-tight.yaml"))
     assert load_hyperparameters(cfg)["policy_kwargs"]["log_std_init"] == kw["log_std_init"]
+
+
+def test_confident_improvement_ships_the_reference_until_a_checkpoint_beats_it(tmp_path):
+    """With ``selection: confident_improvement`` (the tight levels' rl-ftc file) a run whose scorings never
+    clear ppc-ftc with their interval above 0 keeps ppc-ftc itself in ``best/``: loaded like any
+    trained rl-ftc, it flies ppc-ftc's commands, to the bit."""
+    from otter_gym.evaluation import rollout
+    from otter_gym.policies import PPCFTC
+
+    out = train(TrainConfig(algo="rl-ftc", seed=0, out=str(tmp_path / "ci"), level=1, eval_episodes=8,
+                            hyperparameters=str(ROOT / "baselines/configs/rl-ftc-tight.yaml"),
+                            **{**FAST, "eval_every": 1024}))  # fmt: skip
+    v = json.loads((out / "best" / "validation.json").read_text())
+    curve = json.loads((out / "validation_curve.json").read_text())
+    assert len(curve) == 2 and all(c["delta_success_vs_reference"][1] <= 0 for c in curve)  # none beat it
+    assert (v["candidate"], v["selection"], v["timesteps"], v["delta_success_vs_reference"]) == \
+        ("reference", "confident_improvement", 0, [0.0, 0.0, 0.0])  # fmt: skip
+    env = gym.make(otter_gym.ENV_ID, scenario="compound", level=1)
+    kept = rollout(baselines.make("rl-ftc", env, folder=out / "best"), env, seed=3)
+    ref = rollout(PPCFTC(env), env, seed=3)
+    np.testing.assert_array_equal(kept.action, ref.action)
+    trained = rollout(baselines.make("rl-ftc", env, folder=out), env, seed=3)  # the run's last network
+    assert not np.array_equal(trained.action, ref.action)
+
+
+def test_selection_rules_order_and_refusals(tmp_path):
+    """``confident_improvement`` ranks by the interval's lower bound, then the mean, then IAE; it is refused
+    for an algorithm with no reference inside, and an unknown rule is refused by name."""
+    import yaml
+
+    from experiments.train import load_hyperparameters, selection_key
+
+    assert selection_key("confident_improvement", (0.01, 0.002, 0.02), 5.0) > \
+        selection_key("confident_improvement", (0.02, 0.001, 0.04), 1.0)  # fmt: skip
+    assert selection_key("best_mean", (0.02, 0.001, 0.04), 1.0) > selection_key("best_mean", (0.01, 0.002, 0.02), 5.0)
+    for algo, rule, message in (("ppo", "confident_improvement", "needs a residual algorithm"),
+                                ("rl-ftc", "best", "selection must be one of best_mean, confident_improvement")):
+        hp = yaml.safe_load((ROOT / f"baselines/configs/{algo}.yaml").read_text())
+        path = tmp_path / f"{algo}.yaml"
+        path.write_text(yaml.safe_dump({**hp, "selection": rule}))
+        with pytest.raises(ValueError, match=message):
+            load_hyperparameters(TrainConfig(algo=algo, hyperparameters=str(path)))

@@ -6,7 +6,12 @@
 # rl-ftc: a full-authority correction of ppc-ftc (its memory: the reference's filter and monitor),
 # trained by PPO on a reward that prices chatter (read by experiments/train.py; the optional DAgger
 # phase: experiments/distill.py)
+# What ships is the reference unless training beats it: with selection confident_improvement the model
+# kept in best/ is ppc-ftc itself (the correction zeroed) unless a validation scoring's paired interval
+# lies above 0. Ten runs of this recipe (levels 1 and 2, seeds 0-4) never got there, and without the rule
+# the level-1 models lost -0.011 [-0.024, +0.001] of compound on a fresh block (docs/CONTROLLER.md 7.8).
 algo: rl-ftc
+selection: confident_improvement
 scenario: standard          # training mix of nominal / loe / stuck / compound episodes
 residual_scale: 2.0         # a = clip(a_ref + 2 r): the learned part alone can command any action
 history_steps: 0            # none: a 16-step command-response history measured no better, 4x the chatter
