@@ -944,6 +944,7 @@ def aggregate(cfg: BenchmarkConfig, jobs: list[Job]) -> dict:
                     b, keys_b = _seed_matrix(ref, metric)
                     cell["vs_reference"][metric] = paired_difference(a, b, keys_a, keys_b)
             summary.setdefault(policy, {})[suite] = cell
+    _pair_with_the_best_law(summary, raw)
     return {"summary": summary, "raw": raw, "reference": REFERENCE,
             "privileged": [p for p in raw if is_privileged(p)], "normalized": normalized_scores(cfg, raw),
             "iqm": learned_iqm(cfg, summary)}  # fmt: skip
@@ -1186,6 +1187,54 @@ def normalized_tables(cfg: BenchmarkConfig, agg: dict) -> str:
     return md
 
 
+def is_analytical(name: str) -> bool:
+    """True for a shipped law with no learned part and no privileged input (``pid``, ``indi``, ``ppc-ftc``, ...)."""
+    import baselines
+    from baselines.learned.policy import LEARNED_ALGOS
+
+    base = name.split("@")[0]
+    return base in baselines.KNOWN and base not in (*LEARNED_ALGOS, "ppc-ftc-monitor") and not is_privileged(base)
+
+
+def _pair_with_the_best_law(summary: dict, raw: dict) -> None:
+    """Give every learned policy's cell (one with training seeds) ``vs_best_law``: the analytical law
+    (:func:`is_analytical`) with the highest success on that cell's episodes, and the learned policy's
+    paired difference of success from it, hierarchical over its training seeds.  The law is chosen on
+    the same episodes, so the difference is if anything pessimistic for the learned policy."""
+    for suite in dict.fromkeys(k for cells in summary.values() for k in cells):
+        laws = [p for p in summary if suite in summary[p] and is_analytical(p)]
+        if not laws:
+            continue
+        best = max(laws, key=lambda p: summary[p][suite]["success"][0])  # (ties: the first in table order)
+        b, keys_b = _seed_matrix(raw[best][suite], "success")
+        for policy, cells in summary.items():
+            if suite in cells and cells[suite]["training_seeds"]:
+                a, keys_a = _seed_matrix(raw[policy][suite], "success")
+                cells[suite]["vs_best_law"] = {"policy": best, "success": paired_difference(a, b, keys_a, keys_b)}
+
+
+def best_law_tables(cfg: BenchmarkConfig, agg: dict) -> str:
+    """Per level, each learned policy's paired Δ success from the best analytical law of each suite
+    (:func:`_pair_with_the_best_law`), under a row naming that law and its success; "" without learned rows."""
+    summ, md = agg["summary"], ""
+    for lv in cfg.levels:
+        keys = [(s, cell_key(lv, s)) for v, s in cfg.cells() if v == lv and s not in NOT_TEST_SUITES]
+        learned = [p for p in summ if any("vs_best_law" in summ[p].get(k, {}) for _, k in keys)]
+        if not learned:
+            continue
+        law_of = {k: next(summ[p][k]["vs_best_law"]["policy"] for p in learned if "vs_best_law" in summ[p].get(k, {}))
+                  for _, k in keys if any("vs_best_law" in summ[p].get(k, {}) for p in learned)}  # fmt: skip
+        shown = [(s, k) for s, k in keys if k in law_of]
+        rows = [["best analytical law"] + [f"{law_of[k]} {_cell(summ[law_of[k]][k]['success'])}" for _, k in shown]]
+        rows += [[policy_label(p)] + [diff_cell(summ[p][k]["vs_best_law"]["success"]) if "vs_best_law" in
+                                      summ[p].get(k, {}) else "—" for _, k in shown] for p in learned]  # fmt: skip
+        md += "\n\n" if md else ""
+        md += (f"Level {lv}: learned policies against the best analytical law of each suite (the law with the "
+               "highest success on the same episodes, first row), Δ success [95 % CI, paired, hierarchical over "
+               "the training seeds]:\n\n" + markdown_table(["", *(s for s, _ in shown)], rows))  # fmt: skip
+    return md
+
+
 def headline_tables(cfg: BenchmarkConfig, agg: dict) -> str:
     """The normalised scores (:func:`normalized_tables`); the success rate per policy × suite, one
     table per level; then, per fault suite of each level, success, IAE, post-fault peak and chatter
@@ -1201,6 +1250,8 @@ def headline_tables(cfg: BenchmarkConfig, agg: dict) -> str:
         md += "\n\n" if md else ""
         md += f"{what} rate (no step outside the envelope, no loss of control), mean [95 % CI]:\n\n"
         md += markdown_table(["policy", *(s for v, s, _ in cells if v == lv)], rows)
+    best = best_law_tables(cfg, agg)
+    md += f"\n\n{best}" if best else ""
     paired = REFERENCE in summ
     for s in (k for _, s, k in cells if s in FAULT_SUITES):
         header, rows = ["policy"], []

@@ -139,6 +139,24 @@ def test_aggregate_pairs_every_policy_with_the_reference_and_bootstraps_learned_
     assert "| oracle (privileged bound) | loe | 6 |" in full and csv.splitlines()[1].startswith("oracle,1,0,loe,6,")
 
 
+def test_learned_rows_are_paired_with_the_best_analytical_law_not_the_privileged_bound(tmp_path):
+    """The oracle flies every episode and pid fewer than ppc-ftc's 4 of 6 on another draw of failures;
+    the best law is chosen among the analytical ones only, and ppo (every episode) is paired with it."""
+    cfg = _cfg(tmp_path, suites=("loe",), episodes=6)
+    jobs = _fake_jobs(cfg, {"oracle": -0.5, "ppc-ftc": 1.5, "pid": 2.0, "ppo@0": 0.5, "ppo@1": 2.5})
+    agg = B.aggregate(cfg, jobs)
+    summ = agg["summary"]
+    assert summ["oracle"]["loe"]["success"][0] == 1.0 and summ["ppc-ftc"]["loe"]["success"][0] == pytest.approx(4 / 6)
+    best = summ["ppo"]["loe"]["vs_best_law"]
+    assert best["policy"] == "ppc-ftc"  # (a tie with pid: the first in table order)
+    assert best["success"][0] == pytest.approx(2 / 6) and best["success"][1] >= 0 < best["success"][2]
+    assert all("vs_best_law" not in summ[p]["loe"] for p in ("oracle", "ppc-ftc", "pid"))
+    table = B.best_law_tables(cfg, agg)
+    assert "| best analytical law | ppc-ftc 0.667" in table and "| ppo | +0.33" in table
+    assert table in B.headline_tables(cfg, agg)
+    assert B.best_law_tables(cfg, B.aggregate(cfg, _fake_jobs(cfg, {"pid": 1.0, "lqr": 0.0}))) == ""
+
+
 def test_paired_differences_align_episodes_by_seed_not_by_position(tmp_path):
     cfg = _cfg(tmp_path, suites=("loe",), episodes=6)
     jobs = _fake_jobs(cfg, {"ppc-ftc": 0.0}) + _fake_jobs(cfg, {"pid": 1.0}, shuffle=True)
