@@ -1188,12 +1188,12 @@ def normalized_tables(cfg: BenchmarkConfig, agg: dict) -> str:
 
 
 def is_analytical(name: str) -> bool:
-    """True for a shipped law with no learned part and no privileged input (``pid``, ``indi``, ``ppc-ftc``, ...)."""
+    """True for a shipped law with no learned part and no privileged input (``pid``, ``indi``, ``ppc-ftc``, ...):
+    a registry name whose class has no ``algo`` (what marks a learned policy, as in :func:`policy_variants`)."""
     import baselines
-    from baselines.learned.policy import LEARNED_ALGOS
 
     base = name.split("@")[0]
-    return base in baselines.KNOWN and base not in (*LEARNED_ALGOS, "ppc-ftc-monitor") and not is_privileged(base)
+    return base in baselines.KNOWN and not hasattr(baselines.resolve(base), "algo") and not is_privileged(base)
 
 
 def _pair_with_the_best_law(summary: dict, raw: dict) -> None:

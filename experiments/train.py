@@ -183,7 +183,7 @@ def load_hyperparameters(cfg: TrainConfig) -> dict:
                          f"and --timesteps; see {CONFIG_DIR / (cfg.algo + '.yaml')})")  # fmt: skip
     if hp["algo"] != cfg.algo:
         raise ValueError(f"{what} is for algo {hp['algo']!r}, not {cfg.algo!r}")
-    rule = hp.get("selection", SELECTION_RULES[0])
+    rule = selection_rule(hp)
     if rule not in SELECTION_RULES:
         raise ValueError(f"{what}: selection must be one of {', '.join(SELECTION_RULES)}, got {rule!r}")
     if rule == "confident_improvement" and cfg.algo not in RESIDUAL_ALGOS:
@@ -303,6 +303,11 @@ def zero_correction(model) -> _PolicyOnly:
     return _PolicyOnly(policy)
 
 
+def selection_rule(hp: dict) -> str:
+    """The hyperparameters' ``selection`` (:data:`SELECTION_RULES`; ``best_mean`` when the file has none)."""
+    return hp.get("selection", SELECTION_RULES[0])
+
+
 def selection_key(rule: str, delta, iae: float) -> tuple:
     """The order in which :data:`SELECTION_RULES`' ``rule`` ranks a validation scoring (larger is better)."""
     if rule == "confident_improvement":
@@ -323,13 +328,13 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
 
         def __init__(self):
             super().__init__()
-            self.rule = hp.get("selection", SELECTION_RULES[0])
+            self.rule = selection_rule(hp)
             self.best_key = (-np.inf,)
             self.last_eval = 0
             self.reference = None  # the reference's success per validation episode (computed once)
             self.curve_path = out / "validation_curve.json"  # every scoring, to see where it flattens
             self.curve = json.loads(self.curve_path.read_text()) if cfg.resume and self.curve_path.exists() else []
-            saved = out / "best" / "validation.json"
+            saved = self.best_record = out / "best" / "validation.json"
             if cfg.resume and saved.exists():  # a resumed run keeps its best model unless it beats it
                 v = json.loads(saved.read_text())
                 delta = v.get("delta_success_vs_reference", [v["success"]] * 3)  # (runs from before the pairing)
@@ -338,7 +343,7 @@ def _callbacks(cfg: TrainConfig, hp: dict, out: Path):
         def _on_training_start(self) -> None:
             self.started = time.perf_counter()  # the wall time to each saved model goes into its config.json
             self.last_eval = self.num_timesteps  # a resumed run does not re-score at once
-            first = not cfg.resume or not (out / "best" / "validation.json").exists()
+            first = not cfg.resume or not self.best_record.exists()
             if self.rule == "confident_improvement" and cfg.eval_every > 0 and first:
                 self._score(zero_correction(self.model), "reference")  # the model to beat: ppc-ftc itself
             if cfg.algo == "rl-ftc" and hp["dagger_iterations"] > 0 and cfg.eval_every > 0 and not cfg.resume:
