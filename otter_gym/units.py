@@ -4,7 +4,21 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["DEG"]
+__all__ = ["DEG", "FT", "INCH", "LBF", "LBM", "SLUG", "SLUG_FT2"]
 
 DEG = math.pi / 180.0
 """One degree in radians: ``angle_rad = angle_deg * DEG``, ``angle_deg = angle_rad / DEG``."""
+
+# Imperial units, for reading JSBSim's aircraft definitions (otter_gym.sixdof): exact by definition
+FT = 0.3048
+"""One foot in metres."""
+INCH = 0.0254
+"""One inch in metres."""
+LBM = 0.45359237
+"""One pound (mass) in kilograms."""
+LBF = LBM * 9.80665
+"""One pound-force in newtons (the pound under standard gravity)."""
+SLUG = LBF / FT
+"""One slug in kilograms (the mass one pound-force accelerates at 1 ft/s²)."""
+SLUG_FT2 = SLUG * FT * FT
+"""One slug·ft² in kg·m²."""

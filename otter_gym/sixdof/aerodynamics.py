@@ -1,0 +1,228 @@
+"""The DHC-6's aerodynamic forces and moments, term by term as JSBSim's model file defines them.
+
+Every coefficient is a sum of the terms of :data:`otter_gym.sixdof.definition.EXPECTED_TERMS`
+(JSBSim's names shortened: ``CD0`` is ``aero/coefficient/CD0``), with ``b̂ = b/(2V)`` and
+``ĉ = c/(2V)``:
+
+======  ====================================================================================
+axis    terms
+======  ====================================================================================
+drag    CD0(α) + CDi·CL² + CDmach(M) + CDflap·flap_norm + CDβ(|β|) + CDde·|δe|
+side    CYb·β + CYdr·δr + CYp·b̂·p + CYr·b̂·r
+lift    CLalpha(α) + dCLflap(flap) + CLde·δe + CLq·ĉ·q
+roll    Clb(β, α) + Clp·b̂·p + Clr·b̂·r + Clda(M)·δa + Cldr·δr
+pitch   Cma(α) + CmDe(α, δe, flap) + CmT(α, flap)·C_T + Cmq·ĉ·q + Cmadot·ĉ·α̇
+yaw     Cnb(α, flap)·β + Cnr·b̂·r + Cnp·b̂·p + Cndr·δr + Cnda·δa
+======  ====================================================================================
+
+(The speed-brake terms CDsb and dCLsb are read and checked but the DHC-6 has no speed brake: their
+input stays 0.)  As in ``FGAerodynamics``: drag, side force and lift act in wind axes
+(``F_body = T_w2b · (−D, Y, −L)``), the moments in body axes about the aerodynamic reference point,
+moved to the CG with ``r × F``; CL² is the lift coefficient of the same evaluation (JSBSim uses the
+previous frame's, equal in a steady state); α̇ and ``C_T`` (the propellers' summed thrust
+coefficient) are inputs.
+
+The ailerons: JSBSim's file reads only ``fcs/left-aileron-pos-rad`` (its right aileron mirrors the
+left), so ``δa`` here is the antisymmetric part of the two, ``δa = (δa_left − δa_right)/2``: with
+``δa_right = −δa_left`` it is JSBSim's input, and a fault on one aileron halves its share.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+from .definition import DHC6Definition
+
+__all__ = ["AeroTables", "aero_forces_moments", "aero_forces_moments_jit", "aero_tables"]
+
+
+class AeroTables(NamedTuple):
+    """The DHC-6's tables and constants as compiled code takes them (:func:`aero_tables`)."""
+
+    cd0_x: np.ndarray
+    cd0_y: np.ndarray
+    cdmach_x: np.ndarray
+    cdmach_y: np.ndarray
+    cdbeta_x: np.ndarray
+    cdbeta_y: np.ndarray
+    clalpha_x: np.ndarray
+    clalpha_y: np.ndarray
+    dclflap_x: np.ndarray
+    dclflap_y: np.ndarray
+    clb_r: np.ndarray  # β
+    clb_c: np.ndarray  # α
+    clb: np.ndarray
+    clda_x: np.ndarray
+    clda_y: np.ndarray
+    cma_x: np.ndarray
+    cma_y: np.ndarray
+    cmde_r: np.ndarray  # α
+    cmde_c: np.ndarray  # δe
+    cmde_t: np.ndarray  # flap [deg]
+    cmde: np.ndarray  # (α, δe, flap)
+    cmt_r: np.ndarray  # α
+    cmt_c: np.ndarray  # flap [deg]
+    cmt: np.ndarray
+    cnb_r: np.ndarray  # α
+    cnb_c: np.ndarray  # flap [deg]
+    cnb: np.ndarray
+    k: np.ndarray
+    """The constants, by the K_* indices below."""
+
+
+# indices into AeroTables.k
+(K_S, K_B, K_C, K_RX, K_RY, K_RZ, K_FLAP_MAX, K_CDI, K_CDFLAP, K_CDDE, K_CYB, K_CYDR, K_CYP, K_CYR, K_CLDE, K_CLQ,
+ K_CLP, K_CLR, K_CLDR, K_CMQ, K_CMADOT, K_CNR, K_CNP, K_CNDR, K_CNDA) = range(25)  # fmt: skip
+# the table terms' own constants (1.0 in the file; multiplied in all the same)
+(K_CD0, K_CDMACH, K_CDBETA, K_CLALPHA, K_DCLFLAP, K_CLB, K_CLDA, K_CMA, K_CMDE, K_CMT, K_CNB) = range(25, 36)
+N_K = 36
+
+_CONSTANT_TERMS = {K_CDI: "CDi", K_CDFLAP: "CDflap", K_CDDE: "CDde", K_CYB: "CYb", K_CYDR: "CYdr", K_CYP: "CYp",
+                   K_CYR: "CYr", K_CLDE: "CLde", K_CLQ: "CLq", K_CLP: "Clp", K_CLR: "Clr", K_CLDR: "Cldr",
+                   K_CMQ: "Cmq", K_CMADOT: "Cmadot", K_CNR: "Cnr", K_CNP: "Cnp", K_CNDR: "Cndr", K_CNDA: "Cnda",
+                   K_CD0: "CD0", K_CDMACH: "CDmach", K_CDBETA: "CDbeta", K_CLALPHA: "CLalpha", K_DCLFLAP: "dCLflap",
+                   K_CLB: "Clb", K_CLDA: "Clda", K_CMA: "Cma", K_CMDE: "CmDe", K_CMT: "CmT", K_CNB: "Cnb"}  # fmt: skip
+
+
+def aero_tables(d: DHC6Definition) -> AeroTables:
+    """The tables and constants of ``d`` for :func:`aero_forces_moments_jit`."""
+
+    def tab(short: str) -> tuple[np.ndarray, ...]:
+        t = d.table("aero/coefficient/" + short)
+        return (*(np.ascontiguousarray(b, dtype=np.float64) for b in t.breakpoints),
+                np.ascontiguousarray(t.data, dtype=np.float64))  # fmt: skip
+
+    k = np.zeros(N_K)
+    k[K_S], k[K_B], k[K_C] = d.wing_area_m2, d.span_m, d.chord_m
+    k[K_RX:K_RZ + 1] = d.structural_to_body(d.aero_reference_m)
+    k[K_FLAP_MAX] = d.flap_max_deg
+    for i, short in _CONSTANT_TERMS.items():
+        k[i] = d.terms["aero/coefficient/" + short].value
+    return AeroTables(*tab("CD0"), *tab("CDmach"), *tab("CDbeta"), *tab("CLalpha"), *tab("dCLflap"), *tab("Clb"),
+                      *tab("Clda"), *tab("Cma"), *tab("CmDe"), *tab("CmT"), *tab("Cnb"), k)  # fmt: skip
+
+
+# --- FGTable's interpolation: linear, held at the end values, in FGTable's order of operations ---------------
+
+
+@numba.njit(cache=True, inline="always")
+def _bracket(x, xs):
+    """(k, f): x lies between xs[k−1] and xs[k] at the fraction f ∈ [0, 1] (held at the ends)."""
+    n = xs.size
+    k = 1
+    while k < n - 1 and x > xs[k]:
+        k += 1
+    f = (x - xs[k - 1]) / (xs[k] - xs[k - 1])
+    return k, min(max(f, 0.0), 1.0)
+
+
+@numba.njit(cache=True, inline="always")
+def table1(x, xs, ys):
+    """A one-variable table at ``x``."""
+    k, f = _bracket(x, xs)
+    return f * (ys[k] - ys[k - 1]) + ys[k - 1]
+
+
+@numba.njit(cache=True, inline="always")
+def table2(row, col, rows, cols, data):
+    """A two-variable table (``data[row, col]``) at (``row``, ``col``)."""
+    r, rf = _bracket(row, rows)
+    c, cf = _bracket(col, cols)
+    col1 = rf * (data[r, c - 1] - data[r - 1, c - 1]) + data[r - 1, c - 1]
+    col2 = rf * (data[r, c] - data[r - 1, c]) + data[r - 1, c]
+    return col1 + cf * (col2 - col1)
+
+
+@numba.njit(cache=True, inline="always")
+def table3(row, col, plane, rows, cols, planes, data):
+    """A three-variable table (``data[row, col, plane]``): its two planes around ``plane``, linearly."""
+    p, pf = _bracket(plane, planes)
+    lo = table2(row, col, rows, cols, data[:, :, p - 1])
+    hi = table2(row, col, rows, cols, data[:, :, p])
+    return pf * (hi - lo) + lo
+
+
+@numba.njit(cache=True)
+def aero_forces_moments_jit(u, v, w, p, q, r, alphadot, rho, sound_speed, de, da, dr, flap_deg, ct, t):
+    """Body-axis aerodynamic force [N] and moment about the CG [N·m] (module docstring).
+
+    ``u, v, w`` [m/s] the air-relative velocity in body axes, ``p, q, r`` [rad/s] the body rates
+    (air-relative), ``alphadot`` [rad/s], ``rho`` [kg/m³], ``sound_speed`` [m/s], the surfaces
+    ``de, da, dr`` [rad], ``flap_deg`` [deg], ``ct`` the propellers' summed thrust coefficient, ``t``
+    :func:`aero_tables`.  Returns ``(X, Y, Z, L, M, N)``.
+    """
+    k = t.k
+    vt = math.sqrt(u * u + v * v + w * w)
+    alpha = math.atan2(w, u)
+    beta = math.atan2(v, math.sqrt(u * u + w * w))
+    qbar = 0.5 * rho * vt * vt
+    mach = vt / sound_speed
+    bh = k[K_B] / (2.0 * vt)
+    ch = k[K_C] / (2.0 * vt)
+    flap_norm = flap_deg / k[K_FLAP_MAX]
+    cl = (k[K_CLALPHA] * table1(alpha, t.clalpha_x, t.clalpha_y) + k[K_DCLFLAP] * table1(flap_deg, t.dclflap_x,
+          t.dclflap_y) + k[K_CLDE] * de + k[K_CLQ] * q * ch)  # fmt: skip
+    cd = (k[K_CD0] * table1(alpha, t.cd0_x, t.cd0_y) + k[K_CDI] * cl * cl
+          + k[K_CDMACH] * table1(mach, t.cdmach_x, t.cdmach_y) + k[K_CDFLAP] * flap_norm
+          + k[K_CDBETA] * table1(abs(beta), t.cdbeta_x, t.cdbeta_y) + k[K_CDDE] * abs(de))  # fmt: skip
+    cy = k[K_CYB] * beta + k[K_CYDR] * dr + k[K_CYP] * bh * p + k[K_CYR] * bh * r
+    c_roll = (k[K_CLB] * table2(beta, alpha, t.clb_r, t.clb_c, t.clb) + k[K_CLP] * bh * p + k[K_CLR] * bh * r
+              + k[K_CLDA] * table1(mach, t.clda_x, t.clda_y) * da + k[K_CLDR] * dr)  # fmt: skip
+    c_pitch = (k[K_CMA] * table1(alpha, t.cma_x, t.cma_y)
+               + k[K_CMDE] * table3(alpha, de, flap_deg, t.cmde_r, t.cmde_c, t.cmde_t, t.cmde)
+               + k[K_CMT] * table2(alpha, flap_deg, t.cmt_r, t.cmt_c, t.cmt) * ct
+               + k[K_CMQ] * ch * q + k[K_CMADOT] * ch * alphadot)  # fmt: skip
+    c_yaw = (k[K_CNB] * table2(alpha, flap_deg, t.cnb_r, t.cnb_c, t.cnb) * beta + k[K_CNR] * bh * r
+             + k[K_CNP] * bh * p + k[K_CNDR] * dr + k[K_CNDA] * da)  # fmt: skip
+    qs = qbar * k[K_S]
+    drag, side, lift = qs * cd, qs * cy, qs * cl
+    # wind to body (FGAuxiliary's Tw2b) of (−D, Y, −L)
+    sa, ca = math.sin(alpha), math.cos(alpha)
+    sb, cb = math.sin(beta), math.cos(beta)
+    fx = -ca * cb * drag - ca * sb * side + sa * lift
+    fy = -sb * drag + cb * side
+    fz = -sa * cb * drag - sa * sb * side - ca * lift
+    rx, ry, rz = k[K_RX], k[K_RY], k[K_RZ]
+    mx = qs * k[K_B] * c_roll + ry * fz - rz * fy
+    my = qs * k[K_C] * c_pitch + rz * fx - rx * fz
+    mz = qs * k[K_B] * c_yaw + rx * fy - ry * fx
+    return fx, fy, fz, mx, my, mz
+
+
+def aero_forces_moments(d: DHC6Definition, *, u: float, v: float, w: float, p: float = 0.0, q: float = 0.0,
+                        r: float = 0.0, alphadot: float = 0.0, rho: float, sound_speed: float, de: float = 0.0,
+                        da: float = 0.0, dr: float = 0.0, flap_deg: float = 0.0,
+                        ct: float = 0.0) -> np.ndarray:  # fmt: skip
+    """:func:`aero_forces_moments_jit` for one state, by keyword (SI units, radians).
+
+    Returns:
+        ``[X, Y, Z, L, M, N]``: force [N] and moment about the CG [N·m], body axes.
+
+    Example:
+        >>> from otter_gym.sixdof import load_dhc6
+        >>> from otter_gym.sixdof.aerodynamics import aero_forces_moments
+        >>> f = aero_forces_moments(load_dhc6(), u=60.0, v=0.0, w=3.0, rho=1.225, sound_speed=340.3)
+        >>> bool(f[2] < 0)  # lift: upwards is −z
+        True
+    """
+    values = np.array([u, v, w, p, q, r, alphadot, rho, sound_speed, de, da, dr, flap_deg, ct], dtype=np.float64)
+    if not np.all(np.isfinite(values)):
+        raise ValueError(f"aero_forces_moments: every input must be finite, got {values.tolist()}")
+    if not (u * u + v * v + w * w > 0.0 and rho > 0.0 and sound_speed > 0.0):
+        raise ValueError("aero_forces_moments: the airspeed, rho and sound_speed must be > 0, got "
+                         f"|V| = {math.sqrt(u * u + v * v + w * w)}, rho = {rho}, sound_speed = {sound_speed}")
+    return np.array(aero_forces_moments_jit(*values, _tables_of(d)))
+
+
+_TABLES: dict[int, tuple[DHC6Definition, AeroTables]] = {}
+
+
+def _tables_of(d: DHC6Definition) -> AeroTables:
+    hit = _TABLES.get(id(d))
+    if hit is None or hit[0] is not d:
+        hit = _TABLES[id(d)] = (d, aero_tables(d))
+    return hit[1]

@@ -1,0 +1,153 @@
+"""Six-degree-of-freedom rigid-body equations of the DHC-6 over a flat, non-rotating Earth.
+
+State (:data:`STATE_NAMES`, SI units): the position in north-east-down axes, the velocity in body
+axes, the attitude as the unit quaternion that takes north-east-down axes to body axes, the body
+rates.  With ``F`` the aerodynamic (:mod:`otter_gym.sixdof.aerodynamics`) and propulsive forces in
+body axes, ``M`` their moments about the CG and ``J`` the inertia tensor::
+
+    v̇_b = F/m + C_bn g_n − ω × v_b
+    ω̇   = J⁻¹ (M − ω × J ω)
+    q̇   = ½ q ⊗ (0, ω)
+    ṗ_n = C_bnᵀ v_b
+
+The air is still (no wind yet), so the air-relative velocity and rates are ``v_b`` and ``ω``.
+α̇ for the aerodynamics' ``Cmadot`` term is ``(u ẇ − w u̇)/(u² + w²)`` with ``u̇, ẇ`` of the same
+evaluation: the forces do not depend on α̇, so this is exact, not a lag.  :func:`rk4_step_jit`
+renormalises the quaternion after each step (the guard: no singularity at θ = ±90°, no drift of its
+norm).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from .aerodynamics import AeroTables, aero_forces_moments_jit, aero_tables
+from .atmosphere import isa_jit
+from .definition import DHC6Definition
+
+__all__ = ["N_STATE", "STATE_NAMES", "RigidBody", "euler_from_quaternion", "quaternion_from_euler",
+           "rk4_step_jit", "sixdof_xdot_jit"]  # fmt: skip
+
+STATE_NAMES = ("north_m", "east_m", "down_m", "u_mps", "v_mps", "w_mps", "q0", "q1", "q2", "q3", "p_radps",
+               "q_radps", "r_radps")  # fmt: skip
+X_N, X_E, X_D, X_U, X_V, X_W, X_Q0, X_Q1, X_Q2, X_Q3, X_P, X_Q, X_R = range(13)
+N_STATE = 13
+
+# the surface inputs: elevator, aileron (antisymmetric part), rudder [rad], flap [deg]
+U_DE, U_DA, U_DR, U_FLAP = range(4)
+N_SURFACES = 4
+# the propulsive inputs: force [N] and moment about the CG [N·m] in body axes, then the summed thrust coefficient
+P_FX, P_FY, P_FZ, P_MX, P_MY, P_MZ, P_CT = range(7)
+N_PROPULSION = 7
+
+# body constants: mass, gravity, then the inertia tensor and its inverse (row major)
+B_MASS, B_G = 0, 1
+B_J = 2
+B_JINV = 11
+N_BODY = 20
+
+
+class RigidBody:
+    """The DHC-6's constants for :func:`sixdof_xdot_jit`: ``body`` (mass, g, J, J⁻¹) and the aerodynamic tables."""
+
+    def __init__(self, d: DHC6Definition, gravity_mps2: float = 9.80665):
+        self.definition = d
+        self.body = np.zeros(N_BODY)
+        self.body[B_MASS] = d.mass_kg
+        self.body[B_G] = gravity_mps2
+        self.body[B_J:B_J + 9] = d.inertia_kgm2.ravel()
+        self.body[B_JINV:B_JINV + 9] = np.linalg.inv(d.inertia_kgm2).ravel()
+        self.tables: AeroTables = aero_tables(d)
+
+
+@numba.njit(cache=True, inline="always")
+def _dcm(q0, q1, q2, q3):
+    """C_bn: north-east-down axes to body axes."""
+    return ((q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3, 2.0 * (q1 * q2 + q0 * q3), 2.0 * (q1 * q3 - q0 * q2)),
+            (2.0 * (q1 * q2 - q0 * q3), q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3, 2.0 * (q2 * q3 + q0 * q1)),
+            (2.0 * (q1 * q3 + q0 * q2), 2.0 * (q2 * q3 - q0 * q1), q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3))  # fmt: skip
+
+
+@numba.njit(cache=True)
+def sixdof_xdot_jit(x, surfaces, propulsion, body, tables, out):
+    """Write dx/dt of the state ``x`` into ``out`` (module docstring); returns α̇ [rad/s]."""
+    u, v, w = x[X_U], x[X_V], x[X_W]
+    q0, q1, q2, q3 = x[X_Q0], x[X_Q1], x[X_Q2], x[X_Q3]
+    p, q, r = x[X_P], x[X_Q], x[X_R]
+    rho, a, _, _ = isa_jit(-x[X_D])
+    c = _dcm(q0, q1, q2, q3)
+    m = body[B_MASS]
+    g = body[B_G]
+    # forces first (they do not depend on α̇), then α̇, then the moments with it
+    fx, fy, fz, _, _, _ = aero_forces_moments_jit(u, v, w, p, q, r, 0.0, rho, a, surfaces[U_DE], surfaces[U_DA],
+                                                  surfaces[U_DR], surfaces[U_FLAP], propulsion[P_CT], tables)
+    fx += propulsion[P_FX]
+    fy += propulsion[P_FY]
+    fz += propulsion[P_FZ]
+    du = fx / m + g * c[0][2] - (q * w - r * v)
+    dv = fy / m + g * c[1][2] - (r * u - p * w)
+    dw = fz / m + g * c[2][2] - (p * v - q * u)
+    alphadot = (u * dw - w * du) / (u * u + w * w)
+    _, _, _, mx, my, mz = aero_forces_moments_jit(u, v, w, p, q, r, alphadot, rho, a, surfaces[U_DE], surfaces[U_DA],
+                                                  surfaces[U_DR], surfaces[U_FLAP], propulsion[P_CT], tables)
+    mx += propulsion[P_MX]
+    my += propulsion[P_MY]
+    mz += propulsion[P_MZ]
+    j = body[B_J:B_J + 9]
+    hx = j[0] * p + j[1] * q + j[2] * r
+    hy = j[3] * p + j[4] * q + j[5] * r
+    hz = j[6] * p + j[7] * q + j[8] * r
+    tx = mx - (q * hz - r * hy)
+    ty = my - (r * hx - p * hz)
+    tz = mz - (p * hy - q * hx)
+    ji = body[B_JINV:B_JINV + 9]
+    out[X_P] = ji[0] * tx + ji[1] * ty + ji[2] * tz
+    out[X_Q] = ji[3] * tx + ji[4] * ty + ji[5] * tz
+    out[X_R] = ji[6] * tx + ji[7] * ty + ji[8] * tz
+    out[X_U], out[X_V], out[X_W] = du, dv, dw
+    out[X_Q0] = 0.5 * (-p * q1 - q * q2 - r * q3)
+    out[X_Q1] = 0.5 * (p * q0 + r * q2 - q * q3)
+    out[X_Q2] = 0.5 * (q * q0 - r * q1 + p * q3)
+    out[X_Q3] = 0.5 * (r * q0 + q * q1 - p * q2)
+    out[X_N] = c[0][0] * u + c[1][0] * v + c[2][0] * w
+    out[X_E] = c[0][1] * u + c[1][1] * v + c[2][1] * w
+    out[X_D] = c[0][2] * u + c[1][2] * v + c[2][2] * w
+    return alphadot
+
+
+@numba.njit(cache=True)
+def rk4_step_jit(x, surfaces, propulsion, body, tables, h):
+    """One RK4 step of length ``h`` (inputs held), the quaternion renormalised; a new state."""
+    k1 = np.empty(N_STATE)
+    k2 = np.empty(N_STATE)
+    k3 = np.empty(N_STATE)
+    k4 = np.empty(N_STATE)
+    sixdof_xdot_jit(x, surfaces, propulsion, body, tables, k1)
+    sixdof_xdot_jit(x + 0.5 * h * k1, surfaces, propulsion, body, tables, k2)
+    sixdof_xdot_jit(x + 0.5 * h * k2, surfaces, propulsion, body, tables, k3)
+    sixdof_xdot_jit(x + h * k3, surfaces, propulsion, body, tables, k4)
+    y = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    n = math.sqrt(y[X_Q0] ** 2 + y[X_Q1] ** 2 + y[X_Q2] ** 2 + y[X_Q3] ** 2)
+    y[X_Q0:X_Q3 + 1] /= n
+    return y
+
+
+def quaternion_from_euler(phi: float, theta: float, psi: float) -> np.ndarray:
+    """The attitude quaternion of the Euler angles (roll, pitch, yaw: z-y-x order) [rad]."""
+    cp, sp = math.cos(phi / 2), math.sin(phi / 2)
+    ct, st = math.cos(theta / 2), math.sin(theta / 2)
+    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
+    return np.array([cp * ct * cy + sp * st * sy, sp * ct * cy - cp * st * sy, cp * st * cy + sp * ct * sy,
+                     cp * ct * sy - sp * st * cy])  # fmt: skip
+
+
+def euler_from_quaternion(q: np.ndarray) -> tuple[float, float, float]:
+    """(φ, θ, ψ) [rad] of a unit attitude quaternion (θ clipped to ±90° at the poles)."""
+    q0, q1, q2, q3 = (float(v) for v in q)
+    phi = math.atan2(2 * (q2 * q3 + q0 * q1), q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3)
+    theta = math.asin(max(-1.0, min(1.0, -2 * (q1 * q3 - q0 * q2))))
+    psi = math.atan2(2 * (q1 * q2 + q0 * q3), q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3)
+    return phi, theta, psi
