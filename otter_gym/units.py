@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["DEG", "FT", "INCH", "LBF", "LBM", "SLUG", "SLUG_FT2"]
+__all__ = ["DEG", "FT", "FT_LBF", "HP", "INCH", "KT", "LBF", "LBM", "PSF", "SLUG", "SLUG_FT2"]
 
 DEG = math.pi / 180.0
 """One degree in radians: ``angle_rad = angle_deg * DEG``, ``angle_deg = angle_rad / DEG``."""
@@ -22,3 +22,11 @@ SLUG = LBF / FT
 """One slug in kilograms (the mass one pound-force accelerates at 1 ft/s²)."""
 SLUG_FT2 = SLUG * FT * FT
 """One slug·ft² in kg·m²."""
+FT_LBF = FT * LBF
+"""One foot-pound-force (a torque) in N·m."""
+HP = 550.0 * FT_LBF
+"""One (mechanical) horsepower, 550 ft·lbf/s, in watts."""
+PSF = LBF / (FT * FT)
+"""One pound-force per square foot in pascals."""
+KT = 1852.0 / 3600.0
+"""One knot in m/s."""

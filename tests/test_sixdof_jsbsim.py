@@ -25,8 +25,18 @@ jsbsim = pytest.importorskip("jsbsim")
 
 from otter_gym.sixdof import load_dhc6  # noqa: E402
 from otter_gym.sixdof.aerodynamics import aero_forces_moments  # noqa: E402
-from otter_gym.sixdof.atmosphere import isa  # noqa: E402
+from otter_gym.sixdof.atmosphere import isa, isa_jit  # noqa: E402
 from otter_gym.sixdof.definition import jsbsim_aircraft_file  # noqa: E402
+from otter_gym.sixdof.propulsion import (  # noqa: E402
+    E_N1,
+    E_PITCH,
+    E_RPM,
+    E_THROTTLE,
+    N_ENGINE_STATE,
+    load_propulsion,
+    propulsion_step_jit,
+    propulsion_tables,
+)
 from otter_gym.sixdof.rigid_body import (  # noqa: E402
     RigidBody,
     euler_from_quaternion,
@@ -208,6 +218,51 @@ def test_open_loop_doublets_follow_jsbsim(dhc6, surface):
     assert np.all(np.isfinite(ours))
     moved = {"elevator": 4, "aileron": 3, "rudder": 5}[surface]  # q, p, r: the doublet did move the aircraft
     assert np.ptp(theirs[:, moved]) > 0.05
+    err = np.abs(ours - theirs).max(axis=0)
+    tolerance = np.array([0.05, *[0.1 * math.pi / 180] * 2, *[0.01] * 3, *[0.1 * math.pi / 180] * 3, 0.5])
+    names = ("V", "alpha", "beta", "p", "q", "r", "phi", "theta", "psi", "h")
+    assert np.all(err <= tolerance), {n: (float(e), float(t)) for n, e, t in zip(names, err, tolerance) if e > t}
+
+
+def test_throttle_steps_follow_jsbsim(dhc6):
+    """The whole model, engines and propellers included: from the trim at 130 kt, 5000 ft, the left throttle to
+    1 and the right to 0.3 at t = 1 s (asymmetric thrust, the start of an engine-out case); 10 s of both flights,
+    each with its own propulsion."""
+    fdm = _trimmed_fdm(130.0, 5000.0)
+    fdm.run()  # JSBSim sets N1 to idle in the first frame after a trim (FGTurboProp::Calculate): start after it
+    apparent_g = fdm["accelerations/gravity-ft_sec2"] * FT - EARTH_RATE**2 * fdm["position/radius-to-vehicle-ft"] * FT
+    body = RigidBody(dhc6, gravity_mps2=apparent_g)
+    tables = propulsion_tables(dhc6, load_propulsion(dhc6))
+    engines = np.zeros((2, N_ENGINE_STATE))
+    for e in range(2):
+        engines[e, E_N1] = fdm[f"propulsion/engine[{e}]/n1"]
+        engines[e, E_RPM] = fdm[f"propulsion/engine[{e}]/propeller-rpm"]
+        engines[e, E_PITCH] = fdm[f"propulsion/engine[{e}]/blade-angle"]
+        engines[e, E_THROTTLE] = fdm[f"fcs/throttle-cmd-norm[{e}]"]
+    trim_throttle = engines[:, E_THROTTLE].copy()
+    surfaces = np.array([fdm["fcs/elevator-pos-rad"], fdm["fcs/left-aileron-pos-rad"], fdm["fcs/rudder-pos-rad"], 0.0])
+    dt = fdm["simulation/dt"]
+    x = _state_of(fdm)
+    propulsion = np.zeros(7)
+    ours, theirs, worst_thrust, worst_rpm, worst_n1 = [], [], 0.0, 0.0, 0.0
+    for k in range(round(10.0 / dt)):
+        throttle = np.array([1.0, 0.3]) if k * dt >= 1.0 else trim_throttle
+        for e in range(2):
+            fdm[f"fcs/throttle-cmd-norm[{e}]"] = throttle[e]
+        fdm.run()
+        rho, a, _, pressure = isa_jit(-x[2])
+        propulsion_step_jit(engines, throttle, 1.0, *x[3:6], *x[10:13], rho, a, pressure, dt, tables, propulsion)
+        x = rk4_step_jit(x, surfaces, propulsion, body.body, body.tables, dt)
+        ours.append(_observed(x))
+        theirs.append(_observed(_state_of(fdm)))
+        jsbsim_thrust = fdm["forces/fbx-prop-lbs"] * LBF
+        worst_thrust = max(worst_thrust, abs(propulsion[0] - jsbsim_thrust) / jsbsim_thrust)
+        for e in range(2):
+            worst_rpm = max(worst_rpm, abs(engines[e, E_RPM] / fdm[f"propulsion/engine[{e}]/propeller-rpm"] - 1))
+            worst_n1 = max(worst_n1, abs(engines[e, E_N1] / fdm[f"propulsion/engine[{e}]/n1"] - 1))
+    ours, theirs = np.array(ours), np.array(theirs)
+    assert np.ptp(theirs[:, 5]) > 0.02 and np.ptp(theirs[:, 6]) > 0.1  # the asymmetric thrust yawed and rolled it
+    assert worst_n1 < 1e-3 and worst_rpm < 5e-3 and worst_thrust < 1e-2, (worst_n1, worst_rpm, worst_thrust)
     err = np.abs(ours - theirs).max(axis=0)
     tolerance = np.array([0.05, *[0.1 * math.pi / 180] * 2, *[0.01] * 3, *[0.1 * math.pi / 180] * 3, 0.5])
     names = ("V", "alpha", "beta", "p", "q", "r", "phi", "theta", "psi", "h")

@@ -10,7 +10,9 @@ body axes, ``M`` their moments about the CG and ``J`` the inertia tensor::
     q̇   = ½ q ⊗ (0, ω)
     ṗ_n = C_bnᵀ v_b
 
-The air is still (no wind yet), so the air-relative velocity and rates are ``v_b`` and ``ω``.
+The air is still (no wind yet), so the air-relative velocity and rates are ``v_b`` and ``ω``.  The
+propulsive force, moment and thrust coefficient are inputs, held over the step (one frame of
+:func:`otter_gym.sixdof.propulsion.propulsion_step_jit` gives them, as JSBSim holds its own over a frame).
 α̇ for the aerodynamics' ``Cmadot`` term is ``(u ẇ − w u̇)/(u² + w²)`` with ``u̇, ẇ`` of the same
 evaluation: the forces do not depend on α̇, so this is exact, not a lag.  :func:`rk4_step_jit`
 renormalises the quaternion after each step (the guard: no singularity at θ = ±90°, no drift of its

@@ -1,0 +1,255 @@
+"""The DHC-6's two PT6A-27 turboprops and constant-speed propellers, as JSBSim's model files define them.
+
+Read from the installed ``jsbsim`` package beside the aircraft file (``Engines/PT6A-27.xml``,
+``Engines/Propeller.xml``) and stepped once per frame with JSBSim's own discrete updates
+(``FGTurboProp::Calculate``/``Run`` and ``FGPropeller::Calculate``/``GetPowerRequired``), in SI units:
+
+1. the gas generator's speed N1 [%] approaches ``idle + throttle·(max − idle)`` exponentially
+   (time constants ``n1idle_max_delay`` up, 2.4 times that down); the electronic torque limiter
+   (IELU) backs the throttle off while the shaft torque exceeds its limit;
+2. shaft power = ``EnginePowerRPM_N1(engine rpm, N1) · EnginePowerVC(P, V_e)``, at most the rated power;
+3. the governor moves the blade angle by ``−(rpm_set − rpm)·dt`` [deg] toward the set speed
+   (``advance`` 1 = the maximum), within its pitch range;
+4. ``C_T(J, pitch)`` and ``C_P(J, pitch)`` with their blade-number factors and tip-Mach corrections
+   give the thrust ``C_T ρ n² D⁴`` and the power absorbed ``C_P ρ n³ D⁵``; the excess torque
+   accelerates the propeller (its inertia ``ixx``);
+5. force: the thrust along body x at each propeller; moment: ``r × F``, the reaction torque
+   ``−P/ω`` about x and the gyroscopic ``ω_b × (I_p ω, 0, 0)``.
+
+Not modelled (none acts in flight with the engines running): start-up, cutoff, reverse and beta range,
+feathering, fuel, and temperatures.
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+from ..units import FT_LBF, HP, INCH, KT, PSF, SLUG_FT2
+from .aerodynamics import table1, table2
+from .atmosphere import R_AIR
+from .definition import DHC6Definition, Table, _table
+
+__all__ = ["ENGINE_STATE_NAMES", "PropulsionTables", "load_propulsion", "propulsion_step_jit"]
+
+ENGINE_STATE_NAMES = ("n1_pct", "propeller_rpm", "blade_angle_deg", "throttle_limited", "ielu_active",
+                      "shaft_torque_nm")  # fmt: skip
+E_N1, E_RPM, E_PITCH, E_THROTTLE, E_IELU, E_TORQUE = range(6)
+N_ENGINE_STATE = 6
+
+
+@dataclass(frozen=True)
+class PropulsionDefinition:
+    """The engine and propeller files' constants and tables (SI, rpm, degrees of blade angle)."""
+
+    idle_n1: float
+    max_n1: float
+    n1_delay_s: float
+    max_power_w: float
+    ielu_max_torque_nm: float
+    power_vc: Table
+    """``EnginePowerVC``: factor by (pressure [psf], equivalent airspeed [kt]) (JSBSim's units)."""
+    power_rpm_n1: Table
+    """``EnginePowerRPM_N1``: shaft power [hp] by (engine rpm, N1 [%])."""
+    diameter_m: float
+    ixx_kgm2: float
+    gear_ratio: float
+    ct_factor: float
+    cp_factor: float
+    min_pitch_deg: float
+    max_pitch_deg: float
+    min_rpm: float
+    max_rpm: float
+    c_thrust: Table
+    c_power: Table
+    ct_mach: Table
+    cp_mach: Table
+    spin: float
+    """The sign of the propellers' angular momentum along body x: JSBSim's ``Sense`` (1, clockwise seen from
+    behind) times −1 for a propeller file of version > 1.0 (``FGPropeller``'s ``Sense_multiplier``)."""
+
+
+def _value(root: ET.Element, key: str) -> float:
+    el = root.find(key)
+    if el is None or el.text is None:
+        raise ValueError(f"the DHC-6 propulsion definition has no <{key}>")
+    return float(el.text)
+
+
+def _named_table(root: ET.Element, name: str) -> Table:
+    for el in root.iter("table"):
+        if el.get("name") == name:
+            if el.find("independentVar") is None:  # an internal table: JSBSim's layout without variable names
+                rows = [line.split() for line in el.find("tableData").text.strip().splitlines()]
+                if len(rows[0]) == 2 and all(len(r) == 2 for r in rows):
+                    m = np.array(rows, dtype=np.float64)
+                    return Table((name,), (m[:, 0].copy(),), m[:, 1].copy())
+                cols = np.array(rows[0], dtype=np.float64)
+                body = np.array(rows[1:], dtype=np.float64)
+                return Table((name + ":row", name + ":column"), (body[:, 0].copy(), cols), body[:, 1:].copy())
+            return _table(el)
+    for fn in root.iter("function"):
+        if fn.get("name") == name:
+            return _table(fn.find("table"))
+    raise ValueError(f"the DHC-6 propulsion definition has no table {name!r}")
+
+
+def load_propulsion(d: DHC6Definition) -> PropulsionDefinition:
+    """The engine and propeller of ``d`` (the files JSBSim's ``DHC6.xml`` names, beside it)."""
+    aircraft = ET.parse(d.path).getroot()
+    engines = aircraft.find("propulsion").findall("engine")
+    files = {(e.get("file"), e.find("thruster").get("file")) for e in engines}
+    if len(files) != 1:
+        raise ValueError(f"{d.path}: the engines differ, which this model assumes they do not")
+    (engine_file, thruster_file), = files
+    here = Path(d.path).parent / "Engines"
+    eng = ET.parse(here / f"{engine_file}.xml").getroot()
+    prop = ET.parse(here / f"{thruster_file}.xml").getroot()
+    if eng.tag != "turboprop_engine" or prop.tag != "propeller":
+        raise ValueError(f"{d.path}: a {eng.tag} with a {prop.tag}; this model is a turboprop's propeller")
+    return PropulsionDefinition(
+        idle_n1=_value(eng, "idlen1"), max_n1=_value(eng, "maxn1"), n1_delay_s=_value(eng, "n1idle_max_delay"),
+        max_power_w=_value(eng, "maxpower") * HP, ielu_max_torque_nm=_value(eng, "ielumaxtorque") * FT_LBF,
+        power_vc=_named_table(eng, "EnginePowerVC"), power_rpm_n1=_named_table(eng, "EnginePowerRPM_N1"),
+        diameter_m=_value(prop, "diameter") * INCH, ixx_kgm2=_value(prop, "ixx") * SLUG_FT2,
+        gear_ratio=_value(prop, "gearratio"), ct_factor=_value(prop, "ct_factor"), cp_factor=_value(prop, "cp_factor"),
+        min_pitch_deg=_value(prop, "minpitch"), max_pitch_deg=_value(prop, "maxpitch"), min_rpm=_value(prop, "minrpm"),
+        max_rpm=_value(prop, "maxrpm"), c_thrust=_named_table(prop, "C_THRUST"), c_power=_named_table(prop, "C_POWER"),
+        ct_mach=_named_table(prop, "CT_MACH"), cp_mach=_named_table(prop, "CP_MACH"),
+        spin=_sense(engines[0].find("thruster")) * (-1.0 if float(prop.get("version", "1.0")) > 1.0 else 1.0),
+    )  # fmt: skip
+
+
+def _sense(thruster: ET.Element) -> float:
+    el = thruster.find("sense")
+    if el is not None and el.text is not None and float(el.text) < 0.0:
+        raise ValueError("a propeller turning anticlockwise: this model reproduces JSBSim's clockwise ones only")
+    return 1.0
+
+
+class PropulsionTables(NamedTuple):
+    """The propulsion constants and tables as compiled code takes them (:func:`propulsion_tables`)."""
+
+    vc_r: np.ndarray
+    vc_c: np.ndarray
+    vc: np.ndarray
+    rn_r: np.ndarray
+    rn_c: np.ndarray
+    rn: np.ndarray
+    ct_r: np.ndarray
+    ct_c: np.ndarray
+    ct: np.ndarray
+    cp_r: np.ndarray
+    cp_c: np.ndarray
+    cp: np.ndarray
+    ctm_x: np.ndarray
+    ctm_y: np.ndarray
+    cpm_x: np.ndarray
+    cpm_y: np.ndarray
+    positions: np.ndarray
+    """(engines, 3): each propeller as a vector from the CG in body axes [m]."""
+    k: np.ndarray
+
+
+(P_IDLE_N1, P_N1_RANGE, P_DELAY, P_MAX_POWER, P_IELU, P_D, P_IXX, P_GEAR, P_CTF, P_CPF, P_MIN_PITCH, P_MAX_PITCH,
+ P_MIN_RPM, P_MAX_RPM, P_RHO_SL, P_SPIN) = range(16)  # fmt: skip
+N_P = 16
+SEA_LEVEL_DENSITY = 2116.228 * PSF / (R_AIR * 288.15)
+"""JSBSim's standard-day sea-level density [kg/m³] (its sea-level pressure, 2116.228 psf), by which it defines
+the equivalent airspeed that ``EnginePowerVC`` reads."""
+
+
+def propulsion_tables(d: DHC6Definition, pd: PropulsionDefinition) -> PropulsionTables:
+    """The constants and tables of ``pd`` (and the propellers' positions in ``d``) for compiled code."""
+
+    def tab(t: Table) -> tuple[np.ndarray, ...]:
+        return (*(np.ascontiguousarray(b, dtype=np.float64) for b in t.breakpoints),
+                np.ascontiguousarray(t.data, dtype=np.float64))  # fmt: skip
+
+    k = np.zeros(N_P)
+    k[P_IDLE_N1], k[P_N1_RANGE], k[P_DELAY] = pd.idle_n1, pd.max_n1 - pd.idle_n1, pd.n1_delay_s
+    k[P_MAX_POWER], k[P_IELU], k[P_D], k[P_IXX] = pd.max_power_w, pd.ielu_max_torque_nm, pd.diameter_m, pd.ixx_kgm2
+    k[P_GEAR], k[P_CTF], k[P_CPF] = pd.gear_ratio, pd.ct_factor, pd.cp_factor
+    k[P_MIN_PITCH], k[P_MAX_PITCH], k[P_MIN_RPM], k[P_MAX_RPM] = (pd.min_pitch_deg, pd.max_pitch_deg, pd.min_rpm,
+                                                                 pd.max_rpm)  # fmt: skip
+    k[P_RHO_SL] = SEA_LEVEL_DENSITY
+    k[P_SPIN] = pd.spin
+    positions = np.array([d.structural_to_body(r) for r in d.engine_positions_m])
+    return PropulsionTables(*tab(pd.power_vc), *tab(pd.power_rpm_n1), *tab(pd.c_thrust), *tab(pd.c_power),
+                            *tab(pd.ct_mach), *tab(pd.cp_mach), positions, k)  # fmt: skip
+
+
+@numba.njit(cache=True, inline="always")
+def _exp_seek(v, target, up_tau, down_tau, dt):
+    """``FGTurboProp::ExpSeek``: an exponential approach, slower downwards."""
+    if v > target:
+        return (v - target) * math.exp(-dt / down_tau) + target
+    if v < target:
+        return (target - v) * (1.0 - math.exp(-dt / up_tau)) + v
+    return v
+
+
+@numba.njit(cache=True)
+def propulsion_step_jit(engines, throttle, advance, u, v, w, p, q, r, rho, sound_speed, pressure_pa, dt, t, out):
+    """One frame of both engines (module docstring): updates ``engines`` (engines × :data:`ENGINE_STATE_NAMES`)
+    in place and writes ``out = [X, Y, Z, L, M, N, C_T]`` (body axes, about the CG; C_T summed)."""
+    k = t.k
+    for j in range(7):
+        out[j] = 0.0
+    vt = math.sqrt(u * u + v * v + w * w)
+    ve_kts = vt * math.sqrt(rho / k[P_RHO_SL]) / KT
+    p_psf = pressure_pa / PSF
+    d = k[P_D]
+    d4 = d * d * d * d
+    d5 = d4 * d
+    for e in range(engines.shape[0]):
+        s = engines[e]
+        y, z = t.positions[e, 1], t.positions[e, 2]
+        # the engine (FGTurboProp::Calculate, then Run)
+        rpm = s[E_RPM]
+        throttle_pos = throttle[e]
+        if k[P_IELU] > 0.0:
+            if abs(s[E_TORQUE]) > k[P_IELU] and throttle_pos >= s[E_THROTTLE]:
+                throttle_pos = s[E_THROTTLE] - 0.1 * dt
+                s[E_IELU] = 1.0
+            elif s[E_IELU] != 0.0 and throttle_pos >= s[E_THROTTLE]:
+                throttle_pos = s[E_THROTTLE] + 0.05 * dt
+                s[E_IELU] = 1.0
+            else:
+                s[E_IELU] = 0.0
+            s[E_THROTTLE] = throttle_pos
+        s[E_N1] = _exp_seek(s[E_N1], k[P_IDLE_N1] + throttle_pos * k[P_N1_RANGE], k[P_DELAY], 2.4 * k[P_DELAY], dt)
+        power_hp = table2(rpm * k[P_GEAR], s[E_N1], t.rn_r, t.rn_c, t.rn) * table2(p_psf, ve_kts, t.vc_r, t.vc_c, t.vc)
+        power = min(power_hp * HP, k[P_MAX_POWER])
+        # the propeller (FGPropeller::Calculate, GetPowerRequired)
+        vel = u + (q * z - r * y)
+        rps = rpm / 60.0
+        tip_mach = math.sqrt((rps * d * math.pi) ** 2 + vel * vel) / sound_speed
+        jadv = vel / (d * rps) if rps > 0.01 else vel / d
+        if rpm > 200.0:
+            s[E_PITCH] -= (k[P_MIN_RPM] + (k[P_MAX_RPM] - k[P_MIN_RPM]) * advance - rpm) * dt
+        s[E_PITCH] = min(max(s[E_PITCH], k[P_MIN_PITCH]), k[P_MAX_PITCH])
+        cp = table2(jadv, s[E_PITCH], t.cp_r, t.cp_c, t.cp) * k[P_CPF] * table1(tip_mach, t.cpm_x, t.cpm_y)
+        local_rps = max(rps, 0.01)
+        required = cp * local_rps * local_rps * local_rps * d5 * rho
+        ct = table2(jadv, s[E_PITCH], t.ct_r, t.ct_c, t.ct) * k[P_CTF] * table1(tip_mach, t.ctm_x, t.ctm_y)
+        thrust = ct * rps * rps * d4 * rho
+        omega = rps * 2.0 * math.pi
+        torque = -power / max(0.01, omega)  # the reaction on the airframe (Sense = 1)
+        s[E_TORQUE] = torque
+        excess = (power - required) / omega if omega > 0.01 else power - required
+        s[E_RPM] = max((rps + excess / k[P_IXX] / (2.0 * math.pi) * dt) * 60.0, 0.0)
+        h = k[P_SPIN] * k[P_IXX] * omega
+        # thrust along body x at (x, y, z): r × (T, 0, 0) = (0, z T, −y T); torque about x; ω_b × (h, 0, 0)
+        out[0] += thrust
+        out[3] += torque
+        out[4] += z * thrust + r * h
+        out[5] += -y * thrust - q * h
+        out[6] += ct
+    return 0
