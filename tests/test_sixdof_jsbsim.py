@@ -43,6 +43,7 @@ from otter_gym.sixdof.rigid_body import (  # noqa: E402
     quaternion_from_euler,
     rk4_step_jit,
 )
+from otter_gym.sixdof.trim import linearise, modes, trim  # noqa: E402
 from otter_gym.units import FT, INCH, LBF, SLUG, SLUG_FT2  # noqa: E402
 
 EARTH_RATE = 7.292115e-5  # [rad/s], JSBSim's (WGS84)
@@ -160,11 +161,11 @@ def test_forces_and_moments_equal_jsbsims(dhc6, fdm):
         np.testing.assert_allclose((ours - theirs) / scale, 0.0, atol=1e-9)
 
 
-def _trimmed_fdm(kts: float, h_ft: float):
+def _trimmed_fdm(kts: float, h_ft: float, speed: str = "vc-kts"):
     fdm = _fdm()
     for k in ("rate/rotational", "rate/translational", "position/rotational", "position/translational"):
         fdm[f"simulation/integrator/{k}"] = AB3
-    fdm["ic/h-sl-ft"], fdm["ic/vc-kts"], fdm["ic/gamma-deg"], fdm["ic/psi-true-deg"] = h_ft, kts, 0.0, 0.0
+    fdm["ic/h-sl-ft"], fdm[f"ic/{speed}"], fdm["ic/gamma-deg"], fdm["ic/psi-true-deg"] = h_ft, kts, 0.0, 0.0
     fdm["ic/lat-geod-deg"] = 0.0  # at the equator, heading north: no Coriolis acceleration
     fdm.run_ic()
     fdm["propulsion/set-running"] = -1
@@ -267,6 +268,65 @@ def test_throttle_steps_follow_jsbsim(dhc6):
     tolerance = np.array([0.05, *[0.1 * math.pi / 180] * 2, *[0.01] * 3, *[0.1 * math.pi / 180] * 3, 0.5])
     names = ("V", "alpha", "beta", "p", "q", "r", "phi", "theta", "psi", "h")
     assert np.all(err <= tolerance), {n: (float(e), float(t)) for n, e, t in zip(names, err, tolerance) if e > t}
+
+
+TRIMS = [(100.0, 2000.0), (130.0, 5000.0), (150.0, 8000.0)]  # true airspeed [kt], altitude [ft]
+
+
+@pytest.fixture(scope="module")
+def propulsion(dhc6):
+    return propulsion_tables(dhc6, load_propulsion(dhc6))
+
+
+def _trims(dhc6, propulsion, kts, h_ft):
+    fdm = _trimmed_fdm(kts, h_ft, speed="vt-kts")
+    apparent_g = fdm["accelerations/gravity-ft_sec2"] * FT - EARTH_RATE**2 * fdm["position/radius-to-vehicle-ft"] * FT
+    body = RigidBody(dhc6, gravity_mps2=apparent_g)
+    # JSBSim trims with its turboprops giving no power (FGTurboProp's trim phase): no reaction torque
+    ours = trim(body, propulsion, fdm["velocities/vt-fps"] * FT, fdm["position/h-sl-ft"] * FT, reaction_torque=False)
+    return fdm, body, ours
+
+
+@pytest.mark.parametrize("kts, h_ft", TRIMS)
+def test_trims_equal_jsbsims(dhc6, propulsion, kts, h_ft):
+    """JSBSim's full trim (do_simple_trim 1: α, throttle, elevator, bank, aileron, rudder) and this model's."""
+    fdm, _, ours = _trims(dhc6, propulsion, kts, h_ft)
+    deg = math.pi / 180
+    assert ours.alpha == pytest.approx(fdm["aero/alpha-rad"], abs=0.005 * deg)  # JSBSim's trim tolerance
+    assert ours.theta == pytest.approx(fdm["attitude/theta-rad"], abs=0.005 * deg)
+    assert ours.phi == pytest.approx(fdm["attitude/phi-rad"], abs=0.005 * deg)
+    assert ours.elevator == pytest.approx(fdm["fcs/elevator-pos-rad"], abs=1e-4)
+    assert ours.aileron == pytest.approx(fdm["fcs/left-aileron-pos-rad"], abs=1e-4)
+    assert ours.rudder == pytest.approx(fdm["fcs/rudder-pos-rad"], abs=1e-4)
+    assert ours.throttle == pytest.approx(fdm["fcs/throttle-cmd-norm[0]"], abs=1e-3)
+    assert ours.engine.rpm == pytest.approx(fdm["propulsion/engine[0]/propeller-rpm"], rel=1e-3)
+    assert ours.engine.thrust_n == pytest.approx(fdm["propulsion/engine[0]/thrust-lbs"] * LBF, rel=1e-3)
+
+
+@pytest.mark.parametrize("kts, h_ft", TRIMS)
+def test_linear_modes_equal_jsbsims(dhc6, propulsion, kts, h_ft):
+    """The five classical modes of this model's linearisation and of JSBSim's FGLinearization, at its trims:
+    within 1 % (short period, Dutch roll, roll subsidence) and 5 % (phugoid, spiral; JSBSim's linearisation
+    keeps the altitude, whose density gradient moves the phugoid, and linearises its propellers its own way)."""
+    fdm, body, ours = _trims(dhc6, propulsion, kts, h_ft)
+    lin = jsbsim.FGLinearization(fdm)
+    rpm = ours.engine.rpm
+    theirs = modes(lin.system_matrix, lin.x_names, {"Vt": ours.airspeed_mps / FT, "Rpm0": rpm, "Rpm1": rpm})
+    mine = modes(linearise(body, propulsion, ours), scale={"V": ours.airspeed_mps, "rpm_left": rpm, "rpm_right": rpm})
+    tolerance = {"short_period": 0.01, "dutch_roll": 0.01, "roll_subsidence": 0.01, "phugoid": 0.05, "spiral": 0.05}
+    for name, rel in tolerance.items():
+        assert abs(mine[name] - theirs[name]) <= rel * abs(theirs[name]), (name, mine[name], theirs[name])
+    assert theirs["spiral"].real > 0 and mine["spiral"].real > 0  # a slowly divergent spiral, in both
+
+
+def test_trim_outside_the_flight_envelope_is_refused(dhc6, propulsion):
+    body = RigidBody(dhc6)
+    with pytest.raises(ValueError, match=r"no steady flight|torque limiter|outside its travel"):
+        trim(body, propulsion, 100.0, 1524.0)
+    with pytest.raises(ValueError, match=r"no steady flight|outside its travel"):
+        trim(body, propulsion, 38.0, 1524.0)
+    with pytest.raises(ValueError, match="airspeed_mps"):
+        trim(body, propulsion, -5.0, 1524.0)
 
 
 def test_a_changed_definition_is_refused(tmp_path):

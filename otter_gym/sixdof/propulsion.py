@@ -195,6 +195,36 @@ def _exp_seek(v, target, up_tau, down_tau, dt):
     return v
 
 
+@numba.njit(cache=True, inline="always")
+def shaft_power_jit(rpm, n1, p_psf, ve_kts, t):
+    """An engine's shaft power [W] at the propeller speed ``rpm`` and N1 [%] (``FGTurboProp::Run``)."""
+    k = t.k
+    power_hp = table2(rpm * k[P_GEAR], n1, t.rn_r, t.rn_c, t.rn) * table2(p_psf, ve_kts, t.vc_r, t.vc_c, t.vc)
+    return min(power_hp * HP, k[P_MAX_POWER])
+
+
+@numba.njit(cache=True, inline="always")
+def propeller_jit(rpm, pitch, vel, rho, sound_speed, t):
+    """``(thrust [N], C_T, power absorbed [W])`` of a propeller at ``rpm``, blade angle ``pitch`` [deg] and
+    axial air speed ``vel`` [m/s] (``FGPropeller::Calculate``, ``GetPowerRequired``)."""
+    k = t.k
+    d = k[P_D]
+    rps = rpm / 60.0
+    tip_mach = math.sqrt((rps * d * math.pi) ** 2 + vel * vel) / sound_speed
+    jadv = vel / (d * rps) if rps > 0.01 else vel / d
+    cp = table2(jadv, pitch, t.cp_r, t.cp_c, t.cp) * k[P_CPF] * table1(tip_mach, t.cpm_x, t.cpm_y)
+    local_rps = max(rps, 0.01)
+    required = cp * local_rps * local_rps * local_rps * d ** 5 * rho
+    ct = table2(jadv, pitch, t.ct_r, t.ct_c, t.ct) * k[P_CTF] * table1(tip_mach, t.ctm_x, t.ctm_y)
+    return ct * rps * rps * d ** 4 * rho, ct, required
+
+
+@numba.njit(cache=True, inline="always")
+def equivalent_airspeed_kts(vt, rho, t):
+    """JSBSim's ``velocities/ve-kts``, which ``EnginePowerVC`` reads."""
+    return vt * math.sqrt(rho / t.k[P_RHO_SL]) / KT
+
+
 @numba.njit(cache=True)
 def propulsion_step_jit(engines, throttle, advance, u, v, w, p, q, r, rho, sound_speed, pressure_pa, dt, t, out):
     """One frame of both engines (module docstring): updates ``engines`` (engines × :data:`ENGINE_STATE_NAMES`)
@@ -202,12 +232,8 @@ def propulsion_step_jit(engines, throttle, advance, u, v, w, p, q, r, rho, sound
     k = t.k
     for j in range(7):
         out[j] = 0.0
-    vt = math.sqrt(u * u + v * v + w * w)
-    ve_kts = vt * math.sqrt(rho / k[P_RHO_SL]) / KT
+    ve_kts = equivalent_airspeed_kts(math.sqrt(u * u + v * v + w * w), rho, t)
     p_psf = pressure_pa / PSF
-    d = k[P_D]
-    d4 = d * d * d * d
-    d5 = d4 * d
     for e in range(engines.shape[0]):
         s = engines[e]
         y, z = t.positions[e, 1], t.positions[e, 2]
@@ -225,26 +251,17 @@ def propulsion_step_jit(engines, throttle, advance, u, v, w, p, q, r, rho, sound
                 s[E_IELU] = 0.0
             s[E_THROTTLE] = throttle_pos
         s[E_N1] = _exp_seek(s[E_N1], k[P_IDLE_N1] + throttle_pos * k[P_N1_RANGE], k[P_DELAY], 2.4 * k[P_DELAY], dt)
-        power_hp = table2(rpm * k[P_GEAR], s[E_N1], t.rn_r, t.rn_c, t.rn) * table2(p_psf, ve_kts, t.vc_r, t.vc_c, t.vc)
-        power = min(power_hp * HP, k[P_MAX_POWER])
-        # the propeller (FGPropeller::Calculate, GetPowerRequired)
-        vel = u + (q * z - r * y)
-        rps = rpm / 60.0
-        tip_mach = math.sqrt((rps * d * math.pi) ** 2 + vel * vel) / sound_speed
-        jadv = vel / (d * rps) if rps > 0.01 else vel / d
+        power = shaft_power_jit(rpm, s[E_N1], p_psf, ve_kts, t)
+        # the propeller (FGPropeller::Calculate, GetPowerRequired): the governor first, then the blade's forces
         if rpm > 200.0:
             s[E_PITCH] -= (k[P_MIN_RPM] + (k[P_MAX_RPM] - k[P_MIN_RPM]) * advance - rpm) * dt
         s[E_PITCH] = min(max(s[E_PITCH], k[P_MIN_PITCH]), k[P_MAX_PITCH])
-        cp = table2(jadv, s[E_PITCH], t.cp_r, t.cp_c, t.cp) * k[P_CPF] * table1(tip_mach, t.cpm_x, t.cpm_y)
-        local_rps = max(rps, 0.01)
-        required = cp * local_rps * local_rps * local_rps * d5 * rho
-        ct = table2(jadv, s[E_PITCH], t.ct_r, t.ct_c, t.ct) * k[P_CTF] * table1(tip_mach, t.ctm_x, t.ctm_y)
-        thrust = ct * rps * rps * d4 * rho
-        omega = rps * 2.0 * math.pi
+        thrust, ct, required = propeller_jit(rpm, s[E_PITCH], u + (q * z - r * y), rho, sound_speed, t)
+        omega = rpm / 60.0 * 2.0 * math.pi
         torque = -power / max(0.01, omega)  # the reaction on the airframe (Sense = 1)
         s[E_TORQUE] = torque
         excess = (power - required) / omega if omega > 0.01 else power - required
-        s[E_RPM] = max((rps + excess / k[P_IXX] / (2.0 * math.pi) * dt) * 60.0, 0.0)
+        s[E_RPM] = max((rpm / 60.0 + excess / k[P_IXX] / (2.0 * math.pi) * dt) * 60.0, 0.0)
         h = k[P_SPIN] * k[P_IXX] * omega
         # thrust along body x at (x, y, z): r × (T, 0, 0) = (0, z T, −y T); torque about x; ω_b × (h, 0, 0)
         out[0] += thrust
