@@ -142,6 +142,8 @@ def table3(row, col, plane, rows, cols, planes, data):
     """A three-variable table (``data[row, col, plane]``): its two planes around ``plane``, linearly."""
     p, pf = _bracket(plane, planes)
     lo = table2(row, col, rows, cols, data[:, :, p - 1])
+    if pf == 0.0:  # on a breakpoint (the flaps up): one plane
+        return lo
     hi = table2(row, col, rows, cols, data[:, :, p])
     return pf * (hi - lo) + lo
 
@@ -155,10 +157,20 @@ def aero_forces_moments_jit(u, v, w, p, q, r, alphadot, rho, sound_speed, de, da
     ``de, da, dr`` [rad], ``flap_deg`` [deg], ``ct`` the propellers' summed thrust coefficient, ``t``
     :func:`aero_tables`.  Returns ``(X, Y, Z, L, M, N)``.
     """
+    fx, fy, fz, mx, my, mz, my_per_alphadot = aero_without_alphadot_jit(u, v, w, p, q, r, rho, sound_speed, de, da,
+                                                                        dr, flap_deg, ct, t)  # fmt: skip
+    return fx, fy, fz, mx, my + my_per_alphadot * alphadot, mz
+
+
+@numba.njit(cache=True)
+def aero_without_alphadot_jit(u, v, w, p, q, r, rho, sound_speed, de, da, dr, flap_deg, ct, t):
+    """:func:`aero_forces_moments_jit` at α̇ = 0, and the pitching moment per unit α̇ [N·m·s/rad] (the one term
+    with α̇ is linear in it: the equations of motion add it once they know α̇, with no second evaluation)."""
     k = t.k
+    vuw = math.sqrt(u * u + w * w)
     vt = math.sqrt(u * u + v * v + w * w)
     alpha = math.atan2(w, u)
-    beta = math.atan2(v, math.sqrt(u * u + w * w))
+    beta = math.atan2(v, vuw)
     qbar = 0.5 * rho * vt * vt
     mach = vt / sound_speed
     bh = k[K_B] / (2.0 * vt)
@@ -175,14 +187,14 @@ def aero_forces_moments_jit(u, v, w, p, q, r, alphadot, rho, sound_speed, de, da
     c_pitch = (k[K_CMA] * table1(alpha, t.cma_x, t.cma_y)
                + k[K_CMDE] * table3(alpha, de, flap_deg, t.cmde_r, t.cmde_c, t.cmde_t, t.cmde)
                + k[K_CMT] * table2(alpha, flap_deg, t.cmt_r, t.cmt_c, t.cmt) * ct
-               + k[K_CMQ] * ch * q + k[K_CMADOT] * ch * alphadot)  # fmt: skip
+               + k[K_CMQ] * ch * q)  # fmt: skip
     c_yaw = (k[K_CNB] * table2(alpha, flap_deg, t.cnb_r, t.cnb_c, t.cnb) * beta + k[K_CNR] * bh * r
              + k[K_CNP] * bh * p + k[K_CNDR] * dr + k[K_CNDA] * da)  # fmt: skip
     qs = qbar * k[K_S]
     drag, side, lift = qs * cd, qs * cy, qs * cl
-    # wind to body (FGAuxiliary's Tw2b) of (−D, Y, −L)
-    sa, ca = math.sin(alpha), math.cos(alpha)
-    sb, cb = math.sin(beta), math.cos(beta)
+    # wind to body (FGAuxiliary's Tw2b) of (−D, Y, −L); the angles' sines and cosines from the velocity itself
+    sa, ca = (w / vuw, u / vuw) if vuw > 0.0 else (0.0, 1.0)
+    sb, cb = v / vt, vuw / vt
     fx = -ca * cb * drag - ca * sb * side + sa * lift
     fy = -sb * drag + cb * side
     fz = -sa * cb * drag - sa * sb * side - ca * lift
@@ -190,7 +202,7 @@ def aero_forces_moments_jit(u, v, w, p, q, r, alphadot, rho, sound_speed, de, da
     mx = qs * k[K_B] * c_roll + ry * fz - rz * fy
     my = qs * k[K_C] * c_pitch + rz * fx - rx * fz
     mz = qs * k[K_B] * c_yaw + rx * fy - ry * fx
-    return fx, fy, fz, mx, my, mz
+    return fx, fy, fz, mx, my, mz, qs * k[K_C] * k[K_CMADOT] * ch
 
 
 def aero_forces_moments(d: DHC6Definition, *, u: float, v: float, w: float, p: float = 0.0, q: float = 0.0,

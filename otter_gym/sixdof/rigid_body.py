@@ -26,7 +26,7 @@ import math
 import numba
 import numpy as np
 
-from .aerodynamics import AeroTables, aero_forces_moments_jit, aero_tables
+from .aerodynamics import AeroTables, aero_tables, aero_without_alphadot_jit
 from .atmosphere import isa_jit
 from .definition import DHC6Definition
 
@@ -76,16 +76,24 @@ def _dcm(q0, q1, q2, q3):
 @numba.njit(cache=True)
 def sixdof_xdot_jit(x, surfaces, propulsion, body, tables, out):
     """Write dx/dt of the state ``x`` into ``out`` (module docstring); returns α̇ [rad/s]."""
+    rho, a, _, _ = isa_jit(-x[X_D])
+    return sixdof_xdot_in_air_jit(x, surfaces, propulsion, body, tables, rho, a, out)
+
+
+@numba.njit(cache=True)
+def sixdof_xdot_in_air_jit(x, surfaces, propulsion, body, tables, rho, a, out):
+    """:func:`sixdof_xdot_jit` with the air's density and speed of sound given (held over a step, as JSBSim
+    evaluates its atmosphere once a frame)."""
     u, v, w = x[X_U], x[X_V], x[X_W]
     q0, q1, q2, q3 = x[X_Q0], x[X_Q1], x[X_Q2], x[X_Q3]
     p, q, r = x[X_P], x[X_Q], x[X_R]
-    rho, a, _, _ = isa_jit(-x[X_D])
     c = _dcm(q0, q1, q2, q3)
     m = body[B_MASS]
     g = body[B_G]
-    # forces first (they do not depend on α̇), then α̇, then the moments with it
-    fx, fy, fz, _, _, _ = aero_forces_moments_jit(u, v, w, p, q, r, 0.0, rho, a, surfaces[U_DE], surfaces[U_DA],
-                                                  surfaces[U_DR], surfaces[U_FLAP], propulsion[P_CT], tables)
+    # the forces do not depend on α̇; the one moment term that does is linear in it (added below)
+    fx, fy, fz, mx, my, mz, my_per_alphadot = aero_without_alphadot_jit(
+        u, v, w, p, q, r, rho, a, surfaces[U_DE], surfaces[U_DA], surfaces[U_DR], surfaces[U_FLAP], propulsion[P_CT],
+        tables)  # fmt: skip
     fx += propulsion[P_FX]
     fy += propulsion[P_FY]
     fz += propulsion[P_FZ]
@@ -93,10 +101,8 @@ def sixdof_xdot_jit(x, surfaces, propulsion, body, tables, out):
     dv = fy / m + g * c[1][2] - (r * u - p * w)
     dw = fz / m + g * c[2][2] - (p * v - q * u)
     alphadot = (u * dw - w * du) / (u * u + w * w)
-    _, _, _, mx, my, mz = aero_forces_moments_jit(u, v, w, p, q, r, alphadot, rho, a, surfaces[U_DE], surfaces[U_DA],
-                                                  surfaces[U_DR], surfaces[U_FLAP], propulsion[P_CT], tables)
     mx += propulsion[P_MX]
-    my += propulsion[P_MY]
+    my += propulsion[P_MY] + my_per_alphadot * alphadot
     mz += propulsion[P_MZ]
     j = body[B_J:B_J + 9]
     hx = j[0] * p + j[1] * q + j[2] * r
@@ -122,19 +128,35 @@ def sixdof_xdot_jit(x, surfaces, propulsion, body, tables, out):
 
 @numba.njit(cache=True)
 def rk4_step_jit(x, surfaces, propulsion, body, tables, h):
-    """One RK4 step of length ``h`` (inputs held), the quaternion renormalised; a new state."""
-    k1 = np.empty(N_STATE)
-    k2 = np.empty(N_STATE)
-    k3 = np.empty(N_STATE)
-    k4 = np.empty(N_STATE)
-    sixdof_xdot_jit(x, surfaces, propulsion, body, tables, k1)
-    sixdof_xdot_jit(x + 0.5 * h * k1, surfaces, propulsion, body, tables, k2)
-    sixdof_xdot_jit(x + 0.5 * h * k2, surfaces, propulsion, body, tables, k3)
-    sixdof_xdot_jit(x + h * k3, surfaces, propulsion, body, tables, k4)
-    y = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    n = math.sqrt(y[X_Q0] ** 2 + y[X_Q1] ** 2 + y[X_Q2] ** 2 + y[X_Q3] ** 2)
-    y[X_Q0:X_Q3 + 1] /= n
+    """One RK4 step of length ``h`` (inputs and the air at the start held), the quaternion renormalised; a new
+    state."""
+    y = np.empty(N_STATE)
+    work = np.empty((5, N_STATE))
+    rho, a, _, _ = isa_jit(-x[X_D])
+    rk4_into_jit(x, surfaces, propulsion, body, tables, rho, a, h, work, y)
     return y
+
+
+@numba.njit(cache=True)
+def rk4_into_jit(x, surfaces, propulsion, body, tables, rho, a, h, work, y):
+    """:func:`rk4_step_jit` into ``y`` with the air given and ``work`` a (5, N_STATE) scratch array (no
+    allocation: the batch kernel's form)."""
+    k1, k2, k3, k4, z = work[0], work[1], work[2], work[3], work[4]
+    sixdof_xdot_in_air_jit(x, surfaces, propulsion, body, tables, rho, a, k1)
+    for i in range(N_STATE):
+        z[i] = x[i] + 0.5 * h * k1[i]
+    sixdof_xdot_in_air_jit(z, surfaces, propulsion, body, tables, rho, a, k2)
+    for i in range(N_STATE):
+        z[i] = x[i] + 0.5 * h * k2[i]
+    sixdof_xdot_in_air_jit(z, surfaces, propulsion, body, tables, rho, a, k3)
+    for i in range(N_STATE):
+        z[i] = x[i] + h * k3[i]
+    sixdof_xdot_in_air_jit(z, surfaces, propulsion, body, tables, rho, a, k4)
+    for i in range(N_STATE):
+        y[i] = x[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    n = math.sqrt(y[X_Q0] ** 2 + y[X_Q1] ** 2 + y[X_Q2] ** 2 + y[X_Q3] ** 2)
+    for i in range(X_Q0, X_Q3 + 1):
+        y[i] /= n
 
 
 def quaternion_from_euler(phi: float, theta: float, psi: float) -> np.ndarray:
