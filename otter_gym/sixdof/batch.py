@@ -1,0 +1,174 @@
+"""N whole aircraft advanced by one compiled call per control step: the plant the 6-DOF env will stand on.
+
+Per control step and aircraft (:func:`_step_kernel`, parallel over the aircraft for large N):
+
+1. each of the five surfaces (:data:`SURFACE_NAMES`) moves toward its command: exact first-order
+   servo lag over a substep, then the rate limit, then its travel (the pitch env's actuator model,
+   :class:`otter_gym.dynamics.ActuatorParams`'s lag and rate; each surface's travel from JSBSim's
+   definition);
+2. the aerodynamic inputs: the elevator is the mean of its two segments (JSBSim's one elevator cut
+   into two equal halves), the aileron input the antisymmetric part ``(left − right)/2``
+   (:mod:`otter_gym.sixdof.aerodynamics`), the rudder itself;
+3. both engines advance one step (:func:`otter_gym.sixdof.propulsion.propulsion_step_jit`) at the
+   air of the aircraft's altitude, and their force and moment are held over the step;
+4. ``substeps`` RK4 steps of the rigid body (:func:`otter_gym.sixdof.rigid_body.rk4_into_jit`); a state
+   that turns non-finite is not kept (the aircraft is flagged, its state left as it was).
+
+The state is struct-of-arrays per aircraft: :attr:`AircraftBatch.state` (N, 13), ``engines`` (N, 2, 6),
+``surfaces`` (N, 5).  A batch of one runs the same kernel, so one aircraft and N aircraft agree bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numba import prange
+
+from ..dynamics import PARALLEL_THRESHOLD, ActuatorParams
+from .atmosphere import isa_jit
+from .definition import DHC6Definition, load_dhc6
+from .propulsion import N_ENGINE_STATE, load_propulsion, propulsion_step_jit, propulsion_tables
+from .rigid_body import N_STATE, X_D, X_P, X_Q, X_R, X_U, X_V, X_W, RigidBody, rk4_into_jit
+
+__all__ = ["ELEVATOR_SEGMENT_WEIGHTS", "SURFACE_NAMES", "AircraftBatch"]
+
+SURFACE_NAMES = ("elevator_1", "elevator_2", "aileron_left", "aileron_right", "rudder")
+S_E1, S_E2, S_AL, S_AR, S_R = range(5)
+N_SURFACES = 5
+ELEVATOR_SEGMENT_WEIGHTS = (0.5, 0.5)
+"""JSBSim's DHC-6 has one elevator; here it is two segments of equal area, each half of its effect."""
+
+
+def _make_step_kernel(parallel: bool):
+    loop = prange if parallel else range
+
+    def step_kernel(state, engines, surfaces, commands, throttle, body, aero, prop, travel, servo, dt, substeps, flags):
+        n = state.shape[0]
+        h = dt / substeps
+        rate, tau = servo[0], servo[1]
+        lag = 1.0 - math.exp(-h / tau) if tau > 0.0 else 1.0
+        max_move = rate * h
+        w1, w2 = ELEVATOR_SEGMENT_WEIGHTS
+        for i in loop(n):
+            x = state[i]
+            work = np.empty((5, N_STATE))
+            y = np.empty(N_STATE)
+            aero_in = np.empty(4)
+            out = np.empty(7)
+            rho, a, _, pressure = isa_jit(-x[X_D])
+            propulsion_step_jit(engines[i], throttle[i], 1.0, x[X_U], x[X_V], x[X_W], x[X_P], x[X_Q], x[X_R], rho, a,
+                                pressure, dt, prop, out)  # fmt: skip
+            ok = True
+            for _ in range(substeps):
+                for j in range(N_SURFACES):
+                    lo, hi = travel[j, 0], travel[j, 1]
+                    c = min(max(commands[i, j], lo), hi)
+                    p = surfaces[i, j]
+                    m = max(-max_move, min(max_move, (c - p) * lag))
+                    # snap within 1e-12 rad: an exponential approach never lands (subnormal numbers otherwise)
+                    surfaces[i, j] = c if abs(c - p - m) < 1e-12 else max(lo, min(hi, p + m))
+                aero_in[0] = w1 * surfaces[i, S_E1] + w2 * surfaces[i, S_E2]
+                aero_in[1] = 0.5 * (surfaces[i, S_AL] - surfaces[i, S_AR])
+                aero_in[2] = surfaces[i, S_R]
+                aero_in[3] = 0.0  # flaps up
+                rk4_into_jit(x, aero_in, out, body, aero, rho, a, h, work, y)
+                finite = True
+                for k in range(N_STATE):
+                    finite = finite and math.isfinite(y[k])
+                if not finite:
+                    ok = False
+                    break
+                for k in range(N_STATE):
+                    x[k] = y[k]
+            flags[i] = 0 if ok else 1
+        return 0
+
+    return step_kernel
+
+
+def _named(fn, name: str):
+    fn.__qualname__ = fn.__name__ = name
+    return fn
+
+
+_OPTIONS = dict(cache=True, error_model="numpy")
+_step_serial = numba.njit(**_OPTIONS)(_named(_make_step_kernel(False), "sixdof_step_serial"))
+_step_parallel = numba.njit(parallel=True, **_OPTIONS)(_named(_make_step_kernel(True), "sixdof_step_parallel"))
+
+
+class AircraftBatch:
+    """N DHC-6s: their state and one compiled step for all (module docstring).
+
+    Args:
+        n: the number of aircraft.
+        dt: the control step [s].
+        substeps: RK4 steps per control step.
+        definition: the DHC-6 (default: JSBSim's, :func:`otter_gym.sixdof.load_dhc6`).
+        actuator: the surfaces' servo lag and rate limit (the travel is each surface's own).
+        gravity_mps2: the gravity of the flat Earth.
+
+    Example:
+        >>> import numpy as np
+        >>> from otter_gym.sixdof.batch import AircraftBatch
+        >>> from otter_gym.sixdof.trim import trim
+        >>> b = AircraftBatch(3)
+        >>> b.start(trim(b.rigid_body, b.propulsion, 67.0, 1524.0))
+        >>> b.step(b.trim_commands, b.trim_throttle)
+        >>> bool(np.all(b.lost == 0))
+        True
+    """
+
+    def __init__(self, n: int, *, dt: float = 0.01, substeps: int = 1, definition: DHC6Definition | None = None,
+                 actuator: ActuatorParams | None = None, gravity_mps2: float = 9.80665):  # fmt: skip
+        if not (isinstance(n, (int, np.integer)) and n >= 1):
+            raise ValueError(f"AircraftBatch: n must be an integer >= 1, got {n!r}")
+        if not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
+            raise ValueError(f"AircraftBatch: substeps must be an integer >= 1, got {substeps!r}")
+        if not (math.isfinite(dt) and 0.0 < dt <= 0.1):
+            raise ValueError(f"AircraftBatch: dt must be in (0, 0.1] s, got {dt!r}")
+        d = definition if definition is not None else load_dhc6()
+        act = actuator if actuator is not None else ActuatorParams()
+        self.n, self.dt, self.substeps = int(n), float(dt), int(substeps)
+        self.rigid_body = RigidBody(d, gravity_mps2=gravity_mps2)
+        self.propulsion = propulsion_tables(d, load_propulsion(d))
+        self.travel = np.array([d.elevator_range_rad, d.elevator_range_rad, d.aileron_range_rad, d.aileron_range_rad,
+                                d.rudder_range_rad], dtype=np.float64)  # fmt: skip
+        self.servo = np.array([act.rate_limit_rad_s, act.servo_time_constant_s])
+        self.state = np.zeros((self.n, N_STATE))
+        self.state[:, 6] = 1.0  # a unit quaternion until started
+        self.engines = np.zeros((self.n, 2, N_ENGINE_STATE))
+        self.surfaces = np.zeros((self.n, N_SURFACES))
+        self.lost = np.zeros(self.n, dtype=np.int64)
+        """1 where the last step's state turned non-finite (that aircraft's state was not kept)."""
+        self.trim_commands = np.zeros((self.n, N_SURFACES))
+        self.trim_throttle = np.zeros((self.n, 2))
+        self._step = _step_parallel if self.n >= PARALLEL_THRESHOLD else _step_serial
+
+    def start(self, trim, rows: np.ndarray | None = None) -> None:
+        """Put the aircraft ``rows`` (default: all) in the trimmed flight ``trim``
+        (:class:`otter_gym.sixdof.trim.Trim`), surfaces at their trim positions."""
+        idx = np.arange(self.n) if rows is None else np.asarray(rows)
+        self.state[idx] = trim.state
+        self.engines[idx] = trim.engines
+        segments = np.array([trim.elevator, trim.elevator, trim.aileron, -trim.aileron, trim.rudder])
+        self.surfaces[idx] = segments
+        self.trim_commands[idx] = segments
+        self.trim_throttle[idx] = trim.throttle
+
+    def step(self, commands: np.ndarray, throttle: np.ndarray) -> None:
+        """One control step: ``commands`` (N, 5) surface positions [rad] (clipped to each travel), ``throttle``
+        (N, 2) in [0, 1] per engine."""
+        commands = np.ascontiguousarray(commands, dtype=np.float64)
+        throttle = np.ascontiguousarray(throttle, dtype=np.float64)
+        if commands.shape != (self.n, N_SURFACES) or throttle.shape != (self.n, 2):
+            raise ValueError(f"AircraftBatch.step: commands must be ({self.n}, {N_SURFACES}) and throttle "
+                             f"({self.n}, 2), got {commands.shape} and {throttle.shape}")  # fmt: skip
+        if not (np.all(np.isfinite(commands)) and np.all(np.isfinite(throttle))):
+            raise ValueError("AircraftBatch.step: every command and throttle must be finite")
+        if np.any(throttle < 0.0) or np.any(throttle > 1.0):
+            raise ValueError("AircraftBatch.step: the throttle must be in [0, 1]")
+        self._step(self.state, self.engines, self.surfaces, commands, throttle, self.rigid_body.body,
+                   self.rigid_body.tables, self.propulsion, self.travel, self.servo, self.dt, self.substeps,
+                   self.lost)  # fmt: skip
