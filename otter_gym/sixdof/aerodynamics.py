@@ -37,44 +37,39 @@ import numpy as np
 
 from .definition import DHC6Definition
 
-__all__ = ["AeroTables", "aero_forces_moments", "aero_forces_moments_jit", "aero_tables"]
+__all__ = ["PackedTables", "aero_forces_moments", "aero_forces_moments_jit", "aero_tables", "pack_tables"]
 
 
-class AeroTables(NamedTuple):
-    """The DHC-6's tables and constants as compiled code takes them (:func:`aero_tables`)."""
+class PackedTables(NamedTuple):
+    """Tables and constants as compiled code takes them: three arrays, whatever their number (a call from Python
+    unboxes each array it is given, about 0.7 µs apiece: one array per table cost a single step 40 µs)."""
 
-    cd0_x: np.ndarray
-    cd0_y: np.ndarray
-    cdmach_x: np.ndarray
-    cdmach_y: np.ndarray
-    cdbeta_x: np.ndarray
-    cdbeta_y: np.ndarray
-    clalpha_x: np.ndarray
-    clalpha_y: np.ndarray
-    dclflap_x: np.ndarray
-    dclflap_y: np.ndarray
-    clb_r: np.ndarray  # β
-    clb_c: np.ndarray  # α
-    clb: np.ndarray
-    clda_x: np.ndarray
-    clda_y: np.ndarray
-    cma_x: np.ndarray
-    cma_y: np.ndarray
-    cmde_r: np.ndarray  # α
-    cmde_c: np.ndarray  # δe
-    cmde_t: np.ndarray  # flap [deg]
-    cmde: np.ndarray  # (α, δe, flap)
-    cmt_r: np.ndarray  # α
-    cmt_c: np.ndarray  # flap [deg]
-    cmt: np.ndarray
-    cnb_r: np.ndarray  # α
-    cnb_c: np.ndarray  # flap [deg]
-    cnb: np.ndarray
+    blob: np.ndarray
+    """float64: each table's breakpoints (one axis after another), then its data (C order)."""
+    index: np.ndarray
+    """int64 (tables, 4): a table's offset in ``blob`` and the lengths of its (up to three) axes, 0 for none."""
     k: np.ndarray
-    """The constants, by the K_* indices below."""
+    """float64 constants, by the model's own indices."""
 
 
-# indices into AeroTables.k
+def pack_tables(tables: list[tuple[np.ndarray, ...]], k: np.ndarray) -> PackedTables:
+    """:class:`PackedTables` of ``tables`` (each ``(*breakpoints, data)``, in the order of the model's T_* indices)."""
+    parts, index, offset = [], np.zeros((len(tables), 4), dtype=np.int64), 0
+    for i, (*axes, data) in enumerate(tables):
+        data = np.asarray(data, dtype=np.float64)
+        if data.shape != tuple(len(a) for a in axes):
+            raise ValueError(f"table {i}: data of shape {data.shape} for axes of lengths {[len(a) for a in axes]}")
+        index[i, 0] = offset
+        index[i, 1:1 + len(axes)] = [len(a) for a in axes]
+        for piece in (*axes, data.ravel()):
+            parts.append(np.asarray(piece, dtype=np.float64))
+            offset += len(piece)
+    return PackedTables(np.concatenate(parts), index, np.ascontiguousarray(k, dtype=np.float64))
+
+
+# the aerodynamic tables, in PackedTables order
+(T_CD0, T_CDMACH, T_CDBETA, T_CLALPHA, T_DCLFLAP, T_CLB, T_CLDA, T_CMA, T_CMDE, T_CMT, T_CNB) = range(11)
+# indices into the constants k
 (K_S, K_B, K_C, K_RX, K_RY, K_RZ, K_FLAP_MAX, K_CDI, K_CDFLAP, K_CDDE, K_CYB, K_CYDR, K_CYP, K_CYR, K_CLDE, K_CLQ,
  K_CLP, K_CLR, K_CLDR, K_CMQ, K_CMADOT, K_CNR, K_CNP, K_CNDR, K_CNDA) = range(25)  # fmt: skip
 # the table terms' own constants (1.0 in the file; multiplied in all the same)
@@ -88,13 +83,12 @@ _CONSTANT_TERMS = {K_CDI: "CDi", K_CDFLAP: "CDflap", K_CDDE: "CDde", K_CYB: "CYb
                    K_CLB: "Clb", K_CLDA: "Clda", K_CMA: "Cma", K_CMDE: "CmDe", K_CMT: "CmT", K_CNB: "Cnb"}  # fmt: skip
 
 
-def aero_tables(d: DHC6Definition) -> AeroTables:
+def aero_tables(d: DHC6Definition) -> PackedTables:
     """The tables and constants of ``d`` for :func:`aero_forces_moments_jit`."""
 
     def tab(short: str) -> tuple[np.ndarray, ...]:
         t = d.table("aero/coefficient/" + short)
-        return (*(np.ascontiguousarray(b, dtype=np.float64) for b in t.breakpoints),
-                np.ascontiguousarray(t.data, dtype=np.float64))  # fmt: skip
+        return (*t.breakpoints, t.data)
 
     k = np.zeros(N_K)
     k[K_S], k[K_B], k[K_C] = d.wing_area_m2, d.span_m, d.chord_m
@@ -102,8 +96,8 @@ def aero_tables(d: DHC6Definition) -> AeroTables:
     k[K_FLAP_MAX] = d.flap_max_deg
     for i, short in _CONSTANT_TERMS.items():
         k[i] = d.terms["aero/coefficient/" + short].value
-    return AeroTables(*tab("CD0"), *tab("CDmach"), *tab("CDbeta"), *tab("CLalpha"), *tab("dCLflap"), *tab("Clb"),
-                      *tab("Clda"), *tab("Cma"), *tab("CmDe"), *tab("CmT"), *tab("Cnb"), k)  # fmt: skip
+    names = ("CD0", "CDmach", "CDbeta", "CLalpha", "dCLflap", "Clb", "Clda", "Cma", "CmDe", "CmT", "Cnb")
+    return pack_tables([tab(n) for n in names], k)
 
 
 # --- FGTable's interpolation: linear, held at the end values, in FGTable's order of operations ---------------
@@ -148,6 +142,30 @@ def table3(row, col, plane, rows, cols, planes, data):
     return pf * (hi - lo) + lo
 
 
+@numba.njit(cache=True, inline="always")
+def lookup1(t, i, x):
+    """Table ``i`` of the packed tables ``t`` (one variable) at ``x``."""
+    o, n = t.index[i, 0], t.index[i, 1]
+    return table1(x, t.blob[o:o + n], t.blob[o + n:o + 2 * n])
+
+
+@numba.njit(cache=True, inline="always")
+def lookup2(t, i, row, col):
+    """Table ``i`` of the packed tables ``t`` (two variables) at (``row``, ``col``)."""
+    o, nr, nc = t.index[i, 0], t.index[i, 1], t.index[i, 2]
+    d = o + nr + nc
+    return table2(row, col, t.blob[o:o + nr], t.blob[o + nr:d], t.blob[d:d + nr * nc].reshape((nr, nc)))
+
+
+@numba.njit(cache=True, inline="always")
+def lookup3(t, i, row, col, plane):
+    """Table ``i`` of the packed tables ``t`` (three variables) at (``row``, ``col``, ``plane``)."""
+    o, nr, nc, npl = t.index[i, 0], t.index[i, 1], t.index[i, 2], t.index[i, 3]
+    d = o + nr + nc + npl
+    return table3(row, col, plane, t.blob[o:o + nr], t.blob[o + nr:o + nr + nc], t.blob[o + nr + nc:d],
+                  t.blob[d:d + nr * nc * npl].reshape((nr, nc, npl)))
+
+
 @numba.njit(cache=True)
 def aero_forces_moments_jit(u, v, w, p, q, r, alphadot, rho, sound_speed, de, da, dr, flap_deg, ct, t):
     """Body-axis aerodynamic force [N] and moment about the CG [N·m] (module docstring).
@@ -176,19 +194,17 @@ def aero_without_alphadot_jit(u, v, w, p, q, r, rho, sound_speed, de, da, dr, fl
     bh = k[K_B] / (2.0 * vt)
     ch = k[K_C] / (2.0 * vt)
     flap_norm = flap_deg / k[K_FLAP_MAX]
-    cl = (k[K_CLALPHA] * table1(alpha, t.clalpha_x, t.clalpha_y) + k[K_DCLFLAP] * table1(flap_deg, t.dclflap_x,
-          t.dclflap_y) + k[K_CLDE] * de + k[K_CLQ] * q * ch)  # fmt: skip
-    cd = (k[K_CD0] * table1(alpha, t.cd0_x, t.cd0_y) + k[K_CDI] * cl * cl
-          + k[K_CDMACH] * table1(mach, t.cdmach_x, t.cdmach_y) + k[K_CDFLAP] * flap_norm
-          + k[K_CDBETA] * table1(abs(beta), t.cdbeta_x, t.cdbeta_y) + k[K_CDDE] * abs(de))  # fmt: skip
+    cl = (k[K_CLALPHA] * lookup1(t, T_CLALPHA, alpha) + k[K_DCLFLAP] * lookup1(t, T_DCLFLAP, flap_deg)
+          + k[K_CLDE] * de + k[K_CLQ] * q * ch)  # fmt: skip
+    cd = (k[K_CD0] * lookup1(t, T_CD0, alpha) + k[K_CDI] * cl * cl + k[K_CDMACH] * lookup1(t, T_CDMACH, mach)
+          + k[K_CDFLAP] * flap_norm + k[K_CDBETA] * lookup1(t, T_CDBETA, abs(beta)) + k[K_CDDE] * abs(de))  # fmt: skip
     cy = k[K_CYB] * beta + k[K_CYDR] * dr + k[K_CYP] * bh * p + k[K_CYR] * bh * r
-    c_roll = (k[K_CLB] * table2(beta, alpha, t.clb_r, t.clb_c, t.clb) + k[K_CLP] * bh * p + k[K_CLR] * bh * r
-              + k[K_CLDA] * table1(mach, t.clda_x, t.clda_y) * da + k[K_CLDR] * dr)  # fmt: skip
-    c_pitch = (k[K_CMA] * table1(alpha, t.cma_x, t.cma_y)
-               + k[K_CMDE] * table3(alpha, de, flap_deg, t.cmde_r, t.cmde_c, t.cmde_t, t.cmde)
-               + k[K_CMT] * table2(alpha, flap_deg, t.cmt_r, t.cmt_c, t.cmt) * ct
+    c_roll = (k[K_CLB] * lookup2(t, T_CLB, beta, alpha) + k[K_CLP] * bh * p + k[K_CLR] * bh * r
+              + k[K_CLDA] * lookup1(t, T_CLDA, mach) * da + k[K_CLDR] * dr)  # fmt: skip
+    c_pitch = (k[K_CMA] * lookup1(t, T_CMA, alpha) + k[K_CMDE] * lookup3(t, T_CMDE, alpha, de, flap_deg)
+               + k[K_CMT] * lookup2(t, T_CMT, alpha, flap_deg) * ct
                + k[K_CMQ] * ch * q)  # fmt: skip
-    c_yaw = (k[K_CNB] * table2(alpha, flap_deg, t.cnb_r, t.cnb_c, t.cnb) * beta + k[K_CNR] * bh * r
+    c_yaw = (k[K_CNB] * lookup2(t, T_CNB, alpha, flap_deg) * beta + k[K_CNR] * bh * r
              + k[K_CNP] * bh * p + k[K_CNDR] * dr + k[K_CNDA] * da)  # fmt: skip
     qs = qbar * k[K_S]
     drag, side, lift = qs * cd, qs * cy, qs * cl
@@ -230,10 +246,10 @@ def aero_forces_moments(d: DHC6Definition, *, u: float, v: float, w: float, p: f
     return np.array(aero_forces_moments_jit(*values, _tables_of(d)))
 
 
-_TABLES: dict[int, tuple[DHC6Definition, AeroTables]] = {}
+_TABLES: dict[int, tuple[DHC6Definition, PackedTables]] = {}
 
 
-def _tables_of(d: DHC6Definition) -> AeroTables:
+def _tables_of(d: DHC6Definition) -> PackedTables:
     hit = _TABLES.get(id(d))
     if hit is None or hit[0] is not d:
         hit = _TABLES[id(d)] = (d, aero_tables(d))

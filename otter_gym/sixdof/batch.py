@@ -51,6 +51,14 @@ def _make_step_kernel(parallel: bool):
         lag = 1.0 - math.exp(-h / tau) if tau > 0.0 else 1.0
         max_move = rate * h
         w1, w2 = ELEVATOR_SEGMENT_WEIGHTS
+        # every input checked before any aircraft moves (the caller names the error; cheaper here than in numpy)
+        for i in range(n):
+            for j in range(N_SURFACES):
+                if not math.isfinite(commands[i, j]):
+                    return -1
+            for e in range(2):
+                if not (0.0 <= throttle[i, e] <= 1.0):  # (False for NaN too)
+                    return -2
         for i in loop(n):
             x = state[i]
             work = np.empty((5, N_STATE))
@@ -160,15 +168,21 @@ class AircraftBatch:
     def step(self, commands: np.ndarray, throttle: np.ndarray) -> None:
         """One control step: ``commands`` (N, 5) surface positions [rad] (clipped to each travel), ``throttle``
         (N, 2) in [0, 1] per engine."""
-        commands = np.ascontiguousarray(commands, dtype=np.float64)
-        throttle = np.ascontiguousarray(throttle, dtype=np.float64)
+        commands = _as_float_array(commands)
+        throttle = _as_float_array(throttle)
         if commands.shape != (self.n, N_SURFACES) or throttle.shape != (self.n, 2):
             raise ValueError(f"AircraftBatch.step: commands must be ({self.n}, {N_SURFACES}) and throttle "
                              f"({self.n}, 2), got {commands.shape} and {throttle.shape}")  # fmt: skip
-        if not (np.all(np.isfinite(commands)) and np.all(np.isfinite(throttle))):
-            raise ValueError("AircraftBatch.step: every command and throttle must be finite")
-        if np.any(throttle < 0.0) or np.any(throttle > 1.0):
-            raise ValueError("AircraftBatch.step: the throttle must be in [0, 1]")
-        self._step(self.state, self.engines, self.surfaces, commands, throttle, self.rigid_body.body,
-                   self.rigid_body.tables, self.propulsion, self.travel, self.servo, self.dt, self.substeps,
-                   self.lost)  # fmt: skip
+        code = self._step(self.state, self.engines, self.surfaces, commands, throttle, self.rigid_body.body,
+                          self.rigid_body.tables, self.propulsion, self.travel, self.servo, self.dt, self.substeps,
+                          self.lost)  # fmt: skip
+        if code == -1:
+            raise ValueError("AircraftBatch.step: every surface command must be finite (no aircraft was moved)")
+        if code == -2:
+            raise ValueError("AircraftBatch.step: every throttle must be in [0, 1] (no aircraft was moved)")
+
+
+def _as_float_array(a) -> np.ndarray:
+    if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous:
+        return a  # the usual form, as it is (np.ascontiguousarray costs a microsecond even then)
+    return np.ascontiguousarray(a, dtype=np.float64)

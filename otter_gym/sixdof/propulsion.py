@@ -26,13 +26,12 @@ import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
 
 import numba
 import numpy as np
 
 from ..units import FT_LBF, HP, INCH, KT, PSF, SLUG_FT2
-from .aerodynamics import table1, table2
+from .aerodynamics import PackedTables, lookup1, lookup2, pack_tables
 from .atmosphere import R_AIR
 from .definition import DHC6Definition, Table, _table
 
@@ -133,33 +132,14 @@ def _sense(thruster: ET.Element) -> float:
     return 1.0
 
 
-class PropulsionTables(NamedTuple):
-    """The propulsion constants and tables as compiled code takes them (:func:`propulsion_tables`)."""
-
-    vc_r: np.ndarray
-    vc_c: np.ndarray
-    vc: np.ndarray
-    rn_r: np.ndarray
-    rn_c: np.ndarray
-    rn: np.ndarray
-    ct_r: np.ndarray
-    ct_c: np.ndarray
-    ct: np.ndarray
-    cp_r: np.ndarray
-    cp_c: np.ndarray
-    cp: np.ndarray
-    ctm_x: np.ndarray
-    ctm_y: np.ndarray
-    cpm_x: np.ndarray
-    cpm_y: np.ndarray
-    positions: np.ndarray
-    """(engines, 3): each propeller as a vector from the CG in body axes [m]."""
-    k: np.ndarray
-
+# the propulsion tables, in PackedTables order
+T_VC, T_RN, T_CT, T_CP, T_CTM, T_CPM = range(6)
+PropulsionTables = PackedTables
+"""The propulsion's tables (T_*) and constants (P_*; the propellers' positions from P_POSITIONS) packed."""
 
 (P_IDLE_N1, P_N1_RANGE, P_DELAY, P_MAX_POWER, P_IELU, P_D, P_IXX, P_GEAR, P_CTF, P_CPF, P_MIN_PITCH, P_MAX_PITCH,
- P_MIN_RPM, P_MAX_RPM, P_RHO_SL, P_SPIN) = range(16)  # fmt: skip
-N_P = 16
+ P_MIN_RPM, P_MAX_RPM, P_RHO_SL, P_SPIN, P_N_ENGINES) = range(17)  # fmt: skip
+P_POSITIONS = 17  # then each propeller's (x, y, z) from the CG in body axes [m]
 SEA_LEVEL_DENSITY = 2116.228 * PSF / (R_AIR * 288.15)
 """JSBSim's standard-day sea-level density [kg/m³] (its sea-level pressure, 2116.228 psf), by which it defines
 the equivalent airspeed that ``EnginePowerVC`` reads."""
@@ -168,11 +148,8 @@ the equivalent airspeed that ``EnginePowerVC`` reads."""
 def propulsion_tables(d: DHC6Definition, pd: PropulsionDefinition) -> PropulsionTables:
     """The constants and tables of ``pd`` (and the propellers' positions in ``d``) for compiled code."""
 
-    def tab(t: Table) -> tuple[np.ndarray, ...]:
-        return (*(np.ascontiguousarray(b, dtype=np.float64) for b in t.breakpoints),
-                np.ascontiguousarray(t.data, dtype=np.float64))  # fmt: skip
-
-    k = np.zeros(N_P)
+    positions = np.array([d.structural_to_body(r) for r in d.engine_positions_m])
+    k = np.zeros(P_POSITIONS + positions.size)
     k[P_IDLE_N1], k[P_N1_RANGE], k[P_DELAY] = pd.idle_n1, pd.max_n1 - pd.idle_n1, pd.n1_delay_s
     k[P_MAX_POWER], k[P_IELU], k[P_D], k[P_IXX] = pd.max_power_w, pd.ielu_max_torque_nm, pd.diameter_m, pd.ixx_kgm2
     k[P_GEAR], k[P_CTF], k[P_CPF] = pd.gear_ratio, pd.ct_factor, pd.cp_factor
@@ -180,9 +157,10 @@ def propulsion_tables(d: DHC6Definition, pd: PropulsionDefinition) -> Propulsion
                                                                  pd.max_rpm)  # fmt: skip
     k[P_RHO_SL] = SEA_LEVEL_DENSITY
     k[P_SPIN] = pd.spin
-    positions = np.array([d.structural_to_body(r) for r in d.engine_positions_m])
-    return PropulsionTables(*tab(pd.power_vc), *tab(pd.power_rpm_n1), *tab(pd.c_thrust), *tab(pd.c_power),
-                            *tab(pd.ct_mach), *tab(pd.cp_mach), positions, k)  # fmt: skip
+    k[P_N_ENGINES] = len(positions)
+    k[P_POSITIONS:] = positions.ravel()
+    tables = (pd.power_vc, pd.power_rpm_n1, pd.c_thrust, pd.c_power, pd.ct_mach, pd.cp_mach)
+    return pack_tables([(*t.breakpoints, t.data) for t in tables], k)
 
 
 @numba.njit(cache=True, inline="always")
@@ -199,7 +177,7 @@ def _exp_seek(v, target, up_tau, down_tau, dt):
 def shaft_power_jit(rpm, n1, p_psf, ve_kts, t):
     """An engine's shaft power [W] at the propeller speed ``rpm`` and N1 [%] (``FGTurboProp::Run``)."""
     k = t.k
-    power_hp = table2(rpm * k[P_GEAR], n1, t.rn_r, t.rn_c, t.rn) * table2(p_psf, ve_kts, t.vc_r, t.vc_c, t.vc)
+    power_hp = lookup2(t, T_RN, rpm * k[P_GEAR], n1) * lookup2(t, T_VC, p_psf, ve_kts)
     return min(power_hp * HP, k[P_MAX_POWER])
 
 
@@ -212,10 +190,10 @@ def propeller_jit(rpm, pitch, vel, rho, sound_speed, t):
     rps = rpm / 60.0
     tip_mach = math.sqrt((rps * d * math.pi) ** 2 + vel * vel) / sound_speed
     jadv = vel / (d * rps) if rps > 0.01 else vel / d
-    cp = table2(jadv, pitch, t.cp_r, t.cp_c, t.cp) * k[P_CPF] * table1(tip_mach, t.cpm_x, t.cpm_y)
+    cp = lookup2(t, T_CP, jadv, pitch) * k[P_CPF] * lookup1(t, T_CPM, tip_mach)
     local_rps = max(rps, 0.01)
     required = cp * local_rps * local_rps * local_rps * d ** 5 * rho
-    ct = table2(jadv, pitch, t.ct_r, t.ct_c, t.ct) * k[P_CTF] * table1(tip_mach, t.ctm_x, t.ctm_y)
+    ct = lookup2(t, T_CT, jadv, pitch) * k[P_CTF] * lookup1(t, T_CTM, tip_mach)
     return ct * rps * rps * d ** 4 * rho, ct, required
 
 
@@ -236,7 +214,7 @@ def propulsion_step_jit(engines, throttle, advance, u, v, w, p, q, r, rho, sound
     p_psf = pressure_pa / PSF
     for e in range(engines.shape[0]):
         s = engines[e]
-        y, z = t.positions[e, 1], t.positions[e, 2]
+        y, z = k[P_POSITIONS + 3 * e + 1], k[P_POSITIONS + 3 * e + 2]
         # the engine (FGTurboProp::Calculate, then Run)
         rpm = s[E_RPM]
         throttle_pos = throttle[e]

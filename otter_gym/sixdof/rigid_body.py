@@ -26,7 +26,7 @@ import math
 import numba
 import numpy as np
 
-from .aerodynamics import AeroTables, aero_tables, aero_without_alphadot_jit
+from .aerodynamics import PackedTables, aero_tables, aero_without_alphadot_jit
 from .atmosphere import isa_jit
 from .definition import DHC6Definition
 
@@ -62,7 +62,7 @@ class RigidBody:
         self.body[B_G] = gravity_mps2
         self.body[B_J:B_J + 9] = d.inertia_kgm2.ravel()
         self.body[B_JINV:B_JINV + 9] = np.linalg.inv(d.inertia_kgm2).ravel()
-        self.tables: AeroTables = aero_tables(d)
+        self.tables: PackedTables = aero_tables(d)
 
 
 @numba.njit(cache=True, inline="always")
