@@ -23,4 +23,10 @@ for _id, _kwargs in ((ENV_ID, {}), *((i, {"level": level}) for level, i in LEVEL
             kwargs=_kwargs,
         )
 
-__all__ = ["ENV_ID", "LEVEL_ENV_IDS", "__version__"]
+SIXDOF_ENV_ID = "otter_gym/TwinOtter-v0"
+"""The whole aircraft (a preview: :mod:`otter_gym.envs.sixdof_env`; needs ``jsbsim``, the ``sixdof`` extra)."""
+if SIXDOF_ENV_ID not in registry:
+    register(id=SIXDOF_ENV_ID, entry_point="otter_gym.envs.sixdof_env:TwinOtterEnv",
+             vector_entry_point="otter_gym.envs.sixdof_env:TwinOtterVectorEnv")  # fmt: skip
+
+__all__ = ["ENV_ID", "LEVEL_ENV_IDS", "SIXDOF_ENV_ID", "__version__"]

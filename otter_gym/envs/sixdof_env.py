@@ -1,0 +1,389 @@
+"""``otter_gym/TwinOtter-v0``: the whole aircraft, single env and native vector env (a preview: issue 30).
+
+Both stand on :class:`otter_gym.sixdof.batch.AircraftBatch`; the single env is a batch of one, drawn
+and stepped by the same code as each row of the vector env, so the native vector env equals
+Gymnasium's ``SyncVectorEnv`` of single envs bit for bit.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numba
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from numpy.typing import NDArray
+
+from ..performance import EnvelopeSpec, _closed_form_phase, envelope_rates_core
+from ..references import (
+    R_N_STEPS,
+    R_RISE,
+    R_STEPS,
+    REFERENCE_FIELDS,
+    REFERENCE_ROW,
+    pack_fields_jit,
+    reference_jit,
+)
+from ..scenarios import LossOfControlLimits
+from ..sixdof.batch import N_SURFACES, AircraftBatch
+from ..sixdof.rigid_body import X_D, X_P, X_Q, X_Q0, X_R, X_U, X_V, X_W
+from ..sixdof.trim import Trim, trim
+from ..units import DEG
+from ..validation import check_real_array
+
+__all__ = ["SIXDOF_OBSERVATION_NAMES", "SixDofLimits", "TwinOtterEnv", "TwinOtterVectorEnv"]
+
+SIXDOF_OBSERVATION_NAMES = (
+    "V", "alpha", "beta", "p", "q", "r", "theta", "phi", "altitude_change", "theta_ref", "theta_ref_dot",
+    "theta_ref_ddot", "phi_ref", "phi_ref_dot", "phi_ref_ddot", "error_theta", "error_phi", "theta_bound_lower",
+    "theta_bound_upper", "phi_bound_lower", "phi_bound_upper", "time", "last_elevator_1", "last_elevator_2",
+    "last_aileron_left", "last_aileron_right", "last_rudder", "last_throttle_left", "last_throttle_right",
+)  # fmt: skip
+N_OBS = len(SIXDOF_OBSERVATION_NAMES)
+N_ACTIONS = 7
+OBS_BOUND = 1.0e4
+"""Every observation lies within ±this (SI units: far beyond any flight the loss-of-control limits allow)."""
+
+THETA_ENVELOPE = EnvelopeSpec()
+"""The pitch error's envelope: level 0's of the pitch env (±0.5° in the end)."""
+PHI_ENVELOPE = EnvelopeSpec(final_half_width_deg=1.5, initial_other_side_deg=4.0, knee_deg=4.0)
+"""The bank error's envelope: ±1.5° in the end (bank tracking is looser than pitch tracking: a provisional
+width, to be calibrated against the privileged bound)."""
+BETA_BOUND_DEG = 3.0
+"""|β| above this counts as outside the envelope (a provisional bound)."""
+INITIAL_ALTITUDE_M = 1524.0  # 5000 ft
+TRIM_SPEEDS_MPS = (60.0, 62.0, 64.0, 66.0, 68.0, 70.0, 72.0)
+"""The episode's initial speed is one of these trims (exact trims: no start-up transient)."""
+DURATION_S = 30.0
+DT = 0.01
+REWARD_WEIGHTS = (0.5, 0.1, 1.0)
+"""(w_v, w_c, w_l): the violation factor, the action-change penalty, the per-step cost of a loss of control
+(the pitch env's)."""
+
+
+@dataclass(frozen=True)
+class SixDofLimits(LossOfControlLimits):
+    """Loss of control of the whole aircraft: the pitch env's limits (wider in speed and α: JSBSim's tables
+    reach further than the paper's fits) and a sideslip and a bank limit."""
+
+    min_airspeed_mps: float = 40.0
+    max_airspeed_mps: float = 100.0
+    max_alpha_deg: float = 18.0
+    max_abs_beta_deg: float = 20.0
+    max_abs_bank_deg: float = 75.0
+
+
+LOSS_REASONS_6DOF = (None, "airspeed too low", "airspeed too high", "angle of attack too low",
+                     "angle of attack too high", "sideslip too large", "pitch too large", "bank too large",
+                     "non-finite state")  # fmt: skip
+
+
+@functools.cache
+def _trims() -> tuple[Trim, ...]:
+    b = AircraftBatch(1)
+    return tuple(trim(b.rigid_body, b.propulsion, v, INITIAL_ALTITUDE_M) for v in TRIM_SPEEDS_MPS)
+
+
+def _euler(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    q0, q1, q2, q3 = x[:, X_Q0], x[:, X_Q0 + 1], x[:, X_Q0 + 2], x[:, X_Q0 + 3]
+    phi = np.arctan2(2 * (q2 * q3 + q0 * q1), q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3)
+    theta = np.arcsin(np.clip(-2 * (q1 * q3 - q0 * q2), -1.0, 1.0))
+    psi = np.arctan2(2 * (q1 * q2 + q0 * q3), q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3)
+    return phi, theta, psi
+
+
+def _quaternion(phi, theta, psi) -> np.ndarray:
+    cp, sp = np.cos(phi / 2), np.sin(phi / 2)
+    ct, st = np.cos(theta / 2), np.sin(theta / 2)
+    cy, sy = np.cos(psi / 2), np.sin(psi / 2)
+    return np.stack([cp * ct * cy + sp * st * sy, sp * ct * cy - cp * st * sy, cp * st * cy + sp * ct * sy,
+                     cp * ct * sy - sp * st * cy], axis=-1)  # fmt: skip
+
+
+def _envelope_constants(spec: EnvelopeSpec, e0: float) -> np.ndarray:
+    """(w, hold, φ0 of the upper side, φ0 of the lower side, ω, r) of the closed-form envelope from e(0)."""
+    w = spec.final_half_width_deg * DEG
+    side = max(abs(e0) / spec.initial_fraction, w)
+    other = max(spec.initial_other_side_deg * DEG, w)
+    lam_a, lam_b = envelope_rates_core(spec.settle_s - spec.initial_hold_s, spec.knee_deg * DEG)
+    up, omega, ratio = _closed_form_phase((side if e0 >= 0 else other) - w, lam_a, lam_b)
+    lo = _closed_form_phase((other if e0 >= 0 else side) - w, lam_a, lam_b)[0]
+    return np.array([w, spec.initial_hold_s, float(up), float(lo), omega, ratio])
+
+
+def _envelope(c: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) of the envelopes with constants ``c`` (N, 6) at times ``t`` (N,)."""
+    tau = np.maximum(t - c[:, 1], 0.0)
+
+    def eta(phase0):
+        phase = np.maximum(phase0 - c[:, 4] * tau, 0.0)
+        y = c[:, 5] * np.tan(phase)
+        return y * y
+
+    return -(c[:, 0] + eta(c[:, 3])), c[:, 0] + eta(c[:, 2])
+
+
+@numba.njit(cache=True)
+def _references_jit(t, rows):
+    """(θr, θ̇r, θ̈r) and (φr, φ̇r, φ̈r) of every row at its time: (N, 2, 3)."""
+    out = np.empty((rows.shape[0], 2, 3))
+    for i in range(rows.shape[0]):
+        for c in range(2):
+            out[i, c, 0], out[i, c, 1], out[i, c, 2] = reference_jit(t[i], rows[i, c])
+    return out
+
+
+def _draw(rng: np.random.Generator) -> dict[str, Any]:
+    """One episode from the generator ``rng`` (the draws in this order)."""
+    trim_index = int(rng.integers(len(TRIM_SPEEDS_MPS)))
+    e_theta0 = rng.uniform(-5.0, 5.0) * DEG
+    e_phi0 = rng.uniform(-10.0, 10.0) * DEG
+    theta_fields = np.zeros(REFERENCE_FIELDS)
+    n_theta = int(rng.integers(1, 4))
+    theta_fields[R_N_STEPS] = n_theta
+    theta_fields[R_RISE] = 1.5
+    level = 0.0
+    for j in range(n_theta):
+        target = rng.uniform(-5.0, 5.0) * DEG
+        theta_fields[R_STEPS + 2 * j] = rng.uniform(2.0, DURATION_S - 5.0)
+        theta_fields[R_STEPS + 2 * j + 1] = target - level
+        level = target
+    phi_fields = np.zeros(REFERENCE_FIELDS)
+    turns = int(rng.integers(1, 3))
+    phi_fields[R_N_STEPS] = 2 * turns
+    phi_fields[R_RISE] = 2.5
+    start = 2.0
+    for j in range(turns):
+        on = start + rng.uniform(0.0, 4.0)
+        bank = rng.choice((-1.0, 1.0)) * rng.uniform(20.0, 35.0) * DEG
+        hold = rng.uniform(4.0, 8.0)
+        phi_fields[R_STEPS + 4 * j:R_STEPS + 4 * j + 4] = (on, bank, on + 2.5 + hold, -bank)
+        start = on + 2.5 + hold + 2.5
+    return {"trim": trim_index, "e_theta0": e_theta0, "e_phi0": e_phi0, "theta_fields": theta_fields,
+            "phi_fields": phi_fields}  # fmt: skip
+
+
+class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any]):
+    r"""N whole Twin Otters tracking pitch and bank references (native vector env; a preview, issue 30).
+
+    ## Description
+
+    JSBSim's DHC-6 (:mod:`otter_gym.sixdof`, checked against JSBSim: ``docs/MODEL.md`` §13) with two
+    elevator segments, two ailerons, a rudder and two engines.  Track θr(t) (pitch steps) and φr(t)
+    (bank-angle turns of 20–35°) while keeping the sideslip small; each error has a prescribed
+    envelope of the pitch env's family.  Nominal flight only so far: no faults, turbulence or sensor
+    noise yet, and the φ envelope and β bound are provisional.
+
+    ## Action Space
+
+    ``Box(-1, 1, (7,), float32)``: elevator 1, elevator 2, left aileron, right aileron, rudder (each
+    mapped onto its travel, 0 ↦ neutral, ±1 ↦ the stops; ailerons trailing edge down positive), then the
+    left and the right throttle (−1 ↦ idle, +1 ↦ full).
+
+    ## Observation Space
+
+    ``Box(float32, (29,))``, names in :data:`SIXDOF_OBSERVATION_NAMES`: the airspeed, α, β, the body
+    rates, θ, φ, the height change, both references with two derivatives, both errors, both envelopes,
+    the time and the last action.  Nothing reveals a fault.
+
+    ## Rewards
+
+    With each channel's margin m = |e|/h (h the envelope side), ``track(m) = 1 − m/2`` (m ≤ 1),
+    ``½·exp(1 − m)`` beyond, as in the pitch env: ``r = ½(track_θ + track_φ)·(1 − w_v·c) − w_c·|Δa|²/28
+    − w_l·n_f``, with c = ``info["cost"]`` (either error outside, or |β| above its bound) and n_f the
+    steps forfeited at a loss of control.
+
+    ## Starting State
+
+    A trim (steady level flight at 5000 ft) at one of :data:`TRIM_SPEEDS_MPS`, with θ(0) − θr(0) drawn
+    within ±5° and φ(0) − φr(0) within ±10°.
+
+    ## Episode End
+
+    * Termination — loss of control (:class:`SixDofLimits`; ``info["loss_of_control"]`` a code into
+      ``LOSS_REASONS_6DOF``).
+    * Truncation — 30 s.
+
+    ## Version History
+
+    * v0: the preview (nominal flight only).
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 1, *, limits: SixDofLimits | None = None):
+        if not (isinstance(num_envs, (int, np.integer)) and num_envs >= 1):
+            raise ValueError(f"TwinOtterVectorEnv: num_envs must be an integer >= 1, got {num_envs!r}")
+        n = self.num_envs = int(num_envs)
+        self.limits = limits or SixDofLimits()
+        self.batch = AircraftBatch(n, dt=DT)
+        self.single_action_space = spaces.Box(-1.0, 1.0, (N_ACTIONS,), np.float32)
+        self.single_observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (N_OBS,), np.float32)
+        self.action_space = gym.vector.utils.batch_space(self.single_action_space, n)
+        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, n)
+        self.observation_names = SIXDOF_OBSERVATION_NAMES
+        self.autoreset_mode = AutoresetMode.NEXT_STEP
+        self._rngs = [seeding.np_random(None)[0] for _ in range(n)]
+        self._steps = np.zeros(n, dtype=np.int64)
+        self._ref_rows = np.zeros((n, 2, REFERENCE_ROW))
+        self._env_c = np.zeros((n, 2, 6))
+        self._h0 = np.zeros(n)
+        self._last = np.zeros((n, N_ACTIONS))
+        self._autoreset = np.zeros(n, dtype=np.bool_)
+        self._started = False
+        travel = self.batch.travel
+        self._neg, self._pos = -travel[:, 0], travel[:, 1]  # action ↦ deflection scales (0 ↦ 0, ±1 ↦ the stops)
+
+    # -- episodes -------------------------------------------------------------------------------
+    def _start(self, rows: np.ndarray) -> None:
+        trims = _trims()
+        for i in rows:
+            ep = _draw(self._rngs[i])
+            t = trims[ep["trim"]]
+            self.batch.start(t, np.array([i]))
+            for c, fields, base in ((0, ep["theta_fields"], t.theta), (1, ep["phi_fields"], 0.0)):
+                pack_fields_jit(fields, base, self._ref_rows[i, c])
+            theta_r0 = reference_jit(0.0, self._ref_rows[i, 0])[0]
+            phi_r0 = reference_jit(0.0, self._ref_rows[i, 1])[0]
+            # the initial errors as a rotation of the trimmed attitude (body velocity kept)
+            x = self.batch.state[i]
+            x[X_Q0:X_Q0 + 4] = _quaternion(phi_r0 + ep["e_phi0"], theta_r0 + ep["e_theta0"], 0.0)
+            self._env_c[i, 0] = _envelope_constants(THETA_ENVELOPE, ep["e_theta0"])
+            self._env_c[i, 1] = _envelope_constants(PHI_ENVELOPE, ep["e_phi0"])
+            self._h0[i] = -x[X_D]
+            self._steps[i] = 0
+            self.batch.lost[i] = 0
+            self._last[i] = self._action_of(i)
+
+    def _action_of(self, i: int) -> np.ndarray:
+        """The normalised action that holds row i's trim."""
+        d = self.batch.trim_commands[i]
+        a = np.where(d >= 0.0, d / self._pos, d / self._neg)
+        return np.concatenate([a, 2.0 * self.batch.trim_throttle[i] - 1.0])
+
+    def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
+        if options:
+            raise ValueError(f"TwinOtter-v0 takes no reset options yet, got {sorted(options)}")
+        if seed is not None:
+            seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, (int, np.integer)) else list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"reset: {len(seeds)} seeds for {self.num_envs} environments")
+            self._rngs = [seeding.np_random(int(s))[0] for s in seeds]
+        self._start(np.arange(self.num_envs))
+        self._autoreset[:] = False
+        self._started = True
+        obs, info = self._observe()
+        return obs, info
+
+    # -- the transition -------------------------------------------------------------------------
+    def step(self, actions):
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        n = self.num_envs
+        a = check_real_array(f"actions (shape ({n}, {N_ACTIONS}))", actions, shape=(n, N_ACTIONS))
+        a = np.clip(a, -1.0, 1.0)
+        resetting = self._autoreset.copy()
+        moving = ~resetting
+        commands = np.where(a[:, :N_SURFACES] >= 0.0, a[:, :N_SURFACES] * self._pos, a[:, :N_SURFACES] * self._neg)
+        throttle = 0.5 * (a[:, N_SURFACES:] + 1.0)
+        # rows that reset this step are not moved: their own trim in place of the action
+        commands[resetting] = self.batch.trim_commands[resetting]
+        throttle[resetting] = self.batch.trim_throttle[resetting]
+        saved = (self.batch.state.copy(), self.batch.engines.copy(), self.batch.surfaces.copy())
+        self.batch.step(commands, throttle)
+        for arr, old in zip((self.batch.state, self.batch.engines, self.batch.surfaces), saved):
+            arr[resetting] = old[resetting]
+        previous = self._last.copy()
+        self._last[moving] = a[moving]
+        self._steps[moving] += 1
+        if resetting.any():
+            self._start(np.flatnonzero(resetting))
+        obs, info = self._observe()
+        code = info["loss_of_control"]
+        terminated = (code != 0) & moving
+        truncated = (self._steps * DT >= DURATION_S - 1e-9) & ~terminated & moving
+        reward = self._reward(info, previous, code, moving)
+        self._autoreset = terminated | truncated
+        return obs, reward, terminated, truncated, info
+
+    def _observe(self) -> tuple[NDArray[np.float32], dict[str, Any]]:
+        x = self.batch.state
+        t = self._steps * DT
+        u, v, w = x[:, X_U], x[:, X_V], x[:, X_W]
+        vt = np.sqrt(u * u + v * v + w * w)
+        alpha = np.arctan2(w, u)
+        beta = np.arctan2(v, np.sqrt(u * u + w * w))
+        phi, theta, _ = _euler(x)
+        refs = _references_jit(t.astype(np.float64), self._ref_rows)
+        e_theta = theta - refs[:, 0, 0]
+        e_phi = phi - refs[:, 1, 0]
+        th_lo, th_up = _envelope(self._env_c[:, 0], t)
+        ph_lo, ph_up = _envelope(self._env_c[:, 1], t)
+        obs = np.column_stack([vt, alpha, beta, x[:, X_P], x[:, X_Q], x[:, X_R], theta, phi, -x[:, X_D] - self._h0,
+                               refs[:, 0, 0], refs[:, 0, 1], refs[:, 0, 2], refs[:, 1, 0], refs[:, 1, 1],
+                               refs[:, 1, 2], e_theta, e_phi, th_lo, th_up, ph_lo, ph_up, t,
+                               self._last]).astype(np.float32)  # fmt: skip
+        lim = self.limits
+        checks = (vt < lim.min_airspeed_mps, vt > lim.max_airspeed_mps, alpha < lim.min_alpha_deg * DEG,
+                  alpha > lim.max_alpha_deg * DEG, np.abs(beta) > lim.max_abs_beta_deg * DEG,
+                  np.abs(theta) > lim.max_abs_pitch_deg * DEG, np.abs(phi) > lim.max_abs_bank_deg * DEG,
+                  self.batch.lost != 0)  # fmt: skip
+        code = np.zeros(self.num_envs, dtype=np.int64)
+        for k, hit in reversed(list(enumerate(checks, start=1))):
+            code[hit] = k
+        outside = ((e_theta <= th_lo) | (e_theta >= th_up) | (e_phi <= ph_lo) | (e_phi >= ph_up)
+                   | (np.abs(beta) >= BETA_BOUND_DEG * DEG))  # fmt: skip
+        info = {"time": t.astype(np.float64), "error_theta": e_theta, "error_phi": e_phi, "beta": beta,
+                "cost": outside.astype(np.float64), "loss_of_control": code}  # fmt: skip
+        mask = np.ones(self.num_envs, dtype=np.bool_)
+        for key in list(info):
+            info["_" + key] = mask
+        return obs, info
+
+    def _reward(self, info, previous, code, moving) -> NDArray[np.float64]:
+        w_v, w_c, w_l = REWARD_WEIGHTS
+        t = info["time"]
+
+        def track(e, c):
+            lo, up = _envelope(c, t)
+            m = np.abs(e) / np.where(e >= 0.0, up, -lo)
+            return np.where(m <= 1.0, 1.0 - 0.5 * m, 0.5 * np.exp(1.0 - np.minimum(m, 700.0)))
+
+        tr = 0.5 * (track(info["error_theta"], self._env_c[:, 0]) + track(info["error_phi"], self._env_c[:, 1]))
+        chatter = np.sum((self._last - previous) ** 2, axis=1) / 28.0
+        forfeited = np.where(code != 0, round(DURATION_S / DT) - self._steps + 1, 0)
+        r = tr * (1.0 - w_v * info["cost"]) - w_c * chatter - w_l * forfeited
+        return np.where(moving, r, 0.0)
+
+
+class TwinOtterEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
+    """``otter_gym/TwinOtter-v0``: one whole Twin Otter (:class:`TwinOtterVectorEnv` with one row; see its
+    docstring for the spaces, rewards and episode end)."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, *, limits: SixDofLimits | None = None):
+        self._vec = TwinOtterVectorEnv(1, limits=limits)
+        self.action_space = self._vec.single_action_space
+        self.observation_space = self._vec.single_observation_space
+        self.observation_names = SIXDOF_OBSERVATION_NAMES
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self._vec._rngs = [self.np_random]  # the env's own generator: every draw from it
+        obs, info = self._vec.reset(options=options)
+        return obs[0], self._row(info)
+
+    def step(self, action):
+        a = check_real_array(f"action (shape ({N_ACTIONS},))", action, shape=(N_ACTIONS,))
+        obs, reward, term, trunc, info = self._vec.step(a[None, :])
+        return obs[0], float(reward[0]), bool(term[0]), bool(trunc[0]), self._row(info)
+
+    @staticmethod
+    def _row(info: dict) -> dict:
+        return {k: (v[0] if v.dtype == np.int64 else v[0].item()) for k, v in info.items() if not k.startswith("_")}

@@ -1,0 +1,78 @@
+"""``otter_gym/TwinOtter-v0`` (the whole-aircraft preview): Gymnasium's checks, vector = SyncVectorEnv bit for
+bit, determinism, bad input."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("jsbsim")
+
+import otter_gym  # noqa: F401  (registers the ids)
+from otter_gym.envs.sixdof_env import DURATION_S, N_ACTIONS, TwinOtterEnv, TwinOtterVectorEnv
+
+
+def test_gymnasium_env_checker_is_silent():
+    from gymnasium.utils.env_checker import check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(gym.make("otter_gym/TwinOtter-v0").unwrapped)
+
+
+def test_native_vector_env_equals_sync_vector_env_bit_for_bit():
+    """Three rows, random actions with the elevators pulled hard up (so that episodes end in a loss of control
+    and reset), 300 steps."""
+    n = 3
+    native = gym.make_vec("otter_gym/TwinOtter-v0", num_envs=n, vectorization_mode="vector_entry_point")
+    sync = gym.vector.SyncVectorEnv([lambda: TwinOtterEnv() for _ in range(n)])
+    obs_a, info_a = native.reset(seed=11)
+    obs_b, info_b = sync.reset(seed=11)
+    assert np.array_equal(obs_a, obs_b)
+    for key, value in info_b.items():
+        assert np.array_equal(info_a[key], value), key
+    rng = np.random.default_rng(0)
+    ended = 0
+    for _ in range(300):
+        action = rng.uniform(-1, 1, (n, N_ACTIONS)).astype(np.float32)
+        action[:, :2] = rng.uniform(-1.0, -0.6, (n, 2))
+        out_a = native.step(action)
+        out_b = sync.step(action)
+        for a, b in zip(out_a[:4], out_b[:4]):
+            assert np.array_equal(a, b)
+        for key, value in out_b[4].items():
+            assert np.array_equal(out_a[4][key], value), key
+            assert out_a[4][key].dtype == value.dtype, key
+        ended += int(np.sum(out_a[2] | out_a[3]))
+    assert ended > 0  # the autoreset was exercised
+
+
+def test_same_seed_same_flight_and_trim_hold_flies_the_whole_episode():
+    env = TwinOtterVectorEnv(2)
+    again = TwinOtterVectorEnv(2)
+    obs, _ = env.reset(seed=5)
+    assert np.array_equal(obs, again.reset(seed=5)[0])
+    hold = np.stack([env._action_of(i) for i in range(2)])
+    for _ in range(round(DURATION_S / 0.01)):
+        out = env.step(hold)
+        assert np.array_equal(out[0], again.step(hold)[0])
+        assert not out[2].any() and np.all(np.isfinite(out[0]))
+    assert out[3].all()  # truncated at 30 s, never a loss of control
+
+
+def test_bad_input_is_named():
+    env = TwinOtterEnv()
+    with pytest.raises(RuntimeError, match="reset"):
+        env._vec.step(np.zeros((1, N_ACTIONS)))
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(3))
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.full(N_ACTIONS, np.nan))
+    with pytest.raises(ValueError, match="options"):
+        env.reset(options={"faults": []})
+    with pytest.raises(ValueError, match="num_envs"):
+        TwinOtterVectorEnv(0)
