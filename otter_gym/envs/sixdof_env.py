@@ -8,6 +8,7 @@ Gymnasium's ``SyncVectorEnv`` of single envs bit for bit.
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -78,6 +79,10 @@ class SixDofLimits(LossOfControlLimits):
     max_abs_bank_deg: float = 75.0
 
 
+INFO_COLUMNS = ("time", "error_theta", "error_phi", "beta", "cost", "theta_bound_lower", "theta_bound_upper",
+                "phi_bound_lower", "phi_bound_upper")
+"""The info the observation kernel writes (the first five are in ``info``)."""
+
 LOSS_REASONS_6DOF = (None, "airspeed too low", "airspeed too high", "angle of attack too low",
                      "angle of attack too high", "sideslip too large", "pitch too large", "bank too large",
                      "non-finite state")  # fmt: skip
@@ -87,14 +92,6 @@ LOSS_REASONS_6DOF = (None, "airspeed too low", "airspeed too high", "angle of at
 def _trims() -> tuple[Trim, ...]:
     b = AircraftBatch(1)
     return tuple(trim(b.rigid_body, b.propulsion, v, INITIAL_ALTITUDE_M) for v in TRIM_SPEEDS_MPS)
-
-
-def _euler(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    q0, q1, q2, q3 = x[:, X_Q0], x[:, X_Q0 + 1], x[:, X_Q0 + 2], x[:, X_Q0 + 3]
-    phi = np.arctan2(2 * (q2 * q3 + q0 * q1), q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3)
-    theta = np.arcsin(np.clip(-2 * (q1 * q3 - q0 * q2), -1.0, 1.0))
-    psi = np.arctan2(2 * (q1 * q2 + q0 * q3), q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3)
-    return phi, theta, psi
 
 
 def _quaternion(phi, theta, psi) -> np.ndarray:
@@ -116,26 +113,97 @@ def _envelope_constants(spec: EnvelopeSpec, e0: float) -> np.ndarray:
     return np.array([w, spec.initial_hold_s, float(up), float(lo), omega, ratio])
 
 
-def _envelope(c: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(lower, upper) of the envelopes with constants ``c`` (N, 6) at times ``t`` (N,)."""
-    tau = np.maximum(t - c[:, 1], 0.0)
+@numba.njit(cache=True)
+def _commands_jit(actions, neg, pos, resetting, trim_commands, trim_throttle, commands, throttle):
+    """The actions clipped to [−1, 1] and mapped onto each surface's travel and the throttles' [0, 1]; a
+    resetting row gets its trim (it does not move).  Returns the clipped actions."""
+    n = actions.shape[0]
+    clipped = np.empty((n, N_ACTIONS))
+    for i in range(n):
+        for j in range(N_ACTIONS):
+            clipped[i, j] = min(max(actions[i, j], -1.0), 1.0)
+        for j in range(N_SURFACES):
+            a = clipped[i, j]
+            commands[i, j] = trim_commands[i, j] if resetting[i] else (a * pos[j] if a >= 0.0 else a * neg[j])
+        for e in range(2):
+            throttle[i, e] = trim_throttle[i, e] if resetting[i] else 0.5 * (clipped[i, N_SURFACES + e] + 1.0)
+    return clipped
 
-    def eta(phase0):
-        phase = np.maximum(phase0 - c[:, 4] * tau, 0.0)
-        y = c[:, 5] * np.tan(phase)
-        return y * y
 
-    return -(c[:, 0] + eta(c[:, 3])), c[:, 0] + eta(c[:, 2])
+@numba.njit(cache=True, inline="always")
+def _side(c, t, up):
+    """One side of the closed-form envelope with constants ``c`` (w, hold, φ0 up, φ0 low, ω, r) at ``t``."""
+    tau = max(t - c[1], 0.0)
+    phase = max((c[2] if up else c[3]) - c[4] * tau, 0.0)
+    y = c[5] * math.tan(phase)
+    return c[0] + y * y
 
 
 @numba.njit(cache=True)
-def _references_jit(t, rows):
-    """(θr, θ̇r, θ̈r) and (φr, φ̇r, φ̈r) of every row at its time: (N, 2, 3)."""
-    out = np.empty((rows.shape[0], 2, 3))
-    for i in range(rows.shape[0]):
-        for c in range(2):
-            out[i, c, 0], out[i, c, 1], out[i, c, 2] = reference_jit(t[i], rows[i, c])
-    return out
+def _observe_jit(state, steps, ref_rows, env_c, h0, last, lost, limits, dt, beta_bound, obs, info, code):
+    """Observation (float32), the info columns (:data:`INFO_COLUMNS`) and the loss-of-control code of every row."""
+    for i in range(state.shape[0]):
+        x = state[i]
+        t = steps[i] * dt
+        u, v, w = x[X_U], x[X_V], x[X_W]
+        vt = math.sqrt(u * u + v * v + w * w)
+        alpha = math.atan2(w, u)
+        beta = math.atan2(v, math.sqrt(u * u + w * w))
+        q0, q1, q2, q3 = x[X_Q0], x[X_Q0 + 1], x[X_Q0 + 2], x[X_Q0 + 3]
+        phi = math.atan2(2 * (q2 * q3 + q0 * q1), q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3)
+        theta = math.asin(min(max(-2 * (q1 * q3 - q0 * q2), -1.0), 1.0))
+        tr, trd, trdd = reference_jit(t, ref_rows[i, 0])
+        pr, prd, prdd = reference_jit(t, ref_rows[i, 1])
+        et, ep = theta - tr, phi - pr
+        tl, tu = -_side(env_c[i, 0], t, False), _side(env_c[i, 0], t, True)
+        pl, pu = -_side(env_c[i, 1], t, False), _side(env_c[i, 1], t, True)
+        vals = (vt, alpha, beta, x[X_P], x[X_Q], x[X_R], theta, phi, -x[X_D] - h0[i], tr, trd, trdd, pr, prd, prdd,
+                et, ep, tl, tu, pl, pu, t)  # fmt: skip
+        for j in range(len(vals)):
+            obs[i, j] = min(max(vals[j], -OBS_BOUND), OBS_BOUND)
+        for j in range(N_ACTIONS):
+            obs[i, len(vals) + j] = last[i, j]
+        c = 0
+        if lost[i] != 0:
+            c = 8
+        elif vt < limits[0]:
+            c = 1
+        elif vt > limits[1]:
+            c = 2
+        elif alpha < limits[2]:
+            c = 3
+        elif alpha > limits[3]:
+            c = 4
+        elif abs(beta) > limits[4]:
+            c = 5
+        elif abs(theta) > limits[5]:
+            c = 6
+        elif abs(phi) > limits[6]:
+            c = 7
+        code[i] = c
+        outside = et <= tl or et >= tu or ep <= pl or ep >= pu or abs(beta) >= beta_bound
+        info[i, 0], info[i, 1], info[i, 2], info[i, 3] = t, et, ep, beta
+        info[i, 4] = 1.0 if outside else 0.0
+        info[i, 5], info[i, 6], info[i, 7], info[i, 8] = tl, tu, pl, pu
+
+
+@numba.njit(cache=True)
+def _reward_jit(info, last, previous, code, steps, moving, max_steps, weights, reward):
+    """The reward of every row (the env's docstring); 0 for a row that reset in this step."""
+    w_v, w_c, w_l = weights[0], weights[1], weights[2]
+    for i in range(info.shape[0]):
+        if not moving[i]:
+            reward[i] = 0.0
+            continue
+        tr = 0.0
+        for e, lo, up in ((info[i, 1], info[i, 5], info[i, 6]), (info[i, 2], info[i, 7], info[i, 8])):
+            m = abs(e) / (up if e >= 0.0 else -lo)
+            tr += 0.5 * (1.0 - 0.5 * m if m <= 1.0 else 0.5 * math.exp(1.0 - min(m, 700.0)))
+        chatter = 0.0
+        for j in range(N_ACTIONS):
+            chatter += (last[i, j] - previous[i, j]) ** 2
+        forfeited = float(max_steps - steps[i] + 1) if code[i] != 0 else 0.0
+        reward[i] = tr * (1.0 - w_v * info[i, 4]) - w_c * chatter / 28.0 - w_l * forfeited
 
 
 def _draw(rng: np.random.Generator) -> dict[str, Any]:
@@ -236,6 +304,11 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
         self._last = np.zeros((n, N_ACTIONS))
         self._autoreset = np.zeros(n, dtype=np.bool_)
         self._started = False
+        self._max_steps = round(DURATION_S / DT)
+        lim = self.limits
+        self._limits = np.array([lim.min_airspeed_mps, lim.max_airspeed_mps, lim.min_alpha_deg * DEG,
+                                 lim.max_alpha_deg * DEG, lim.max_abs_beta_deg * DEG, lim.max_abs_pitch_deg * DEG,
+                                 lim.max_abs_bank_deg * DEG])  # fmt: skip
         travel = self.batch.travel
         self._neg, self._pos = -travel[:, 0], travel[:, 1]  # action ↦ deflection scales (0 ↦ 0, ±1 ↦ the stops)
 
@@ -285,80 +358,42 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
         if not self._started:
             raise RuntimeError("call reset() before step()")
         n = self.num_envs
-        a = check_real_array(f"actions (shape ({n}, {N_ACTIONS}))", actions, shape=(n, N_ACTIONS))
-        a = np.clip(a, -1.0, 1.0)
-        resetting = self._autoreset.copy()
+        a = check_real_array(f"actions (shape ({n}, {N_ACTIONS}))", actions, shape=(n, N_ACTIONS), copy=False)
+        resetting = self._autoreset
         moving = ~resetting
-        commands = np.where(a[:, :N_SURFACES] >= 0.0, a[:, :N_SURFACES] * self._pos, a[:, :N_SURFACES] * self._neg)
-        throttle = 0.5 * (a[:, N_SURFACES:] + 1.0)
-        # rows that reset this step are not moved: their own trim in place of the action
-        commands[resetting] = self.batch.trim_commands[resetting]
-        throttle[resetting] = self.batch.trim_throttle[resetting]
-        saved = (self.batch.state.copy(), self.batch.engines.copy(), self.batch.surfaces.copy())
-        self.batch.step(commands, throttle)
-        for arr, old in zip((self.batch.state, self.batch.engines, self.batch.surfaces), saved):
-            arr[resetting] = old[resetting]
+        commands = np.empty((n, N_SURFACES))
+        throttle = np.empty((n, 2))
+        clipped = _commands_jit(a, self._neg, self._pos, resetting, self.batch.trim_commands,
+                                self.batch.trim_throttle, commands, throttle)  # fmt: skip
+        self.batch.step(commands, throttle, moving)  # a row that resets this step does not move
         previous = self._last.copy()
-        self._last[moving] = a[moving]
+        self._last[moving] = clipped[moving]
         self._steps[moving] += 1
         if resetting.any():
             self._start(np.flatnonzero(resetting))
         obs, info = self._observe()
         code = info["loss_of_control"]
         terminated = (code != 0) & moving
-        truncated = (self._steps * DT >= DURATION_S - 1e-9) & ~terminated & moving
-        reward = self._reward(info, previous, code, moving)
+        truncated = (self._steps >= self._max_steps) & ~terminated & moving
+        reward = np.empty(n)
+        _reward_jit(self._info, self._last, previous, code, self._steps, moving, self._max_steps,
+                    np.array(REWARD_WEIGHTS), reward)  # fmt: skip
         self._autoreset = terminated | truncated
         return obs, reward, terminated, truncated, info
 
     def _observe(self) -> tuple[NDArray[np.float32], dict[str, Any]]:
-        x = self.batch.state
-        t = self._steps * DT
-        u, v, w = x[:, X_U], x[:, X_V], x[:, X_W]
-        vt = np.sqrt(u * u + v * v + w * w)
-        alpha = np.arctan2(w, u)
-        beta = np.arctan2(v, np.sqrt(u * u + w * w))
-        phi, theta, _ = _euler(x)
-        refs = _references_jit(t.astype(np.float64), self._ref_rows)
-        e_theta = theta - refs[:, 0, 0]
-        e_phi = phi - refs[:, 1, 0]
-        th_lo, th_up = _envelope(self._env_c[:, 0], t)
-        ph_lo, ph_up = _envelope(self._env_c[:, 1], t)
-        obs = np.column_stack([vt, alpha, beta, x[:, X_P], x[:, X_Q], x[:, X_R], theta, phi, -x[:, X_D] - self._h0,
-                               refs[:, 0, 0], refs[:, 0, 1], refs[:, 0, 2], refs[:, 1, 0], refs[:, 1, 1],
-                               refs[:, 1, 2], e_theta, e_phi, th_lo, th_up, ph_lo, ph_up, t,
-                               self._last]).astype(np.float32)  # fmt: skip
-        lim = self.limits
-        checks = (vt < lim.min_airspeed_mps, vt > lim.max_airspeed_mps, alpha < lim.min_alpha_deg * DEG,
-                  alpha > lim.max_alpha_deg * DEG, np.abs(beta) > lim.max_abs_beta_deg * DEG,
-                  np.abs(theta) > lim.max_abs_pitch_deg * DEG, np.abs(phi) > lim.max_abs_bank_deg * DEG,
-                  self.batch.lost != 0)  # fmt: skip
-        code = np.zeros(self.num_envs, dtype=np.int64)
-        for k, hit in reversed(list(enumerate(checks, start=1))):
-            code[hit] = k
-        outside = ((e_theta <= th_lo) | (e_theta >= th_up) | (e_phi <= ph_lo) | (e_phi >= ph_up)
-                   | (np.abs(beta) >= BETA_BOUND_DEG * DEG))  # fmt: skip
-        info = {"time": t.astype(np.float64), "error_theta": e_theta, "error_phi": e_phi, "beta": beta,
-                "cost": outside.astype(np.float64), "loss_of_control": code}  # fmt: skip
-        mask = np.ones(self.num_envs, dtype=np.bool_)
-        for key in list(info):
-            info["_" + key] = mask
-        return obs, info
-
-    def _reward(self, info, previous, code, moving) -> NDArray[np.float64]:
-        w_v, w_c, w_l = REWARD_WEIGHTS
-        t = info["time"]
-
-        def track(e, c):
-            lo, up = _envelope(c, t)
-            m = np.abs(e) / np.where(e >= 0.0, up, -lo)
-            return np.where(m <= 1.0, 1.0 - 0.5 * m, 0.5 * np.exp(1.0 - np.minimum(m, 700.0)))
-
-        tr = 0.5 * (track(info["error_theta"], self._env_c[:, 0]) + track(info["error_phi"], self._env_c[:, 1]))
-        chatter = np.sum((self._last - previous) ** 2, axis=1) / 28.0
-        forfeited = np.where(code != 0, round(DURATION_S / DT) - self._steps + 1, 0)
-        r = tr * (1.0 - w_v * info["cost"]) - w_c * chatter - w_l * forfeited
-        return np.where(moving, r, 0.0)
+        n = self.num_envs
+        obs = np.empty((n, N_OBS), dtype=np.float32)
+        self._info = info = np.empty((n, len(INFO_COLUMNS)))
+        code = np.empty(n, dtype=np.int64)
+        _observe_jit(self.batch.state, self._steps, self._ref_rows, self._env_c, self._h0, self._last, self.batch.lost,
+                     self._limits, DT, BETA_BOUND_DEG * DEG, obs, info, code)  # fmt: skip
+        out: dict[str, Any] = {key: info[:, k] for k, key in enumerate(INFO_COLUMNS[:5])}
+        out["loss_of_control"] = code
+        mask = np.ones(n, dtype=np.bool_)
+        for key in list(out):
+            out["_" + key] = mask
+        return obs, out
 
 
 class TwinOtterEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):

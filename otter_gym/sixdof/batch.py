@@ -44,7 +44,8 @@ ELEVATOR_SEGMENT_WEIGHTS = (0.5, 0.5)
 def _make_step_kernel(parallel: bool):
     loop = prange if parallel else range
 
-    def step_kernel(state, engines, surfaces, commands, throttle, body, aero, prop, travel, servo, dt, substeps, flags):
+    def step_kernel(active, state, engines, surfaces, commands, throttle, body, aero, prop, travel, servo, dt, substeps,
+                    flags):  # fmt: skip
         n = state.shape[0]
         h = dt / substeps
         rate, tau = servo[0], servo[1]
@@ -60,6 +61,8 @@ def _make_step_kernel(parallel: bool):
                 if not (0.0 <= throttle[i, e] <= 1.0):  # (False for NaN too)
                     return -2
         for i in loop(n):
+            if not active[i]:
+                continue
             x = state[i]
             work = np.empty((5, N_STATE))
             y = np.empty(N_STATE)
@@ -153,6 +156,7 @@ class AircraftBatch:
         self.trim_commands = np.zeros((self.n, N_SURFACES))
         self.trim_throttle = np.zeros((self.n, 2))
         self._step = _step_parallel if self.n >= PARALLEL_THRESHOLD else _step_serial
+        self._all = np.ones(self.n, dtype=np.bool_)
 
     def start(self, trim, rows: np.ndarray | None = None) -> None:
         """Put the aircraft ``rows`` (default: all) in the trimmed flight ``trim``
@@ -165,15 +169,19 @@ class AircraftBatch:
         self.trim_commands[idx] = segments
         self.trim_throttle[idx] = trim.throttle
 
-    def step(self, commands: np.ndarray, throttle: np.ndarray) -> None:
+    def step(self, commands: np.ndarray, throttle: np.ndarray, active: np.ndarray | None = None) -> None:
         """One control step: ``commands`` (N, 5) surface positions [rad] (clipped to each travel), ``throttle``
-        (N, 2) in [0, 1] per engine."""
+        (N, 2) in [0, 1] per engine; only the ``active`` aircraft (a bool (N,) mask; default all) move."""
         commands = _as_float_array(commands)
         throttle = _as_float_array(throttle)
         if commands.shape != (self.n, N_SURFACES) or throttle.shape != (self.n, 2):
             raise ValueError(f"AircraftBatch.step: commands must be ({self.n}, {N_SURFACES}) and throttle "
                              f"({self.n}, 2), got {commands.shape} and {throttle.shape}")  # fmt: skip
-        code = self._step(self.state, self.engines, self.surfaces, commands, throttle, self.rigid_body.body,
+        if active is None:
+            active = self._all
+        elif not (type(active) is np.ndarray and active.dtype == np.bool_ and active.shape == (self.n,)):
+            raise ValueError(f"AircraftBatch.step: active must be a bool array of shape ({self.n},)")
+        code = self._step(active, self.state, self.engines, self.surfaces, commands, throttle, self.rigid_body.body,
                           self.rigid_body.tables, self.propulsion, self.travel, self.servo, self.dt, self.substeps,
                           self.lost)  # fmt: skip
         if code == -1:
