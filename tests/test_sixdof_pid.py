@@ -1,0 +1,43 @@
+"""The three-axis PID flies the whole-aircraft preview (baselines.sixdof_pid)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("jsbsim")
+
+from baselines.sixdof_pid import SixDofPID
+from otter_gym.envs.sixdof_env import DURATION_S, TwinOtterEnv, TwinOtterVectorEnv
+from otter_gym.units import DEG
+
+
+def test_the_pid_flies_every_episode_and_tracks_both_angles():
+    n = 16
+    env = TwinOtterVectorEnv(n)
+    obs, _ = env.reset(seed=300000)
+    policy = SixDofPID(env)
+    worst = np.zeros(3)
+    for k in range(round(DURATION_S / 0.01)):
+        action, _ = policy.predict(obs)
+        obs, _, terminated, truncated, info = env.step(action)
+        assert not terminated.any(), info["loss_of_control"]
+        if k * 0.01 >= 10.0:  # after the initial transient: within a few times the envelopes' final widths
+            worst = np.maximum(worst, [np.abs(info["error_theta"]).max(), np.abs(info["error_phi"]).max(),
+                                       np.abs(info["beta"]).max()])  # fmt: skip
+    assert truncated.all()
+    assert worst[0] < 2.0 * DEG and worst[1] < 3.0 * DEG and worst[2] < 3.0 * DEG, worst / DEG
+
+
+def test_single_and_vector_predictions_agree_and_a_wrong_env_is_refused():
+    env = TwinOtterEnv()
+    obs, _ = env.reset(seed=1)
+    one, _ = SixDofPID(env).predict(obs)
+    vec = TwinOtterVectorEnv(1)
+    batch_obs, _ = vec.reset(seed=1)
+    assert np.array_equal(batch_obs[0], obs)
+    assert np.array_equal(SixDofPID(vec).predict(batch_obs)[0][0], one)
+    import gymnasium as gym
+
+    with pytest.raises(ValueError, match="TwinOtter-v0"):
+        SixDofPID(gym.make("CartPole-v1"))
