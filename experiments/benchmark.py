@@ -296,12 +296,17 @@ def _hash_sources(roots: Iterable[Path], skip: tuple[str, ...] = ()) -> str:
     return f"{otter_gym.__version__}+{h.hexdigest()[:16]}"
 
 
+WHOLE_AIRCRAFT_SOURCES = ("sixdof/", "envs/sixdof_env.py", "sixdof_pid.py")
+"""The whole aircraft's sources (``otter_gym/sixdof/``, its env, its PID), which the pitch env's benchmark never
+imports: an edit to them must not void the cached jobs nor make two results files incomparable."""
+
+
 def code_version() -> str:
-    """The package version and a hash of every ``*.py`` under ``otter_gym/`` and ``baselines/``
-    (computed once per process): a cached job from other code is not reused."""
+    """The package version and a hash of every ``*.py`` under ``otter_gym/`` and ``baselines/`` but the whole
+    aircraft's (computed once per process): a cached job from other code is not reused."""
     global _CODE_VERSION
     if _CODE_VERSION is None:
-        _CODE_VERSION = _hash_sources(_code_roots())
+        _CODE_VERSION = _hash_sources(_code_roots(), skip=WHOLE_AIRCRAFT_SOURCES)
     return _CODE_VERSION
 
 
@@ -311,7 +316,7 @@ def env_code_version() -> str:
     seeds, whatever policies they score (``otter-gym compare`` checks it)."""
     global _ENV_CODE_VERSION
     if _ENV_CODE_VERSION is None:
-        _ENV_CODE_VERSION = _hash_sources(_code_roots()[:1], skip=("policies/",))
+        _ENV_CODE_VERSION = _hash_sources(_code_roots()[:1], skip=("policies/", *WHOLE_AIRCRAFT_SOURCES))
     return _ENV_CODE_VERSION
 
 

@@ -743,3 +743,19 @@ def test_an_interrupted_atomic_write_leaves_the_old_file_and_no_temporary(tmp_pa
         assert tmp.suffix == ".zip" and tmp.name.startswith(".")  # SB3's save keeps a name ending in .zip
         tmp.write_bytes(b"new")
     assert (tmp_path / "model.zip").read_bytes() == b"new"
+
+
+def test_the_whole_aircrafts_sources_do_not_enter_the_pitch_benchmarks_code_version(tmp_path):
+    """An edit under otter_gym/sixdof/, to its env or its PID leaves the cached pitch jobs valid; any other edit
+    does not."""
+    root = tmp_path / "otter_gym"
+    (root / "sixdof").mkdir(parents=True)
+    (root / "envs").mkdir()
+    (root / "envs" / "kernel.py").write_text("x = 1\n")
+    before = B._hash_sources([root], skip=B.WHOLE_AIRCRAFT_SOURCES)
+    (root / "sixdof" / "batch.py").write_text("y = 2\n")
+    (root / "envs" / "sixdof_env.py").write_text("z = 3\n")
+    (root / "sixdof_pid.py").write_text("w = 4\n")
+    assert B._hash_sources([root], skip=B.WHOLE_AIRCRAFT_SOURCES) == before
+    (root / "envs" / "kernel.py").write_text("x = 2\n")
+    assert B._hash_sources([root], skip=B.WHOLE_AIRCRAFT_SOURCES) != before

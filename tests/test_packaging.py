@@ -14,6 +14,7 @@ LAYERS = {
     "otter_gym.units": 0, "otter_gym.validation": 0, "otter_gym.dynamics": 0, "otter_gym.performance": 0,
     "otter_gym.observation": 0, "otter_gym.generators": 0, "otter_gym.jit_utils": 0, "otter_gym.sensors": 0,
     "otter_gym.sixdof": 0,  # the whole aircraft's dynamics (issue 30), beside otter_gym.dynamics
+    "otter_gym.sixdof.batch": 1,  # its plant with the surface faults (otter_gym.faults), as the pitch kernel
     "otter_gym.faults": 1, "otter_gym.references": 1, "otter_gym.disturbances": 1, "otter_gym.scoring": 1,
     "otter_gym.policies": 1, "otter_gym.sampling": 1,
     "otter_gym.scenarios": 2, "otter_gym.levels": 2,

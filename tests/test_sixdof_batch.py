@@ -88,3 +88,29 @@ def test_bad_input_is_named():
         b.step(np.full((2, 5), np.nan), np.zeros((2, 2)))
     with pytest.raises(ValueError, match=r"\[0, 1\]"):
         b.step(np.zeros((2, 5)), np.full((2, 2), 1.5))
+
+
+def test_surface_faults_act_on_their_own_surface(trimmed):
+    """A jam holds its surface where it was at onset whatever the command; a loss of effectiveness scales its
+    deflection; the other surfaces are untouched; a second batch without faults diverges only from the onset."""
+    from otter_gym.faults import FaultSpec
+
+    faulty, healthy = AircraftBatch(1), AircraftBatch(1)
+    for b in (faulty, healthy):
+        b.start(trimmed)
+    faulty.set_faults(0, [FaultSpec(4, "stuck", 0.5), FaultSpec(2, "loe", 0.0, health=0.5)])
+    commands = faulty.trim_commands.copy()
+    commands[0, 4] += 0.1  # the rudder asked to move: the jam from t = 0.5 s stops it
+    for k in range(100):
+        for b in (faulty, healthy):
+            b.step(commands, b.trim_throttle)
+        if k == 60:  # after the onset
+            held = faulty.applied[0, 4]
+    assert faulty.applied[0, 4] == held != faulty.surfaces[0, 4]
+    assert faulty.applied[0, 2] == pytest.approx(0.5 * faulty.surfaces[0, 2], rel=1e-15)
+    assert np.array_equal(faulty.applied[0, [0, 1, 3]], faulty.surfaces[0, [0, 1, 3]])
+    assert not np.array_equal(faulty.state, healthy.state)
+    with pytest.raises(ValueError, match="surface"):
+        faulty.set_faults(0, [FaultSpec(7, "loe", 0.0, health=0.5)])
+    with pytest.raises(ValueError, match="kind"):
+        faulty.set_faults(0, [FaultSpec(1, "gyro_bias", 0.0)])

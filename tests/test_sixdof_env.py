@@ -72,7 +72,38 @@ def test_bad_input_is_named():
         env.step(np.zeros(3))
     with pytest.raises(ValueError, match="finite"):
         env.step(np.full(N_ACTIONS, np.nan))
-    with pytest.raises(ValueError, match="options"):
-        env.reset(options={"faults": []})
+    with pytest.raises(KeyError, match="options"):
+        env.reset(options={"turbulence": "light"})
     with pytest.raises(ValueError, match="num_envs"):
         TwinOtterVectorEnv(0)
+
+
+@pytest.mark.parametrize("scenario", ["loe", "stuck", "float", "compound"])
+def test_fault_suites_native_equals_sync_and_faults_are_drawn(scenario):
+    n = 3
+    native = TwinOtterVectorEnv(n, scenario=scenario)
+    sync = gym.vector.SyncVectorEnv([lambda: TwinOtterEnv(scenario=scenario) for _ in range(n)])
+    obs_a, _ = native.reset(seed=21)
+    obs_b, _ = sync.reset(seed=21)
+    assert np.array_equal(obs_a, obs_b)
+    kinds = native.batch.faults[:, :, 1]  # F_KIND
+    assert np.all((kinds != 0).sum(axis=1) == (2 if scenario == "compound" else 1))
+    hold = np.stack([native._action_of(i) for i in range(n)]).astype(np.float32)
+    for _ in range(200):
+        out_a, out_b = native.step(hold), sync.step(hold)
+        for a, b in zip(out_a[:4], out_b[:4]):
+            assert np.array_equal(a, b)
+
+
+def test_reset_option_faults():
+    env = TwinOtterVectorEnv(1)
+    env.reset(seed=0, options={"faults": [{"surface": "aileron_left", "kind": "float", "onset_s": 1.0}]})
+    assert env.batch.faults[0, 0, 1] != 0 and env.batch.faults[0, 0, 0] == 2  # F_KIND, F_SEGMENT
+    with pytest.raises(KeyError, match="surface"):
+        env.reset(options={"faults": [{"segment": 0, "kind": "float", "onset_s": 1.0}]})
+    with pytest.raises(ValueError, match="fault surface"):
+        env.reset(options={"faults": [{"surface": "flap", "kind": "float", "onset_s": 1.0}]})
+    with pytest.raises(ValueError, match="fault kind"):
+        env.reset(options={"faults": [{"surface": "rudder", "kind": "gyro_bias", "onset_s": 1.0}]})
+    with pytest.raises(ValueError, match="scenario"):
+        TwinOtterVectorEnv(1, scenario="icing")

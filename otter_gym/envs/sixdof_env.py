@@ -7,6 +7,7 @@ Gymnasium's ``SyncVectorEnv`` of single envs bit for bit.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -20,6 +21,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from numpy.typing import NDArray
 
+from ..faults import LEVEL0_KINDS, FaultSpec, fault_from_dict
 from ..performance import EnvelopeSpec, _closed_form_phase, envelope_rates_core
 from ..references import (
     R_N_STEPS,
@@ -31,11 +33,11 @@ from ..references import (
     reference_jit,
 )
 from ..scenarios import LossOfControlLimits
-from ..sixdof.batch import N_SURFACES, AircraftBatch
+from ..sixdof.batch import N_SURFACES, SURFACE_FAULT_KINDS, SURFACE_NAMES, AircraftBatch
 from ..sixdof.rigid_body import X_D, X_P, X_Q, X_Q0, X_R, X_U, X_V, X_W
 from ..sixdof.trim import Trim, trim
 from ..units import DEG
-from ..validation import check_real_array
+from ..validation import check_name, check_real_array
 
 __all__ = ["SIXDOF_OBSERVATION_NAMES", "SixDofLimits", "TwinOtterEnv", "TwinOtterVectorEnv"]
 
@@ -47,6 +49,9 @@ SIXDOF_OBSERVATION_NAMES = (
 )  # fmt: skip
 N_OBS = len(SIXDOF_OBSERVATION_NAMES)
 N_ACTIONS = 7
+SIXDOF_SCENARIOS = ("nominal", "loe", "stuck", "float", "compound")
+"""The suites so far: nominal flight, or level 0's fault kinds on a surface drawn at random (two faults on two
+surfaces for ``compound``); provisional: no feasibility generator yet (the oracle comes first)."""
 OBS_BOUND = 1.0e4
 """Every observation lies within ±this (SI units: far beyond any flight the loss-of-control limits allow)."""
 
@@ -236,6 +241,45 @@ def _draw(rng: np.random.Generator) -> dict[str, Any]:
             "phi_fields": phi_fields}  # fmt: skip
 
 
+def _draw_faults(rng: np.random.Generator, scenario: str) -> list[FaultSpec]:
+    """The faults of a ``scenario`` episode, drawn after the rest of the episode (a nominal draw is unchanged):
+    one level-0 fault (two for ``compound``, on different surfaces) on a surface drawn uniformly, with its
+    onset in 5–20 s; a loss of effectiveness keeps 20–80 % of the surface; a jam holds the surface where it was
+    (half of them) or runs away to within ±3° of its trim; a floating surface goes to the trail."""
+    if scenario == "nominal":
+        return []
+    kinds = {"loe": ["loe"], "stuck": ["stuck"], "float": ["float"], "compound": None}[scenario]
+    count = 2 if kinds is None else 1
+    surfaces = rng.permutation(N_SURFACES)[:count]
+    out = []
+    for k in range(count):
+        kind = kinds[0] if kinds is not None else str(rng.choice(LEVEL0_KINDS))
+        onset = float(rng.uniform(5.0, 20.0))
+        health, angle = 1.0, None
+        if kind == "loe":
+            health = float(rng.uniform(0.2, 0.8))
+        elif kind == "stuck" and rng.uniform() < 0.5:
+            angle = float(rng.uniform(-3.0, 3.0)) * DEG  # about the trim: the caller adds it
+        out.append(FaultSpec(int(surfaces[k]), kind, onset, health=health, angle_rad=angle))
+    return out
+
+
+def fault_from_surface_dict(d: dict, travel: np.ndarray) -> FaultSpec:
+    """One fault of ``reset(options={"faults": [...]})``: the pitch env's fault dict with ``"surface"`` (a name of
+    :data:`otter_gym.sixdof.batch.SURFACE_NAMES`) in place of ``"segment"``; surface kinds only."""
+    if not isinstance(d, dict):
+        raise ValueError(f"a fault must be a dict, got {d!r}")
+    if "segment" in d:
+        raise KeyError("a TwinOtter-v0 fault names its 'surface' (one of "
+                       f"{SURFACE_NAMES}), not a 'segment'")  # fmt: skip
+    surface = check_name("fault surface", d.get("surface"), SURFACE_NAMES)
+    j = SURFACE_NAMES.index(surface)
+    rest = {k: v for k, v in d.items() if k != "surface"}
+    kind = check_name("fault kind", rest.get("kind"), SURFACE_FAULT_KINDS)
+    spec = fault_from_dict({**rest, "kind": kind, "segment": 0}, (float(travel[j, 0]), float(travel[j, 1])))
+    return dataclasses.replace(spec, segment=j)
+
+
 class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any]):
     r"""N whole Twin Otters tracking pitch and bank references (native vector env; a preview, issue 30).
 
@@ -244,8 +288,11 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
     JSBSim's DHC-6 (:mod:`otter_gym.sixdof`, checked against JSBSim: ``docs/MODEL.md`` §13) with two
     elevator segments, two ailerons, a rudder and two engines.  Track θr(t) (pitch steps) and φr(t)
     (bank-angle turns of 20–35°) while keeping the sideslip small; each error has a prescribed
-    envelope of the pitch env's family.  Nominal flight only so far: no faults, turbulence or sensor
-    noise yet, and the φ envelope and β bound are provisional.
+    envelope of the pitch env's family.  ``scenario=`` (:data:`SIXDOF_SCENARIOS`): nominal flight, or
+    level 0's surface faults (loss of effectiveness, jam, float) on a surface drawn at random;
+    ``reset(options={"faults": [...]})`` sets them (:func:`fault_from_surface_dict`).  No turbulence or
+    sensor noise yet; the φ envelope, the β bound and the fault draws are provisional (no feasibility
+    generator yet).
 
     ## Action Space
 
@@ -284,9 +331,11 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int = 1, *, limits: SixDofLimits | None = None):
+    def __init__(self, num_envs: int = 1, *, scenario: str = "nominal", limits: SixDofLimits | None = None):
         if not (isinstance(num_envs, (int, np.integer)) and num_envs >= 1):
             raise ValueError(f"TwinOtterVectorEnv: num_envs must be an integer >= 1, got {num_envs!r}")
+        self.scenario = check_name("scenario", scenario, SIXDOF_SCENARIOS)
+        self._option_faults: list[FaultSpec] | None = None
         n = self.num_envs = int(num_envs)
         self.limits = limits or SixDofLimits()
         self.batch = AircraftBatch(n, dt=DT)
@@ -330,8 +379,13 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
             self._env_c[i, 1] = _envelope_constants(PHI_ENVELOPE, ep["e_phi0"])
             self._h0[i] = -x[X_D]
             self._steps[i] = 0
-            self.batch.lost[i] = 0
             self._last[i] = self._action_of(i)
+            faults = _draw_faults(self._rngs[i], self.scenario) if self._option_faults is None else self._option_faults
+            # a drawn runaway's angle is about the surface's trim
+            faults = [dataclasses.replace(f, angle_rad=f.angle_rad + self.batch.trim_commands[i, f.segment])
+                      if (f.kind == "stuck" and f.angle_rad is not None and self._option_faults is None) else f
+                      for f in faults]  # fmt: skip
+            self.batch.set_faults(i, faults)
 
     def _action_of(self, i: int) -> np.ndarray:
         """The normalised action that holds row i's trim."""
@@ -340,14 +394,22 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
         return np.concatenate([a, 2.0 * self.batch.trim_throttle[i] - 1.0])
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
+        options = dict(options or {})
+        faults = options.pop("faults", None)
         if options:
-            raise ValueError(f"TwinOtter-v0 takes no reset options yet, got {sorted(options)}")
+            raise KeyError(f"TwinOtter-v0's reset options: 'faults' only so far, got {sorted(options)}")
+        self._option_faults = None
+        if faults is not None:
+            if not isinstance(faults, (list, tuple)):
+                raise ValueError(f"reset option 'faults' must be a list of fault dicts, got {faults!r}")
+            self._option_faults = [fault_from_surface_dict(f, self.batch.travel) for f in faults]
         if seed is not None:
             seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, (int, np.integer)) else list(seed)
             if len(seeds) != self.num_envs:
                 raise ValueError(f"reset: {len(seeds)} seeds for {self.num_envs} environments")
             self._rngs = [seeding.np_random(int(s))[0] for s in seeds]
         self._start(np.arange(self.num_envs))
+        self._option_faults = None  # an autoreset draws its episode, as SyncVectorEnv's reset() without options
         self._autoreset[:] = False
         self._started = True
         obs, info = self._observe()
@@ -402,8 +464,8 @@ class TwinOtterEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, *, limits: SixDofLimits | None = None):
-        self._vec = TwinOtterVectorEnv(1, limits=limits)
+    def __init__(self, *, scenario: str = "nominal", limits: SixDofLimits | None = None):
+        self._vec = TwinOtterVectorEnv(1, scenario=scenario, limits=limits)
         self.action_space = self._vec.single_action_space
         self.observation_space = self._vec.single_observation_space
         self.observation_names = SIXDOF_OBSERVATION_NAMES

@@ -11,6 +11,8 @@ Per control step and aircraft (:func:`_step_kernel`, parallel over the aircraft 
    (:mod:`otter_gym.sixdof.aerodynamics`), the rudder itself;
 3. both engines advance one step (:func:`otter_gym.sixdof.propulsion.propulsion_step_jit`) at the
    air of the aircraft's altitude, and their force and moment are held over the step;
+   Before 2, each surface's faults (``otter_gym.faults``' surface kinds, the pitch env's code, a surface's
+   index as its "segment") turn its position into its deflection (:attr:`AircraftBatch.applied`);
 4. ``substeps`` RK4 steps of the rigid body (:func:`otter_gym.sixdof.rigid_body.rk4_into_jit`); a state
    that turns non-finite is not kept (the aircraft is flagged, its state left as it was).
 
@@ -27,16 +29,31 @@ import numpy as np
 from numba import prange
 
 from ..dynamics import PARALLEL_THRESHOLD, ActuatorParams
+from ..faults import (
+    F_HIGH,
+    F_KIND,
+    F_LOW,
+    F_ONSET,
+    F_SEGMENT,
+    FAULT_ROW,
+    MAX_FAULTS,
+    SURFACE_KINDS,
+    FaultSpec,
+    apply_faults_jit,
+    pack_fault_fields_jit,
+)
 from .atmosphere import isa_jit
 from .definition import DHC6Definition, load_dhc6
 from .propulsion import N_ENGINE_STATE, load_propulsion, propulsion_step_jit, propulsion_tables
 from .rigid_body import N_STATE, X_D, X_P, X_Q, X_R, X_U, X_V, X_W, RigidBody, rk4_into_jit
 
-__all__ = ["ELEVATOR_SEGMENT_WEIGHTS", "SURFACE_NAMES", "AircraftBatch"]
+__all__ = ["ELEVATOR_SEGMENT_WEIGHTS", "SURFACE_FAULT_KINDS", "SURFACE_NAMES", "AircraftBatch"]
 
 SURFACE_NAMES = ("elevator_1", "elevator_2", "aileron_left", "aileron_right", "rudder")
 S_E1, S_E2, S_AL, S_AR, S_R = range(5)
 N_SURFACES = 5
+SURFACE_FAULT_KINDS = SURFACE_KINDS
+"""The faults a surface can have here: ``otter_gym.faults``' kinds that act on a surface's position."""
 ELEVATOR_SEGMENT_WEIGHTS = (0.5, 0.5)
 """JSBSim's DHC-6 has one elevator; here it is two segments of equal area, each half of its effect."""
 
@@ -44,8 +61,8 @@ ELEVATOR_SEGMENT_WEIGHTS = (0.5, 0.5)
 def _make_step_kernel(parallel: bool):
     loop = prange if parallel else range
 
-    def step_kernel(active, state, engines, surfaces, commands, throttle, body, aero, prop, travel, servo, dt, substeps,
-                    flags):  # fmt: skip
+    def step_kernel(active, state, engines, surfaces, applied, commands, throttle, faults, steps, body, aero, prop,
+                    travel, servo, dt, substeps, flags):  # fmt: skip
         n = state.shape[0]
         h = dt / substeps
         rate, tau = servo[0], servo[1]
@@ -72,17 +89,25 @@ def _make_step_kernel(parallel: bool):
             propulsion_step_jit(engines[i], throttle[i], 1.0, x[X_U], x[X_V], x[X_W], x[X_P], x[X_Q], x[X_R], rho, a,
                                 pressure, dt, prop, out)  # fmt: skip
             ok = True
-            for _ in range(substeps):
+            rows = faults[i]
+            t0 = steps[i] * dt
+            for s in range(substeps):
+                t = t0 + s * h
+                # faults are sorted by onset: the first row tells whether any has begun
+                faulty = rows[0, F_KIND] != 0.0 and rows[0, F_ONSET] <= t
                 for j in range(N_SURFACES):
                     lo, hi = travel[j, 0], travel[j, 1]
                     c = min(max(commands[i, j], lo), hi)
                     p = surfaces[i, j]
                     m = max(-max_move, min(max_move, (c - p) * lag))
                     # snap within 1e-12 rad: an exponential approach never lands (subnormal numbers otherwise)
-                    surfaces[i, j] = c if abs(c - p - m) < 1e-12 else max(lo, min(hi, p + m))
-                aero_in[0] = w1 * surfaces[i, S_E1] + w2 * surfaces[i, S_E2]
-                aero_in[1] = 0.5 * (surfaces[i, S_AL] - surfaces[i, S_AR])
-                aero_in[2] = surfaces[i, S_R]
+                    p = c if abs(c - p - m) < 1e-12 else max(lo, min(hi, p + m))
+                    surfaces[i, j] = p
+                    # the pitch env's surface faults, each surface a "segment" of its own (its index)
+                    applied[i, j] = apply_faults_jit(t, p, float(j), rows, max_move, True) if faulty else p
+                aero_in[0] = w1 * applied[i, S_E1] + w2 * applied[i, S_E2]
+                aero_in[1] = 0.5 * (applied[i, S_AL] - applied[i, S_AR])
+                aero_in[2] = applied[i, S_R]
                 aero_in[3] = 0.0  # flaps up
                 rk4_into_jit(x, aero_in, out, body, aero, rho, a, h, work, y)
                 finite = True
@@ -94,6 +119,7 @@ def _make_step_kernel(parallel: bool):
                 for k in range(N_STATE):
                     x[k] = y[k]
             flags[i] = 0 if ok else 1
+            steps[i] += 1
         return 0
 
     return step_kernel
@@ -151,6 +177,15 @@ class AircraftBatch:
         self.state[:, 6] = 1.0  # a unit quaternion until started
         self.engines = np.zeros((self.n, 2, N_ENGINE_STATE))
         self.surfaces = np.zeros((self.n, N_SURFACES))
+        """The actuators' positions [rad]."""
+        self.applied = np.zeros((self.n, N_SURFACES))
+        """The surfaces' deflections after the faults [rad] (what the aerodynamics sees)."""
+        self.faults = np.zeros((self.n, MAX_FAULTS, FAULT_ROW))
+        """Each aircraft's faults, packed as the pitch env packs them (``otter_gym.faults``), a surface's index as
+        its segment."""
+        self.faults[:, :, F_ONSET] = np.inf
+        self.steps = np.zeros(self.n, dtype=np.int64)
+        """Control steps since each aircraft's start (its time is ``steps · dt``)."""
         self.lost = np.zeros(self.n, dtype=np.int64)
         """1 where the last step's state turned non-finite (that aircraft's state was not kept)."""
         self.trim_commands = np.zeros((self.n, N_SURFACES))
@@ -166,8 +201,30 @@ class AircraftBatch:
         self.engines[idx] = trim.engines
         segments = np.array([trim.elevator, trim.elevator, trim.aileron, -trim.aileron, trim.rudder])
         self.surfaces[idx] = segments
+        self.applied[idx] = segments
+        self.steps[idx] = 0
+        self.lost[idx] = 0
+        self.set_faults(idx, [])
         self.trim_commands[idx] = segments
         self.trim_throttle[idx] = trim.throttle
+
+    def set_faults(self, rows, faults: list[FaultSpec]) -> None:
+        """Give the aircraft ``rows`` the surface faults ``faults`` (``FaultSpec.segment`` a surface's index,
+        :data:`SURFACE_NAMES`; level 0's kinds and the other surface kinds of ``otter_gym.faults``)."""
+        if len(faults) > MAX_FAULTS:
+            raise ValueError(f"AircraftBatch.set_faults: at most {MAX_FAULTS} faults, got {len(faults)}")
+        for f in faults:
+            if not (isinstance(f, FaultSpec) and 0 <= f.segment < N_SURFACES and f.kind in SURFACE_FAULT_KINDS):
+                raise ValueError(f"AircraftBatch.set_faults: a fault must be a FaultSpec of a kind in "
+                                 f"{SURFACE_FAULT_KINDS} on a surface 0..{N_SURFACES - 1} ({SURFACE_NAMES}), got {f!r}")
+        fields = np.zeros((MAX_FAULTS, 6))
+        for k, f in enumerate(faults):
+            fields[k] = f.fields()
+        for i in np.atleast_1d(rows):
+            pack_fault_fields_jit(fields, len(faults), self.faults[i], 0.0, 0.0)
+            for k in range(len(faults)):  # each row's own surface's travel
+                j = int(self.faults[i, k, F_SEGMENT])
+                self.faults[i, k, F_LOW], self.faults[i, k, F_HIGH] = self.travel[j]
 
     def step(self, commands: np.ndarray, throttle: np.ndarray, active: np.ndarray | None = None) -> None:
         """One control step: ``commands`` (N, 5) surface positions [rad] (clipped to each travel), ``throttle``
@@ -181,9 +238,9 @@ class AircraftBatch:
             active = self._all
         elif not (type(active) is np.ndarray and active.dtype == np.bool_ and active.shape == (self.n,)):
             raise ValueError(f"AircraftBatch.step: active must be a bool array of shape ({self.n},)")
-        code = self._step(active, self.state, self.engines, self.surfaces, commands, throttle, self.rigid_body.body,
-                          self.rigid_body.tables, self.propulsion, self.travel, self.servo, self.dt, self.substeps,
-                          self.lost)  # fmt: skip
+        code = self._step(active, self.state, self.engines, self.surfaces, self.applied, commands, throttle,
+                          self.faults, self.steps, self.rigid_body.body, self.rigid_body.tables, self.propulsion,
+                          self.travel, self.servo, self.dt, self.substeps, self.lost)  # fmt: skip
         if code == -1:
             raise ValueError("AircraftBatch.step: every surface command must be finite (no aircraft was moved)")
         if code == -2:
