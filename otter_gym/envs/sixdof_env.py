@@ -21,7 +21,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from numpy.typing import NDArray
 
-from ..faults import LEVEL0_KINDS, FaultSpec, fault_from_dict
+from ..faults import F_KIND, F_ONSET, LEVEL0_KINDS, FaultSpec, fault_from_dict
 from ..performance import EnvelopeSpec, _closed_form_phase, envelope_rates_core
 from ..references import (
     R_N_STEPS,
@@ -57,7 +57,8 @@ OBS_BOUND = 1.0e4
 
 THETA_ENVELOPE = EnvelopeSpec()
 """The pitch error's envelope: level 0's of the pitch env (±0.5° in the end)."""
-PHI_ENVELOPE = EnvelopeSpec(final_half_width_deg=1.5, initial_other_side_deg=4.0, knee_deg=4.0)
+PHI_ENVELOPE = EnvelopeSpec(final_half_width_deg=1.5, initial_other_side_deg=4.0, knee_deg=4.0,
+                            fault_half_width_deg=6.0)
 """The bank error's envelope: ±1.5° in the end (bank tracking is looser than pitch tracking: a provisional
 width, to be calibrated against the privileged bound)."""
 BETA_BOUND_DEG = 3.0
@@ -86,7 +87,7 @@ class SixDofLimits(LossOfControlLimits):
 
 INFO_COLUMNS = ("time", "error_theta", "error_phi", "beta", "cost", "theta_bound_lower", "theta_bound_upper",
                 "phi_bound_lower", "phi_bound_upper")
-"""The info the observation kernel writes (the first five are in ``info``)."""
+"""The info the observation kernel writes (the first five are in ``info``; the bounds are the scored ones)."""
 
 LOSS_REASONS_6DOF = (None, "airspeed too low", "airspeed too high", "angle of attack too low",
                      "angle of attack too high", "sideslip too large", "pitch too large", "bank too large",
@@ -108,14 +109,19 @@ def _quaternion(phi, theta, psi) -> np.ndarray:
 
 
 def _envelope_constants(spec: EnvelopeSpec, e0: float) -> np.ndarray:
-    """(w, hold, φ0 of the upper side, φ0 of the lower side, ω, r) of the closed-form envelope from e(0)."""
+    """(w, hold, φ0 of the upper side, φ0 of the lower side, ω, r, then the fault relaxation's hold, φ0, ω, r) of
+    the closed-form envelope from e(0), as the pitch env's kernel forms them."""
     w = spec.final_half_width_deg * DEG
     side = max(abs(e0) / spec.initial_fraction, w)
     other = max(spec.initial_other_side_deg * DEG, w)
-    lam_a, lam_b = envelope_rates_core(spec.settle_s - spec.initial_hold_s, spec.knee_deg * DEG)
+    knee = spec.knee_deg * DEG
+    lam_a, lam_b = envelope_rates_core(spec.settle_s - spec.initial_hold_s, knee)
     up, omega, ratio = _closed_form_phase((side if e0 >= 0 else other) - w, lam_a, lam_b)
     lo = _closed_form_phase((other if e0 >= 0 else side) - w, lam_a, lam_b)[0]
-    return np.array([w, spec.initial_hold_s, float(up), float(lo), omega, ratio])
+    lam_a, lam_b = envelope_rates_core(spec.fault_settle_s - spec.fault_hold_s, knee)
+    f_phase, f_omega, f_ratio = _closed_form_phase(max(spec.fault_half_width_deg * DEG - w, 0.0), lam_a, lam_b)
+    return np.array([w, spec.initial_hold_s, float(up), float(lo), omega, ratio, spec.fault_hold_s, float(f_phase),
+                     f_omega, f_ratio])  # fmt: skip
 
 
 @numba.njit(cache=True)
@@ -136,17 +142,30 @@ def _commands_jit(actions, neg, pos, resetting, trim_commands, trim_throttle, co
 
 
 @numba.njit(cache=True, inline="always")
-def _side(c, t, up):
-    """One side of the closed-form envelope with constants ``c`` (w, hold, φ0 up, φ0 low, ω, r) at ``t``."""
-    tau = max(t - c[1], 0.0)
-    phase = max((c[2] if up else c[3]) - c[4] * tau, 0.0)
-    y = c[5] * math.tan(phase)
-    return c[0] + y * y
+def _eta(phase0, omega, ratio, tau):
+    phase = max(phase0 - omega * max(tau, 0.0), 0.0)
+    y = ratio * math.tan(phase)
+    return y * y
+
+
+@numba.njit(cache=True, inline="always")
+def _bounds(c, t, faults):
+    """(nominal lower, nominal upper, scored lower, scored upper) of the envelope with constants ``c``
+    (:func:`_envelope_constants`) at ``t``: the scored one widened at each fault onset, as the pitch env's."""
+    eta_up = _eta(c[2], c[4], c[5], t - c[1])
+    eta_lo = _eta(c[3], c[4], c[5], t - c[1])
+    relax = 0.0
+    for k in range(faults.shape[0]):
+        if faults[k, F_KIND] == 0.0 or faults[k, F_ONSET] > t:
+            break  # sorted by onset, unused rows last
+        relax = max(relax, _eta(c[7], c[8], c[9], t - faults[k, F_ONSET] - c[6]))
+    return -(c[0] + eta_lo), c[0] + eta_up, -(c[0] + max(eta_lo, relax)), c[0] + max(eta_up, relax)
 
 
 @numba.njit(cache=True)
-def _observe_jit(state, steps, ref_rows, env_c, h0, last, lost, limits, dt, beta_bound, obs, info, code):
-    """Observation (float32), the info columns (:data:`INFO_COLUMNS`) and the loss-of-control code of every row."""
+def _observe_jit(state, steps, ref_rows, env_c, faults, h0, last, lost, limits, dt, beta_bound, obs, info, code):
+    """Observation (float32: the *nominal* envelopes, nothing that reveals a fault), the info columns
+    (:data:`INFO_COLUMNS`: the *scored* envelopes, widened at fault onsets) and the loss-of-control code."""
     for i in range(state.shape[0]):
         x = state[i]
         t = steps[i] * dt
@@ -160,10 +179,10 @@ def _observe_jit(state, steps, ref_rows, env_c, h0, last, lost, limits, dt, beta
         tr, trd, trdd = reference_jit(t, ref_rows[i, 0])
         pr, prd, prdd = reference_jit(t, ref_rows[i, 1])
         et, ep = theta - tr, phi - pr
-        tl, tu = -_side(env_c[i, 0], t, False), _side(env_c[i, 0], t, True)
-        pl, pu = -_side(env_c[i, 1], t, False), _side(env_c[i, 1], t, True)
+        ntl, ntu, tl, tu = _bounds(env_c[i, 0], t, faults[i])
+        npl, npu, pl, pu = _bounds(env_c[i, 1], t, faults[i])
         vals = (vt, alpha, beta, x[X_P], x[X_Q], x[X_R], theta, phi, -x[X_D] - h0[i], tr, trd, trdd, pr, prd, prdd,
-                et, ep, tl, tu, pl, pu, t)  # fmt: skip
+                et, ep, ntl, ntu, npl, npu, t)  # fmt: skip
         for j in range(len(vals)):
             obs[i, j] = min(max(vals[j], -OBS_BOUND), OBS_BOUND)
         for j in range(N_ACTIONS):
@@ -348,7 +367,7 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
         self._rngs = [seeding.np_random(None)[0] for _ in range(n)]
         self._steps = np.zeros(n, dtype=np.int64)
         self._ref_rows = np.zeros((n, 2, REFERENCE_ROW))
-        self._env_c = np.zeros((n, 2, 6))
+        self._env_c = np.zeros((n, 2, 10))
         self._h0 = np.zeros(n)
         self._last = np.zeros((n, N_ACTIONS))
         self._autoreset = np.zeros(n, dtype=np.bool_)
@@ -448,7 +467,8 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
         obs = np.empty((n, N_OBS), dtype=np.float32)
         self._info = info = np.empty((n, len(INFO_COLUMNS)))
         code = np.empty(n, dtype=np.int64)
-        _observe_jit(self.batch.state, self._steps, self._ref_rows, self._env_c, self._h0, self._last, self.batch.lost,
+        b = self.batch
+        _observe_jit(b.state, self._steps, self._ref_rows, self._env_c, b.faults, self._h0, self._last, b.lost,
                      self._limits, DT, BETA_BOUND_DEG * DEG, obs, info, code)  # fmt: skip
         out: dict[str, Any] = {key: info[:, k] for k, key in enumerate(INFO_COLUMNS[:5])}
         out["loss_of_control"] = code
