@@ -33,6 +33,7 @@ COMMANDS = {
     "feasibility": ("experiments.feasibility", "certify whether any controller can fly an episode (sequential LP)"),
     "learning-curves": ("experiments.learning_curves", "validation success against training steps, a figure per level"),
     "fault-figures": ("experiments.fault_figures", "one figure per fault kind of levels 1-2: the oracle and ppc-ftc"),
+    "sixdof-figures": ("experiments.sixdof_figures", "the whole aircraft against JSBSim: 10 s open-loop flights"),
     "calibrate-levels": ("experiments.calibrate_levels", "the levels' calibration run on tuning seeds"),
 }
 

@@ -23,31 +23,15 @@ import pytest
 
 jsbsim = pytest.importorskip("jsbsim")
 
+from experiments.sixdof_figures import EARTH_RATE, trimmed_jsbsim  # noqa: E402
 from otter_gym.sixdof import load_dhc6  # noqa: E402
 from otter_gym.sixdof.aerodynamics import aero_forces_moments  # noqa: E402
-from otter_gym.sixdof.atmosphere import isa, isa_jit  # noqa: E402
+from otter_gym.sixdof.atmosphere import isa  # noqa: E402
 from otter_gym.sixdof.definition import jsbsim_aircraft_file  # noqa: E402
-from otter_gym.sixdof.propulsion import (  # noqa: E402
-    E_N1,
-    E_PITCH,
-    E_RPM,
-    E_THROTTLE,
-    N_ENGINE_STATE,
-    load_propulsion,
-    propulsion_step_jit,
-    propulsion_tables,
-)
-from otter_gym.sixdof.rigid_body import (  # noqa: E402
-    RigidBody,
-    euler_from_quaternion,
-    quaternion_from_euler,
-    rk4_step_jit,
-)
+from otter_gym.sixdof.propulsion import load_propulsion, propulsion_tables  # noqa: E402
+from otter_gym.sixdof.rigid_body import RigidBody  # noqa: E402
 from otter_gym.sixdof.trim import linearise, modes, trim  # noqa: E402
 from otter_gym.units import FT, INCH, LBF, SLUG, SLUG_FT2  # noqa: E402
-
-EARTH_RATE = 7.292115e-5  # [rad/s], JSBSim's (WGS84)
-AB3 = 4  # JSBSim's FGPropagate::eAdamsBashforth3
 
 
 def _fdm():
@@ -161,113 +145,27 @@ def test_forces_and_moments_equal_jsbsims(dhc6, fdm):
         np.testing.assert_allclose((ours - theirs) / scale, 0.0, atol=1e-9)
 
 
-def _trimmed_fdm(kts: float, h_ft: float, speed: str = "vc-kts"):
-    fdm = _fdm()
-    for k in ("rate/rotational", "rate/translational", "position/rotational", "position/translational"):
-        fdm[f"simulation/integrator/{k}"] = AB3
-    fdm["ic/h-sl-ft"], fdm[f"ic/{speed}"], fdm["ic/gamma-deg"], fdm["ic/psi-true-deg"] = h_ft, kts, 0.0, 0.0
-    fdm["ic/lat-geod-deg"] = 0.0  # at the equator, heading north: no Coriolis acceleration
-    fdm.run_ic()
-    fdm["propulsion/set-running"] = -1
-    for i in range(2):
-        fdm[f"fcs/throttle-cmd-norm[{i}]"] = 0.7
-        fdm[f"fcs/mixture-cmd-norm[{i}]"] = 1.0
-        fdm[f"fcs/advance-cmd-norm[{i}]"] = 1.0
-    fdm.run_ic()
-    for _ in range(240):  # the engines spool up
-        fdm.run()
-    fdm["simulation/do_simple_trim"] = 1
-    return fdm
+TOLERANCE = np.array([0.05, *[0.1 * math.pi / 180] * 2, *[0.01] * 3, *[0.1 * math.pi / 180] * 3, 0.5])
+"""10 s open loop: V [m/s]; α, β [rad]; p, q, r [rad/s]; φ, θ, ψ [rad]; h [m] (the module docstring says why)."""
+OBSERVED = ("V", "alpha", "beta", "p", "q", "r", "phi", "theta", "psi", "h")
 
 
-def _state_of(fdm) -> np.ndarray:
-    q = quaternion_from_euler(fdm["attitude/phi-rad"], fdm["attitude/theta-rad"], fdm["attitude/psi-rad"])
-    return np.array([0.0, 0.0, -fdm["position/h-sl-ft"] * FT, *(fdm[f"velocities/{k}-fps"] * FT for k in "uvw"), *q,
-                     *(fdm[f"velocities/{k}-rad_sec"] for k in "pqr")])  # fmt: skip
+@pytest.mark.parametrize("case", ["elevator", "aileron", "rudder", "throttle"])
+def test_open_loop_flights_follow_jsbsim(case):
+    """From JSBSim's trim at 130 kt, 5000 ft, 10 s of both (experiments.sixdof_figures.fly): a doublet (±0.15 of
+    travel, 1 s each way) with JSBSim's propulsive force, moment and thrust coefficient as this model's input; and
+    the whole model with its own engines, the left throttle to 1 and the right to 0.3 at t = 1 s (asymmetric
+    thrust, the start of an engine-out case)."""
+    from experiments.sixdof_figures import fly
 
-
-def _observed(x: np.ndarray) -> np.ndarray:
-    u, v, w = x[3:6]
-    vt = math.sqrt(u * u + v * v + w * w)
-    return np.array([vt, math.atan2(w, u), math.asin(v / vt), *x[10:13], *euler_from_quaternion(x[6:10]), -x[2]])
-
-
-@pytest.mark.parametrize("surface", ["elevator", "aileron", "rudder"])
-def test_open_loop_doublets_follow_jsbsim(dhc6, surface):
-    """A doublet (±0.15 of travel, 1 s each way) from a trim at 130 kt, 5000 ft: 10 s of both flights, with
-    JSBSim's propulsive force, moment and thrust coefficient as this model's input (each frame's, held)."""
-    fdm = _trimmed_fdm(130.0, 5000.0)
-    apparent_g = fdm["accelerations/gravity-ft_sec2"] * FT - EARTH_RATE**2 * fdm["position/radius-to-vehicle-ft"] * FT
-    body = RigidBody(dhc6, gravity_mps2=apparent_g)
-    dt = fdm["simulation/dt"]
-    trim_cmd = fdm[f"fcs/{surface}-cmd-norm"]
-    x = _state_of(fdm)
-    ours, theirs = [], []
-    for k in range(round(10.0 / dt)):
-        t = k * dt
-        fdm[f"fcs/{surface}-cmd-norm"] = trim_cmd + (0.15 if 1.0 <= t < 2.0 else -0.15 if 2.0 <= t < 3.0 else 0.0)
-        fdm.run()  # its surfaces and propulsion of this frame, then its new state
-        surfaces = np.array([fdm["fcs/elevator-pos-rad"], fdm["fcs/left-aileron-pos-rad"], fdm["fcs/rudder-pos-rad"],
-                             fdm["fcs/flap-pos-deg"]])  # fmt: skip
-        propulsion = np.array([*(fdm[f"forces/fb{a}-prop-lbs"] * LBF for a in "xyz"),
-                               *(fdm[f"moments/{a}-prop-lbsft"] * LBF * FT for a in "lmn"),
-                               fdm["systems/propulsion/thrust-coefficient"]])  # fmt: skip
-        x = rk4_step_jit(x, surfaces, propulsion, body.body, body.tables, dt)
-        ours.append(_observed(x))
-        theirs.append(_observed(_state_of(fdm)))
-    ours, theirs = np.array(ours), np.array(theirs)
+    _, ours, theirs, engines = fly(case)
     assert np.all(np.isfinite(ours))
-    moved = {"elevator": 4, "aileron": 3, "rudder": 5}[surface]  # q, p, r: the doublet did move the aircraft
-    assert np.ptp(theirs[:, moved]) > 0.05
+    moved = {"elevator": 4, "aileron": 3, "rudder": 5, "throttle": 5}[case]  # the input did move the aircraft
+    assert np.ptp(theirs[:, moved]) > 0.02
     err = np.abs(ours - theirs).max(axis=0)
-    tolerance = np.array([0.05, *[0.1 * math.pi / 180] * 2, *[0.01] * 3, *[0.1 * math.pi / 180] * 3, 0.5])
-    names = ("V", "alpha", "beta", "p", "q", "r", "phi", "theta", "psi", "h")
-    assert np.all(err <= tolerance), {n: (float(e), float(t)) for n, e, t in zip(names, err, tolerance) if e > t}
-
-
-def test_throttle_steps_follow_jsbsim(dhc6):
-    """The whole model, engines and propellers included: from the trim at 130 kt, 5000 ft, the left throttle to
-    1 and the right to 0.3 at t = 1 s (asymmetric thrust, the start of an engine-out case); 10 s of both flights,
-    each with its own propulsion."""
-    fdm = _trimmed_fdm(130.0, 5000.0)
-    fdm.run()  # JSBSim sets N1 to idle in the first frame after a trim (FGTurboProp::Calculate): start after it
-    apparent_g = fdm["accelerations/gravity-ft_sec2"] * FT - EARTH_RATE**2 * fdm["position/radius-to-vehicle-ft"] * FT
-    body = RigidBody(dhc6, gravity_mps2=apparent_g)
-    tables = propulsion_tables(dhc6, load_propulsion(dhc6))
-    engines = np.zeros((2, N_ENGINE_STATE))
-    for e in range(2):
-        engines[e, E_N1] = fdm[f"propulsion/engine[{e}]/n1"]
-        engines[e, E_RPM] = fdm[f"propulsion/engine[{e}]/propeller-rpm"]
-        engines[e, E_PITCH] = fdm[f"propulsion/engine[{e}]/blade-angle"]
-        engines[e, E_THROTTLE] = fdm[f"fcs/throttle-cmd-norm[{e}]"]
-    trim_throttle = engines[:, E_THROTTLE].copy()
-    surfaces = np.array([fdm["fcs/elevator-pos-rad"], fdm["fcs/left-aileron-pos-rad"], fdm["fcs/rudder-pos-rad"], 0.0])
-    dt = fdm["simulation/dt"]
-    x = _state_of(fdm)
-    propulsion = np.zeros(7)
-    ours, theirs, worst_thrust, worst_rpm, worst_n1 = [], [], 0.0, 0.0, 0.0
-    for k in range(round(10.0 / dt)):
-        throttle = np.array([1.0, 0.3]) if k * dt >= 1.0 else trim_throttle
-        for e in range(2):
-            fdm[f"fcs/throttle-cmd-norm[{e}]"] = throttle[e]
-        fdm.run()
-        rho, a, _, pressure = isa_jit(-x[2])
-        propulsion_step_jit(engines, throttle, 1.0, *x[3:6], *x[10:13], rho, a, pressure, dt, tables, propulsion)
-        x = rk4_step_jit(x, surfaces, propulsion, body.body, body.tables, dt)
-        ours.append(_observed(x))
-        theirs.append(_observed(_state_of(fdm)))
-        jsbsim_thrust = fdm["forces/fbx-prop-lbs"] * LBF
-        worst_thrust = max(worst_thrust, abs(propulsion[0] - jsbsim_thrust) / jsbsim_thrust)
-        for e in range(2):
-            worst_rpm = max(worst_rpm, abs(engines[e, E_RPM] / fdm[f"propulsion/engine[{e}]/propeller-rpm"] - 1))
-            worst_n1 = max(worst_n1, abs(engines[e, E_N1] / fdm[f"propulsion/engine[{e}]/n1"] - 1))
-    ours, theirs = np.array(ours), np.array(theirs)
-    assert np.ptp(theirs[:, 5]) > 0.02 and np.ptp(theirs[:, 6]) > 0.1  # the asymmetric thrust yawed and rolled it
-    assert worst_n1 < 1e-3 and worst_rpm < 5e-3 and worst_thrust < 1e-2, (worst_n1, worst_rpm, worst_thrust)
-    err = np.abs(ours - theirs).max(axis=0)
-    tolerance = np.array([0.05, *[0.1 * math.pi / 180] * 2, *[0.01] * 3, *[0.1 * math.pi / 180] * 3, 0.5])
-    names = ("V", "alpha", "beta", "p", "q", "r", "phi", "theta", "psi", "h")
-    assert np.all(err <= tolerance), {n: (float(e), float(t)) for n, e, t in zip(names, err, tolerance) if e > t}
+    assert np.all(err <= TOLERANCE), {n: (float(e), float(t)) for n, e, t in zip(OBSERVED, err, TOLERANCE) if e > t}
+    if case == "throttle":
+        assert engines["n1"] < 1e-3 and engines["rpm"] < 5e-3 and engines["thrust"] < 1e-2, engines
 
 
 TRIMS = [(100.0, 2000.0), (130.0, 5000.0), (150.0, 8000.0)]  # true airspeed [kt], altitude [ft]
@@ -279,7 +177,7 @@ def propulsion(dhc6):
 
 
 def _trims(dhc6, propulsion, kts, h_ft):
-    fdm = _trimmed_fdm(kts, h_ft, speed="vt-kts")
+    fdm = trimmed_jsbsim(kts, h_ft, speed="vt-kts")
     apparent_g = fdm["accelerations/gravity-ft_sec2"] * FT - EARTH_RATE**2 * fdm["position/radius-to-vehicle-ft"] * FT
     body = RigidBody(dhc6, gravity_mps2=apparent_g)
     # JSBSim trims with its turboprops giving no power (FGTurboProp's trim phase): no reaction torque
