@@ -107,3 +107,30 @@ def test_reset_option_faults():
         env.reset(options={"faults": [{"surface": "rudder", "kind": "gyro_bias", "onset_s": 1.0}]})
     with pytest.raises(ValueError, match="scenario"):
         TwinOtterVectorEnv(1, scenario="icing")
+
+
+def test_engine_out():
+    """An engine failure: that engine's power goes to 0 from its onset, the aircraft yaws toward it; the option
+    form and the engine_out suite (native = SyncVectorEnv) both give it."""
+    env = TwinOtterVectorEnv(1)
+    env.reset(seed=0, options={"faults": [{"kind": "engine_out", "engine": "left", "onset_s": 1.0}]})
+    assert env.batch.engine_failures[0, 0] == 1.0 and np.isinf(env.batch.engine_failures[0, 1])
+    hold = env._action_of(0)[None, :].astype(np.float32)
+    for _ in range(300):
+        _, _, terminated, _, info = env.step(hold)
+    assert env.batch.engines[0, 0, 6] == 1.0 and env.batch.engines[0, 1, 6] == 0.0  # E_FAILED
+    assert env.batch.state[0, 12] < 0.0  # r: the dead left engine yaws the nose left
+    with pytest.raises(ValueError, match="engine"):
+        env.reset(options={"faults": [{"kind": "engine_out", "engine": "centre", "onset_s": 1.0}]})
+    with pytest.raises(KeyError, match="engine_out"):
+        env.reset(options={"faults": [{"kind": "engine_out", "engine": "left", "health": 0.5}]})
+    n = 3
+    native = TwinOtterVectorEnv(n, scenario="engine_out")
+    sync = gym.vector.SyncVectorEnv([lambda: TwinOtterEnv(scenario="engine_out") for _ in range(n)])
+    native.reset(seed=4)
+    sync.reset(seed=4)
+    assert np.all(np.isfinite(native.batch.engine_failures).sum(axis=1) == 1)
+    hold = np.stack([native._action_of(i) for i in range(n)]).astype(np.float32)
+    for _ in range(100):
+        for a, b in zip(native.step(hold)[:4], sync.step(hold)[:4]):
+            assert np.array_equal(a, b)

@@ -37,7 +37,7 @@ from ..sixdof.batch import N_SURFACES, SURFACE_FAULT_KINDS, SURFACE_NAMES, Aircr
 from ..sixdof.rigid_body import X_D, X_P, X_Q, X_Q0, X_R, X_U, X_V, X_W
 from ..sixdof.trim import Trim, trim
 from ..units import DEG
-from ..validation import check_name, check_real_array
+from ..validation import check_name, check_real, check_real_array
 
 __all__ = ["SIXDOF_OBSERVATION_NAMES", "SixDofLimits", "TwinOtterEnv", "TwinOtterVectorEnv"]
 
@@ -49,9 +49,11 @@ SIXDOF_OBSERVATION_NAMES = (
 )  # fmt: skip
 N_OBS = len(SIXDOF_OBSERVATION_NAMES)
 N_ACTIONS = 7
-SIXDOF_SCENARIOS = ("nominal", "loe", "stuck", "float", "compound")
-"""The suites so far: nominal flight, or level 0's fault kinds on a surface drawn at random (two faults on two
-surfaces for ``compound``); provisional: no feasibility generator yet (the oracle comes first)."""
+SIXDOF_SCENARIOS = ("nominal", "loe", "stuck", "float", "compound", "engine_out")
+"""The suites so far: nominal flight, level 0's fault kinds on a surface drawn at random (two faults on two
+surfaces for ``compound``), or one engine failing (``engine_out``); provisional: no feasibility generator yet
+(the oracle comes first)."""
+ENGINE_NAMES = ("left", "right")
 OBS_BOUND = 1.0e4
 """Every observation lies within ±this (SI units: far beyond any flight the loss-of-control limits allow)."""
 
@@ -149,7 +151,7 @@ def _eta(phase0, omega, ratio, tau):
 
 
 @numba.njit(cache=True, inline="always")
-def _bounds(c, t, faults):
+def _bounds(c, t, faults, engine_failures):
     """(nominal lower, nominal upper, scored lower, scored upper) of the envelope with constants ``c``
     (:func:`_envelope_constants`) at ``t``: the scored one widened at each fault onset, as the pitch env's."""
     eta_up = _eta(c[2], c[4], c[5], t - c[1])
@@ -159,11 +161,15 @@ def _bounds(c, t, faults):
         if faults[k, F_KIND] == 0.0 or faults[k, F_ONSET] > t:
             break  # sorted by onset, unused rows last
         relax = max(relax, _eta(c[7], c[8], c[9], t - faults[k, F_ONSET] - c[6]))
+    for e in range(engine_failures.shape[0]):
+        if engine_failures[e] <= t:
+            relax = max(relax, _eta(c[7], c[8], c[9], t - engine_failures[e] - c[6]))
     return -(c[0] + eta_lo), c[0] + eta_up, -(c[0] + max(eta_lo, relax)), c[0] + max(eta_up, relax)
 
 
 @numba.njit(cache=True)
-def _observe_jit(state, steps, ref_rows, env_c, faults, h0, last, lost, limits, dt, beta_bound, obs, info, code):
+def _observe_jit(state, steps, ref_rows, env_c, faults, engine_failures, h0, last, lost, limits, dt, beta_bound, obs,
+                 info, code):  # fmt: skip
     """Observation (float32: the *nominal* envelopes, nothing that reveals a fault), the info columns
     (:data:`INFO_COLUMNS`: the *scored* envelopes, widened at fault onsets) and the loss-of-control code."""
     for i in range(state.shape[0]):
@@ -179,8 +185,8 @@ def _observe_jit(state, steps, ref_rows, env_c, faults, h0, last, lost, limits, 
         tr, trd, trdd = reference_jit(t, ref_rows[i, 0])
         pr, prd, prdd = reference_jit(t, ref_rows[i, 1])
         et, ep = theta - tr, phi - pr
-        ntl, ntu, tl, tu = _bounds(env_c[i, 0], t, faults[i])
-        npl, npu, pl, pu = _bounds(env_c[i, 1], t, faults[i])
+        ntl, ntu, tl, tu = _bounds(env_c[i, 0], t, faults[i], engine_failures[i])
+        npl, npu, pl, pu = _bounds(env_c[i, 1], t, faults[i], engine_failures[i])
         vals = (vt, alpha, beta, x[X_P], x[X_Q], x[X_R], theta, phi, -x[X_D] - h0[i], tr, trd, trdd, pr, prd, prdd,
                 et, ep, ntl, ntu, npl, npu, t)  # fmt: skip
         for j in range(len(vals)):
@@ -260,12 +266,21 @@ def _draw(rng: np.random.Generator) -> dict[str, Any]:
             "phi_fields": phi_fields}  # fmt: skip
 
 
+def _draw_engine_failure(rng: np.random.Generator, scenario: str) -> np.ndarray:
+    """The engines' failure onsets of a ``scenario`` episode (inf: none), drawn after everything else: for
+    ``engine_out`` one engine, either, fails at 5–20 s."""
+    onsets = np.full(2, np.inf)
+    if scenario == "engine_out":
+        onsets[int(rng.integers(2))] = float(rng.uniform(5.0, 20.0))
+    return onsets
+
+
 def _draw_faults(rng: np.random.Generator, scenario: str) -> list[FaultSpec]:
     """The faults of a ``scenario`` episode, drawn after the rest of the episode (a nominal draw is unchanged):
     one level-0 fault (two for ``compound``, on different surfaces) on a surface drawn uniformly, with its
     onset in 5–20 s; a loss of effectiveness keeps 20–80 % of the surface; a jam holds the surface where it was
     (half of them) or runs away to within ±3° of its trim; a floating surface goes to the trail."""
-    if scenario == "nominal":
+    if scenario in ("nominal", "engine_out"):
         return []
     kinds = {"loe": ["loe"], "stuck": ["stuck"], "float": ["float"], "compound": None}[scenario]
     count = 2 if kinds is None else 1
@@ -308,8 +323,9 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
     elevator segments, two ailerons, a rudder and two engines.  Track θr(t) (pitch steps) and φr(t)
     (bank-angle turns of 20–35°) while keeping the sideslip small; each error has a prescribed
     envelope of the pitch env's family.  ``scenario=`` (:data:`SIXDOF_SCENARIOS`): nominal flight, or
-    level 0's surface faults (loss of effectiveness, jam, float) on a surface drawn at random;
-    ``reset(options={"faults": [...]})`` sets them (:func:`fault_from_surface_dict`).  No turbulence or
+    level 0's surface faults (loss of effectiveness, jam, float) on a surface drawn at random, or one engine
+    failing; ``reset(options={"faults": [...]})`` sets them (:func:`fault_from_surface_dict`; an engine failure
+    as ``{"kind": "engine_out", "engine": "left", "onset_s": 8.0}``).  No turbulence or
     sensor noise yet; the φ envelope, the β bound and the fault draws are provisional (no feasibility
     generator yet).
 
@@ -355,6 +371,7 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
             raise ValueError(f"TwinOtterVectorEnv: num_envs must be an integer >= 1, got {num_envs!r}")
         self.scenario = check_name("scenario", scenario, SIXDOF_SCENARIOS)
         self._option_faults: list[FaultSpec] | None = None
+        self._option_engines: np.ndarray | None = None
         n = self.num_envs = int(num_envs)
         self.limits = limits or SixDofLimits()
         self.batch = AircraftBatch(n, dt=DT)
@@ -405,6 +422,8 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
                       if (f.kind == "stuck" and f.angle_rad is not None and self._option_faults is None) else f
                       for f in faults]  # fmt: skip
             self.batch.set_faults(i, faults)
+            self.batch.engine_failures[i] = (_draw_engine_failure(self._rngs[i], self.scenario)
+                                             if self._option_engines is None else self._option_engines)  # fmt: skip
 
     def _action_of(self, i: int) -> np.ndarray:
         """The normalised action that holds row i's trim."""
@@ -417,18 +436,26 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
         faults = options.pop("faults", None)
         if options:
             raise KeyError(f"TwinOtter-v0's reset options: 'faults' only so far, got {sorted(options)}")
-        self._option_faults = None
+        self._option_faults = self._option_engines = None
         if faults is not None:
             if not isinstance(faults, (list, tuple)):
                 raise ValueError(f"reset option 'faults' must be a list of fault dicts, got {faults!r}")
-            self._option_faults = [fault_from_surface_dict(f, self.batch.travel) for f in faults]
+            engines = [f for f in faults if isinstance(f, dict) and f.get("kind") == "engine_out"]
+            self._option_faults = [fault_from_surface_dict(f, self.batch.travel) for f in faults if f not in engines]
+            self._option_engines = np.full(2, np.inf)
+            for f in engines:
+                if set(f) - {"kind", "engine", "onset_s"}:
+                    raise KeyError(f"an engine_out fault takes 'engine' ({ENGINE_NAMES}) and 'onset_s', "
+                                   f"got {sorted(f)}")  # fmt: skip
+                e = ENGINE_NAMES.index(check_name("engine", f.get("engine"), ENGINE_NAMES))
+                self._option_engines[e] = check_real("engine_out onset_s", f.get("onset_s", 0.0), 0.0)
         if seed is not None:
             seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, (int, np.integer)) else list(seed)
             if len(seeds) != self.num_envs:
                 raise ValueError(f"reset: {len(seeds)} seeds for {self.num_envs} environments")
             self._rngs = [seeding.np_random(int(s))[0] for s in seeds]
         self._start(np.arange(self.num_envs))
-        self._option_faults = None  # an autoreset draws its episode, as SyncVectorEnv's reset() without options
+        self._option_faults = self._option_engines = None  # an autoreset draws its episode (SyncVectorEnv's reset())
         self._autoreset[:] = False
         self._started = True
         obs, info = self._observe()
@@ -468,8 +495,8 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
         self._info = info = np.empty((n, len(INFO_COLUMNS)))
         code = np.empty(n, dtype=np.int64)
         b = self.batch
-        _observe_jit(b.state, self._steps, self._ref_rows, self._env_c, b.faults, self._h0, self._last, b.lost,
-                     self._limits, DT, BETA_BOUND_DEG * DEG, obs, info, code)  # fmt: skip
+        _observe_jit(b.state, self._steps, self._ref_rows, self._env_c, b.faults, b.engine_failures, self._h0,
+                     self._last, b.lost, self._limits, DT, BETA_BOUND_DEG * DEG, obs, info, code)  # fmt: skip
         out: dict[str, Any] = {key: info[:, k] for k, key in enumerate(INFO_COLUMNS[:5])}
         out["loss_of_control"] = code
         mask = np.ones(n, dtype=np.bool_)

@@ -9,7 +9,8 @@ Per control step and aircraft (:func:`_step_kernel`, parallel over the aircraft 
 2. the aerodynamic inputs: the elevator is the mean of its two segments (JSBSim's one elevator cut
    into two equal halves), the aileron input the antisymmetric part ``(left − right)/2``
    (:mod:`otter_gym.sixdof.aerodynamics`), the rudder itself;
-3. both engines advance one step (:func:`otter_gym.sixdof.propulsion.propulsion_step_jit`) at the
+3. both engines advance one step (an engine whose failure onset, :attr:`AircraftBatch.engine_failures`, has
+   come gives no power from then on) (:func:`otter_gym.sixdof.propulsion.propulsion_step_jit`) at the
    air of the aircraft's altitude, and their force and moment are held over the step;
    Before 2, each surface's faults (``otter_gym.faults``' surface kinds, the pitch env's code, a surface's
    index as its "segment") turn its position into its deflection (:attr:`AircraftBatch.applied`);
@@ -44,7 +45,7 @@ from ..faults import (
 )
 from .atmosphere import isa_jit
 from .definition import DHC6Definition, load_dhc6
-from .propulsion import N_ENGINE_STATE, load_propulsion, propulsion_step_jit, propulsion_tables
+from .propulsion import E_FAILED, N_ENGINE_STATE, load_propulsion, propulsion_step_jit, propulsion_tables
 from .rigid_body import N_STATE, X_D, X_P, X_Q, X_R, X_U, X_V, X_W, RigidBody, rk4_into_jit
 
 __all__ = ["ELEVATOR_SEGMENT_WEIGHTS", "SURFACE_FAULT_KINDS", "SURFACE_NAMES", "AircraftBatch"]
@@ -61,8 +62,8 @@ ELEVATOR_SEGMENT_WEIGHTS = (0.5, 0.5)
 def _make_step_kernel(parallel: bool):
     loop = prange if parallel else range
 
-    def step_kernel(active, state, engines, surfaces, applied, commands, throttle, faults, steps, body, aero, prop,
-                    travel, servo, dt, substeps, flags):  # fmt: skip
+    def step_kernel(active, state, engines, surfaces, applied, commands, throttle, faults, engine_failures, steps,
+                    body, aero, prop, travel, servo, dt, substeps, flags):  # fmt: skip
         n = state.shape[0]
         h = dt / substeps
         rate, tau = servo[0], servo[1]
@@ -86,6 +87,9 @@ def _make_step_kernel(parallel: bool):
             aero_in = np.empty(4)
             out = np.empty(7)
             rho, a, _, pressure = isa_jit(-x[X_D])
+            for e in range(2):  # an engine failure from its onset on
+                if steps[i] * dt >= engine_failures[i, e]:
+                    engines[i, e, E_FAILED] = 1.0
             propulsion_step_jit(engines[i], throttle[i], 1.0, x[X_U], x[X_V], x[X_W], x[X_P], x[X_Q], x[X_R], rho, a,
                                 pressure, dt, prop, out)  # fmt: skip
             ok = True
@@ -184,6 +188,8 @@ class AircraftBatch:
         """Each aircraft's faults, packed as the pitch env packs them (``otter_gym.faults``), a surface's index as
         its segment."""
         self.faults[:, :, F_ONSET] = np.inf
+        self.engine_failures = np.full((self.n, 2), np.inf)
+        """Each engine's failure onset [s] (inf: none)."""
         self.steps = np.zeros(self.n, dtype=np.int64)
         """Control steps since each aircraft's start (its time is ``steps · dt``)."""
         self.lost = np.zeros(self.n, dtype=np.int64)
@@ -205,6 +211,7 @@ class AircraftBatch:
         self.steps[idx] = 0
         self.lost[idx] = 0
         self.set_faults(idx, [])
+        self.engine_failures[idx] = np.inf
         self.trim_commands[idx] = segments
         self.trim_throttle[idx] = trim.throttle
 
@@ -239,7 +246,8 @@ class AircraftBatch:
         elif not (type(active) is np.ndarray and active.dtype == np.bool_ and active.shape == (self.n,)):
             raise ValueError(f"AircraftBatch.step: active must be a bool array of shape ({self.n},)")
         code = self._step(active, self.state, self.engines, self.surfaces, self.applied, commands, throttle,
-                          self.faults, self.steps, self.rigid_body.body, self.rigid_body.tables, self.propulsion,
+                          self.faults, self.engine_failures, self.steps, self.rigid_body.body, self.rigid_body.tables,
+                          self.propulsion,
                           self.travel, self.servo, self.dt, self.substeps, self.lost)  # fmt: skip
         if code == -1:
             raise ValueError("AircraftBatch.step: every surface command must be finite (no aircraft was moved)")

@@ -16,8 +16,9 @@ Read from the installed ``jsbsim`` package beside the aircraft file (``Engines/P
 5. force: the thrust along body x at each propeller; moment: ``r × F``, the reaction torque
    ``−P/ω`` about x and the gyroscopic ``ω_b × (I_p ω, 0, 0)``.
 
-Not modelled (none acts in flight with the engines running): start-up, cutoff, reverse and beta range,
-feathering, fuel, and temperatures.
+An engine failure (its state's ``failed`` flag) takes its shaft power to 0 at once: the propeller
+windmills, its governor on the fine-pitch stop, and drags.  Not modelled (none acts in flight with the
+engines running): start-up, cutoff's spool-down, reverse and beta range, feathering, fuel, and temperatures.
 """
 
 from __future__ import annotations
@@ -38,9 +39,9 @@ from .definition import DHC6Definition, Table, _table
 __all__ = ["ENGINE_STATE_NAMES", "PropulsionTables", "load_propulsion", "propulsion_step_jit"]
 
 ENGINE_STATE_NAMES = ("n1_pct", "propeller_rpm", "blade_angle_deg", "throttle_limited", "ielu_active",
-                      "shaft_torque_nm")  # fmt: skip
-E_N1, E_RPM, E_PITCH, E_THROTTLE, E_IELU, E_TORQUE = range(6)
-N_ENGINE_STATE = 6
+                      "shaft_torque_nm", "failed")  # fmt: skip
+E_N1, E_RPM, E_PITCH, E_THROTTLE, E_IELU, E_TORQUE, E_FAILED = range(7)
+N_ENGINE_STATE = 7
 
 
 @dataclass(frozen=True)
@@ -229,7 +230,8 @@ def propulsion_step_jit(engines, throttle, advance, u, v, w, p, q, r, rho, sound
                 s[E_IELU] = 0.0
             s[E_THROTTLE] = throttle_pos
         s[E_N1] = _exp_seek(s[E_N1], k[P_IDLE_N1] + throttle_pos * k[P_N1_RANGE], k[P_DELAY], 2.4 * k[P_DELAY], dt)
-        power = shaft_power_jit(rpm, s[E_N1], p_psf, ve_kts, t)
+        # a failed engine gives no power; its propeller windmills, the governor at the fine-pitch stop
+        power = 0.0 if s[E_FAILED] != 0.0 else shaft_power_jit(rpm, s[E_N1], p_psf, ve_kts, t)
         # the propeller (FGPropeller::Calculate, GetPowerRequired): the governor first, then the blade's forces
         if rpm > 200.0:
             s[E_PITCH] -= (k[P_MIN_RPM] + (k[P_MAX_RPM] - k[P_MIN_RPM]) * advance - rpm) * dt
