@@ -41,3 +41,20 @@ def test_single_and_vector_predictions_agree_and_a_wrong_env_is_refused():
 
     with pytest.raises(ValueError, match="TwinOtter-v0"):
         SixDofPID(gym.make("CartPole-v1"))
+
+
+def test_sixdof_evaluate_writes_every_suite_it_flew(tmp_path):
+    import json
+
+    from experiments.sixdof_evaluate import main
+
+    out = tmp_path / "r.json"
+    assert main(["--episodes", "2", "--suites", "nominal", "engine_out", "--out", str(out)]) == 0
+    r = json.loads(out.read_text())
+    assert r["config"] == {"policy": "pid", "episodes": 2, "seed": 200000}
+    assert set(r["suites"]) == {"nominal", "engine_out"}
+    for suite in r["suites"].values():
+        assert len(suite["success"]) == 2 and not any(suite["loss_of_control"])
+        assert all(s == (o == 0) for s, o in zip(suite["success"], suite["steps_outside"]))
+    with pytest.raises(SystemExit):
+        main(["--episodes", "0"])

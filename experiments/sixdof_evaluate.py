@@ -1,0 +1,76 @@
+"""Score a policy on the whole-aircraft preview's suites (``otter_gym/TwinOtter-v0``), one native vector env each.
+
+Run ``otter-gym sixdof-evaluate`` (or ``python -m experiments.sixdof_evaluate``). Read top to bottom:
+
+1. For each suite of :data:`otter_gym.envs.sixdof_env.SIXDOF_SCENARIOS`, ``--episodes`` aircraft are reset with
+   seeds ``--seed + i`` (the same episodes for every policy) and flown for one episode each.
+2. An episode succeeds if it is never outside its scored envelopes (``info["cost"]`` 0 at every step) and never
+   loses control.
+3. The table goes to stdout, and a JSON file with the configuration and every episode's outcome goes to
+   ``--out``, written suite by suite (an interrupted run keeps the suites it finished).
+
+Only the three-axis PID (``baselines.sixdof_pid``) flies this env so far.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+POLICIES = ("pid",)
+
+
+def evaluate(policy: str, scenario: str, episodes: int, seed: int) -> dict:
+    """One suite: per episode, whether it succeeded, lost control, and its steps outside."""
+    from baselines.sixdof_pid import SixDofPID
+    from otter_gym.envs.sixdof_env import DT, DURATION_S, TwinOtterVectorEnv
+
+    if policy not in POLICIES:
+        raise ValueError(f"sixdof-evaluate: policy must be one of {POLICIES}, got {policy!r}")
+    env = TwinOtterVectorEnv(episodes, scenario=scenario)
+    obs, _ = env.reset(seed=seed)
+    pilot = SixDofPID(env)
+    outside = np.zeros(episodes, dtype=np.int64)
+    lost = np.zeros(episodes, dtype=bool)
+    done = np.zeros(episodes, dtype=bool)
+    for _ in range(round(DURATION_S / DT)):
+        action, _ = pilot.predict(obs)
+        obs, _, terminated, truncated, info = env.step(action)
+        live = ~done
+        outside[live] += info["cost"][live].astype(np.int64)
+        lost |= terminated & live
+        done |= terminated | truncated
+    success = (outside == 0) & ~lost
+    return {"success": success.tolist(), "loss_of_control": lost.tolist(), "steps_outside": outside.tolist()}
+
+
+def main(argv: list[str] | None = None) -> int:
+    from otter_gym.envs.sixdof_env import SIXDOF_SCENARIOS
+
+    parser = argparse.ArgumentParser(prog="otter-gym sixdof-evaluate", description=__doc__.split("\n")[0])
+    parser.add_argument("--policy", default="pid", choices=POLICIES)
+    parser.add_argument("--episodes", type=int, default=256, help="episodes a suite (seeds --seed + i)")
+    parser.add_argument("--seed", type=int, default=200_000, help="the first seed (docs/seeds.md)")
+    parser.add_argument("--suites", nargs="+", default=list(SIXDOF_SCENARIOS), choices=SIXDOF_SCENARIOS)
+    parser.add_argument("--out", default="results/sixdof_evaluate.json")
+    args = parser.parse_args(argv)
+    if args.episodes < 1:
+        parser.error(f"--episodes must be >= 1, got {args.episodes}")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    results = {"config": {"policy": args.policy, "episodes": args.episodes, "seed": args.seed}, "suites": {}}
+    print("| suite | success | loss of control |\n|---|---|---|")
+    for suite in args.suites:
+        r = evaluate(args.policy, suite, args.episodes, args.seed)
+        results["suites"][suite] = r
+        out.write_text(json.dumps(results, indent=1))
+        print(f"| {suite} | {np.mean(r['success']):.3f} | {np.mean(r['loss_of_control']):.3f} |", flush=True)
+    print(f"written {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
