@@ -10,15 +10,16 @@ of the first observation, which hold the trim)::
 
 with ``q_turn = g·sin φ·tan φ·cos θ / V`` and ``r_turn = g·sin φ·cos θ / V`` the body rates of a coordinated
 level turn (the pitch damper ``kq`` acts on ``q − θ̇r − q_turn``), both elevator segments at δe and
-the ailerons at ±δa (left down for a right roll).  The integrators are conditional (frozen while their
-error exceeds a zone), as in :class:`baselines.pid.PID`.
+the ailerons at ±δa (left down for a right roll).  The angles' integrators are conditional (frozen while
+their error exceeds a zone), as in :class:`baselines.pid.PID`; the airspeed's is not.
 
 Gains (:data:`DEFAULT_GAINS`): hand-tuned on 64 episodes of the tuning seeds (100 000 and up; docs/seeds.md)
 by raising each loop's gain until its error fit its envelope. Two changes mattered most. The turn's pitch
 rate taken out of the pitch damper lowered the steps outside after 8 s from 18 to 2 an episode. A
 roll-rate gain of 3 instead of 1.6 ended the overshoots of the initial bank error (59 % of the episodes had
-them before). On a fresh block of 512 episodes (seed 200 000): no loss of control, 96.3 % of the episodes
-never outside, the largest |θ − θr| after 8 s 0.79°, |φ − φr| 1.33°, |β| 0.90°.
+them before). On a fresh block of 512 episodes (seed 200 000): no loss of control, 96.5 % of the episodes
+never outside, the largest |θ − θr| after 8 s 0.86°, |φ − φr| 1.29°, |β| 0.82° (after the fix of the pitch
+steps' draw; 96.3 % before it).
 """
 
 from __future__ import annotations
@@ -28,12 +29,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from otter_gym.envs.sixdof_env import DT, N_ACTIONS, SIXDOF_OBSERVATION_NAMES, TwinOtterVectorEnv
-from otter_gym.units import DEG
+from otter_gym.units import DEG, G0
 
 __all__ = ["DEFAULT_GAINS", "SixDofGains", "SixDofPID"]
 
 _I = {name: k for k, name in enumerate(SIXDOF_OBSERVATION_NAMES)}
-G0 = 9.80665
 
 
 @dataclass(frozen=True)

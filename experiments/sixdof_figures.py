@@ -143,6 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="otter-gym sixdof-figures", description=__doc__.split("\n")[0])
     parser.add_argument("--out", default="docs/figures/sixdof_vs_jsbsim.png", help="the figure's file")
     args = parser.parse_args(argv)
+    import jsbsim
     import matplotlib
 
     matplotlib.use("Agg")
@@ -155,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
         columns = [(0, "V [m/s]", 1.0), (7, "θ [deg]", deg), (6, "φ [deg]", deg), (2, "β [deg]", deg),
                    (rate_col, f"{rate_name} [deg/s]", deg)]  # fmt: skip
         for ax, (col, label, scale) in zip(axes[row], columns):
-            ax.plot(t, theirs[:, col] * scale, color="0.6", lw=3.0, label="JSBSim 1.3")
+            ax.plot(t, theirs[:, col] * scale, color="0.6", lw=3.0, label=f"JSBSim {jsbsim.__version__}")
             ax.plot(t, ours[:, col] * scale, color="C0", lw=1.2, ls="--", label="otter_gym.sixdof")
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)
@@ -167,7 +168,8 @@ def main(argv: list[str] | None = None) -> int:
         ax.set_xlabel("t [s]")
     axes[0, 0].legend(fontsize=8)
     fig.suptitle("The whole aircraft against JSBSim, the same DHC-6 file: from JSBSim's trim at 130 kt calibrated, "
-                 "5 000 ft, 10 s open loop (both spool down from JSBSim's post-trim N1 reset)", fontsize=11)  # fmt: skip
+                 "5 000 ft, 10 s open loop (both spool down from JSBSim's post-trim N1 reset)",
+                 fontsize=11)  # fmt: skip
     fig.tight_layout()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=110)

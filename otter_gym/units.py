@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["DEG", "FT", "FT_LBF", "HP", "INCH", "KT", "LBF", "LBM", "PSF", "SLUG", "SLUG_FT2"]
+__all__ = ["DEG", "FT", "FT_LBF", "G0", "HP", "INCH", "KT", "LBF", "LBM", "PSF", "SLUG", "SLUG_FT2"]
 
 DEG = math.pi / 180.0
 """One degree in radians: ``angle_rad = angle_deg * DEG``, ``angle_deg = angle_rad / DEG``."""
@@ -16,7 +16,9 @@ INCH = 0.0254
 """One inch in metres."""
 LBM = 0.45359237
 """One pound (mass) in kilograms."""
-LBF = LBM * 9.80665
+G0 = 9.80665
+"""Standard gravity [m/s²] (the pound-force's, the standard atmosphere's, the whole aircraft's flat Earth's)."""
+LBF = LBM * G0
 """One pound-force in newtons (the pound under standard gravity)."""
 SLUG = LBF / FT
 """One slug in kilograms (the mass one pound-force accelerates at 1 ft/s²)."""

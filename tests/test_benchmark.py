@@ -745,17 +745,26 @@ def test_an_interrupted_atomic_write_leaves_the_old_file_and_no_temporary(tmp_pa
     assert (tmp_path / "model.zip").read_bytes() == b"new"
 
 
-def test_the_whole_aircrafts_sources_do_not_enter_the_pitch_benchmarks_code_version(tmp_path):
-    """An edit under otter_gym/sixdof/, to its env or its PID leaves the cached pitch jobs valid; any other edit
-    does not."""
-    root = tmp_path / "otter_gym"
-    (root / "sixdof").mkdir(parents=True)
-    (root / "envs").mkdir()
-    (root / "envs" / "kernel.py").write_text("x = 1\n")
-    before = B._hash_sources([root], skip=B.WHOLE_AIRCRAFT_SOURCES)
-    (root / "sixdof" / "batch.py").write_text("y = 2\n")
-    (root / "envs" / "sixdof_env.py").write_text("z = 3\n")
-    (root / "sixdof_pid.py").write_text("w = 4\n")
-    assert B._hash_sources([root], skip=B.WHOLE_AIRCRAFT_SOURCES) == before
-    (root / "envs" / "kernel.py").write_text("x = 2\n")
-    assert B._hash_sources([root], skip=B.WHOLE_AIRCRAFT_SOURCES) != before
+def test_the_whole_aircrafts_sources_do_not_enter_the_pitch_benchmarks_code_version(tmp_path, monkeypatch):
+    """An edit under otter_gym/sixdof/, to its env or its PID leaves the cached pitch jobs valid (code_version and
+    env_code_version unchanged); any other edit does not."""
+    package, baselines = tmp_path / "otter_gym", tmp_path / "baselines"
+    (package / "sixdof").mkdir(parents=True)
+    (package / "envs").mkdir()
+    baselines.mkdir()
+    (package / "envs" / "kernel.py").write_text("x = 1\n")
+    monkeypatch.setattr(B, "_code_roots", lambda: (package, baselines))
+
+    def versions():
+        monkeypatch.setattr(B, "_CODE_VERSION", None)
+        monkeypatch.setattr(B, "_ENV_CODE_VERSION", None)
+        return B.code_version(), B.env_code_version()
+
+    before = versions()
+    (package / "sixdof" / "batch.py").write_text("y = 2\n")
+    (package / "envs" / "sixdof_env.py").write_text("z = 3\n")
+    (baselines / "sixdof_pid.py").write_text("w = 4\n")
+    assert versions() == before
+    (package / "envs" / "kernel.py").write_text("x = 2\n")
+    after = versions()
+    assert after[0] != before[0] and after[1] != before[1]

@@ -89,7 +89,8 @@ def test_fault_suites_native_equals_sync_and_faults_are_drawn(scenario):
     kinds = native.batch.faults[:, :, 1]  # F_KIND
     assert np.all((kinds != 0).sum(axis=1) == (2 if scenario == "compound" else 1))
     hold = np.stack([native._action_of(i) for i in range(n)]).astype(np.float32)
-    for _ in range(200):
+    assert native.batch.faults[:, :, 2].min() < 21.0  # F_ONSET: a fault begins within the 21 s flown
+    for _ in range(2100):  # past every onset (drawn in 5-20 s)
         out_a, out_b = native.step(hold), sync.step(hold)
         for a, b in zip(out_a[:4], out_b[:4]):
             assert np.array_equal(a, b)
@@ -117,7 +118,8 @@ def test_engine_out():
     assert env.batch.engine_failures[0, 0] == 1.0 and np.isinf(env.batch.engine_failures[0, 1])
     hold = env._action_of(0)[None, :].astype(np.float32)
     for _ in range(300):
-        _, _, terminated, _, info = env.step(hold)
+        _, _, terminated, _, _ = env.step(hold)
+        assert not terminated.any()
     assert env.batch.engines[0, 0, 6] == 1.0 and env.batch.engines[0, 1, 6] == 0.0  # E_FAILED
     assert env.batch.state[0, 12] < 0.0  # r: the dead left engine yaws the nose left
     with pytest.raises(ValueError, match="engine"):
@@ -131,6 +133,7 @@ def test_engine_out():
     sync.reset(seed=4)
     assert np.all(np.isfinite(native.batch.engine_failures).sum(axis=1) == 1)
     hold = np.stack([native._action_of(i) for i in range(n)]).astype(np.float32)
-    for _ in range(100):
+    for _ in range(2100):  # past every onset (drawn in 5-20 s)
         for a, b in zip(native.step(hold)[:4], sync.step(hold)[:4]):
             assert np.array_equal(a, b)
+    assert np.all(native.batch.engines[:, :, 6].sum(axis=1) == 1)  # E_FAILED: one engine each, failed

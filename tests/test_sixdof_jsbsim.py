@@ -2,8 +2,9 @@
 
 Tolerances, and why they are what they are:
 
-- mass, CG, inertia, every aerodynamic term, and the forces and moments: to rounding (relative
-  1e-9 of the reference quantity), because both evaluate the same tables the same way;
+- every aerodynamic term, and the forces and moments: to rounding (1e-9 of the reference quantity),
+  because both evaluate the same tables the same way; mass, CG and inertia to 1e-7 and 1e-6 (JSBSim's
+  slug is 1/32.174049 lb, this package's the exact SI one);
 - the atmosphere: relative 1e-5 (JSBSim's sea-level pressure is 2116.228 psf, 101 325.5 Pa, not
   101 325 Pa);
 - 10 s doublets: JSBSim integrates over a rotating, oblate Earth with Adams–Bashforth (set to its
@@ -219,9 +220,11 @@ def test_linear_modes_equal_jsbsims(dhc6, propulsion, kts, h_ft):
 
 def test_trim_outside_the_flight_envelope_is_refused(dhc6, propulsion):
     body = RigidBody(dhc6)
-    with pytest.raises(ValueError, match=r"no steady flight|torque limiter|outside its travel"):
+    with pytest.raises(ValueError, match="too fast for the engines"):
         trim(body, propulsion, 100.0, 1524.0)
-    with pytest.raises(ValueError, match=r"no steady flight|outside its travel"):
+    with pytest.raises(ValueError, match="torque limiter"):
+        trim(body, propulsion, 80.0, 1524.0)
+    with pytest.raises(ValueError, match="too slow"):
         trim(body, propulsion, 38.0, 1524.0)
     with pytest.raises(ValueError, match="airspeed_mps"):
         trim(body, propulsion, -5.0, 1524.0)

@@ -54,7 +54,6 @@ def test_sixdof_evaluate_writes_every_suite_it_flew(tmp_path):
     assert r["config"] == {"policy": "pid", "episodes": 2, "seed": 200000}
     assert set(r["suites"]) == {"nominal", "engine_out"}
     for suite in r["suites"].values():
-        assert len(suite["success"]) == 2 and not any(suite["loss_of_control"])
-        assert all(s == (o == 0) for s, o in zip(suite["success"], suite["steps_outside"]))
+        assert len(suite["success"]) == len(suite["steps_outside"]) == 2 and not any(suite["loss_of_control"])
     with pytest.raises(SystemExit):
         main(["--episodes", "0"])

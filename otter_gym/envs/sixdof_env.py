@@ -34,12 +34,13 @@ from ..references import (
 )
 from ..scenarios import LossOfControlLimits
 from ..sixdof.batch import N_SURFACES, SURFACE_FAULT_KINDS, SURFACE_NAMES, AircraftBatch
-from ..sixdof.rigid_body import X_D, X_P, X_Q, X_Q0, X_R, X_U, X_V, X_W
+from ..sixdof.rigid_body import X_D, X_P, X_Q, X_Q0, X_R, X_U, X_V, X_W, quaternion_from_euler
 from ..sixdof.trim import Trim, trim
 from ..units import DEG
 from ..validation import check_name, check_real, check_real_array
 
-__all__ = ["SIXDOF_OBSERVATION_NAMES", "SixDofLimits", "TwinOtterEnv", "TwinOtterVectorEnv"]
+__all__ = ["LOSS_REASONS_6DOF", "SIXDOF_OBSERVATION_NAMES", "SIXDOF_SCENARIOS", "SixDofLimits", "TwinOtterEnv",
+           "TwinOtterVectorEnv"]  # fmt: skip
 
 SIXDOF_OBSERVATION_NAMES = (
     "V", "alpha", "beta", "p", "q", "r", "theta", "phi", "altitude_change", "theta_ref", "theta_ref_dot",
@@ -100,14 +101,6 @@ LOSS_REASONS_6DOF = (None, "airspeed too low", "airspeed too high", "angle of at
 def _trims() -> tuple[Trim, ...]:
     b = AircraftBatch(1)
     return tuple(trim(b.rigid_body, b.propulsion, v, INITIAL_ALTITUDE_M) for v in TRIM_SPEEDS_MPS)
-
-
-def _quaternion(phi, theta, psi) -> np.ndarray:
-    cp, sp = np.cos(phi / 2), np.sin(phi / 2)
-    ct, st = np.cos(theta / 2), np.sin(theta / 2)
-    cy, sy = np.cos(psi / 2), np.sin(psi / 2)
-    return np.stack([cp * ct * cy + sp * st * sy, sp * ct * cy - cp * st * sy, cp * st * cy + sp * ct * sy,
-                     cp * ct * sy - sp * st * cy], axis=-1)  # fmt: skip
 
 
 def _envelope_constants(spec: EnvelopeSpec, e0: float) -> np.ndarray:
@@ -245,23 +238,30 @@ def _draw(rng: np.random.Generator) -> dict[str, Any]:
     n_theta = int(rng.integers(1, 4))
     theta_fields[R_N_STEPS] = n_theta
     theta_fields[R_RISE] = 1.5
-    level = 0.0
+    targets, times = np.empty(n_theta), np.empty(n_theta)
     for j in range(n_theta):
-        target = rng.uniform(-5.0, 5.0) * DEG
-        theta_fields[R_STEPS + 2 * j] = rng.uniform(2.0, DURATION_S - 5.0)
-        theta_fields[R_STEPS + 2 * j + 1] = target - level
-        level = target
+        targets[j] = rng.uniform(-5.0, 5.0) * DEG
+        times[j] = rng.uniform(2.0, DURATION_S - 5.0)
+    level = 0.0
+    for j, k in enumerate(np.argsort(times, kind="stable")):  # each step from the level the earlier ones left
+        theta_fields[R_STEPS + 2 * j] = times[k]
+        theta_fields[R_STEPS + 2 * j + 1] = targets[k] - level
+        level = targets[k]
     phi_fields = np.zeros(REFERENCE_FIELDS)
     turns = int(rng.integers(1, 3))
-    phi_fields[R_N_STEPS] = 2 * turns
     phi_fields[R_RISE] = 2.5
     start = 2.0
+    flown = 0
     for j in range(turns):
         on = start + rng.uniform(0.0, 4.0)
         bank = rng.choice((-1.0, 1.0)) * rng.uniform(20.0, 35.0) * DEG
         hold = rng.uniform(4.0, 8.0)
+        if on + 2.5 + hold + 2.5 > DURATION_S - 1.0:
+            break  # a turn that would not be rolled out a second before the end is not flown
         phi_fields[R_STEPS + 4 * j:R_STEPS + 4 * j + 4] = (on, bank, on + 2.5 + hold, -bank)
+        flown += 1
         start = on + 2.5 + hold + 2.5
+    phi_fields[R_N_STEPS] = 2 * flown
     return {"trim": trim_index, "e_theta0": e_theta0, "e_phi0": e_phi0, "theta_fields": theta_fields,
             "phi_fields": phi_fields}  # fmt: skip
 
@@ -361,7 +361,7 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
 
     ## Version History
 
-    * v0: the preview (nominal flight only).
+    * v0: the preview (nominal flight, level 0's surface faults, an engine failure).
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -410,7 +410,7 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
             phi_r0 = reference_jit(0.0, self._ref_rows[i, 1])[0]
             # the initial errors as a rotation of the trimmed attitude (body velocity kept)
             x = self.batch.state[i]
-            x[X_Q0:X_Q0 + 4] = _quaternion(phi_r0 + ep["e_phi0"], theta_r0 + ep["e_theta0"], 0.0)
+            x[X_Q0:X_Q0 + 4] = quaternion_from_euler(phi_r0 + ep["e_phi0"], theta_r0 + ep["e_theta0"], 0.0)
             self._env_c[i, 0] = _envelope_constants(THETA_ENVELOPE, ep["e_theta0"])
             self._env_c[i, 1] = _envelope_constants(PHI_ENVELOPE, ep["e_phi0"])
             self._h0[i] = -x[X_D]
@@ -436,19 +436,20 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
         faults = options.pop("faults", None)
         if options:
             raise KeyError(f"TwinOtter-v0's reset options: 'faults' only so far, got {sorted(options)}")
-        self._option_faults = self._option_engines = None
+        surface_faults = engine_onsets = None  # checked in whole before anything is kept
         if faults is not None:
             if not isinstance(faults, (list, tuple)):
                 raise ValueError(f"reset option 'faults' must be a list of fault dicts, got {faults!r}")
             engines = [f for f in faults if isinstance(f, dict) and f.get("kind") == "engine_out"]
-            self._option_faults = [fault_from_surface_dict(f, self.batch.travel) for f in faults if f not in engines]
-            self._option_engines = np.full(2, np.inf)
+            surface_faults = [fault_from_surface_dict(f, self.batch.travel) for f in faults if f not in engines]
+            engine_onsets = np.full(2, np.inf)
             for f in engines:
                 if set(f) - {"kind", "engine", "onset_s"}:
                     raise KeyError(f"an engine_out fault takes 'engine' ({ENGINE_NAMES}) and 'onset_s', "
                                    f"got {sorted(f)}")  # fmt: skip
                 e = ENGINE_NAMES.index(check_name("engine", f.get("engine"), ENGINE_NAMES))
-                self._option_engines[e] = check_real("engine_out onset_s", f.get("onset_s", 0.0), 0.0)
+                engine_onsets[e] = check_real("engine_out onset_s", f.get("onset_s", 0.0), 0.0)
+        self._option_faults, self._option_engines = surface_faults, engine_onsets
         if seed is not None:
             seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, (int, np.integer)) else list(seed)
             if len(seeds) != self.num_envs:

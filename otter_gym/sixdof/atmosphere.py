@@ -12,9 +12,10 @@ import math
 import numba
 import numpy as np
 
+from ..units import G0
+
 __all__ = ["MAX_ALTITUDE_M", "MIN_ALTITUDE_M", "isa", "isa_jit"]
 
-G0 = 9.80665  # standard gravity [m/s²]
 R_AIR = 8.31432 / 28.9645e-3  # dry air's gas constant [J/(kg K)] (JSBSim's R*/M_air)
 GAMMA = 1.4
 T0 = 288.15  # sea-level temperature [K]

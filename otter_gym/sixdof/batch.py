@@ -1,4 +1,4 @@
-"""N whole aircraft advanced by one compiled call per control step: the plant the 6-DOF env will stand on.
+"""N whole aircraft advanced by one compiled call per control step: the plant of ``otter_gym/TwinOtter-v0``.
 
 Per control step and aircraft (:func:`_step_kernel`, parallel over the aircraft for large N):
 
@@ -15,9 +15,9 @@ Per control step and aircraft (:func:`_step_kernel`, parallel over the aircraft 
    Before 2, each surface's faults (``otter_gym.faults``' surface kinds, the pitch env's code, a surface's
    index as its "segment") turn its position into its deflection (:attr:`AircraftBatch.applied`);
 4. ``substeps`` RK4 steps of the rigid body (:func:`otter_gym.sixdof.rigid_body.rk4_into_jit`); a state
-   that turns non-finite is not kept (the aircraft is flagged, its state left as it was).
+   that turns non-finite is not kept (the aircraft is flagged; its state is that of its last finite substep).
 
-The state is struct-of-arrays per aircraft: :attr:`AircraftBatch.state` (N, 13), ``engines`` (N, 2, 6),
+The state is struct-of-arrays per aircraft: :attr:`AircraftBatch.state` (N, 13), ``engines`` (N, 2, 7),
 ``surfaces`` (N, 5).  A batch of one runs the same kernel, so one aircraft and N aircraft agree bit for bit.
 """
 
@@ -43,10 +43,11 @@ from ..faults import (
     apply_faults_jit,
     pack_fault_fields_jit,
 )
+from ..units import G0
 from .atmosphere import isa_jit
 from .definition import DHC6Definition, load_dhc6
 from .propulsion import E_FAILED, N_ENGINE_STATE, load_propulsion, propulsion_step_jit, propulsion_tables
-from .rigid_body import N_STATE, X_D, X_P, X_Q, X_R, X_U, X_V, X_W, RigidBody, rk4_into_jit
+from .rigid_body import N_STATE, X_D, X_P, X_Q, X_Q0, X_R, X_U, X_V, X_W, RigidBody, rk4_into_jit
 
 __all__ = ["ELEVATOR_SEGMENT_WEIGHTS", "SURFACE_FAULT_KINDS", "SURFACE_NAMES", "AircraftBatch"]
 
@@ -162,7 +163,7 @@ class AircraftBatch:
     """
 
     def __init__(self, n: int, *, dt: float = 0.01, substeps: int = 1, definition: DHC6Definition | None = None,
-                 actuator: ActuatorParams | None = None, gravity_mps2: float = 9.80665):  # fmt: skip
+                 actuator: ActuatorParams | None = None, gravity_mps2: float = G0):  # fmt: skip
         if not (isinstance(n, (int, np.integer)) and n >= 1):
             raise ValueError(f"AircraftBatch: n must be an integer >= 1, got {n!r}")
         if not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
@@ -171,6 +172,10 @@ class AircraftBatch:
             raise ValueError(f"AircraftBatch: dt must be in (0, 0.1] s, got {dt!r}")
         d = definition if definition is not None else load_dhc6()
         act = actuator if actuator is not None else ActuatorParams()
+        default = ActuatorParams()
+        if (act.min_deflection_rad, act.max_deflection_rad) != (default.min_deflection_rad, default.max_deflection_rad):
+            raise ValueError("AircraftBatch: each surface's travel comes from JSBSim's definition; leave the "
+                             "actuator's travel at its default (only its rate limit and servo lag are used)")
         self.n, self.dt, self.substeps = int(n), float(dt), int(substeps)
         self.rigid_body = RigidBody(d, gravity_mps2=gravity_mps2)
         self.propulsion = propulsion_tables(d, load_propulsion(d))
@@ -178,7 +183,7 @@ class AircraftBatch:
                                 d.rudder_range_rad], dtype=np.float64)  # fmt: skip
         self.servo = np.array([act.rate_limit_rad_s, act.servo_time_constant_s])
         self.state = np.zeros((self.n, N_STATE))
-        self.state[:, 6] = 1.0  # a unit quaternion until started
+        self.state[:, X_Q0] = 1.0  # a unit quaternion until started
         self.engines = np.zeros((self.n, 2, N_ENGINE_STATE))
         self.surfaces = np.zeros((self.n, N_SURFACES))
         """The actuators' positions [rad]."""
@@ -202,6 +207,9 @@ class AircraftBatch:
     def start(self, trim, rows: np.ndarray | None = None) -> None:
         """Put the aircraft ``rows`` (default: all) in the trimmed flight ``trim``
         (:class:`otter_gym.sixdof.trim.Trim`), surfaces at their trim positions."""
+        if trim.surfaces[3] != 0.0 or trim.advance != 1.0:
+            raise ValueError("AircraftBatch.start: the batch flies with the flaps up and the propellers' advance at 1; "
+                             f"got a trim with flaps {trim.surfaces[3]} deg and advance {trim.advance}")
         idx = np.arange(self.n) if rows is None else np.asarray(rows)
         self.state[idx] = trim.state
         self.engines[idx] = trim.engines

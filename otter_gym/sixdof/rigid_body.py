@@ -26,6 +26,7 @@ import math
 import numba
 import numpy as np
 
+from ..units import G0
 from .aerodynamics import PackedTables, aero_tables, aero_without_alphadot_jit
 from .atmosphere import isa_jit
 from .definition import DHC6Definition
@@ -40,10 +41,8 @@ N_STATE = 13
 
 # the surface inputs: elevator, aileron (antisymmetric part), rudder [rad], flap [deg]
 U_DE, U_DA, U_DR, U_FLAP = range(4)
-N_SURFACES = 4
 # the propulsive inputs: force [N] and moment about the CG [N·m] in body axes, then the summed thrust coefficient
 P_FX, P_FY, P_FZ, P_MX, P_MY, P_MZ, P_CT = range(7)
-N_PROPULSION = 7
 
 # body constants: mass, gravity, then the inertia tensor and its inverse (row major)
 B_MASS, B_G = 0, 1
@@ -55,7 +54,7 @@ N_BODY = 20
 class RigidBody:
     """The DHC-6's constants for :func:`sixdof_xdot_jit`: ``body`` (mass, g, J, J⁻¹) and the aerodynamic tables."""
 
-    def __init__(self, d: DHC6Definition, gravity_mps2: float = 9.80665):
+    def __init__(self, d: DHC6Definition, gravity_mps2: float = G0):
         self.definition = d
         self.body = np.zeros(N_BODY)
         self.body[B_MASS] = d.mass_kg

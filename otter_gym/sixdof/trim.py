@@ -120,6 +120,8 @@ class Trim:
     propulsion: np.ndarray
     """The propulsive force, moment and C_T of the trim."""
     surfaces: np.ndarray
+    advance: float = 1.0
+    """The propellers' advance lever (1: the governor's highest speed)."""
 
 
 def _flight(body: RigidBody, pt: PropulsionTables, vt: float, h: float, z: np.ndarray, flap_deg: float,
@@ -202,7 +204,7 @@ def trim(body: RigidBody, pt: PropulsionTables, airspeed_mps: float, altitude_m:
     if abs(engines[0, E_TORQUE]) > pt.k[P_IELU]:
         raise ValueError(f"trim: at {airspeed_mps} m/s, {altitude_m} m the engines' torque limiter would act")
     return Trim(airspeed_mps, altitude_m, alpha, theta, phi, de, da, dr, throttle, eng, x, engines, propulsion,
-                surfaces)  # fmt: skip
+                surfaces, advance)  # fmt: skip
 
 
 LINEAR_STATE_NAMES = ("V", "alpha", "theta", "q", "beta", "phi", "p", "r", "rpm_left", "rpm_right")
