@@ -244,6 +244,9 @@ def test_a_changed_definition_is_refused(tmp_path):
     path.write_text(text.replace('<function name="aero/coefficient/Cnda">', '<function name="aero/coefficient/Cnx">'))
     with pytest.raises(ValueError, match="Cnx"):
         load_dhc6(path)
+    path.write_text(text.replace('<wingarea unit="FT2">', '<wingarea unit="M2">'))
+    with pytest.raises(ValueError, match="wing area in M2"):
+        load_dhc6(path)
     with pytest.raises(FileNotFoundError, match="no DHC-6 definition"):
         load_dhc6(tmp_path / "missing.xml")
 

@@ -169,10 +169,20 @@ def jsbsim_aircraft_file(name: str = "DHC6") -> Path:
     return path
 
 
-def _number(el: ET.Element | None, what: str) -> float:
+def _number(el: ET.Element | None, what: str, unit: str | None = None) -> float:
+    """The element's number; with ``unit``, a ``unit=`` attribute other than it is refused (the caller converts
+    from that unit: a file that changed it would otherwise be misread)."""
     if el is None or el.text is None:
         raise ValueError(f"the DHC-6 definition has no {what}")
+    check_unit(el, what, unit)
     return float(el.text)
+
+
+def check_unit(el: ET.Element, what: str, unit: str | None) -> None:
+    """Refuse ``el`` if its ``unit=`` attribute names another unit than ``unit`` (JSBSim's spelling)."""
+    given = el.get("unit")
+    if unit is not None and given is not None and given.strip().upper() != unit:
+        raise ValueError(f"the DHC-6 definition gives {what} in {given}; this model reads it in {unit}")
 
 
 def _location_m(el: ET.Element | None, what: str) -> np.ndarray:
@@ -272,7 +282,7 @@ def _inertia(mb: ET.Element, masses: list[tuple[float, np.ndarray]], cg: np.ndar
 
     def moment(key: str) -> float:
         el = mb.find(key)
-        return 0.0 if el is None else float(el.text) * SLUG_FT2
+        return 0.0 if el is None else _number(el, key, "SLUG*FT2") * SLUG_FT2
 
     ixx, iyy, izz, ixy, ixz, iyz = (moment(k) for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz"))
     if mb.get("negated_crossproduct_inertia", "true") == "false":
@@ -290,20 +300,20 @@ def _inertia(mb: ET.Element, masses: list[tuple[float, np.ndarray]], cg: np.ndar
 def _load(path: str, mtime: float) -> DHC6Definition:
     root = ET.parse(path).getroot()
     metrics = root.find("metrics")
-    wing_area = _number(metrics.find("wingarea"), "wing area") * FT * FT
-    span = _number(metrics.find("wingspan"), "wing span") * FT
-    chord = _number(metrics.find("chord"), "chord") * FT
+    wing_area = _number(metrics.find("wingarea"), "wing area", "FT2") * FT * FT
+    span = _number(metrics.find("wingspan"), "wing span", "FT") * FT
+    chord = _number(metrics.find("chord"), "chord", "FT") * FT
     aero_rp = next(_location_m(el, "AERORP") for el in metrics.findall("location") if el.get("name") == "AERORP")
     mb = root.find("mass_balance")
-    empty = (_number(mb.find("emptywt"), "empty weight") * LBM,
+    empty = (_number(mb.find("emptywt"), "empty weight", "LBS") * LBM,
              next(_location_m(el, "CG") for el in mb.findall("location") if el.get("name") == "CG"))  # fmt: skip
     masses = [empty]
     for pm in mb.findall("pointmass"):
-        masses.append((_number(pm.find("weight"), "point mass weight") * LBM, _location_m(pm.find("location"),
+        masses.append((_number(pm.find("weight"), "point mass weight", "LBS") * LBM, _location_m(pm.find("location"),
                                                                                            "point mass")))  # fmt: skip
     prop = root.find("propulsion")
     for tank in prop.findall("tank"):
-        masses.append((_number(tank.find("contents"), "tank contents") * LBM, _location_m(tank.find("location"),
+        masses.append((_number(tank.find("contents"), "tank contents", "LBS") * LBM, _location_m(tank.find("location"),
                                                                                            "tank")))  # fmt: skip
     mass = sum(m for m, _ in masses)
     cg = sum(m * r for m, r in masses) / mass

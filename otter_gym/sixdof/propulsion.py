@@ -34,7 +34,7 @@ import numpy as np
 from ..units import FT_LBF, HP, INCH, KT, PSF, SLUG_FT2
 from .aerodynamics import PackedTables, lookup1, lookup2, pack_tables
 from .atmosphere import R_AIR
-from .definition import DHC6Definition, Table, _table
+from .definition import DHC6Definition, Table, _table, check_unit
 
 __all__ = ["ENGINE_STATE_NAMES", "PropulsionTables", "load_propulsion", "propulsion_step_jit"]
 
@@ -75,10 +75,11 @@ class PropulsionDefinition:
     behind) times −1 for a propeller file of version > 1.0 (``FGPropeller``'s ``Sense_multiplier``)."""
 
 
-def _value(root: ET.Element, key: str) -> float:
+def _value(root: ET.Element, key: str, unit: str | None = None) -> float:
     el = root.find(key)
     if el is None or el.text is None:
         raise ValueError(f"the DHC-6 propulsion definition has no <{key}>")
+    check_unit(el, f"<{key}>", unit)
     return float(el.text)
 
 
@@ -115,9 +116,10 @@ def load_propulsion(d: DHC6Definition) -> PropulsionDefinition:
         raise ValueError(f"{d.path}: a {eng.tag} with a {prop.tag}; this model is a turboprop's propeller")
     return PropulsionDefinition(
         idle_n1=_value(eng, "idlen1"), max_n1=_value(eng, "maxn1"), n1_delay_s=_value(eng, "n1idle_max_delay"),
-        max_power_w=_value(eng, "maxpower") * HP, ielu_max_torque_nm=_value(eng, "ielumaxtorque") * FT_LBF,
+        max_power_w=_value(eng, "maxpower", "HP") * HP,
+        ielu_max_torque_nm=_value(eng, "ielumaxtorque", "FT*LB") * FT_LBF,
         power_vc=_named_table(eng, "EnginePowerVC"), power_rpm_n1=_named_table(eng, "EnginePowerRPM_N1"),
-        diameter_m=_value(prop, "diameter") * INCH, ixx_kgm2=_value(prop, "ixx") * SLUG_FT2,
+        diameter_m=_value(prop, "diameter", "IN") * INCH, ixx_kgm2=_value(prop, "ixx", "SLUG*FT2") * SLUG_FT2,
         gear_ratio=_value(prop, "gearratio"), ct_factor=_value(prop, "ct_factor"), cp_factor=_value(prop, "cp_factor"),
         min_pitch_deg=_value(prop, "minpitch"), max_pitch_deg=_value(prop, "maxpitch"), min_rpm=_value(prop, "minrpm"),
         max_rpm=_value(prop, "maxrpm"), c_thrust=_named_table(prop, "C_THRUST"), c_power=_named_table(prop, "C_POWER"),
