@@ -120,20 +120,27 @@ def _envelope_constants(spec: EnvelopeSpec, e0: float) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def _commands_jit(actions, neg, pos, resetting, trim_commands, trim_throttle, commands, throttle):
+def _actions_jit(actions, neg, pos, resetting, trim_commands, trim_throttle, last, previous, steps, moving, commands,
+                 throttle):  # fmt: skip
     """The actions clipped to [−1, 1] and mapped onto each surface's travel and the throttles' [0, 1]; a
-    resetting row gets its trim (it does not move).  Returns the clipped actions."""
-    n = actions.shape[0]
-    clipped = np.empty((n, N_ACTIONS))
-    for i in range(n):
+    resetting row gets its trim (it does not move).  Keeps the last actions (``previous`` the ones before) and
+    counts the steps of the moving rows.  Returns how many rows reset."""
+    resets = 0
+    for i in range(actions.shape[0]):
+        moving[i] = not resetting[i]
+        resets += 1 if resetting[i] else 0
         for j in range(N_ACTIONS):
-            clipped[i, j] = min(max(actions[i, j], -1.0), 1.0)
+            previous[i, j] = last[i, j]
+            if moving[i]:
+                last[i, j] = min(max(actions[i, j], -1.0), 1.0)
         for j in range(N_SURFACES):
-            a = clipped[i, j]
+            a = last[i, j]
             commands[i, j] = trim_commands[i, j] if resetting[i] else (a * pos[j] if a >= 0.0 else a * neg[j])
         for e in range(2):
-            throttle[i, e] = trim_throttle[i, e] if resetting[i] else 0.5 * (clipped[i, N_SURFACES + e] + 1.0)
-    return clipped
+            throttle[i, e] = trim_throttle[i, e] if resetting[i] else 0.5 * (last[i, N_SURFACES + e] + 1.0)
+        if moving[i]:
+            steps[i] += 1
+    return resets
 
 
 @numba.njit(cache=True, inline="always")
@@ -211,10 +218,15 @@ def _observe_jit(state, steps, ref_rows, env_c, faults, engine_failures, h0, las
 
 
 @numba.njit(cache=True)
-def _reward_jit(info, last, previous, code, steps, moving, max_steps, weights, reward):
-    """The reward of every row (the env's docstring); 0 for a row that reset in this step."""
+def _reward_jit(info, last, previous, code, steps, moving, max_steps, weights, reward, terminated, truncated,
+                autoreset):  # fmt: skip
+    """The reward of every row (the env's docstring; 0 for a row that reset in this step), whether its episode
+    ended, and so whether it resets at the next step."""
     w_v, w_c, w_l = weights[0], weights[1], weights[2]
     for i in range(info.shape[0]):
+        terminated[i] = code[i] != 0 and moving[i]
+        truncated[i] = steps[i] >= max_steps and not terminated[i] and moving[i]
+        autoreset[i] = terminated[i] or truncated[i]
         if not moving[i]:
             reward[i] = 0.0
             continue
@@ -390,6 +402,12 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
         self._autoreset = np.zeros(n, dtype=np.bool_)
         self._started = False
         self._max_steps = round(DURATION_S / DT)
+        self._weights = np.array(REWARD_WEIGHTS)
+        # the step's working arrays (nothing of them is handed out)
+        self._moving = np.ones(n, dtype=np.bool_)
+        self._previous = np.zeros((n, N_ACTIONS))
+        self._commands = np.zeros((n, N_SURFACES))
+        self._throttle = np.zeros((n, 2))
         lim = self.limits
         self._limits = np.array([lim.min_airspeed_mps, lim.max_airspeed_mps, lim.min_alpha_deg * DEG,
                                  lim.max_alpha_deg * DEG, lim.max_abs_beta_deg * DEG, lim.max_abs_pitch_deg * DEG,
@@ -467,27 +485,22 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
         if not self._started:
             raise RuntimeError("call reset() before step()")
         n = self.num_envs
-        a = check_real_array(f"actions (shape ({n}, {N_ACTIONS}))", actions, shape=(n, N_ACTIONS), copy=False)
-        resetting = self._autoreset
-        moving = ~resetting
-        commands = np.empty((n, N_SURFACES))
-        throttle = np.empty((n, 2))
-        clipped = _commands_jit(a, self._neg, self._pos, resetting, self.batch.trim_commands,
-                                self.batch.trim_throttle, commands, throttle)  # fmt: skip
-        self.batch.step(commands, throttle, moving)  # a row that resets this step does not move
-        previous = self._last.copy()
-        self._last[moving] = clipped[moving]
-        self._steps[moving] += 1
-        if resetting.any():
+        return self._step(check_real_array(f"actions (shape ({n}, {N_ACTIONS}))", actions, shape=(n, N_ACTIONS),
+                                           copy=False))  # fmt: skip
+
+    def _step(self, a: np.ndarray):
+        """:meth:`step` with checked actions (the single env checks its own)."""
+        n = self.num_envs
+        resetting, moving, previous = self._autoreset, self._moving, self._previous
+        resets = _actions_jit(a, self._neg, self._pos, resetting, self.batch.trim_commands, self.batch.trim_throttle,
+                              self._last, previous, self._steps, moving, self._commands, self._throttle)  # fmt: skip
+        self.batch.step(self._commands, self._throttle, moving)  # a row that resets this step does not move
+        if resets:
             self._start(np.flatnonzero(resetting))
         obs, info = self._observe()
-        code = info["loss_of_control"]
-        terminated = (code != 0) & moving
-        truncated = (self._steps >= self._max_steps) & ~terminated & moving
-        reward = np.empty(n)
-        _reward_jit(self._info, self._last, previous, code, self._steps, moving, self._max_steps,
-                    np.array(REWARD_WEIGHTS), reward)  # fmt: skip
-        self._autoreset = terminated | truncated
+        reward, terminated, truncated = np.empty(n), np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
+        _reward_jit(self._info, self._last, previous, info["loss_of_control"], self._steps, moving, self._max_steps,
+                    self._weights, reward, terminated, truncated, self._autoreset)  # fmt: skip
         return obs, reward, terminated, truncated, info
 
     def _observe(self) -> tuple[NDArray[np.float32], dict[str, Any]]:
@@ -525,8 +538,10 @@ class TwinOtterEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         return obs[0], self._row(info)
 
     def step(self, action):
+        if not self._vec._started:
+            raise RuntimeError("call reset() before step()")
         a = check_real_array(f"action (shape ({N_ACTIONS},))", action, shape=(N_ACTIONS,))
-        obs, reward, term, trunc, info = self._vec.step(a[None, :])
+        obs, reward, term, trunc, info = self._vec._step(a[None, :])
         return obs[0], float(reward[0]), bool(term[0]), bool(trunc[0]), self._row(info)
 
     @staticmethod
