@@ -28,7 +28,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from otter_gym.envs.sixdof_env import DT, N_ACTIONS, SIXDOF_OBSERVATION_NAMES, TwinOtterVectorEnv
+from otter_gym.envs.sixdof_env import (
+    DT,
+    N_ACTIONS,
+    SIXDOF_OBSERVATION_NAMES,
+    TwinOtterVectorEnv,
+    action_from_deflection,
+    deflection_from_action,
+)
 from otter_gym.units import DEG, G0
 
 __all__ = ["DEFAULT_GAINS", "SixDofGains", "SixDofPID"]
@@ -75,15 +82,8 @@ class SixDofPID:
         if not isinstance(vec, TwinOtterVectorEnv):
             raise ValueError(f"SixDofPID flies otter_gym/TwinOtter-v0, got {type(env.unwrapped).__name__}")
         self.gains = gains
-        travel = vec.batch.travel
-        self._neg, self._pos = -travel[:, 0], travel[:, 1]
+        self._travel = vec.batch.travel
         self._state: dict[str, np.ndarray] | None = None
-
-    def _deflection(self, a: np.ndarray) -> np.ndarray:
-        return np.where(a >= 0.0, a * self._pos, a * self._neg)
-
-    def _action(self, d: np.ndarray) -> np.ndarray:
-        return np.clip(np.where(d >= 0.0, d / self._pos, d / self._neg), -1.0, 1.0)
 
     def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
         o = np.asarray(obs, dtype=np.float64)
@@ -101,7 +101,7 @@ class SixDofPID:
         s["v0"][start] = o[start, _I["V"]]
         s["xi"][start] = 0.0
         g = self.gains
-        trim_d = self._deflection(s["trim"][:, :5])
+        trim_d = deflection_from_action(s["trim"][:, :5], self._travel)
         e_theta = o[:, _I["error_theta"]]
         e_phi = -o[:, _I["error_phi"]]  # φr − φ
         e_v = s["v0"] - o[:, _I["V"]]
@@ -121,6 +121,6 @@ class SixDofPID:
         dr = trim_d[:, 4] + g.k_r * (o[:, _I["r"]] - r_turn) - g.k_beta * o[:, _I["beta"]]
         throttle = 0.5 * (s["trim"][:, 5] + 1.0) + g.k_v * e_v + g.k_v_i * s["xi"][:, 2]
         action = np.empty((n, N_ACTIONS), dtype=np.float32)
-        action[:, :5] = self._action(np.column_stack([de, de, da, -da, dr]))
+        action[:, :5] = action_from_deflection(np.column_stack([de, de, da, -da, dr]), self._travel)
         action[:, 5] = action[:, 6] = 2.0 * np.clip(throttle, 0.0, 1.0) - 1.0
         return (action[0] if single else action), None

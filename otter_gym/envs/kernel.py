@@ -598,6 +598,28 @@ DR_AD, DR_LD, DR_CW, DR_P0, DR_SIGMA = 0, 4, 8, 10, 14
 DRYDEN_ROW = 15
 
 
+@numba.njit(cache=True, inline="always")
+def envelope_constants_jit(env, e0, out):
+    """The closed-form constants of an envelope (``env``: :class:`~otter_gym.performance.EnvelopeSpec`'s fields in
+    order, the ``EV_*`` layout) for the initial error ``e0`` into ``out[C_WIDTH:C_FAULT_RATIO + 1]``: the final
+    half-width, the initial hold, φ0 of the upper and the lower side, ω, r, then the fault relaxation's hold,
+    φ0, ω, r (docs/SCORING.md; also the whole aircraft's, :mod:`otter_gym.envs.sixdof_env`)."""
+    w = env[EV_WIDTH] * DEG
+    side = max(abs(e0) / env[EV_FRACTION], w)
+    other = max(env[EV_OTHER_SIDE] * DEG, w)
+    knee = env[EV_KNEE] * DEG
+    out[C_WIDTH] = w
+    # each boundary holds for its hold time, then converges within its settle time − hold
+    out[C_HOLD] = env[EV_INITIAL_HOLD]
+    lam_a, lam_b = envelope_rates_core(env[EV_SETTLE] - env[EV_INITIAL_HOLD], knee)
+    out[C_PHASE0_UP], out[C_OMEGA], out[C_RATIO] = _closed_form_phase((side if e0 >= 0 else other) - w, lam_a, lam_b)
+    out[C_PHASE0_LO] = _closed_form_phase((other if e0 >= 0 else side) - w, lam_a, lam_b)[0]
+    out[C_FAULT_HOLD] = env[EV_FAULT_HOLD]
+    lam_a, lam_b = envelope_rates_core(env[EV_FAULT_SETTLE] - env[EV_FAULT_HOLD], knee)
+    out[C_FAULT_PHASE0], out[C_FAULT_OMEGA], out[C_FAULT_RATIO] = _closed_form_phase(
+        max(env[EV_FAULT_WIDTH] * DEG - w, 0.0), lam_a, lam_b)
+
+
 @numba.njit(cache=True)
 def load_rows_jit(rows, episodes, pointers, state, config, coef_now, ref_params, fault_table, int_state,
                   coef_nominal, act, dt, dryden, sensor_std, work):  # fmt: skip
@@ -620,24 +642,9 @@ def load_rows_jit(rows, episodes, pointers, state, config, coef_now, ref_params,
         a = min(max(a, -1.0), 1.0)
         state[i, S_PREV1] = a
         state[i, S_PREV2] = a
-        w = env[EV_WIDTH] * DEG
-        e0 = ep[E_INITIAL_ERROR]
-        side = max(abs(e0) / env[EV_FRACTION], w)
-        other = max(env[EV_OTHER_SIDE] * DEG, w)
-        knee = env[EV_KNEE] * DEG
         cfg = config[i]
         cfg[:] = 0.0
-        cfg[C_WIDTH] = w
-        # each boundary holds for its hold time, then converges within its settle time − hold
-        cfg[C_HOLD] = env[EV_INITIAL_HOLD]
-        lam_a, lam_b = envelope_rates_core(env[EV_SETTLE] - env[EV_INITIAL_HOLD], knee)
-        cfg[C_PHASE0_UP], cfg[C_OMEGA], cfg[C_RATIO] = _closed_form_phase(
-            (side if e0 >= 0 else other) - w, lam_a, lam_b)
-        cfg[C_PHASE0_LO] = _closed_form_phase((other if e0 >= 0 else side) - w, lam_a, lam_b)[0]
-        cfg[C_FAULT_HOLD] = env[EV_FAULT_HOLD]
-        lam_a, lam_b = envelope_rates_core(env[EV_FAULT_SETTLE] - env[EV_FAULT_HOLD], knee)
-        cfg[C_FAULT_PHASE0], cfg[C_FAULT_OMEGA], cfg[C_FAULT_RATIO] = _closed_form_phase(
-            max(env[EV_FAULT_WIDTH] * DEG - w, 0.0), lam_a, lam_b)
+        envelope_constants_jit(env, ep[E_INITIAL_ERROR], cfg)
         cfg[C_ICE_SEV] = ep[E_ICE_SEV]
         cfg[C_ICE_RAMP] = ep[E_ICE_RAMP]
         sensor = ep[E_SENSOR] != 0.0

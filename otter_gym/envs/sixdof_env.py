@@ -22,7 +22,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from numpy.typing import NDArray
 
 from ..faults import F_KIND, F_ONSET, LEVEL0_KINDS, FaultSpec, fault_from_dict
-from ..performance import EnvelopeSpec, _closed_form_phase, envelope_rates_core
+from ..performance import EnvelopeSpec, closed_form_from_phase_jit
 from ..references import (
     R_N_STEPS,
     R_RISE,
@@ -34,13 +34,14 @@ from ..references import (
 )
 from ..scenarios import LossOfControlLimits
 from ..sixdof.batch import N_SURFACES, SURFACE_FAULT_KINDS, SURFACE_NAMES, AircraftBatch
-from ..sixdof.rigid_body import X_D, X_P, X_Q, X_Q0, X_R, X_U, X_V, X_W, quaternion_from_euler
+from ..sixdof.rigid_body import X_D, X_P, X_Q, X_Q0, X_R, X_U, X_V, X_W, euler_jit, quaternion_from_euler
 from ..sixdof.trim import Trim, trim
 from ..units import DEG
 from ..validation import check_name, check_real, check_real_array
+from . import kernel as K
 
 __all__ = ["LOSS_REASONS_6DOF", "SIXDOF_OBSERVATION_NAMES", "SIXDOF_SCENARIOS", "SixDofLimits", "TwinOtterEnv",
-           "TwinOtterVectorEnv"]  # fmt: skip
+           "TwinOtterVectorEnv", "action_from_deflection", "deflection_from_action"]  # fmt: skip
 
 SIXDOF_OBSERVATION_NAMES = (
     "V", "alpha", "beta", "p", "q", "r", "theta", "phi", "altitude_change", "theta_ref", "theta_ref_dot",
@@ -104,19 +105,11 @@ def _trims() -> tuple[Trim, ...]:
 
 
 def _envelope_constants(spec: EnvelopeSpec, e0: float) -> np.ndarray:
-    """(w, hold, φ0 of the upper side, φ0 of the lower side, ω, r, then the fault relaxation's hold, φ0, ω, r) of
-    the closed-form envelope from e(0), as the pitch env's kernel forms them."""
-    w = spec.final_half_width_deg * DEG
-    side = max(abs(e0) / spec.initial_fraction, w)
-    other = max(spec.initial_other_side_deg * DEG, w)
-    knee = spec.knee_deg * DEG
-    lam_a, lam_b = envelope_rates_core(spec.settle_s - spec.initial_hold_s, knee)
-    up, omega, ratio = _closed_form_phase((side if e0 >= 0 else other) - w, lam_a, lam_b)
-    lo = _closed_form_phase((other if e0 >= 0 else side) - w, lam_a, lam_b)[0]
-    lam_a, lam_b = envelope_rates_core(spec.fault_settle_s - spec.fault_hold_s, knee)
-    f_phase, f_omega, f_ratio = _closed_form_phase(max(spec.fault_half_width_deg * DEG - w, 0.0), lam_a, lam_b)
-    return np.array([w, spec.initial_hold_s, float(up), float(lo), omega, ratio, spec.fault_hold_s, float(f_phase),
-                     f_omega, f_ratio])  # fmt: skip
+    """The closed-form constants of ``spec``'s envelope from e(0), as the pitch env's kernel forms them
+    (:func:`otter_gym.envs.kernel.envelope_constants_jit`; the kernel's ``C_WIDTH`` … ``C_FAULT_RATIO`` order)."""
+    out = np.zeros(K.C_FAULT_RATIO + 1)
+    K.envelope_constants_jit(np.array(dataclasses.astuple(spec), dtype=np.float64), float(e0), out)
+    return out
 
 
 @numba.njit(cache=True)
@@ -144,27 +137,29 @@ def _actions_jit(actions, neg, pos, resetting, trim_commands, trim_throttle, las
 
 
 @numba.njit(cache=True, inline="always")
-def _eta(phase0, omega, ratio, tau):
-    phase = max(phase0 - omega * max(tau, 0.0), 0.0)
-    y = ratio * math.tan(phase)
-    return y * y
+def _relaxation(c, since_onset):
+    """The envelope's widening ``since_onset`` s after a fault's onset (held, then decaying to 0)."""
+    return closed_form_from_phase_jit(c[K.C_FAULT_PHASE0], c[K.C_FAULT_OMEGA], c[K.C_FAULT_RATIO],
+                                      max(since_onset - c[K.C_FAULT_HOLD], 0.0))  # fmt: skip
 
 
 @numba.njit(cache=True, inline="always")
 def _bounds(c, t, faults, engine_failures):
     """(nominal lower, nominal upper, scored lower, scored upper) of the envelope with constants ``c``
     (:func:`_envelope_constants`) at ``t``: the scored one widened at each fault onset, as the pitch env's."""
-    eta_up = _eta(c[2], c[4], c[5], t - c[1])
-    eta_lo = _eta(c[3], c[4], c[5], t - c[1])
+    tau = max(t - c[K.C_HOLD], 0.0)
+    eta_up = closed_form_from_phase_jit(c[K.C_PHASE0_UP], c[K.C_OMEGA], c[K.C_RATIO], tau)
+    eta_lo = closed_form_from_phase_jit(c[K.C_PHASE0_LO], c[K.C_OMEGA], c[K.C_RATIO], tau)
     relax = 0.0
     for k in range(faults.shape[0]):
         if faults[k, F_KIND] == 0.0 or faults[k, F_ONSET] > t:
             break  # sorted by onset, unused rows last
-        relax = max(relax, _eta(c[7], c[8], c[9], t - faults[k, F_ONSET] - c[6]))
+        relax = max(relax, _relaxation(c, t - faults[k, F_ONSET]))
     for e in range(engine_failures.shape[0]):
         if engine_failures[e] <= t:
-            relax = max(relax, _eta(c[7], c[8], c[9], t - engine_failures[e] - c[6]))
-    return -(c[0] + eta_lo), c[0] + eta_up, -(c[0] + max(eta_lo, relax)), c[0] + max(eta_up, relax)
+            relax = max(relax, _relaxation(c, t - engine_failures[e]))
+    w = c[K.C_WIDTH]
+    return -(w + eta_lo), w + eta_up, -(w + max(eta_lo, relax)), w + max(eta_up, relax)
 
 
 @numba.njit(cache=True)
@@ -179,9 +174,7 @@ def _observe_jit(state, steps, ref_rows, env_c, faults, engine_failures, h0, las
         vt = math.sqrt(u * u + v * v + w * w)
         alpha = math.atan2(w, u)
         beta = math.atan2(v, math.sqrt(u * u + w * w))
-        q0, q1, q2, q3 = x[X_Q0], x[X_Q0 + 1], x[X_Q0 + 2], x[X_Q0 + 3]
-        phi = math.atan2(2 * (q2 * q3 + q0 * q1), q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3)
-        theta = math.asin(min(max(-2 * (q1 * q3 - q0 * q2), -1.0), 1.0))
+        phi, theta, _ = euler_jit(x[X_Q0], x[X_Q0 + 1], x[X_Q0 + 2], x[X_Q0 + 3])
         tr, trd, trdd = reference_jit(t, ref_rows[i, 0])
         pr, prd, prdd = reference_jit(t, ref_rows[i, 1])
         et, ep = theta - tr, phi - pr
@@ -310,6 +303,20 @@ def _draw_faults(rng: np.random.Generator, scenario: str) -> list[FaultSpec]:
     return out
 
 
+def deflection_from_action(action, travel: np.ndarray) -> np.ndarray:
+    """Surface deflections [rad] of normalised actions (…, 5): 0 ↦ neutral, ±1 ↦ each surface's stops ``travel``
+    (5, 2) (``AircraftBatch.travel``).  The step kernel (:func:`_actions_jit`) is its compiled twin."""
+    a = np.asarray(action, dtype=np.float64)
+    return np.where(a >= 0.0, a * travel[:, 1], a * -travel[:, 0])
+
+
+def action_from_deflection(deflection, travel: np.ndarray) -> np.ndarray:
+    """The normalised actions (…, 5) that command ``deflection`` [rad], clipped to [−1, 1]
+    (:func:`deflection_from_action` inverted)."""
+    d = np.asarray(deflection, dtype=np.float64)
+    return np.clip(np.where(d >= 0.0, d / travel[:, 1], d / -travel[:, 0]), -1.0, 1.0)
+
+
 def fault_from_surface_dict(d: dict, travel: np.ndarray) -> FaultSpec:
     """One fault of ``reset(options={"faults": [...]})``: the pitch env's fault dict with ``"surface"`` (a name of
     :data:`otter_gym.sixdof.batch.SURFACE_NAMES`) in place of ``"segment"``; surface kinds only."""
@@ -396,7 +403,7 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
         self._rngs = [seeding.np_random(None)[0] for _ in range(n)]
         self._steps = np.zeros(n, dtype=np.int64)
         self._ref_rows = np.zeros((n, 2, REFERENCE_ROW))
-        self._env_c = np.zeros((n, 2, 10))
+        self._env_c = np.zeros((n, 2, K.C_FAULT_RATIO + 1))
         self._h0 = np.zeros(n)
         self._last = np.zeros((n, N_ACTIONS))
         self._autoreset = np.zeros(n, dtype=np.bool_)
@@ -445,8 +452,7 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
 
     def _action_of(self, i: int) -> np.ndarray:
         """The normalised action that holds row i's trim."""
-        d = self.batch.trim_commands[i]
-        a = np.where(d >= 0.0, d / self._pos, d / self._neg)
+        a = action_from_deflection(self.batch.trim_commands[i], self.batch.travel)
         return np.concatenate([a, 2.0 * self.batch.trim_throttle[i] - 1.0])
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):

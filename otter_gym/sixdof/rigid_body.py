@@ -25,6 +25,7 @@ import math
 
 import numba
 import numpy as np
+from numba.extending import register_jitable
 
 from ..units import G0
 from .aerodynamics import PackedTables, aero_tables, aero_without_alphadot_jit
@@ -167,10 +168,15 @@ def quaternion_from_euler(phi: float, theta: float, psi: float) -> np.ndarray:
                      cp * ct * sy - sp * st * cy])  # fmt: skip
 
 
-def euler_from_quaternion(q: np.ndarray) -> tuple[float, float, float]:
-    """(φ, θ, ψ) [rad] of a unit attitude quaternion (θ clipped to ±90° at the poles)."""
-    q0, q1, q2, q3 = (float(v) for v in q)
+@register_jitable
+def euler_jit(q0, q1, q2, q3):
+    """(φ, θ, ψ) [rad] of the unit attitude quaternion (q0, q1, q2, q3) (θ clipped to ±90° at the poles)."""
     phi = math.atan2(2 * (q2 * q3 + q0 * q1), q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3)
     theta = math.asin(max(-1.0, min(1.0, -2 * (q1 * q3 - q0 * q2))))
     psi = math.atan2(2 * (q1 * q2 + q0 * q3), q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3)
     return phi, theta, psi
+
+
+def euler_from_quaternion(q: np.ndarray) -> tuple[float, float, float]:
+    """(φ, θ, ψ) [rad] of a unit attitude quaternion (:func:`euler_jit`)."""
+    return euler_jit(*(float(v) for v in q))
