@@ -34,7 +34,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .jit_utils import stable_argsort_jit
+from .jit_utils import PURE, stable_argsort_jit
 from .units import DEG
 from .validation import check_name, check_real
 
@@ -325,7 +325,7 @@ def _range_limits(rows, k, out, advance):
     return rows[k, F_LOW], rows[k, F_HIGH]
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(**PURE)
 def apply_faults_jit(t, position, segment, rows, max_move, advance):
     """Applied deflection of ``segment`` at time ``t`` from the actuator ``position`` [rad].
 

@@ -10,7 +10,23 @@ import numba
 import numpy as np
 from numba.extending import register_jitable
 
-__all__ = ["SINCOS_RANGE_RAD", "ThreadGovernor", "sincos", "stable_argsort_jit"]
+__all__ = ["PURE", "SINCOS_RANGE_RAD", "ThreadGovernor", "named", "sincos", "stable_argsort_jit"]
+
+
+PURE = dict(cache=True, error_model="numpy", _nrt=False)
+"""``numba.njit`` options of a compiled function that allocates nothing (it reads and writes the arrays it is
+given): without numba's runtime (``_nrt=False``) no atomic reference count is taken on an array, a view of one or
+a tuple of them when it is passed, sliced or read from a tuple.  In the whole aircraft's step those counts were a
+fifth of the time on one thread, and two threads contended for the shared tables' counts (docs/performance.md).
+``error_model="numpy"``: a division by zero gives inf or NaN (which the kernels flag) instead of a branch to a
+Python exception."""
+
+
+def named(fn: Callable, name: str) -> Callable:
+    """Give a closure its own qualified name: numba's on-disk cache is keyed by it, and the serial and
+    parallel kernels share one source (without this one of them was recompiled, ~7 s, in every process)."""
+    fn.__qualname__ = fn.__name__ = name
+    return fn
 
 
 @numba.njit(cache=True)

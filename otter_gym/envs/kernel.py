@@ -70,7 +70,7 @@ from ..faults import (
     servo_fault_jit,
 )
 from ..generators import GeneratorTable, generator_from_pointers
-from ..jit_utils import ThreadGovernor
+from ..jit_utils import ThreadGovernor, named
 from ..observation import N_OBS, OBS_HIGH, OBS_LOW, OBSERVATION_NAMES, ObsIndex  # noqa: F401 (re-exported)
 from ..performance import _closed_form_phase, closed_form_from_phase_jit, envelope_rates_core
 from ..references import REFERENCE_FIELDS, REFERENCE_ROW, pack_fields_jit, reference_jit
@@ -534,22 +534,14 @@ def _make_step_kernel(parallel: bool):
     return step_kernel
 
 
-def _named(fn, name: str):
-    """Give a closure its own qualified name: numba's on-disk cache is keyed by it, and the serial
-    and parallel kernels share one source (without this one of them was recompiled, ~7 s, in
-    every process)."""
-    fn.__qualname__ = fn.__name__ = name
-    return fn
-
-
 # The serial kernel is compiled with parallel=True too although it has no prange: numba's parallel
 # pipeline optimises the loop body better (measured, one core, N = 1024: 290 against 400 ns per
 # aircraft and step, results bit-identical); it runs on the calling thread all the same.  That
 # pipeline warns that it found nothing to parallelise: _compile_serial_quietly silences it.
 # error_model="numpy": no zero-divisor checks (branches to a Python exception); no divisor here can be 0.
 _KERNEL_OPTIONS = dict(cache=True, parallel=True, error_model="numpy")
-_step_serial = numba.njit(**_KERNEL_OPTIONS)(_named(_make_step_kernel(False), "step_kernel_serial"))
-_step_parallel = numba.njit(**_KERNEL_OPTIONS)(_named(_make_step_kernel(True), "step_kernel_parallel"))
+_step_serial = numba.njit(**_KERNEL_OPTIONS)(named(_make_step_kernel(False), "step_kernel_serial"))
+_step_parallel = numba.njit(**_KERNEL_OPTIONS)(named(_make_step_kernel(True), "step_kernel_parallel"))
 
 # Threading layer: numba's default choice (GNU OpenMP here) is the fastest on an idle machine
 # (N = 4096, 2 cores, the ratio to CartPole's native vector env: 0.47-0.48 against 0.32-0.38 with

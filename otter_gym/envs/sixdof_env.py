@@ -23,7 +23,9 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from numpy.typing import NDArray
 
+from ..dynamics import PARALLEL_THRESHOLD
 from ..faults import F_KIND, F_ONSET, FLOAT_POSITION_RAD, LEVEL0_KINDS, FaultSpec, fault_from_dict
+from ..jit_utils import PURE, named
 from ..performance import EnvelopeSpec, closed_form_from_phase_jit
 from ..references import (
     R_N_STEPS,
@@ -275,52 +277,62 @@ def _bounds(c, t, faults, engine_failures):
     return -(w + eta_lo), w + eta_up, -(w + max(eta_lo, relax)), w + max(eta_up, relax)
 
 
-@numba.njit(cache=True)
-def _observe_jit(state, steps, ref_rows, env_c, faults, engine_failures, h0, last, lost, limits, dt, beta_bound, obs,
-                 info, code):  # fmt: skip
-    """Observation (float32: the *nominal* envelopes, nothing that reveals a fault), the info columns
-    (:data:`INFO_COLUMNS`: the *scored* envelopes, widened at fault onsets) and the loss-of-control code."""
-    for i in range(state.shape[0]):
-        x = state[i]
-        t = steps[i] * dt
-        u, v, w = x[X_U], x[X_V], x[X_W]
-        vt = math.sqrt(u * u + v * v + w * w)
-        alpha = math.atan2(w, u)
-        beta = math.atan2(v, math.sqrt(u * u + w * w))
-        phi, theta, _ = euler_jit(x[X_Q0], x[X_Q0 + 1], x[X_Q0 + 2], x[X_Q0 + 3])
-        tr, trd, trdd = reference_jit(t, ref_rows[i, 0])
-        pr, prd, prdd = reference_jit(t, ref_rows[i, 1])
-        et, ep = theta - tr, phi - pr
-        ntl, ntu, tl, tu = _bounds(env_c[i, 0], t, faults[i], engine_failures[i])
-        npl, npu, pl, pu = _bounds(env_c[i, 1], t, faults[i], engine_failures[i])
-        vals = (vt, alpha, beta, x[X_P], x[X_Q], x[X_R], theta, phi, -x[X_D] - h0[i], tr, trd, trdd, pr, prd, prdd,
-                et, ep, ntl, ntu, npl, npu, t)  # fmt: skip
-        for j in range(len(vals)):
-            obs[i, j] = min(max(vals[j], -OBS_BOUND), OBS_BOUND)
-        for j in range(N_ACTIONS):
-            obs[i, len(vals) + j] = last[i, j]
-        c = 0
-        if lost[i] != 0:
-            c = 8
-        elif vt < limits[0]:
-            c = 1
-        elif vt > limits[1]:
-            c = 2
-        elif alpha < limits[2]:
-            c = 3
-        elif alpha > limits[3]:
-            c = 4
-        elif abs(beta) > limits[4]:
-            c = 5
-        elif abs(theta) > limits[5]:
-            c = 6
-        elif abs(phi) > limits[6]:
-            c = 7
-        code[i] = c
-        outside = et <= tl or et >= tu or ep <= pl or ep >= pu or abs(beta) >= beta_bound
-        info[i, 0], info[i, 1], info[i, 2], info[i, 3] = t, et, ep, beta
-        info[i, 4] = 1.0 if outside else 0.0
-        info[i, 5], info[i, 6], info[i, 7], info[i, 8] = tl, tu, pl, pu
+def _make_observe(parallel: bool):
+    loop = numba.prange if parallel else range
+
+    def observe(state, steps, ref_rows, env_c, faults, engine_failures, h0, last, lost, limits, dt, beta_bound, obs,
+                info, code):  # fmt: skip
+        """Observation (float32: the *nominal* envelopes, nothing that reveals a fault), the info columns
+        (:data:`INFO_COLUMNS`: the *scored* envelopes, widened at fault onsets) and the loss-of-control code."""
+        for i in loop(state.shape[0]):
+            x = state[i]
+            t = steps[i] * dt
+            u, v, w = x[X_U], x[X_V], x[X_W]
+            vt = math.sqrt(u * u + v * v + w * w)
+            alpha = math.atan2(w, u)
+            beta = math.atan2(v, math.sqrt(u * u + w * w))
+            phi, theta, _ = euler_jit(x[X_Q0], x[X_Q0 + 1], x[X_Q0 + 2], x[X_Q0 + 3])
+            tr, trd, trdd = reference_jit(t, ref_rows[i, 0])
+            pr, prd, prdd = reference_jit(t, ref_rows[i, 1])
+            et, ep = theta - tr, phi - pr
+            ntl, ntu, tl, tu = _bounds(env_c[i, 0], t, faults[i], engine_failures[i])
+            npl, npu, pl, pu = _bounds(env_c[i, 1], t, faults[i], engine_failures[i])
+            vals = (vt, alpha, beta, x[X_P], x[X_Q], x[X_R], theta, phi, -x[X_D] - h0[i], tr, trd, trdd, pr, prd, prdd,
+                    et, ep, ntl, ntu, npl, npu, t)  # fmt: skip
+            for j in range(len(vals)):
+                obs[i, j] = min(max(vals[j], -OBS_BOUND), OBS_BOUND)
+            for j in range(N_ACTIONS):
+                obs[i, len(vals) + j] = last[i, j]
+            c = 0
+            if lost[i] != 0:
+                c = 8
+            elif vt < limits[0]:
+                c = 1
+            elif vt > limits[1]:
+                c = 2
+            elif alpha < limits[2]:
+                c = 3
+            elif alpha > limits[3]:
+                c = 4
+            elif abs(beta) > limits[4]:
+                c = 5
+            elif abs(theta) > limits[5]:
+                c = 6
+            elif abs(phi) > limits[6]:
+                c = 7
+            code[i] = c
+            outside = et <= tl or et >= tu or ep <= pl or ep >= pu or abs(beta) >= beta_bound
+            info[i, 0], info[i, 1], info[i, 2], info[i, 3] = t, et, ep, beta
+            info[i, 4] = 1.0 if outside else 0.0
+            info[i, 5], info[i, 6], info[i, 7], info[i, 8] = tl, tu, pl, pu
+
+    return observe
+
+
+# (PURE: it allocates nothing); the rows in parallel from the batch's PARALLEL_THRESHOLD on
+_OBSERVE_OPTIONS = PURE
+_observe_serial = numba.njit(**_OBSERVE_OPTIONS)(named(_make_observe(False), "sixdof_observe_serial"))
+_observe_parallel = numba.njit(parallel=True, **_OBSERVE_OPTIONS)(named(_make_observe(True), "sixdof_observe_parallel"))
 
 
 @numba.njit(cache=True)
@@ -696,7 +708,8 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
         self._info = info = np.empty((n, len(INFO_COLUMNS)))
         code = np.empty(n, dtype=np.int64)
         b = self.batch
-        _observe_jit(b.state, self._steps, self._ref_rows, self._env_c, b.faults, b.engine_failures, self._h0,
+        observe = _observe_parallel if n >= PARALLEL_THRESHOLD else _observe_serial
+        observe(b.state, self._steps, self._ref_rows, self._env_c, b.faults, b.engine_failures, self._h0,
                      self._last, b.lost, self._limits, DT, self.level.beta_bound_deg * DEG, obs, info,
                      code)  # fmt: skip
         out: dict[str, Any] = {key: info[:, k] for k, key in enumerate(INFO_COLUMNS[:5])}

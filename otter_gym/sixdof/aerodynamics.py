@@ -35,6 +35,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
+from ..jit_utils import PURE
 from .definition import DHC6Definition
 
 __all__ = ["PackedTables", "aero_forces_moments", "aero_forces_moments_jit", "aero_tables", "pack_tables"]
@@ -74,7 +75,9 @@ def pack_tables(tables: list[tuple[np.ndarray, ...]], k: np.ndarray) -> PackedTa
  K_CLP, K_CLR, K_CLDR, K_CMQ, K_CMADOT, K_CNR, K_CNP, K_CNDR, K_CNDA) = range(25)  # fmt: skip
 # the table terms' own constants (1.0 in the file; multiplied in all the same)
 (K_CD0, K_CDMACH, K_CDBETA, K_CLALPHA, K_DCLFLAP, K_CLB, K_CLDA, K_CMA, K_CMDE, K_CMT, K_CNB) = range(25, 36)
-N_K = 36
+# 1.0 where two tables share their α breakpoints (then one search of α serves both; computed by aero_tables)
+K_CMDE_ALPHA_IS_CLALPHA, K_CNB_ALPHA_IS_CMA = 36, 37
+N_K = 38
 
 _CONSTANT_TERMS = {K_CDI: "CDi", K_CDFLAP: "CDflap", K_CDDE: "CDde", K_CYB: "CYb", K_CYDR: "CYdr", K_CYP: "CYp",
                    K_CYR: "CYr", K_CLDE: "CLde", K_CLQ: "CLq", K_CLP: "Clp", K_CLR: "Clr", K_CLDR: "Cldr",
@@ -97,73 +100,104 @@ def aero_tables(d: DHC6Definition) -> PackedTables:
     for i, short in _CONSTANT_TERMS.items():
         k[i] = d.terms["aero/coefficient/" + short].value
     names = ("CD0", "CDmach", "CDbeta", "CLalpha", "dCLflap", "Clb", "Clda", "Cma", "CmDe", "CmT", "Cnb")
-    return pack_tables([tab(n) for n in names], k)
+    tables = [tab(n) for n in names]
+    k[K_CMDE_ALPHA_IS_CLALPHA] = float(np.array_equal(tables[T_CMDE][0], tables[T_CLALPHA][0]))
+    k[K_CNB_ALPHA_IS_CMA] = float(np.array_equal(tables[T_CNB][0], tables[T_CMA][0]))
+    return pack_tables(tables, k)
 
 
 # --- FGTable's interpolation: linear, held at the end values, in FGTable's order of operations ---------------
+# The packed blob is read by index, with no slices or reshapes: each view numba builds costs a few nanoseconds,
+# and a step of the batch makes about a hundred lookups per aircraft.
 
 
 @numba.njit(cache=True, inline="always")
-def _bracket(x, xs):
-    """(k, f): x lies between xs[k−1] and xs[k] at the fraction f ∈ [0, 1] (held at the ends)."""
-    n = xs.size
+def _bracket(x, blob, o, n):
+    """(k, f): x lies between the breakpoints ``blob[o + k − 1]`` and ``blob[o + k]`` (of the n at ``blob[o:]``)
+    at the fraction f ∈ [0, 1] (held at the ends)."""
     k = 1
-    while k < n - 1 and x > xs[k]:
+    while k < n - 1 and x > blob[o + k]:
         k += 1
-    f = (x - xs[k - 1]) / (xs[k] - xs[k - 1])
+    x0 = blob[o + k - 1]
+    f = (x - x0) / (blob[o + k] - x0)
     return k, min(max(f, 0.0), 1.0)
 
 
 @numba.njit(cache=True, inline="always")
-def table1(x, xs, ys):
-    """A one-variable table at ``x``."""
-    k, f = _bracket(x, xs)
-    return f * (ys[k] - ys[k - 1]) + ys[k - 1]
-
-
-@numba.njit(cache=True, inline="always")
-def table2(row, col, rows, cols, data):
-    """A two-variable table (``data[row, col]``) at (``row``, ``col``)."""
-    r, rf = _bracket(row, rows)
-    c, cf = _bracket(col, cols)
-    col1 = rf * (data[r, c - 1] - data[r - 1, c - 1]) + data[r - 1, c - 1]
-    col2 = rf * (data[r, c] - data[r - 1, c]) + data[r - 1, c]
+def _plane(blob, d, stride, r, rf, c, cf, nc):
+    """Bilinear interpolation in the (row, column) plane of a C-order table at ``blob[d:]`` whose entry (i, j) is
+    ``blob[d + (i·nc + j)·stride]`` (a two-variable table: stride 1; one plane of a three-variable one: its
+    number of planes)."""
+    a0 = blob[d + ((r - 1) * nc + c - 1) * stride]
+    b0 = blob[d + (r * nc + c - 1) * stride]
+    a1 = blob[d + ((r - 1) * nc + c) * stride]
+    b1 = blob[d + (r * nc + c) * stride]
+    col1 = rf * (b0 - a0) + a0
+    col2 = rf * (b1 - a1) + a1
     return col1 + cf * (col2 - col1)
 
 
 @numba.njit(cache=True, inline="always")
-def table3(row, col, plane, rows, cols, planes, data):
-    """A three-variable table (``data[row, col, plane]``): its two planes around ``plane``, linearly."""
-    p, pf = _bracket(plane, planes)
-    lo = table2(row, col, rows, cols, data[:, :, p - 1])
+def search(t, i, axis, x):
+    """(k, f) of ``x`` on axis ``axis`` (0: rows, 1: columns, 2: planes) of table ``i`` of the packed tables ``t``
+    (:func:`_bracket`): what :func:`interpolate2` and :func:`interpolate3` take, so that tables on the same
+    breakpoints can share one search."""
+    o = t.index[i, 0]
+    for a in range(axis):
+        o += t.index[i, 1 + a]
+    return _bracket(x, t.blob, o, t.index[i, 1 + axis])
+
+
+@numba.njit(cache=True, inline="always")
+def interpolate2(t, i, r, rf, c, cf):
+    """Table ``i`` of ``t`` (two variables) at the row and column that :func:`search` found."""
+    o, nr, nc = t.index[i, 0], t.index[i, 1], t.index[i, 2]
+    return _plane(t.blob, o + nr + nc, 1, r, rf, c, cf, nc)
+
+
+@numba.njit(cache=True, inline="always")
+def interpolate3(t, i, r, rf, c, cf, p, pf):
+    """Table ``i`` of ``t`` (three variables): its two planes around the plane that :func:`search` found, each
+    bilinearly, then linearly between them."""
+    o, nr, nc, npl = t.index[i, 0], t.index[i, 1], t.index[i, 2], t.index[i, 3]
+    d = o + nr + nc + npl
+    lo = _plane(t.blob, d + p - 1, npl, r, rf, c, cf, nc)
     if pf == 0.0:  # on a breakpoint (the flaps up): one plane
         return lo
-    hi = table2(row, col, rows, cols, data[:, :, p])
+    hi = _plane(t.blob, d + p, npl, r, rf, c, cf, nc)
     return pf * (hi - lo) + lo
+
+
+@numba.njit(cache=True, inline="always")
+def interpolate1(t, i, k, f):
+    """Table ``i`` of ``t`` (one variable) at the breakpoint interval that :func:`search` found."""
+    o, n = t.index[i, 0], t.index[i, 1]
+    return f * (t.blob[o + n + k] - t.blob[o + n + k - 1]) + t.blob[o + n + k - 1]
 
 
 @numba.njit(cache=True, inline="always")
 def lookup1(t, i, x):
     """Table ``i`` of the packed tables ``t`` (one variable) at ``x``."""
-    o, n = t.index[i, 0], t.index[i, 1]
-    return table1(x, t.blob[o:o + n], t.blob[o + n:o + 2 * n])
+    k, f = search(t, i, 0, x)
+    return interpolate1(t, i, k, f)
 
 
 @numba.njit(cache=True, inline="always")
 def lookup2(t, i, row, col):
-    """Table ``i`` of the packed tables ``t`` (two variables) at (``row``, ``col``)."""
-    o, nr, nc = t.index[i, 0], t.index[i, 1], t.index[i, 2]
-    d = o + nr + nc
-    return table2(row, col, t.blob[o:o + nr], t.blob[o + nr:d], t.blob[d:d + nr * nc].reshape((nr, nc)))
+    """Table ``i`` of the packed tables ``t`` (two variables, ``data[row, col]``) at (``row``, ``col``)."""
+    r, rf = search(t, i, 0, row)
+    c, cf = search(t, i, 1, col)
+    return interpolate2(t, i, r, rf, c, cf)
 
 
 @numba.njit(cache=True, inline="always")
 def lookup3(t, i, row, col, plane):
-    """Table ``i`` of the packed tables ``t`` (three variables) at (``row``, ``col``, ``plane``)."""
-    o, nr, nc, npl = t.index[i, 0], t.index[i, 1], t.index[i, 2], t.index[i, 3]
-    d = o + nr + nc + npl
-    return table3(row, col, plane, t.blob[o:o + nr], t.blob[o + nr:o + nr + nc], t.blob[o + nr + nc:d],
-                  t.blob[d:d + nr * nc * npl].reshape((nr, nc, npl)))
+    """Table ``i`` of the packed tables ``t`` (three variables, ``data[row, col, plane]``) at
+    (``row``, ``col``, ``plane``)."""
+    r, rf = search(t, i, 0, row)
+    c, cf = search(t, i, 1, col)
+    p, pf = search(t, i, 2, plane)
+    return interpolate3(t, i, r, rf, c, cf, p, pf)
 
 
 @numba.njit(cache=True)
@@ -180,7 +214,7 @@ def aero_forces_moments_jit(u, v, w, p, q, r, alphadot, rho, sound_speed, de, da
     return fx, fy, fz, mx, my + my_per_alphadot * alphadot, mz
 
 
-@numba.njit(cache=True)
+@numba.njit(**PURE)
 def aero_without_alphadot_jit(u, v, w, p, q, r, rho, sound_speed, de, da, dr, flap_deg, ct, t):
     """:func:`aero_forces_moments_jit` at α̇ = 0, and the pitching moment per unit α̇ [N·m·s/rad] (the one term
     with α̇ is linear in it: the equations of motion add it once they know α̇, with no second evaluation)."""
@@ -194,17 +228,25 @@ def aero_without_alphadot_jit(u, v, w, p, q, r, rho, sound_speed, de, da, dr, fl
     bh = k[K_B] / (2.0 * vt)
     ch = k[K_C] / (2.0 * vt)
     flap_norm = flap_deg / k[K_FLAP_MAX]
-    cl = (k[K_CLALPHA] * lookup1(t, T_CLALPHA, alpha) + k[K_DCLFLAP] * lookup1(t, T_DCLFLAP, flap_deg)
+    # α's place on the tables' α axes: one search for each distinct axis
+    a1, af1 = search(t, T_CLALPHA, 0, alpha)
+    a2, af2 = (a1, af1) if k[K_CMDE_ALPHA_IS_CLALPHA] != 0.0 else search(t, T_CMDE, 0, alpha)
+    a3, af3 = search(t, T_CMA, 0, alpha)
+    a4, af4 = (a3, af3) if k[K_CNB_ALPHA_IS_CMA] != 0.0 else search(t, T_CNB, 0, alpha)
+    cl = (k[K_CLALPHA] * interpolate1(t, T_CLALPHA, a1, af1) + k[K_DCLFLAP] * lookup1(t, T_DCLFLAP, flap_deg)
           + k[K_CLDE] * de + k[K_CLQ] * q * ch)  # fmt: skip
     cd = (k[K_CD0] * lookup1(t, T_CD0, alpha) + k[K_CDI] * cl * cl + k[K_CDMACH] * lookup1(t, T_CDMACH, mach)
           + k[K_CDFLAP] * flap_norm + k[K_CDBETA] * lookup1(t, T_CDBETA, abs(beta)) + k[K_CDDE] * abs(de))  # fmt: skip
     cy = k[K_CYB] * beta + k[K_CYDR] * dr + k[K_CYP] * bh * p + k[K_CYR] * bh * r
     c_roll = (k[K_CLB] * lookup2(t, T_CLB, beta, alpha) + k[K_CLP] * bh * p + k[K_CLR] * bh * r
               + k[K_CLDA] * lookup1(t, T_CLDA, mach) * da + k[K_CLDR] * dr)  # fmt: skip
-    c_pitch = (k[K_CMA] * lookup1(t, T_CMA, alpha) + k[K_CMDE] * lookup3(t, T_CMDE, alpha, de, flap_deg)
+    e, ef = search(t, T_CMDE, 1, de)
+    fl, ff = search(t, T_CMDE, 2, flap_deg)
+    c_pitch = (k[K_CMA] * interpolate1(t, T_CMA, a3, af3) + k[K_CMDE] * interpolate3(t, T_CMDE, a2, af2, e, ef, fl, ff)
                + k[K_CMT] * lookup2(t, T_CMT, alpha, flap_deg) * ct
                + k[K_CMQ] * ch * q)  # fmt: skip
-    c_yaw = (k[K_CNB] * lookup2(t, T_CNB, alpha, flap_deg) * beta + k[K_CNR] * bh * r
+    fl, ff = search(t, T_CNB, 1, flap_deg)
+    c_yaw = (k[K_CNB] * interpolate2(t, T_CNB, a4, af4, fl, ff) * beta + k[K_CNR] * bh * r
              + k[K_CNP] * bh * p + k[K_CNDR] * dr + k[K_CNDA] * da)  # fmt: skip
     qs = qbar * k[K_S]
     drag, side, lift = qs * cd, qs * cy, qs * cl

@@ -44,6 +44,7 @@ from ..faults import (
     pack_fault_fields_jit,
     segment_fault_map_jit,
 )
+from ..jit_utils import PURE, named
 from ..units import G0
 from .atmosphere import isa_jit
 from .definition import DHC6Definition, load_dhc6
@@ -56,6 +57,8 @@ __all__ = ["AERO_MIXING", "ELEVATOR_SEGMENT_WEIGHTS", "SURFACE_CHANNEL", "SURFAC
 SURFACE_NAMES = ("elevator_1", "elevator_2", "aileron_left", "aileron_right", "rudder")
 S_E1, S_E2, S_AL, S_AR, S_R = range(5)
 N_SURFACES = 5
+BLOCK = 64
+"""Aircraft per block of the step kernel (a block is one thread's unit of work)."""
 SURFACE_FAULT_KINDS = SURFACE_KINDS
 """The faults a surface can have here: ``otter_gym.faults``' kinds that act on a surface's position."""
 ELEVATOR_SEGMENT_WEIGHTS = (0.5, 0.5)
@@ -81,7 +84,7 @@ def _make_step_kernel(parallel: bool):
     loop = prange if parallel else range
 
     def step_kernel(active, state, engines, surfaces, applied, commands, throttle, faults, engine_failures, steps,
-                    body, aero, prop, travel, servo, dt, substeps, flags, held):  # fmt: skip
+                    body, aero, prop, travel, servo, dt, substeps, flags, held, scratch):  # fmt: skip
         n = state.shape[0]
         h = dt / substeps
         rate, tau = servo[0], servo[1]
@@ -96,52 +99,56 @@ def _make_step_kernel(parallel: bool):
             for e in range(2):
                 if not (0.0 <= throttle[i, e] <= 1.0):  # (False for NaN too)
                     return -2
-        for i in loop(n):
-            if not active[i]:
-                continue
-            x = state[i]
-            work = np.empty((5, N_STATE))
-            y = np.empty(N_STATE)
-            aero_in = np.empty(4)
-            out = held[i]  # the propulsive force, moment and thrust coefficient held over the step (kept)
-            rho, a, _, pressure = isa_jit(-x[X_D])
-            for e in range(2):  # an engine failure from its onset on
-                if steps[i] * dt >= engine_failures[i, e]:
-                    engines[i, e, E_FAILED] = 1.0
-            propulsion_step_jit(engines[i], throttle[i], 1.0, x[X_U], x[X_V], x[X_W], x[X_P], x[X_Q], x[X_R], rho, a,
-                                pressure, dt, prop, out)  # fmt: skip
-            ok = True
-            rows = faults[i]
-            t0 = steps[i] * dt
-            for s in range(substeps):
-                t = t0 + s * h
-                # faults are sorted by onset: the first row tells whether any has begun
-                faulty = rows[0, F_KIND] != 0.0 and rows[0, F_ONSET] <= t
-                for j in range(N_SURFACES):
-                    lo, hi = travel[j, 0], travel[j, 1]
-                    c = min(max(commands[i, j], lo), hi)
-                    p = surfaces[i, j]
-                    m = max(-max_move, min(max_move, (c - p) * lag))
-                    # snap within 1e-12 rad: an exponential approach never lands (subnormal numbers otherwise)
-                    p = c if abs(c - p - m) < 1e-12 else max(lo, min(hi, p + m))
-                    surfaces[i, j] = p
-                    # the pitch env's surface faults, each surface a "segment" of its own (its index)
-                    applied[i, j] = apply_faults_jit(t, p, float(j), rows, max_move, True) if faulty else p
-                aero_in[0] = w1 * applied[i, S_E1] + w2 * applied[i, S_E2]
-                aero_in[1] = 0.5 * (applied[i, S_AL] - applied[i, S_AR])
-                aero_in[2] = applied[i, S_R]
-                aero_in[3] = 0.0  # flaps up
-                rk4_into_jit(x, aero_in, out, body, aero, rho, a, h, work, y)
-                finite = True
-                for k in range(N_STATE):
-                    finite = finite and math.isfinite(y[k])
-                if not finite:
-                    ok = False
-                    break
-                for k in range(N_STATE):
-                    x[k] = y[k]
-            flags[i] = 0 if ok else 1
-            steps[i] += 1
+        # blocks of BLOCK aircraft, one thread each: the scratch rows are allocated once a block, not once an
+        # aircraft (each allocation is a call into numba's runtime; per aircraft they kept two threads from
+        # running faster than one).  The same arithmetic per aircraft: bit-identical to one loop over them.
+        for b in loop((n + BLOCK - 1) // BLOCK):
+            work = scratch[b, :5]
+            y = scratch[b, 5]
+            aero_in = scratch[b, 6, :4]
+            for i in range(b * BLOCK, min(n, (b + 1) * BLOCK)):
+                if not active[i]:
+                    continue
+                x = state[i]
+                out = held[i]  # the propulsive force, moment and thrust coefficient held over the step (kept)
+                rho, a, _, pressure = isa_jit(-x[X_D])
+                for e in range(2):  # an engine failure from its onset on
+                    if steps[i] * dt >= engine_failures[i, e]:
+                        engines[i, e, E_FAILED] = 1.0
+                propulsion_step_jit(engines[i], throttle[i], 1.0, x[X_U], x[X_V], x[X_W], x[X_P], x[X_Q], x[X_R], rho,
+                                    a, pressure, dt, prop, out)  # fmt: skip
+                ok = True
+                rows = faults[i]
+                t0 = steps[i] * dt
+                for s in range(substeps):
+                    t = t0 + s * h
+                    # faults are sorted by onset: the first row tells whether any has begun
+                    faulty = rows[0, F_KIND] != 0.0 and rows[0, F_ONSET] <= t
+                    for j in range(N_SURFACES):
+                        lo, hi = travel[j, 0], travel[j, 1]
+                        c = min(max(commands[i, j], lo), hi)
+                        p = surfaces[i, j]
+                        m = max(-max_move, min(max_move, (c - p) * lag))
+                        # snap within 1e-12 rad: an exponential approach never lands (subnormal numbers otherwise)
+                        p = c if abs(c - p - m) < 1e-12 else max(lo, min(hi, p + m))
+                        surfaces[i, j] = p
+                        # the pitch env's surface faults, each surface a "segment" of its own (its index)
+                        applied[i, j] = apply_faults_jit(t, p, float(j), rows, max_move, True) if faulty else p
+                    aero_in[0] = w1 * applied[i, S_E1] + w2 * applied[i, S_E2]
+                    aero_in[1] = 0.5 * (applied[i, S_AL] - applied[i, S_AR])
+                    aero_in[2] = applied[i, S_R]
+                    aero_in[3] = 0.0  # flaps up
+                    rk4_into_jit(x, aero_in, out, body, aero, rho, a, h, work, y)
+                    finite = True
+                    for k in range(N_STATE):
+                        finite = finite and math.isfinite(y[k])
+                    if not finite:
+                        ok = False
+                        break
+                    for k in range(N_STATE):
+                        x[k] = y[k]
+                flags[i] = 0 if ok else 1
+                steps[i] += 1
         return 0
 
     return step_kernel
@@ -156,14 +163,9 @@ def _fault_maps_jit(steps, dt, faults, max_move, gain, offset):
             gain[i, j], offset[i, j] = segment_fault_map_jit(steps[i] * dt, float(j), faults[i], max_move)
 
 
-def _named(fn, name: str):
-    fn.__qualname__ = fn.__name__ = name
-    return fn
-
-
-_OPTIONS = dict(cache=True, error_model="numpy")
-_step_serial = numba.njit(**_OPTIONS)(_named(_make_step_kernel(False), "sixdof_step_serial"))
-_step_parallel = numba.njit(parallel=True, **_OPTIONS)(_named(_make_step_kernel(True), "sixdof_step_parallel"))
+_OPTIONS = PURE  # (its scratch rows are the batch's: it allocates nothing)
+_step_serial = numba.njit(**_OPTIONS)(named(_make_step_kernel(False), "sixdof_step_serial"))
+_step_parallel = numba.njit(parallel=True, **_OPTIONS)(named(_make_step_kernel(True), "sixdof_step_parallel"))
 
 
 class AircraftBatch:
@@ -232,6 +234,7 @@ class AircraftBatch:
         self.trim_throttle = np.zeros((self.n, 2))
         self._step = _step_parallel if self.n >= PARALLEL_THRESHOLD else _step_serial
         self._all = np.ones(self.n, dtype=np.bool_)
+        self._scratch = np.empty(((self.n + BLOCK - 1) // BLOCK, 7, N_STATE))
 
     def start(self, trim, rows: np.ndarray | None = None) -> None:
         """Put the aircraft ``rows`` (default: all) in the trimmed flight ``trim``
@@ -294,7 +297,8 @@ class AircraftBatch:
         code = self._step(active, self.state, self.engines, self.surfaces, self.applied, commands, throttle,
                           self.faults, self.engine_failures, self.steps, self.rigid_body.body, self.rigid_body.tables,
                           self.propulsion,
-                          self.travel, self.servo, self.dt, self.substeps, self.lost, self.propulsion_held)  # fmt: skip
+                          self.travel, self.servo, self.dt, self.substeps, self.lost, self.propulsion_held,
+                          self._scratch)  # fmt: skip
         if code == -1:
             raise ValueError("AircraftBatch.step: every surface command must be finite (no aircraft was moved)")
         if code == -2:

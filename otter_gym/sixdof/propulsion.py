@@ -31,8 +31,9 @@ from pathlib import Path
 import numba
 import numpy as np
 
+from ..jit_utils import PURE
 from ..units import FT_LBF, HP, INCH, KT, PSF, SLUG_FT2
-from .aerodynamics import PackedTables, lookup1, lookup2, pack_tables
+from .aerodynamics import PackedTables, interpolate2, lookup1, lookup2, pack_tables, search
 from .atmosphere import R_AIR
 from .definition import DHC6Definition, Table, _table, check_unit
 
@@ -141,8 +142,8 @@ PropulsionTables = PackedTables
 """The propulsion's tables (T_*) and constants (P_*; the propellers' positions from P_POSITIONS) packed."""
 
 (P_IDLE_N1, P_N1_RANGE, P_DELAY, P_MAX_POWER, P_IELU, P_D, P_IXX, P_GEAR, P_CTF, P_CPF, P_MIN_PITCH, P_MAX_PITCH,
- P_MIN_RPM, P_MAX_RPM, P_RHO_SL, P_SPIN, P_N_ENGINES) = range(17)  # fmt: skip
-P_POSITIONS = 17  # then each propeller's (x, y, z) from the CG in body axes [m]
+ P_MIN_RPM, P_MAX_RPM, P_RHO_SL, P_SPIN, P_N_ENGINES, P_CT_CP_SHARED) = range(18)  # fmt: skip
+P_POSITIONS = 18  # then each propeller's (x, y, z) from the CG in body axes [m]
 SEA_LEVEL_DENSITY = 2116.228 * PSF / (R_AIR * 288.15)
 """JSBSim's standard-day sea-level density [kg/m³] (its sea-level pressure, 2116.228 psf), by which it defines
 the equivalent airspeed that ``EnginePowerVC`` reads."""
@@ -161,6 +162,9 @@ def propulsion_tables(d: DHC6Definition, pd: PropulsionDefinition) -> Propulsion
     k[P_RHO_SL] = SEA_LEVEL_DENSITY
     k[P_SPIN] = pd.spin
     k[P_N_ENGINES] = len(positions)
+    # 1.0 where C_THRUST and C_POWER have the same breakpoints (then one search serves both)
+    k[P_CT_CP_SHARED] = float(all(np.array_equal(a, b) for a, b in zip(pd.c_thrust.breakpoints,
+                                                                         pd.c_power.breakpoints)))  # fmt: skip
     k[P_POSITIONS:] = positions.ravel()
     tables = (pd.power_vc, pd.power_rpm_n1, pd.c_thrust, pd.c_power, pd.ct_mach, pd.cp_mach)
     return pack_tables([(*t.breakpoints, t.data) for t in tables], k)
@@ -179,8 +183,14 @@ def _exp_seek(v, target, up_tau, down_tau, dt):
 @numba.njit(cache=True, inline="always")
 def shaft_power_jit(rpm, n1, p_psf, ve_kts, t):
     """An engine's shaft power [W] at the propeller speed ``rpm`` and N1 [%] (``FGTurboProp::Run``)."""
+    return _shaft_power(rpm, n1, lookup2(t, T_VC, p_psf, ve_kts), t)
+
+
+@numba.njit(cache=True, inline="always")
+def _shaft_power(rpm, n1, vc_factor, t):
+    """:func:`shaft_power_jit` with ``EnginePowerVC``'s factor given (the same for both engines: one lookup)."""
     k = t.k
-    power_hp = lookup2(t, T_RN, rpm * k[P_GEAR], n1) * lookup2(t, T_VC, p_psf, ve_kts)
+    power_hp = lookup2(t, T_RN, rpm * k[P_GEAR], n1) * vc_factor
     return min(power_hp * HP, k[P_MAX_POWER])
 
 
@@ -193,10 +203,13 @@ def propeller_jit(rpm, pitch, vel, rho, sound_speed, t):
     rps = rpm / 60.0
     tip_mach = math.sqrt((rps * d * math.pi) ** 2 + vel * vel) / sound_speed
     jadv = vel / (d * rps) if rps > 0.01 else vel / d
-    cp = lookup2(t, T_CP, jadv, pitch) * k[P_CPF] * lookup1(t, T_CPM, tip_mach)
+    r, rf = search(t, T_CT, 0, jadv)
+    c, cf = search(t, T_CT, 1, pitch)
+    cp_table = interpolate2(t, T_CP, r, rf, c, cf) if k[P_CT_CP_SHARED] != 0.0 else lookup2(t, T_CP, jadv, pitch)
+    cp = cp_table * k[P_CPF] * lookup1(t, T_CPM, tip_mach)
     local_rps = max(rps, 0.01)
     required = cp * local_rps * local_rps * local_rps * d ** 5 * rho
-    ct = lookup2(t, T_CT, jadv, pitch) * k[P_CTF] * lookup1(t, T_CTM, tip_mach)
+    ct = interpolate2(t, T_CT, r, rf, c, cf) * k[P_CTF] * lookup1(t, T_CTM, tip_mach)
     return ct * rps * rps * d ** 4 * rho, ct, required
 
 
@@ -206,7 +219,7 @@ def equivalent_airspeed_kts(vt, rho, t):
     return vt * math.sqrt(rho / t.k[P_RHO_SL]) / KT
 
 
-@numba.njit(cache=True)
+@numba.njit(**PURE)
 def propulsion_step_jit(engines, throttle, advance, u, v, w, p, q, r, rho, sound_speed, pressure_pa, dt, t, out):
     """One frame of both engines (module docstring): updates ``engines`` (engines × :data:`ENGINE_STATE_NAMES`)
     in place and writes ``out = [X, Y, Z, L, M, N, C_T]`` (body axes, about the CG; C_T summed)."""
@@ -215,6 +228,7 @@ def propulsion_step_jit(engines, throttle, advance, u, v, w, p, q, r, rho, sound
         out[j] = 0.0
     ve_kts = equivalent_airspeed_kts(math.sqrt(u * u + v * v + w * w), rho, t)
     p_psf = pressure_pa / PSF
+    vc_factor = lookup2(t, T_VC, p_psf, ve_kts)
     for e in range(engines.shape[0]):
         s = engines[e]
         y, z = k[P_POSITIONS + 3 * e + 1], k[P_POSITIONS + 3 * e + 2]
@@ -233,7 +247,7 @@ def propulsion_step_jit(engines, throttle, advance, u, v, w, p, q, r, rho, sound
             s[E_THROTTLE] = throttle_pos
         s[E_N1] = _exp_seek(s[E_N1], k[P_IDLE_N1] + throttle_pos * k[P_N1_RANGE], k[P_DELAY], 2.4 * k[P_DELAY], dt)
         # a failed engine gives no power; its propeller windmills, the governor at the fine-pitch stop
-        power = 0.0 if s[E_FAILED] != 0.0 else shaft_power_jit(rpm, s[E_N1], p_psf, ve_kts, t)
+        power = 0.0 if s[E_FAILED] != 0.0 else _shaft_power(rpm, s[E_N1], vc_factor, t)
         # the propeller (FGPropeller::Calculate, GetPowerRequired): the governor first, then the blade's forces
         if rpm > 200.0:
             s[E_PITCH] -= (k[P_MIN_RPM] + (k[P_MAX_RPM] - k[P_MIN_RPM]) * advance - rpm) * dt
