@@ -14,6 +14,10 @@ Run ``otter-gym bench-speed`` (or ``python -m experiments.bench_speed``).  It me
 7. optionally (``--kernel-parts``) the step kernel's cost per aircraft, whole and part by part
    (:mod:`experiments.kernel_parts`).
 
+``--env TwinOtter-v0`` times the whole aircraft the same way (1–4: its trim-hold is each row's own trim, its
+closed loop ``baselines.make("ppc-ftc", env)``, its full reset at N = 512; no light info, start-up, PPO or
+kernel parts) and writes ``results/bench_speed_TwinOtter-v0.json``.
+
 How it measures, and why:
 
 - **Each side in its own fresh process.**  A round is one process timing all of our figures and
@@ -60,10 +64,24 @@ Samples = dict[str, list[list[float]]]
 """Sample key -> one list of samples per round (a round is one fresh process per side)."""
 
 
+PITCH_ENV = "otter_gym/TwinOtterPitch-v0"
+WHOLE_AIRCRAFT_ENV = "otter_gym/TwinOtter-v0"
+ENVS = {"TwinOtterPitch-v0": PITCH_ENV, "TwinOtter-v0": WHOLE_AIRCRAFT_ENV}
+"""What ``--env`` takes (with or without the ``otter_gym/`` prefix)."""
+DEFAULT_SCENARIO = {PITCH_ENV: "standard", WHOLE_AIRCRAFT_ENV: "compound"}
+"""Each env's suite to time unless ``--scenario`` says otherwise (the whole aircraft's dearest: two faults)."""
+WHOLE_AIRCRAFT_OUTPUT = "results/bench_speed_TwinOtter-v0.json"
+"""Where ``--env TwinOtter-v0`` writes its figures unless ``--output`` says otherwise."""
+WHOLE_AIRCRAFT_RESET_N = 512
+"""N of the whole aircraft's full-reset timing (a reset draws each row in Python, about 0.3 ms a row)."""
+
+
 @dataclass
 class SpeedConfig:
     """Configuration of the speed benchmark."""
 
+    env: str = PITCH_ENV
+    """The env timed (:data:`ENVS`)."""
     scenario: str = "standard"
     """Scenario suite used for this env's timings."""
     single_steps: int = 5_000
@@ -134,9 +152,10 @@ def plan(cfg: SpeedConfig) -> tuple[list[Figure], dict[str, dict]]:
     """
     big = max(cfg.vector_sizes)
     jobs: dict[str, dict] = {}
+    whole = cfg.env == WHOLE_AIRCRAFT_ENV
 
     def job(key: str, side: str, group: str, **spec: Any) -> str:
-        jobs[key] = {"side": side, "group": group, **spec}
+        jobs[key] = {"side": side, "group": group, "env_id": cfg.env, **spec}
         return key
 
     figs = [Figure("single", "single-env step (gym.make, scenario wrappers)", "µs",
@@ -145,7 +164,8 @@ def plan(cfg: SpeedConfig) -> tuple[list[Figure], dict[str, dict]]:
                    job("cartpole_single", "reference", "single", kind="single", env="cartpole", steps=cfg.single_steps),
                    "CartPole-v1", "CartPole's time")]  # fmt: skip
     variants = [(n, actions, False) for n in cfg.vector_sizes for actions in ("hold", "random")]
-    variants += [(big, "hold", True), (big, "random", True)]
+    if not whole:  # (the whole aircraft has no light_info)
+        variants += [(big, "hold", True), (big, "random", True)]
     for n, actions, light in variants:
         group, steps = f"N={n}", _vector_steps(cfg, n)
         key = job(f"ours_{actions}{'_light' if light else ''}_{n}", "ours", group, kind="vector", env="ours", n=n,
@@ -156,13 +176,17 @@ def plan(cfg: SpeedConfig) -> tuple[list[Figure], dict[str, dict]]:
                            ref, "CartPole native", "CartPole's rate", vector=True))  # fmt: skip
     figs.append(Figure("sync_64", "SyncVectorEnv of the single env, N=64", "M steps/s",
                        job("ours_sync_64", "ours", "single", kind="sync", n=64, scenario=cfg.scenario, steps=50)))
-    figs.append(Figure(f"reset_{big}", f"full reset, N={big} {cfg.reset_scenario} episodes, per sub-environment", "µs",
-                       job(f"ours_reset_{big}", "ours", "reset", kind="reset", env="ours", n=big,
+    n_reset = min(big, WHOLE_AIRCRAFT_RESET_N) if whole else big
+    figs.append(Figure(f"reset_{n_reset}", f"full reset, N={n_reset} {cfg.reset_scenario} episodes, per "
+                       "sub-environment", "µs",
+                       job(f"ours_reset_{n_reset}", "ours", "reset", kind="reset", env="ours", n=n_reset,
                            scenario=cfg.reset_scenario),
-                       job(f"cartpole_reset_{big}", "reference", "reset", kind="reset", env="cartpole", n=big),
+                       job(f"cartpole_reset_{n_reset}", "reference", "reset", kind="reset", env="cartpole",
+                           n=n_reset),
                        "CartPole native", "CartPole's time"))  # fmt: skip
     if cfg.closed_loop:  # sampled in turn with the open loop at that N (the pair one of the checks compares)
-        figs.append(Figure(f"closed_loop_{big}", f"closed loop: vector env + PPCFTC, N={big}", "M steps/s",
+        law = "ppc-ftc (baselines.make)" if whole else "PPCFTC"
+        figs.append(Figure(f"closed_loop_{big}", f"closed loop: vector env + {law}, N={big}", "M steps/s",
                            job(f"ours_closed_loop_{big}", "ours", f"N={big}", kind="closed_loop", n=big,
                                scenario=cfg.scenario, steps=_vector_steps(cfg, big))))  # fmt: skip
     return figs, jobs
@@ -184,24 +208,31 @@ def _hold_action() -> float:
     return float(ActuatorParams().to_action(-1.5 * DEG))
 
 
-def _time_single(env, action: Any, steps: int) -> float:
-    """Seconds per step of a single env (after 100 steps of warm-up), resetting where an episode ends."""
-    env.reset(seed=0)
-    for _ in range(100):
+def _time_single(env, hold: Callable[[Any], Any], steps: int) -> float:
+    """Seconds per step of a single env (after 100 steps of warm-up), resetting where an episode ends;
+    ``hold(obs)`` gives the action an episode holds from its first observation."""
+    obs, _ = env.reset(seed=0)
+    action = hold(obs)
+    for k in range(steps + 100):
+        if k == 100:
+            t0 = time.perf_counter()
         _, _, term, trunc, _ = env.step(action)
         if term or trunc:
-            env.reset()
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        _, _, term, trunc, _ = env.step(action)
-        if term or trunc:
-            env.reset()
+            obs, _ = env.reset()
+            action = hold(obs)
     return (time.perf_counter() - t0) / steps
 
 
-def _time_vector(env, actions: np.ndarray, steps: int) -> float:
-    """Seconds per step of a vector env (after 10 steps of warm-up)."""
-    env.reset(seed=0)
+WHOLE_AIRCRAFT_LAST_ACTION = slice(-7, None)
+"""Where TwinOtter-v0's observation holds the last action (after a reset: the action that holds the trim)."""
+
+
+def _time_vector(env, actions: np.ndarray | Callable[[Any], np.ndarray], steps: int) -> float:
+    """Seconds per step of a vector env (after 10 steps of warm-up); ``actions``, or a function of the first
+    observation giving them."""
+    obs, _ = env.reset(seed=0)
+    if callable(actions):
+        actions = actions(obs)
     for _ in range(10):
         env.step(actions)
     t0 = time.perf_counter()
@@ -217,9 +248,12 @@ def _make_vector(job: dict):
         from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
 
         return CartPoleVectorEnv(num_envs=job["n"])
-    import otter_gym
+    import otter_gym  # noqa: F401  (registers the ids)
 
-    return gym.make_vec(otter_gym.ENV_ID, num_envs=job["n"], vectorization_mode="vector_entry_point",
+    if job.get("env_id", PITCH_ENV) == WHOLE_AIRCRAFT_ENV:
+        return gym.make_vec(job["env_id"], num_envs=job["n"], vectorization_mode="vector_entry_point",
+                            scenario=job["scenario"])  # fmt: skip
+    return gym.make_vec(job["env_id"], num_envs=job["n"], vectorization_mode="vector_entry_point",
                         scenario=job["scenario"], light_info=job.get("light", False))  # fmt: skip
 
 
@@ -228,31 +262,39 @@ def _sample_fn(job: dict) -> tuple[Callable[[], float], Callable[[], None]]:
     import gymnasium as gym
 
     kind = job["kind"]
+    whole = job.get("env_id", PITCH_ENV) == WHOLE_AIRCRAFT_ENV
+    n_actions = 7 if whole else 2
+    if whole:  # each row's trim (its own drawn airspeed's), from the observation of its start
+        def hold(obs):
+            return np.array(obs[..., WHOLE_AIRCRAFT_LAST_ACTION], dtype=np.float64)
+    else:
+        def hold(obs):
+            return np.full((*obs.shape[:-1], 2), _hold_action())
     if kind == "single":
         import otter_gym
 
         if job["env"] == "cartpole":
-            env, action = gym.make("CartPole-v1"), 1
+            env, single_hold = gym.make("CartPole-v1"), (lambda obs: 1)
         else:
-            env, action = gym.make(otter_gym.ENV_ID, scenario=job["scenario"]), np.full(2, _hold_action(), np.float32)
-        return (lambda: _time_single(env, action, job["steps"]) * 1e6), env.close
+            env = gym.make(job["env_id"], scenario=job["scenario"])
+            single_hold = (lambda obs: hold(obs).astype(np.float32))  # noqa: E731
+        return (lambda: _time_single(env, single_hold, job["steps"]) * 1e6), env.close
     if kind == "vector":
         n = job["n"]
         env = _make_vector(job)
         if job["env"] == "cartpole":
-            actions = np.ones(n, dtype=np.int64)
+            actions: Any = np.ones(n, dtype=np.int64)
         elif job["actions"] == "random":
-            actions = np.random.default_rng(0).uniform(-1, 1, (n, 2))
+            actions = np.random.default_rng(0).uniform(-1, 1, (n, n_actions))
         else:
-            actions = np.full((n, 2), _hold_action())
+            actions = hold
         return (lambda: n / _time_vector(env, actions, job["steps"]) / 1e6), env.close
     if kind == "sync":
-        import otter_gym
+        import otter_gym  # noqa: F401  (registers the ids)
 
         n = job["n"]
-        env = gym.make_vec(otter_gym.ENV_ID, num_envs=n, vectorization_mode="sync", scenario=job["scenario"])
-        actions = np.full((n, 2), _hold_action(), dtype=np.float32)
-        return (lambda: n / _time_vector(env, actions, job["steps"]) / 1e6), env.close
+        env = gym.make_vec(job["env_id"], num_envs=n, vectorization_mode="sync", scenario=job["scenario"])
+        return (lambda: n / _time_vector(env, lambda obs: hold(obs).astype(np.float32), job["steps"]) / 1e6), env.close
     if kind == "reset":
         env = _make_vector(job)
         env.reset(seed=0)
@@ -264,11 +306,16 @@ def _sample_fn(job: dict) -> tuple[Callable[[], float], Callable[[], None]]:
 
         return once, env.close
     if kind == "closed_loop":
-        from otter_gym.policies import PPCFTC
-
         n = job["n"]
         env = _make_vector({**job, "env": "ours"})
-        policy = PPCFTC(env)
+        if whole:
+            import baselines
+
+            policy = baselines.make("ppc-ftc", env)
+        else:
+            from otter_gym.policies import PPCFTC
+
+            policy = PPCFTC(env)
 
         def run() -> float:
             obs, _ = env.reset(seed=0)
@@ -459,7 +506,7 @@ def contradictions(samples: Samples, sizes: Iterable[int], tol: float) -> list[t
             out.append((keys, why))
 
     rule((f"ours_closed_loop_{big}", f"ours_hold_{big}"), lambda c, o: c >= o,
-         f"the closed loop with PPCFTC at N={big} is as fast as the env alone or faster")
+         f"the closed loop with the reference law at N={big} is as fast as the env alone or faster")
     for n in sizes:
         rule((f"ours_random_{n}", f"ours_hold_{n}"), lambda r, h: r > h * (1 + tol),
              f"N={n}: random actions (with their autoresets) faster than trim-hold")
@@ -700,7 +747,8 @@ def run(cfg: SpeedConfig, log: Callable[[str], None] = lambda s: None) -> dict:
         samples.update({k: [v] for k, v in bench_start_up(min(cfg.repeats, 5), env).items()})
         figs += START_UP_FIGURES
     issues = self_check(figs, samples, cfg.vector_sizes, cfg.tolerance, paired)
-    res: dict[str, Any] = {"figures": {}, "host": host_info() | {"threads": info.get("threads", {})},
+    res: dict[str, Any] = {"env": cfg.env, "scenario": cfg.scenario, "figures": {},
+                           "host": host_info() | {"threads": info.get("threads", {})},
                            "layout": cfg.layout, "quiesce_max_s": info["quiesce_max_s"], "reruns": reruns}
     for f in figs:
         row: dict[str, Any] = {"label": f.label, "unit": f.unit, "ours": summary(np.concatenate(samples[f.ours])),
@@ -767,7 +815,7 @@ def host_lines(res: dict) -> list[str]:
 
 def report(res: dict) -> str:
     """The run as Markdown: the host, the table (medians with min–max; ratios over the rounds) and the warnings."""
-    lines = [*host_lines(res), "",
+    lines = [f"env: {res.get('env', PITCH_ENV)}, scenario {res.get('scenario', '?')}", *host_lines(res), "",
              "| measurement | this env: median (min–max) | reference, same run: median (min–max) "
              "| ratio: median (min–max over rounds) "
              "| check |", "|---|---|---|---|---|"]  # fmt: skip
@@ -827,7 +875,10 @@ def main(argv: list[str] | None = None) -> int:
     if argv == ["--child"]:  # a measuring process of a run (see _spawn)
         return _child()
     ap = argparse.ArgumentParser(prog="otter-gym bench-speed", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--scenario", default=SpeedConfig.scenario, help="scenario suite to time (default: %(default)s)")
+    ap.add_argument("--env", choices=sorted(ENVS), default="TwinOtterPitch-v0",
+                    help="the env timed (default: %(default)s)")
+    ap.add_argument("--scenario", default=None,
+                    help="scenario suite to time (default: standard for the pitch env, compound for TwinOtter-v0)")
     ap.add_argument("--rounds", type=_at_least_one, default=SpeedConfig.rounds,
                     help="rounds, each a fresh process for our figures and one for the references "
                          "(default: %(default)s)")  # fmt: skip
@@ -854,11 +905,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-start-up", action="store_true", help="skip the fresh-process and demo timings")
     ap.add_argument("--output", default=SpeedConfig.output, help="JSON file of the results (default: %(default)s)")
     args = ap.parse_args(argv)
-    cfg = SpeedConfig(scenario=args.scenario, rounds=args.rounds, repeats=args.repeats, tolerance=args.tolerance,
+    env_id = ENVS[args.env]
+    scenario = args.scenario if args.scenario is not None else DEFAULT_SCENARIO[env_id]
+    output = args.output
+    if env_id == WHOLE_AIRCRAFT_ENV:
+        from otter_gym.envs.sixdof_env import SIXDOF_SCENARIOS
+
+        if scenario not in SIXDOF_SCENARIOS:
+            ap.error(f"--scenario: TwinOtter-v0's suites are {list(SIXDOF_SCENARIOS)}, got {scenario!r}")
+        if args.ppo or args.kernel_parts:
+            ap.error("--ppo and --kernel-parts time the pitch env only (TwinOtterPitch-v0)")
+        if output == SpeedConfig.output:
+            output = WHOLE_AIRCRAFT_OUTPUT
+    cfg = SpeedConfig(env=env_id, scenario=scenario, rounds=args.rounds, repeats=args.repeats, tolerance=args.tolerance,
                       vector_steps=args.vector_steps,
                       layout=args.layout, wait_policy=args.wait_policy, ppo=args.ppo, kernel_parts=args.kernel_parts,
-                      closed_loop=not args.no_closed_loop, start_up=not args.no_start_up,
-                      vector_sizes=tuple(sorted(set(args.sizes))), output=args.output)  # fmt: skip
+                      closed_loop=not args.no_closed_loop,
+                      start_up=not args.no_start_up and env_id == PITCH_ENV,  # (the start-up is the pitch env's)
+                      vector_sizes=tuple(sorted(set(args.sizes))), output=output)  # fmt: skip
     if args.quick:
         cfg.single_steps, cfg.vector_sizes, cfg.vector_steps, cfg.rounds, cfg.repeats = 2000, (1, 256), 20, 2, 1
     res = run(cfg, log=lambda s: print(s, file=sys.stderr, flush=True))

@@ -105,6 +105,32 @@ def test_the_plan_names_every_vector_size_and_its_reference():
     assert all(f.vector for f in figs if f.key.startswith(("hold", "random")))
 
 
+def test_the_whole_aircraft_plan_and_its_jobs_run():
+    """--env TwinOtter-v0: every job names the env; no light_info; the reset at N = 512; each kind of job runs
+    on a tiny budget (numbers not asserted)."""
+    pytest.importorskip("jsbsim")
+    figs, jobs = B.plan(B.SpeedConfig(env=B.WHOLE_AIRCRAFT_ENV, scenario="compound", vector_sizes=(2, 4096)))
+    keys = {f.key for f in figs}
+    assert {"single", "hold_2", "random_4096", "sync_64", "reset_512", "closed_loop_4096"} <= keys
+    assert not any("light" in k for k in keys)
+    assert all(j["env_id"] == B.WHOLE_AIRCRAFT_ENV for j in jobs.values())
+    tiny = {"ours_single": {**jobs["ours_single"], "steps": 3},
+            "ours_hold_2": {**jobs["ours_hold_2"], "steps": 3},
+            "ours_random_2": {**jobs["ours_random_2"], "steps": 3},
+            "ours_closed_loop_2": {**jobs["ours_closed_loop_4096"], "n": 2, "steps": 3}}  # fmt: skip
+    out = B.run_jobs(tiny, repeats=1, quiet=False)
+    assert set(out["samples"]) == set(tiny) and all(v[0] > 0 for v in out["samples"].values())
+
+
+@pytest.mark.parametrize("argv, what", [(["--env", "TwinOtter-v0", "--scenario", "standard"], "suites are"),
+                                        (["--env", "TwinOtter-v0", "--ppo"], "pitch env only"),
+                                        (["--env", "TwinOtter"], "invalid choice")])  # fmt: skip
+def test_bad_env_options_are_refused_by_name(argv, what, capsys):
+    with pytest.raises(SystemExit) as err:
+        B.main([*argv, "--output", "/nonexistent/never-written.json"])
+    assert err.value.code == 2 and what in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("flag", ["--repeats", "--rounds"])
 @pytest.mark.parametrize("value", ["0", "-2", "three"])
 def test_bad_repeat_counts_are_refused_by_name(flag, value, capsys):

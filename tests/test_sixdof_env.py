@@ -12,6 +12,7 @@ import pytest
 pytest.importorskip("jsbsim")
 
 import otter_gym  # noqa: F401  (registers the ids)
+from otter_gym.dynamics import PARALLEL_THRESHOLD
 from otter_gym.envs.sixdof_env import DURATION_S, N_ACTIONS, TwinOtterEnv, TwinOtterVectorEnv
 
 
@@ -76,6 +77,40 @@ def test_bad_input_is_named():
         env.reset(options={"turbulence": "light"})
     with pytest.raises(ValueError, match="num_envs"):
         TwinOtterVectorEnv(0)
+
+
+def test_parallel_vector_env_equals_sync_vector_env():
+    """300 rows: the transition on numba's threads (from PARALLEL_THRESHOLD), the same numbers as one env a row."""
+    n = 300
+    assert n >= PARALLEL_THRESHOLD
+    native = TwinOtterVectorEnv(n, scenario="compound")
+    assert native.batch.parallel
+    sync = gym.vector.SyncVectorEnv([lambda: TwinOtterEnv(scenario="compound") for _ in range(n)])
+    assert np.array_equal(native.reset(seed=3)[0], sync.reset(seed=3)[0])
+    rng = np.random.default_rng(1)
+    for _ in range(60):
+        action = rng.uniform(-1, 1, (n, N_ACTIONS))  # float64: the fast path
+        out_a, out_b = native.step(action), sync.step(action)
+        for a, b in zip(out_a[:4], out_b[:4]):
+            assert np.array_equal(a, b)
+        for key, value in out_b[4].items():
+            assert np.array_equal(out_a[4][key], value), key
+
+
+def test_a_non_finite_action_moves_no_row():
+    env = TwinOtterVectorEnv(4)
+    env.reset(seed=2)
+    before = env.batch.state.copy(), env._steps.copy(), env._last.copy()
+    actions = np.zeros((4, N_ACTIONS))
+    actions[2, 5] = np.inf
+    with pytest.raises(ValueError, match=r"actions \(shape \(4, 7\)\) must be finite"):
+        env.step(actions)
+    for a, b in zip(before, (env.batch.state, env._steps, env._last)):
+        assert np.array_equal(a, b)
+    single = TwinOtterEnv()
+    single.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action \(shape \(7,\)\) must be finite"):
+        single.step(np.array([0, 0, 0, 0, 0, np.nan, 0], dtype=np.float32))
 
 
 @pytest.mark.parametrize("scenario", ["loe", "stuck", "float", "compound"])

@@ -23,7 +23,6 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from numpy.typing import NDArray
 
-from ..dynamics import PARALLEL_THRESHOLD
 from ..faults import F_KIND, F_ONSET, FLOAT_POSITION_RAD, LEVEL0_KINDS, FaultSpec, fault_from_dict
 from ..jit_utils import PURE, named
 from ..performance import EnvelopeSpec, closed_form_from_phase_jit
@@ -37,7 +36,15 @@ from ..references import (
     reference_jit,
 )
 from ..scenarios import LossOfControlLimits
-from ..sixdof.batch import AERO_MIXING, N_SURFACES, SURFACE_FAULT_KINDS, SURFACE_NAMES, AircraftBatch, channel_intervals
+from ..sixdof.batch import (
+    AERO_MIXING,
+    N_SURFACES,
+    SURFACE_FAULT_KINDS,
+    SURFACE_NAMES,
+    AircraftBatch,
+    channel_intervals,
+    step_kernel,
+)
 from ..sixdof.rigid_body import X_D, X_P, X_Q, X_Q0, X_R, X_U, X_V, X_W, euler_jit, quaternion_from_euler
 from ..sixdof.trim import Trim, trim
 from ..units import DEG
@@ -206,7 +213,8 @@ class SixDofLimits(LossOfControlLimits):
 
 INFO_COLUMNS = ("time", "error_theta", "error_phi", "beta", "cost", "theta_bound_lower", "theta_bound_upper",
                 "phi_bound_lower", "phi_bound_upper")
-"""The info the observation kernel writes (the first five are in ``info``; the bounds are the scored ones)."""
+"""The info the observation kernel writes, and the floats of ``info`` in this order (the bounds are the scored
+envelope's [rad], widened at fault onsets)."""
 
 LOSS_REASONS_6DOF = (None, "airspeed too low", "airspeed too high", "angle of attack too low",
                      "angle of attack too high", "sideslip too large", "pitch too large", "bank too large",
@@ -227,7 +235,7 @@ def _envelope_constants(spec: EnvelopeSpec, e0: float) -> np.ndarray:
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(**PURE)
 def _actions_jit(actions, neg, pos, resetting, trim_commands, trim_throttle, last, previous, steps, moving, commands,
                  throttle):  # fmt: skip
     """The actions clipped to [−1, 1] and mapped onto each surface's travel and the throttles' [0, 1]; a
@@ -335,16 +343,18 @@ _observe_serial = numba.njit(**_OBSERVE_OPTIONS)(named(_make_observe(False), "si
 _observe_parallel = numba.njit(parallel=True, **_OBSERVE_OPTIONS)(named(_make_observe(True), "sixdof_observe_parallel"))
 
 
-@numba.njit(cache=True)
+@numba.njit(**PURE)
 def _reward_jit(info, last, previous, code, steps, moving, max_steps, weights, reward, terminated, truncated,
                 autoreset):  # fmt: skip
     """The reward of every row (the env's docstring; 0 for a row that reset in this step), whether its episode
     ended, and so whether it resets at the next step."""
     w_v, w_c, w_l = weights[0], weights[1], weights[2]
+    ended = 0
     for i in range(info.shape[0]):
         terminated[i] = code[i] != 0 and moving[i]
         truncated[i] = steps[i] >= max_steps and not terminated[i] and moving[i]
         autoreset[i] = terminated[i] or truncated[i]
+        ended += 1 if autoreset[i] else 0
         if not moving[i]:
             reward[i] = 0.0
             continue
@@ -357,6 +367,38 @@ def _reward_jit(info, last, previous, code, steps, moving, max_steps, weights, r
             chatter += (last[i, j] - previous[i, j]) ** 2
         forfeited = float(max_steps - steps[i] + 1) if code[i] != 0 else 0.0
         reward[i] = tr * (1.0 - w_v * info[i, 4]) - w_c * chatter / 28.0 - w_l * forfeited
+    return ended
+
+
+def _make_transition(parallel: bool):
+    plant_step = step_kernel(parallel)
+    observe = _observe_parallel if parallel else _observe_serial
+
+    def transition(actions, resetting, neg, pos, trim_commands, trim_throttle, last, previous, steps, moving,
+                   commands, throttle, plant, state, faults, engine_failures, lost, ref_rows, env_c, h0, limits,
+                   beta_bound, weights, max_steps, obs, info, code, reward, terminated, truncated):  # fmt: skip
+        """One step of every row in one compiled call: the actions (all finite, or −1 and nothing moves), the
+        plant (``plant`` is :attr:`AircraftBatch.plant`, ``state`` … ``lost`` its arrays), the observation and
+        the reward.  Returns how many episodes ended (those rows reset at the next step)."""
+        for i in range(actions.shape[0]):
+            for j in range(N_ACTIONS):
+                if not math.isfinite(actions[i, j]):
+                    return -1
+        _actions_jit(actions, neg, pos, resetting, trim_commands, trim_throttle, last, previous, steps, moving,
+                     commands, throttle)  # fmt: skip
+        # a row that resets this step (reset before this call) does not move
+        if plant_step(moving, commands, throttle, *plant) != 0:
+            return -2  # (the commands and throttles of finite actions are valid: not reached)
+        observe(state, steps, ref_rows, env_c, faults, engine_failures, h0, last, lost, limits, DT, beta_bound, obs,
+                info, code)  # fmt: skip
+        return _reward_jit(info, last, previous, code, steps, moving, max_steps, weights, reward, terminated,
+                           truncated, resetting)  # fmt: skip
+
+    return transition
+
+
+_transition_serial = numba.njit(**PURE)(named(_make_transition(False), "sixdof_transition_serial"))
+_transition_parallel = numba.njit(**PURE)(named(_make_transition(True), "sixdof_transition_parallel"))
 
 
 def _draw(rng: np.random.Generator) -> dict[str, Any]:
@@ -535,6 +577,13 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
     − w_l·n_f``, with c = ``info["cost"]`` (either error outside, or |β| above its bound) and n_f the
     steps forfeited at a loss of control.
 
+    ## Info
+
+    ``time`` [s]; ``error_theta``, ``error_phi`` (θ − θr, φ − φr) and ``beta`` [rad]; ``cost`` (1.0 outside);
+    ``theta_bound_lower`` … ``phi_bound_upper``, the *scored* envelopes [rad] (widened at fault onsets, where
+    the observation shows the nominal ones); ``loss_of_control`` (0, or a code into ``LOSS_REASONS_6DOF``).
+    The vector env's entries are arrays, each with its ``_key`` mask.
+
     ## Starting State
 
     A trim (steady level flight at 5000 ft) at one of :data:`TRIM_SPEEDS_MPS`, with θ(0) − θr(0) drawn
@@ -549,7 +598,8 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
     ## Version History
 
     * v0: the preview (nominal flight, level 0's surface faults, an engine failure; the references and the
-      fault draws changed on 2026-12-21: gentler steps and turns, jams at a drawn angle, the margins' rule).
+      fault draws changed on 2026-12-21: gentler steps and turns, jams at a drawn angle, the margins' rule;
+      the scored bounds in ``info`` since 2026-12-21).
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -582,6 +632,7 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
         self._h0 = np.zeros(n)
         self._last = np.zeros((n, N_ACTIONS))
         self._autoreset = np.zeros(n, dtype=np.bool_)
+        self._ended = 0  # how many rows have _autoreset set
         self._started = False
         self._max_steps = round(DURATION_S / DT)
         self._weights = np.array(REWARD_WEIGHTS)
@@ -594,6 +645,9 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
         self._limits = np.array([lim.min_airspeed_mps, lim.max_airspeed_mps, lim.min_alpha_deg * DEG,
                                  lim.max_alpha_deg * DEG, lim.max_abs_beta_deg * DEG, lim.max_abs_pitch_deg * DEG,
                                  lim.max_abs_bank_deg * DEG])  # fmt: skip
+        self._beta_bound = self.level.beta_bound_deg * DEG
+        self._transition = _transition_parallel if self.batch.parallel else _transition_serial
+        self._actions_what = f"actions (shape ({n}, {N_ACTIONS}))"
         travel = self.batch.travel
         self._neg, self._pos = -travel[:, 0], travel[:, 1]  # action ↦ deflection scales (0 ↦ 0, ±1 ↦ the stops)
 
@@ -654,6 +708,7 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
         self._start(np.arange(self.num_envs))
         self._option_faults = self._option_engines = None  # an autoreset draws its episode (SyncVectorEnv's reset())
         self._autoreset[:] = False
+        self._ended = 0
         self._started = True
         obs, info = self._observe()
         return obs, info
@@ -683,41 +738,54 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
     def step(self, actions):
         if not self._started:
             raise RuntimeError("call reset() before step()")
-        n = self.num_envs
-        return self._step(check_real_array(f"actions (shape ({n}, {N_ACTIONS}))", actions, shape=(n, N_ACTIONS),
-                                           copy=False))  # fmt: skip
+        obs, reward, terminated, truncated, info, code = self._transition_rows(actions)
+        return obs, reward, terminated, truncated, self._info_dict(info, code)
 
-    def _step(self, a: np.ndarray):
-        """:meth:`step` with checked actions (the single env checks its own)."""
+    def _transition_rows(self, actions):
+        """:meth:`step`'s arrays: obs, reward, terminated, truncated, the info columns and the loss-of-control
+        codes (the single env makes its own info of them)."""
         n = self.num_envs
-        resetting, moving, previous = self._autoreset, self._moving, self._previous
-        resets = _actions_jit(a, self._neg, self._pos, resetting, self.batch.trim_commands, self.batch.trim_throttle,
-                              self._last, previous, self._steps, moving, self._commands, self._throttle)  # fmt: skip
-        self.batch.step(self._commands, self._throttle, moving)  # a row that resets this step does not move
-        if resets:
-            self._start(np.flatnonzero(resetting))
-        obs, info = self._observe()
+        if type(actions) is np.ndarray and actions.dtype == np.float64 and actions.shape == (n, N_ACTIONS):
+            a = np.ascontiguousarray(actions)  # the usual form: the transition checks that it is finite
+        else:
+            a = check_real_array(self._actions_what, actions, shape=(n, N_ACTIONS), copy=False)
+        if self._ended:  # the rows whose episodes ended at the last step start their next ones (they do not move)
+            self._start(np.flatnonzero(self._autoreset))
+        obs = np.empty((n, N_OBS), dtype=np.float32)
+        info = np.empty((n, len(INFO_COLUMNS)))
+        code = np.empty(n, dtype=np.int64)
         reward, terminated, truncated = np.empty(n), np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
-        _reward_jit(self._info, self._last, previous, info["loss_of_control"], self._steps, moving, self._max_steps,
-                    self._weights, reward, terminated, truncated, self._autoreset)  # fmt: skip
-        return obs, reward, terminated, truncated, info
+        b = self.batch
+        ended = self._transition(a, self._autoreset, self._neg, self._pos, b.trim_commands, b.trim_throttle,
+                                 self._last, self._previous, self._steps, self._moving, self._commands, self._throttle,
+                                 b.plant, b.state, b.faults, b.engine_failures, b.lost, self._ref_rows, self._env_c,
+                                 self._h0, self._limits, self._beta_bound, self._weights, self._max_steps, obs, info,
+                                 code, reward, terminated, truncated)  # fmt: skip
+        if ended < 0:  # a non-finite action: nothing moved
+            check_real_array(self._actions_what, a, shape=(n, N_ACTIONS))
+            raise AssertionError("the transition refused actions that check_real_array accepts")  # pragma: no cover
+        self._ended = ended
+        return obs, reward, terminated, truncated, info, code
 
     def _observe(self) -> tuple[NDArray[np.float32], dict[str, Any]]:
+        """The observation and info of the rows as they are (after a reset)."""
         n = self.num_envs
         obs = np.empty((n, N_OBS), dtype=np.float32)
-        self._info = info = np.empty((n, len(INFO_COLUMNS)))
+        info = np.empty((n, len(INFO_COLUMNS)))
         code = np.empty(n, dtype=np.int64)
         b = self.batch
-        observe = _observe_parallel if n >= PARALLEL_THRESHOLD else _observe_serial
-        observe(b.state, self._steps, self._ref_rows, self._env_c, b.faults, b.engine_failures, self._h0,
-                     self._last, b.lost, self._limits, DT, self.level.beta_bound_deg * DEG, obs, info,
-                     code)  # fmt: skip
-        out: dict[str, Any] = {key: info[:, k] for k, key in enumerate(INFO_COLUMNS[:5])}
+        observe = _observe_parallel if b.parallel else _observe_serial
+        observe(b.state, self._steps, self._ref_rows, self._env_c, b.faults, b.engine_failures, self._h0, self._last,
+                b.lost, self._limits, DT, self._beta_bound, obs, info, code)  # fmt: skip
+        return obs, self._info_dict(info, code)
+
+    def _info_dict(self, info: np.ndarray, code: np.ndarray) -> dict[str, Any]:
+        out: dict[str, Any] = {key: info[:, k] for k, key in enumerate(INFO_COLUMNS)}
         out["loss_of_control"] = code
-        mask = np.ones(n, dtype=np.bool_)
+        mask = np.ones(self.num_envs, dtype=np.bool_)
         for key in list(out):
             out["_" + key] = mask
-        return obs, out
+        return out
 
 
 class TwinOtterEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
@@ -742,9 +810,18 @@ class TwinOtterEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     def step(self, action):
         if not self._vec._started:
             raise RuntimeError("call reset() before step()")
-        a = check_real_array(f"action (shape ({N_ACTIONS},))", action, shape=(N_ACTIONS,))
-        obs, reward, term, trunc, info = self._vec._step(a[None, :])
-        return obs[0], float(reward[0]), bool(term[0]), bool(trunc[0]), self._row(info)
+        if type(action) is np.ndarray and action.shape == (N_ACTIONS,) and action.dtype.kind == "f":
+            a = action.astype(np.float64).reshape(1, N_ACTIONS)  # (the transition checks that it is finite)
+        else:
+            a = check_real_array(f"action (shape ({N_ACTIONS},))", action, shape=(N_ACTIONS,))[None, :]
+        try:
+            obs, reward, term, trunc, info, code = self._vec._transition_rows(a)
+        except ValueError:
+            check_real_array(f"action (shape ({N_ACTIONS},))", action, shape=(N_ACTIONS,))
+            raise
+        row = dict(zip(INFO_COLUMNS, info[0].tolist()))
+        row["loss_of_control"] = code[0]
+        return obs[0], float(reward[0]), bool(term[0]), bool(trunc[0]), row
 
     def privileged_state(self) -> dict[str, np.ndarray]:
         """:meth:`TwinOtterVectorEnv.privileged_state` of this one aircraft (arrays of one row)."""

@@ -52,7 +52,7 @@ from .propulsion import E_FAILED, N_ENGINE_STATE, load_propulsion, propulsion_st
 from .rigid_body import N_STATE, X_D, X_P, X_Q, X_Q0, X_R, X_U, X_V, X_W, RigidBody, rk4_into_jit
 
 __all__ = ["AERO_MIXING", "ELEVATOR_SEGMENT_WEIGHTS", "SURFACE_CHANNEL", "SURFACE_FAULT_KINDS", "SURFACE_NAMES",
-           "AircraftBatch", "channel_intervals"]  # fmt: skip
+           "AircraftBatch", "channel_intervals", "step_kernel"]  # fmt: skip
 
 SURFACE_NAMES = ("elevator_1", "elevator_2", "aileron_left", "aileron_right", "rudder")
 S_E1, S_E2, S_AL, S_AR, S_R = range(5)
@@ -83,7 +83,7 @@ def channel_intervals(low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray, np
 def _make_step_kernel(parallel: bool):
     loop = prange if parallel else range
 
-    def step_kernel(active, state, engines, surfaces, applied, commands, throttle, faults, engine_failures, steps,
+    def step_kernel(active, commands, throttle, state, engines, surfaces, applied, faults, engine_failures, steps,
                     body, aero, prop, travel, servo, dt, substeps, flags, held, scratch):  # fmt: skip
         n = state.shape[0]
         h = dt / substeps
@@ -168,6 +168,14 @@ _step_serial = numba.njit(**_OPTIONS)(named(_make_step_kernel(False), "sixdof_st
 _step_parallel = numba.njit(parallel=True, **_OPTIONS)(named(_make_step_kernel(True), "sixdof_step_parallel"))
 
 
+def step_kernel(parallel: bool):
+    """The compiled step, ``kernel(active, commands, throttle, *AircraftBatch.plant) -> code`` (0, or −1/−2 for a
+    non-finite command or a throttle outside [0, 1], then nothing moved): on numba's threads or on the caller's.
+    For code above the batch that fuses its own work with the step in one compiled call (the env's transition);
+    :meth:`AircraftBatch.step` is the checked way in."""
+    return _step_parallel if parallel else _step_serial
+
+
 class AircraftBatch:
     """N DHC-6s: their state and one compiled step for all (module docstring).
 
@@ -232,9 +240,16 @@ class AircraftBatch:
         """1 where the last step's state turned non-finite (that aircraft's state was not kept)."""
         self.trim_commands = np.zeros((self.n, N_SURFACES))
         self.trim_throttle = np.zeros((self.n, 2))
-        self._step = _step_parallel if self.n >= PARALLEL_THRESHOLD else _step_serial
+        self.parallel = self.n >= PARALLEL_THRESHOLD
+        """Whether the step runs on numba's threads (:func:`step_kernel`)."""
+        self._step = step_kernel(self.parallel)
         self._all = np.ones(self.n, dtype=np.bool_)
-        self._scratch = np.empty(((self.n + BLOCK - 1) // BLOCK, 7, N_STATE))
+        scratch = np.empty(((self.n + BLOCK - 1) // BLOCK, 7, N_STATE))
+        self.plant = (self.state, self.engines, self.surfaces, self.applied, self.faults, self.engine_failures,
+                      self.steps, self.rigid_body.body, self.rigid_body.tables, self.propulsion, self.travel,
+                      self.servo, self.dt, self.substeps, self.lost, self.propulsion_held, scratch)  # fmt: skip
+        """What :func:`step_kernel` takes after the commands: the batch's arrays (changed in place, never
+        replaced) and constants."""
 
     def start(self, trim, rows: np.ndarray | None = None) -> None:
         """Put the aircraft ``rows`` (default: all) in the trimmed flight ``trim``
@@ -294,11 +309,7 @@ class AircraftBatch:
             active = self._all
         elif not (type(active) is np.ndarray and active.dtype == np.bool_ and active.shape == (self.n,)):
             raise ValueError(f"AircraftBatch.step: active must be a bool array of shape ({self.n},)")
-        code = self._step(active, self.state, self.engines, self.surfaces, self.applied, commands, throttle,
-                          self.faults, self.engine_failures, self.steps, self.rigid_body.body, self.rigid_body.tables,
-                          self.propulsion,
-                          self.travel, self.servo, self.dt, self.substeps, self.lost, self.propulsion_held,
-                          self._scratch)  # fmt: skip
+        code = self._step(active, commands, throttle, *self.plant)
         if code == -1:
             raise ValueError("AircraftBatch.step: every surface command must be finite (no aircraft was moved)")
         if code == -2:
