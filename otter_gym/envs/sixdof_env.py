@@ -42,7 +42,6 @@ from ..sixdof.batch import (
     SURFACE_FAULT_KINDS,
     SURFACE_NAMES,
     AircraftBatch,
-    channel_intervals,
     step_kernel,
 )
 from ..sixdof.rigid_body import X_D, X_P, X_Q, X_Q0, X_R, X_U, X_V, X_W, euler_jit, quaternion_from_euler
@@ -227,12 +226,12 @@ def _trims() -> tuple[Trim, ...]:
     return tuple(trim(b.rigid_body, b.propulsion, v, INITIAL_ALTITUDE_M) for v in TRIM_SPEEDS_MPS)
 
 
-def _envelope_constants(spec: EnvelopeSpec, e0: float) -> np.ndarray:
-    """The closed-form constants of ``spec``'s envelope from e(0), as the pitch env's kernel forms them
-    (:func:`otter_gym.envs.kernel.envelope_constants_jit`; the kernel's ``C_WIDTH`` … ``C_FAULT_RATIO`` order)."""
-    out = np.zeros(K.C_FAULT_RATIO + 1)
-    K.envelope_constants_jit(np.array(dataclasses.astuple(spec), dtype=np.float64), float(e0), out)
-    return out
+def _envelope_constants(spec: np.ndarray, e0: float, out: np.ndarray) -> None:
+    """The closed-form constants of the envelope ``spec`` (an :class:`EnvelopeSpec`'s fields as an array) from
+    e(0) into ``out``, as the pitch env's kernel forms them (:func:`otter_gym.envs.kernel.envelope_constants_jit`;
+    the kernel's ``C_WIDTH`` … ``C_FAULT_RATIO`` order)."""
+    out[:] = 0.0
+    K.envelope_constants_jit(spec, float(e0), out)
 
 
 @numba.njit(**PURE)
@@ -426,7 +425,7 @@ def _draw(rng: np.random.Generator) -> dict[str, Any]:
     flown = 0
     for j in range(turns):
         on = start + rng.uniform(0.0, 4.0)
-        bank = rng.choice((-1.0, 1.0)) * rng.uniform(20.0, 35.0) * DEG
+        bank = (-1.0, 1.0)[int(rng.integers(2))] * rng.uniform(20.0, 35.0) * DEG  # (rng.choice's draw, cheaper)
         hold = rng.uniform(4.0, 8.0)
         if on + BANK_RISE_S + hold + BANK_RISE_S > DURATION_S - 1.0:
             break  # a turn that would not be rolled out a second before the end is not flown
@@ -453,22 +452,34 @@ def fault_margins(faults: list[FaultSpec], trim_surfaces: np.ndarray, travel: np
     travel, a jam holds its surface at its angle (a jam that holds where it is, at the trim), a float at the trail
     (:data:`otter_gym.faults.FLOAT_POSITION_RAD`), a range limitation keeps its half-width about the trim, an
     oscillation takes its amplitude off both ends of the travel."""
-    low, high = travel[:, 0].copy(), travel[:, 1].copy()
+    # Python floats, not numpy: a draw calls this once a try, and five surfaces are too few for numpy's overhead
+    # (50 µs a call).  The sums are :func:`channel_intervals`' and ``AERO_MIXING @ trim`` exactly: each weight is
+    # 0, ±½ or 1, so every product is exact and each input sums at most two nonzero terms (one rounding).
+    low, high = travel[:, 0].tolist(), travel[:, 1].tolist()
+    trims = trim_surfaces.tolist()
     for f in faults:
         j = f.segment
         if f.kind == "loe":
             low[j], high[j] = low[j] * f.health, high[j] * f.health
         elif f.kind in ("stuck", "float"):
-            a = FLOAT_POSITION_RAD if f.kind == "float" else (trim_surfaces[j] if f.angle_rad is None else f.angle_rad)
+            a = FLOAT_POSITION_RAD if f.kind == "float" else (trims[j] if f.angle_rad is None else f.angle_rad)
             low[j] = high[j] = a
         elif f.kind == "range":
-            low[j] = max(low[j], trim_surfaces[j] - f.angle_rad)
-            high[j] = min(high[j], trim_surfaces[j] + f.angle_rad)
+            low[j] = max(low[j], trims[j] - f.angle_rad)
+            high[j] = min(high[j], trims[j] + f.angle_rad)
         elif f.kind == "oscillation":
             low[j], high[j] = low[j] + f.angle_rad, high[j] - f.angle_rad
-    lo, hi = channel_intervals(low, high)
-    trim = AERO_MIXING @ trim_surfaces
-    return np.stack([trim - lo, hi - trim], axis=1)
+    out = np.empty((3, 2))
+    for c, weights in enumerate(_MIXING_ROWS):
+        lo = hi = trim = 0.0
+        for w, a, b, t in zip(weights, low, high, trims):
+            if w != 0.0:
+                lo, hi, trim = lo + w * (a if w >= 0.0 else b), hi + w * (b if w >= 0.0 else a), trim + w * t
+        out[c, 0], out[c, 1] = trim - lo, hi - trim
+    return out
+
+
+_MIXING_ROWS = tuple(tuple(row) for row in AERO_MIXING.tolist())
 
 
 def _draw_faults(rng: np.random.Generator, scenario: str, trim_surfaces: np.ndarray, travel: np.ndarray,
@@ -489,7 +500,7 @@ def _draw_faults(rng: np.random.Generator, scenario: str, trim_surfaces: np.ndar
         surfaces = rng.permutation(N_SURFACES)[:count]
         out = []
         for k in range(count):
-            kind = kinds[0] if len(kinds) == 1 else str(rng.choice(kinds))
+            kind = kinds[0] if len(kinds) == 1 else kinds[int(rng.integers(len(kinds)))]  # (rng.choice's draw)
             onset = float(rng.uniform(5.0, 20.0))
             health, angle, ramp = 1.0, None, 0.0
             j = int(surfaces[k])
@@ -613,6 +624,7 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
         self.level = get_sixdof_level(level)
         self.scenario = check_name(f"level-{self.level.number} scenario", scenario, tuple(self.level.suites))
         self.envelopes = (self.level.theta_envelope, self.level.phi_envelope)
+        self._envelope_specs = [np.array(dataclasses.astuple(e), dtype=np.float64) for e in self.envelopes]
         """The nominal envelopes of θ and φ (the observation's; what a prescribed-performance law takes in)."""
         self._option_faults: list[FaultSpec] | None = None
         self._option_engines: np.ndarray | None = None
@@ -665,8 +677,8 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
             # the initial errors as a rotation of the trimmed attitude (body velocity kept)
             x = self.batch.state[i]
             x[X_Q0:X_Q0 + 4] = quaternion_from_euler(phi_r0 + ep["e_phi0"], theta_r0 + ep["e_theta0"], 0.0)
-            self._env_c[i, 0] = _envelope_constants(self.level.theta_envelope, ep["e_theta0"])
-            self._env_c[i, 1] = _envelope_constants(self.level.phi_envelope, ep["e_phi0"])
+            _envelope_constants(self._envelope_specs[0], ep["e_theta0"], self._env_c[i, 0])
+            _envelope_constants(self._envelope_specs[1], ep["e_phi0"], self._env_c[i, 1])
             self._h0[i] = -x[X_D]
             self._steps[i] = 0
             self._last[i] = self._action_of(i)
