@@ -12,6 +12,9 @@ bottom:
 3. One figure (``--out``): θ − θr and φ − φr inside their scored envelopes, β against its bound, the
    ailerons and the rudder, the throttles; one colour per policy, the fault onsets marked.  The title gives each
    policy's steps outside and whether it lost control.
+4. With ``--video PATH`` (a ``.gif``), the first policy's flight as the env renders it
+   (``render_mode="rgb_array"``: the attitude indicator beside the θ and φ strips), every ``--video-every``-th
+   frame, played in real time.
 """
 
 from __future__ import annotations
@@ -109,6 +112,33 @@ def draw(flights: dict[str, dict[str, np.ndarray]], title: str, path: Path) -> N
     plt.close(fig)
 
 
+def video(policy: str, level: int, scenario: str, seed: int, path: Path, every: int) -> int:
+    """The flight of ``policy`` as the env's frames (every ``every``-th step) into the GIF ``path``, in real time;
+    returns the number of frames."""
+    import gymnasium as gym
+    from PIL import Image
+
+    import baselines
+
+    env = gym.make("otter_gym/TwinOtter-v0", scenario=scenario, level=level, render_mode="rgb_array")
+    obs, _ = env.reset(seed=seed)
+    pilot = baselines.make(policy, env)
+    frames = [env.render()]
+    for k in range(1, 3001):
+        action, _ = pilot.predict(obs)
+        obs, _, terminated, truncated, _ = env.step(action)
+        if k % every == 0 or terminated or truncated:
+            frames.append(env.render())
+        if terminated or truncated:
+            break
+    env.close()
+    images = [Image.fromarray(f).quantize(colors=64) for f in frames]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    frame_ms = round(1000 * every * env.unwrapped.metadata["render_fps"] ** -1)
+    images[0].save(path, save_all=True, append_images=images[1:], duration=frame_ms, loop=0, optimize=True)
+    return len(images)
+
+
 def main(argv: list[str] | None = None) -> int:
     import baselines
 
@@ -119,13 +149,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenario", default=DEFAULT["scenario"])
     parser.add_argument("--seed", type=int, default=DEFAULT["seed"])
     parser.add_argument("--out", default="docs/figures/sixdof_engine_out.png", help="the figure's file")
+    parser.add_argument("--video", default=None, help="also the first policy's flight as a GIF (a path ending .gif)")
+    parser.add_argument("--video-every", type=int, default=10, help="a frame every this many steps (default 10)")
     args = parser.parse_args(argv)
+    if args.video is not None and not args.video.endswith(".gif"):
+        parser.error(f"--video must name a .gif file, got {args.video!r}")
+    if args.video_every < 1:
+        parser.error(f"--video-every must be an integer >= 1, got {args.video_every}")
     flights = {p: fly(p, args.level, args.scenario, args.seed) for p in args.policies}
     title = f"TwinOtter-v0, level {args.level}, {args.scenario}, seed {args.seed}"
     draw(flights, title, Path(args.out))
     for p, f in flights.items():
         print(f"{p}: {int(f['cost'].sum())} steps outside, lost control: {bool(f['lost'])}")
     print(f"written {args.out}")
+    if args.video is not None:
+        n = video(args.policies[0], args.level, args.scenario, args.seed, Path(args.video), args.video_every)
+        print(f"written {args.video} ({n} frames, {args.policies[0]})")
     return 0
 
 

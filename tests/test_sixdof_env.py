@@ -172,3 +172,33 @@ def test_engine_out():
         for a, b in zip(native.step(hold)[:4], sync.step(hold)[:4]):
             assert np.array_equal(a, b)
     assert np.all(native.batch.engines[:, :, 6].sum(axis=1) == 1)  # E_FAILED: one engine each, failed
+
+
+def test_rgb_array_frames_step_by_step_equal_a_full_redraw_and_show_the_attitude():
+    """The whole aircraft's frames: the strips continued frame by frame give the pixels of a full redraw; the
+    horizon banks with φ as a pilot sees it; a bad render_mode is refused by name."""
+    from otter_gym.envs.rendering import AttitudeRenderer
+
+    env = TwinOtterEnv(scenario="engine_out", render_mode="rgb_array")
+    obs, _ = env.reset(seed=4)
+    hold = obs[-N_ACTIONS:].copy()
+    hold[2:4] += (0.15, -0.15)  # left aileron down, right up: a roll to the right
+    for k in range(400):
+        obs, _, term, trunc, _ = env.step(hold)
+        frame = env.render()
+        if k % 100 == 99 or term or trunc:
+            onsets = [f for f in env._vec.batch.faults[0, :, 2] if np.isfinite(f) and f > 0]  # F_ONSET
+            onsets += [t for t in env._vec.batch.engine_failures[0] if np.isfinite(t)]
+            fresh = AttitudeRenderer().draw(np.asarray(env._history), onsets, DURATION_S, object())
+            assert np.array_equal(frame, fresh)
+        if term or trunc:
+            break
+    assert frame.shape == (240, 560, 3) and frame.dtype == np.uint8
+    phi = float(obs[7])
+    assert phi > 0.2  # banked right: the horizon's right end rises, so the left half of the indicator shows more sky
+    sky = np.all(frame[:, :240] == (188, 215, 239), axis=2)
+    assert sky[:, :120].sum() > 1.5 * sky[:, 120:].sum()
+    with pytest.raises(ValueError, match="render_mode"):
+        TwinOtterEnv(render_mode="human")
+    with pytest.warns(UserWarning, match="render_mode"):
+        assert TwinOtterEnv().render() is None

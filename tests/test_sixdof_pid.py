@@ -62,10 +62,16 @@ def test_sixdof_evaluate_writes_every_suite_it_flew(tmp_path):
 def test_sixdof_flight_draws_one_episode_of_each_policy(tmp_path):
     from experiments.sixdof_flight import fly, main
 
-    out = tmp_path / "f.png"
+    out, gif = tmp_path / "f.png", tmp_path / "f.gif"
     assert main(["--policies", "pid", "--level", "0", "--scenario", "engine_out", "--seed", "300001",
-                 "--out", str(out)]) == 0  # fmt: skip
+                 "--out", str(out), "--video", str(gif), "--video-every", "300"]) == 0  # fmt: skip
     assert out.stat().st_size > 10_000
+    from PIL import Image
+
+    with Image.open(gif) as im:  # a frame at the start and every 3 s: 11, each 3 s long (real time)
+        assert im.n_frames == 11 and im.size == (560, 240) and im.info["duration"] == 3000
+    with pytest.raises(SystemExit):
+        main(["--video", str(tmp_path / "f.mp4")])
     f = fly("pid", 0, "engine_out", 300001)
     assert f["t"].size == 3000 and np.isfinite(f["surfaces"]).all() and not f["lost"]
     assert f["onsets"].size == 1 and 5.0 <= f["onsets"][0] <= 20.0  # one engine failure, no surface fault

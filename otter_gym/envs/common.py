@@ -33,6 +33,19 @@ DEFAULT_REWARD_WEIGHTS = (0.5, 0.1, 1.0)
 """(violation factor, chatter penalty, loss-of-control penalty) of the reward; see the env docstring."""
 
 
+def frame_ready(render_mode: str | None, history: list) -> bool:
+    """Whether ``render()`` draws a frame: False (with Gymnasium's warning) without a render mode; an error
+    before the first reset (no ``history`` yet)."""
+    if render_mode is None:
+        import gymnasium as gym
+
+        gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+        return False
+    if not len(history):
+        raise RuntimeError("call reset() before render()")
+    return True
+
+
 @functools.cache
 def _field_types(cls) -> dict[str, typing.Any]:
     return typing.get_type_hints(cls)

@@ -182,6 +182,72 @@ def _polyline(img, x, y, color, width=1):
     _draw_points(img, np.append(xs, x[-1]), np.append(ys, y[-1]), color, width)
 
 
+class EnvelopeStrip:
+    """One channel's tracking error in its scored envelope over the episode so far: the envelope (green band),
+    the error (black; red where ``cost`` > 0) and the onsets (dark red dashed lines), on a fixed time axis of
+    the episode's duration and an error axis of ±max(2°, 1.1·max|e|).
+
+    It keeps the previous frame: a new frame of the same episode (``key``) and scale draws only the rows added
+    since, so a frame per step stays cheap (the same pixels as drawing it whole)."""
+
+    def __init__(self):
+        self._cache: tuple | None = None  # (key, error span, rows drawn, complete columns, image)
+
+    def draw(self, img, t, lower, upper, error, cost, onsets, duration_s: float, key) -> None:
+        n = len(t)
+        duration = max(duration_s, float(t[-1]), 1e-9)
+        span = max(2.0 * DEG, 1.1 * float(np.max(np.abs(error))))
+        cache = self._cache
+        if cache is not None and cache[0] is key and cache[1] == span and cache[2] <= n:
+            # continue: the band from the first incomplete column, the trace from a few pixels
+            # before it (what the band there painted over is drawn again)
+            col0 = cache[3]
+            w = img.shape[1]
+            start = max(int(np.searchsorted(t, (col0 - 3) / (w - 1) * duration)) - 1, 0)
+            img[:] = cache[4]
+        else:
+            start, col0 = 0, 0
+            img[:] = 255
+        cols = self._draw(img, t, lower, upper, error, cost, onsets, start, col0, duration, span)
+        self._cache = (key, span, n, cols, img.copy())
+
+    @staticmethod
+    def _draw(img, t, lower, upper, error, cost, onsets, start, col0, duration, span) -> int:
+        """Draw rows ``start:`` and the band's columns from ``col0``; returns the number of columns whose band
+        is complete."""
+        h, w = img.shape[:2]
+        pad = 6
+
+        def ypx(v):
+            return (h - 1) / 2.0 - v / span * ((h - 1) / 2.0 - pad)
+
+        cols = np.arange(w)
+        tc = cols / (w - 1) * duration
+        done = int(np.count_nonzero(tc <= t[-1]))
+        drawn = cols[col0:done]
+        if len(drawn):  # the band: per pixel column, the rows between the envelope's sides
+            lo = ypx(np.interp(tc[drawn], t, lower))
+            up = ypx(np.interp(tc[drawn], t, upper))
+            rows = np.arange(h)[:, None]
+            band = (rows >= up[None, :]) & (rows <= lo[None, :])
+            sub = img[:, drawn]
+            sub[band] = _BAND
+            img[:, drawn] = sub
+        zero = round(ypx(0.0))
+        img[zero, drawn] = np.array([200, 200, 200], np.uint8)
+        for onset in onsets:
+            if t[start] <= onset <= t[-1] or (start == 0 and onset <= t[-1]):
+                x = onset / duration * (w - 1)
+                _draw_line(img, (x, 0), (x, h - 1), _FAULT, 1, dashed=True)
+        x = t[start:] / duration * (w - 1)
+        y = ypx(error[start:])
+        _polyline(img, x, y, _TRACE, 2)
+        out = cost[start:] > 0
+        if out.any():
+            _draw_points(img, x[out], y[out], _OUT, 3)
+        return done
+
+
 class RasterRenderer:
     """Frames for ``render_mode="rgb_array"`` drawn with numpy alone (a few ms per frame).
 
@@ -197,9 +263,7 @@ class RasterRenderer:
         self.actuator = actuator
         self.w, self.h = int(width_px), int(height_px)
         self.att = self.h  # the attitude panel is square
-        # the strip of the previous frame: (episode, error span, rows drawn, image); a new frame
-        # of the same episode and scale draws only the rows added since (a frame per step stays cheap)
-        self._strip_cache: tuple | None = None
+        self._strip_panel = EnvelopeStrip()
 
     def draw(self, history: np.ndarray, episode) -> np.ndarray:
         img = np.empty((self.h, self.w, 3), dtype=np.uint8)
@@ -237,59 +301,87 @@ class RasterRenderer:
             _draw_line(img, p[0], p[1], _SEG[j], 3 - j)
 
     def _strip(self, img, history, episode):
-        n = len(history)
-        t = history[:, K.O_TIME]
-        duration = max(float(episode.duration_s), float(t[-1]), 1e-9)
-        span = max(2.0 * DEG, 1.1 * float(np.max(np.abs(history[:, K.O_ERROR]))))
-        cache = self._strip_cache
-        if cache is not None and cache[0] is episode and cache[1] == span and cache[2] <= n:
-            # continue: the band from the first incomplete column, the trace from a few pixels
-            # before it (what the band there painted over is drawn again)
-            col0 = cache[3]
-            w = img.shape[1]
-            start = max(int(np.searchsorted(t, (col0 - 3) / (w - 1) * duration)) - 1, 0)
-            img[:] = cache[4]
-        else:
-            start, col0 = 0, 0
-            img[:] = 255
-        cols = self._draw_strip(img, history, episode, start, col0, duration, span)
-        self._strip_cache = (episode, span, n, cols, img.copy())
+        self._strip_panel.draw(img, history[:, K.O_TIME], history[:, K.O_LOWER], history[:, K.O_UPPER],
+                               history[:, K.O_ERROR], history[:, K.O_COST], [f.onset_s for f in episode.faults],
+                               float(episode.duration_s), episode)  # fmt: skip
 
-    def _draw_strip(self, img, history, episode, start, col0, duration, span) -> int:
-        """Draw rows ``start:`` of the history and the band's columns from ``col0``; returns the
-        number of columns whose band is complete."""
-        h, w = img.shape[:2]
-        pad = 6
-        t = history[:, K.O_TIME]
+    def close(self):
+        pass
 
-        def ypx(v):
-            return (h - 1) / 2.0 - v / span * ((h - 1) / 2.0 - pad)
 
-        cols = np.arange(w)
-        tc = cols / (w - 1) * duration
-        done = int(np.count_nonzero(tc <= t[-1]))
-        drawn = cols[col0:done]
-        if len(drawn):  # the band: per pixel column, the rows between the envelope's sides
-            lo = ypx(np.interp(tc[drawn], t, history[:, K.O_LOWER]))
-            up = ypx(np.interp(tc[drawn], t, history[:, K.O_UPPER]))
-            rows = np.arange(h)[:, None]
-            band = (rows >= up[None, :]) & (rows <= lo[None, :])
-            sub = img[:, drawn]
-            sub[band] = _BAND
-            img[:, drawn] = sub
-        zero = round(ypx(0.0))
-        img[zero, drawn] = np.array([200, 200, 200], np.uint8)
-        for f in episode.faults:
-            if t[start] <= f.onset_s <= t[-1] or (start == 0 and f.onset_s <= t[-1]):
-                x = f.onset_s / duration * (w - 1)
-                _draw_line(img, (x, 0), (x, h - 1), _FAULT, 1, dashed=True)
-        x = t[start:] / duration * (w - 1)
-        y = ypx(history[start:, K.O_ERROR])
-        _polyline(img, x, y, _TRACE, 2)
-        out = history[start:, K.O_COST] > 0
-        if out.any():
-            _draw_points(img, x[out], y[out], _OUT, 3)
-        return done
+# --------------------------------------------------------------------------------------------------
+# the whole aircraft (otter_gym/TwinOtter-v0): an attitude indicator beside the θ and φ strips
+# --------------------------------------------------------------------------------------------------
+
+WHOLE_AIRCRAFT_HISTORY = ("time", "error_theta", "error_phi", "beta", "cost", "theta_bound_lower",
+                          "theta_bound_upper", "phi_bound_lower", "phi_bound_upper", "theta", "phi", "theta_ref",
+                          "phi_ref", "theta_outside", "phi_outside")  # fmt: skip
+"""The columns of a row of :class:`AttitudeRenderer`'s history (SI units, radians; the first nine as the env's
+info, ``*_outside`` 1.0 where that channel's error is outside its scored envelope)."""
+_H = {name: k for k, name in enumerate(WHOLE_AIRCRAFT_HISTORY)}
+_PITCH_SCALE_PX_PER_RAD = 4.0 / DEG  # the indicator's pitch ladder: 4 pixels a degree
+_SYMBOL = np.array([255, 200, 0], np.uint8)
+
+
+class AttitudeRenderer:
+    """Frames of the whole aircraft for ``render_mode="rgb_array"`` (uint8 H×W×3), numpy alone.
+
+    Left, an attitude indicator as a pilot sees it: the horizon banked by φ and moved by θ (4 px a degree),
+    the reference attitude (φr, θr) as a dashed green horizon, and the aircraft symbol fixed in the middle.
+    Right, the θ error (top) and the φ error (bottom) in their scored envelopes (:class:`EnvelopeStrip`; the
+    surface faults' and the engine failure's onsets dashed).  No text.
+    """
+
+    def __init__(self, width_px: int = 560, height_px: int = 240):
+        self.w, self.h = int(width_px), int(height_px)
+        self.att = self.h
+        self._strips = (EnvelopeStrip(), EnvelopeStrip())
+
+    def draw(self, history: np.ndarray, onsets: list[float], duration_s: float, key) -> np.ndarray:
+        """A frame of the episode ``key`` so far: ``history`` (rows of :data:`WHOLE_AIRCRAFT_HISTORY`),
+        ``onsets`` [s] of its faults, ``duration_s`` its length."""
+        img = np.empty((self.h, self.w, 3), dtype=np.uint8)
+        self._indicator(img[:, :self.att], history[-1])
+        right = img[:, self.att:]
+        half = self.h // 2
+        right[half - 1:half + 1] = _EDGE
+        for strip, (top, bottom), c in ((self._strips[0], (0, half - 1), "theta"),
+                                        (self._strips[1], (half + 1, self.h), "phi")):  # fmt: skip
+            e = history[:, _H["error_" + c]]
+            strip.draw(right[top:bottom], history[:, _H["time"]], history[:, _H[c + "_bound_lower"]],
+                       history[:, _H[c + "_bound_upper"]], e, history[:, _H[c + "_outside"]], onsets, duration_s,
+                       key)  # fmt: skip
+        return img
+
+    def _indicator(self, img, now):
+        n = img.shape[0]
+        c = (n - 1) / 2.0
+        ys, xs = np.mgrid[0:n, 0:n]
+        phi, theta = float(now[_H["phi"]]), float(now[_H["theta"]])
+        # y up, from the middle: the horizon of a bank φ and a pitch θ is the line of normal (−sin φ, cos φ)
+        # (towards the sky) at −θ·k along it (pitched up, the horizon sinks)
+        nx, ny = -math.sin(phi), math.cos(phi)
+        sky = (xs - c) * nx + (c - ys) * ny + theta * _PITCH_SCALE_PX_PER_RAD > 0.0
+        img[:] = _GROUND
+        img[sky] = _SKY
+
+        def line(bank, offset_px, half_px, color, width, dashed=False):
+            """A segment of half-length ``half_px`` parallel to the horizon of ``bank``, ``offset_px`` along its
+            normal from the middle."""
+            ox, oy = -math.sin(bank) * offset_px, math.cos(bank) * offset_px
+            dx, dy = math.cos(bank) * half_px, math.sin(bank) * half_px
+            _draw_line(img, (c + ox - dx, c - (oy - dy)), (c + ox + dx, c - (oy + dy)), color, width, dashed)
+
+        for deg in (-10, -5, 5, 10):  # the pitch ladder
+            line(phi, (deg * DEG - theta) * _PITCH_SCALE_PX_PER_RAD, (0.2 if deg % 10 == 0 else 0.12) * n, _BODY, 1)
+        # the reference's horizon: where the horizon would be at (φr, θr); on it, the two lines are one
+        line(float(now[_H["phi_ref"]]), -float(now[_H["theta_ref"]]) * _PITCH_SCALE_PX_PER_RAD, 0.45 * n, _REF, 2,
+             dashed=True)  # fmt: skip
+        # the aircraft symbol: fixed wings and a centre dot
+        w = 0.22 * n
+        _draw_line(img, (c - w, c), (c - 0.06 * n, c), _SYMBOL, 4)
+        _draw_line(img, (c + 0.06 * n, c), (c + w, c), _SYMBOL, 4)
+        _draw_points(img, np.array([c]), np.array([c]), _SYMBOL, 5)
 
     def close(self):
         pass

@@ -49,6 +49,7 @@ from ..sixdof.trim import Trim, trim
 from ..units import DEG
 from ..validation import check_name, check_real, check_real_array
 from . import kernel as K
+from .common import frame_ready
 
 __all__ = ["LOSS_REASONS_6DOF", "SIXDOF_LEVELS", "SIXDOF_OBSERVATION_NAMES", "SIXDOF_SCENARIOS", "SixDofLevel",
            "SixDofLimits", "TwinOtterEnv", "TwinOtterVectorEnv", "action_from_deflection", "deflection_from_action",
@@ -61,6 +62,8 @@ SIXDOF_OBSERVATION_NAMES = (
     "last_aileron_left", "last_aileron_right", "last_rudder", "last_throttle_left", "last_throttle_right",
 )  # fmt: skip
 N_OBS = len(SIXDOF_OBSERVATION_NAMES)
+_OBS_THETA, _OBS_PHI, _OBS_THETA_REF, _OBS_PHI_REF = (SIXDOF_OBSERVATION_NAMES.index(k) for k in
+                                                      ("theta", "phi", "theta_ref", "phi_ref"))  # fmt: skip
 N_ACTIONS = 7
 SIXDOF_SCENARIOS = ("nominal", "loe", "stuck", "float", "compound", "engine_out")
 """The suites so far: nominal flight, level 0's fault kinds on a surface drawn at random (two faults on two
@@ -804,20 +807,31 @@ class TwinOtterEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     """``otter_gym/TwinOtter-v0``: one whole Twin Otter (:class:`TwinOtterVectorEnv` with one row; see its
     docstring for the spaces, rewards and episode end)."""
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": round(1.0 / DT)}
+    """``render_fps`` is one frame per control step: a video of every frame plays in real time."""
 
-    def __init__(self, *, scenario: str = "nominal", level: int = 0, limits: SixDofLimits | None = None):
+    def __init__(self, *, scenario: str = "nominal", level: int = 0, limits: SixDofLimits | None = None,
+                 render_mode: str | None = None):  # fmt: skip
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         self._vec = TwinOtterVectorEnv(1, scenario=scenario, level=level, limits=limits)
         self.level, self.envelopes = self._vec.level, self._vec.envelopes
         self.action_space = self._vec.single_action_space
         self.observation_space = self._vec.single_observation_space
         self.observation_names = SIXDOF_OBSERVATION_NAMES
+        self.render_mode = render_mode
+        self._history: list[np.ndarray] = []
+        self._episode_key: object | None = None
+        self._renderer = None
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         self._vec._rngs = [self.np_random]  # the env's own generator: every draw from it
         obs, info = self._vec.reset(options=options)
-        return obs[0], self._row(info)
+        row = self._row(info)
+        self._history, self._episode_key = [], object()  # (a new key: the renderer draws a new episode afresh)
+        self._record(obs[0], row)
+        return obs[0], row
 
     def step(self, action):
         if not self._vec._started:
@@ -833,7 +847,37 @@ class TwinOtterEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             raise
         row = dict(zip(INFO_COLUMNS, info[0].tolist()))
         row["loss_of_control"] = code[0]
+        if self.render_mode is not None:
+            self._record(obs[0], row)
         return obs[0], float(reward[0]), bool(term[0]), bool(trunc[0]), row
+
+    # -- rendering ----------------------------------------------------------------------------
+    def _record(self, obs: np.ndarray, row: dict) -> None:
+        if self.render_mode is None:
+            return
+        e_t, e_p = row["error_theta"], row["error_phi"]
+        self._history.append(np.array(
+            [row[k] for k in INFO_COLUMNS] + [obs[_OBS_THETA], obs[_OBS_PHI], obs[_OBS_THETA_REF], obs[_OBS_PHI_REF],
+             float(not row["theta_bound_lower"] < e_t < row["theta_bound_upper"]),
+             float(not row["phi_bound_lower"] < e_p < row["phi_bound_upper"])]))  # fmt: skip
+
+    def render(self) -> NDArray[np.uint8] | None:
+        """A 560×240 frame (``render_mode="rgb_array"``): an attitude indicator (the horizon, the reference
+        attitude's horizon dashed) beside the θ and φ errors in their scored envelopes, the faults' onsets
+        dashed (:class:`otter_gym.envs.rendering.AttitudeRenderer`)."""
+        if not frame_ready(self.render_mode, self._history):
+            return None
+        if self._renderer is None:
+            from .rendering import AttitudeRenderer
+
+            self._renderer = AttitudeRenderer()
+        b = self._vec.batch
+        onsets = [float(t) for t in b.faults[0, :, F_ONSET][b.faults[0, :, F_KIND] != 0.0]]
+        onsets += [float(t) for t in b.engine_failures[0] if math.isfinite(t)]
+        return self._renderer.draw(np.asarray(self._history), onsets, DURATION_S, self._episode_key)
+
+    def close(self) -> None:
+        self._renderer = None
 
     def privileged_state(self) -> dict[str, np.ndarray]:
         """:meth:`TwinOtterVectorEnv.privileged_state` of this one aircraft (arrays of one row)."""

@@ -6,7 +6,6 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
@@ -21,7 +20,7 @@ from ..scenarios import EpisodeSpec, LossOfControlLimits, Scenario
 from ..units import DEG
 from ..validation import check_flag, check_real, check_real_array
 from . import kernel as K
-from .common import DEFAULT_REWARD_WEIGHTS, PlantConfig, PlantKnowledgeAttributes, active_faults
+from .common import DEFAULT_REWARD_WEIGHTS, PlantConfig, PlantKnowledgeAttributes, active_faults, frame_ready
 from .kernel import LOSS_REASONS
 
 __all__ = ["FAULT_COLUMNS", "LOSS_REASONS", "TwinOtterPitchVectorEnv"]
@@ -371,11 +370,8 @@ class TwinOtterPitchVectorEnv(PlantKnowledgeAttributes, VectorEnv[NDArray[np.flo
 
     def render(self) -> NDArray[np.uint8] | None:
         """A frame of sub-environment 0 (uint8 H×W×3, :class:`~otter_gym.envs.rendering.RasterRenderer`)."""
-        if self.render_mode is None:
-            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+        if not frame_ready(self.render_mode, self._history0):
             return None
-        if not self._history0:
-            raise RuntimeError("call reset() before render()")
         if self._renderer is None:
             from .rendering import RasterRenderer
 
