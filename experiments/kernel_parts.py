@@ -61,7 +61,7 @@ PARTS: dict[str, tuple[tuple[str, str], ...]] = {
 """Each part of the step kernel and the edits of its source that remove it."""
 
 _START = "@numba.njit(cache=True, inline=\"always\")\ndef _observe("
-_END = "def _named("
+_END = "\n# The serial kernel is compiled with parallel=True too"
 
 
 def _kernel_source() -> str:
@@ -73,7 +73,8 @@ def _kernel_source() -> str:
     src = inspect.getsource(kernel)
     if src.count(_START) != 1 or _END not in src:
         raise ValueError("otter_gym/envs/kernel.py no longer has _observe (its decorator as in "
-                         "experiments/kernel_parts._START) before _named: update experiments/kernel_parts")  # fmt: skip
+                         "experiments/kernel_parts._START) before the kernels' compilation (_END): update "
+                         "experiments/kernel_parts")  # fmt: skip
     return src[src.index(_START):src.index(_END)]
 
 

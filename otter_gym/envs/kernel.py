@@ -70,7 +70,7 @@ from ..faults import (
     servo_fault_jit,
 )
 from ..generators import GeneratorTable, generator_from_pointers
-from ..jit_utils import ThreadGovernor, named
+from ..jit_utils import PURE, ThreadGovernor, named
 from ..observation import N_OBS, OBS_HIGH, OBS_LOW, OBSERVATION_NAMES, ObsIndex  # noqa: F401 (re-exported)
 from ..performance import _closed_form_phase, closed_form_from_phase_jit, envelope_rates_core
 from ..references import REFERENCE_FIELDS, REFERENCE_ROW, pack_fields_jit, reference_jit
@@ -339,7 +339,8 @@ def _make_step_kernel(parallel: bool):
     loop = prange if parallel else range
 
     def step_kernel(active, action, state, config, coef_now, ref_params, fault_table, int_state, noise, pointers, work,
-                    flags, history, constants, dt, substeps, obs, info, reward, terminated, truncated):  # fmt: skip
+                    flags, history, block_counts, constants, dt, substeps, obs, info, reward, terminated,
+                    truncated):  # fmt: skip
         n = state.shape[0]
         h = dt / substeps
         dmin, dmax = constants[K_ACT + 0], constants[K_ACT + 1]
@@ -358,10 +359,9 @@ def _make_step_kernel(parallel: bool):
         # barrier at which a thread waits for the slowest, for long when another process holds a
         # core), and a block's rows (about 1.3 kB an aircraft) stay in that core's cache from pass
         # to pass.  The same arithmetic per aircraft as three loops over all of them: bit-identical.
-        # fault onsets per block, every entry written below (np.empty: np.zeros would be a parallel region
-        # of its own under parallel=True; a prange reduction of a count in a nested loop defeats numba)
-        onsets = np.empty(work.shape[0], dtype=np.int64)
-        ends = np.empty(work.shape[0], dtype=np.int64)
+        # fault onsets and ended episodes per block, every entry written below (the batch's rows: the kernel
+        # allocates nothing; a prange reduction of a count in a nested loop defeats numba)
+        onsets, ends = block_counts[0], block_counts[1]
         # every action finite, or nothing moves (the caller raises; checking here saves it a pass in numpy)
         for i in range(n):
             if not (math.isfinite(action[i, 0]) and math.isfinite(action[i, 1])):
@@ -539,7 +539,9 @@ def _make_step_kernel(parallel: bool):
 # aircraft and step, results bit-identical); it runs on the calling thread all the same.  That
 # pipeline warns that it found nothing to parallelise: _compile_serial_quietly silences it.
 # error_model="numpy": no zero-divisor checks (branches to a Python exception); no divisor here can be 0.
-_KERNEL_OPTIONS = dict(cache=True, parallel=True, error_model="numpy")
+# _nrt=False (jit_utils.PURE): the kernel allocates nothing, and without numba's runtime its views of the rows
+# take no atomic reference counts.
+_KERNEL_OPTIONS = dict(PURE, parallel=True)
 _step_serial = numba.njit(**_KERNEL_OPTIONS)(named(_make_step_kernel(False), "step_kernel_serial"))
 _step_parallel = numba.njit(**_KERNEL_OPTIONS)(named(_make_step_kernel(True), "step_kernel_parallel"))
 
@@ -797,6 +799,7 @@ class PlantBatch:
         # control code (loss, = info[:, O_LOSS]); reading them costs 8 bytes an aircraft, where the strided
         # info columns the other thread wrote cost a cache line each (28 against 11 µs for the info dict at N = 4096)
         self.flags = np.zeros((N_FLAGS, n), dtype=np.int64)
+        self._block_counts = np.zeros((2, self.work.shape[0]), dtype=np.int64)  # the kernel's per-block counts
         # each aircraft's true [V, α, θ, q] of its last steps, a ring by step number: what a delayed sensor reads
         # (written only in episodes with a delay fault; deep enough for otter_gym.faults.MAX_DELAY_S)
         self.history = np.zeros((n, math.ceil(MAX_DELAY_S / self.dt - 1e-9) + 1, 4))
@@ -870,7 +873,7 @@ class PlantBatch:
     def _arrays(self) -> tuple[np.ndarray, ...]:
         """The per-aircraft arrays, in the kernels' argument order."""
         return (self.state, self.config, self.coef_now, self.ref_params, self.fault_table, self.int_state, self.noise,
-                self.generators.pointers, self.work, self.flags, self.history)  # fmt: skip
+                self.generators.pointers, self.work, self.flags, self.history, self._block_counts)  # fmt: skip
 
     def _compile_serial_quietly(self) -> None:
         """Compile (or load from the cache) the serial kernel with no aircraft active, without numba's
@@ -940,6 +943,6 @@ class PlantBatch:
 
     def observe(self, mask, obs, info) -> None:
         """Observation and info of the masked aircraft at their current time (after a reset)."""
-        state, config, _, ref_params, fault_table, int_state, noise, pointers, _, flags, history = self._arrays
+        state, config, _, ref_params, fault_table, int_state, noise, pointers, _, flags, history, _ = self._arrays
         _observe_kernel(mask, state, config, ref_params, fault_table, int_state, noise, pointers, history, OBS_LOW,
                         OBS_HIGH, obs, info, flags, self.dt)  # fmt: skip
