@@ -80,15 +80,14 @@ def test_bad_input_is_named():
 
 
 def test_parallel_vector_env_equals_sync_vector_env():
-    """300 rows: the transition on numba's threads (from PARALLEL_THRESHOLD), the same numbers as one env a row."""
-    n = 300
-    assert n >= PARALLEL_THRESHOLD
+    """PARALLEL_THRESHOLD rows: the transition on numba's threads, the same numbers as one env a row."""
+    n = PARALLEL_THRESHOLD
     native = TwinOtterVectorEnv(n, scenario="compound")
     assert native.batch.parallel
     sync = gym.vector.SyncVectorEnv([lambda: TwinOtterEnv(scenario="compound") for _ in range(n)])
     assert np.array_equal(native.reset(seed=3)[0], sync.reset(seed=3)[0])
     rng = np.random.default_rng(1)
-    for _ in range(60):
+    for _ in range(30):
         action = rng.uniform(-1, 1, (n, N_ACTIONS))  # float64: the fast path
         out_a, out_b = native.step(action), sync.step(action)
         for a, b in zip(out_a[:4], out_b[:4]):

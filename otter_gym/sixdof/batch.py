@@ -46,6 +46,7 @@ from ..faults import (
 )
 from ..jit_utils import PURE, named
 from ..units import G0
+from .aerodynamics import PackedTables
 from .atmosphere import isa_jit
 from .definition import DHC6Definition, load_dhc6
 from .propulsion import E_FAILED, N_ENGINE_STATE, load_propulsion, propulsion_step_jit, propulsion_tables
@@ -214,7 +215,7 @@ class AircraftBatch:
                              "actuator's travel at its default (only its rate limit and servo lag are used)")
         self.n, self.dt, self.substeps = int(n), float(dt), int(substeps)
         self.rigid_body = RigidBody(d, gravity_mps2=gravity_mps2)
-        self.propulsion = propulsion_tables(d, load_propulsion(d))
+        self.propulsion = _propulsion_of(d)
         self.travel = np.array([d.elevator_range_rad, d.elevator_range_rad, d.aileron_range_rad, d.aileron_range_rad,
                                 d.rudder_range_rad], dtype=np.float64)  # fmt: skip
         self.servo = np.array([act.rate_limit_rad_s, act.servo_time_constant_s])
@@ -314,6 +315,18 @@ class AircraftBatch:
             raise ValueError("AircraftBatch.step: every surface command must be finite (no aircraft was moved)")
         if code == -2:
             raise ValueError("AircraftBatch.step: every throttle must be in [0, 1] (no aircraft was moved)")
+
+
+_PROPULSION: dict[int, tuple[DHC6Definition, PackedTables]] = {}
+
+
+def _propulsion_of(d: DHC6Definition):
+    """The packed engine and propeller tables of ``d``, read once per definition (the engine files' XML took
+    5 ms of every batch's construction); the kernels only read them, so the batches share them."""
+    hit = _PROPULSION.get(id(d))
+    if hit is None or hit[0] is not d:
+        hit = _PROPULSION[id(d)] = (d, propulsion_tables(d, load_propulsion(d)))
+    return hit[1]
 
 
 def _as_float_array(a) -> np.ndarray:
