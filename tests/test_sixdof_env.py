@@ -106,6 +106,12 @@ def test_a_non_finite_action_moves_no_row():
         env.step(actions)
     for a, b in zip(before, (env.batch.state, env._steps, env._last)):
         assert np.array_equal(a, b)
+    # also in the step after an episode ended, where the row would start its next one: nothing changes
+    env._autoreset[1], env._ended = True, 1
+    rng_state = env._rngs[1].bit_generator.state
+    with pytest.raises(ValueError, match="finite"):
+        env.step(actions)
+    assert env._rngs[1].bit_generator.state == rng_state and env._ended == 1
     single = TwinOtterEnv()
     single.reset(seed=0)
     with pytest.raises(ValueError, match=r"action \(shape \(7,\)\) must be finite"):

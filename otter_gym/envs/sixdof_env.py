@@ -765,6 +765,8 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
         else:
             a = check_real_array(self._actions_what, actions, shape=(n, N_ACTIONS), copy=False)
         if self._ended:  # the rows whose episodes ended at the last step start their next ones (they do not move)
+            if not np.isfinite(a).all():  # (refused before anything changes: the transition would refuse it later)
+                check_real_array(self._actions_what, a, shape=(n, N_ACTIONS))
             self._start(np.flatnonzero(self._autoreset))
         obs = np.empty((n, N_OBS), dtype=np.float32)
         info = np.empty((n, len(INFO_COLUMNS)))

@@ -1,6 +1,7 @@
 """N whole aircraft advanced by one compiled call per control step: the plant of ``otter_gym/TwinOtter-v0``.
 
-Per control step and aircraft (:func:`_step_kernel`, parallel over the aircraft for large N):
+Per control step and aircraft (:func:`step_kernel`; on numba's threads from ``PARALLEL_THRESHOLD`` aircraft, a
+block of :data:`BLOCK` aircraft per task):
 
 1. each of the five surfaces (:data:`SURFACE_NAMES`) moves toward its command: exact first-order
    servo lag over a substep, then the rate limit, then its travel (the pitch env's actuator model,
@@ -19,6 +20,8 @@ Per control step and aircraft (:func:`_step_kernel`, parallel over the aircraft 
 
 The state is struct-of-arrays per aircraft: :attr:`AircraftBatch.state` (N, 13), ``engines`` (N, 2, 7),
 ``surfaces`` (N, 5).  A batch of one runs the same kernel, so one aircraft and N aircraft agree bit for bit.
+The kernel and the plant's functions allocate nothing and are compiled without numba's runtime
+(:data:`otter_gym.jit_utils.PURE`): the scratch rows are the batch's, one set per block.
 """
 
 from __future__ import annotations
