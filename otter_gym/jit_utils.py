@@ -17,7 +17,7 @@ PURE = dict(cache=True, error_model="numpy", _nrt=False)
 """``numba.njit`` options of a compiled function that allocates nothing (it reads and writes the arrays it is
 given): without numba's runtime (``_nrt=False``) no atomic reference count is taken on an array, a view of one or
 a tuple of them when it is passed, sliced or read from a tuple.  In the whole aircraft's step those counts were a
-fifth of the time on one thread, and two threads contended for the shared tables' counts (docs/performance.md).
+fifth of the time on one thread, and with two threads both count on the same shared tables (docs/performance.md).
 ``error_model="numpy"``: a division by zero gives inf or NaN (which the kernels flag) instead of a branch to a
 Python exception."""
 

@@ -16,12 +16,13 @@ from otter_gym.dynamics import PARALLEL_THRESHOLD
 from otter_gym.envs.sixdof_env import DURATION_S, N_ACTIONS, TwinOtterEnv, TwinOtterVectorEnv
 
 
-def test_gymnasium_env_checker_is_silent():
+@pytest.mark.parametrize("render_mode", [None, "rgb_array"])
+def test_gymnasium_env_checker_is_silent(render_mode):
     from gymnasium.utils.env_checker import check_env
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        check_env(gym.make("otter_gym/TwinOtter-v0").unwrapped)
+        check_env(gym.make("otter_gym/TwinOtter-v0", render_mode=render_mode).unwrapped)
 
 
 def test_native_vector_env_equals_sync_vector_env_bit_for_bit():
