@@ -67,7 +67,7 @@ Samples = dict[str, list[list[float]]]
 PITCH_ENV = "otter_gym/TwinOtterPitch-v0"
 WHOLE_AIRCRAFT_ENV = "otter_gym/TwinOtter-v0"
 ENVS = {"TwinOtterPitch-v0": PITCH_ENV, "TwinOtter-v0": WHOLE_AIRCRAFT_ENV}
-"""What ``--env`` takes (with or without the ``otter_gym/`` prefix)."""
+"""What ``--env`` takes, and the env id each name stands for."""
 DEFAULT_SCENARIO = {PITCH_ENV: "standard", WHOLE_AIRCRAFT_ENV: "compound"}
 """Each env's suite to time unless ``--scenario`` says otherwise (the whole aircraft's dearest: two faults)."""
 WHOLE_AIRCRAFT_OUTPUT = "results/bench_speed_TwinOtter-v0.json"
@@ -223,10 +223,6 @@ def _time_single(env, hold: Callable[[Any], Any], steps: int) -> float:
     return (time.perf_counter() - t0) / steps
 
 
-WHOLE_AIRCRAFT_LAST_ACTION = slice(-7, None)
-"""Where TwinOtter-v0's observation holds the last action (after a reset: the action that holds the trim)."""
-
-
 def _time_vector(env, actions: np.ndarray | Callable[[Any], np.ndarray], steps: int) -> float:
     """Seconds per step of a vector env (after 10 steps of warm-up); ``actions``, or a function of the first
     observation giving them."""
@@ -263,10 +259,14 @@ def _sample_fn(job: dict) -> tuple[Callable[[], float], Callable[[], None]]:
 
     kind = job["kind"]
     whole = job.get("env_id", PITCH_ENV) == WHOLE_AIRCRAFT_ENV
-    n_actions = 7 if whole else 2
-    if whole:  # each row's trim (its own drawn airspeed's), from the observation of its start
+    n_actions = 2
+    if whole:  # each row's trim (its own drawn airspeed's): the observation's last action, after a reset
+        from otter_gym.envs.sixdof_env import N_ACTIONS
+
+        n_actions = N_ACTIONS
+
         def hold(obs):
-            return np.array(obs[..., WHOLE_AIRCRAFT_LAST_ACTION], dtype=np.float64)
+            return np.array(obs[..., -N_ACTIONS:], dtype=np.float64)
     else:
         def hold(obs):
             return np.full((*obs.shape[:-1], 2), _hold_action())

@@ -65,6 +65,7 @@ N_OBS = len(SIXDOF_OBSERVATION_NAMES)
 _OBS_THETA, _OBS_PHI, _OBS_THETA_REF, _OBS_PHI_REF = (SIXDOF_OBSERVATION_NAMES.index(k) for k in
                                                       ("theta", "phi", "theta_ref", "phi_ref"))  # fmt: skip
 N_ACTIONS = 7
+_ACTION_WHAT = f"action (shape ({N_ACTIONS},))"  # how the single env names its action in an error
 SIXDOF_SCENARIOS = ("nominal", "loe", "stuck", "float", "compound", "engine_out")
 """The suites so far: nominal flight, level 0's fault kinds on a surface drawn at random (two faults on two
 surfaces for ``compound``), or one engine failing (``engine_out``).  Every drawn fault set leaves the elevator and
@@ -627,8 +628,8 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
         self.level = get_sixdof_level(level)
         self.scenario = check_name(f"level-{self.level.number} scenario", scenario, tuple(self.level.suites))
         self.envelopes = (self.level.theta_envelope, self.level.phi_envelope)
-        self._envelope_specs = [np.array(dataclasses.astuple(e), dtype=np.float64) for e in self.envelopes]
         """The nominal envelopes of θ and φ (the observation's; what a prescribed-performance law takes in)."""
+        self._envelope_specs = [np.array(dataclasses.astuple(e), dtype=np.float64) for e in self.envelopes]
         self._option_faults: list[FaultSpec] | None = None
         self._option_engines: np.ndarray | None = None
         n = self.num_envs = int(num_envs)
@@ -756,17 +757,18 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
         obs, reward, terminated, truncated, info, code = self._transition_rows(actions)
         return obs, reward, terminated, truncated, self._info_dict(info, code)
 
-    def _transition_rows(self, actions):
+    def _transition_rows(self, actions, what: str | None = None):
         """:meth:`step`'s arrays: obs, reward, terminated, truncated, the info columns and the loss-of-control
-        codes (the single env makes its own info of them)."""
+        codes (the single env makes its own info of them); bad actions are refused as ``what``."""
         n = self.num_envs
+        what = self._actions_what if what is None else what
         if type(actions) is np.ndarray and actions.dtype == np.float64 and actions.shape == (n, N_ACTIONS):
             a = np.ascontiguousarray(actions)  # the usual form: the transition checks that it is finite
         else:
-            a = check_real_array(self._actions_what, actions, shape=(n, N_ACTIONS), copy=False)
+            a = check_real_array(what, actions, shape=(n, N_ACTIONS), copy=False)
         if self._ended:  # the rows whose episodes ended at the last step start their next ones (they do not move)
             if not np.isfinite(a).all():  # (refused before anything changes: the transition would refuse it later)
-                check_real_array(self._actions_what, a, shape=(n, N_ACTIONS))
+                check_real_array(what, a, shape=(n, N_ACTIONS))
             self._start(np.flatnonzero(self._autoreset))
         obs = np.empty((n, N_OBS), dtype=np.float32)
         info = np.empty((n, len(INFO_COLUMNS)))
@@ -779,7 +781,7 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
                                  self._h0, self._limits, self._beta_bound, self._weights, self._max_steps, obs, info,
                                  code, reward, terminated, truncated)  # fmt: skip
         if ended < 0:  # a non-finite action: nothing moved
-            check_real_array(self._actions_what, a, shape=(n, N_ACTIONS))
+            check_real_array(what, a, shape=(n, N_ACTIONS))
             raise AssertionError("the transition refused actions that check_real_array accepts")  # pragma: no cover
         self._ended = ended
         return obs, reward, terminated, truncated, info, code
@@ -841,12 +843,8 @@ class TwinOtterEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         if type(action) is np.ndarray and action.shape == (N_ACTIONS,) and action.dtype.kind == "f":
             a = action.astype(np.float64).reshape(1, N_ACTIONS)  # (the transition checks that it is finite)
         else:
-            a = check_real_array(f"action (shape ({N_ACTIONS},))", action, shape=(N_ACTIONS,))[None, :]
-        try:
-            obs, reward, term, trunc, info, code = self._vec._transition_rows(a)
-        except ValueError:
-            check_real_array(f"action (shape ({N_ACTIONS},))", action, shape=(N_ACTIONS,))
-            raise
+            a = check_real_array(_ACTION_WHAT, action, shape=(N_ACTIONS,))[None, :]
+        obs, reward, term, trunc, info, code = self._vec._transition_rows(a, _ACTION_WHAT)
         row = dict(zip(INFO_COLUMNS, info[0].tolist()))
         row["loss_of_control"] = code[0]
         if self.render_mode is not None:

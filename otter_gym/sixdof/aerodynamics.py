@@ -36,7 +36,7 @@ import numba
 import numpy as np
 
 from ..jit_utils import PURE
-from .definition import DHC6Definition
+from .definition import DHC6Definition, per_definition
 
 __all__ = ["PackedTables", "aero_forces_moments", "aero_forces_moments_jit", "aero_tables", "pack_tables"]
 
@@ -288,11 +288,4 @@ def aero_forces_moments(d: DHC6Definition, *, u: float, v: float, w: float, p: f
     return np.array(aero_forces_moments_jit(*values, _tables_of(d)))
 
 
-_TABLES: dict[int, tuple[DHC6Definition, PackedTables]] = {}
-
-
-def _tables_of(d: DHC6Definition) -> PackedTables:
-    hit = _TABLES.get(id(d))
-    if hit is None or hit[0] is not d:
-        hit = _TABLES[id(d)] = (d, aero_tables(d))
-    return hit[1]
+_tables_of = per_definition(aero_tables)

@@ -49,9 +49,8 @@ from ..faults import (
 )
 from ..jit_utils import PURE, named
 from ..units import G0
-from .aerodynamics import PackedTables
 from .atmosphere import isa_jit
-from .definition import DHC6Definition, load_dhc6
+from .definition import DHC6Definition, load_dhc6, per_definition
 from .propulsion import E_FAILED, N_ENGINE_STATE, load_propulsion, propulsion_step_jit, propulsion_tables
 from .rigid_body import N_STATE, X_D, X_P, X_Q, X_Q0, X_R, X_U, X_V, X_W, RigidBody, rk4_into_jit
 
@@ -103,9 +102,8 @@ def _make_step_kernel(parallel: bool):
             for e in range(2):
                 if not (0.0 <= throttle[i, e] <= 1.0):  # (False for NaN too)
                     return -2
-        # blocks of BLOCK aircraft, one thread each: the scratch rows are allocated once a block, not once an
-        # aircraft (each allocation is a call into numba's runtime; per aircraft they kept two threads from
-        # running faster than one).  The same arithmetic per aircraft: bit-identical to one loop over them.
+        # blocks of BLOCK aircraft, one thread each, with the block's own scratch rows (the batch's: the kernel
+        # allocates nothing).  The same arithmetic per aircraft: bit-identical to one loop over them.
         for b in loop((n + BLOCK - 1) // BLOCK):
             work = scratch[b, :5]
             y = scratch[b, 5]
@@ -167,9 +165,8 @@ def _fault_maps_jit(steps, dt, faults, max_move, gain, offset):
             gain[i, j], offset[i, j] = segment_fault_map_jit(steps[i] * dt, float(j), faults[i], max_move)
 
 
-_OPTIONS = PURE  # (its scratch rows are the batch's: it allocates nothing)
-_step_serial = numba.njit(**_OPTIONS)(named(_make_step_kernel(False), "sixdof_step_serial"))
-_step_parallel = numba.njit(parallel=True, **_OPTIONS)(named(_make_step_kernel(True), "sixdof_step_parallel"))
+_step_serial = numba.njit(**PURE)(named(_make_step_kernel(False), "sixdof_step_serial"))
+_step_parallel = numba.njit(parallel=True, **PURE)(named(_make_step_kernel(True), "sixdof_step_parallel"))
 
 
 def step_kernel(parallel: bool):
@@ -320,16 +317,9 @@ class AircraftBatch:
             raise ValueError("AircraftBatch.step: every throttle must be in [0, 1] (no aircraft was moved)")
 
 
-_PROPULSION: dict[int, tuple[DHC6Definition, PackedTables]] = {}
-
-
-def _propulsion_of(d: DHC6Definition):
-    """The packed engine and propeller tables of ``d``, read once per definition (the engine files' XML took
-    5 ms of every batch's construction); the kernels only read them, so the batches share them."""
-    hit = _PROPULSION.get(id(d))
-    if hit is None or hit[0] is not d:
-        hit = _PROPULSION[id(d)] = (d, propulsion_tables(d, load_propulsion(d)))
-    return hit[1]
+_propulsion_of = per_definition(lambda d: propulsion_tables(d, load_propulsion(d)))
+"""The packed engine and propeller tables of a definition, read once (the engine files' XML took 5 ms of every
+batch's construction)."""
 
 
 def _as_float_array(a) -> np.ndarray:

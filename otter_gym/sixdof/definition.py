@@ -153,6 +153,20 @@ class DHC6Definition:
         return term.table
 
 
+def per_definition(make):
+    """``make(d)`` computed once per definition object ``d`` and then shared: the packed tables the compiled
+    code reads (and never writes) of a definition."""
+    cache: dict[int, tuple[DHC6Definition, object]] = {}
+
+    def get(d: DHC6Definition):
+        hit = cache.get(id(d))
+        if hit is None or hit[0] is not d:  # (an id is reused once its object is gone; the object is kept)
+            hit = cache[id(d)] = (d, make(d))
+        return hit[1]
+
+    return get
+
+
 def jsbsim_aircraft_file(name: str = "DHC6") -> Path:
     """The model file ``aircraft/<name>/<name>.xml`` of the installed ``jsbsim`` package.
 

@@ -105,17 +105,17 @@ def sixdof_xdot_in_air_jit(x, surfaces, propulsion, body, tables, rho, a, out):
     mx += propulsion[P_MX]
     my += propulsion[P_MY] + my_per_alphadot * alphadot
     mz += propulsion[P_MZ]
-    # (the tensors read by index: a view of ``body`` would cost an atomic reference count, twice an evaluation)
-    j, ji = B_J, B_JINV
-    hx = body[j] * p + body[j + 1] * q + body[j + 2] * r
-    hy = body[j + 3] * p + body[j + 4] * q + body[j + 5] * r
-    hz = body[j + 6] * p + body[j + 7] * q + body[j + 8] * r
+    j = body[B_J:B_J + 9]
+    hx = j[0] * p + j[1] * q + j[2] * r
+    hy = j[3] * p + j[4] * q + j[5] * r
+    hz = j[6] * p + j[7] * q + j[8] * r
     tx = mx - (q * hz - r * hy)
     ty = my - (r * hx - p * hz)
     tz = mz - (p * hy - q * hx)
-    out[X_P] = body[ji] * tx + body[ji + 1] * ty + body[ji + 2] * tz
-    out[X_Q] = body[ji + 3] * tx + body[ji + 4] * ty + body[ji + 5] * tz
-    out[X_R] = body[ji + 6] * tx + body[ji + 7] * ty + body[ji + 8] * tz
+    ji = body[B_JINV:B_JINV + 9]
+    out[X_P] = ji[0] * tx + ji[1] * ty + ji[2] * tz
+    out[X_Q] = ji[3] * tx + ji[4] * ty + ji[5] * tz
+    out[X_R] = ji[6] * tx + ji[7] * ty + ji[8] * tz
     out[X_U], out[X_V], out[X_W] = du, dv, dw
     out[X_Q0] = 0.5 * (-p * q1 - q * q2 - r * q3)
     out[X_Q1] = 0.5 * (p * q0 + r * q2 - q * q3)
