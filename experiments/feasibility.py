@@ -128,7 +128,7 @@ from otter_gym.faults import (
 from otter_gym.levels import LEVELS, get_level
 from otter_gym.units import DEG
 
-__all__ = ["FeasibilityResult", "certify", "main"]
+__all__ = ["FeasibilityResult", "certify", "main", "sequential_lp"]
 
 ENV_ID = "otter_gym/TwinOtterPitch-v0"
 FAULT_LEAD_S = 0.2
@@ -243,6 +243,12 @@ def _check_inputs(scenario, horizon_s, iterations, start_s, level=0) -> None:
     if not isinstance(scenario, str) or scenario not in suites:
         where = "" if level == 0 else f" at level {level}"
         raise KeyError(f"unknown suite {scenario!r}{where}; known: {sorted(suites)}")
+    check_window(horizon_s, iterations, start_s)
+
+
+def check_window(horizon_s, iterations, start_s) -> None:
+    """``ValueError`` for a horizon that is not a positive number of seconds, iterations that are not an integer
+    >= 0, or a start that is neither None nor a number of seconds >= 0."""
     if isinstance(horizon_s, bool) or not isinstance(horizon_s, (int, float)) or not (
             math.isfinite(horizon_s) and horizon_s > 0):  # fmt: skip
         raise ValueError(f"horizon_s must be a finite number of seconds > 0, got {horizon_s!r}")
@@ -319,6 +325,11 @@ class Trajectory:
     ranges: list  # per step: the (segment, fault row) of the range limitations that narrow them
     centre_sens: dict = field(default_factory=dict)  # fault row → (K, 2K) d centre[k] / dP (Plant.linearise)
 
+    @property
+    def inputs(self) -> np.ndarray:
+        """The sequential LP's variables (:func:`sequential_lp`): here the positions."""
+        return self.positions
+
 
 class Plant:
     """The nonlinear window from the start copy of the env, and its batched linearisation."""
@@ -376,6 +387,22 @@ class Plant:
             elif kind != KIND_CODE["range"]:
                 blocked[j] = True
         return low, high, bounding
+
+    samples = f"{1 + 4 + RANDOM_SAMPLES} sampled actuator-feasible sequences (LP optimum, bang-bang, random)"
+    """What :meth:`model_error` samples, in words (:func:`sequential_lp`'s message)."""
+
+    def solve_lp(self, tr, G, rho, steps=None, minimal_change=True):
+        """:func:`solve_lp` on this plant."""
+        return solve_lp(self, tr, G, rho, steps, minimal_change)
+
+    def model_error(self, lin, G, n):
+        """:func:`_model_error` on this plant."""
+        return _model_error(self, lin, G, n)
+
+    @staticmethod
+    def step_size(d: np.ndarray) -> float:
+        """The largest change of a position [rad] (the trust region's unit)."""
+        return float(np.abs(d).max())
 
     def to_action(self, c):
         return np.clip(np.where(c >= 0.0, c / self.dmax, -c / self.dmin), -1.0, 1.0)
@@ -684,15 +711,36 @@ def certify(
     oracle_margin = _margin([i["error"] for i in oracle_infos], [i["bound_lower"] for i in oracle_infos],
                             [i["bound_upper"] for i in oracle_infos])  # fmt: skip
     oracle_worst = float(oracle_margin.max()) if len(oracle_infos) == steps else math.inf
-    best = warm
-    history: list[dict] = []
 
-    def result(feasible, message, used, **extra):
+    def result(feasible, message, used, best, history, **extra):
         return FeasibilityResult(feasible=feasible, worst_margin=best.worst, iterations=used, message=message,
                                  actions=best.actions.tolist(), oracle_worst_margin=oracle_worst,
                                  positions_deg=(best.positions / DEG).tolist(), history=history, **base, **extra)
 
-    # 2. sequential LP with a trust region on the positions
+    return sequential_lp(plant, warm, iterations=iterations, stop_margin=stop_margin, start_step=k0, dt=dt,
+                         oracle_worst=oracle_worst, result=result)
+
+
+def sequential_lp(plant, warm, *, iterations: int, stop_margin: float, start_step: int, dt: float,
+                  oracle_worst: float, result):
+    """Steps 5 and 6 of the module docstring on any plant: the sequential LP from ``warm``, then the verdict.
+
+    ``plant`` simulates an input sequence (``simulate(inputs) -> trajectory`` with ``worst``, ``error`` and
+    ``inputs``), linearises along a trajectory (``linearise(tr) -> G``), solves the LP
+    (``solve_lp(tr, G, rho, steps=None, minimal_change=True) -> (d, t)``), samples the linear model's error
+    (``model_error(lin, G, n) -> (eps, trajectories)``, its samples named by ``samples``) and measures a step
+    in trust-region units (``step_size(d)``): the pitch env's :class:`Plant` and the whole aircraft's
+    (``experiments.sixdof_feasibility``).  ``result(feasible, message, used, best, history, **extra)`` makes
+    the caller's result.
+    """
+    k0 = start_step
+    best = warm
+    history: list[dict] = []
+
+    def done(feasible, message, used, **extra):
+        return result(feasible, message, used, best, history, **extra)
+
+    # sequential LP with a trust region on the inputs
     rho = RHO_INIT
     used = 0
     converged = False
@@ -702,8 +750,8 @@ def certify(
             converged = True  # no step the linearisation trusts improves the nonlinear plant
             break
         used += 1
-        dP, t_pred = solve_lp(plant, best, G, rho)
-        if dP is None:
+        d, t_pred = plant.solve_lp(best, G, rho)
+        if d is None:
             rho /= 4
             history.append({"rho_deg": rho / DEG, "predicted": None, "actual": None, "accepted": False})
             continue
@@ -712,11 +760,11 @@ def certify(
             converged = True
             history.append({"rho_deg": rho / DEG, "predicted": t_pred, "actual": None, "accepted": False})
             break
-        trial = plant.simulate(best.positions + dP)
+        trial = plant.simulate(best.inputs + d)
         ratio = (best.worst - trial.worst) / gain_pred
         accepted = trial.worst < best.worst
         history.append({"rho_deg": rho / DEG, "predicted": t_pred, "actual": trial.worst, "accepted": accepted})
-        if ratio > 0.75 and np.abs(dP).max() > 0.5 * rho:
+        if ratio > 0.75 and plant.step_size(d) > 0.5 * rho:
             rho = min(2 * rho, RHO_MAX)
         elif ratio < 0.25:
             rho /= 4
@@ -724,40 +772,40 @@ def certify(
             best = trial
             G = plant.linearise(best)
     if best.worst < 1.0:
-        return result(True, f"re-simulated trajectory inside the envelope: worst margin {best.worst:.4f} < 1 "
-                            f"(oracle {oracle_worst:.4f}) after {used} iteration(s)", used)  # fmt: skip
+        return done(True, f"re-simulated trajectory inside the envelope: worst margin {best.worst:.4f} < 1 "
+                          f"(oracle {oracle_worst:.4f}) after {used} iteration(s)", used)  # fmt: skip
     if G is None:
-        return result(None, "the warm start loses control; no linearisation to start from", used)
+        return done(None, "the warm start loses control; no linearisation to start from", used)
 
-    # 3. the LP without trust region at the best iterate: the linearised plant's best over every
+    # the LP without trust region at the best iterate: the linearised plant's best over every
     # actuator-feasible sequence; then re-simulated and re-linearised at its own optimum
-    dP, t1 = solve_lp(plant, best, G, None)
-    if dP is None:
-        return result(None, "HiGHS found no solution of the LP without trust region", used)
+    d, t1 = plant.solve_lp(best, G, None)
+    if d is None:
+        return done(None, "HiGHS found no solution of the LP without trust region", used)
     lin = best  # the linearisation point
-    far = plant.simulate(lin.positions + dP)
+    far = plant.simulate(lin.inputs + d)
     best = far if far.worst < best.worst else best
     if far.worst < 1.0:
-        return result(True, f"the LP without trust region found a trajectory inside: worst margin {far.worst:.4f}",
-                      used, lp_bound=t1)  # fmt: skip
+        return done(True, f"the LP without trust region found a trajectory inside: worst margin {far.worst:.4f}",
+                    used, lp_bound=t1)  # fmt: skip
     if t1 < 1.0:
-        return result(None, f"undecided: the linearised plant reaches worst margin {t1:.4f} < 1 but the nonlinear "
-                            f"plant does not (best re-simulated {best.worst:.4f})", used, lp_bound=t1)  # fmt: skip
-    t2 = solve_lp(plant, far, plant.linearise(far), None)[1] if math.isfinite(far.worst) else math.nan
+        return done(None, f"undecided: the linearised plant reaches worst margin {t1:.4f} < 1 but the nonlinear "
+                          f"plant does not (best re-simulated {best.worst:.4f})", used, lp_bound=t1)  # fmt: skip
+    t2 = plant.solve_lp(far, plant.linearise(far), None)[1] if math.isfinite(far.worst) else math.nan
 
-    # 4. how far the linear model can be trusted: on windows from the shortest one that is already
+    # how far the linear model can be trusted: on windows from the shortest one that is already
     # infeasible, compare it with the nonlinear plant on sampled actuator-feasible sequences
     # (the shorter the window, the less the surfaces can move and the better the model)
     lo, hi = 0, len(lin.error)  # the zero-slack LP is feasible on `lo` steps, infeasible on `hi`
     while hi - lo > 1:
         mid = (lo + hi) // 2
-        t_mid = solve_lp(plant, lin, G, None, mid, minimal_change=False)[1]
+        t_mid = plant.solve_lp(lin, G, None, mid, minimal_change=False)[1]
         lo, hi = (lo, mid) if t_mid > 1.0 else (mid, hi)
     check = None  # (gap − error, window steps, t on it, model error)
     n = hi
     while True:
-        t_n = solve_lp(plant, lin, G, None, n, minimal_change=False)[1]
-        eps, sims = _model_error(plant, lin, G, n)
+        t_n = plant.solve_lp(lin, G, None, n, minimal_change=False)[1]
+        eps, sims = plant.model_error(lin, G, n)
         best = min([best, *sims], key=lambda tr: tr.worst)
         if check is None or t_n - 1.0 - eps > check[0]:
             check = (t_n - 1.0 - eps, n, t_n, eps)
@@ -769,9 +817,8 @@ def certify(
     window = f"{k0 * dt:g}-{(k0 + nb) * dt:g} s"
     numbers = (f"LP without trust region: optimum t = {t1:.4f} at the best iterate (re-simulated {lin.worst:.4f}), "
                f"t = {t2:.4f} re-linearised at its own optimum (re-simulated {far.worst:.4f}); over {window} alone "
-               f"t = {t_b:.4f}, and the linear model's largest error there on {1 + 4 + RANDOM_SAMPLES} sampled "
-               f"actuator-feasible sequences (LP optimum, bang-bang, random) is {eps:.2g} (margin units) "
-               f"{'<' if strong else '>='} the gap {t_b - 1:.4f}; oracle {oracle_worst:.4f}")
+               f"t = {t_b:.4f}, and the linear model's largest error there on {plant.samples} is {eps:.2g} "
+               f"(margin units) {'<' if strong else '>='} the gap {t_b - 1:.4f}; oracle {oracle_worst:.4f}")
     extra = dict(lp_bound=t1, check_window_s=nb * dt, model_error=eps, model_checked=strong)
     if converged and t2 > 1.0:
         where = "from t = 0, i.e. for the whole episode" if k0 == 0 else f"from the oracle's state at {k0 * dt:g} s"
@@ -780,9 +827,9 @@ def certify(
                  "checked, so this rests on the linearisation")  # fmt: skip
         msg = (f"infeasible on the linearised plant at a converged linearisation, re-checked, {where}: the "
                f"zero-slack LP has no solution ({trust}). {numbers}")
-        return result(False, msg, used, **extra)
+        return done(False, msg, used, **extra)
     why = "the sequential LP did not converge (raise iterations)" if not converged else "re-linearised t <= 1"
-    return result(None, f"undecided: {why}. {numbers}", used, **extra)
+    return done(None, f"undecided: {why}. {numbers}", used, **extra)
 
 
 def _model_error(plant: Plant, lin: Trajectory, G: np.ndarray, n: int) -> tuple[float, list[Trajectory]]:
@@ -827,36 +874,58 @@ def _model_error(plant: Plant, lin: Trajectory, G: np.ndarray, n: int) -> tuple[
 
 
 def main(argv: list[str] | None = None) -> int:
+    from otter_gym import SIXDOF_ENV_ID
+    from otter_gym.envs.sixdof_env import SIXDOF_LEVELS
+
     from .common import atomic_write_json, provenance
 
+    pitch, whole = (i.removeprefix("otter_gym/") for i in (ENV_ID, SIXDOF_ENV_ID))
     ap = argparse.ArgumentParser(prog="otter-gym feasibility", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--level", type=int, default=0, help="benchmark level (otter_gym.levels) whose suite --suite names")
+    ap.add_argument("--env", default=pitch, choices=(pitch, whole),
+                    help=f"the env whose episodes to certify (default {pitch}; {whole}: "
+                         "experiments/sixdof_feasibility.py)")  # fmt: skip
+    ap.add_argument("--level", type=int, default=0, help="benchmark level whose suite --suite names")
     ap.add_argument("--suite", required=True,
-                    help="a suite of --level: " + "; ".join(f"level {n}: {', '.join(lv.suites)}"
-                                                           for n, lv in LEVELS.items()))  # fmt: skip
+                    help=f"a suite of --level: {pitch}: " + "; ".join(f"level {n}: {', '.join(lv.suites)}"
+                                                                     for n, lv in LEVELS.items())
+                    + f". {whole}: " + "; ".join(f"level {n}: {', '.join(lv.suites)}"
+                                                 for n, lv in SIXDOF_LEVELS.items()))  # fmt: skip
     ap.add_argument("--seeds", type=int, nargs="+", required=True, help="episode seeds of the suite to examine")
     ap.add_argument("--start-s", type=float, default=None,
-                    help="window start [s] (default: min(first onset - 0.2, oracle's first violation - 1), >= 0)")
+                    help=f"window start [s] (default, {pitch}: min(first onset - 0.2, oracle's first violation - 1); "
+                         f"{whole}: the oracle's first violation - 1, else the first onset - 0.2; >= 0)")  # fmt: skip
     ap.add_argument("--horizon-s", type=float, default=2.0, help="window length [s]")
     ap.add_argument("--iterations", type=int, default=30, help="maximum sequential-LP iterations")
     ap.add_argument("--options", default=None, help="reset options as JSON, e.g. '{\"initial_error_deg\": 0}'")
-    ap.add_argument("--out", default=None, help="write the results to this JSON file")
+    ap.add_argument("--out", default=None, help="write the results to this JSON file (after every seed)")
     args = ap.parse_args(argv)
     options = json.loads(args.options) if args.options else None
-    _check_inputs(args.suite, args.horizon_s, args.iterations, args.start_s, args.level)
+    if args.env == whole:
+        from .sixdof_feasibility import certify_whole_aircraft as run
+
+        level = SIXDOF_LEVELS.get(args.level)
+        if level is None:
+            raise ValueError(f"{whole}: --level must be one of {sorted(SIXDOF_LEVELS)}, got {args.level}")
+        if args.suite not in level.suites:
+            raise KeyError(f"unknown {whole} suite {args.suite!r} at level {args.level}; known: {sorted(level.suites)}")
+        check_window(args.horizon_s, args.iterations, args.start_s)
+    else:
+        run = certify
+        _check_inputs(args.suite, args.horizon_s, args.iterations, args.start_s, args.level)
     results = []
     where = "" if args.level == 0 else f" (level {args.level})"
     for seed in args.seeds:
-        r = certify(args.suite, seed, args.start_s, args.horizon_s, args.iterations, options=options, level=args.level)
+        r = run(args.suite, seed, args.start_s, args.horizon_s, args.iterations, options=options, level=args.level)
         results.append(r)
         bound = "—" if r.lp_bound is None else f"{r.lp_bound:.4f}"
         print(f"{args.suite} seed {seed}{where}: {r.verdict}, worst margin {r.worst_margin:.4g} (oracle "
               f"{r.oracle_worst_margin:.4g}, LP bound {bound}) window {r.start_s:g}-{r.start_s + r.horizon_s:g} s, "
               f"{r.iterations} iterations")  # fmt: skip
         print(f"  {r.message}")
+        if args.out:  # after every seed: an interrupted run keeps the seeds it finished
+            rows = [{"verdict": x.verdict, **asdict(x)} for x in results]
+            atomic_write_json(args.out, {"config": vars(args), **provenance(), "results": rows})
     if args.out:
-        rows = [{"verdict": r.verdict, **asdict(r)} for r in results]
-        atomic_write_json(args.out, {"config": vars(args), **provenance(), "results": rows})
         print(f"written {args.out}")
     return 0
 
