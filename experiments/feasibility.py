@@ -897,11 +897,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--horizon-s", type=float, default=2.0, help="window length [s]")
     ap.add_argument("--iterations", type=int, default=30, help="maximum sequential-LP iterations")
     ap.add_argument("--options", default=None, help="reset options as JSON, e.g. '{\"initial_error_deg\": 0}'")
+    ap.add_argument("--episode", action="store_true",
+                    help=f"{whole} only: the whole episode, the oracle's flight repaired window by window "
+                         "(--start-s is then where each violation lies)")  # fmt: skip
+    ap.add_argument("--max-windows", type=int, default=8, help="--episode: at most this many repaired windows")
     ap.add_argument("--out", default=None, help="write the results to this JSON file (after every seed)")
     args = ap.parse_args(argv)
     options = json.loads(args.options) if args.options else None
+    if args.episode and (args.env != whole or args.start_s is not None):
+        raise ValueError(f"--episode is for --env {whole}, without --start-s (each window starts 1 s before a "
+                         "violation)")  # fmt: skip
     if args.env == whole:
-        from .sixdof_feasibility import certify_whole_aircraft as run
+        from .sixdof_feasibility import certify_episode, certify_whole_aircraft
+
+        def run(suite, seed, start_s, horizon_s, iterations, options, level):
+            if args.episode:
+                return certify_episode(suite, seed, horizon_s, iterations, options, level, args.max_windows)
+            return certify_whole_aircraft(suite, seed, start_s, horizon_s, iterations, options, level=level)
 
         level = SIXDOF_LEVELS.get(args.level)
         if level is None:
@@ -917,17 +929,29 @@ def main(argv: list[str] | None = None) -> int:
     for seed in args.seeds:
         r = run(args.suite, seed, args.start_s, args.horizon_s, args.iterations, options=options, level=args.level)
         results.append(r)
-        bound = "—" if r.lp_bound is None else f"{r.lp_bound:.4f}"
-        print(f"{args.suite} seed {seed}{where}: {r.verdict}, worst margin {r.worst_margin:.4g} (oracle "
-              f"{r.oracle_worst_margin:.4g}, LP bound {bound}) window {r.start_s:g}-{r.start_s + r.horizon_s:g} s, "
-              f"{r.iterations} iterations")  # fmt: skip
+        if args.episode:
+            print(f"{args.suite} seed {seed}{where}: {r.verdict}, worst margin {r.worst_margin:.4g} over the whole "
+                  f"episode (oracle {r.oracle_worst_margin:.4g}), {len(r.windows)} window(s) certified")  # fmt: skip
+        else:
+            bound = "—" if r.lp_bound is None else f"{r.lp_bound:.4f}"
+            print(f"{args.suite} seed {seed}{where}: {r.verdict}, worst margin {r.worst_margin:.4g} (oracle "
+                  f"{r.oracle_worst_margin:.4g}, LP bound {bound}) window {r.start_s:g}-{r.start_s + r.horizon_s:g} "
+                  f"s, {r.iterations} iterations")  # fmt: skip
         print(f"  {r.message}")
         if args.out:  # after every seed: an interrupted run keeps the seeds it finished
-            rows = [{"verdict": x.verdict, **asdict(x)} for x in results]
+            rows = [_json_row(x) for x in results]
             atomic_write_json(args.out, {"config": vars(args), **provenance(), "results": rows})
     if args.out:
         print(f"written {args.out}")
     return 0
+
+
+def _json_row(result) -> dict:
+    """A result as JSON: its fields and its verdict (an episode's windows each with theirs)."""
+    row = {"verdict": result.verdict, **asdict(result)}
+    if "windows" in row:
+        row["windows"] = [_json_row(w) for w in result.windows]
+    return row
 
 
 if __name__ == "__main__":

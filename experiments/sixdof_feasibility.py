@@ -71,7 +71,7 @@ from .feasibility import (
     sequential_lp,
 )
 
-__all__ = ["WholeAircraftPlant", "certify_whole_aircraft"]
+__all__ = ["EpisodeFeasibility", "WholeAircraftPlant", "certify_episode", "certify_whole_aircraft"]
 
 BATCH_ROWS = ("state", "engines", "surfaces", "applied", "faults", "engine_failures", "coefficient_faults", "steps",
               "coefficients", "propulsion_held", "lost", "trim_commands", "trim_throttle")  # fmt: skip
@@ -127,6 +127,8 @@ class WholeAircraftTrajectory:
     margin: np.ndarray  # (K,) the largest of the three margins
     worst: float  # max margin; inf if control was lost
     rows: dict  # each step's pre-step arrays (_take), stacked (K, ...)
+    infos: np.ndarray  # (K, 9) each step's info columns (INFO_COLUMNS)
+    final: dict  # the arrays after the last step (_take)
 
     @property
     def positions(self) -> np.ndarray:
@@ -189,6 +191,7 @@ class WholeAircraftPlant:
         rows = {k: np.empty((B, n, *v.shape), dtype=v.dtype) for k, v in self.start.items()}
         reached, sent = np.empty((B, n, N_INPUTS)), np.empty((B, n, N_INPUTS))
         out, lower, upper = np.empty((B, n, 3)), np.empty((B, n, 3)), np.empty((B, n, 3))
+        infos = np.empty((B, n, len(INFO_COLUMNS)))
         lost = np.zeros(B, dtype=np.bool_)
         for k in range(n):
             for name in BATCH_ROWS:
@@ -206,6 +209,7 @@ class WholeAircraftPlant:
             reached[:, k, :N_SURFACES] = b.surfaces
             reached[:, k, N_SURFACES:] = env._last[:, N_SURFACES:]
             out[:, k] = info[:, 1:4]
+            infos[:, k] = info
             lower[:, k, :2], upper[:, k, :2] = info[:, [5, 7]], info[:, [6, 8]]  # θ's and φ's scored bounds
             lost |= code != 0
         lower[..., 2], upper[..., 2] = -self.beta_bound, self.beta_bound
@@ -213,8 +217,9 @@ class WholeAircraftPlant:
         result = []
         for i in range(B):
             worst = math.inf if lost[i] or not np.isfinite(margin[i]).all() else float(margin[i].max())
+            final = {k: getattr(b, k)[i].copy() for k in BATCH_ROWS} | {k: getattr(env, k)[i].copy() for k in ENV_ROWS}
             result.append(WholeAircraftTrajectory(reached[i], sent[i], out[i], lower[i], upper[i], margin[i], worst,
-                                                  {k: v[i] for k, v in rows.items()}))  # fmt: skip
+                                                  {k: v[i] for k, v in rows.items()}, infos[i], final))  # fmt: skip
         return result
 
     # -- linearisation ------------------------------------------------------------------------
@@ -388,20 +393,43 @@ class WholeAircraftPlant:
 # -------------------------------------------------------------------------------------------
 
 
-def _fly_oracle(env: TwinOtterVectorEnv) -> tuple[list[dict], np.ndarray, np.ndarray, np.ndarray, bool]:
-    """The oracle over the whole episode of ``env`` (reset): each step's pre-step arrays, its inputs (positions
-    reached, throttle actions), its infos (K, 9) and margins, and whether control was lost (the flight stops)."""
+@dataclass
+class Flight:
+    """A flight of the whole episode (or of its end): per step its pre-step arrays, its inputs (positions reached,
+    throttle actions), the actions sent, its info columns and margins; whether control was lost (it stops there)."""
+
+    snaps: list
+    inputs: np.ndarray  # (n, 7)
+    actions: np.ndarray  # (n, 7)
+    infos: np.ndarray  # (n, 9), INFO_COLUMNS
+    margin: np.ndarray  # (n,) the largest of the three margins
+    lost: bool
+
+    @property
+    def worst(self) -> float:
+        return math.inf if self.lost else float(self.margin.max())
+
+    def first_violation(self) -> int | None:
+        """The first step outside (or the last step flown if control was lost inside), None if there is none."""
+        if (self.margin >= 1.0).any():
+            return int(np.argmax(self.margin >= 1.0))
+        return len(self.margin) - 1 if self.lost else None
+
+
+def _fly_oracle(env: TwinOtterVectorEnv) -> Flight:
+    """The oracle from where ``env`` (one row) is to the end of its episode (its state fresh: it starts there)."""
     import baselines
 
     oracle = baselines.make("oracle", env)
     obs = env._observe()[0]
-    snaps, inputs, infos = [], [], []
+    snaps, inputs, actions, infos = [], [], [], []
     lost = False
-    for k in range(env._max_steps):
+    for k in range(env._max_steps - int(env._steps[0])):
         snaps.append(_take(env))
         a, _ = oracle.predict(obs, episode_start=np.array([k == 0]), deterministic=True)
         obs, _, term, trunc, info = env.step(np.asarray(a, dtype=np.float64))
         inputs.append(np.r_[env.batch.surfaces[0], env._last[0, N_SURFACES:]])
+        actions.append(env._last[0].copy())
         infos.append([info[c][0] for c in INFO_COLUMNS])
         if term[0]:
             lost = True
@@ -409,10 +437,14 @@ def _fly_oracle(env: TwinOtterVectorEnv) -> tuple[list[dict], np.ndarray, np.nda
         if trunc[0]:
             break
     infos = np.array(infos)
-    bound = env.level.beta_bound_deg * DEG
-    margin = np.maximum.reduce([_margin(infos[:, 1], infos[:, 5], infos[:, 6]), _margin(infos[:, 2], infos[:, 7],
-                                infos[:, 8]), np.abs(infos[:, 3]) / bound])  # fmt: skip
-    return snaps, np.array(inputs), infos, margin, lost
+    margin = _info_margin(infos, env.level.beta_bound_deg * DEG)
+    return Flight(snaps, np.array(inputs), np.array(actions), infos, margin, lost)
+
+
+def _info_margin(infos: np.ndarray, beta_bound: float) -> np.ndarray:
+    """The largest of θ's, φ's and β's margins of each info row (< 1 inside)."""
+    return np.maximum.reduce([_margin(infos[:, 1], infos[:, 5], infos[:, 6]), _margin(infos[:, 2], infos[:, 7],
+                              infos[:, 8]), np.abs(infos[:, 3]) / beta_bound])  # fmt: skip
 
 
 def _onsets(start: dict[str, np.ndarray]) -> list[float]:
@@ -462,44 +494,162 @@ def certify_whole_aircraft(scenario: str, seed: int, start_s: float | None = Non
     env = TwinOtterVectorEnv(1, scenario=scenario, level=level)
     env.reset(seed=seed, options=options)
     dt, total = env.batch.dt, env._max_steps
-    snaps, oracle_inputs, infos, oracle_margin, lost = _fly_oracle(env)
+    flight = _fly_oracle(env)
     if start_s is None:  # (the pitch env's earlier of the two would start seconds before most violations here)
-        if (oracle_margin >= 1.0).any() or lost:
-            first = int(np.argmax(oracle_margin >= 1.0)) if (oracle_margin >= 1.0).any() else len(infos) - 1
-            start_s = infos[first, 0] - VIOLATION_LEAD_S
+        first = flight.first_violation()
+        if first is not None:
+            start_s = flight.infos[first, 0] - VIOLATION_LEAD_S
         else:
-            start_s = min(_onsets(snaps[0]), default=FAULT_LEAD_S) - FAULT_LEAD_S
+            start_s = min(_onsets(flight.snaps[0]), default=FAULT_LEAD_S) - FAULT_LEAD_S
         start_s = max(0.0, math.floor(start_s / dt + 1e-9) * dt)
     k0 = math.floor(start_s / dt + 1e-9)
     if k0 >= total:
         raise ValueError(f"start_s={start_s} is at or after the end of the episode ({total * dt:g} s)")
-    if k0 >= len(snaps):
+    if k0 >= len(flight.snaps):
         raise ValueError(f"the oracle loses control before start_s={k0 * dt:g} s; pick an earlier start")
     steps = min(max(1, round(horizon_s / dt)), total - k0)
-    plant = WholeAircraftPlant(snaps[k0], steps, scenario, level)
+    return _window(flight, k0, steps, scenario, level, seed, iterations, stop_margin, warm_start)[0]
 
-    # a row loaded with the kept arrays repeats the oracle's flight bit for bit
-    flown = oracle_inputs[k0:k0 + steps]
+
+def _window(flight: Flight, k0: int, steps: int, scenario: str, level: int, seed: int, iterations: int,
+            stop_margin: float, warm_start: str = "oracle"):  # fmt: skip
+    """Certify ``steps`` steps of ``flight`` from its step ``k0``, its own inputs the warm start (``"hold"``: every
+    input held where it starts).  Returns the :class:`FeasibilityResult`, the best trajectory and the plant."""
+    plant = WholeAircraftPlant(flight.snaps[k0], steps, scenario, level)
+    dt = plant._env(1).batch.dt
+    # a row loaded with the kept arrays repeats the flight bit for bit
+    flown = slice(k0, min(k0 + steps, len(flight.snaps)))
     replay = plant._env(1)
-    _put(replay, snaps[k0])
-    for k in range(len(flown)):
-        sent = np.r_[snaps[k0 + k + 1]["_last"] if k0 + k + 1 < len(snaps) else env._last[0]][None]
-        info, _ = plant._step(replay, sent)
-        if not np.array_equal(info[0], infos[k0 + k]):
-            raise RuntimeError("a row loaded with the kept arrays and stepped with the oracle's actions disagrees "
-                               "with the oracle's flight; cannot certify")  # fmt: skip
-    if warm_start == "oracle" and len(flown) == steps:
-        warm = plant.simulate(flown)
+    _put(replay, flight.snaps[k0])
+    for a, ref in zip(flight.actions[flown], flight.infos[flown]):
+        info, _ = plant._step(replay, a[None])
+        if not np.array_equal(info[0], ref):
+            raise RuntimeError("a row loaded with the kept arrays and stepped with the flight's actions disagrees "
+                               "with the flight; cannot certify")  # fmt: skip
+    whole = flown.stop - k0 == steps
+    if warm_start == "oracle" and whole:
+        warm = plant.simulate(flight.inputs[flown])
     else:
-        warm = plant.simulate(np.tile(np.r_[plant.p0, snaps[k0]["_last"][N_SURFACES:]], (steps, 1)))
-    oracle_worst = float(oracle_margin[k0:k0 + steps].max()) if len(flown) == steps and not (
-        lost and k0 + steps >= len(infos)) else math.inf  # fmt: skip
+        warm = plant.simulate(np.tile(np.r_[plant.p0, flight.snaps[k0]["_last"][N_SURFACES:]], (steps, 1)))
+    lost_here = flight.lost and flown.stop == len(flight.snaps)
+    oracle_worst = float(flight.margin[flown].max()) if whole and not lost_here else math.inf
     base = dict(scenario=scenario, level=level, seed=seed, start_s=k0 * dt, horizon_s=steps * dt)
+    found = {}
 
     def result(feasible, message, used, best, history, **extra):
+        found["best"] = best
         return FeasibilityResult(feasible=feasible, worst_margin=best.worst, iterations=used, message=message,
                                  actions=best.actions.tolist(), oracle_worst_margin=oracle_worst,
                                  positions_deg=(best.positions / DEG).tolist(), history=history, **base, **extra)
 
-    return sequential_lp(plant, warm, iterations=iterations, stop_margin=stop_margin, start_step=k0, dt=dt,
-                         oracle_worst=oracle_worst, result=result)
+    r = sequential_lp(plant, warm, iterations=iterations, stop_margin=stop_margin, start_step=k0, dt=dt,
+                      oracle_worst=oracle_worst, result=result)
+    return r, found["best"], plant
+
+
+# -------------------------------------------------------------------------------------------
+# The whole episode: the oracle's flight repaired window by window
+# -------------------------------------------------------------------------------------------
+
+
+@dataclass
+class EpisodeFeasibility:
+    """What :func:`certify_episode` found for one whole episode.
+
+    Attributes
+    ----------
+    flyable : bool or None
+        True: the actions (the oracle's, with every window's repair) keep the whole episode inside.  False: a window
+        from the start of the episode is certified infeasible.  None: not shown (a window undecided, or certified
+        infeasible from a state the flight before it reached, or the windows ran out).
+    worst_margin : float
+        The worst margin of the repaired flight over the whole episode (inf if control was lost).
+    oracle_worst_margin : float
+        The oracle's own over the whole episode.
+    message : str
+    windows : list of FeasibilityResult
+        Each repair window, in order.
+    actions : list of 7 floats per step
+        The whole episode's actions from ``reset``: flown by a fresh env they give ``worst_margin``.
+    """
+
+    scenario: str
+    level: int
+    seed: int
+    flyable: bool | None
+    worst_margin: float
+    oracle_worst_margin: float
+    message: str
+    windows: list
+    actions: list
+
+    @property
+    def verdict(self) -> str:
+        return {True: "flyable", False: "infeasible", None: "not shown flyable"}[self.flyable]
+
+
+def certify_episode(scenario: str, seed: int, horizon_s: float = 2.0, iterations: int = 30, options: dict | None = None,
+                    level: int = 0, max_windows: int = 8) -> EpisodeFeasibility:
+    """Show a whole episode flyable: the oracle's flight, each violation repaired by a certified window.
+
+    The oracle flies the episode; at its first violation (or loss of control) a window of ``horizon_s`` from 1 s
+    before it is certified (:func:`certify_whole_aircraft`, the flight's inputs as warm start) and, if feasible,
+    its sequence replaces the flight there; from the window's end the oracle flies on (a fresh oracle from that
+    state) to the end of the episode.  Repeated until the flight stays inside (``flyable=True``, with the whole
+    episode's actions), a window is not feasible, or ``max_windows`` windows were certified.  Each window's LP sees
+    only its own horizon, so a repair may leave a state the next window cannot mend: ``None`` is "not shown", not
+    "infeasible".
+
+    Raises
+    ------
+    KeyError, ValueError
+        As :func:`certify_whole_aircraft`, and for ``max_windows`` not an integer >= 1.
+    """
+    lv = get_sixdof_level(level)
+    if not isinstance(scenario, str) or scenario not in lv.suites:
+        raise KeyError(f"unknown TwinOtter-v0 suite {scenario!r} at level {lv.number}; known: {sorted(lv.suites)}")
+    check_window(horizon_s, iterations, None)
+    if isinstance(max_windows, bool) or not isinstance(max_windows, int) or max_windows < 1:
+        raise ValueError(f"max_windows must be an integer >= 1, got {max_windows!r}")
+    env = TwinOtterVectorEnv(1, scenario=scenario, level=level)
+    env.reset(seed=seed, options=options)
+    dt, total = env.batch.dt, env._max_steps
+    flight = _fly_oracle(env)
+    oracle_worst = flight.worst
+    windows: list[FeasibilityResult] = []
+
+    def done(flyable, message):
+        return EpisodeFeasibility(scenario, level, seed, flyable, flight.worst, oracle_worst, message, windows,
+                                  flight.actions.tolist())  # fmt: skip
+
+    lead = round(VIOLATION_LEAD_S / dt)
+    while True:
+        first = flight.first_violation()
+        if first is None:
+            spans = ", ".join(f"{w.start_s:g}-{w.start_s + w.horizon_s:g} s" for w in windows)
+            return done(True, f"the whole episode inside: worst margin {flight.worst:.4f} < 1 (oracle "
+                              f"{oracle_worst:.4g}), {len(windows)} window(s) repaired "
+                              f"({spans or 'none'})")  # fmt: skip
+        if len(windows) == max_windows:
+            return done(None, f"{max_windows} windows repaired and the flight is still outside at "
+                              f"{first * dt:g} s (raise max_windows)")  # fmt: skip
+        k0 = max(0, first - lead)
+        steps = min(round(horizon_s / dt), total - k0)
+        r, best, _ = _window(flight, k0, steps, scenario, level, seed, iterations, 1.0)
+        windows.append(r)
+        if r.feasible is not True:
+            return done(False if (r.feasible is False and k0 == 0) else None,
+                        f"the window {r.start_s:g}-{r.start_s + r.horizon_s:g} s: {r.verdict} ({r.message})")
+        # the window's sequence, then the oracle from where it ends
+        after = Flight([], np.empty((0, N_INPUTS)), np.empty((0, N_INPUTS)), np.empty((0, len(INFO_COLUMNS))),
+                       np.empty(0), False)  # fmt: skip
+        if k0 + steps < total:
+            handover = TwinOtterVectorEnv(1, scenario=scenario, level=level)
+            _put(handover, best.final)
+            after = _fly_oracle(handover)
+        window_rows = [{k: v[i] for k, v in best.rows.items()} for i in range(steps)]
+        flight = Flight(flight.snaps[:k0] + window_rows + after.snaps,
+                        np.concatenate([flight.inputs[:k0], best.inputs, after.inputs]),
+                        np.concatenate([flight.actions[:k0], best.actions, after.actions]),
+                        np.concatenate([flight.infos[:k0], best.infos, after.infos]),
+                        np.concatenate([flight.margin[:k0], best.margin, after.margin]), after.lost)  # fmt: skip
