@@ -28,9 +28,9 @@ LATERAL_LOST = {"faults": [{"surface": s, "kind": "stuck", "onset_s": 0.5, "angl
 def _plant(scenario, seed, level, start_s, steps, options=None):
     env = TwinOtterVectorEnv(1, scenario=scenario, level=level)
     env.reset(seed=seed, options=options)
-    snaps, inputs, infos, margin, lost = SF._fly_oracle(env)
+    flight = SF._fly_oracle(env)
     k0 = round(start_s / env.batch.dt)
-    return SF.WholeAircraftPlant(snaps[k0], steps, scenario, level), snaps, k0
+    return SF.WholeAircraftPlant(flight.snaps[k0], steps, scenario, level), flight.snaps, k0
 
 
 def _replay_margin(scenario, seed, level, start_s, actions, options=None) -> float:
