@@ -901,6 +901,8 @@ def main(argv: list[str] | None = None) -> int:
                     help=f"{whole} only: the whole episode, the oracle's flight repaired window by window "
                          "(--start-s is then where each violation lies)")  # fmt: skip
     ap.add_argument("--max-windows", type=int, default=8, help="--episode: at most this many repaired windows")
+    ap.add_argument("--lead-s", type=float, default=VIOLATION_LEAD_S,
+                    help="--episode: each window starts this long before the violation it repairs [s]")
     ap.add_argument("--out", default=None, help="write the results to this JSON file (after every seed)")
     args = ap.parse_args(argv)
     options = json.loads(args.options) if args.options else None
@@ -912,7 +914,8 @@ def main(argv: list[str] | None = None) -> int:
 
         def run(suite, seed, start_s, horizon_s, iterations, options, level):
             if args.episode:
-                return certify_episode(suite, seed, horizon_s, iterations, options, level, args.max_windows)
+                return certify_episode(suite, seed, horizon_s, iterations, options, level, args.max_windows,
+                                       args.lead_s)
             return certify_whole_aircraft(suite, seed, start_s, horizon_s, iterations, options, level=level)
 
         level = SIXDOF_LEVELS.get(args.level)

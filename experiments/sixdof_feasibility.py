@@ -589,11 +589,11 @@ class EpisodeFeasibility:
 
 
 def certify_episode(scenario: str, seed: int, horizon_s: float = 2.0, iterations: int = 30, options: dict | None = None,
-                    level: int = 0, max_windows: int = 8) -> EpisodeFeasibility:
+                    level: int = 0, max_windows: int = 8, lead_s: float = VIOLATION_LEAD_S) -> EpisodeFeasibility:
     """Show a whole episode flyable: the oracle's flight, each violation repaired by a certified window.
 
-    The oracle flies the episode; at its first violation (or loss of control) a window of ``horizon_s`` from 1 s
-    before it is certified (:func:`certify_whole_aircraft`, the flight's inputs as warm start) and, if feasible,
+    The oracle flies the episode; at its first violation (or loss of control) a window of ``horizon_s`` from
+    ``lead_s`` (default 1 s) before it is certified (:func:`certify_whole_aircraft`, the flight's inputs as warm start) and, if feasible,
     its sequence replaces the flight there; from the window's end the oracle flies on (a fresh oracle from that
     state) to the end of the episode.  Repeated until the flight stays inside (``flyable=True``, with the whole
     episode's actions), a window is not feasible, or ``max_windows`` windows were certified.  Each window's LP sees
@@ -603,7 +603,8 @@ def certify_episode(scenario: str, seed: int, horizon_s: float = 2.0, iterations
     Raises
     ------
     KeyError, ValueError
-        As :func:`certify_whole_aircraft`, and for ``max_windows`` not an integer >= 1.
+        As :func:`certify_whole_aircraft`, and for ``max_windows`` not an integer >= 1 or ``lead_s`` not a number of
+        seconds >= 0 below ``horizon_s``.
     """
     lv = get_sixdof_level(level)
     if not isinstance(scenario, str) or scenario not in lv.suites:
@@ -611,6 +612,8 @@ def certify_episode(scenario: str, seed: int, horizon_s: float = 2.0, iterations
     check_window(horizon_s, iterations, None)
     if isinstance(max_windows, bool) or not isinstance(max_windows, int) or max_windows < 1:
         raise ValueError(f"max_windows must be an integer >= 1, got {max_windows!r}")
+    if isinstance(lead_s, bool) or not isinstance(lead_s, (int, float)) or not 0.0 <= lead_s < horizon_s:
+        raise ValueError(f"lead_s must be a number of seconds in [0, horizon_s={horizon_s}), got {lead_s!r}")
     env = TwinOtterVectorEnv(1, scenario=scenario, level=level)
     env.reset(seed=seed, options=options)
     dt, total = env.batch.dt, env._max_steps
@@ -622,7 +625,7 @@ def certify_episode(scenario: str, seed: int, horizon_s: float = 2.0, iterations
         return EpisodeFeasibility(scenario, level, seed, flyable, flight.worst, oracle_worst, message, windows,
                                   flight.actions.tolist())  # fmt: skip
 
-    lead = round(VIOLATION_LEAD_S / dt)
+    lead = round(lead_s / dt)
     while True:
         first = flight.first_violation()
         if first is None:
