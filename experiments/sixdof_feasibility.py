@@ -589,7 +589,8 @@ class EpisodeFeasibility:
 
 
 def certify_episode(scenario: str, seed: int, horizon_s: float = 2.0, iterations: int = 30, options: dict | None = None,
-                    level: int = 0, max_windows: int = 8, lead_s: float = VIOLATION_LEAD_S) -> EpisodeFeasibility:
+                    level: int = 0, max_windows: int = 8,
+                    lead_s: float = VIOLATION_LEAD_S) -> EpisodeFeasibility:  # fmt: skip
     """Show a whole episode flyable: the oracle's flight, each violation repaired by a certified window.
 
     The oracle flies the episode; at its first violation (or loss of control) a window of ``horizon_s`` from
