@@ -596,8 +596,9 @@ def certify_episode(scenario: str, seed: int, horizon_s: float = 2.0, iterations
     The oracle flies the episode; at its first violation (or loss of control) a window of ``horizon_s`` from
     ``lead_s`` (default 1 s) before it is certified (:func:`certify_whole_aircraft`, the flight's inputs as warm
     start) and, if feasible, its sequence replaces the flight there; from the window's end the oracle flies on (a
-    fresh oracle from that state) to the end of the episode.  Repeated until the flight stays inside (``flyable=True``, with the whole
-    episode's actions), a window is not feasible, or ``max_windows`` windows were certified.  Each window's LP sees
+    fresh oracle from that state) to the end of the episode.  Repeated until the flight stays inside
+    (``flyable=True``, with the whole episode's actions), a window is not feasible, or ``max_windows`` windows were
+    certified.  Each window's LP sees
     only its own horizon, so a repair may leave a state the next window cannot mend: ``None`` is "not shown", not
     "infeasible".
 
