@@ -3,7 +3,9 @@
 The privileged oracle (``baselines/oracle.py``) is the benchmark's bound row.  For an episode
 it fails, either no controller can fly it (the episode is infeasible and the generator should
 not draw it) or the oracle is weak there.  :func:`certify` decides that over a window
-``[start_s, start_s + horizon_s]`` by searching the elevator commands directly.
+``[start_s, start_s + horizon_s]`` by searching the elevator commands directly.  The whole aircraft's
+certifier (``--env TwinOtter-v0``, :mod:`experiments.sixdof_feasibility`) is its own plant behind the same
+sequential LP and verdicts (steps 5 and 6: :func:`sequential_lp`).
 
 Read top to bottom:
 

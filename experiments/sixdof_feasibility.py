@@ -23,10 +23,14 @@ the same verdicts, on the whole aircraft's plant.  Read top to bottom:
 3. **Linearisation by central differences on the env's own transition**: the state of the map is
    ``z = [the rigid body's 13, each engine's continuous five (N1, rpm, blade angle, limited throttle, torque),
    each jam's and float's surface]``; one call of the env's compiled transition on a batch of
-   ``2·K·(n_z + 7)`` rows, each loaded with one step's arrays and one coordinate moved ±, gives
-   ``z[k+1] = A_k z[k] + B_k u[k+1]`` and the scored outputs ``y[k+1] = (θ − θr, φ − φr, β) = C_k z[k] + D_k u[k+1]``
-   (a perturbed position is fed as a command equal to the position the actuator already holds, so it lands there
-   exactly).  Condensing gives ``δy[k] = Σ_i G[k, i] δu[i]``.
+   ``2·K·(n_z + 7) + K`` rows, each loaded with one step's arrays and one coordinate moved ± (and each step once
+   as it is), gives ``z[k+1] = A_k z[k] + B_k u[k+1]`` and the scored outputs
+   ``y[k+1] = (θ − θr, φ − φr, β) = C_k z[k] + D_k u[k+1]`` (a perturbed position is fed as a command equal to the
+   position the actuator already holds, so it lands there exactly).  The step has branches: the engines' torque
+   limiter (JSBSim's IELU) switches on and off at full throttle, a jammed surface stops at its target.  Where the
+   two one-sided slopes of a coordinate disagree by more than :data:`SIDES_DISAGREE` of the larger, a branch
+   switched between them and the smaller is taken; a centred difference across the switch would read it as a
+   sensitivity of thousands, which the LP would then exploit.  Condensing gives ``δy[k] = Σ_i G[k, i] δu[i]``.
 4. **The linear programme** (``scipy.optimize.linprog(method="highs")``): minimise ``t`` with every output within
    ``t`` times its envelope side at every step (θ, φ: their scored bounds; β: ±the level's bound), the actuator's
    constraints and a trust region (``ρ`` on a position [rad], :data:`THROTTLE_PER_RAD` · ``ρ`` on a throttle
@@ -88,6 +92,9 @@ FD_RELATIVE = 1e-6
 """A state coordinate's finite-difference step is this times max(1, |its value|)."""
 FD_INPUT = 1e-6
 """A position's [rad] and a throttle action's finite-difference step."""
+SIDES_DISAGREE = 0.1
+"""A finite difference's two one-sided slopes further apart than this share of the larger: a branch switches
+between them (:meth:`WholeAircraftPlant.linearise` takes the smaller)."""
 THROTTLE_PER_RAD = 0.05 / DEG
 """The trust region on a throttle action per radian of a position's: 1° ↔ 0.05 (2.5 % of the throttle)."""
 
@@ -227,14 +234,14 @@ class WholeAircraftPlant:
         """``G`` (K, 3, 7K): the sensitivity of the outputs after step k to the inputs of every step ≤ k."""
         Kn, nz = len(tr.error), self.nz
         nc = nz + N_INPUTS
-        n = 2 * Kn * nc
+        n = 2 * Kn * nc + Kn
         env = self._env(n)
-        # row (k, c, s): step k's arrays, coordinate c moved by sign s
-        _put(env, {k: np.repeat(v, 2 * nc, axis=0) for k, v in tr.rows.items()})
+        # row (k, c, s): step k's arrays, coordinate c moved by sign s; then each step's own, unmoved (the last Kn)
+        _put(env, {k: np.concatenate([np.repeat(v, 2 * nc, axis=0), v]) for k, v in tr.rows.items()})
         b = env.batch
-        idx = np.arange(n).reshape(Kn, nc, 2)
+        idx = np.arange(n - Kn).reshape(Kn, nc, 2)
         sign = np.array([-1.0, 1.0])
-        width = np.empty((Kn, nc))
+        below, above = np.empty((Kn, nc)), np.empty((Kn, nc))  # how far each pair lies below and above the value
         z0 = self._z(env)[idx[:, 0, 0]]  # (K, nz) the pre-step map states
         step = FD_RELATIVE * np.maximum(1.0, np.abs(np.nan_to_num(z0)))
         n_rb, n_eng = N_STATE, 2 * len(ENGINE_COORDINATES)
@@ -248,7 +255,7 @@ class WholeAircraftPlant:
                 b.engines[r, e, ENGINE_COORDINATES[m]] += d
             else:  # (NaN before the capture stays NaN: no sensitivity)
                 b.faults[r, self.slots[c - n_rb - n_eng], F_SURFACE] += d
-            width[:, c] = 2 * step[:, c]
+            below[:, c] = above[:, c] = step[:, c]
         # the actuator already holds the step's new position and is commanded to it: it lands exactly there
         positions = np.repeat(tr.inputs[:, :N_SURFACES], 2 * nc, axis=0).reshape(Kn, nc, 2, N_SURFACES)
         throttle = np.repeat(tr.inputs[:, N_SURFACES:], 2 * nc, axis=0).reshape(Kn, nc, 2, 2)
@@ -261,12 +268,23 @@ class WholeAircraftPlant:
             else:
                 a = np.clip(tr.inputs[:, j] - h, -1.0, 1.0 - 2 * h)
                 throttle[:, c, 0, j - N_SURFACES], throttle[:, c, 1, j - N_SURFACES] = a, a + 2 * h
-            width[:, c] = 2 * h
-        b.surfaces[:] = positions.reshape(n, N_SURFACES)
-        actions = np.concatenate([action_from_deflection(b.surfaces, self.travel), throttle.reshape(n, 2)], axis=1)
+            below[:, c], above[:, c] = tr.inputs[:, j] - a, a + 2 * h - tr.inputs[:, j]
+        b.surfaces[:] = np.concatenate([positions.reshape(-1, N_SURFACES), tr.inputs[:, :N_SURFACES]])
+        throttles = np.concatenate([throttle.reshape(-1, 2), tr.inputs[:, N_SURFACES:]])
+        actions = np.concatenate([action_from_deflection(b.surfaces, self.travel), throttles], axis=1)
         info, _ = self._step(env, actions)
-        post = np.concatenate([self._z(env), info[:, 1:4]], axis=1).reshape(Kn, nc, 2, nz + 3)
-        J = (post[:, :, 1] - post[:, :, 0]) / width[:, :, None]  # (K, nc, nz + 3): d (z[k+1], y[k+1]) / d col
+        out = np.concatenate([self._z(env), info[:, 1:4]], axis=1)
+        post, own = out[:-Kn].reshape(Kn, nc, 2, nz + 3), out[-Kn:, None]
+        # (K, nc, nz + 3): d (z[k+1], y[k+1]) / d col, centred; where the two sides disagree (a branch of the
+        # step switching between them: the engines' torque limiter, a surface reaching its target) the side with
+        # the smaller slope, so that a switch is not read as a huge sensitivity
+        with np.errstate(divide="ignore", invalid="ignore"):
+            J = (post[:, :, 1] - post[:, :, 0]) / (below + above)[:, :, None]
+            up = (post[:, :, 1] - own) / above[:, :, None]
+            down = (own - post[:, :, 0]) / below[:, :, None]
+            both = (above > 0)[:, :, None] & (below > 0)[:, :, None]
+            switch = both & (np.abs(up - down) > SIDES_DISAGREE * np.maximum(np.abs(up), np.abs(down)))
+            J = np.where(switch, np.where(np.abs(up) < np.abs(down), up, down), J)
         J = np.nan_to_num(J, nan=0.0, posinf=0.0, neginf=0.0)
         G = np.zeros((Kn, 3, N_INPUTS * Kn))
         S = np.zeros((nz, N_INPUTS * Kn))  # d z[k] / d u (z[0] fixed)
