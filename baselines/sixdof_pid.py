@@ -1,4 +1,4 @@
-"""A classical three-axis PID for ``otter_gym/TwinOtter-v0`` (the whole-aircraft preview, issue 30).
+"""A classical three-axis PID for ``otter_gym/TwinOtter-v0`` (the whole aircraft).
 
 Per axis, from the observation only (SI, radians; the trim of the episode from the last-action columns
 of the first observation, which hold the trim)::

@@ -724,7 +724,7 @@ def certify(
 
 
 def sequential_lp(plant, warm, *, iterations: int, stop_margin: float, start_step: int, dt: float,
-                  oracle_worst: float, result):
+                  oracle_worst: float, result, start_state: str = "the oracle's state"):
     """Steps 5 and 6 of the module docstring on any plant: the sequential LP from ``warm``, then the verdict.
 
     ``plant`` simulates an input sequence (``simulate(inputs) -> trajectory`` with ``worst``, ``error`` and
@@ -733,7 +733,7 @@ def sequential_lp(plant, warm, *, iterations: int, stop_margin: float, start_ste
     (``model_error(lin, G, n) -> (eps, trajectories)``, its samples named by ``samples``) and measures a step
     in trust-region units (``step_size(d)``): the pitch env's :class:`Plant` and the whole aircraft's
     (``experiments.sixdof_feasibility``).  ``result(feasible, message, used, best, history, **extra)`` makes
-    the caller's result.
+    the caller's result; ``start_state`` names what the window starts from in its messages.
     """
     k0 = start_step
     best = warm
@@ -809,6 +809,9 @@ def sequential_lp(plant, warm, *, iterations: int, stop_margin: float, start_ste
         t_n = plant.solve_lp(lin, G, None, n, minimal_change=False)[1]
         eps, sims = plant.model_error(lin, G, n)
         best = min([best, *sims], key=lambda tr: tr.worst)
+        if best.worst < 1.0:  # a sampled sequence happens to fly the window
+            return done(True, f"a sequence sampled to check the linear model stays inside: worst margin "
+                              f"{best.worst:.4f} < 1 (oracle {oracle_worst:.4f})", used, lp_bound=t1)  # fmt: skip
         if check is None or t_n - 1.0 - eps > check[0]:
             check = (t_n - 1.0 - eps, n, t_n, eps)
         if check[0] > 0 or n == len(lin.error):
@@ -823,7 +826,7 @@ def sequential_lp(plant, warm, *, iterations: int, stop_margin: float, start_ste
                f"(margin units) {'<' if strong else '>='} the gap {t_b - 1:.4f}; oracle {oracle_worst:.4f}")
     extra = dict(lp_bound=t1, check_window_s=nb * dt, model_error=eps, model_checked=strong)
     if converged and t2 > 1.0:
-        where = "from t = 0, i.e. for the whole episode" if k0 == 0 else f"from the oracle's state at {k0 * dt:g} s"
+        where = "from t = 0, i.e. for the whole episode" if k0 == 0 else f"from {start_state} at {k0 * dt:g} s"
         trust = ("and the linear model is accurate on every sampled sequence the surfaces can fly there"
                  if strong else "but the linear model is NOT accurate on the sampled sequences of any window "
                  "checked, so this rests on the linearisation")  # fmt: skip
@@ -880,6 +883,7 @@ def main(argv: list[str] | None = None) -> int:
     from otter_gym.envs.sixdof_env import SIXDOF_LEVELS
 
     from .common import atomic_write_json, provenance
+    from .sixdof_feasibility import MAX_WINDOWS
 
     pitch, whole = (i.removeprefix("otter_gym/") for i in (ENV_ID, SIXDOF_ENV_ID))
     ap = argparse.ArgumentParser(prog="otter-gym feasibility", description=__doc__.split("\n\n")[0])
@@ -902,22 +906,27 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episode", action="store_true",
                     help=f"{whole} only: the whole episode, the oracle's flight repaired window by window "
                          "(--start-s is then where each violation lies)")  # fmt: skip
-    ap.add_argument("--max-windows", type=int, default=8, help="--episode: at most this many repaired windows")
-    ap.add_argument("--lead-s", type=float, default=VIOLATION_LEAD_S,
-                    help="--episode: each window starts this long before the violation it repairs [s]")
+    ap.add_argument("--max-windows", type=int, default=None,
+                    help=f"--episode: at most this many repaired windows (default {MAX_WINDOWS})")
+    ap.add_argument("--lead-s", type=float, default=None,
+                    help=f"--episode: each window starts this long before the violation it repairs [s] (default "
+                         f"{VIOLATION_LEAD_S:g})")  # fmt: skip
     ap.add_argument("--out", default=None, help="write the results to this JSON file (after every seed)")
     args = ap.parse_args(argv)
     options = json.loads(args.options) if args.options else None
     if args.episode and (args.env != whole or args.start_s is not None):
         raise ValueError(f"--episode is for --env {whole}, without --start-s (each window starts 1 s before a "
                          "violation)")  # fmt: skip
+    if not args.episode and (args.max_windows is not None or args.lead_s is not None):
+        raise ValueError("--max-windows and --lead-s are options of --episode")
     if args.env == whole:
-        from .sixdof_feasibility import certify_episode, certify_whole_aircraft
+        from .sixdof_feasibility import certify_episode, certify_whole_aircraft  # (imported: MAX_WINDOWS)
 
         def run(suite, seed, start_s, horizon_s, iterations, options, level):
             if args.episode:
-                return certify_episode(suite, seed, horizon_s, iterations, options, level, args.max_windows,
-                                       args.lead_s)
+                given = {"max_windows": args.max_windows, "lead_s": args.lead_s}
+                return certify_episode(suite, seed, horizon_s, iterations, options, level,
+                                       **{k: v for k, v in given.items() if v is not None})
             return certify_whole_aircraft(suite, seed, start_s, horizon_s, iterations, options, level=level)
 
         level = SIXDOF_LEVELS.get(args.level)

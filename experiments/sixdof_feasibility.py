@@ -9,10 +9,11 @@ the same verdicts, on the whole aircraft's plant.  Read top to bottom:
    arrays are kept (:data:`BATCH_ROWS`, :data:`ENV_ROWS`: the plant's state, the engines, the actuators, the
    faults' rows and the envelope's constants: everything a step reads).  The env has no noise and no
    turbulence, so a row loaded with these arrays and stepped with the same actions gives the same infos: checked
-   bit for bit on the oracle's own actions before anything relies on it.  Default start: the earlier of (first
-   fault onset − 0.2 s) and (the oracle's first violation − 1 s), not below 0.  The scored envelopes (θ's and
-   φ's, widened at fault onsets, and the |β| bound) are functions of time alone, so they are known along the
-   window whatever is flown.
+   bit for bit on the oracle's own actions before anything relies on it.  Default start: the oracle's first
+   violation − 1 s if it has one (the pitch env's earlier of that and the first onset − 0.2 s would start seconds
+   before most of the whole aircraft's violations), else the first fault onset − 0.2 s; not below 0.  The scored
+   envelopes (θ's and φ's, widened at fault onsets, and the |β| bound) are functions of time alone, so they are
+   known along the window whatever is flown.
 2. **Decision variables**: per step k the positions the five surfaces reach at its end
    (:data:`~otter_gym.sixdof.batch.SURFACE_NAMES`) and the two throttle actions.  The actuator is exactly a set
    of linear constraints on positions (the pitch certifier's: the rate limit, the servo lag's reach toward the
@@ -92,6 +93,10 @@ FD_RELATIVE = 1e-6
 """A state coordinate's finite-difference step is this times max(1, |its value|)."""
 FD_INPUT = 1e-6
 """A position's [rad] and a throttle action's finite-difference step."""
+MAX_WINDOWS = 8
+""":func:`certify_episode`'s default: at most this many repaired windows."""
+MAX_HORIZON_S = 8.0
+"""The longest window [s]: the LP's dense envelope rows grow with its square (8 s: about 0.3 GB)."""
 SIDES_DISAGREE = 0.1
 """A finite difference's two one-sided slopes further apart than this share of the larger: a branch switches
 between them (:meth:`WholeAircraftPlant.linearise` takes the smaller)."""
@@ -136,6 +141,7 @@ class WholeAircraftTrajectory:
     rows: dict  # each step's pre-step arrays (_take), stacked (K, ...)
     infos: np.ndarray  # (K, 9) each step's info columns (INFO_COLUMNS)
     final: dict  # the arrays after the last step (_take)
+    lost_step: int  # the first step whose state lost control (K if none)
 
     @property
     def positions(self) -> np.ndarray:
@@ -200,6 +206,7 @@ class WholeAircraftPlant:
         out, lower, upper = np.empty((B, n, 3)), np.empty((B, n, 3)), np.empty((B, n, 3))
         infos = np.empty((B, n, len(INFO_COLUMNS)))
         lost = np.zeros(B, dtype=np.bool_)
+        lost_step = np.full(B, n)
         for k in range(n):
             for name in BATCH_ROWS:
                 rows[name][:, k] = getattr(b, name)
@@ -218,6 +225,7 @@ class WholeAircraftPlant:
             out[:, k] = info[:, 1:4]
             infos[:, k] = info
             lower[:, k, :2], upper[:, k, :2] = info[:, [5, 7]], info[:, [6, 8]]  # θ's and φ's scored bounds
+            lost_step[(code != 0) & (lost_step == n)] = k
             lost |= code != 0
         lower[..., 2], upper[..., 2] = -self.beta_bound, self.beta_bound
         margin = _margin(out, lower, upper).max(axis=2)
@@ -226,7 +234,8 @@ class WholeAircraftPlant:
             worst = math.inf if lost[i] or not np.isfinite(margin[i]).all() else float(margin[i].max())
             final = {k: getattr(b, k)[i].copy() for k in BATCH_ROWS} | {k: getattr(env, k)[i].copy() for k in ENV_ROWS}
             result.append(WholeAircraftTrajectory(reached[i], sent[i], out[i], lower[i], upper[i], margin[i], worst,
-                                                  {k: v[i] for k, v in rows.items()}, infos[i], final))  # fmt: skip
+                                                  {k: v[i] for k, v in rows.items()}, infos[i], final,
+                                                  int(lost_step[i])))  # fmt: skip
         return result
 
     # -- linearisation ------------------------------------------------------------------------
@@ -398,7 +407,7 @@ class WholeAircraftPlant:
         sims = self.simulate_many(stack)
         eps = 0.0
         for sim in sims:
-            if not math.isfinite(sim.worst) and not np.isfinite(sim.margin[:n]).all():
+            if sim.lost_step < n or not np.isfinite(sim.margin[:n]).all():  # (its outputs mean nothing then)
                 return math.inf, sims
             pred = lin.error[:n] + (G[:n] @ (sim.inputs - lin.inputs).ravel())
             side = np.where(sim.error[:n] >= 0, sim.upper[:n], -sim.lower[:n])
@@ -473,6 +482,30 @@ def _onsets(start: dict[str, np.ndarray]) -> list[float]:
     return out + [float(t) for t in cf[cf[:, CF_KIND] != 0.0, CF_ONSET]]
 
 
+def _checked_env(scenario, seed, level, horizon_s, iterations, start_s, stop_margin, options) -> TwinOtterVectorEnv:
+    """A one-row env reset on the episode, after every argument is checked (``KeyError``/``ValueError`` naming
+    what is allowed)."""
+    lv = get_sixdof_level(level)
+    if not isinstance(scenario, str) or scenario not in lv.suites:
+        raise KeyError(f"unknown TwinOtter-v0 suite {scenario!r} at level {lv.number}; known: {sorted(lv.suites)}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0 (the episode to certify, replayable from reset), got {seed!r}")
+    check_window(horizon_s, iterations, start_s)
+    env = TwinOtterVectorEnv(1, scenario=scenario, level=level)
+    if not env.batch.dt <= horizon_s <= MAX_HORIZON_S:
+        raise ValueError(f"horizon_s must be within [{env.batch.dt:g}, {MAX_HORIZON_S:g}] s (a control step, and the "
+                         f"longest window the LP is built for), got {horizon_s!r}")  # fmt: skip
+    if isinstance(stop_margin, bool) or not isinstance(stop_margin, (int, float)) or not (
+            math.isfinite(stop_margin) and stop_margin > 0):  # fmt: skip
+        raise ValueError(f"stop_margin must be a finite number > 0, got {stop_margin!r}")
+    env.reset(seed=int(seed), options=options)
+    if (env.batch.faults[0, :, F_KIND] == KIND_CODE["range"]).any():
+        raise ValueError("the whole aircraft's certifier does not model a range limitation (its interval follows "
+                         "the surface's position at onset; no level of TwinOtter-v0 draws one): leave it out of "
+                         "the options")  # fmt: skip
+    return env
+
+
 def certify_whole_aircraft(scenario: str, seed: int, start_s: float | None = None, horizon_s: float = 2.0,
                            iterations: int = 30, options: dict | None = None, warm_start: str = "oracle",
                            stop_margin: float = 1.0, level: int = 0) -> FeasibilityResult:  # fmt: skip
@@ -498,19 +531,16 @@ def certify_whole_aircraft(scenario: str, seed: int, start_s: float | None = Non
     KeyError
         A suite the level does not have.
     ValueError
-        An unknown level, a non-positive horizon, negative iterations or start, a start at or after the episode's
-        end or after the oracle lost control, or an unknown ``warm_start``.
+        An unknown level, a seed that is not an integer >= 0, a horizon outside [0.01, :data:`MAX_HORIZON_S`] s,
+        negative iterations or start, a start at or after the episode's end or after the oracle lost control, a
+        ``stop_margin`` that is not a number > 0, an unknown ``warm_start``, or a range limitation in ``options``
+        (not modelled: no level draws one).
     RuntimeError
         If a row loaded with the kept arrays and stepped with the oracle's actions does not repeat its infos.
     """
-    lv = get_sixdof_level(level)
-    if not isinstance(scenario, str) or scenario not in lv.suites:
-        raise KeyError(f"unknown TwinOtter-v0 suite {scenario!r} at level {lv.number}; known: {sorted(lv.suites)}")
-    check_window(horizon_s, iterations, start_s)
     if warm_start not in ("oracle", "hold"):
         raise ValueError(f"warm_start must be 'oracle' or 'hold', got {warm_start!r}")
-    env = TwinOtterVectorEnv(1, scenario=scenario, level=level)
-    env.reset(seed=seed, options=options)
+    env = _checked_env(scenario, seed, level, horizon_s, iterations, start_s, stop_margin, options)
     dt, total = env.batch.dt, env._max_steps
     flight = _fly_oracle(env)
     if start_s is None:  # (the pitch env's earlier of the two would start seconds before most violations here)
@@ -530,7 +560,7 @@ def certify_whole_aircraft(scenario: str, seed: int, start_s: float | None = Non
 
 
 def _window(flight: Flight, k0: int, steps: int, scenario: str, level: int, seed: int, iterations: int,
-            stop_margin: float, warm_start: str = "oracle"):  # fmt: skip
+            stop_margin: float, warm_start: str = "oracle", start_state: str = "the oracle's state"):  # fmt: skip
     """Certify ``steps`` steps of ``flight`` from its step ``k0``, its own inputs the warm start (``"hold"``: every
     input held where it starts).  Returns the :class:`FeasibilityResult`, the best trajectory and the plant."""
     plant = WholeAircraftPlant(flight.snaps[k0], steps, scenario, level)
@@ -561,7 +591,7 @@ def _window(flight: Flight, k0: int, steps: int, scenario: str, level: int, seed
                                  positions_deg=(best.positions / DEG).tolist(), history=history, **base, **extra)
 
     r = sequential_lp(plant, warm, iterations=iterations, stop_margin=stop_margin, start_step=k0, dt=dt,
-                      oracle_worst=oracle_worst, result=result)
+                      oracle_worst=oracle_worst, result=result, start_state=start_state)
     return r, found["best"], plant
 
 
@@ -607,36 +637,32 @@ class EpisodeFeasibility:
 
 
 def certify_episode(scenario: str, seed: int, horizon_s: float = 2.0, iterations: int = 30, options: dict | None = None,
-                    level: int = 0, max_windows: int = 8,
+                    level: int = 0, max_windows: int = MAX_WINDOWS,
                     lead_s: float = VIOLATION_LEAD_S) -> EpisodeFeasibility:  # fmt: skip
     """Show a whole episode flyable: the oracle's flight, each violation repaired by a certified window.
 
     The oracle flies the episode; at its first violation (or loss of control) a window of ``horizon_s`` from
-    ``lead_s`` (default 1 s) before it is certified (:func:`certify_whole_aircraft`, the flight's inputs as warm
-    start) and, if feasible, its sequence replaces the flight there; from the window's end the oracle flies on (a
-    fresh oracle from that state) to the end of the episode.  Repeated until the flight stays inside
-    (``flyable=True``, with the whole episode's actions), a window is not feasible, or ``max_windows`` windows were
-    certified.  Each window's LP sees
-    only its own horizon, so a repair may leave a state the next window cannot mend: ``None`` is "not shown", not
-    "infeasible".
+    ``lead_s`` (default 1 s) before it is certified (as :func:`certify_whole_aircraft` would, the flight's own
+    inputs as warm start, or its inputs held if it lost control inside the window) and, if feasible, its sequence
+    replaces the flight there; from the window's end the oracle flies on (a fresh oracle from that state) to the end
+    of the episode.  Repeated until the flight stays inside (``flyable=True``, with the whole episode's actions), a
+    window is not feasible, or ``max_windows`` windows were certified.  Each window's LP sees only its own horizon,
+    so a repair may leave a state the next window cannot mend: ``None`` is "not shown", not "infeasible".
 
     Raises
     ------
     KeyError, ValueError
         As :func:`certify_whole_aircraft`, and for ``max_windows`` not an integer >= 1 or ``lead_s`` not a number of
-        seconds >= 0 below ``horizon_s``.
+        seconds >= 0 at least a control step shorter than ``horizon_s``.
     """
-    lv = get_sixdof_level(level)
-    if not isinstance(scenario, str) or scenario not in lv.suites:
-        raise KeyError(f"unknown TwinOtter-v0 suite {scenario!r} at level {lv.number}; known: {sorted(lv.suites)}")
-    check_window(horizon_s, iterations, None)
+    env = _checked_env(scenario, seed, level, horizon_s, iterations, None, 1.0, options)
     if isinstance(max_windows, bool) or not isinstance(max_windows, int) or max_windows < 1:
         raise ValueError(f"max_windows must be an integer >= 1, got {max_windows!r}")
-    if isinstance(lead_s, bool) or not isinstance(lead_s, (int, float)) or not 0.0 <= lead_s < horizon_s:
-        raise ValueError(f"lead_s must be a number of seconds in [0, horizon_s={horizon_s}), got {lead_s!r}")
-    env = TwinOtterVectorEnv(1, scenario=scenario, level=level)
-    env.reset(seed=seed, options=options)
     dt, total = env.batch.dt, env._max_steps
+    if isinstance(lead_s, bool) or not isinstance(lead_s, (int, float)) or not (
+            math.isfinite(lead_s) and 0 <= round(lead_s / dt) < round(horizon_s / dt)):  # fmt: skip
+        raise ValueError(f"lead_s must be a number of seconds >= 0 at least a step ({dt:g} s) below horizon_s="
+                         f"{horizon_s} (the window must hold the violation it repairs), got {lead_s!r}")  # fmt: skip
     flight = _fly_oracle(env)
     oracle_worst = flight.worst
     windows: list[FeasibilityResult] = []
@@ -657,8 +683,9 @@ def certify_episode(scenario: str, seed: int, horizon_s: float = 2.0, iterations
             return done(None, f"{max_windows} windows repaired and the flight is still outside at "
                               f"{first * dt:g} s (raise max_windows)")  # fmt: skip
         k0 = max(0, first - lead)
-        steps = min(round(horizon_s / dt), total - k0)
-        r, best, _ = _window(flight, k0, steps, scenario, level, seed, iterations, 1.0)
+        steps = min(round(horizon_s / dt), total - k0)  # (>= 1: a violation lies before the end)
+        r, best, _ = _window(flight, k0, steps, scenario, level, seed, iterations, 1.0,
+                             start_state="the oracle's state" if not windows else "the repaired flight's state")
         windows.append(r)
         if r.feasible is not True:
             return done(False if (r.feasible is False and k0 == 0) else None,

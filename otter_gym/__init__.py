@@ -24,7 +24,7 @@ for _id, _kwargs in ((ENV_ID, {}), *((i, {"level": level}) for level, i in LEVEL
         )
 
 SIXDOF_ENV_ID = "otter_gym/TwinOtter-v0"
-"""The whole aircraft (a preview: :mod:`otter_gym.envs.sixdof_env`; needs ``jsbsim``, the ``sixdof`` extra)."""
+"""The whole aircraft (:mod:`otter_gym.envs.sixdof_env`; needs ``jsbsim``, the ``sixdof`` extra)."""
 if SIXDOF_ENV_ID not in registry:
     register(id=SIXDOF_ENV_ID, entry_point="otter_gym.envs.sixdof_env:TwinOtterEnv",
              vector_entry_point="otter_gym.envs.sixdof_env:TwinOtterVectorEnv")  # fmt: skip

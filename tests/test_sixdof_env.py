@@ -1,4 +1,4 @@
-"""``otter_gym/TwinOtter-v0`` (the whole-aircraft preview): Gymnasium's checks, vector = SyncVectorEnv bit for
+"""``otter_gym/TwinOtter-v0`` (the whole aircraft): Gymnasium's checks, vector = SyncVectorEnv bit for
 bit, determinism, bad input."""
 
 from __future__ import annotations

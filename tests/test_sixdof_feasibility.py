@@ -141,6 +141,13 @@ def test_window_already_lost_is_certified_infeasible():
         ({"start_s": -0.5}, ValueError, "start_s"),
         ({"start_s": 30.0}, ValueError, "end of the episode"),
         ({"warm_start": "pid"}, ValueError, "warm_start"),
+        ({"seed": None}, ValueError, "seed must be an integer"),
+        ({"seed": 1.5}, ValueError, "seed must be an integer"),
+        ({"horizon_s": 9.0}, ValueError, r"horizon_s must be within \[0.01, 8\] s"),
+        ({"horizon_s": 0.004}, ValueError, "horizon_s must be within"),
+        ({"stop_margin": 0.0}, ValueError, "stop_margin"),
+        ({"options": {"faults": [{"surface": "rudder", "kind": "range", "onset_s": 1.0, "half_range_deg": 2.0}]}},
+         ValueError, "range limitation"),
     ],
 )
 def test_bad_input_is_rejected(kwargs, error, match):
@@ -173,5 +180,11 @@ def test_episode_the_oracle_fails_is_shown_flyable_whole(tmp_path, capsys):
 def test_episode_option_is_for_the_whole_aircraft_only(capsys):
     assert cli.main(["feasibility", "--suite", "nominal", "--seeds", "1", "--episode"]) == 2
     assert "--episode is for --env TwinOtter-v0" in capsys.readouterr().err
+    assert cli.main(["feasibility", "--env", "TwinOtter-v0", "--suite", "nominal", "--seeds", "1",
+                     "--lead-s", "2"]) == 2  # fmt: skip
+    assert "options of --episode" in capsys.readouterr().err
     with pytest.raises(ValueError, match="max_windows"):
         SF.certify_episode("nominal", 1, max_windows=0)
+    # a lead that rounds to the window's length would leave the violation outside the window it repairs
+    with pytest.raises(ValueError, match="lead_s must be"):
+        SF.certify_episode("nominal", 1, horizon_s=1.0, lead_s=0.996)

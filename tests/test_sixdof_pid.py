@@ -1,4 +1,4 @@
-"""The three-axis PID flies the whole-aircraft preview (baselines.sixdof_pid)."""
+"""The three-axis PID flies the whole aircraft (baselines.sixdof_pid)."""
 
 from __future__ import annotations
 

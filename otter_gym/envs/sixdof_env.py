@@ -1,4 +1,4 @@
-"""``otter_gym/TwinOtter-v0``: the whole aircraft, single env and native vector env (a preview: issue 30).
+"""``otter_gym/TwinOtter-v0``: the whole aircraft, single env and native vector env.
 
 Both stand on :class:`otter_gym.sixdof.batch.AircraftBatch`; the single env is a batch of one, drawn
 and stepped by the same code as each row of the vector env, so the native vector env equals
@@ -125,7 +125,7 @@ MAX_REDRAWS = 1000
 class SixDofLevel:
     """One level of ``TwinOtter-v0``: its envelopes, its sideslip bound and its suites' fault sizes.
 
-    Level 0 is the preview's definition (:data:`SIXDOF_LEVELS`); levels 1 and 2 tighten the envelopes as the
+    Level 0 is the first published definition (:data:`SIXDOF_LEVELS`); levels 1 and 2 tighten the envelopes as the
     pitch env's levels do (``otter_gym.levels``: θ ±0.25° and ±0.15°, the fault relaxation narrower and shorter;
     φ ±0.75° and ±0.6°), bound the sideslip to 2°, and add an oscillating surface and surface faults on top of an
     engine failure.  The pitch env's range limitation is left out: it holds the surface about wherever it is at
@@ -203,7 +203,7 @@ _AIRCRAFT_FAULTS = {"damage": ("tail_damage",), "icing": ("icing",)}
 SIXDOF_LEVELS: dict[int, SixDofLevel] = {
     0: SixDofLevel(0, THETA_ENVELOPE, PHI_ENVELOPE, BETA_BOUND_DEG, _LEVEL0_SUITES,
                    {"nominal": 0, "loe": 1, "stuck": 1, "float": 1, "compound": 2, "engine_out": 0},
-                   {k: k == "engine_out" for k in _LEVEL0_SUITES}, summary="the preview: level 0's surface faults, "
+                   {k: k == "engine_out" for k in _LEVEL0_SUITES}, summary="level 0's surface faults, "
                    "an engine failure, θ ±0.5°, φ ±1.5°, |β| ≤ 3°"),
     1: SixDofLevel(1, *_level_envelopes(0.25, 0.75, 1.0, 0.3, 3.0), 2.0, _HARDER_SUITES,
                    {"nominal": 0, "loe": 1, "stuck": 1, "compound": 2, "engine_out": 1, "damage": 0, "icing": 0},
@@ -624,7 +624,7 @@ def fault_from_surface_dict(d: dict, travel: np.ndarray) -> FaultSpec:
 
 
 class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any]):
-    r"""N whole Twin Otters tracking pitch and bank references (native vector env; a preview, issue 30).
+    r"""N whole Twin Otters tracking pitch and bank references (native vector env).
 
     ## Description
 
