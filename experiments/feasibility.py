@@ -883,7 +883,7 @@ def main(argv: list[str] | None = None) -> int:
     from otter_gym.envs.sixdof_env import SIXDOF_LEVELS
 
     from .common import atomic_write_json, provenance
-    from .sixdof_feasibility import MAX_WINDOWS
+    from .sixdof_feasibility import MAX_HORIZON_S, MAX_WINDOWS
 
     pitch, whole = (i.removeprefix("otter_gym/") for i in (ENV_ID, SIXDOF_ENV_ID))
     ap = argparse.ArgumentParser(prog="otter-gym feasibility", description=__doc__.split("\n\n")[0])
@@ -900,12 +900,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--start-s", type=float, default=None,
                     help=f"window start [s] (default, {pitch}: min(first onset - 0.2, oracle's first violation - 1); "
                          f"{whole}: the oracle's first violation - 1, else the first onset - 0.2; >= 0)")  # fmt: skip
-    ap.add_argument("--horizon-s", type=float, default=2.0, help="window length [s]")
+    ap.add_argument("--horizon-s", type=float, default=2.0, help=f"window length [s] (default 2; {whole}: at most {MAX_HORIZON_S:g})")
     ap.add_argument("--iterations", type=int, default=30, help="maximum sequential-LP iterations")
     ap.add_argument("--options", default=None, help="reset options as JSON, e.g. '{\"initial_error_deg\": 0}'")
     ap.add_argument("--episode", action="store_true",
-                    help=f"{whole} only: the whole episode, the oracle's flight repaired window by window "
-                         "(--start-s is then where each violation lies)")  # fmt: skip
+                    help=f"{whole} only: the whole episode, the oracle's flight repaired window by window (each "
+                         "window starts --lead-s before a violation, so no --start-s)")  # fmt: skip
     ap.add_argument("--max-windows", type=int, default=None,
                     help=f"--episode: at most this many repaired windows (default {MAX_WINDOWS})")
     ap.add_argument("--lead-s", type=float, default=None,
