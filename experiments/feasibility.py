@@ -900,7 +900,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--start-s", type=float, default=None,
                     help=f"window start [s] (default, {pitch}: min(first onset - 0.2, oracle's first violation - 1); "
                          f"{whole}: the oracle's first violation - 1, else the first onset - 0.2; >= 0)")  # fmt: skip
-    ap.add_argument("--horizon-s", type=float, default=2.0, help=f"window length [s] (default 2; {whole}: at most {MAX_HORIZON_S:g})")
+    ap.add_argument("--horizon-s", type=float, default=2.0,
+                    help=f"window length [s] (default 2; {whole}: at most {MAX_HORIZON_S:g})")
     ap.add_argument("--iterations", type=int, default=30, help="maximum sequential-LP iterations")
     ap.add_argument("--options", default=None, help="reset options as JSON, e.g. '{\"initial_error_deg\": 0}'")
     ap.add_argument("--episode", action="store_true",
