@@ -130,7 +130,7 @@ from otter_gym.faults import (
 from otter_gym.levels import LEVELS, get_level
 from otter_gym.units import DEG
 
-__all__ = ["FeasibilityResult", "certify", "main", "sequential_lp"]
+__all__ = ["FeasibilityResult", "certify", "lexicographic_lp", "main", "sequential_lp"]
 
 ENV_ID = "otter_gym/TwinOtterPitch-v0"
 FAULT_LEAD_S = 0.2
@@ -573,7 +573,19 @@ def solve_lp(plant: Plant, tr: Trajectory, G: np.ndarray, rho: float | None, ste
     if rho is not None:
         lo_b, hi_b = np.maximum(lo_b, -rho), np.minimum(hi_b, rho)
     lo_b, hi_b = np.minimum(lo_b, 0.0), np.maximum(hi_b, 0.0)
-    bounds = np.column_stack([np.append(lo_b, None), np.append(hi_b, None)])
+    x, t_star = lexicographic_lp(A_ub, b_ub, lo_b, hi_b, np.ones(nv), minimal_change)
+    return (None if x is None else x.reshape(n, 2)), t_star
+
+
+def lexicographic_lp(A_ub, b_ub, lo_b: np.ndarray, hi_b: np.ndarray, weights: np.ndarray,
+                     minimal_change: bool = True) -> tuple[np.ndarray | None, float]:  # fmt: skip
+    """The certifiers' LP (both envs): over ``[d, t]`` (``t`` the last column of ``A_ub``) minimise ``t`` subject to
+    ``A_ub [d, t] ≤ b_ub`` and ``lo_b ≤ d ≤ hi_b``; with ``minimal_change`` then keep ``t ≤ t*`` (+ HiGHS's
+    tolerance) and minimise ``Σ weights·|d|``, so that the variables that do not bind stay where they are (the
+    minimax LP alone returns a vertex that moves them anywhere in the bounds).  Returns ``(d, t*)``, or
+    ``(None, nan)`` if HiGHS finds no solution."""
+    nv = len(lo_b)
+    bounds = np.column_stack([np.append(lo_b, -np.inf), np.append(hi_b, np.inf)])
     cost = np.zeros(nv + 1)
     cost[-1] = 1.0
     res = scipy.optimize.linprog(cost, A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs")
@@ -581,18 +593,19 @@ def solve_lp(plant: Plant, tr: Trajectory, G: np.ndarray, rho: float | None, ste
         return None, math.nan
     t_star = float(res.x[-1])
     if not minimal_change:
-        return res.x[:nv].reshape(n, 2), t_star
-    # second stage: t ≤ t* (+ HiGHS's tolerance), minimise Σ u with u ≥ |dP|
+        return res.x[:nv], t_star
+    # second stage: u ≥ |d| as nv more variables
+    eye = sp.identity(nv, format="csr")
     A2 = sp.vstack([sp.hstack([A_ub, sp.csr_matrix((A_ub.shape[0], nv))]),
                     sp.hstack([eye, sp.csr_matrix((nv, 1)), -eye]),
                     sp.hstack([-eye, sp.csr_matrix((nv, 1)), -eye])], format="csr")  # fmt: skip
     b2 = np.concatenate([b_ub, np.zeros(2 * nv)])
-    bounds2 = [*map(tuple, np.column_stack([lo_b, hi_b])), (None, t_star + 1e-7 * max(1.0, abs(t_star)))]
-    bounds2 += [(0.0, None)] * nv
-    cost2 = np.concatenate([np.zeros(nv + 1), np.ones(nv)])
+    bounds2 = np.vstack([bounds[:-1], [-np.inf, t_star + 1e-7 * max(1.0, abs(t_star))],
+                         np.column_stack([np.zeros(nv), np.full(nv, np.inf)])])  # fmt: skip
+    cost2 = np.concatenate([np.zeros(nv + 1), weights])
     res2 = scipy.optimize.linprog(cost2, A_ub=A2, b_ub=b2, bounds=bounds2, method="highs")
     x = res2.x if res2.status == 0 else res.x
-    return x[:nv].reshape(n, 2), t_star
+    return x[:nv], t_star
 
 
 def _range_rows(tr: Trajectory, n: int) -> tuple[sp.csr_matrix, np.ndarray]:

@@ -54,7 +54,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.optimize
 import scipy.sparse as sp
 
 from otter_gym.envs.sixdof_env import INFO_COLUMNS, TwinOtterVectorEnv, action_from_deflection, get_sixdof_level
@@ -73,6 +72,7 @@ from .feasibility import (
     _lag,
     _margin,
     check_window,
+    lexicographic_lp,
     sequential_lp,
 )
 
@@ -104,10 +104,10 @@ THROTTLE_PER_RAD = 0.05 / DEG
 """The trust region on a throttle action per radian of a position's: 1° ↔ 0.05 (2.5 % of the throttle)."""
 
 
-def _take(env: TwinOtterVectorEnv) -> dict[str, np.ndarray]:
-    """Row 0's arrays (copies): what a step of it reads and writes."""
-    out = {k: getattr(env.batch, k)[0].copy() for k in BATCH_ROWS}
-    out.update({k: getattr(env, k)[0].copy() for k in ENV_ROWS})
+def _take(env: TwinOtterVectorEnv, i: int = 0) -> dict[str, np.ndarray]:
+    """Row ``i``'s arrays (copies): what a step of it reads and writes."""
+    out = {k: getattr(env.batch, k)[i].copy() for k in BATCH_ROWS}
+    out.update({k: getattr(env, k)[i].copy() for k in ENV_ROWS})
     return out
 
 
@@ -232,7 +232,7 @@ class WholeAircraftPlant:
         result = []
         for i in range(B):
             worst = math.inf if lost[i] or not np.isfinite(margin[i]).all() else float(margin[i].max())
-            final = {k: getattr(b, k)[i].copy() for k in BATCH_ROWS} | {k: getattr(env, k)[i].copy() for k in ENV_ROWS}
+            final = _take(env, i)
             result.append(WholeAircraftTrajectory(reached[i], sent[i], out[i], lower[i], upper[i], margin[i], worst,
                                                   {k: v[i] for k, v in rows.items()}, infos[i], final,
                                                   int(lost_step[i])))  # fmt: skip
@@ -355,26 +355,8 @@ class WholeAircraftPlant:
         if rho is not None:
             lo_b, hi_b = np.maximum(lo_b, -rho * scale), np.minimum(hi_b, rho * scale)
         lo_b, hi_b = np.minimum(lo_b, 0.0), np.maximum(hi_b, 0.0)
-        bounds = np.column_stack([np.append(lo_b, -np.inf), np.append(hi_b, np.inf)])
-        cost = np.zeros(nv + 1)
-        cost[-1] = 1.0
-        res = scipy.optimize.linprog(cost, A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs")
-        if res.status != 0:
-            return None, math.nan
-        t_star = float(res.x[-1])
-        if not minimal_change:
-            return res.x[:nv].reshape(n, N_INPUTS), t_star
-        full = sp.identity(nv, format="csr")
-        A2 = sp.vstack([sp.hstack([A_ub, sp.csr_matrix((A_ub.shape[0], nv))]),
-                        sp.hstack([full, sp.csr_matrix((nv, 1)), -full]),
-                        sp.hstack([-full, sp.csr_matrix((nv, 1)), -full])], format="csr")  # fmt: skip
-        b2 = np.concatenate([b_ub, np.zeros(2 * nv)])
-        bounds2 = np.vstack([bounds[:-1], [-np.inf, t_star + 1e-7 * max(1.0, abs(t_star))],
-                             np.column_stack([np.zeros(nv), np.full(nv, np.inf)])])  # fmt: skip
-        cost2 = np.concatenate([np.zeros(nv + 1), 1.0 / scale])
-        res2 = scipy.optimize.linprog(cost2, A_ub=A2, b_ub=b2, bounds=bounds2, method="highs")
-        x = res2.x if res2.status == 0 else res.x
-        return x[:nv].reshape(n, N_INPUTS), t_star
+        x, t_star = lexicographic_lp(A_ub, b_ub, lo_b, hi_b, 1.0 / scale, minimal_change)
+        return (None if x is None else x.reshape(n, N_INPUTS)), t_star
 
     def model_error(self, lin: WholeAircraftTrajectory, G: np.ndarray, n: int) -> tuple[float, list]:
         """The linear model's largest error (margin units) over the first ``n`` steps on sampled actuator-feasible
