@@ -61,6 +61,11 @@ def pack_tables(tables: list[tuple[np.ndarray, ...]], k: np.ndarray) -> PackedTa
         data = np.asarray(data, dtype=np.float64)
         if data.shape != tuple(len(a) for a in axes):
             raise ValueError(f"table {i}: data of shape {data.shape} for axes of lengths {[len(a) for a in axes]}")
+        for a, axis in enumerate(axes):  # (a block's search counts the breakpoints below x: ascending ones only)
+            axis = np.asarray(axis, dtype=np.float64)
+            if len(axis) < 2 or not np.all(np.diff(axis) > 0.0):
+                raise ValueError(f"table {i}: axis {a} must have at least 2 strictly ascending breakpoints, got "
+                                 f"{axis.tolist()}")
         index[i, 0] = offset
         index[i, 1:1 + len(axes)] = [len(a) for a in axes]
         for piece in (*axes, data.ravel()):
@@ -226,41 +231,65 @@ def aero_forces_moments_jit(u, v, w, p, q, r, alphadot, rho, sound_speed, de, da
     return fx, fy, fz, mx, my + my_per_alphadot * alphadot, mz
 
 
+@numba.njit(cache=True, inline="always")
+def airspeeds(u, v, w):
+    """(√(u² + w²), |V|) of the air-relative velocity in body axes: the first for α's sines and β, the second
+    the true airspeed."""
+    return math.sqrt(u * u + w * w), math.sqrt(u * u + v * v + w * w)
+
+
 @numba.njit(**PURE)
 def aero_without_alphadot_jit(u, v, w, p, q, r, rho, sound_speed, de, da, dr, flap_deg, ct, t):
     """:func:`aero_forces_moments_jit` at α̇ = 0, and the pitching moment per unit α̇ [N·m·s/rad] (the one term
     with α̇ is linear in it: the equations of motion add it once they know α̇, with no second evaluation)."""
     k = t.k
-    vuw = math.sqrt(u * u + w * w)
-    vt = math.sqrt(u * u + v * v + w * w)
+    vuw, vt = airspeeds(u, v, w)
     alpha = math.atan2(w, u)
     beta = math.atan2(v, vuw)
-    qbar = 0.5 * rho * vt * vt
     mach = vt / sound_speed
-    bh = k[K_B] / (2.0 * vt)
-    ch = k[K_C] / (2.0 * vt)
-    flap_norm = flap_deg / k[K_FLAP_MAX]
     # α's place on the tables' α axes: one search for each distinct axis
     a1, af1 = search(t, T_CLALPHA, 0, alpha)
     a2, af2 = (a1, af1) if k[K_CMDE_ALPHA_IS_CLALPHA] != 0.0 else search(t, T_CMDE, 0, alpha)
     a3, af3 = search(t, T_CMA, 0, alpha)
     a4, af4 = (a3, af3) if k[K_CNB_ALPHA_IS_CMA] != 0.0 else search(t, T_CNB, 0, alpha)
-    cl = (k[K_CLALPHA] * interpolate1(t, T_CLALPHA, a1, af1) + k[K_DCLFLAP] * lookup1(t, T_DCLFLAP, flap_deg)
-          + k[K_CLDE] * de + k[K_CLQ] * q * ch)  # fmt: skip
-    cd = (k[K_CD0] * lookup1(t, T_CD0, alpha) + k[K_CDI] * cl * cl + k[K_CDMACH] * lookup1(t, T_CDMACH, mach)
-          + k[K_CDFLAP] * flap_norm + k[K_CDBETA] * lookup1(t, T_CDBETA, abs(beta)) + k[K_CDDE] * abs(de))  # fmt: skip
-    cy = k[K_CYB] * beta + k[K_CYDR] * dr + k[K_CYP] * bh * p + k[K_CYR] * bh * r
-    c_roll = (k[K_CLB] * lookup2(t, T_CLB, beta, alpha) + k[K_CLP] * bh * p + k[K_CLR] * bh * r
-              + k[K_CLDA] * lookup1(t, T_CLDA, mach) * da + k[K_CLDR] * dr)  # fmt: skip
     e, ef = search(t, T_CMDE, 1, de)
     fl, ff = search(t, T_CMDE, 2, flap_deg)
-    c_pitch = (k[K_CMA] * interpolate1(t, T_CMA, a3, af3) + k[K_CMDE] * interpolate3(t, T_CMDE, a2, af2, e, ef, fl, ff)
-               + k[K_CMT] * lookup2(t, T_CMT, alpha, flap_deg) * ct
-               + k[K_CMQ] * ch * q)  # fmt: skip
+    cmde = interpolate3(t, T_CMDE, a2, af2, e, ef, fl, ff)
     fl, ff = search(t, T_CNB, 1, flap_deg)
-    c_yaw = (k[K_CNB] * interpolate2(t, T_CNB, a4, af4, fl, ff) * beta + k[K_CNR] * bh * r
-             + k[K_CNP] * bh * p + k[K_CNDR] * dr + k[K_CNDA] * da)  # fmt: skip
-    qs = qbar * k[K_S]
+    return aero_from_values_jit(
+        k, 0, 1, u, v, w, p, q, r, vuw, vt, beta, rho, de, da, dr, flap_deg, ct,
+        interpolate1(t, T_CLALPHA, a1, af1), lookup1(t, T_DCLFLAP, flap_deg), lookup1(t, T_CD0, alpha),
+        lookup1(t, T_CDMACH, mach), lookup1(t, T_CDBETA, abs(beta)), lookup2(t, T_CLB, beta, alpha),
+        lookup1(t, T_CLDA, mach), interpolate1(t, T_CMA, a3, af3), cmde, lookup2(t, T_CMT, alpha, flap_deg),
+        interpolate2(t, T_CNB, a4, af4, fl, ff))  # fmt: skip
+
+
+@numba.njit(cache=True, inline="always")
+def aero_from_values_jit(k, o, stride, u, v, w, p, q, r, vuw, vt, beta, rho, de, da, dr, flap_deg, ct, cl_alpha,
+                         dcl_flap, cd0, cd_mach, cd_beta, cl_beta, cl_da, cm_alpha, cm_de, cm_t, cn_beta):  # fmt: skip
+    """:func:`aero_without_alphadot_jit` from its tables' values (``cl_alpha`` … ``cn_beta``: CLalpha(α), dCLflap(flap),
+    CD0(α), CDmach(M), CDbeta(|β|), Clb(β, α), Clda(M), Cma(α), CmDe(α, δe, flap), CmT(α, flap), Cnb(α, flap)) and
+    ``vuw, vt`` of :func:`airspeeds`: the arithmetic, one definition for an aircraft and for a block of them
+    (:mod:`otter_gym.sixdof.lanes`).  The constant of index K is ``k[o + K·stride]`` (an aircraft's own row:
+    ``o`` 0, ``stride`` 1; a block's lane-major rows: the lane and the rows' pitch)."""
+    bh = k[o + K_B * stride] / (2.0 * vt)
+    ch = k[o + K_C * stride] / (2.0 * vt)
+    qbar = 0.5 * rho * vt * vt
+    flap_norm = flap_deg / k[o + K_FLAP_MAX * stride]
+    cl = (k[o + K_CLALPHA * stride] * cl_alpha + k[o + K_DCLFLAP * stride] * dcl_flap + k[o + K_CLDE * stride] * de
+          + k[o + K_CLQ * stride] * q * ch)  # fmt: skip
+    cd = (k[o + K_CD0 * stride] * cd0 + k[o + K_CDI * stride] * cl * cl + k[o + K_CDMACH * stride] * cd_mach
+          + k[o + K_CDFLAP * stride] * flap_norm + k[o + K_CDBETA * stride] * cd_beta
+          + k[o + K_CDDE * stride] * abs(de))  # fmt: skip
+    cy = (k[o + K_CYB * stride] * beta + k[o + K_CYDR * stride] * dr + k[o + K_CYP * stride] * bh * p
+          + k[o + K_CYR * stride] * bh * r)  # fmt: skip
+    c_roll = (k[o + K_CLB * stride] * cl_beta + k[o + K_CLP * stride] * bh * p + k[o + K_CLR * stride] * bh * r
+              + k[o + K_CLDA * stride] * cl_da * da + k[o + K_CLDR * stride] * dr)  # fmt: skip
+    c_pitch = (k[o + K_CMA * stride] * cm_alpha + k[o + K_CMDE * stride] * cm_de + k[o + K_CMT * stride] * cm_t * ct
+               + k[o + K_CMQ * stride] * ch * q)  # fmt: skip
+    c_yaw = (k[o + K_CNB * stride] * cn_beta * beta + k[o + K_CNR * stride] * bh * r + k[o + K_CNP * stride] * bh * p
+             + k[o + K_CNDR * stride] * dr + k[o + K_CNDA * stride] * da)  # fmt: skip
+    qs = qbar * k[o + K_S * stride]
     drag, side, lift = qs * cd, qs * cy, qs * cl
     # wind to body (FGAuxiliary's Tw2b) of (−D, Y, −L); the angles' sines and cosines from the velocity itself
     sa, ca = (w / vuw, u / vuw) if vuw > 0.0 else (0.0, 1.0)
@@ -268,11 +297,11 @@ def aero_without_alphadot_jit(u, v, w, p, q, r, rho, sound_speed, de, da, dr, fl
     fx = -ca * cb * drag - ca * sb * side + sa * lift
     fy = -sb * drag + cb * side
     fz = -sa * cb * drag - sa * sb * side - ca * lift
-    rx, ry, rz = k[K_RX], k[K_RY], k[K_RZ]
-    mx = qs * k[K_B] * c_roll + ry * fz - rz * fy
-    my = qs * k[K_C] * c_pitch + rz * fx - rx * fz
-    mz = qs * k[K_B] * c_yaw + rx * fy - ry * fx
-    return fx, fy, fz, mx, my, mz, qs * k[K_C] * k[K_CMADOT] * ch
+    rx, ry, rz = k[o + K_RX * stride], k[o + K_RY * stride], k[o + K_RZ * stride]
+    mx = qs * k[o + K_B * stride] * c_roll + ry * fz - rz * fy
+    my = qs * k[o + K_C * stride] * c_pitch + rz * fx - rx * fz
+    mz = qs * k[o + K_B * stride] * c_yaw + rx * fy - ry * fx
+    return fx, fy, fz, mx, my, mz, qs * k[o + K_C * stride] * k[o + K_CMADOT * stride] * ch
 
 
 def aero_forces_moments(d: DHC6Definition, *, u: float, v: float, w: float, p: float = 0.0, q: float = 0.0,

@@ -15,13 +15,16 @@ block of :data:`BLOCK` aircraft per task):
    air of the aircraft's altitude, and their force and moment are held over the step;
    Before 2, each surface's faults (``otter_gym.faults``' surface kinds, the pitch env's code, a surface's
    index as its "segment") turn its position into its deflection (:attr:`AircraftBatch.applied`);
-4. ``substeps`` RK4 steps of the rigid body (:func:`otter_gym.sixdof.rigid_body.rk4_into_jit`); a state
-   that turns non-finite is not kept (the aircraft is flagged; its state is that of its last finite substep).
+4. ``substeps`` RK4 steps of the rigid body, the block's aircraft at once (:func:`otter_gym.sixdof.lanes.rk4_lanes_jit`:
+   :func:`otter_gym.sixdof.rigid_body.rk4_into_jit`'s arithmetic, bit for bit, vectorised across the aircraft); a
+   state that turns non-finite is not kept (the aircraft is flagged, its state that of its last finite substep, and
+   it takes no further substep).
 
 The state is struct-of-arrays per aircraft: :attr:`AircraftBatch.state` (N, 13), ``engines`` (N, 2, 7),
 ``surfaces`` (N, 5).  A batch of one runs the same kernel, so one aircraft and N aircraft agree bit for bit.
 The kernel and the plant's functions allocate nothing and are compiled without numba's runtime
-(:data:`otter_gym.jit_utils.PURE`): the scratch rows are the batch's, one set per block.
+(:data:`otter_gym.jit_utils.PURE`): the scratch is the batch's, one block's rows (:data:`otter_gym.sixdof.lanes.N_ROWS`)
+per block.
 """
 
 from __future__ import annotations
@@ -50,11 +53,12 @@ from ..faults import (
 )
 from ..jit_utils import PURE, named
 from ..units import G0
-from .aerodynamics import ICING_TERMS, TAIL_DAMAGE_TERMS, PackedTables
+from .aerodynamics import ICING_TERMS, N_K, TAIL_DAMAGE_TERMS
 from .atmosphere import isa_jit
 from .definition import DHC6Definition, load_dhc6, per_definition
+from .lanes import LANES, N_ROWS, PITCH, R_AIN, R_ALIVE, R_HELD, R_K, R_RHO, R_SOUND, R_X, R_Y, at, rk4_lanes_jit
 from .propulsion import E_FAILED, N_ENGINE_STATE, load_propulsion, propulsion_step_jit, propulsion_tables
-from .rigid_body import N_STATE, X_D, X_P, X_Q, X_Q0, X_R, X_U, X_V, X_W, RigidBody, rk4_into_jit
+from .rigid_body import N_STATE, P_CT, X_D, X_P, X_Q, X_Q0, X_R, X_U, X_V, X_W, RigidBody
 
 __all__ = ["AERO_MIXING", "COEFFICIENT_FAULT_KINDS", "ELEVATOR_SEGMENT_WEIGHTS", "SURFACE_CHANNEL",
            "SURFACE_FAULT_KINDS", "SURFACE_NAMES", "AircraftBatch", "CoefficientFault", "channel_intervals",
@@ -63,7 +67,7 @@ __all__ = ["AERO_MIXING", "COEFFICIENT_FAULT_KINDS", "ELEVATOR_SEGMENT_WEIGHTS",
 SURFACE_NAMES = ("elevator_1", "elevator_2", "aileron_left", "aileron_right", "rudder")
 S_E1, S_E2, S_AL, S_AR, S_R = range(5)
 N_SURFACES = 5
-BLOCK = 64
+BLOCK = LANES
 """Aircraft per block of the step kernel (a block is one thread's unit of work)."""
 SURFACE_FAULT_KINDS = SURFACE_KINDS
 """The faults a surface can have here: ``otter_gym.faults``' kinds that act on a surface's position."""
@@ -145,13 +149,16 @@ def _make_step_kernel(parallel: bool):
             for e in range(2):
                 if not (0.0 <= throttle[i, e] <= 1.0):  # (False for NaN too)
                     return -2
-        # blocks of BLOCK aircraft, one thread each, with the block's own scratch rows (the batch's: the kernel
-        # allocates nothing).  The same arithmetic per aircraft: bit-identical to one loop over them.
+        # blocks of BLOCK aircraft, one thread each, with the block's own scratch (the batch's: the kernel allocates
+        # nothing).  Aircraft by aircraft: the engines, then each substep's surfaces and faults; then the block's
+        # RK4 at once (otter_gym.sixdof.lanes: the same arithmetic per aircraft, bit for bit, vectorised).
         for b in loop((n + BLOCK - 1) // BLOCK):
-            work = scratch[b, :5]
-            y = scratch[b, 5]
-            aero_in = scratch[b, 6, :4]
-            for i in range(b * BLOCK, min(n, (b + 1) * BLOCK)):
+            s = scratch[b]
+            lo = b * BLOCK
+            m = min(n, lo + BLOCK) - lo
+            for lane in range(m):
+                i = lo + lane
+                s[at(R_ALIVE, lane)] = 1.0 if active[i] else 0.0
                 if not active[i]:
                     continue
                 x = state[i]
@@ -162,45 +169,60 @@ def _make_step_kernel(parallel: bool):
                         engines[i, e, E_FAILED] = 1.0
                 propulsion_step_jit(engines[i], throttle[i], 1.0, x[X_U], x[X_V], x[X_W], x[X_P], x[X_Q], x[X_R], rho,
                                     a, pressure, dt, prop, out)  # fmt: skip
-                ok = True
-                rows = faults[i]
-                t0 = steps[i] * dt
-                cf = coefficient_faults[i]
-                damaged = cf[0, CF_KIND] != 0.0  # (packed from the first row: set_coefficient_faults)
-                # the aircraft's own constants: the definition's, scaled by its coefficient faults (the same values
-                # without one, so the same arithmetic)
-                tables = PackedTables(aero.blob, aero.index, coefficients[i])
-                for s in range(substeps):
-                    t = t0 + s * h
+                s[at(R_RHO, lane)] = rho
+                s[at(R_SOUND, lane)] = a
+                for k in range(P_CT + 1):
+                    s[at(R_HELD + k, lane)] = out[k]
+                for k in range(N_STATE):
+                    s[at(R_X + k, lane)] = x[k]
+            for sub in range(substeps):
+                for lane in range(m):
+                    i = lo + lane
+                    if s[at(R_ALIVE, lane)] == 0.0:
+                        continue
+                    t = steps[i] * dt + sub * h
+                    rows = faults[i]
                     # faults are sorted by onset: the first row tells whether any has begun
                     faulty = rows[0, F_KIND] != 0.0 and rows[0, F_ONSET] <= t
                     for j in range(N_SURFACES):
-                        lo, hi = travel[j, 0], travel[j, 1]
-                        c = min(max(commands[i, j], lo), hi)
+                        lo_j, hi_j = travel[j, 0], travel[j, 1]
+                        c = min(max(commands[i, j], lo_j), hi_j)
                         p = surfaces[i, j]
-                        m = max(-max_move, min(max_move, (c - p) * lag))
+                        mv = max(-max_move, min(max_move, (c - p) * lag))
                         # snap within 1e-12 rad: an exponential approach never lands (subnormal numbers otherwise)
-                        p = c if abs(c - p - m) < 1e-12 else max(lo, min(hi, p + m))
+                        p = c if abs(c - p - mv) < 1e-12 else max(lo_j, min(hi_j, p + mv))
                         surfaces[i, j] = p
                         # the pitch env's surface faults, each surface a "segment" of its own (its index)
                         applied[i, j] = apply_faults_jit(t, p, float(j), rows, max_move, True) if faulty else p
-                    aero_in[0] = w1 * applied[i, S_E1] + w2 * applied[i, S_E2]
-                    aero_in[1] = 0.5 * (applied[i, S_AL] - applied[i, S_AR])
-                    aero_in[2] = applied[i, S_R]
-                    aero_in[3] = 0.0  # flaps up
-                    if damaged:
+                    s[at(R_AIN, lane)] = w1 * applied[i, S_E1] + w2 * applied[i, S_E2]
+                    s[at(R_AIN + 1, lane)] = 0.5 * (applied[i, S_AL] - applied[i, S_AR])
+                    s[at(R_AIN + 2, lane)] = applied[i, S_R]
+                    s[at(R_AIN + 3, lane)] = 0.0  # flaps up
+                    cf = coefficient_faults[i]
+                    if cf[0, CF_KIND] != 0.0:  # (packed from the first row: set_coefficient_faults)
                         coefficients_at_jit(t, cf, aero.k, coefficients[i])
-                    rk4_into_jit(x, aero_in, out, body, tables, rho, a, h, work, y)
+                    # the aircraft's own constants: the definition's, scaled by its coefficient faults (the same
+                    # values without one, so the same arithmetic)
+                    for k in range(N_K):
+                        s[at(R_K + k, lane)] = coefficients[i, k]
+                rk4_lanes_jit(s, m, body, aero, h)
+                for lane in range(m):
+                    if s[at(R_ALIVE, lane)] == 0.0:
+                        continue
                     finite = True
                     for k in range(N_STATE):
-                        finite = finite and math.isfinite(y[k])
-                    if not finite:
-                        ok = False
-                        break
+                        finite = finite and math.isfinite(s[at(R_Y + k, lane)])
+                    if not finite:  # not kept, and no further substep (the aircraft is flagged)
+                        s[at(R_ALIVE, lane)] = -1.0
+                        continue
                     for k in range(N_STATE):
-                        x[k] = y[k]
-                flags[i] = 0 if ok else 1
-                steps[i] += 1
+                        state[lo + lane, k] = s[at(R_Y + k, lane)]
+                        s[at(R_X + k, lane)] = s[at(R_Y + k, lane)]
+            for lane in range(m):
+                i = lo + lane
+                if active[i]:
+                    flags[i] = 0 if s[at(R_ALIVE, lane)] > 0.0 else 1
+                    steps[i] += 1
         return 0
 
     return step_kernel
@@ -307,7 +329,7 @@ class AircraftBatch:
         """Whether the step runs on numba's threads (:func:`step_kernel`)."""
         self._step = step_kernel(self.parallel)
         self._all = np.ones(self.n, dtype=np.bool_)
-        scratch = np.empty(((self.n + BLOCK - 1) // BLOCK, 7, N_STATE))
+        scratch = np.zeros(((self.n + BLOCK - 1) // BLOCK, N_ROWS * PITCH))
         self.plant = (self.state, self.engines, self.surfaces, self.applied, self.faults, self.engine_failures,
                       self.coefficient_faults, self.steps, self.rigid_body.body, self.rigid_body.tables,
                       self.coefficients, self.propulsion, self.travel, self.servo, self.dt, self.substeps, self.lost,

@@ -86,45 +86,54 @@ def sixdof_xdot_in_air_jit(x, surfaces, propulsion, body, tables, rho, a, out):
     """:func:`sixdof_xdot_jit` with the air's density and speed of sound given (held over a step, as JSBSim
     evaluates its atmosphere once a frame)."""
     u, v, w = x[X_U], x[X_V], x[X_W]
-    q0, q1, q2, q3 = x[X_Q0], x[X_Q1], x[X_Q2], x[X_Q3]
     p, q, r = x[X_P], x[X_Q], x[X_R]
-    c = _dcm(q0, q1, q2, q3)
-    m = body[B_MASS]
-    g = body[B_G]
     # the forces do not depend on α̇; the one moment term that does is linear in it (added below)
     fx, fy, fz, mx, my, mz, my_per_alphadot = aero_without_alphadot_jit(
         u, v, w, p, q, r, rho, a, surfaces[U_DE], surfaces[U_DA], surfaces[U_DR], surfaces[U_FLAP], propulsion[P_CT],
         tables)  # fmt: skip
-    fx += propulsion[P_FX]
-    fy += propulsion[P_FY]
-    fz += propulsion[P_FZ]
+    d = body_derivatives_jit(u, v, w, x[X_Q0], x[X_Q1], x[X_Q2], x[X_Q3], p, q, r, fx, fy, fz, mx, my, mz,
+                             my_per_alphadot, propulsion[P_FX], propulsion[P_FY], propulsion[P_FZ], propulsion[P_MX],
+                             propulsion[P_MY], propulsion[P_MZ], body)  # fmt: skip
+    for k in range(N_STATE):
+        out[k] = d[k]
+    return d[N_STATE]
+
+
+@numba.njit(cache=True, inline="always")
+def body_derivatives_jit(u, v, w, q0, q1, q2, q3, p, q, r, fx, fy, fz, mx, my, mz, my_per_alphadot, pfx, pfy, pfz, pmx,
+                         pmy, pmz, body):  # fmt: skip
+    """The state's derivatives (in :data:`STATE_NAMES` order), then α̇, from the aerodynamic force and moment
+    (``my_per_alphadot`` the pitching moment per unit α̇) and the propulsive ones ``pfx`` … ``pmz`` (module
+    docstring): the arithmetic, one definition for an aircraft and for a block of them."""
+    c = _dcm(q0, q1, q2, q3)
+    m = body[B_MASS]
+    g = body[B_G]
+    fx += pfx
+    fy += pfy
+    fz += pfz
     du = fx / m + g * c[0][2] - (q * w - r * v)
     dv = fy / m + g * c[1][2] - (r * u - p * w)
     dw = fz / m + g * c[2][2] - (p * v - q * u)
     alphadot = (u * dw - w * du) / (u * u + w * w)
-    mx += propulsion[P_MX]
-    my += propulsion[P_MY] + my_per_alphadot * alphadot
-    mz += propulsion[P_MZ]
-    j = body[B_J:B_J + 9]
+    mx += pmx
+    my += pmy + my_per_alphadot * alphadot
+    mz += pmz
+    j = (body[B_J], body[B_J + 1], body[B_J + 2], body[B_J + 3], body[B_J + 4], body[B_J + 5], body[B_J + 6],
+         body[B_J + 7], body[B_J + 8])  # fmt: skip
     hx = j[0] * p + j[1] * q + j[2] * r
     hy = j[3] * p + j[4] * q + j[5] * r
     hz = j[6] * p + j[7] * q + j[8] * r
     tx = mx - (q * hz - r * hy)
     ty = my - (r * hx - p * hz)
     tz = mz - (p * hy - q * hx)
-    ji = body[B_JINV:B_JINV + 9]
-    out[X_P] = ji[0] * tx + ji[1] * ty + ji[2] * tz
-    out[X_Q] = ji[3] * tx + ji[4] * ty + ji[5] * tz
-    out[X_R] = ji[6] * tx + ji[7] * ty + ji[8] * tz
-    out[X_U], out[X_V], out[X_W] = du, dv, dw
-    out[X_Q0] = 0.5 * (-p * q1 - q * q2 - r * q3)
-    out[X_Q1] = 0.5 * (p * q0 + r * q2 - q * q3)
-    out[X_Q2] = 0.5 * (q * q0 - r * q1 + p * q3)
-    out[X_Q3] = 0.5 * (r * q0 + q * q1 - p * q2)
-    out[X_N] = c[0][0] * u + c[1][0] * v + c[2][0] * w
-    out[X_E] = c[0][1] * u + c[1][1] * v + c[2][1] * w
-    out[X_D] = c[0][2] * u + c[1][2] * v + c[2][2] * w
-    return alphadot
+    ji = (body[B_JINV], body[B_JINV + 1], body[B_JINV + 2], body[B_JINV + 3], body[B_JINV + 4], body[B_JINV + 5],
+          body[B_JINV + 6], body[B_JINV + 7], body[B_JINV + 8])  # fmt: skip
+    return (c[0][0] * u + c[1][0] * v + c[2][0] * w, c[0][1] * u + c[1][1] * v + c[2][1] * w,
+            c[0][2] * u + c[1][2] * v + c[2][2] * w, du, dv, dw,
+            0.5 * (-p * q1 - q * q2 - r * q3), 0.5 * (p * q0 + r * q2 - q * q3), 0.5 * (q * q0 - r * q1 + p * q3),
+            0.5 * (r * q0 + q * q1 - p * q2),
+            ji[0] * tx + ji[1] * ty + ji[2] * tz, ji[3] * tx + ji[4] * ty + ji[5] * tz,
+            ji[6] * tx + ji[7] * ty + ji[8] * tz, alphadot)  # fmt: skip
 
 
 @numba.njit(cache=True)
