@@ -223,10 +223,17 @@ def quaternion_from_euler(phi, theta, psi) -> np.ndarray:
 @register_jitable
 def euler_jit(q0, q1, q2, q3):
     """(φ, θ, ψ) [rad] of the unit attitude quaternion (q0, q1, q2, q3) (θ clipped to ±90° at the poles)."""
-    phi = math.atan2(2 * (q2 * q3 + q0 * q1), q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3)
-    theta = math.asin(max(-1.0, min(1.0, -2 * (q1 * q3 - q0 * q2))))
+    phi, theta = roll_pitch_jit(q0, q1, q2, q3)
     psi = math.atan2(2 * (q1 * q2 + q0 * q3), q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3)
     return phi, theta, psi
+
+
+@register_jitable
+def roll_pitch_jit(q0, q1, q2, q3):
+    """(φ, θ) of :func:`euler_jit` without ψ (whose ``atan2`` the compiler keeps even when unused: a libm call)."""
+    phi = math.atan2(2 * (q2 * q3 + q0 * q1), q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3)
+    theta = math.asin(max(-1.0, min(1.0, -2 * (q1 * q3 - q0 * q2))))
+    return phi, theta
 
 
 def euler_from_quaternion(q: np.ndarray) -> tuple[float, float, float]:
