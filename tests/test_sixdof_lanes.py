@@ -104,6 +104,14 @@ def test_a_lost_aircraft_stops_and_the_batch_goes_on(trimmed):
             a.step(commands[:1], a.trim_throttle)
     assert big.lost.tolist() == [0, 1, 0]
     assert np.array_equal(big.state[1, 3:6], np.zeros(3))
+    # its surfaces moved one substep a step (in the substep that failed), none after it: as one substep of that
+    # length would move them
+    one = AircraftBatch(1, dt=big.dt / 2)
+    one.start(trimmed)
+    for _ in range(5):
+        one.step(commands[1:2], one.trim_throttle)
+    assert np.array_equal(big.surfaces[1], one.surfaces[0])
+    assert not np.array_equal(big.surfaces[0], big.surfaces[1])
     assert np.array_equal(big.state[0], alone[0].state[0]) and np.array_equal(big.state[2], alone[1].state[0])
 
 

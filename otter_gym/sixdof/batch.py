@@ -178,7 +178,7 @@ def _make_step_kernel(parallel: bool):
             for sub in range(substeps):
                 for lane in range(m):
                     i = lo + lane
-                    if s[at(R_ALIVE, lane)] == 0.0:
+                    if s[at(R_ALIVE, lane)] <= 0.0:  # (not active, or lost in an earlier substep)
                         continue
                     t = steps[i] * dt + sub * h
                     rows = faults[i]
@@ -207,7 +207,7 @@ def _make_step_kernel(parallel: bool):
                         s[at(R_K + k, lane)] = coefficients[i, k]
                 rk4_lanes_jit(s, m, body, aero, h)
                 for lane in range(m):
-                    if s[at(R_ALIVE, lane)] == 0.0:
+                    if s[at(R_ALIVE, lane)] <= 0.0:
                         continue
                     finite = True
                     for k in range(N_STATE):
