@@ -53,12 +53,28 @@ from ..faults import (
 )
 from ..jit_utils import PURE, named
 from ..units import G0
-from .aerodynamics import ICING_TERMS, N_K, TAIL_DAMAGE_TERMS
+from .aerodynamics import ICING_TERMS, N_K, TAIL_DAMAGE_TERMS, PackedTables
 from .atmosphere import isa_jit
 from .definition import DHC6Definition, load_dhc6, per_definition
-from .lanes import LANES, N_ROWS, PITCH, R_AIN, R_ALIVE, R_HELD, R_K, R_RHO, R_SOUND, R_X, R_Y, at, rk4_lanes_jit
+from .lanes import (
+    LANES,
+    N_ROWS,
+    PITCH,
+    R_ACC,
+    R_AIN,
+    R_ALIVE,
+    R_HELD,
+    R_K,
+    R_RHO,
+    R_SOUND,
+    R_X,
+    R_Y,
+    R_Z,
+    at,
+    rk4_lanes_jit,
+)
 from .propulsion import E_FAILED, N_ENGINE_STATE, load_propulsion, propulsion_step_jit, propulsion_tables
-from .rigid_body import N_STATE, P_CT, X_D, X_P, X_Q, X_Q0, X_R, X_U, X_V, X_W, RigidBody
+from .rigid_body import N_STATE, P_CT, X_D, X_P, X_Q, X_Q0, X_R, X_U, X_V, X_W, RigidBody, rk4_into_jit
 
 __all__ = ["AERO_MIXING", "COEFFICIENT_FAULT_KINDS", "ELEVATOR_SEGMENT_WEIGHTS", "SURFACE_CHANNEL",
            "SURFACE_FAULT_KINDS", "SURFACE_NAMES", "AircraftBatch", "CoefficientFault", "channel_intervals",
@@ -69,6 +85,10 @@ S_E1, S_E2, S_AL, S_AR, S_R = range(5)
 N_SURFACES = 5
 BLOCK = LANES
 """Aircraft per block of the step kernel (a block is one thread's unit of work)."""
+LANES_FROM = 4
+"""A block of at least this many aircraft is integrated at once (:func:`otter_gym.sixdof.lanes.rk4_lanes_jit`); a
+smaller one (a single env's, the last of a batch) aircraft by aircraft, by the same arithmetic: the passes over
+the lanes cost a single env's step about 1.5 µs."""
 SURFACE_FAULT_KINDS = SURFACE_KINDS
 """The faults a surface can have here: ``otter_gym.faults``' kinds that act on a surface's position."""
 ELEVATOR_SEGMENT_WEIGHTS = (0.5, 0.5)
@@ -205,7 +225,22 @@ def _make_step_kernel(parallel: bool):
                     # values without one, so the same arithmetic)
                     for k in range(N_K):
                         s[at(R_K + k, lane)] = coefficients[i, k]
-                rk4_lanes_jit(s, m, body, aero, h)
+                if m >= LANES_FROM:
+                    rk4_lanes_jit(s, m, body, aero, h)
+                else:  # a few aircraft (a single env): each its own RK4, the same arithmetic without the passes' cost
+                    work = s[at(R_Z, 0):at(R_Z, 0) + 5 * N_STATE].reshape((5, N_STATE))
+                    y = s[at(R_ACC, 0):at(R_ACC, 0) + N_STATE]
+                    aero_in = s[at(R_ACC + 1, 0):at(R_ACC + 1, 0) + 4]
+                    for lane in range(m):
+                        if s[at(R_ALIVE, lane)] <= 0.0:
+                            continue
+                        i = lo + lane
+                        for k in range(4):
+                            aero_in[k] = s[at(R_AIN + k, lane)]
+                        rk4_into_jit(state[i], aero_in, held[i], body, PackedTables(aero.blob, aero.index,
+                                     coefficients[i]), s[at(R_RHO, lane)], s[at(R_SOUND, lane)], h, work, y)
+                        for k in range(N_STATE):
+                            s[at(R_Y + k, lane)] = y[k]
                 for lane in range(m):
                     if s[at(R_ALIVE, lane)] <= 0.0:
                         continue
