@@ -25,7 +25,7 @@ def trimmed(batch):
     return trim(batch.rigid_body, batch.propulsion, 67.0, 1524.0)
 
 
-def _spread(rng, trimmed, m):
+def _spread(rng, batch, trimmed, m):
     """m states around the trim and far from it: α and β across and beyond the tables' ends (held there),
     rates, attitudes, altitudes; surfaces across their travel; each lane its own constants (the faults' terms
     scaled)."""
@@ -43,7 +43,7 @@ def _spread(rng, trimmed, m):
     surfaces = np.zeros((m, 4))
     surfaces[:, :3] = rng.uniform(-0.5, 0.4, (m, 3))
     held = np.tile(trimmed.propulsion, (m, 1)) * rng.uniform(0.0, 2.0, (m, 7))
-    k = np.tile(AircraftBatch(1).rigid_body.tables.k, (m, 1))
+    k = np.tile(batch.rigid_body.tables.k, (m, 1))
     for j in TAIL_DAMAGE_TERMS + ICING_TERMS:
         k[:, j] *= rng.uniform(0.3, 1.0, m)
     return x, surfaces, held, k
@@ -67,7 +67,7 @@ def _lanes_step(batch, x, surfaces, held, k, h):
 @pytest.mark.parametrize("m", [1, 13, lanes.LANES])
 def test_a_block_steps_each_aircraft_as_the_aircraft_alone(batch, trimmed, m):
     rng = np.random.default_rng(m)
-    x, surfaces, held, k = _spread(rng, trimmed, m)
+    x, surfaces, held, k = _spread(rng, batch, trimmed, m)
     got = _lanes_step(batch, x, surfaces, held, k, 0.01)
     t = batch.rigid_body.tables
     for i in range(m):
@@ -79,7 +79,7 @@ def test_a_block_steps_each_aircraft_as_the_aircraft_alone(batch, trimmed, m):
 
 def test_a_lane_that_turns_non_finite_leaves_the_others_alone(batch, trimmed):
     rng = np.random.default_rng(5)
-    x, surfaces, held, k = _spread(rng, trimmed, 8)
+    x, surfaces, held, k = _spread(rng, batch, trimmed, 8)
     x[3, 3:6] = 0.0  # no airspeed: the aerodynamics divide by zero
     got = _lanes_step(batch, x, surfaces, held, k, 0.01)
     assert not np.all(np.isfinite(got[3]))

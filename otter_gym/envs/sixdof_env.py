@@ -269,34 +269,28 @@ def _envelope_constants(spec: np.ndarray, e0: float, out: np.ndarray) -> None:
     K.envelope_constants_jit(spec, float(e0), out)
 
 
-def _make_actions(parallel: bool):
-    loop = numba.prange if parallel else range
-
-    def actions_kernel(actions, neg, pos, resetting, trim_commands, trim_throttle, last, previous, steps, moving,
-                       commands, throttle):  # fmt: skip
-        """The actions clipped to [−1, 1] and mapped onto each surface's travel and the throttles' [0, 1]; a
-        resetting row gets its trim (it does not move).  Keeps the last actions (``previous`` the ones before) and
-        counts the steps of the moving rows."""
-        for i in loop(actions.shape[0]):
-            moving[i] = not resetting[i]
-            for j in range(N_ACTIONS):
-                previous[i, j] = last[i, j]
-                if moving[i]:
-                    last[i, j] = min(max(actions[i, j], -1.0), 1.0)
-            for j in range(N_SURFACES):
-                a = last[i, j]
-                commands[i, j] = trim_commands[i, j] if resetting[i] else (a * pos[j] if a >= 0.0 else a * neg[j])
-            for e in range(2):
-                throttle[i, e] = trim_throttle[i, e] if resetting[i] else 0.5 * (last[i, N_SURFACES + e] + 1.0)
+@numba.njit(**PURE)
+def _actions_jit(actions, neg, pos, resetting, trim_commands, trim_throttle, last, previous, steps, moving, commands,
+                 throttle):  # fmt: skip
+    """The actions clipped to [−1, 1] and mapped onto each surface's travel and the throttles' [0, 1]; a
+    resetting row gets its trim (it does not move).  Keeps the last actions (``previous`` the ones before) and
+    counts the steps of the moving rows.  Returns how many rows reset."""
+    resets = 0
+    for i in range(actions.shape[0]):
+        moving[i] = not resetting[i]
+        resets += 1 if resetting[i] else 0
+        for j in range(N_ACTIONS):
+            previous[i, j] = last[i, j]
             if moving[i]:
-                steps[i] += 1
-
-    return actions_kernel
-
-
-# each row's own work, so the rows in parallel from the batch's PARALLEL_THRESHOLD on (bit for bit the serial loop)
-_actions_serial = numba.njit(**PURE)(named(_make_actions(False), "sixdof_actions_serial"))
-_actions_parallel = numba.njit(parallel=True, **PURE)(named(_make_actions(True), "sixdof_actions_parallel"))
+                last[i, j] = min(max(actions[i, j], -1.0), 1.0)
+        for j in range(N_SURFACES):
+            a = last[i, j]
+            commands[i, j] = trim_commands[i, j] if resetting[i] else (a * pos[j] if a >= 0.0 else a * neg[j])
+        for e in range(2):
+            throttle[i, e] = trim_throttle[i, e] if resetting[i] else 0.5 * (last[i, N_SURFACES + e] + 1.0)
+        if moving[i]:
+            steps[i] += 1
+    return resets
 
 
 @numba.njit(cache=True, inline="always")
@@ -387,47 +381,36 @@ _observe_serial = numba.njit(**_OBSERVE_OPTIONS)(named(_make_observe(False), "si
 _observe_parallel = numba.njit(parallel=True, **_OBSERVE_OPTIONS)(named(_make_observe(True), "sixdof_observe_parallel"))
 
 
-def _make_reward(parallel: bool):
-    loop = numba.prange if parallel else range
-
-    def reward_kernel(info, last, previous, code, steps, moving, max_steps, weights, reward, terminated, truncated,
-                      autoreset):  # fmt: skip
-        """The reward of every row (the env's docstring; 0 for a row that reset in this step), whether its episode
-        ended, and so whether it resets at the next step.  Returns how many episodes ended."""
-        w_v, w_c, w_l = weights[0], weights[1], weights[2]
-        for i in loop(info.shape[0]):
-            terminated[i] = code[i] != 0 and moving[i]
-            truncated[i] = steps[i] >= max_steps and not terminated[i] and moving[i]
-            autoreset[i] = terminated[i] or truncated[i]
-            if not moving[i]:
-                reward[i] = 0.0
-                continue
-            tr = 0.0
-            for e, lo, up in ((info[i, 1], info[i, 5], info[i, 6]), (info[i, 2], info[i, 7], info[i, 8])):
-                m = abs(e) / (up if e >= 0.0 else -lo)
-                tr += 0.5 * (1.0 - 0.5 * m if m <= 1.0 else 0.5 * math.exp(1.0 - min(m, 700.0)))
-            chatter = 0.0
-            for j in range(N_ACTIONS):
-                chatter += (last[i, j] - previous[i, j]) ** 2
-            forfeited = float(max_steps - steps[i] + 1) if code[i] != 0 else 0.0
-            reward[i] = tr * (1.0 - w_v * info[i, 4]) - w_c * chatter / 28.0 - w_l * forfeited
-        ended = 0  # (counted apart: a reduction in the parallel loop would allocate)
-        for i in range(info.shape[0]):
-            ended += 1 if autoreset[i] else 0
-        return ended
-
-    return reward_kernel
-
-
-_reward_serial = numba.njit(**PURE)(named(_make_reward(False), "sixdof_reward_serial"))
-_reward_parallel = numba.njit(parallel=True, **PURE)(named(_make_reward(True), "sixdof_reward_parallel"))
+@numba.njit(**PURE)
+def _reward_jit(info, last, previous, code, steps, moving, max_steps, weights, reward, terminated, truncated,
+                autoreset):  # fmt: skip
+    """The reward of every row (the env's docstring; 0 for a row that reset in this step), whether its episode
+    ended, and so whether it resets at the next step."""
+    w_v, w_c, w_l = weights[0], weights[1], weights[2]
+    ended = 0
+    for i in range(info.shape[0]):
+        terminated[i] = code[i] != 0 and moving[i]
+        truncated[i] = steps[i] >= max_steps and not terminated[i] and moving[i]
+        autoreset[i] = terminated[i] or truncated[i]
+        ended += 1 if autoreset[i] else 0
+        if not moving[i]:
+            reward[i] = 0.0
+            continue
+        tr = 0.0
+        for e, lo, up in ((info[i, 1], info[i, 5], info[i, 6]), (info[i, 2], info[i, 7], info[i, 8])):
+            m = abs(e) / (up if e >= 0.0 else -lo)
+            tr += 0.5 * (1.0 - 0.5 * m if m <= 1.0 else 0.5 * math.exp(1.0 - min(m, 700.0)))
+        chatter = 0.0
+        for j in range(N_ACTIONS):
+            chatter += (last[i, j] - previous[i, j]) ** 2
+        forfeited = float(max_steps - steps[i] + 1) if code[i] != 0 else 0.0
+        reward[i] = tr * (1.0 - w_v * info[i, 4]) - w_c * chatter / 28.0 - w_l * forfeited
+    return ended
 
 
 def _make_transition(parallel: bool):
     plant_step = step_kernel(parallel)
     observe = _observe_parallel if parallel else _observe_serial
-    actions_kernel = _actions_parallel if parallel else _actions_serial
-    reward_kernel = _reward_parallel if parallel else _reward_serial
 
     def transition(actions, resetting, neg, pos, trim_commands, trim_throttle, last, previous, steps, moving,
                    commands, throttle, plant, state, faults, engine_failures, coefficient_faults, lost, ref_rows, env_c,
@@ -440,14 +423,14 @@ def _make_transition(parallel: bool):
             for j in range(N_ACTIONS):
                 if not math.isfinite(actions[i, j]):
                     return -1
-        actions_kernel(actions, neg, pos, resetting, trim_commands, trim_throttle, last, previous, steps, moving,
+        _actions_jit(actions, neg, pos, resetting, trim_commands, trim_throttle, last, previous, steps, moving,
                      commands, throttle)  # fmt: skip
         # a row that resets this step (reset before this call) does not move
         if plant_step(moving, commands, throttle, *plant) != 0:
             return -2  # (the commands and throttles of finite actions are valid: not reached)
         observe(state, steps, ref_rows, env_c, faults, engine_failures, coefficient_faults, h0, last, lost, limits, DT,
                 beta_bound, obs, info, code)  # fmt: skip
-        return reward_kernel(info, last, previous, code, steps, moving, max_steps, weights, reward, terminated,
+        return _reward_jit(info, last, previous, code, steps, moving, max_steps, weights, reward, terminated,
                            truncated, resetting)  # fmt: skip
 
     return transition
@@ -612,7 +595,7 @@ def _draw_faults(rng: np.random.Generator, scenario: str, trim_surfaces: np.ndar
 
 def deflection_from_action(action, travel: np.ndarray) -> np.ndarray:
     """Surface deflections [rad] of normalised actions (…, 5): 0 ↦ neutral, ±1 ↦ each surface's stops ``travel``
-    (5, 2) (``AircraftBatch.travel``).  The step kernel (:func:`_make_actions`'s) is its compiled twin."""
+    (5, 2) (``AircraftBatch.travel``).  The step kernel (:func:`_actions_jit`) is its compiled twin."""
     a = np.asarray(action, dtype=np.float64)
     return np.where(a >= 0.0, a * travel[:, 1], a * -travel[:, 0])
 

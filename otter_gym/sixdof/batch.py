@@ -88,7 +88,7 @@ BLOCK = LANES
 LANES_FROM = 4
 """A block of at least this many aircraft is integrated at once (:func:`otter_gym.sixdof.lanes.rk4_lanes_jit`); a
 smaller one (a single env's, the last of a batch) aircraft by aircraft, by the same arithmetic: the passes over
-the lanes cost a single env's step about 1.5 µs."""
+the lanes cost a single env's step 1.5–2 µs."""
 SURFACE_FAULT_KINDS = SURFACE_KINDS
 """The faults a surface can have here: ``otter_gym.faults``' kinds that act on a surface's position."""
 ELEVATOR_SEGMENT_WEIGHTS = (0.5, 0.5)

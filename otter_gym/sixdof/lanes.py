@@ -234,8 +234,8 @@ def rk4_lanes_jit(s, m, body, t, h):
     """One RK4 step of length ``h`` of the first ``m`` lanes of the block scratch ``s`` (``N_ROWS · PITCH``
     doubles): from the rows ``R_X`` into the rows ``R_Y``, the quaternion renormalised, with the inputs, air and
     constants of the rows ``R_AIN`` … ``R_K`` held (:func:`otter_gym.sixdof.rigid_body.rk4_into_jit`, bit for
-    bit).  ``body`` is the rigid body's constants (array), ``t`` the packed tables (their ``k`` unused: each lane's
-    constants are its rows ``R_K``)."""
+    bit).  ``body`` is the rigid body's constants (array), ``t`` the packed tables (of their ``k`` only the flags of
+    shared α axes are read: each lane's constants are its rows ``R_K``)."""
     b = (body[0], body[1], body[2], body[3], body[4], body[5], body[6], body[7], body[8], body[9], body[10], body[11],
          body[12], body[13], body[14], body[15], body[16], body[17], body[18], body[19])  # fmt: skip
     shared_cmde_alpha = t.k[K_CMDE_ALPHA_IS_CLALPHA] != 0.0
