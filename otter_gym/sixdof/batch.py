@@ -63,14 +63,19 @@ from .lanes import (
     R_ACC,
     R_AIN,
     R_ALIVE,
+    R_ENGINE,
     R_HELD,
     R_K,
+    R_K_CLEAN,
+    R_PRESSURE,
     R_RHO,
     R_SOUND,
+    R_THROTTLE,
     R_X,
     R_Y,
     R_Z,
     at,
+    propulsion_lanes_jit,
     rk4_lanes_jit,
 )
 from .propulsion import E_FAILED, N_ENGINE_STATE, load_propulsion, propulsion_step_jit, propulsion_tables
@@ -176,25 +181,44 @@ def _make_step_kernel(parallel: bool):
             s = scratch[b]
             lo = b * BLOCK
             m = min(n, lo + BLOCK) - lo
+            lanes = m >= LANES_FROM
             for lane in range(m):
                 i = lo + lane
                 s[at(R_ALIVE, lane)] = 1.0 if active[i] else 0.0
                 if not active[i]:
                     continue
                 x = state[i]
-                out = held[i]  # the propulsive force, moment and thrust coefficient held over the step (kept)
                 rho, a, _, pressure = isa_jit(-x[X_D])
                 for e in range(2):  # an engine failure from its onset on
                     if steps[i] * dt >= engine_failures[i, e]:
                         engines[i, e, E_FAILED] = 1.0
-                propulsion_step_jit(engines[i], throttle[i], 1.0, x[X_U], x[X_V], x[X_W], x[X_P], x[X_Q], x[X_R], rho,
-                                    a, pressure, dt, prop, out)  # fmt: skip
                 s[at(R_RHO, lane)] = rho
                 s[at(R_SOUND, lane)] = a
-                for k in range(P_CT + 1):
-                    s[at(R_HELD + k, lane)] = out[k]
                 for k in range(N_STATE):
                     s[at(R_X + k, lane)] = x[k]
+                if lanes:  # the engines of the block at once, below
+                    s[at(R_PRESSURE, lane)] = pressure
+                    for e in range(2):
+                        s[at(R_THROTTLE + e, lane)] = throttle[i, e]
+                        for k in range(N_ENGINE_STATE):
+                            s[at(R_ENGINE + e * N_ENGINE_STATE + k, lane)] = engines[i, e, k]
+                else:  # the propulsive force, moment and thrust coefficient held over the step (kept)
+                    out = held[i]
+                    propulsion_step_jit(engines[i], throttle[i], 1.0, x[X_U], x[X_V], x[X_W], x[X_P], x[X_Q], x[X_R],
+                                        rho, a, pressure, dt, prop, out)  # fmt: skip
+                    for k in range(P_CT + 1):
+                        s[at(R_HELD + k, lane)] = out[k]
+            if lanes:  # (propulsion_step_jit's arithmetic, bit for bit, vectorised across the block)
+                propulsion_lanes_jit(s, m, prop, 1.0, dt)
+                for lane in range(m):
+                    i = lo + lane
+                    if not active[i]:
+                        continue
+                    for k in range(P_CT + 1):
+                        held[i, k] = s[at(R_HELD + k, lane)]
+                    for e in range(2):
+                        for k in range(N_ENGINE_STATE):
+                            engines[i, e, k] = s[at(R_ENGINE + e * N_ENGINE_STATE + k, lane)]
             for sub in range(substeps):
                 for lane in range(m):
                     i = lo + lane
@@ -218,14 +242,20 @@ def _make_step_kernel(parallel: bool):
                     s[at(R_AIN + 1, lane)] = 0.5 * (applied[i, S_AL] - applied[i, S_AR])
                     s[at(R_AIN + 2, lane)] = applied[i, S_R]
                     s[at(R_AIN + 3, lane)] = 0.0  # flaps up
+                    # the aircraft's own constants: the definition's, scaled by its coefficient faults (the same
+                    # values without one, so the same arithmetic).  Without one they are the definition's
+                    # (set_coefficient_faults), which the block's rows keep from step to step (R_K_CLEAN)
                     cf = coefficient_faults[i]
                     if cf[0, CF_KIND] != 0.0:  # (packed from the first row: set_coefficient_faults)
                         coefficients_at_jit(t, cf, aero.k, coefficients[i])
-                    # the aircraft's own constants: the definition's, scaled by its coefficient faults (the same
-                    # values without one, so the same arithmetic)
+                        s[at(R_K_CLEAN, lane)] = 0.0
+                    elif s[at(R_K_CLEAN, lane)] == 1.0:
+                        continue
+                    else:
+                        s[at(R_K_CLEAN, lane)] = 1.0
                     for k in range(N_K):
                         s[at(R_K + k, lane)] = coefficients[i, k]
-                if m >= LANES_FROM:
+                if lanes:
                     rk4_lanes_jit(s, m, body, aero, h)
                 else:  # a few aircraft (a single env): each its own RK4, the same arithmetic without the passes' cost
                     work = s[at(R_Z, 0):at(R_Z, 0) + 5 * N_STATE].reshape((5, N_STATE))

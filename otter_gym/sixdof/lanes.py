@@ -29,6 +29,7 @@ import math
 import numba
 
 from ..jit_utils import PURE
+from ..units import PSF
 from .aerodynamics import (
     K_CMDE_ALPHA_IS_CLALPHA,
     K_CNB_ALPHA_IS_CMA,
@@ -50,10 +51,37 @@ from .aerodynamics import (
     interpolate2,
     interpolate3,
 )
+from .propulsion import (
+    E_FAILED,
+    E_IELU,
+    E_N1,
+    E_PITCH,
+    E_RPM,
+    E_THROTTLE,
+    E_TORQUE,
+    N_ENGINE_STATE,
+    P_CT_CP_SHARED,
+    P_GEAR,
+    P_POSITIONS,
+    T_CP,
+    T_CPM,
+    T_CT,
+    T_CTM,
+    T_RN,
+    T_VC,
+    engine_control_jit,
+    equivalent_airspeed_kts,
+    governor_jit,
+    propeller_from_values_jit,
+    propeller_inputs_jit,
+    seek_factors_jit,
+    shaft_jit,
+    shaft_power_from_jit,
+)
 from .rigid_body import N_BODY, N_STATE, X_P, X_Q, X_Q0, X_Q1, X_Q2, X_Q3, X_R, X_U, X_V, X_W, body_derivatives_jit
 
-__all__ = ["LANES", "N_ROWS", "PITCH", "R_AIN", "R_ALIVE", "R_HELD", "R_K", "R_RHO", "R_SOUND", "R_X", "R_Y", "at",
-           "rk4_lanes_jit"]  # fmt: skip
+__all__ = ["LANES", "N_ROWS", "PITCH", "R_AIN", "R_ALIVE", "R_ENGINE", "R_HELD", "R_K", "R_K_CLEAN", "R_PRESSURE",
+           "R_RHO", "R_SOUND", "R_THROTTLE", "R_X", "R_Y", "at", "propulsion_lanes_jit", "rk4_lanes_jit"]  # fmt: skip
 
 LANES = 64
 """Aircraft per block (a thread's unit of work in the batch kernel)."""
@@ -74,15 +102,25 @@ R_KD = R_Z + N_STATE  # N_STATE: a stage's derivatives
 R_ACC = R_KD + N_STATE  # N_STATE: k1 + 2 k2 + 2 k3, as it accumulates
 R_VUW, R_VT, R_MACH, R_ALPHA, R_BETA, R_ABS_BETA = range(R_ACC + N_STATE, R_ACC + N_STATE + 6)
 # the searches: one (index, fraction) pair of rows per (table, axis, input)
+# (the aerodynamics' 16, then the engines' 10)
 (S_CLALPHA, S_CMA, S_CD0, S_CMT_ALPHA, S_CLB_ALPHA, S_CMDE_ALPHA, S_CNB_ALPHA, S_CLB_BETA, S_CDBETA, S_CDMACH,
- S_CLDA, S_CMDE_DE, S_CMDE_FLAP, S_CMT_FLAP, S_CNB_FLAP, S_DCLFLAP) = range(16)  # fmt: skip
-N_SEARCHES = 16
+ S_CLDA, S_CMDE_DE, S_CMDE_FLAP, S_CMT_FLAP, S_CNB_FLAP, S_DCLFLAP,
+ S_VC_PRESSURE, S_VC_SPEED, S_RN_RPM, S_RN_N1, S_CT_J, S_CT_PITCH, S_CP_J, S_CP_PITCH, S_CTM, S_CPM) = range(
+    26)  # fmt: skip
+N_SEARCHES = 26
 R_INDEX = R_ABS_BETA + 1  # N_SEARCHES: the brackets' indices (as floats)
 R_FRACTION = R_INDEX + N_SEARCHES  # N_SEARCHES: their fractions
 # the tables' values
 (V_CLALPHA, V_DCLFLAP, V_CD0, V_CDMACH, V_CDBETA, V_CLB, V_CLDA, V_CMA, V_CMDE, V_CMT, V_CNB) = range(11)
 R_VALUE = R_FRACTION + N_SEARCHES  # 11
-N_ROWS = R_VALUE + 11
+# the engines' frame (propulsion_lanes_jit): inputs the caller writes, then the work
+R_PRESSURE = R_VALUE + 11  # the air's static pressure [Pa] (the caller's)
+R_THROTTLE = R_PRESSURE + 1  # 2: each engine's throttle (the caller's)
+R_ENGINE = R_THROTTLE + 2  # 2 · N_ENGINE_STATE: each engine's state (the caller's, updated in place)
+(R_VE_KTS, R_P_PSF, R_VC, R_RPM_GEAR, R_TIP_MACH, R_JADV, R_RN, R_CT, R_CP, R_CTM, R_CPM) = range(
+    R_ENGINE + 2 * N_ENGINE_STATE, R_ENGINE + 2 * N_ENGINE_STATE + 11)  # fmt: skip
+R_K_CLEAN = R_CPM + 1  # the caller's own: 1 where the rows R_K hold the definition's constants (not read here)
+N_ROWS = R_K_CLEAN + 1
 """Rows of a block's scratch: ``N_ROWS · PITCH`` doubles."""
 
 
@@ -281,6 +319,95 @@ def _combine(s, m, stage, h, half):
         else:
             for lane in range(m):
                 s[at(y, lane)] = s[at(x, lane)] + (h / 6.0) * (s[at(acc, lane)] + s[at(kd, lane)])
+
+@numba.njit(**PURE)
+def propulsion_lanes_jit(s, m, t, advance, dt):
+    """One frame of both engines of the first ``m`` lanes of the block scratch ``s``
+    (:func:`otter_gym.sixdof.propulsion.propulsion_step_jit`, bit for bit): each lane's engines (the rows
+    ``R_ENGINE``, updated in place) at its throttles (``R_THROTTLE``), air (``R_RHO``, ``R_SOUND``, ``R_PRESSURE``)
+    and body velocity and rates (``R_X``), its propulsive force, moment and summed C_T into the rows ``R_HELD``.
+    ``t`` is the propulsion's packed tables.  The same passes as :func:`rk4_lanes_jit`'s: arithmetic vectorised,
+    the searches counted, the tables' values aircraft by aircraft."""
+    k = t.k
+    # the constants as a tuple: values, not loads that LLVM must repeat after every store (which kept the passes
+    # scalar); the same values as the scalar path's k
+    kc = (k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8], k[9], k[10], k[11], k[12], k[13], k[14], k[15], k[16],
+          k[17])  # fmt: skip
+    shared = k[P_CT_CP_SHARED] != 0.0
+    up, down = seek_factors_jit(dt, kc)
+    for lane in range(m):
+        u, v, w = s[at(R_X + X_U, lane)], s[at(R_X + X_V, lane)], s[at(R_X + X_W, lane)]
+        s[at(R_VE_KTS, lane)] = equivalent_airspeed_kts(math.sqrt(u * u + v * v + w * w), s[at(R_RHO, lane)], kc)
+        s[at(R_P_PSF, lane)] = s[at(R_PRESSURE, lane)] / PSF
+    for c in range(7):
+        for lane in range(m):
+            s[at(R_HELD + c, lane)] = 0.0
+    _search_lanes(s, m, R_P_PSF, t, T_VC, 0, S_VC_PRESSURE)
+    _search_lanes(s, m, R_VE_KTS, t, T_VC, 1, S_VC_SPEED)
+    for lane in range(m):
+        r, rf = _bracket_of(s, S_VC_PRESSURE, lane)
+        c, cf = _bracket_of(s, S_VC_SPEED, lane)
+        s[at(R_VC, lane)] = interpolate2(t, T_VC, r, rf, c, cf)
+    # each engine's rows are constants of its passes (rows chosen at run time kept LLVM from vectorising them)
+    _engine_lanes(s, m, t, kc, advance, dt, up, down, shared, 0, R_ENGINE)
+    _engine_lanes(s, m, t, kc, advance, dt, up, down, shared, 1, R_ENGINE + N_ENGINE_STATE)
+
+
+@numba.njit(cache=True, inline="always")
+def _engine_lanes(s, m, t, kc, advance, dt, up, down, shared, e, g):
+    """:func:`propulsion_lanes_jit`'s frame of engine ``e``, its state in the rows from ``g`` (``kc`` the
+    propulsion's constants as a tuple)."""
+    y, z = t.k[P_POSITIONS + 3 * e + 1], t.k[P_POSITIONS + 3 * e + 2]
+    for lane in range(m):  # the engine's throttle and N1, the governor, the propeller's inputs
+        rpm = s[at(g + E_RPM, lane)]
+        limited, ielu_active, n1 = engine_control_jit(s[at(R_THROTTLE + e, lane)], s[at(g + E_N1, lane)],
+                                                      s[at(g + E_THROTTLE, lane)], s[at(g + E_IELU, lane)],
+                                                      s[at(g + E_TORQUE, lane)], up, down, dt, kc)  # fmt: skip
+        s[at(g + E_THROTTLE, lane)], s[at(g + E_IELU, lane)], s[at(g + E_N1, lane)] = limited, ielu_active, n1
+        s[at(R_RPM_GEAR, lane)] = rpm * kc[P_GEAR]
+        s[at(g + E_PITCH, lane)] = governor_jit(s[at(g + E_PITCH, lane)], rpm, advance, dt, kc)
+        vel = s[at(R_X + X_U, lane)] + (s[at(R_X + X_Q, lane)] * z - s[at(R_X + X_R, lane)] * y)
+        s[at(R_TIP_MACH, lane)], s[at(R_JADV, lane)] = propeller_inputs_jit(rpm, vel, s[at(R_SOUND, lane)], kc)
+    _search_lanes(s, m, R_RPM_GEAR, t, T_RN, 0, S_RN_RPM)
+    _search_lanes(s, m, g + E_N1, t, T_RN, 1, S_RN_N1)
+    _search_lanes(s, m, R_JADV, t, T_CT, 0, S_CT_J)
+    _search_lanes(s, m, g + E_PITCH, t, T_CT, 1, S_CT_PITCH)
+    if not shared:
+        _search_lanes(s, m, R_JADV, t, T_CP, 0, S_CP_J)
+        _search_lanes(s, m, g + E_PITCH, t, T_CP, 1, S_CP_PITCH)
+    _search_lanes(s, m, R_TIP_MACH, t, T_CTM, 0, S_CTM)
+    _search_lanes(s, m, R_TIP_MACH, t, T_CPM, 0, S_CPM)
+    for lane in range(m):  # (indexed loads: aircraft by aircraft)
+        r, rf = _bracket_of(s, S_RN_RPM, lane)
+        c, cf = _bracket_of(s, S_RN_N1, lane)
+        s[at(R_RN, lane)] = interpolate2(t, T_RN, r, rf, c, cf)
+        r, rf = _bracket_of(s, S_CT_J, lane)
+        c, cf = _bracket_of(s, S_CT_PITCH, lane)
+        s[at(R_CT, lane)] = interpolate2(t, T_CT, r, rf, c, cf)
+        if not shared:
+            r, rf = _bracket_of(s, S_CP_J, lane)
+            c, cf = _bracket_of(s, S_CP_PITCH, lane)
+        s[at(R_CP, lane)] = interpolate2(t, T_CP, r, rf, c, cf)
+        kk, f = _bracket_of(s, S_CTM, lane)
+        s[at(R_CTM, lane)] = interpolate1(t, T_CTM, kk, f)
+        kk, f = _bracket_of(s, S_CPM, lane)
+        s[at(R_CPM, lane)] = interpolate1(t, T_CPM, kk, f)
+    for lane in range(m):  # power, the blade's forces, the shaft, the sums
+        rpm = s[at(g + E_RPM, lane)]
+        # a failed engine gives no power; its propeller windmills, the governor at the fine-pitch stop
+        failed = s[at(g + E_FAILED, lane)] != 0.0
+        power = 0.0 if failed else shaft_power_from_jit(s[at(R_RN, lane)], s[at(R_VC, lane)], kc)
+        thrust, ct, required = propeller_from_values_jit(rpm, s[at(R_RHO, lane)], s[at(R_CT, lane)],
+                                                         s[at(R_CP, lane)], s[at(R_CTM, lane)],
+                                                         s[at(R_CPM, lane)], kc)  # fmt: skip
+        torque, rpm_next, h = shaft_jit(rpm, power, required, dt, kc)
+        s[at(g + E_TORQUE, lane)], s[at(g + E_RPM, lane)] = torque, rpm_next
+        q, r = s[at(R_X + X_Q, lane)], s[at(R_X + X_R, lane)]
+        s[at(R_HELD, lane)] += thrust
+        s[at(R_HELD + 3, lane)] += torque
+        s[at(R_HELD + 4, lane)] += z * thrust + r * h
+        s[at(R_HELD + 5, lane)] += -y * thrust - q * h
+        s[at(R_HELD + 6, lane)] += ct
 
 if N_BODY != 20:  # pragma: no cover
     raise ImportError(f"otter_gym.sixdof.lanes.rk4_lanes_jit lists 20 constants of the body; N_BODY is {N_BODY}")

@@ -171,94 +171,141 @@ def propulsion_tables(d: DHC6Definition, pd: PropulsionDefinition) -> Propulsion
 
 
 @numba.njit(cache=True, inline="always")
-def _exp_seek(v, target, up_tau, down_tau, dt):
-    """``FGTurboProp::ExpSeek``: an exponential approach, slower downwards."""
+def seek_factors_jit(dt, k):
+    """``FGTurboProp::ExpSeek``'s factors over a frame ``dt``: (upward ``1 − e^(−dt/τ)``, downward
+    ``e^(−dt/(2.4 τ))``), τ the engine's ``n1idle_max_delay`` (the same for every engine and frame)."""
+    delay = k[P_DELAY]
+    return 1.0 - math.exp(-dt / delay), math.exp(-dt / (2.4 * delay))
+
+
+@numba.njit(cache=True, inline="always")
+def _exp_seek(v, target, up, down):
+    """``FGTurboProp::ExpSeek``: an exponential approach, slower downwards (:func:`seek_factors_jit`)."""
     if v > target:
-        return (v - target) * math.exp(-dt / down_tau) + target
+        return (v - target) * down + target
     if v < target:
-        return (target - v) * (1.0 - math.exp(-dt / up_tau)) + v
+        return (target - v) * up + v
     return v
+
+
+@numba.njit(cache=True, inline="always")
+def engine_control_jit(throttle, n1, limited, ielu_active, torque, up, down, dt, k):
+    """``FGTurboProp::Calculate``'s throttle and N1 over a frame: the IELU backs the throttle off while the last
+    frame's shaft ``torque`` exceeds its limit; N1 seeks its target.  Returns the engine's next (``limited``
+    throttle, ``ielu_active``, N1) (its state's ``throttle_limited``, ``ielu_active``, ``n1_pct``)."""
+    throttle_pos = throttle
+    if k[P_IELU] > 0.0:
+        if abs(torque) > k[P_IELU] and throttle_pos >= limited:
+            throttle_pos = limited - 0.1 * dt
+            ielu_active = 1.0
+        elif ielu_active != 0.0 and throttle_pos >= limited:
+            throttle_pos = limited + 0.05 * dt
+            ielu_active = 1.0
+        else:
+            ielu_active = 0.0
+        limited = throttle_pos
+    return limited, ielu_active, _exp_seek(n1, k[P_IDLE_N1] + throttle_pos * k[P_N1_RANGE], up, down)
 
 
 @numba.njit(cache=True, inline="always")
 def shaft_power_jit(rpm, n1, p_psf, ve_kts, t):
     """An engine's shaft power [W] at the propeller speed ``rpm`` and N1 [%] (``FGTurboProp::Run``)."""
-    return _shaft_power(rpm, n1, lookup2(t, T_VC, p_psf, ve_kts), t)
+    return shaft_power_from_jit(lookup2(t, T_RN, rpm * t.k[P_GEAR], n1), lookup2(t, T_VC, p_psf, ve_kts), t.k)
 
 
 @numba.njit(cache=True, inline="always")
-def _shaft_power(rpm, n1, vc_factor, t):
-    """:func:`shaft_power_jit` with ``EnginePowerVC``'s factor given (the same for both engines: one lookup)."""
-    k = t.k
-    power_hp = lookup2(t, T_RN, rpm * k[P_GEAR], n1) * vc_factor
+def shaft_power_from_jit(rpm_n1_hp, vc_factor, k):
+    """:func:`shaft_power_jit` from its tables' values: ``EnginePowerRPM_N1`` [hp] and ``EnginePowerVC``'s factor."""
+    power_hp = rpm_n1_hp * vc_factor
     return min(power_hp * HP, k[P_MAX_POWER])
+
+
+@numba.njit(cache=True, inline="always")
+def governor_jit(pitch, rpm, advance, dt, k):
+    """The blade angle [deg] after a frame of the constant-speed governor (``FGPropeller::Calculate``)."""
+    if rpm > 200.0:
+        pitch -= (k[P_MIN_RPM] + (k[P_MAX_RPM] - k[P_MIN_RPM]) * advance - rpm) * dt
+    return min(max(pitch, k[P_MIN_PITCH]), k[P_MAX_PITCH])
+
+
+@numba.njit(cache=True, inline="always")
+def propeller_inputs_jit(rpm, vel, sound_speed, k):
+    """(tip Mach number, advance ratio J) of a propeller at ``rpm`` in the axial air speed ``vel`` [m/s]: the
+    inputs of its tables."""
+    d = k[P_D]
+    rps = rpm / 60.0
+    tip_mach = math.sqrt((rps * d * math.pi) ** 2 + vel * vel) / sound_speed
+    return tip_mach, vel / (d * rps) if rps > 0.01 else vel / d
+
+
+@numba.njit(cache=True, inline="always")
+def propeller_from_values_jit(rpm, rho, ct_table, cp_table, ct_mach, cp_mach, k):
+    """:func:`propeller_jit` from its tables' values (``C_THRUST``, ``C_POWER``, ``CT_MACH``, ``CP_MACH``)."""
+    d = k[P_D]
+    rps = rpm / 60.0
+    cp = cp_table * k[P_CPF] * cp_mach
+    local_rps = max(rps, 0.01)
+    required = cp * local_rps * local_rps * local_rps * d ** 5 * rho
+    ct = ct_table * k[P_CTF] * ct_mach
+    return ct * rps * rps * d ** 4 * rho, ct, required
 
 
 @numba.njit(cache=True, inline="always")
 def propeller_jit(rpm, pitch, vel, rho, sound_speed, t):
     """``(thrust [N], C_T, power absorbed [W])`` of a propeller at ``rpm``, blade angle ``pitch`` [deg] and
     axial air speed ``vel`` [m/s] (``FGPropeller::Calculate``, ``GetPowerRequired``)."""
-    k = t.k
-    d = k[P_D]
-    rps = rpm / 60.0
-    tip_mach = math.sqrt((rps * d * math.pi) ** 2 + vel * vel) / sound_speed
-    jadv = vel / (d * rps) if rps > 0.01 else vel / d
+    tip_mach, jadv = propeller_inputs_jit(rpm, vel, sound_speed, t.k)
     r, rf = search(t, T_CT, 0, jadv)
     c, cf = search(t, T_CT, 1, pitch)
-    cp_table = interpolate2(t, T_CP, r, rf, c, cf) if k[P_CT_CP_SHARED] != 0.0 else lookup2(t, T_CP, jadv, pitch)
-    cp = cp_table * k[P_CPF] * lookup1(t, T_CPM, tip_mach)
-    local_rps = max(rps, 0.01)
-    required = cp * local_rps * local_rps * local_rps * d ** 5 * rho
-    ct = interpolate2(t, T_CT, r, rf, c, cf) * k[P_CTF] * lookup1(t, T_CTM, tip_mach)
-    return ct * rps * rps * d ** 4 * rho, ct, required
+    cp_table = interpolate2(t, T_CP, r, rf, c, cf) if t.k[P_CT_CP_SHARED] != 0.0 else lookup2(t, T_CP, jadv, pitch)
+    return propeller_from_values_jit(rpm, rho, interpolate2(t, T_CT, r, rf, c, cf), cp_table,
+                                     lookup1(t, T_CTM, tip_mach), lookup1(t, T_CPM, tip_mach), t.k)  # fmt: skip
 
 
 @numba.njit(cache=True, inline="always")
-def equivalent_airspeed_kts(vt, rho, t):
+def shaft_jit(rpm, power, required, dt, k):
+    """The shaft over a frame: (reaction torque on the airframe [N·m], next rpm, the propeller's angular momentum
+    along body x [kg·m²/s]); the excess of the shaft ``power`` over the ``required`` accelerates it."""
+    omega = rpm / 60.0 * 2.0 * math.pi
+    torque = -power / max(0.01, omega)  # the reaction on the airframe (Sense = 1)
+    excess = (power - required) / omega if omega > 0.01 else power - required
+    rpm_next = max((rpm / 60.0 + excess / k[P_IXX] / (2.0 * math.pi) * dt) * 60.0, 0.0)
+    return torque, rpm_next, k[P_SPIN] * k[P_IXX] * omega
+
+
+@numba.njit(cache=True, inline="always")
+def equivalent_airspeed_kts(vt, rho, k):
     """JSBSim's ``velocities/ve-kts``, which ``EnginePowerVC`` reads."""
-    return vt * math.sqrt(rho / t.k[P_RHO_SL]) / KT
+    return vt * math.sqrt(rho / k[P_RHO_SL]) / KT
 
 
 @numba.njit(**PURE)
 def propulsion_step_jit(engines, throttle, advance, u, v, w, p, q, r, rho, sound_speed, pressure_pa, dt, t, out):
     """One frame of both engines (module docstring): updates ``engines`` (engines × :data:`ENGINE_STATE_NAMES`)
-    in place and writes ``out = [X, Y, Z, L, M, N, C_T]`` (body axes, about the CG; C_T summed)."""
+    in place and writes ``out = [X, Y, Z, L, M, N, C_T]`` (body axes, about the CG; C_T summed).
+    :func:`otter_gym.sixdof.lanes.propulsion_lanes_jit` is the same arithmetic for a block of aircraft."""
     k = t.k
     for j in range(7):
         out[j] = 0.0
-    ve_kts = equivalent_airspeed_kts(math.sqrt(u * u + v * v + w * w), rho, t)
+    ve_kts = equivalent_airspeed_kts(math.sqrt(u * u + v * v + w * w), rho, k)
     p_psf = pressure_pa / PSF
     vc_factor = lookup2(t, T_VC, p_psf, ve_kts)
+    up, down = seek_factors_jit(dt, k)
     for e in range(engines.shape[0]):
         s = engines[e]
         y, z = k[P_POSITIONS + 3 * e + 1], k[P_POSITIONS + 3 * e + 2]
         # the engine (FGTurboProp::Calculate, then Run)
         rpm = s[E_RPM]
-        throttle_pos = throttle[e]
-        if k[P_IELU] > 0.0:
-            if abs(s[E_TORQUE]) > k[P_IELU] and throttle_pos >= s[E_THROTTLE]:
-                throttle_pos = s[E_THROTTLE] - 0.1 * dt
-                s[E_IELU] = 1.0
-            elif s[E_IELU] != 0.0 and throttle_pos >= s[E_THROTTLE]:
-                throttle_pos = s[E_THROTTLE] + 0.05 * dt
-                s[E_IELU] = 1.0
-            else:
-                s[E_IELU] = 0.0
-            s[E_THROTTLE] = throttle_pos
-        s[E_N1] = _exp_seek(s[E_N1], k[P_IDLE_N1] + throttle_pos * k[P_N1_RANGE], k[P_DELAY], 2.4 * k[P_DELAY], dt)
+        s[E_THROTTLE], s[E_IELU], s[E_N1] = engine_control_jit(throttle[e], s[E_N1], s[E_THROTTLE], s[E_IELU],
+                                                               s[E_TORQUE], up, down, dt, k)  # fmt: skip
         # a failed engine gives no power; its propeller windmills, the governor at the fine-pitch stop
-        power = 0.0 if s[E_FAILED] != 0.0 else _shaft_power(rpm, s[E_N1], vc_factor, t)
+        power = 0.0 if s[E_FAILED] != 0.0 else shaft_power_from_jit(lookup2(t, T_RN, rpm * k[P_GEAR], s[E_N1]),
+                                                                    vc_factor, k)  # fmt: skip
         # the propeller (FGPropeller::Calculate, GetPowerRequired): the governor first, then the blade's forces
-        if rpm > 200.0:
-            s[E_PITCH] -= (k[P_MIN_RPM] + (k[P_MAX_RPM] - k[P_MIN_RPM]) * advance - rpm) * dt
-        s[E_PITCH] = min(max(s[E_PITCH], k[P_MIN_PITCH]), k[P_MAX_PITCH])
+        s[E_PITCH] = governor_jit(s[E_PITCH], rpm, advance, dt, k)
         thrust, ct, required = propeller_jit(rpm, s[E_PITCH], u + (q * z - r * y), rho, sound_speed, t)
-        omega = rpm / 60.0 * 2.0 * math.pi
-        torque = -power / max(0.01, omega)  # the reaction on the airframe (Sense = 1)
+        torque, s[E_RPM], h = shaft_jit(rpm, power, required, dt, k)
         s[E_TORQUE] = torque
-        excess = (power - required) / omega if omega > 0.01 else power - required
-        s[E_RPM] = max((rpm / 60.0 + excess / k[P_IXX] / (2.0 * math.pi) * dt) * 60.0, 0.0)
-        h = k[P_SPIN] * k[P_IXX] * omega
         # thrust along body x at (x, y, z): r × (T, 0, 0) = (0, z T, −y T); torque about x; ω_b × (h, 0, 0)
         out[0] += thrust
         out[3] += torque

@@ -81,7 +81,7 @@ def steady_engine(t: PropulsionTables, throttle: float, vel: float, rho: float, 
     the propeller absorbs the shaft power."""
     k = t.k
     n1 = k[P_IDLE_N1] + throttle * k[P_N1_RANGE]
-    ve = equivalent_airspeed_kts(vt, rho, t)
+    ve = equivalent_airspeed_kts(vt, rho, t.k)
     p_psf = pressure / PSF
 
     def excess(rpm: float, pitch: float) -> float:
