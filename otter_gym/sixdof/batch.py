@@ -11,8 +11,9 @@ block of :data:`BLOCK` aircraft per task):
    into two equal halves), the aileron input the antisymmetric part ``(left − right)/2``
    (:mod:`otter_gym.sixdof.aerodynamics`), the rudder itself;
 3. both engines advance one step (an engine whose failure onset, :attr:`AircraftBatch.engine_failures`, has
-   come gives no power from then on) (:func:`otter_gym.sixdof.propulsion.propulsion_step_jit`) at the
-   air of the aircraft's altitude, and their force and moment are held over the step;
+   come gives no power from then on) (:func:`otter_gym.sixdof.propulsion.propulsion_step_jit`; for a block, its
+   arithmetic bit for bit, vectorised across the aircraft: :func:`otter_gym.sixdof.lanes.propulsion_lanes_jit`) at
+   the air of the aircraft's altitude, and their force and moment are held over the step;
    Before 2, each surface's faults (``otter_gym.faults``' surface kinds, the pitch env's code, a surface's
    index as its "segment") turn its position into its deflection (:attr:`AircraftBatch.applied`);
 4. ``substeps`` RK4 steps of the rigid body, the block's aircraft at once (:func:`otter_gym.sixdof.lanes.rk4_lanes_jit`:

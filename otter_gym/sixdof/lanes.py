@@ -1,4 +1,5 @@
-"""One RK4 step of a block of whole aircraft at once, aircraft innermost: the batch kernel's integration.
+"""One RK4 step, and one frame of the engines, of a block of whole aircraft at once, aircraft innermost: the batch
+kernel's integration and propulsion.
 
 The arithmetic is the one of :func:`otter_gym.sixdof.rigid_body.rk4_into_jit` (the same helpers:
 :func:`~otter_gym.sixdof.aerodynamics.aero_from_values_jit`, :func:`~otter_gym.sixdof.rigid_body.body_derivatives_jit`,
@@ -15,6 +16,12 @@ that are arithmetic only (8 aircraft per AVX-512 instruction, 4 with AVX2).  Per
    fraction);
 4. the tables' values at those places (aircraft by aircraft: indexed loads);
 5. forces, moments and the state's derivatives (vectorised), then the RK4 sums.
+
+The engines (:func:`propulsion_lanes_jit`) take the same passes over the lanes, with
+:func:`otter_gym.sixdof.propulsion.propulsion_step_jit`'s helpers (the engine's throttle and N1, the governor,
+the propeller's inputs and forces, the shaft), and the same results bit for bit.  Their constants reach the passes
+as a tuple: loads of an array's entries, which LLVM must repeat after every store to the scratch, kept the
+passes scalar.
 
 Why the flat scratch: every row a block works on (state, stage, sums, searches, constants; :data:`N_ROWS`
 of them) is a slice of one 1-D array at a fixed pitch, so LLVM sees that a pass's stores cannot overlap

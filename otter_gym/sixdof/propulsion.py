@@ -170,6 +170,10 @@ def propulsion_tables(d: DHC6Definition, pd: PropulsionDefinition) -> Propulsion
     return pack_tables([(*t.breakpoints, t.data) for t in tables], k)
 
 
+# The steps of a frame, shared by propulsion_step_jit and otter_gym.sixdof.lanes.propulsion_lanes_jit (one arithmetic):
+# their ``k`` is the propulsion's constants, PropulsionTables.k or the same values as a tuple.
+
+
 @numba.njit(cache=True, inline="always")
 def seek_factors_jit(dt, k):
     """``FGTurboProp::ExpSeek``'s factors over a frame ``dt``: (upward ``1 − e^(−dt/τ)``, downward
