@@ -46,7 +46,8 @@ PARTS: dict[str, tuple[tuple[str, str], ...]] = {
         ("r, rd, rdd = reference_jit(t, ref_params[i])", "r, rd, rdd = state[i, S_THETA], 0.0, 0.0"),
     ),
     "envelopes": (
-        ("nom_lower, nom_upper, lower, upper, event = _envelopes(config, fault_table, i, t)",
+        ("nom_lower, nom_upper, lower, upper, event = _envelopes(config, fault_table, i, t, int_state[i, I_STEP], "
+         "decay,\n                                                           decay_key)  # fmt: skip",
          "nom_lower, nom_upper, lower, upper, event = -0.01, 0.01, -0.01, 0.01, 0.0"),
     ),
     "observation writes": (

@@ -36,9 +36,12 @@ from numba.extending import register_jitable
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "DECAY_KEY",
     "EnvelopeSpec",
     "boundary_rate",
     "boundary_rate_jit",
+    "decay_at_jit",
+    "decay_by_step",
     "envelope_rates",
     "fixed_time_advance",
     "fixed_time_advance_jit",
@@ -225,6 +228,55 @@ def closed_form_from_phase_jit(phase0, omega, ratio, t):
         return 0.0
     y = ratio * math.tan(phase)
     return y * y
+
+
+DK_PHASE0, DK_OMEGA, DK_RATIO, DK_HOLD, DK_CONVERGED, DK_LENGTH = range(6)
+DECAY_KEY = 6
+"""A decay table's key (:func:`decay_by_step`): the constants it was made of, whether its last entry is the
+converged 0, and its length."""
+
+
+@numba.njit(cache=True)
+def _decay_by_step_jit(phase0, omega, ratio, hold, dt, out):
+    for n in range(out.shape[0]):  # (t and tau as the kernels form them: n·dt, then the hold)
+        tau = max(n * dt - hold, 0.0)
+        out[n] = closed_form_from_phase_jit(phase0, omega, ratio, tau)
+        if phase0 - omega * tau <= 0.0:
+            return n + 1, True
+    return out.shape[0], False
+
+
+def decay_by_step(phase0: float, omega: float, ratio: float, hold_s: float, dt: float,
+                  max_steps: int) -> tuple[NDArray, NDArray]:  # fmt: skip
+    """One boundary's decay at every control step, ``(table, key)``: ``table[n]`` is
+    :func:`closed_form_from_phase_jit` ``(φ0, ω, r, max(n·dt − hold, 0))`` bit for bit, from step 0 to the one at which
+    the boundary has converged (or ``max_steps``); ``key`` (:data:`DECAY_KEY`) says of which constants.
+
+    The side of an envelope away from e(0) has the level's constants, the same for every aircraft: the kernels read
+    its value here (:func:`decay_at_jit`) instead of calling ``tan`` once a step per aircraft while it decays."""
+    if not (isinstance(max_steps, (int, np.integer)) and max_steps >= 1):
+        raise ValueError(f"decay_by_step: max_steps must be an integer >= 1, got {max_steps!r}")
+    if not all(math.isfinite(v) for v in (phase0, omega, ratio, hold_s, dt)) or dt <= 0.0:
+        raise ValueError(f"decay_by_step: the constants must be finite and dt > 0, got phase0={phase0}, "
+                         f"omega={omega}, ratio={ratio}, hold_s={hold_s}, dt={dt}")  # fmt: skip
+    table = np.empty(int(max_steps))
+    length, converged = _decay_by_step_jit(float(phase0), float(omega), float(ratio), float(hold_s), float(dt), table)
+    key = np.array([phase0, omega, ratio, hold_s, 1.0 if converged else 0.0, length], dtype=np.float64)
+    return table[:length].copy(), key
+
+
+@numba.njit(cache=True, inline="always")
+def decay_at_jit(phase0, omega, ratio, hold, tau, n, table, key):
+    """:func:`closed_form_from_phase_jit` ``(phase0, omega, ratio, tau)`` at control step ``n`` (``tau`` its time
+    after the ``hold``, the time being ``n·dt``): read from ``table`` (:func:`decay_by_step`'s, ``key`` its key) when
+    the constants are the table's, computed otherwise.  The same value either way, bit for bit."""
+    if (phase0 == key[DK_PHASE0] and omega == key[DK_OMEGA] and ratio == key[DK_RATIO] and hold == key[DK_HOLD]
+            and n >= 0):  # fmt: skip
+        if n < key[DK_LENGTH]:
+            return table[n]
+        if key[DK_CONVERGED] != 0.0:
+            return 0.0
+    return closed_form_from_phase_jit(phase0, omega, ratio, tau)
 
 
 def fixed_time_decay_closed_form(eta0: ArrayLike, t: ArrayLike, lam_a: float, lam_b: float) -> NDArray:

@@ -860,3 +860,34 @@ def test_light_info_keeps_the_scalars_and_the_trajectory():
     assert not full_info["faults"].flags.writeable and not full_info["n_faults_active"].flags.writeable
     with pytest.raises(ValueError, match="light_info must be True or False"):
         gym.make(otter_gym.ENV_ID, light_info="yes")
+
+
+@pytest.mark.parametrize("scenario", ["standard", "compound"])
+def test_the_envelopes_read_from_the_scenarios_table_are_the_ones_computed(scenario):
+    """The side of the envelope away from e(0) comes from a table of the scenario's decay
+    (PlantBatch.set_envelope_decay): every row's observation and info are bit for bit the ones with every side
+    computed (the table's key made unusable), through the decay, the fault onsets and after."""
+    env = TwinOtterPitchVectorEnv(64, scenario=scenario)
+    env.reset(seed=11)
+    b = env._batch
+    assert b.decay_key[5] > 1 and b.decay_key[4] == 1.0  # a table, to the boundary's convergence
+    hold = np.full((64, 2), float(ActuatorParams().to_action(-1.5 * DEG)))
+    on_table = []
+    for k in range(600):
+        env.step(hold)
+        on_table.append(np.mean((b.config[:, K.C_PHASE0_UP] == b.decay_key[0])
+                                | (b.config[:, K.C_PHASE0_LO] == b.decay_key[0])))  # fmt: skip
+        if k % 40 == 0:
+            mask = np.ones(64, dtype=np.bool_)
+            out = []
+            for key in (b.decay_key, np.full_like(b.decay_key, np.nan)):
+                obs, info = np.empty((64, K.N_OBS), np.float32), np.empty((64, K.N_INFO))
+                int_state = b.int_state.copy()
+                int_state[:, K.I_NOISE_GIVEN] = 1  # (both observations with this step's noise, none drawn)
+                K._observe_kernel(mask, b.state, b.config, b.ref_params, b.fault_table.copy(), int_state,
+                                  b.noise.copy(), b.generators.pointers, b.history.copy(), K.OBS_LOW, K.OBS_HIGH, obs,
+                                  info, b.flags.copy(), b.dt, b.decay, key)  # fmt: skip
+                out.append((obs, info))
+            assert_array_equal(out[0][0], out[1][0])
+            assert_array_equal(out[0][1], out[1][1])
+    assert min(on_table) == 1.0  # every row read one side of its envelope from the table

@@ -102,3 +102,55 @@ def test_the_kernels_closed_form_from_its_constants_is_the_closed_form_exactly()
         assert_array_equal(got, [closed_form_jit(eta0, ti, lam_a, lam_b) for ti in t])
         assert_allclose(got, expected, rtol=1e-13, atol=0.0)
         assert expected[-1] == 0.0 and (eta0 == 0.0 or expected[0] > 0.0)
+
+
+def _decay_probe():
+    """A compiled caller of decay_at_jit, as the kernels call it (t = n·dt, then the hold)."""
+    import numba
+
+    from otter_gym.performance import decay_at_jit
+
+    @numba.njit
+    def probe(phase0, omega, ratio, hold, dt, n, table, key):
+        return decay_at_jit(phase0, omega, ratio, hold, max(n * dt - hold, 0.0), n, table, key)
+
+    return probe
+
+
+@pytest.mark.parametrize("eta0, hold, max_steps", [(0.3, 0.5, 2000), (2.0, 0.0, 2000), (0.0, 0.5, 2000),
+                                                    (0.3, 0.5, 40)])  # fmt: skip
+def test_a_decay_table_is_the_closed_form_at_every_step_bit_for_bit(eta0, hold, max_steps):
+    """The side of an envelope away from e(0) read from a table (performance.decay_by_step) is the closed form
+    computed at each step, bit for bit: on the table, after it (converged: 0), for other constants (computed) and,
+    for a table cut short of convergence (max_steps 40), after its end (computed)."""
+    from otter_gym.performance import (
+        DK_CONVERGED,
+        DK_LENGTH,
+        closed_form_from_phase_jit,
+        closed_form_phase_jit,
+        decay_by_step,
+    )
+
+    dt = 0.01
+    lam_a, lam_b = envelope_rates(3.0, 1.5 * DEG)
+    phase0, omega, ratio = closed_form_phase_jit(eta0, lam_a, lam_b)
+    table, key = decay_by_step(phase0, omega, ratio, hold, dt, max_steps)
+    assert key[DK_CONVERGED] == (max_steps == 2000) and key[DK_LENGTH] == len(table)
+    probe = _decay_probe()
+    for n in range(0, 600):
+        want = closed_form_from_phase_jit(phase0, omega, ratio, max(n * dt - hold, 0.0))
+        assert probe(phase0, omega, ratio, hold, dt, n, table, key) == want, n
+        # other constants than the table's: computed, not read
+        other = closed_form_from_phase_jit(phase0 * 0.9, omega, ratio, max(n * dt - hold, 0.0))
+        assert probe(phase0 * 0.9, omega, ratio, hold, dt, n, table, key) == other, n
+    assert (eta0 == 0.0 or table[0] > 0.0) and (max_steps == 40 or table[-1] == 0.0)
+
+
+@pytest.mark.parametrize("kwargs", [{"max_steps": 0}, {"max_steps": 2.5}, {"dt": 0.0}, {"phase0": math.nan},
+                                    {"omega": math.inf}])  # fmt: skip
+def test_a_decay_table_refuses_bad_constants(kwargs):
+    from otter_gym.performance import decay_by_step
+
+    args = {"phase0": 0.7, "omega": 0.2, "ratio": 0.16, "hold_s": 0.5, "dt": 0.01, "max_steps": 100} | kwargs
+    with pytest.raises(ValueError, match="decay_by_step"):
+        decay_by_step(**args)

@@ -239,3 +239,33 @@ def test_same_step_autoreset_flies_the_next_step_episodes_one_call_sooner():
         np.testing.assert_array_equal(same.step(hold)[0], a_obs)
     with pytest.raises(ValueError, match="autoreset_mode"):
         TwinOtterVectorEnv(1, autoreset_mode="disabled")
+
+
+@pytest.mark.parametrize("scenario, level", [("compound", 0), ("engine_out", 2)])
+def test_the_envelopes_read_from_the_level_tables_are_the_ones_computed(scenario, level):
+    """The side of each envelope away from e(0) comes from a table of the level's decay (sixdof_env._side_decay):
+    the observation and info are bit for bit the ones with every side computed (the tables' keys made unusable),
+    through the decay, the fault onsets and after."""
+    from otter_gym.envs import sixdof_env as se
+
+    env = TwinOtterVectorEnv(40, scenario=scenario, level=level)
+    obs, _ = env.reset(seed=321)
+    actions = np.array(obs[:, -N_ACTIONS:], dtype=np.float64)
+    unusable = np.full_like(env._decay_keys, np.nan)
+    b = env.batch
+    for k in range(700):
+        env.step(actions)
+        if k % 50 == 0:
+            out = []
+            for keys in (env._decay_keys, unusable):
+                o = np.empty((40, se.N_OBS), np.float32)
+                info = np.empty((40, len(se.INFO_COLUMNS)))
+                code = np.empty(40, np.int64)
+                se._observe_serial(b.state, env._steps, env._ref_rows, env._env_c, b.faults, b.engine_failures,
+                                   b.coefficient_faults, env._h0, env._last, b.lost, env._limits, se.DT,
+                                   env._beta_bound, env._decay, keys, o, info, code)  # fmt: skip
+                out.append((o, info))
+            assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1]), k
+    keys = env._decay_keys
+    on_table = [(env._env_c[:, c, 2:4] == keys[c, 0]).any(axis=1).mean() for c in range(2)]  # (C_PHASE0_UP, _LO)
+    assert min(on_table) == 1.0  # every row reads one side of each envelope from its table

@@ -15,7 +15,7 @@ from ..dynamics import ActuatorParams, PlantKnowledge, TwinOtterParams
 from ..faults import FAULT_FIELDS, fault_dict_from_row
 from ..levels import get_level, level_scenario, level_suites
 from ..observation import MAX_TIME_S
-from ..sampling import E_SCENARIO, draw_episode_jit
+from ..sampling import E_SCENARIO, ENVELOPE_FIELDS, T_ENVELOPE, draw_episode_jit
 from ..scenarios import (
     EpisodeSpec,
     LossOfControlLimits,
@@ -151,7 +151,11 @@ class PlantConfig:
         self._plant = plant_array(self.params, self.actuator)
 
     def make_batch(self, n: int) -> K.PlantBatch:
-        return K.PlantBatch(n, self.params, self.actuator, self.dt, self.substeps, self.limits, self.reward_weights)
+        batch = K.PlantBatch(n, self.params, self.actuator, self.dt, self.substeps, self.limits, self.reward_weights)
+        # the scenario's envelope (one for every episode it draws): the side away from e(0) read from a table
+        envelope = self._tables[0, T_ENVELOPE:T_ENVELOPE + ENVELOPE_FIELDS]
+        batch.set_envelope_decay(envelope, round(self.max_duration_s / self.dt) + 1)
+        return batch
 
     def reset_rows(self, batch: K.PlantBatch, rows: np.ndarray, options: dict | None) -> None:
         """Draw and start a fresh episode for each aircraft in ``rows`` with its own generator.

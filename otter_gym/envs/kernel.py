@@ -72,7 +72,14 @@ from ..faults import (
 from ..generators import GeneratorTable, generator_from_pointers
 from ..jit_utils import PURE, ThreadGovernor, named
 from ..observation import N_OBS, OBS_HIGH, OBS_LOW, OBSERVATION_NAMES, ObsIndex  # noqa: F401 (re-exported)
-from ..performance import _closed_form_phase, closed_form_from_phase_jit, envelope_rates_core
+from ..performance import (
+    DECAY_KEY,
+    _closed_form_phase,
+    closed_form_from_phase_jit,
+    decay_at_jit,
+    decay_by_step,
+    envelope_rates_core,
+)
 from ..references import REFERENCE_FIELDS, REFERENCE_ROW, pack_fields_jit, reference_jit
 from ..sampling import (
     E_DURATION,
@@ -177,19 +184,21 @@ if tuple(int(getattr(ObsIndex, name)) for name in OBS_WRITE_ORDER) != tuple(rang
 
 
 @numba.njit(cache=True, inline="always")
-def _envelopes(config, fault_table, i, t):
-    """Nominal and scored envelope of aircraft i at time t, and whether a fault began.
+def _envelopes(config, fault_table, i, t, n, decay, decay_key):
+    """Nominal and scored envelope of aircraft i at time t (its step n), and whether a fault began.
 
     Nominal (observed): the initial boundary, held for C_HOLD, then the fixed-time decay;
     a function of t and e(0) only.  Scored (info): on each side the larger of the nominal
     one and, for each fault with onset t_f ≤ t, the relaxation η_f held until t_f + hold
     and then decaying, so it returns to w within fault_settle_s of t_f whatever came before.
+    The side away from e(0) has the scenario's constants: its value comes from the table ``decay``
+    (:meth:`PlantBatch.set_envelope_decay`), the same value without a ``tan``.
     """
     cfg = config[i]
     w = cfg[C_WIDTH]
     tau = max(t - cfg[C_HOLD], 0.0)
-    eta_up = closed_form_from_phase_jit(cfg[C_PHASE0_UP], cfg[C_OMEGA], cfg[C_RATIO], tau)
-    eta_lo = closed_form_from_phase_jit(cfg[C_PHASE0_LO], cfg[C_OMEGA], cfg[C_RATIO], tau)
+    eta_up = decay_at_jit(cfg[C_PHASE0_UP], cfg[C_OMEGA], cfg[C_RATIO], cfg[C_HOLD], tau, n, decay, decay_key)
+    eta_lo = decay_at_jit(cfg[C_PHASE0_LO], cfg[C_OMEGA], cfg[C_RATIO], cfg[C_HOLD], tau, n, decay, decay_key)
     relax = 0.0
     event = 0.0
     for k in range(fault_table.shape[1]):
@@ -220,7 +229,8 @@ def _draw_noise(pointers, int_state, noise, i):
 
 
 @numba.njit(cache=True, inline="always")
-def _observe(state, config, ref_params, fault_table, int_state, noise, history, i, obs, info, obs_low, obs_high, dt):
+def _observe(state, config, ref_params, fault_table, int_state, noise, history, i, obs, info, obs_low, obs_high, dt,
+             decay, decay_key):  # fmt: skip
     """Write observation and info for aircraft i at its current time (sensor noise: this step's tuple).
 
     With sensor faults the sensors' inputs are the true state ``delay`` steps ago (the history keeps
@@ -228,7 +238,8 @@ def _observe(state, config, ref_params, fault_table, int_state, noise, history, 
     """
     t = state[i, S_TIME]
     r, rd, rdd = reference_jit(t, ref_params[i])
-    nom_lower, nom_upper, lower, upper, event = _envelopes(config, fault_table, i, t)
+    nom_lower, nom_upper, lower, upper, event = _envelopes(config, fault_table, i, t, int_state[i, I_STEP], decay,
+                                                           decay_key)  # fmt: skip
     e = state[i, S_THETA] - r
     mV = state[i, S_V]
     ma = state[i, S_ALPHA]
@@ -339,8 +350,8 @@ def _make_step_kernel(parallel: bool):
     loop = prange if parallel else range
 
     def step_kernel(active, action, state, config, coef_now, ref_params, fault_table, int_state, noise, pointers, work,
-                    flags, history, block_counts, constants, dt, substeps, obs, info, reward, terminated,
-                    truncated):  # fmt: skip
+                    flags, history, block_counts, decay, decay_key, constants, dt, substeps, obs, info, reward,
+                    terminated, truncated):  # fmt: skip
         n = state.shape[0]
         h = dt / substeps
         dmin, dmax = constants[K_ACT + 0], constants[K_ACT + 1]
@@ -503,7 +514,7 @@ def _make_step_kernel(parallel: bool):
                 state[i, S_TIME] = int_state[i, I_STEP] * dt  # exact multiples of dt, no accumulated round-off
                 int_state[i, I_LOSS] = code
                 e, lower, upper = _observe(state, config, ref_params, fault_table, int_state, noise, history, i, obs,
-                                           info, obs_low, obs_high, dt)  # fmt: skip
+                                           info, obs_low, obs_high, dt, decay, decay_key)  # fmt: skip
                 onset = info[i, O_FAULT_EVENT] != 0.0
                 flags[FLAG_ONSET, i] = 1 if onset else 0
                 flags[FLAG_LOSS, i] = code
@@ -559,12 +570,12 @@ _PARALLEL_LOCK = threading.Lock()
 
 @numba.njit(cache=True)
 def _observe_kernel(mask, state, config, ref_params, fault_table, int_state, noise, pointers, history, obs_low,
-                    obs_high, obs, info, flags, dt):  # fmt: skip
+                    obs_high, obs, info, flags, dt, decay, decay_key):  # fmt: skip
     for i in range(state.shape[0]):
         if mask[i]:
             _draw_noise(pointers, int_state, noise, i)  # the first tuple: its gust pair goes unused
             _observe(state, config, ref_params, fault_table, int_state, noise, history, i, obs, info, obs_low, obs_high,
-                     dt)  # fmt: skip
+                     dt, decay, decay_key)  # fmt: skip
             flags[FLAG_ONSET, i] = 1 if info[i, O_FAULT_EVENT] != 0.0 else 0
             flags[FLAG_LOSS, i] = int_state[i, I_LOSS]
             # applied deflections after the faults active at this time (docs/API.md: info["elevator"])
@@ -826,6 +837,9 @@ class PlantBatch:
                 self.dryden[level, DR_P0:DR_P0 + 4] = f.P0_chol.ravel()
                 self.dryden[level, DR_SIGMA] = sigma
         self._sensor_std = np.array(SENSOR_NOISE_STD)
+        self.decay = np.zeros(1)
+        """The decay of the envelope's side away from e(0) at every step (:meth:`set_envelope_decay`; none yet)."""
+        self.decay_key = np.full(DECAY_KEY, np.nan)
         if self._step is _step_serial and not _step_serial.signatures:
             self._compile_serial_quietly()
 
@@ -850,6 +864,16 @@ class PlantBatch:
                                          self._sensor_std, self.work)  # fmt: skip
         return int(code), int(i), int(row)
 
+    def set_envelope_decay(self, envelope: np.ndarray, max_steps: int) -> None:
+        """Tabulate the decay of the side away from e(0) of the envelope ``envelope`` (an
+        :class:`~otter_gym.performance.EnvelopeSpec`'s fields, the ``EV_*`` layout) over ``max_steps`` steps: that
+        side's constants are the envelope's own, the same for every episode under it, so the kernels read its value
+        (``otter_gym.performance.decay_by_step``) where the constants match and compute it elsewhere."""
+        c = np.zeros(N_CONFIG)
+        envelope_constants_jit(np.asarray(envelope, dtype=np.float64), 0.0, c)  # (e(0) = 0: the lower side is it)
+        decay, key = decay_by_step(c[C_PHASE0_LO], c[C_OMEGA], c[C_RATIO], c[C_HOLD], self.dt, max_steps)
+        self.decay, self.decay_key = decay, key  # (new arrays: a caller holding the old pair keeps a consistent one)
+
     def refresh_work_coefficients(self) -> None:
         """Copy every aircraft's coefficients at t = 0 (``config``) into the RK4's work rows, after a
         caller wrote :attr:`config` directly; a load (:meth:`load`, :meth:`draw_and_load`) does it itself."""
@@ -873,7 +897,8 @@ class PlantBatch:
     def _arrays(self) -> tuple[np.ndarray, ...]:
         """The per-aircraft arrays, in the kernels' argument order."""
         return (self.state, self.config, self.coef_now, self.ref_params, self.fault_table, self.int_state, self.noise,
-                self.generators.pointers, self.work, self.flags, self.history, self._block_counts)  # fmt: skip
+                self.generators.pointers, self.work, self.flags, self.history, self._block_counts, self.decay,
+                self.decay_key)  # fmt: skip
 
     def _compile_serial_quietly(self) -> None:
         """Compile (or load from the cache) the serial kernel with no aircraft active, without numba's
@@ -943,6 +968,6 @@ class PlantBatch:
 
     def observe(self, mask, obs, info) -> None:
         """Observation and info of the masked aircraft at their current time (after a reset)."""
-        state, config, _, ref_params, fault_table, int_state, noise, pointers, _, flags, history, _ = self._arrays
+        state, config, _, ref_params, fault_table, int_state, noise, pointers, _, flags, history, _, _, _ = self._arrays
         _observe_kernel(mask, state, config, ref_params, fault_table, int_state, noise, pointers, history, OBS_LOW,
-                        OBS_HIGH, obs, info, flags, self.dt)  # fmt: skip
+                        OBS_HIGH, obs, info, flags, self.dt, self.decay, self.decay_key)  # fmt: skip

@@ -34,7 +34,7 @@ from ..faults import (
     fault_from_dict,
 )
 from ..jit_utils import PURE, named
-from ..performance import EnvelopeSpec, closed_form_from_phase_jit
+from ..performance import EnvelopeSpec, closed_form_from_phase_jit, decay_at_jit, decay_by_step
 from ..references import (
     R_N_STEPS,
     R_RISE,
@@ -269,6 +269,23 @@ def _envelope_constants(spec: np.ndarray, e0: float, out: np.ndarray) -> None:
     K.envelope_constants_jit(spec, float(e0), out)
 
 
+def _side_decay(specs: list[np.ndarray], max_steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per channel (θ, φ), the decay of its envelope's side away from e(0) at every step of an episode, and the
+    tables' keys (``otter_gym.performance.decay_by_step``): that side's constants are the level's, the same for every
+    row, so the observation reads its value instead of calling ``tan`` (the same value, bit for bit)."""
+    c = np.zeros(K.C_FAULT_RATIO + 1)
+    tables, keys = [], []
+    for spec in specs:
+        _envelope_constants(spec, 0.0, c)  # (with e(0) = 0 the lower side is the one away from it)
+        table, key = decay_by_step(c[K.C_PHASE0_LO], c[K.C_OMEGA], c[K.C_RATIO], c[K.C_HOLD], DT, max_steps + 1)
+        tables.append(table)
+        keys.append(key)
+    out = np.zeros((len(specs), max(len(t) for t in tables)))
+    for k, table in enumerate(tables):
+        out[k, :len(table)] = table
+    return out, np.array(keys)
+
+
 @numba.njit(**PURE)
 def _actions_jit(actions, neg, pos, resetting, trim_commands, trim_throttle, last, previous, steps, moving, commands,
                  throttle):  # fmt: skip
@@ -301,13 +318,14 @@ def _relaxation(c, since_onset):
 
 
 @numba.njit(cache=True, inline="always")
-def _bounds(c, t, faults, engine_failures, coefficient_faults):
+def _bounds(c, t, n, faults, engine_failures, coefficient_faults, decay, key):
     """(nominal lower, nominal upper, scored lower, scored upper) of the envelope with constants ``c``
-    (:func:`_envelope_constants`) at ``t``: the scored one widened at each fault onset (a surface's, an engine's, the
-    aircraft's own), as the pitch env's."""
+    (:func:`_envelope_constants`) at ``t``, step ``n``: the scored one widened at each fault onset (a surface's, an
+    engine's, the aircraft's own), as the pitch env's.  ``decay`` and ``key``: the side away from e(0) at every
+    step (:func:`_side_decay`)."""
     tau = max(t - c[K.C_HOLD], 0.0)
-    eta_up = closed_form_from_phase_jit(c[K.C_PHASE0_UP], c[K.C_OMEGA], c[K.C_RATIO], tau)
-    eta_lo = closed_form_from_phase_jit(c[K.C_PHASE0_LO], c[K.C_OMEGA], c[K.C_RATIO], tau)
+    eta_up = decay_at_jit(c[K.C_PHASE0_UP], c[K.C_OMEGA], c[K.C_RATIO], c[K.C_HOLD], tau, n, decay, key)
+    eta_lo = decay_at_jit(c[K.C_PHASE0_LO], c[K.C_OMEGA], c[K.C_RATIO], c[K.C_HOLD], tau, n, decay, key)
     relax = 0.0
     for k in range(faults.shape[0]):
         if faults[k, F_KIND] == 0.0 or faults[k, F_ONSET] > t:
@@ -327,7 +345,7 @@ def _make_observe(parallel: bool):
     loop = numba.prange if parallel else range
 
     def observe(state, steps, ref_rows, env_c, faults, engine_failures, coefficient_faults, h0, last, lost, limits, dt,
-                beta_bound, obs, info, code):  # fmt: skip
+                beta_bound, decay, decay_keys, obs, info, code):  # fmt: skip
         """Observation (float32: the *nominal* envelopes, nothing that reveals a fault), the info columns
         (:data:`INFO_COLUMNS`: the *scored* envelopes, widened at fault onsets) and the loss-of-control code."""
         for i in loop(state.shape[0]):
@@ -341,8 +359,11 @@ def _make_observe(parallel: bool):
             tr, trd, trdd = reference_jit(t, ref_rows[i, 0])
             pr, prd, prdd = reference_jit(t, ref_rows[i, 1])
             et, ep = theta - tr, phi - pr
-            ntl, ntu, tl, tu = _bounds(env_c[i, 0], t, faults[i], engine_failures[i], coefficient_faults[i])
-            npl, npu, pl, pu = _bounds(env_c[i, 1], t, faults[i], engine_failures[i], coefficient_faults[i])
+            n = steps[i]
+            ntl, ntu, tl, tu = _bounds(env_c[i, 0], t, n, faults[i], engine_failures[i], coefficient_faults[i],
+                                       decay[0], decay_keys[0])  # fmt: skip
+            npl, npu, pl, pu = _bounds(env_c[i, 1], t, n, faults[i], engine_failures[i], coefficient_faults[i],
+                                       decay[1], decay_keys[1])  # fmt: skip
             vals = (vt, alpha, beta, x[X_P], x[X_Q], x[X_R], theta, phi, -x[X_D] - h0[i], tr, trd, trdd, pr, prd, prdd,
                     et, ep, ntl, ntu, npl, npu, t)  # fmt: skip
             for j in range(len(vals)):
@@ -414,7 +435,7 @@ def _make_transition(parallel: bool):
 
     def transition(actions, resetting, neg, pos, trim_commands, trim_throttle, last, previous, steps, moving,
                    commands, throttle, plant, state, faults, engine_failures, coefficient_faults, lost, ref_rows, env_c,
-                   h0, limits, beta_bound, weights, max_steps, obs, info, code, reward, terminated,
+                   h0, limits, beta_bound, decay, decay_keys, weights, max_steps, obs, info, code, reward, terminated,
                    truncated):  # fmt: skip
         """One step of every row in one compiled call: the actions (all finite, or −1 and nothing moves), the
         plant (``plant`` is :attr:`AircraftBatch.plant`, ``state`` … ``lost`` its arrays), the observation and
@@ -429,7 +450,7 @@ def _make_transition(parallel: bool):
         if plant_step(moving, commands, throttle, *plant) != 0:
             return -2  # (the commands and throttles of finite actions are valid: not reached)
         observe(state, steps, ref_rows, env_c, faults, engine_failures, coefficient_faults, h0, last, lost, limits, DT,
-                beta_bound, obs, info, code)  # fmt: skip
+                beta_bound, decay, decay_keys, obs, info, code)  # fmt: skip
         return _reward_jit(info, last, previous, code, steps, moving, max_steps, weights, reward, terminated,
                            truncated, resetting)  # fmt: skip
 
@@ -735,6 +756,7 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
         self._ended = 0  # how many rows have _autoreset set
         self._started = False
         self._max_steps = round(DURATION_S / DT)
+        self._decay, self._decay_keys = _side_decay(self._envelope_specs, self._max_steps)
         self._weights = np.array(REWARD_WEIGHTS)
         # the step's working arrays (nothing of them is handed out)
         self._moving = np.ones(n, dtype=np.bool_)
@@ -912,7 +934,8 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
         ended = self._transition(a, self._autoreset, self._neg, self._pos, b.trim_commands, b.trim_throttle,
                                  self._last, self._previous, self._steps, self._moving, self._commands, self._throttle,
                                  b.plant, b.state, b.faults, b.engine_failures, b.coefficient_faults, b.lost,
-                                 self._ref_rows, self._env_c, self._h0, self._limits, self._beta_bound, self._weights,
+                                 self._ref_rows, self._env_c, self._h0, self._limits, self._beta_bound, self._decay,
+                                 self._decay_keys, self._weights,
                                  self._max_steps, obs, info, code, reward, terminated, truncated)  # fmt: skip
         if ended < 0:  # a non-finite action: nothing moved
             check_real_array(what, a, shape=(n, N_ACTIONS))
@@ -929,7 +952,8 @@ class TwinOtterVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], Any
         b = self.batch
         observe = _observe_parallel if b.parallel else _observe_serial
         observe(b.state, self._steps, self._ref_rows, self._env_c, b.faults, b.engine_failures, b.coefficient_faults,
-                self._h0, self._last, b.lost, self._limits, DT, self._beta_bound, obs, info, code)  # fmt: skip
+                self._h0, self._last, b.lost, self._limits, DT, self._beta_bound, self._decay, self._decay_keys, obs,
+                info, code)  # fmt: skip
         return obs, self._info_dict(info, code)
 
     def _info_dict(self, info: np.ndarray, code: np.ndarray, mask: np.ndarray | None = None) -> dict[str, Any]:
