@@ -381,7 +381,8 @@ class AircraftBatch:
         ramp; kind 0 for none)."""
         self.coefficients = np.tile(self.rigid_body.tables.k, (self.n, 1))
         """Each aircraft's aerodynamic constants as its last substep flew them (the definition's until a coefficient
-        fault begins)."""
+        fault begins).  State the step writes, not an input: without a coefficient fault a block of aircraft flies the
+        definition's constants it keeps in its scratch (``lanes.R_K_CLEAN``), whatever this row holds."""
         self.propulsion_held = np.zeros((self.n, 7))
         """The engines' force and moment about the CG [N, N·m, body axes] and the summed thrust coefficient that the
         last step held over its substeps (``otter_gym.sixdof.rigid_body``'s ``P_FX`` … ``P_CT``)."""
