@@ -625,6 +625,16 @@ def envelope_constants_jit(env, e0, out):
         max(env[EV_FAULT_WIDTH] * DEG - w, 0.0), lam_a, lam_b)
 
 
+def side_decay(envelope: np.ndarray, dt: float, max_steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """The decay of the side away from e(0) of the envelope ``envelope`` (an
+    :class:`~otter_gym.performance.EnvelopeSpec`'s fields, the ``EV_*`` layout) at every step of ``dt``, and its key
+    (``otter_gym.performance.decay_by_step``): that side's constants are the envelope's own, the same for every
+    episode under it (both envs' kernels read it with ``decay_at_jit``)."""
+    c = np.zeros(C_FAULT_RATIO + 1)
+    envelope_constants_jit(np.asarray(envelope, dtype=np.float64), 0.0, c)  # (e(0) = 0: the lower side is it)
+    return decay_by_step(c[C_PHASE0_LO], c[C_OMEGA], c[C_RATIO], c[C_HOLD], dt, max_steps)
+
+
 @numba.njit(cache=True)
 def load_rows_jit(rows, episodes, pointers, state, config, coef_now, ref_params, fault_table, int_state,
                   coef_nominal, act, dt, dryden, sensor_std, work):  # fmt: skip
@@ -869,10 +879,8 @@ class PlantBatch:
         :class:`~otter_gym.performance.EnvelopeSpec`'s fields, the ``EV_*`` layout) over ``max_steps`` steps: that
         side's constants are the envelope's own, the same for every episode under it, so the kernels read its value
         (``otter_gym.performance.decay_by_step``) where the constants match and compute it elsewhere."""
-        c = np.zeros(N_CONFIG)
-        envelope_constants_jit(np.asarray(envelope, dtype=np.float64), 0.0, c)  # (e(0) = 0: the lower side is it)
-        decay, key = decay_by_step(c[C_PHASE0_LO], c[C_OMEGA], c[C_RATIO], c[C_HOLD], self.dt, max_steps)
-        self.decay, self.decay_key = decay, key  # (new arrays: a caller holding the old pair keeps a consistent one)
+        # (new arrays: a caller holding the old pair keeps a consistent one)
+        self.decay, self.decay_key = side_decay(envelope, self.dt, max_steps)
 
     def refresh_work_coefficients(self) -> None:
         """Copy every aircraft's coefficients at t = 0 (``config``) into the RK4's work rows, after a

@@ -34,7 +34,7 @@ from ..faults import (
     fault_from_dict,
 )
 from ..jit_utils import PURE, named
-from ..performance import EnvelopeSpec, closed_form_from_phase_jit, decay_at_jit, decay_by_step
+from ..performance import EnvelopeSpec, closed_form_from_phase_jit, decay_at_jit
 from ..references import (
     R_N_STEPS,
     R_RISE,
@@ -271,15 +271,9 @@ def _envelope_constants(spec: np.ndarray, e0: float, out: np.ndarray) -> None:
 
 def _side_decay(specs: list[np.ndarray], max_steps: int) -> tuple[np.ndarray, np.ndarray]:
     """Per channel (θ, φ), the decay of its envelope's side away from e(0) at every step of an episode, and the
-    tables' keys (``otter_gym.performance.decay_by_step``): that side's constants are the level's, the same for every
+    tables' keys (:func:`otter_gym.envs.kernel.side_decay`): that side's constants are the level's, the same for every
     row, so the observation reads its value instead of calling ``tan`` (the same value, bit for bit)."""
-    c = np.zeros(K.C_FAULT_RATIO + 1)
-    tables, keys = [], []
-    for spec in specs:
-        _envelope_constants(spec, 0.0, c)  # (with e(0) = 0 the lower side is the one away from it)
-        table, key = decay_by_step(c[K.C_PHASE0_LO], c[K.C_OMEGA], c[K.C_RATIO], c[K.C_HOLD], DT, max_steps + 1)
-        tables.append(table)
-        keys.append(key)
+    tables, keys = zip(*(K.side_decay(spec, DT, max_steps + 1) for spec in specs))
     out = np.zeros((len(specs), max(len(t) for t in tables)))
     for k, table in enumerate(tables):
         out[k, :len(table)] = table

@@ -327,6 +327,7 @@ def _combine(s, m, stage, h, half):
             for lane in range(m):
                 s[at(y, lane)] = s[at(x, lane)] + (h / 6.0) * (s[at(acc, lane)] + s[at(kd, lane)])
 
+
 @numba.njit(**PURE)
 def propulsion_lanes_jit(s, m, t, advance, dt):
     """One frame of both engines of the first ``m`` lanes of the block scratch ``s``
@@ -418,3 +419,6 @@ def _engine_lanes(s, m, t, kc, advance, dt, up, down, shared, e, g):
 
 if N_BODY != 20:  # pragma: no cover
     raise ImportError(f"otter_gym.sixdof.lanes.rk4_lanes_jit lists 20 constants of the body; N_BODY is {N_BODY}")
+if P_POSITIONS != 18:  # pragma: no cover
+    raise ImportError("otter_gym.sixdof.lanes.propulsion_lanes_jit lists 18 constants of the propulsion; "
+                      f"P_POSITIONS is {P_POSITIONS}")
